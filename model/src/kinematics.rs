@@ -1,0 +1,113 @@
+//! Forward kinematics and point Jacobians.
+//!
+//! # Real-time
+//! [`HandModel::forward`], [`HandModel::point_jacobian`] and
+//! [`HandModel::point_jacobian_actuated`] write into caller-owned buffers and do not allocate.
+
+use nalgebra::{Isometry3, Point3, SMatrix, Translation3, UnitQuaternion, Vector3};
+use preshape_interfaces::JOINTS_PER_HAND;
+
+use crate::{Finger, HandModel, LinkJoint};
+
+/// Joints per hand (the wire's 17).
+pub const NQ: usize = JOINTS_PER_HAND;
+/// Columns of a full point Jacobian: 6 hand-base coordinates then the 17 joints.
+pub const NX: usize = 6 + NQ;
+
+/// World poses of every link (and of the joint frames), filled by [`HandModel::forward`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frames {
+    /// Pose of each link frame, index as in [`HandModel::links`].
+    pub links: Vec<Isometry3<f64>>,
+    /// World position of the hand base.
+    pub base: Isometry3<f64>,
+}
+
+impl Frames {
+    /// World pose of a link's collision box, when it has one.
+    pub fn collision_pose(&self, model: &HandModel, link: usize) -> Option<Isometry3<f64>> {
+        model.links()[link].collision.map(|c| self.links[link] * c.origin)
+    }
+}
+
+impl HandModel {
+    /// Buffers for [`Self::forward`] (allocates; call at setup).
+    pub fn new_frames(&self) -> Frames {
+        Frames { links: vec![Isometry3::identity(); self.links().len()], base: Isometry3::identity() }
+    }
+
+    /// Forward kinematics: world pose of every link for hand base pose `base` and joint angles
+    /// `q` (wire order; coupled entries are taken as given, see [`Self::apply_coupling`]).
+    pub fn forward(&self, base: &Isometry3<f64>, q: &[f64; NQ], frames: &mut Frames) {
+        frames.base = *base;
+        for (i, l) in self.links().iter().enumerate() {
+            let pose = match (l.parent, l.joint) {
+                (None, _) => *base,
+                (Some(p), LinkJoint::Revolute { joint, axis }) => {
+                    frames.links[p] * l.origin * UnitQuaternion::from_axis_angle(&axis, q[joint])
+                }
+                (Some(p), _) => frames.links[p] * l.origin,
+            };
+            frames.links[i] = pose;
+        }
+    }
+
+    /// World position of a fingertip.
+    pub fn fingertip(&self, frames: &Frames, f: Finger) -> Point3<f64> {
+        Point3::from(frames.links[self.tip_link(f)].translation.vector)
+    }
+
+    /// Jacobian of a world point `p` rigidly attached to link `link`: `dp = J [dbase; dq]`, with
+    /// `dbase = [dp_base; dphi_base]` (world frame, rotation about the base origin) and `dq` all 17
+    /// joints in wire order (coupled joints as independent columns).
+    pub fn point_jacobian(&self, frames: &Frames, link: usize, p: &Point3<f64>, out: &mut SMatrix<f64, 3, NX>) {
+        out.fill(0.0);
+        let r = p - Point3::from(frames.base.translation.vector);
+        for k in 0..3 {
+            out[(k, k)] = 1.0;
+            let e = Vector3::ith(k, 1.0);
+            out.fixed_view_mut::<3, 1>(0, 3 + k).copy_from(&e.cross(&r));
+        }
+        let mut cur = Some(link);
+        while let Some(i) = cur {
+            let l = &self.links()[i];
+            if let LinkJoint::Revolute { joint, axis } = l.joint {
+                let frame = frames.links[i];
+                let z = frame.rotation * axis.into_inner();
+                let o = Point3::from(frame.translation.vector);
+                out.fixed_view_mut::<3, 1>(0, 6 + joint).copy_from(&z.cross(&(p - o)));
+            }
+            cur = l.parent;
+        }
+    }
+
+    /// Like [`Self::point_jacobian`], with the coupling folded in: columns `6..6 + n` are the
+    /// actuated joints of [`Self::actuated`] (a coupled joint's column is added, times its
+    /// multiplier, to its master's); the remaining columns are zero.
+    pub fn point_jacobian_actuated(&self, frames: &Frames, link: usize, p: &Point3<f64>, full: &mut SMatrix<f64, 3, NX>, out: &mut SMatrix<f64, 3, NX>) {
+        self.point_jacobian(frames, link, p, full);
+        out.fill(0.0);
+        out.fixed_view_mut::<3, 6>(0, 0).copy_from(&full.fixed_view::<3, 6>(0, 0));
+        for (a, &w) in self.actuated().iter().enumerate() {
+            let mut col = full.fixed_view::<3, 1>(0, 6 + w).into_owned();
+            for (i, j) in self.joints().iter().enumerate() {
+                if let Some((m, k, _)) = j.mimic
+                    && m == w
+                {
+                    col += full.fixed_view::<3, 1>(0, 6 + i) * k;
+                }
+            }
+            out.fixed_view_mut::<3, 1>(0, 6 + a).copy_from(&col);
+        }
+    }
+}
+
+/// Applies a hand-base displacement `[dp; dphi]` (world translation, then a rotation about world
+/// axes through the base origin) to `base`.
+pub fn displace_base(base: &Isometry3<f64>, d: &[f64; 6]) -> Isometry3<f64> {
+    let rot = UnitQuaternion::from_scaled_axis(Vector3::new(d[3], d[4], d[5]));
+    Isometry3::from_parts(
+        Translation3::from(base.translation.vector + Vector3::new(d[0], d[1], d[2])),
+        rot * base.rotation,
+    )
+}
