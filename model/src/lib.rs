@@ -162,6 +162,28 @@ impl HandModel {
         self.chain_mask[link] & (1 << joint) != 0
     }
 
+    /// Narrows joint `w`'s range (and that of the joints coupled to it, through their mapping).
+    pub fn narrow_joint_limits(&mut self, w: usize, lower_rad: f64, upper_rad: f64) {
+        self.joints[w].lower_rad = lower_rad;
+        self.joints[w].upper_rad = upper_rad;
+        for i in 0..self.joints.len() {
+            if let Some((m, k, off)) = self.joints[i].mimic
+                && m == w
+            {
+                let (a, b) = (k * lower_rad + off, k * upper_rad + off);
+                self.joints[i].lower_rad = a.min(b);
+                self.joints[i].upper_rad = a.max(b);
+            }
+        }
+    }
+
+    /// Caps every joint's speed limit at `max_rad_s`.
+    pub fn cap_joint_speed(&mut self, max_rad_s: f64) {
+        for j in &mut self.joints {
+            j.max_speed_rad_s = j.max_speed_rad_s.min(max_rad_s);
+        }
+    }
+
     /// Joint angles in the middle of every range, with the coupling applied.
     pub fn neutral(&self) -> [f64; NQ] {
         let mut q = [0.0; NQ];

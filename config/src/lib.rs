@@ -1,0 +1,408 @@
+//! Typed configuration of preshape: one TOML file read by both processes.
+//!
+//! [`Setup::load`] reads the file (unknown keys are errors), checks every value
+//! ([`Config::validate`]: finite, in range, consistent), loads the two hand models from their URDF
+//! files (paths relative to the configuration file) and narrows their limits to the configured
+//! ones. Every error names the file, the key path and the bad value.
+//!
+//! ```
+//! let path = concat!(env!("CARGO_MANIFEST_DIR"), "/preshape.toml");
+//! let setup = preshape_config::Setup::load(path).unwrap();
+//! assert_eq!(setup.config.r#loop.rate_hz, 1000.0);
+//! assert_eq!(setup.hands[0].collision_links().len(), 18);
+//! ```
+//!
+//! The shipped files live beside this crate: `preshape.toml` (the default configuration, the
+//! paper's scene) and `robots/` (the SAH right and left hand URDFs).
+
+mod validate;
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use preshape_model::{HandModel, ModelError};
+use serde::Deserialize;
+
+/// Path of the shipped default configuration.
+pub const DEFAULT_CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/preshape.toml");
+
+/// Why a configuration was rejected.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{file}: cannot read: {source}")]
+    Read { file: PathBuf, source: std::io::Error },
+    #[error("{file}:{line}:{column}: {message}")]
+    Parse { file: PathBuf, line: usize, column: usize, message: String },
+    #[error("{file}: {key} = {value}: {reason}")]
+    Invalid { file: PathBuf, key: String, value: String, reason: String },
+    #[error("{file}: {key}: {source}")]
+    Model { file: PathBuf, key: String, source: ModelError },
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub transport: Transport,
+    pub r#loop: Loop,
+    #[serde(default)]
+    pub cores: Cores,
+    pub hands: Hands,
+    pub limits: Limits,
+    pub scene: Scene,
+    pub bridge: Bridge,
+    #[serde(default)]
+    pub sim: Sim,
+    #[serde(default)]
+    pub planner: Planner,
+}
+
+/// `[transport]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Transport {
+    /// iceoryx2 domain (global file prefix): processes see each other only within one domain.
+    pub domain: String,
+}
+
+/// How a loop waits for its next cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Wake {
+    /// Sleep until the deadline or the peer's event (lowest CPU use; a cross-core wake-up costs
+    /// tens of microseconds on virtual machines).
+    Event,
+    /// Busy-poll (one core at 100%, the lowest latency).
+    Spin,
+}
+
+/// `[loop]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Loop {
+    /// Control rate of the bridge's clock (and so of the planner's ticks), Hz.
+    pub rate_hz: f64,
+    /// Wake-up strategy of both processes.
+    pub wake: Wake,
+    /// A peer whose heartbeat is older than this is reported lost, ms.
+    #[serde(default = "default_peer_timeout_ms")]
+    pub peer_timeout_ms: f64,
+}
+
+fn default_peer_timeout_ms() -> f64 {
+    500.0
+}
+
+/// `[cores]`: CPU cores to pin the processes' loop threads to (none: not pinned).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cores {
+    pub planner: Option<usize>,
+    pub bridge: Option<usize>,
+}
+
+/// A pose in the configuration: position and roll-pitch-yaw (URDF convention, fixed axes x, y, z).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseConfig {
+    pub position_m: [f64; 3],
+    #[serde(default)]
+    pub rpy_rad: [f64; 3],
+}
+
+impl PoseConfig {
+    pub fn to_isometry(&self) -> Isometry3<f64> {
+        let [x, y, z] = self.position_m;
+        let [r, p, w] = self.rpy_rad;
+        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, p, w))
+    }
+}
+
+/// `[hands]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Hands {
+    pub right: HandConfig,
+    pub left: HandConfig,
+}
+
+impl Hands {
+    /// The two hands in wire order (right, left) with their key names.
+    pub fn iter(&self) -> [(&'static str, &HandConfig); 2] {
+        [("right", &self.right), ("left", &self.left)]
+    }
+}
+
+/// `[hands.right]`, `[hands.left]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandConfig {
+    /// URDF file, relative to the configuration file.
+    pub urdf: PathBuf,
+    /// Prefix of the wire joint names and fingertip links in the URDF.
+    pub prefix: String,
+    /// Hand base pose at start (the simulator places the hand there).
+    pub base_pose: PoseConfig,
+}
+
+/// `[limits]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    /// Joint speed limit, rad/s (caps each URDF joint's velocity limit).
+    pub joint_speed_rad_s: f64,
+    /// Hand base linear speed limit, m/s.
+    pub base_speed_m_s: f64,
+    /// Hand base angular speed limit, rad/s.
+    pub base_angular_speed_rad_s: f64,
+    /// Narrower joint ranges than the URDF's, by wire joint name (both hands).
+    #[serde(default)]
+    pub joint: Vec<JointLimitConfig>,
+}
+
+/// `[[limits.joint]]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointLimitConfig {
+    /// Wire joint name, e.g. `"index_flex_joint"`.
+    pub name: String,
+    pub lower_rad: f64,
+    pub upper_rad: f64,
+}
+
+/// `[scene]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    pub table: Table,
+    #[serde(rename = "box")]
+    pub box_: BoxConfig,
+}
+
+/// `[scene.table]`: a cuboid whose top face is the support plane.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Table {
+    /// Centre of the top face, m.
+    pub top_center_m: [f64; 3],
+    /// Edge lengths (x, y, thickness), m.
+    pub size_m: [f64; 3],
+}
+
+/// A face of the box, in the box frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+pub enum Face {
+    #[serde(rename = "+x")]
+    PosX,
+    #[serde(rename = "-x")]
+    NegX,
+    #[serde(rename = "+y")]
+    PosY,
+    #[serde(rename = "-y")]
+    NegY,
+    #[serde(rename = "+z")]
+    PosZ,
+    #[serde(rename = "-z")]
+    NegZ,
+}
+
+impl Face {
+    /// Wire index (see `CameraReport::opening_face`).
+    pub const fn index(self) -> i32 {
+        self as i32
+    }
+    /// Axis (0 x, 1 y, 2 z) and sign of the face normal.
+    pub const fn axis_sign(self) -> (usize, f64) {
+        match self {
+            Face::PosX => (0, 1.0),
+            Face::NegX => (0, -1.0),
+            Face::PosY => (1, 1.0),
+            Face::NegY => (1, -1.0),
+            Face::PosZ => (2, 1.0),
+            Face::NegZ => (2, -1.0),
+        }
+    }
+}
+
+/// `[scene.box]`: the box to open, resting on the table with its z axis up.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxConfig {
+    /// Edge lengths along the box's x, y, z axes, m.
+    pub size_m: [f64; 3],
+    /// Position of the box centre on the table (x, y), m; z follows from the table.
+    pub position_xy_m: [f64; 2],
+    /// Rotation about the vertical, rad.
+    #[serde(default)]
+    pub yaw_rad: f64,
+    /// The face that carries the opening area.
+    pub opening_face: Face,
+}
+
+impl Scene {
+    /// Pose of the box centre resting on the table.
+    pub fn box_pose(&self) -> Isometry3<f64> {
+        let z = self.table.top_center_m[2] + 0.5 * self.box_.size_m[2];
+        let [x, y] = self.box_.position_xy_m;
+        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(0.0, 0.0, self.box_.yaw_rad))
+    }
+}
+
+/// Which backend the bridge drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BackendKind {
+    /// The embedded kinematic simulator (needs nothing installed).
+    Sim,
+}
+
+/// `[bridge]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bridge {
+    pub backend: BackendKind,
+    /// With no fresh command for this long the bridge holds the current state, ms.
+    pub command_timeout_ms: f64,
+}
+
+/// `[sim]`: the embedded simulator.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sim {
+    /// Time constant of the first-order lag by which joints follow their targets, s.
+    #[serde(default = "Sim::default_joint_tau")]
+    pub joint_time_constant_s: f64,
+    /// Time constant of the lag by which hand bases follow their targets, s.
+    #[serde(default = "Sim::default_base_tau")]
+    pub base_time_constant_s: f64,
+    /// Stiffness turning penetration into a contact force, N/m (for reported joint torques).
+    #[serde(default = "Sim::default_contact_stiffness")]
+    pub contact_stiffness_n_m: f64,
+}
+
+impl Sim {
+    fn default_joint_tau() -> f64 {
+        0.03
+    }
+    fn default_base_tau() -> f64 {
+        0.05
+    }
+    fn default_contact_stiffness() -> f64 {
+        2000.0
+    }
+}
+
+impl Default for Sim {
+    fn default() -> Self {
+        Self {
+            joint_time_constant_s: Self::default_joint_tau(),
+            base_time_constant_s: Self::default_base_tau(),
+            contact_stiffness_n_m: Self::default_contact_stiffness(),
+        }
+    }
+}
+
+/// `[planner]`
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Planner {
+    /// The plain reach: per hand, a target the planner drives the hand to.
+    #[serde(default)]
+    pub reach: ReachTargets,
+}
+
+/// `[planner.reach]`
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReachTargets {
+    pub right: Option<ReachTarget>,
+    pub left: Option<ReachTarget>,
+    /// Base position tolerance for "reached", m.
+    #[serde(default = "ReachTargets::default_pos_tol")]
+    pub position_tolerance_m: f64,
+    /// Joint tolerance for "reached", rad.
+    #[serde(default = "ReachTargets::default_joint_tol")]
+    pub joint_tolerance_rad: f64,
+}
+
+impl ReachTargets {
+    fn default_pos_tol() -> f64 {
+        0.002
+    }
+    fn default_joint_tol() -> f64 {
+        0.01
+    }
+    /// The targets in wire order.
+    pub fn iter(&self) -> [(&'static str, Option<&ReachTarget>); 2] {
+        [("right", self.right.as_ref()), ("left", self.left.as_ref())]
+    }
+}
+
+/// `[planner.reach.right]`, `[planner.reach.left]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReachTarget {
+    pub base_pose: PoseConfig,
+    /// Joint targets by wire joint name; joints not named keep their start angle. Coupled joints
+    /// follow their master and may not be named.
+    #[serde(default)]
+    pub joints_rad: std::collections::BTreeMap<String, f64>,
+}
+
+/// A loaded, checked configuration with its hand models.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// The configuration file it came from.
+    pub file: PathBuf,
+    pub config: Config,
+    /// Hand models in wire order (right, left), limits narrowed to the configuration's.
+    pub hands: [HandModel; 2],
+}
+
+impl Setup {
+    /// Reads, parses, validates and loads everything a process needs.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let file = path.as_ref().to_path_buf();
+        let text = std::fs::read_to_string(&file).map_err(|source| ConfigError::Read { file: file.clone(), source })?;
+        Self::from_str(&text, &file)
+    }
+
+    /// Like [`Self::load`] from text; `file` names it in errors and anchors relative paths.
+    pub fn from_str(text: &str, file: &Path) -> Result<Self, ConfigError> {
+        let config = Config::parse(text, file)?;
+        config.validate(file)?;
+        let dir = file.parent().unwrap_or(Path::new("."));
+        let load = |side: &str, h: &HandConfig| -> Result<HandModel, ConfigError> {
+            let key = format!("hands.{side}.urdf");
+            let mut model = HandModel::from_urdf_file(dir.join(&h.urdf), &h.prefix)
+                .map_err(|source| ConfigError::Model { file: file.to_path_buf(), key, source })?;
+            validate::apply_limits(&config, file, side, &mut model)?;
+            Ok(model)
+        };
+        let hands = [load("right", &config.hands.right)?, load("left", &config.hands.left)?];
+        validate::check_reach(&config, file, &hands)?;
+        Ok(Self { file: file.to_path_buf(), config, hands })
+    }
+
+    /// Period of the control loop, ns.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.config.r#loop.rate_hz).round() as u64
+    }
+}
+
+impl Config {
+    /// Parses TOML text (no validation); errors carry the line and column.
+    pub fn parse(text: &str, file: &Path) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e: toml::de::Error| {
+            let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
+            ConfigError::Parse { file: file.to_path_buf(), line, column, message: e.message().trim().to_owned() }
+        })
+    }
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+    (line, column)
+}

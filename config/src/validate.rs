@@ -1,0 +1,172 @@
+//! [`Config::validate`] and the checks that need the hand models.
+
+use std::path::Path;
+
+use preshape_interfaces::JOINT_NAMES;
+use preshape_model::HandModel;
+
+use crate::{Config, ConfigError, PoseConfig};
+
+struct Check<'a> {
+    file: &'a Path,
+}
+
+impl Check<'_> {
+    fn fail(&self, key: impl Into<String>, value: impl ToString, reason: impl Into<String>) -> ConfigError {
+        ConfigError::Invalid { file: self.file.to_path_buf(), key: key.into(), value: value.to_string(), reason: reason.into() }
+    }
+
+    fn finite(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() { Ok(v) } else { Err(self.fail(key, v, "must be a finite number")) }
+    }
+
+    fn positive(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() && v > 0.0 { Ok(v) } else { Err(self.fail(key, v, "must be a finite number greater than 0")) }
+    }
+
+    fn in_range(&self, key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() && v >= lo && v <= hi { Ok(v) } else { Err(self.fail(key, v, format!("must lie in [{lo}, {hi}]"))) }
+    }
+
+    fn finite3(&self, key: &str, v: &[f64]) -> Result<(), ConfigError> {
+        for (i, x) in v.iter().enumerate() {
+            self.finite(&format!("{key}[{i}]"), *x)?;
+        }
+        Ok(())
+    }
+
+    fn positive3(&self, key: &str, v: &[f64]) -> Result<(), ConfigError> {
+        for (i, x) in v.iter().enumerate() {
+            self.positive(&format!("{key}[{i}]"), *x)?;
+        }
+        Ok(())
+    }
+
+    fn pose(&self, key: &str, p: &PoseConfig) -> Result<(), ConfigError> {
+        self.finite3(&format!("{key}.position_m"), &p.position_m)?;
+        self.finite3(&format!("{key}.rpy_rad"), &p.rpy_rad)
+    }
+
+    fn wire_joint(&self, key: &str, name: &str) -> Result<usize, ConfigError> {
+        JOINT_NAMES.iter().position(|n| *n == name).ok_or_else(|| {
+            self.fail(key, format!("{name:?}"), format!("is not a joint of the wire contract (one of {})", JOINT_NAMES.join(", ")))
+        })
+    }
+}
+
+impl Config {
+    /// Checks every value; the first bad one is returned with its key path.
+    pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
+        let c = Check { file };
+        let d = &self.transport.domain;
+        let ok = !d.is_empty()
+            && d.len() <= 64
+            && d.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.');
+        if !ok {
+            return Err(c.fail("transport.domain", format!("{d:?}"), "must be 1 to 64 letters, digits, '_', '-' or '.'"));
+        }
+        let rate = c.in_range("loop.rate_hz", self.r#loop.rate_hz, 1.0, 20_000.0)?;
+        let period_ms = 1e3 / rate;
+        let pt = c.positive("loop.peer_timeout_ms", self.r#loop.peer_timeout_ms)?;
+        if pt < 3.0 * period_ms.max(100.0) {
+            return Err(c.fail("loop.peer_timeout_ms", pt, format!("must be at least 3 heartbeat periods ({} ms)", 3.0 * period_ms.max(100.0))));
+        }
+        for (side, h) in self.hands.iter() {
+            c.pose(&format!("hands.{side}.base_pose"), &h.base_pose)?;
+            if h.urdf.as_os_str().is_empty() {
+                return Err(c.fail(format!("hands.{side}.urdf"), "\"\"", "must name a URDF file"));
+            }
+        }
+        c.positive("limits.joint_speed_rad_s", self.limits.joint_speed_rad_s)?;
+        c.positive("limits.base_speed_m_s", self.limits.base_speed_m_s)?;
+        c.positive("limits.base_angular_speed_rad_s", self.limits.base_angular_speed_rad_s)?;
+        for (i, j) in self.limits.joint.iter().enumerate() {
+            let key = format!("limits.joint[{i}]");
+            c.wire_joint(&format!("{key}.name"), &j.name)?;
+            let lo = c.finite(&format!("{key}.lower_rad"), j.lower_rad)?;
+            let hi = c.finite(&format!("{key}.upper_rad"), j.upper_rad)?;
+            if hi <= lo {
+                return Err(c.fail(format!("{key}.upper_rad"), hi, format!("must exceed lower_rad ({lo})")));
+            }
+        }
+        let t = &self.scene.table;
+        c.finite3("scene.table.top_center_m", &t.top_center_m)?;
+        c.positive3("scene.table.size_m", &t.size_m)?;
+        let b = &self.scene.box_;
+        c.positive3("scene.box.size_m", &b.size_m)?;
+        for (i, s) in b.size_m.iter().enumerate() {
+            c.in_range(&format!("scene.box.size_m[{i}]"), *s, 1e-3, 2.0)?;
+        }
+        c.finite3("scene.box.position_xy_m", &b.position_xy_m)?;
+        c.finite("scene.box.yaw_rad", b.yaw_rad)?;
+        for k in 0..2 {
+            let off = (b.position_xy_m[k] - t.top_center_m[k]).abs();
+            if off > 0.5 * t.size_m[k] {
+                return Err(c.fail(
+                    format!("scene.box.position_xy_m[{k}]"),
+                    b.position_xy_m[k],
+                    format!("puts the box's centre off the table (table spans {} m about {})", t.size_m[k], t.top_center_m[k]),
+                ));
+            }
+        }
+        c.positive("bridge.command_timeout_ms", self.bridge.command_timeout_ms)?;
+        c.positive("sim.joint_time_constant_s", self.sim.joint_time_constant_s)?;
+        c.positive("sim.base_time_constant_s", self.sim.base_time_constant_s)?;
+        c.positive("sim.contact_stiffness_n_m", self.sim.contact_stiffness_n_m)?;
+        let r = &self.planner.reach;
+        c.positive("planner.reach.position_tolerance_m", r.position_tolerance_m)?;
+        c.positive("planner.reach.joint_tolerance_rad", r.joint_tolerance_rad)?;
+        for (side, t) in r.iter() {
+            let Some(t) = t else { continue };
+            c.pose(&format!("planner.reach.{side}.base_pose"), &t.base_pose)?;
+            for (name, v) in &t.joints_rad {
+                let key = format!("planner.reach.{side}.joints_rad.{name}");
+                c.wire_joint(&key, name)?;
+                c.finite(&key, *v)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Narrows `model`'s joint ranges to `[[limits.joint]]` and caps its speeds.
+pub(crate) fn apply_limits(config: &Config, file: &Path, side: &str, model: &mut HandModel) -> Result<(), ConfigError> {
+    let c = Check { file };
+    for (i, j) in config.limits.joint.iter().enumerate() {
+        let key = format!("limits.joint[{i}]");
+        let w = c.wire_joint(&format!("{key}.name"), &j.name)?;
+        let info = &model.joints()[w];
+        if info.mimic.is_some() {
+            return Err(c.fail(format!("{key}.name"), format!("{:?}", j.name), "is a coupled joint; limit its master instead"));
+        }
+        if j.lower_rad < info.lower_rad - 1e-9 {
+            return Err(c.fail(format!("{key}.lower_rad"), j.lower_rad, format!("is below the {side} URDF's limit {} of {}", info.lower_rad, info.name)));
+        }
+        if j.upper_rad > info.upper_rad + 1e-9 {
+            return Err(c.fail(format!("{key}.upper_rad"), j.upper_rad, format!("is above the {side} URDF's limit {} of {}", info.upper_rad, info.name)));
+        }
+        model.narrow_joint_limits(w, j.lower_rad, j.upper_rad);
+    }
+    model.cap_joint_speed(config.limits.joint_speed_rad_s);
+    Ok(())
+}
+
+/// Reach targets must lie within the (narrowed) limits and name no coupled joint.
+pub(crate) fn check_reach(config: &Config, file: &Path, hands: &[HandModel; 2]) -> Result<(), ConfigError> {
+    let c = Check { file };
+    for ((side, t), model) in config.planner.reach.iter().into_iter().zip(hands) {
+        let Some(t) = t else { continue };
+        for (name, v) in &t.joints_rad {
+            let key = format!("planner.reach.{side}.joints_rad.{name}");
+            let w = c.wire_joint(&key, name)?;
+            let info = &model.joints()[w];
+            if info.mimic.is_some() {
+                return Err(c.fail(key, v, "is a coupled joint; it follows its master"));
+            }
+            if *v < info.lower_rad || *v > info.upper_rad {
+                return Err(c.fail(key, v, format!("lies outside the joint's limits [{}, {}]", info.lower_rad, info.upper_rad)));
+            }
+        }
+    }
+    Ok(())
+}
