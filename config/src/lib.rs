@@ -406,3 +406,12 @@ fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
     (line, column)
 }
+
+impl From<Wake> for preshape_interfaces::clock::WakeMode {
+    fn from(w: Wake) -> Self {
+        match w {
+            Wake::Event => Self::Event,
+            Wake::Spin => Self::Spin,
+        }
+    }
+}

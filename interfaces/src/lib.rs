@@ -15,9 +15,11 @@
 //! assert_eq!(s.header.layout_version, LAYOUT_VERSION);
 //! assert_eq!(core::mem::size_of::<JointStates>(), 856);
 //! ```
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 
+pub mod clock;
 pub mod msg;
+pub mod runtime;
 pub mod services;
 pub mod transport;
 

@@ -18,11 +18,14 @@
 //! hand-base displacement is `[dp; dphi]`, a translation of the base and a small rotation about
 //! world axes through the base origin.
 
+pub mod geometry;
+pub mod wire;
 mod kinematics;
 mod urdf;
 
 pub use kinematics::{Frames, NQ, NX, displace_base};
 pub use urdf::ModelError;
+pub use parry3d_f64 as parry;
 
 use nalgebra::{Isometry3, Unit, Vector3};
 

@@ -1,0 +1,179 @@
+//! Safety wrappers: generic around any [`Backend`], so no backend has to repeat them.
+//!
+//! [`Safety`] checks every command before the backend sees it:
+//! - an unknown mode, or a non-finite value or non-unit quaternion in a hand's targets, turns that
+//!   hand's command into a hold (counted in [`SafetyCounters`]);
+//! - joint targets are clamped into the model's (configured) joint limits, coupled joints set from
+//!   their masters;
+//! - targets are rate-limited: from one cycle to the next a joint target moves at most its speed
+//!   limit times the period, a base target at most the base speed limits times the period. A
+//!   planner that jumps its target therefore still produces a motion within limits.
+//!
+//! The command watchdog (hold when no fresh command arrives) lives in the bridge loop, which knows
+//! when commands arrive.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use preshape_interfaces::{Command, CommandMode, HANDS};
+use preshape_model::wire::{iso_from_pose, pose_from_iso};
+use preshape_model::{HandModel, NQ};
+
+use crate::backend::{Backend, StateFrame};
+
+/// What the wrapper changed or refused.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SafetyCounters {
+    /// Hand commands turned into holds for a non-finite value or a bad quaternion.
+    pub rejected_non_finite: u64,
+    /// Hand commands turned into holds for an unknown mode.
+    pub rejected_mode: u64,
+    /// Joint targets clamped into limits.
+    pub clamped_joints: u64,
+    /// Cycles in which a target was rate-limited.
+    pub rate_limited: u64,
+}
+
+/// Limits the wrapper enforces.
+#[derive(Debug, Clone)]
+pub struct SafetyLimits {
+    /// Hand models in wire order; their joint limits and speeds are used.
+    pub hands: [HandModel; HANDS],
+    pub base_speed_m_s: f64,
+    pub base_angular_speed_rad_s: f64,
+    /// Bridge period, s.
+    pub period_s: f64,
+}
+
+/// A backend behind the safety checks.
+#[derive(Debug)]
+pub struct Safety<B> {
+    inner: B,
+    limits: SafetyLimits,
+    state: StateFrame,
+    have_state: bool,
+    /// The last command passed on, per hand: `Some((q, base))` while in position mode.
+    last: [Option<([f64; NQ], Isometry3<f64>)>; HANDS],
+    out: Command,
+    counters: SafetyCounters,
+}
+
+impl<B: Backend> Safety<B> {
+    pub fn new(inner: B, limits: SafetyLimits) -> Self {
+        Self { inner, limits, state: StateFrame::default(), have_state: false, last: [None; HANDS], out: Command::default(), counters: SafetyCounters::default() }
+    }
+    pub fn counters(&self) -> SafetyCounters {
+        self.counters
+    }
+    pub fn inner(&self) -> &B {
+        &self.inner
+    }
+    pub fn inner_mut(&mut self) -> &mut B {
+        &mut self.inner
+    }
+}
+
+fn finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+impl<B: Backend> Backend for Safety<B> {
+    type Error = B::Error;
+
+    fn start(&mut self) -> Result<(), B::Error> {
+        self.inner.start()
+    }
+
+    fn stop(&mut self) -> Result<(), B::Error> {
+        self.inner.stop()
+    }
+
+    fn read_state(&mut self, now_ns: u64, out: &mut StateFrame) -> Result<(), B::Error> {
+        self.inner.read_state(now_ns, out)?;
+        self.state = *out;
+        self.have_state = true;
+        Ok(())
+    }
+
+    fn write_command(&mut self, cmd: &Command) -> Result<(), B::Error> {
+        self.out = *cmd;
+        let mut limited = false;
+        for h in 0..HANDS {
+            let hc = &mut self.out.hands[h];
+            let model = &self.limits.hands[h];
+            let mode = CommandMode::from_wire(hc.mode);
+            let target = match mode {
+                None => {
+                    self.counters.rejected_mode += 1;
+                    None
+                }
+                Some(CommandMode::Hold) => None,
+                Some(CommandMode::Position) => {
+                    let base = iso_from_pose(&hc.base_target);
+                    let ok = finite(&hc.joint_position_rad) && finite(&hc.joint_velocity_rad_s) && hc.max_torque_nm.is_finite() && hc.max_torque_nm >= 0.0;
+                    match base {
+                        Some(b) if ok => Some(b),
+                        _ => {
+                            self.counters.rejected_non_finite += 1;
+                            None
+                        }
+                    }
+                }
+            };
+            let Some(base) = target else {
+                hc.mode = CommandMode::Hold as u32;
+                self.last[h] = None;
+                continue;
+            };
+            let mut q = hc.joint_position_rad;
+            let before = q;
+            model.clamp_to_limits(&mut q);
+            for &i in model.actuated() {
+                if q[i] != before[i] {
+                    self.counters.clamped_joints += 1;
+                }
+            }
+            // Rate limiting, from the previous target or (after a hold) the measured state.
+            let (q_prev, base_prev) = match self.last[h] {
+                Some(v) => v,
+                None if self.have_state => {
+                    let js = &self.state.joints.hands[h];
+                    (js.position_rad, iso_from_pose(&self.state.bases.poses[h]).unwrap_or(base))
+                }
+                None => (q, base),
+            };
+            let dt = self.limits.period_s;
+            for &i in model.actuated() {
+                let step = model.joints()[i].max_speed_rad_s * dt;
+                let d = q[i] - q_prev[i];
+                if d.abs() > step {
+                    q[i] = q_prev[i] + step.copysign(d);
+                    limited = true;
+                }
+            }
+            model.apply_coupling(&mut q);
+            let dp = base.translation.vector - base_prev.translation.vector;
+            let max_dp = self.limits.base_speed_m_s * dt;
+            let p = if dp.norm() > max_dp {
+                limited = true;
+                base_prev.translation.vector + dp * (max_dp / dp.norm())
+            } else {
+                base.translation.vector
+            };
+            let dr = base.rotation * base_prev.rotation.inverse();
+            let max_dr = self.limits.base_angular_speed_rad_s * dt;
+            let r = if dr.angle() > max_dr {
+                limited = true;
+                UnitQuaternion::from_scaled_axis(dr.scaled_axis() * (max_dr / dr.angle())) * base_prev.rotation
+            } else {
+                base.rotation
+            };
+            let limited_base = Isometry3::from_parts(Translation3::from(p), r);
+            hc.joint_position_rad = q;
+            hc.base_target = pose_from_iso(&limited_base);
+            self.last[h] = Some((q, limited_base));
+        }
+        if limited {
+            self.counters.rate_limited += 1;
+        }
+        self.inner.write_command(&self.out)
+    }
+}

@@ -1,0 +1,74 @@
+//! What every preshape process does around its loop: stop cleanly on SIGTERM/SIGINT, pin its loop
+//! thread to a core, and ask for real-time scheduling where permitted.
+#![allow(unsafe_code)]
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Set when SIGTERM or SIGINT arrived; the loop checks it every cycle and then stops cleanly (its
+/// iceoryx2 node removes its resources as it is dropped).
+#[derive(Debug, Clone)]
+pub struct Shutdown(Arc<AtomicBool>);
+
+impl Shutdown {
+    /// Installs the handlers for SIGTERM and SIGINT.
+    pub fn install() -> std::io::Result<Self> {
+        let flag = Arc::new(AtomicBool::new(false));
+        signal_hook::flag::register(signal_hook::consts::SIGTERM, flag.clone())?;
+        signal_hook::flag::register(signal_hook::consts::SIGINT, flag.clone())?;
+        Ok(Self(flag))
+    }
+
+    /// A flag no signal sets (tests, embedding).
+    pub fn manual() -> Self {
+        Self(Arc::new(AtomicBool::new(false)))
+    }
+
+    pub fn requested(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+
+    pub fn request(&self) {
+        self.0.store(true, Ordering::Relaxed)
+    }
+}
+
+/// Why a scheduling request failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SchedError {
+    #[error("cannot pin to core {core}: this machine has cores 0..{available}")]
+    NoSuchCore { core: usize, available: usize },
+    #[error("cannot pin to core {core}: {source}")]
+    Affinity { core: usize, source: std::io::Error },
+    #[error("cannot set SCHED_FIFO priority {priority} (needs CAP_SYS_NICE or an rtprio limit): {source}")]
+    Fifo { priority: i32, source: std::io::Error },
+}
+
+/// Pins the calling thread to `core`.
+pub fn pin_to_core(core: usize) -> Result<(), SchedError> {
+    let available = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if core >= available || core >= libc::CPU_SETSIZE as usize {
+        return Err(SchedError::NoSuchCore { core, available });
+    }
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes within it (core checked).
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = core::mem::zeroed();
+        libc::CPU_SET(core, &mut set);
+        libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc != 0 {
+        return Err(SchedError::Affinity { core, source: std::io::Error::last_os_error() });
+    }
+    Ok(())
+}
+
+/// Switches the calling thread to SCHED_FIFO at `priority` (1..=99).
+pub fn set_fifo(priority: i32) -> Result<(), SchedError> {
+    let param = libc::sched_param { sched_priority: priority };
+    // SAFETY: `param` is a valid sched_param for the calling thread (pid 0).
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc != 0 {
+        return Err(SchedError::Fifo { priority, source: std::io::Error::last_os_error() });
+    }
+    Ok(())
+}
