@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Parser;
 use preshape_bridge::{BridgeLoop, options, simulated_backend};
-use preshape_config::{BackendKind, Setup};
+use preshape_config::{BackendKind, Overrides, Setup, Wake};
 use preshape_interfaces::clock::{Clock, Manual, Monotonic, Rate, WakeMode};
 use preshape_interfaces::runtime::{Shutdown, pin_to_core, set_fifo};
 use preshape_interfaces::transport::Endpoint;
@@ -22,9 +22,9 @@ struct Args {
     /// iceoryx2 domain, overriding `transport.domain`.
     #[arg(long)]
     domain: Option<String>,
-    /// Wake-up strategy, overriding `loop.wake`.
-    #[arg(long, value_parser = ["event", "spin"])]
-    wake: Option<String>,
+    /// Wake-up strategy, overriding `loop.wake`: "event" or "spin".
+    #[arg(long)]
+    wake: Option<Wake>,
     /// Control rate in Hz, overriding `loop.rate_hz`.
     #[arg(long)]
     rate_hz: Option<f64>,
@@ -60,17 +60,7 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     let mut setup = Setup::load(&args.config)?;
-    let c = &mut setup.config;
-    if let Some(d) = &args.domain {
-        c.transport.domain = d.clone();
-    }
-    if let Some(w) = &args.wake {
-        c.r#loop.wake = if w == "spin" { preshape_config::Wake::Spin } else { preshape_config::Wake::Event };
-    }
-    if let Some(r) = args.rate_hz {
-        c.r#loop.rate_hz = r;
-    }
-    c.validate(&setup.file).context("command-line overrides")?;
+    setup.apply(&Overrides { domain: args.domain.clone(), wake: args.wake, rate_hz: args.rate_hz })?;
     let wake = setup.config.r#loop.wake.into();
     let shutdown = Shutdown::install().context("installing the SIGTERM/SIGINT handlers")?;
     if let Some(core) = args.core.or(setup.config.cores.bridge) {

@@ -12,9 +12,10 @@
 //! The command watchdog (hold when no fresh command arrives) lives in the bridge loop, which knows
 //! when commands arrive.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
 use preshape_interfaces::{Command, CommandMode, HANDS};
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
+use preshape_model::motion::{step_joints_toward, step_pose_toward};
 use preshape_model::{HandModel, NQ};
 
 use crate::backend::{Backend, StateFrame};
@@ -141,32 +142,11 @@ impl<B: Backend> Backend for Safety<B> {
                 None => (q, base),
             };
             let dt = self.limits.period_s;
-            for &i in model.actuated() {
-                let step = model.joints()[i].max_speed_rad_s * dt;
-                let d = q[i] - q_prev[i];
-                if d.abs() > step {
-                    q[i] = q_prev[i] + step.copysign(d);
-                    limited = true;
-                }
-            }
-            model.apply_coupling(&mut q);
-            let dp = base.translation.vector - base_prev.translation.vector;
-            let max_dp = self.limits.base_speed_m_s * dt;
-            let p = if dp.norm() > max_dp {
-                limited = true;
-                base_prev.translation.vector + dp * (max_dp / dp.norm())
-            } else {
-                base.translation.vector
-            };
-            let dr = base.rotation * base_prev.rotation.inverse();
-            let max_dr = self.limits.base_angular_speed_rad_s * dt;
-            let r = if dr.angle() > max_dr {
-                limited = true;
-                UnitQuaternion::from_scaled_axis(dr.scaled_axis() * (max_dr / dr.angle())) * base_prev.rotation
-            } else {
-                base.rotation
-            };
-            let limited_base = Isometry3::from_parts(Translation3::from(p), r);
+            let mut stepped = q_prev;
+            limited |= step_joints_toward(model, &mut stepped, &q, dt);
+            let q = stepped;
+            let (limited_base, lb) = step_pose_toward(&base_prev, &base, self.limits.base_speed_m_s * dt, self.limits.base_angular_speed_rad_s * dt);
+            limited |= lb;
             hc.joint_position_rad = q;
             hc.base_target = pose_from_iso(&limited_base);
             self.last[h] = Some((q, limited_base));

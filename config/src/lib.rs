@@ -415,3 +415,39 @@ impl From<Wake> for preshape_interfaces::clock::WakeMode {
         }
     }
 }
+
+impl std::str::FromStr for Wake {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "event" => Ok(Wake::Event),
+            "spin" => Ok(Wake::Spin),
+            other => Err(format!("unknown wake-up strategy {other:?} (expected \"event\" or \"spin\")")),
+        }
+    }
+}
+
+/// Command-line overrides common to both daemons.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overrides {
+    pub domain: Option<String>,
+    pub wake: Option<Wake>,
+    pub rate_hz: Option<f64>,
+}
+
+impl Setup {
+    /// Applies command-line overrides and validates the result again (errors name the key).
+    pub fn apply(&mut self, o: &Overrides) -> Result<(), ConfigError> {
+        let c = &mut self.config;
+        if let Some(d) = &o.domain {
+            c.transport.domain = d.clone();
+        }
+        if let Some(w) = o.wake {
+            c.r#loop.wake = w;
+        }
+        if let Some(r) = o.rate_hz {
+            c.r#loop.rate_hz = r;
+        }
+        c.validate(&self.file)
+    }
+}

@@ -28,4 +28,4 @@ pub const MAX_PUBLISHERS: usize = 2;
 pub const MAX_SUBSCRIBERS: usize = 8;
 /// Samples a subscriber buffers; older ones are overwritten (safe overflow), so a slow reader sees
 /// the newest state and counts the rest as missed.
-pub const SUBSCRIBER_BUFFER: usize = 4;
+pub const SUBSCRIBER_BUFFER: usize = 32;

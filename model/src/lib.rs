@@ -19,6 +19,7 @@
 //! world axes through the base origin.
 
 pub mod geometry;
+pub mod motion;
 pub mod wire;
 mod kinematics;
 mod urdf;

@@ -1,0 +1,269 @@
+//! The planner loop: wakes on each new state (event-driven, or spinning for the lowest latency),
+//! computes one control tick and publishes a command and its status.
+//!
+//! The bridge publishes `state/joints`, `state/bases` and `state/objects` in that order, then
+//! notifies. The planner triggers on `state/objects` (the last of the three), so the other two of
+//! the same cycle are always already there, also when it spins.
+//!
+//! # Real-time
+//! [`PlannerLoop::poll`] does not allocate, lock or log; the test suite proves it with a counting
+//! allocator.
+
+use core::time::Duration;
+
+use nalgebra::Vector3;
+use preshape_config::Setup;
+use preshape_interfaces::clock::{WakeMode, monotonic_ns};
+use preshape_interfaces::transport::{Endpoint, Listener, Notifier, Publisher, Subscriber, TransportError};
+use preshape_interfaces::{
+    Command, HANDS, HandBasePoses, Header, Heartbeat, JointStates, LifeState, MotionStage, ObjectPoses, PlannerStatus, Role,
+    services, status_flags,
+};
+use preshape_model::HandModel;
+use preshape_model::geometry::HandShapes;
+use preshape_model::wire::iso_from_pose;
+
+use crate::distance::{GroupDistances, Obstacle};
+use crate::reach::Reach;
+
+/// Why the planner stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum PlannerError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+}
+
+/// Counters of the loop.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PlannerStats {
+    pub ticks: u64,
+    /// States lost between received ones (sequence gaps on `state/joints`).
+    pub missed_states: u64,
+    /// Ticks whose compute time exceeded the period.
+    pub overruns: u64,
+    pub last_compute_ns: u64,
+    pub max_compute_ns: u64,
+    /// The reach target is reached.
+    pub reached: bool,
+    /// Whether the bridge's heartbeat is fresh.
+    pub bridge_alive: bool,
+}
+
+/// The planner's side of the wire.
+#[derive(Debug)]
+pub struct PlannerLoop {
+    joints_sub: Subscriber<JointStates>,
+    bases_sub: Subscriber<HandBasePoses>,
+    objects_sub: Subscriber<ObjectPoses>,
+    state_ready: Listener,
+    command_pub: Publisher<Command>,
+    command_ready: Notifier,
+    status_pub: Publisher<PlannerStatus>,
+    heartbeat_pub: Publisher<Heartbeat>,
+    bridge_heartbeat: Subscriber<Heartbeat>,
+    joints: JointStates,
+    bases: HandBasePoses,
+    objects: ObjectPoses,
+    cmd: Command,
+    status: PlannerStatus,
+    bridge_hb: Heartbeat,
+    bridge_hb_ns: Option<u64>,
+    reach: Reach,
+    models: [HandModel; HANDS],
+    frames: [preshape_model::Frames; HANDS],
+    shapes: [HandShapes; HANDS],
+    obstacles: [Obstacle; 2],
+    table: (Vector3<f64>, nalgebra::Isometry3<f64>),
+    period_ns: u64,
+    peer_timeout_ns: u64,
+    heartbeat_every: u64,
+    stats: PlannerStats,
+    endpoint: Endpoint,
+}
+
+impl PlannerLoop {
+    /// Opens the planner's services in `endpoint`'s domain (allocates; setup only).
+    pub fn new(endpoint: Endpoint, setup: &Setup) -> Result<Self, PlannerError> {
+        let c = &setup.config;
+        let t = &c.scene.table;
+        let table_size = Vector3::from(t.size_m);
+        let table_pose = nalgebra::Isometry3::translation(t.top_center_m[0], t.top_center_m[1], t.top_center_m[2] - 0.5 * t.size_m[2]);
+        let box_size = Vector3::from(c.scene.box_.size_m);
+        let models = setup.hands.clone();
+        let frames = [models[0].new_frames(), models[1].new_frames()];
+        let shapes = [HandShapes::new(&models[0]), HandShapes::new(&models[1])];
+        let period_ns = setup.period_ns();
+        Ok(Self {
+            joints_sub: endpoint.subscriber(services::JOINT_STATES)?,
+            bases_sub: endpoint.subscriber(services::HAND_BASE_POSES)?,
+            objects_sub: endpoint.subscriber(services::OBJECT_POSES)?,
+            state_ready: endpoint.listener(services::STATE_READY)?,
+            command_pub: endpoint.publisher(services::COMMAND)?,
+            command_ready: endpoint.notifier(services::COMMAND_READY)?,
+            status_pub: endpoint.publisher(services::PLANNER_STATUS)?,
+            heartbeat_pub: endpoint.publisher(services::HEARTBEAT_PLANNER)?,
+            bridge_heartbeat: endpoint.subscriber(services::HEARTBEAT_BRIDGE)?,
+            joints: JointStates::default(),
+            bases: HandBasePoses::default(),
+            objects: ObjectPoses::default(),
+            cmd: Command::default(),
+            status: PlannerStatus::default(),
+            bridge_hb: Heartbeat::default(),
+            bridge_hb_ns: None,
+            reach: Reach::new(setup),
+            models,
+            frames,
+            shapes,
+            obstacles: [Obstacle::new(&box_size, &setup.config.scene.box_pose()), Obstacle::new(&table_size, &table_pose)],
+            table: (table_size, table_pose),
+            period_ns,
+            peer_timeout_ns: (c.r#loop.peer_timeout_ms * 1e6) as u64,
+            heartbeat_every: (100_000_000 / period_ns.max(1)).max(1),
+            stats: PlannerStats::default(),
+            endpoint,
+        })
+    }
+
+    /// Announces the planner.
+    pub fn start(&mut self) -> Result<(), PlannerError> {
+        self.send_heartbeat(LifeState::Starting)
+    }
+
+    /// Announces the stop.
+    pub fn stop(&mut self) -> Result<(), PlannerError> {
+        self.send_heartbeat(LifeState::Stopping)
+    }
+
+    fn send_heartbeat(&mut self, state: LifeState) -> Result<(), PlannerError> {
+        let hb = Heartbeat {
+            header: Header::new(0, monotonic_ns()),
+            role: Role::Planner as u32,
+            state: state as u32,
+            pid: std::process::id(),
+            reserved: 0,
+            cycles: self.stats.ticks,
+            overruns: self.stats.overruns,
+            missed: self.stats.missed_states,
+        };
+        self.heartbeat_pub.send(&hb)?;
+        Ok(())
+    }
+
+    /// Waits for the next state: at most `timeout` (event) or busy-polling until it (spin).
+    /// Returns whether a tick ran.
+    pub fn wait_and_poll(&mut self, mode: WakeMode, timeout: Duration) -> Result<bool, PlannerError> {
+        match mode {
+            WakeMode::Event => {
+                self.state_ready.wait(timeout)?;
+                self.poll()
+            }
+            WakeMode::Spin => {
+                let until = monotonic_ns() + timeout.as_nanos() as u64;
+                loop {
+                    if self.poll()? {
+                        return Ok(true);
+                    }
+                    if monotonic_ns() >= until {
+                        return Ok(false);
+                    }
+                    core::hint::spin_loop();
+                }
+            }
+        }
+    }
+
+    /// Runs a tick if a new state is there. Returns whether one ran.
+    ///
+    /// # Real-time
+    /// No allocation, no lock, no logging.
+    pub fn poll(&mut self) -> Result<bool, PlannerError> {
+        if !self.objects_sub.take_newest(&mut self.objects)? {
+            return Ok(false);
+        }
+        let start = monotonic_ns();
+        self.joints_sub.take_newest(&mut self.joints)?;
+        self.bases_sub.take_newest(&mut self.bases)?;
+        self.tick(start)?;
+        Ok(true)
+    }
+
+    fn tick(&mut self, start_ns: u64) -> Result<(), PlannerError> {
+        let progress = self.reach.update(&self.joints, &self.bases, &mut self.cmd);
+        // World model from the measured state: per-group distances to box, table and other hand.
+        if let Some(bp) = iso_from_pose(&self.objects.box_pose) {
+            self.obstacles[0] = Obstacle::new(&Vector3::from(self.objects.box_size_m), &bp);
+        }
+        self.obstacles[1] = Obstacle::new(&self.table.0, &self.table.1);
+        for h in 0..HANDS {
+            if let Some(base) = iso_from_pose(&self.bases.poses[h]) {
+                self.models[h].forward(&base, &self.joints.hands[h].position_rad, &mut self.frames[h]);
+                self.shapes[h].update(&self.models[h], &self.frames[h]);
+            }
+        }
+        for h in 0..HANDS {
+            let other = &self.shapes[1 - h];
+            self.status.min_distance_m[h] = GroupDistances::measure(&self.shapes[h], &self.obstacles, Some(other)).0;
+        }
+
+        let seq = self.joints.header.seq;
+        self.cmd.header = Header::new(0, monotonic_ns());
+        self.cmd.state_seq = seq;
+        self.cmd.task_step = 0;
+        self.cmd.motion_stage = if progress.reached { MotionStage::Done } else { MotionStage::Approach } as u32;
+        self.command_pub.send(&self.cmd)?;
+        self.command_ready.notify()?;
+
+        let end = monotonic_ns();
+        let compute = end.saturating_sub(start_ns);
+        self.stats.ticks += 1;
+        self.stats.last_compute_ns = compute;
+        self.stats.max_compute_ns = self.stats.max_compute_ns.max(compute);
+        if compute > self.period_ns {
+            self.stats.overruns += 1;
+        }
+        self.stats.missed_states = self.joints_sub.missed();
+        self.stats.reached = progress.reached && self.reach.has_targets();
+
+        if self.stats.ticks % self.heartbeat_every == 0 {
+            self.send_heartbeat(LifeState::Running)?;
+            if self.bridge_heartbeat.take_newest(&mut self.bridge_hb)? {
+                self.bridge_hb_ns = Some(end);
+            }
+            self.stats.bridge_alive = self.bridge_hb_ns.is_some_and(|t| end - t <= self.peer_timeout_ns);
+        }
+
+        let s = &mut self.status;
+        s.header = Header::new(0, end);
+        s.state_seq = seq;
+        s.base_error_m = progress.base_error_m;
+        s.joint_error_rad = progress.joint_error_rad;
+        s.overruns = self.stats.overruns;
+        s.missed_states = self.stats.missed_states;
+        s.compute_ns = compute;
+        s.task_step = 0;
+        s.motion_stage = self.cmd.motion_stage;
+        let mut flags = status_flags::HAVE_STATE;
+        if self.stats.reached {
+            flags |= status_flags::TARGET_REACHED;
+        }
+        if !self.stats.bridge_alive {
+            flags |= status_flags::PEER_LOST;
+        }
+        if end.saturating_sub(self.joints.header.stamp_ns) > 2 * self.period_ns && self.joints.header.stamp_ns != 0 {
+            flags |= status_flags::STALE_STATE;
+        }
+        s.flags = flags;
+        self.status_pub.send(&self.status)?;
+        Ok(())
+    }
+
+    pub fn stats(&self) -> PlannerStats {
+        self.stats
+    }
+    pub fn status(&self) -> &PlannerStatus {
+        &self.status
+    }
+    pub fn endpoint(&self) -> &Endpoint {
+        &self.endpoint
+    }
+}

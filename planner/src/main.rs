@@ -1,0 +1,137 @@
+//! `preshape-planner`: the planner daemon. Runs in the foreground (a service manager or `&` puts it
+//! in the background), stops cleanly on SIGTERM/SIGINT, and prints a one-line summary on exit.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Parser;
+use preshape_config::{Overrides, Setup, Wake};
+use preshape_interfaces::runtime::{Shutdown, pin_to_core, set_fifo};
+use preshape_interfaces::transport::Endpoint;
+use preshape_planner::PlannerLoop;
+
+/// The preshape grasp and motion planner.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// Configuration file.
+    #[arg(long, default_value = preshape_config::DEFAULT_CONFIG)]
+    config: PathBuf,
+    /// iceoryx2 domain, overriding `transport.domain`.
+    #[arg(long)]
+    domain: Option<String>,
+    /// Wake-up strategy, overriding `loop.wake`: "event" or "spin".
+    #[arg(long)]
+    wake: Option<Wake>,
+    /// Control rate in Hz, overriding `loop.rate_hz` (must match the bridge's).
+    #[arg(long)]
+    rate_hz: Option<f64>,
+    /// Core to pin the loop to, overriding `cores.planner`.
+    #[arg(long)]
+    core: Option<usize>,
+    /// SCHED_FIFO priority for the loop (1-99; needs the permission).
+    #[arg(long)]
+    fifo: Option<i32>,
+    /// Exit (status 0) once every reach target is reached.
+    #[arg(long)]
+    exit_when_reached: bool,
+    /// Give up (status 1) when not done after this many seconds.
+    #[arg(long)]
+    timeout_s: Option<f64>,
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let args = Args::parse();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("preshape-planner: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let mut setup = Setup::load(&args.config)?;
+    setup.apply(&Overrides { domain: args.domain.clone(), wake: args.wake, rate_hz: args.rate_hz })?;
+    let wake = setup.config.r#loop.wake.into();
+    let shutdown = Shutdown::install().context("installing the SIGTERM/SIGINT handlers")?;
+    if let Some(core) = args.core.or(setup.config.cores.planner) {
+        pin_to_core(core)?;
+    }
+    if let Some(p) = args.fifo {
+        set_fifo(p)?;
+    }
+    let endpoint = Endpoint::new(&setup.config.transport.domain, "preshape-planner")?;
+    let mut planner = PlannerLoop::new(endpoint, &setup)?;
+    tracing::info!(
+        domain = %setup.config.transport.domain,
+        rate_hz = setup.config.r#loop.rate_hz,
+        wake = ?setup.config.r#loop.wake,
+        "planner running"
+    );
+    planner.start()?;
+    let timeout = Duration::from_nanos(2 * setup.period_ns());
+    let started = Instant::now();
+    let deadline = args.timeout_s.map(Duration::from_secs_f64);
+    let (mut alive, mut reached, mut have_state) = (false, false, false);
+    let mut result = Ok(());
+    while !shutdown.requested() {
+        let ticked = planner.wait_and_poll(wake, timeout)?;
+        let s = planner.stats();
+        // State changes only: nothing is logged per tick.
+        if ticked && !have_state {
+            tracing::info!("first state received");
+            have_state = true;
+        }
+        if s.bridge_alive != alive {
+            alive = s.bridge_alive;
+            if alive {
+                tracing::info!("bridge connected");
+            } else {
+                tracing::warn!("bridge heartbeat lost");
+            }
+        }
+        if s.reached != reached {
+            reached = s.reached;
+            if reached {
+                tracing::info!(after_s = started.elapsed().as_secs_f64(), "reach target reached");
+            }
+            if reached && args.exit_when_reached {
+                break;
+            }
+        }
+        if deadline.is_some_and(|d| started.elapsed() > d) {
+            result = Err(anyhow::anyhow!(
+                "not done after {:.1} s (reached: {reached}, states received: {})",
+                started.elapsed().as_secs_f64(),
+                s.ticks
+            ));
+            break;
+        }
+    }
+    planner.stop()?;
+    let s = planner.stats();
+    let st = planner.status();
+    println!(
+        "planner summary: ticks={} missed_states={} overruns={} max_compute_us={:.1} reached={} base_error_m=[{:.4}, {:.4}] joint_error_rad=[{:.4}, {:.4}] min_distance_m=[{}]",
+        s.ticks,
+        s.missed_states,
+        s.overruns,
+        s.max_compute_ns as f64 / 1e3,
+        s.reached,
+        st.base_error_m[0],
+        st.base_error_m[1],
+        st.joint_error_rad[0],
+        st.joint_error_rad[1],
+        st.min_distance_m.iter().flatten().map(|d| format!("{d:.4}")).collect::<Vec<_>>().join(", "),
+    );
+    result
+}
