@@ -288,7 +288,7 @@ impl Sim {
         0.05
     }
     fn default_contact_stiffness() -> f64 {
-        2000.0
+        20000.0
     }
 }
 

@@ -21,11 +21,11 @@ pub const HEARTBEAT_BRIDGE: &str = "preshape/heartbeat/bridge";
 /// `Heartbeat` of the planner, 10 Hz.
 pub const HEARTBEAT_PLANNER: &str = "preshape/heartbeat/planner";
 
-/// Publishers allowed per service: one live one, plus one slot for a crashed predecessor that has
-/// not been cleaned up yet.
+/// Notifiers allowed per event service: one live one, plus one slot for a crashed predecessor
+/// that has not been cleaned up yet.
 pub const MAX_PUBLISHERS: usize = 2;
-/// Subscribers allowed per service (the peer, a monitor, a test, a recorder...).
+/// Readers allowed per message service (the peer, a monitor, a test, a recorder...).
 pub const MAX_SUBSCRIBERS: usize = 8;
-/// Samples a subscriber buffers; older ones are overwritten (safe overflow), so a slow reader sees
-/// the newest state and counts the rest as missed.
-pub const SUBSCRIBER_BUFFER: usize = 32;
+/// Messages a message service keeps (see `transport`): a reader may fall this many behind
+/// before it misses one.
+pub const RING: usize = 32;

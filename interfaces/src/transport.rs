@@ -1,9 +1,24 @@
 //! iceoryx2 endpoints for the services of [`crate::services`], opened with one set of settings so
 //! that whichever side starts first creates each service the way the other side expects.
 //!
+//! # How a message service is built
+//! Each message service is an iceoryx2 *blackboard* used as a ring: entries `0..RING` hold the
+//! last [`crate::services::RING`] messages (message `seq` in entry `seq % RING`) and entry `RING`
+//! holds the newest `seq` (the head). The publisher writes the message, then the head; a
+//! subscriber reads the head, then every entry it has not seen yet, and finds in each entry's
+//! `header.seq` whether it was overwritten before it could be read (counted as missed). Nothing is
+//! lost while a reader is fewer than `RING` messages behind.
+//!
+//! Why not iceoryx2 publish-subscribe: in 0.10 every `loan` boxes a small reference-counted
+//! state on the heap, and the tick must not allocate. Blackboard updates are lock-free copies
+//! into shared memory with no allocation. Wake-ups use iceoryx2 events, which do not allocate
+//! either.
+//!
 //! # Real-time
-//! [`Publisher::send`], [`Subscriber::take_newest`], [`Notifier::notify`] and [`Listener`]'s waits do
-//! not allocate on success; they are the only system work on a tick. Construction allocates.
+//! [`Publisher::send`], [`Subscriber::take_newest`] (once connected), [`Notifier::notify`] and
+//! [`Listener`]'s waits do not allocate on success; they are the only system work on a tick.
+//! Construction allocates, and so does a subscriber's connection attempt while its publisher's
+//! service does not exist yet.
 //!
 //! # Crashes
 //! A process killed with SIGKILL leaves its iceoryx2 node behind. [`Endpoint::new`] removes the
@@ -13,12 +28,13 @@
 
 use core::fmt::Debug;
 use core::time::Duration;
+use std::rc::Rc;
 
-use iceoryx2::port::{listener, notifier, publisher, subscriber};
+use iceoryx2::port::{listener, notifier, reader, writer};
 use iceoryx2::prelude::*;
 
 use crate::msg::{Command, Header, Heartbeat, HandBasePoses, JointStates, LAYOUT_VERSION, ObjectPoses, PlannerStatus};
-use crate::services::{MAX_PUBLISHERS, MAX_SUBSCRIBERS, SUBSCRIBER_BUFFER};
+use crate::services::{MAX_PUBLISHERS, MAX_SUBSCRIBERS, RING};
 
 /// The iceoryx2 service flavour used for all inter-process services.
 pub type Ipc = ipc::Service;
@@ -43,7 +59,7 @@ pub enum TransportError {
 }
 
 /// Messages that carry a [`Header`].
-pub trait Message: Copy + Debug + ZeroCopySend + 'static {
+pub trait Message: Copy + Debug + Default + ZeroCopySend + 'static {
     fn header(&self) -> &Header;
     fn header_mut(&mut self) -> &mut Header;
 }
@@ -78,7 +94,7 @@ pub fn domain_config(domain: &str) -> Result<Config, TransportError> {
 /// Signal handling is left to the process (the node does not install SIGINT/SIGTERM handlers), so
 /// a daemon decides itself how to stop.
 pub struct Endpoint {
-    node: Node<Ipc>,
+    node: Rc<Node<Ipc>>,
     domain: String,
 }
 
@@ -105,7 +121,7 @@ impl Endpoint {
             .create::<Ipc>()
             .map_err(|e| node_err(format!("{e:?}")))?;
         let _ = node.blocking_cleanup_dead_nodes(Duration::from_millis(200));
-        Ok(Self { node, domain: domain.to_owned() })
+        Ok(Self { node: Rc::new(node), domain: domain.to_owned() })
     }
 
     /// The domain this endpoint lives in.
@@ -124,37 +140,6 @@ impl Endpoint {
             what: "name",
             reason: format!("{e:?}"),
         })
-    }
-
-    fn pubsub<T: Message>(
-        &self,
-        service: &'static str,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>, TransportError> {
-        let name = Self::service_name(service)?;
-        // Retry a few times: a peer may be creating the same service at this instant.
-        let mut last = String::new();
-        for attempt in 0..20 {
-            match self
-                .node
-                .service_builder(&name)
-                .publish_subscribe::<T>()
-                .max_publishers(MAX_PUBLISHERS)
-                .max_subscribers(MAX_SUBSCRIBERS)
-                .max_nodes(MAX_PUBLISHERS + MAX_SUBSCRIBERS + 2)
-                .history_size(1)
-                .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-                .enable_safe_overflow(true)
-                .open_or_create()
-            {
-                Ok(f) => return Ok(f),
-                Err(e) => {
-                    last = format!("{e:?}");
-                    let _ = self.node.try_cleanup_dead_nodes();
-                    std::thread::sleep(Duration::from_millis(10 * (attempt + 1)));
-                }
-            }
-        }
-        Err(TransportError::Service { service, what: "publish-subscribe", reason: last })
     }
 
     fn event(&self, service: &'static str) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, TransportError> {
@@ -181,24 +166,55 @@ impl Endpoint {
         Err(TransportError::Service { service, what: "event", reason: last })
     }
 
-    /// A publisher of `T` on `service`.
+    /// A publisher of `T` on `service`: creates the service, or opens it when it exists (a peer
+    /// reads it, or a crashed predecessor left it).
     pub fn publisher<T: Message>(&self, service: &'static str) -> Result<Publisher<T>, TransportError> {
-        let port = self.pubsub::<T>(service)?.publisher_builder().create().map_err(|e| TransportError::Port {
-            service,
-            port: "publisher",
-            reason: format!("{e:?}"),
-        })?;
-        Ok(Publisher { port, service, seq: 0 })
+        let name = Self::service_name(service)?;
+        let mut last = String::new();
+        for attempt in 0..20u64 {
+            match self.try_publisher::<T>(service, &name) {
+                Ok(p) => return Ok(p),
+                Err(e) => {
+                    last = e;
+                    let _ = self.node.try_cleanup_dead_nodes();
+                    std::thread::sleep(Duration::from_millis(10 * (attempt + 1)));
+                }
+            }
+        }
+        Err(TransportError::Port { service, port: "publisher", reason: last })
     }
 
-    /// A subscriber of `T` on `service`.
+    fn try_publisher<T: Message>(&self, service: &'static str, name: &ServiceName) -> Result<Publisher<T>, String> {
+        let mut creator = self.node.service_builder(name).blackboard_creator::<u64>().max_readers(MAX_SUBSCRIBERS).max_nodes(MAX_SUBSCRIBERS + 2);
+        for k in 0..RING as u64 {
+            creator = creator.add::<T>(k, T::default());
+        }
+        let factory = match creator.add::<u64>(RING as u64, 0).create() {
+            Ok(f) => f,
+            Err(_) => self
+                .node
+                .service_builder(name)
+                .blackboard_opener::<u64>()
+                .max_readers(MAX_SUBSCRIBERS)
+                .open()
+                .map_err(|e| format!("{e:?}"))?,
+        };
+        let writer = factory.writer_builder().create().map_err(|e| format!("{e:?}"))?;
+        let mut slots = Vec::with_capacity(RING);
+        for k in 0..RING as u64 {
+            slots.push(writer.entry::<T>(&k).map_err(|e| format!("{e:?}"))?);
+        }
+        let head = writer.entry::<u64>(&(RING as u64)).map_err(|e| format!("{e:?}"))?;
+        Ok(Publisher { slots, head, _writer: writer, _factory: factory, service, seq: 0 })
+    }
+
+    /// A subscriber of `T` on `service`. It connects when the publisher's service exists (at once,
+    /// or in a later [`Subscriber::take_newest`]).
     pub fn subscriber<T: Message>(&self, service: &'static str) -> Result<Subscriber<T>, TransportError> {
-        let port = self.pubsub::<T>(service)?.subscriber_builder().create().map_err(|e| TransportError::Port {
-            service,
-            port: "subscriber",
-            reason: format!("{e:?}"),
-        })?;
-        Ok(Subscriber { port, service, last_seq: None, missed: 0, rejected: 0, received: 0 })
+        let name = Self::service_name(service)?;
+        let mut s = Subscriber { node: self.node.clone(), name, link: None, service, last_seq: None, missed: 0, rejected: 0, received: 0 };
+        s.connect();
+        Ok(s)
     }
 
     /// A notifier on event `service`.
@@ -222,9 +238,14 @@ impl Endpoint {
     }
 }
 
+type Factory = iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>;
+
 /// Sends `T`, numbering the messages: the publisher owns `header.seq`.
 pub struct Publisher<T: Message> {
-    port: publisher::Publisher<Ipc, T, ()>,
+    slots: Vec<writer::EntryHandleMut<Ipc, u64, T>>,
+    head: writer::EntryHandleMut<Ipc, u64, u64>,
+    _writer: writer::Writer<Ipc, u64>,
+    _factory: Factory,
     service: &'static str,
     seq: u64,
 }
@@ -240,7 +261,7 @@ impl<T: Message> Publisher<T> {
     /// returns the sequence number used. `stamp_ns` is the caller's.
     ///
     /// # Real-time
-    /// No allocation on success.
+    /// No allocation.
     pub fn send(&mut self, value: &T) -> Result<u64, TransportError> {
         self.seq += 1;
         let mut v = *value;
@@ -249,19 +270,13 @@ impl<T: Message> Publisher<T> {
             h.seq = self.seq;
             h.layout_version = LAYOUT_VERSION;
         }
-        let sample = self
-            .port
-            .loan_uninit()
-            .map_err(|e| TransportError::Send { service: self.service, reason: format!("{e:?}") })?;
-        sample
-            .write_payload(v)
-            .send()
-            .map_err(|e| TransportError::Send { service: self.service, reason: format!("{e:?}") })?;
+        self.slots[(self.seq % RING as u64) as usize].update_with_copy(v);
+        self.head.update_with_copy(self.seq);
         Ok(self.seq)
     }
 
     /// Sends `value` with the sequence number given (to keep several services of one cycle on one
-    /// number).
+    /// number; it must exceed the last one).
     pub fn send_with_seq(&mut self, value: &T, seq: u64) -> Result<u64, TransportError> {
         self.seq = seq.saturating_sub(1);
         self.send(value)
@@ -273,9 +288,18 @@ impl<T: Message> Publisher<T> {
     }
 }
 
+struct Link<T: Message> {
+    slots: Vec<reader::EntryHandle<Ipc, u64, T>>,
+    head: reader::EntryHandle<Ipc, u64, u64>,
+    _reader: reader::Reader<Ipc, u64>,
+    _factory: Factory,
+}
+
 /// Receives `T` and keeps count of what went missing.
 pub struct Subscriber<T: Message> {
-    port: subscriber::Subscriber<Ipc, T, ()>,
+    node: Rc<Node<Ipc>>,
+    name: ServiceName,
+    link: Option<Link<T>>,
     service: &'static str,
     last_seq: Option<u64>,
     missed: u64,
@@ -287,6 +311,7 @@ impl<T: Message> Debug for Subscriber<T> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Subscriber")
             .field("service", &self.service)
+            .field("connected", &self.link.is_some())
             .field("last_seq", &self.last_seq)
             .field("missed", &self.missed)
             .field("rejected", &self.rejected)
@@ -295,40 +320,74 @@ impl<T: Message> Debug for Subscriber<T> {
 }
 
 impl<T: Message> Subscriber<T> {
-    /// Drains every waiting sample and copies the newest valid one into `out`; returns whether one
-    /// arrived. Samples of another layout version are dropped and counted in [`Self::rejected`]; a
-    /// gap in sequence numbers is counted in [`Self::missed`]. A sequence number that goes back
-    /// (a restarted publisher) starts counting afresh.
+    fn connect(&mut self) {
+        let Ok(factory) = self.node.service_builder(&self.name).blackboard_opener::<u64>().max_readers(MAX_SUBSCRIBERS).open() else {
+            return;
+        };
+        let Ok(reader) = factory.reader_builder().create() else { return };
+        let mut slots = Vec::with_capacity(RING);
+        for k in 0..RING as u64 {
+            let Ok(e) = reader.entry::<T>(&k) else { return };
+            slots.push(e);
+        }
+        let Ok(head) = reader.entry::<u64>(&(RING as u64)) else { return };
+        self.link = Some(Link { slots, head, _reader: reader, _factory: factory });
+    }
+
+    /// Whether the publisher's service has been found.
+    pub fn connected(&self) -> bool {
+        self.link.is_some()
+    }
+
+    /// Reads every message not seen yet and copies the newest valid one into `out`; returns
+    /// whether one arrived. Messages of another layout version are dropped and counted in
+    /// [`Self::rejected`]; messages overwritten before they were read are counted in
+    /// [`Self::missed`]. A sequence number that goes back (a restarted publisher) starts counting
+    /// afresh.
     ///
     /// # Real-time
-    /// No allocation on success.
+    /// No allocation once connected.
     pub fn take_newest(&mut self, out: &mut T) -> Result<bool, TransportError> {
+        if self.link.is_none() {
+            self.connect();
+        }
+        let Some(link) = &self.link else { return Ok(false) };
+        let head = *link.head.get();
+        if head == 0 {
+            return Ok(false);
+        }
+        let ring = RING as u64;
+        let first = match self.last_seq {
+            Some(last) if head == last => return Ok(false),
+            Some(last) if head > last => last + 1,
+            // First read, or a restarted publisher: only the newest counts.
+            _ => head,
+        };
+        if head - first >= ring {
+            self.missed += head - first + 1 - ring;
+        }
         let mut got = false;
-        loop {
-            let sample = self
-                .port
-                .receive()
-                .map_err(|e| TransportError::Receive { service: self.service, reason: format!("{e:?}") })?;
-            let Some(sample) = sample else { break };
-            let v: &T = sample.payload();
-            let h = *v.header();
+        for seq in first.max(head + 1 - ring.min(head))..=head {
+            let v = *link.slots[(seq % ring) as usize].get();
+            let h = v.header();
+            if h.seq != seq {
+                // Overwritten by a newer message before we read it.
+                self.missed += 1;
+                continue;
+            }
             if h.layout_version != LAYOUT_VERSION {
                 self.rejected += 1;
                 continue;
             }
-            match self.last_seq {
-                Some(last) if h.seq > last => self.missed += h.seq - last - 1,
-                _ => {}
-            }
-            self.last_seq = Some(h.seq);
             self.received += 1;
-            *out = *v;
+            *out = v;
             got = true;
         }
+        self.last_seq = Some(head);
         Ok(got)
     }
 
-    /// Messages lost between received ones (sequence gaps).
+    /// Messages lost between received ones.
     pub fn missed(&self) -> u64 {
         self.missed
     }
@@ -340,7 +399,7 @@ impl<T: Message> Subscriber<T> {
     pub fn received(&self) -> u64 {
         self.received
     }
-    /// Sequence number of the newest message received.
+    /// Sequence number of the newest message seen.
     pub fn last_seq(&self) -> Option<u64> {
         self.last_seq
     }

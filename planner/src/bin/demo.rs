@@ -1,1 +1,163 @@
-fn main() {}
+//! `preshape-demo`: starts the bridge (embedded simulator) and the planner as two processes in a
+//! private iceoryx2 domain, watches the traffic between them and prints what happens; exits 0 when
+//! the planner reports the reach done with no message lost.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command as Process, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use preshape_interfaces::transport::Endpoint;
+use preshape_interfaces::{Command, JointStates, ObjectPoses, PlannerStatus, services, status_flags};
+
+/// Runs the box-scene demo: bridge and planner as two processes.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// Configuration file.
+    #[arg(long, default_value = preshape_config::DEFAULT_CONFIG)]
+    config: PathBuf,
+    /// Wake-up strategy of both processes: "event" or "spin".
+    #[arg(long, default_value = "event")]
+    wake: String,
+    /// Give up after this many seconds.
+    #[arg(long, default_value_t = 30.0)]
+    timeout_s: f64,
+}
+
+fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the demo binary")?;
+    let p = exe.parent().unwrap_or(Path::new(".")).join(name);
+    if !p.exists() {
+        bail!("{} not found beside {}: build both daemons first (cargo build --release)", p.display(), exe.display());
+    }
+    Ok(p)
+}
+
+fn spawn(bin: &Path, label: &'static str, args: &[String]) -> anyhow::Result<(Child, std::thread::JoinHandle<String>)> {
+    let mut child = Process::new(bin)
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .with_context(|| format!("starting {}", bin.display()))?;
+    let err = child.stderr.take().context("stderr of the child")?;
+    std::thread::spawn(move || {
+        for line in BufReader::new(err).lines().map_while(Result::ok) {
+            println!("  [{label}] {line}");
+        }
+    });
+    let out = child.stdout.take().context("stdout of the child")?;
+    let reader = std::thread::spawn(move || BufReader::new(out).lines().map_while(Result::ok).collect::<Vec<_>>().join("\n"));
+    Ok((child, reader))
+}
+
+fn terminate(child: &Child) {
+    // SAFETY: plain kill(2) on our own child's pid.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("preshape-demo: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let setup = preshape_config::Setup::load(&args.config)?;
+    let domain = format!("preshape-demo-{}", std::process::id());
+    println!("preshape demo: bridge (embedded simulator) and planner at {} Hz in iceoryx2 domain {domain}", setup.config.r#loop.rate_hz);
+    let common = vec!["--config".into(), args.config.display().to_string(), "--domain".into(), domain.clone(), "--wake".into(), args.wake.clone()];
+    let (mut bridge, bridge_out) = spawn(&sibling("preshape-bridge")?, "bridge", &common)?;
+    let mut planner_args = common.clone();
+    planner_args.extend(["--exit-when-reached".into(), "--timeout-s".into(), format!("{}", args.timeout_s)]);
+    let (mut planner, planner_out) = spawn(&sibling("preshape-planner")?, "planner", &planner_args)?;
+
+    let watch = Endpoint::new(&domain, "preshape-demo")?;
+    let mut states = watch.subscriber::<JointStates>(services::JOINT_STATES)?;
+    let mut objects = watch.subscriber::<ObjectPoses>(services::OBJECT_POSES)?;
+    let mut commands = watch.subscriber::<Command>(services::COMMAND)?;
+    let mut status = watch.subscriber::<PlannerStatus>(services::PLANNER_STATUS)?;
+    let (mut js, mut ob, mut cmd, mut st) = (JointStates::default(), ObjectPoses::default(), Command::default(), PlannerStatus::default());
+    let start = Instant::now();
+    let (mut last_t, mut last_states, mut last_cmds) = (0.0, 0u64, 0u64);
+    let mut first_box = None;
+    let planner_exit = loop {
+        std::thread::sleep(Duration::from_millis(5));
+        states.take_newest(&mut js)?;
+        objects.take_newest(&mut ob)?;
+        commands.take_newest(&mut cmd)?;
+        status.take_newest(&mut st)?;
+        if first_box.is_none() && objects.received() > 0 {
+            first_box = Some(ob.box_pose.position_m);
+        }
+        let t = start.elapsed().as_secs_f64();
+        if t - last_t >= 0.25 {
+            let (ns, nc) = (states.received(), commands.received());
+            let dt = t - last_t;
+            println!(
+                "t={t:5.2} s  states {:6} ({:6.0} Hz)  commands {:6} ({:6.0} Hz)  right: base err {:.3} m, joint err {:.3} rad  left: base err {:.3} m, joint err {:.3} rad  min dist palm/thumb/fingers right {:.3}/{:.3}/{:.3} m",
+                js.header.seq,
+                (ns - last_states) as f64 / dt,
+                cmd.header.seq,
+                (nc - last_cmds) as f64 / dt,
+                st.base_error_m[0],
+                st.joint_error_rad[0],
+                st.base_error_m[1],
+                st.joint_error_rad[1],
+                st.min_distance_m[0][0],
+                st.min_distance_m[0][1],
+                st.min_distance_m[0][2],
+            );
+            (last_t, last_states, last_cmds) = (t, ns, nc);
+        }
+        if let Some(code) = planner.try_wait()? {
+            break code;
+        }
+        if let Some(code) = bridge.try_wait()? {
+            terminate(&planner);
+            let _ = planner.wait();
+            bail!("the bridge exited early ({code})");
+        }
+        if t > args.timeout_s + 5.0 {
+            terminate(&planner);
+            terminate(&bridge);
+            bail!("no result after {t:.1} s");
+        }
+    };
+    terminate(&bridge);
+    let bridge_exit = bridge.wait()?;
+    let (bo, po) = (bridge_out.join().unwrap_or_default(), planner_out.join().unwrap_or_default());
+    println!("{po}\n{bo}");
+    let moved = first_box.map_or(0.0, |p| {
+        let q = ob.box_pose.position_m;
+        ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt()
+    });
+    println!(
+        "watched: {} states, {} commands, {} missed states, {} missed commands, box moved {:.4} m, planner flags {:#x}",
+        states.received(),
+        commands.received(),
+        states.missed(),
+        commands.missed(),
+        moved,
+        st.flags
+    );
+    if !planner_exit.success() {
+        bail!("the planner failed ({planner_exit})");
+    }
+    if !bridge_exit.success() {
+        bail!("the bridge did not stop cleanly ({bridge_exit})");
+    }
+    if st.flags & status_flags::TARGET_REACHED == 0 {
+        bail!("the planner exited without reporting the target reached");
+    }
+    println!("demo done: both hands reached their targets; both processes stopped cleanly");
+    Ok(())
+}

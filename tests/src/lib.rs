@@ -1,0 +1,240 @@
+//! Support for the integration suite: locating the daemon binaries, a private iceoryx2 domain per
+//! test, child processes that never outlive a failing test, configuration fixtures, and a monitor
+//! that watches the wire like any third participant.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The directory holding the workspace's binaries (`target/<profile>`), found from the test
+/// binary's own path (`target/<profile>/deps/suite-...`).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test binary path");
+    let deps = exe.parent().expect("deps dir");
+    deps.parent().expect("profile dir").to_path_buf()
+}
+
+/// Path of a workspace binary; panics with the command that builds it when it is missing.
+pub fn bin(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(p.exists(), "{} is missing: run the suite with `cargo nextest run --workspace` (it builds the daemons)", p.display());
+    p
+}
+
+static COUNTER: AtomicU32 = AtomicU32::new(0);
+
+/// An iceoryx2 domain no other test or program uses.
+pub fn unique_domain(tag: &str) -> String {
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
+    format!("pst-{tag}-{}-{n}-{nanos:x}", std::process::id())
+}
+
+/// The shipped default configuration file.
+pub fn default_config() -> PathBuf {
+    PathBuf::from(preshape_config::DEFAULT_CONFIG)
+}
+
+/// A copy of the default configuration, in a temporary folder, with `edits` applied as text
+/// replacements (each must match) and the URDF paths made absolute.
+pub fn config_with(edits: &[(&str, &str)]) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let robots = Path::new(preshape_config::DEFAULT_CONFIG).parent().expect("config dir").join("robots");
+    let mut text = std::fs::read_to_string(preshape_config::DEFAULT_CONFIG).expect("default config");
+    text = text.replace("\"robots/", &format!("\"{}/", robots.display()));
+    for (from, to) in edits {
+        assert!(text.contains(from), "fixture edit {from:?} does not match the default configuration");
+        text = text.replacen(from, to, 1);
+    }
+    let path = dir.path().join("preshape.toml");
+    std::fs::write(&path, text).expect("write config");
+    (dir, path)
+}
+
+/// A child process that is killed when dropped, with its output collected.
+#[derive(Debug)]
+pub struct Daemon {
+    pub name: String,
+    child: Option<Child>,
+    stdout: Arc<Mutex<String>>,
+    stderr: Arc<Mutex<String>>,
+}
+
+impl Daemon {
+    pub fn spawn(binary: &str, args: &[&str]) -> Self {
+        let mut child = Command::new(bin(binary))
+            .args(args)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {binary}: {e}"));
+        let stdout = Arc::new(Mutex::new(String::new()));
+        let stderr = Arc::new(Mutex::new(String::new()));
+        for (pipe, sink) in [
+            (Box::new(child.stdout.take().expect("stdout")) as Box<dyn std::io::Read + Send>, stdout.clone()),
+            (Box::new(child.stderr.take().expect("stderr")) as Box<dyn std::io::Read + Send>, stderr.clone()),
+        ] {
+            std::thread::spawn(move || {
+                for line in BufReader::new(pipe).lines().map_while(Result::ok) {
+                    let mut s = sink.lock().expect("output lock");
+                    s.push_str(&line);
+                    s.push('\n');
+                }
+            });
+        }
+        Self { name: binary.to_owned(), child: Some(child), stdout, stderr }
+    }
+
+    pub fn pid(&self) -> i32 {
+        self.child.as_ref().map_or(0, |c| c.id() as i32)
+    }
+
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(self.pid(), sig) };
+    }
+
+    /// Waits for the exit for at most `timeout`; `None` when still running.
+    pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        let start = Instant::now();
+        let child = self.child.as_mut()?;
+        loop {
+            if let Ok(Some(s)) = child.try_wait() {
+                // Let the output threads drain the pipes.
+                std::thread::sleep(Duration::from_millis(50));
+                return Some(s);
+            }
+            if start.elapsed() > timeout {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// SIGTERM, then the exit status (panics when it does not stop within 5 s).
+    pub fn terminate(&mut self) -> ExitStatus {
+        self.signal(libc::SIGTERM);
+        let s = self.wait_timeout(Duration::from_secs(5));
+        s.unwrap_or_else(|| panic!("{} ignored SIGTERM for 5 s; stderr:\n{}", self.name, self.stderr()))
+    }
+
+    /// SIGKILL and reap.
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
+    pub fn stdout(&self) -> String {
+        self.stdout.lock().expect("output lock").clone()
+    }
+    pub fn stderr(&self) -> String {
+        self.stderr.lock().expect("output lock").clone()
+    }
+
+    /// The value of `key=` in the summary line the daemon printed on exit.
+    pub fn summary_value(&self, key: &str) -> Option<String> {
+        let out = self.stdout();
+        let line = out.lines().find(|l| l.contains("summary:"))?;
+        let start = line.find(&format!(" {key}="))? + key.len() + 2;
+        let rest = &line[start..];
+        let end = if rest.starts_with('[') { rest.find(']').map_or(rest.len(), |i| i + 1) } else { rest.find(' ').unwrap_or(rest.len()) };
+        Some(rest[..end].to_owned())
+    }
+
+    /// Like [`Self::summary_value`], parsed as a number.
+    pub fn summary_u64(&self, key: &str) -> u64 {
+        let v = self.summary_value(key).unwrap_or_else(|| panic!("{}: no {key}= in its summary; stdout:\n{}\nstderr:\n{}", self.name, self.stdout(), self.stderr()));
+        v.parse().unwrap_or_else(|_| panic!("{}: {key}={v} is not a count", self.name))
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Waits until `cond` holds, polling every 2 ms, for at most `timeout`; returns whether it held.
+pub fn wait_until(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    cond()
+}
+
+use preshape_interfaces::transport::{Endpoint, Subscriber};
+use preshape_interfaces::{Command as WireCommand, HandBasePoses, JointStates, ObjectPoses, PlannerStatus, services};
+
+/// A third participant on the wire: reads what bridge and planner send.
+#[derive(Debug)]
+pub struct Monitor {
+    pub joints: JointStates,
+    pub bases: HandBasePoses,
+    pub objects: ObjectPoses,
+    pub command: WireCommand,
+    pub status: PlannerStatus,
+    joints_sub: Subscriber<JointStates>,
+    bases_sub: Subscriber<HandBasePoses>,
+    objects_sub: Subscriber<ObjectPoses>,
+    command_sub: Subscriber<WireCommand>,
+    status_sub: Subscriber<PlannerStatus>,
+    /// Box position seen in the first object message.
+    pub first_box: Option<[f64; 3]>,
+    _endpoint: Endpoint,
+}
+
+impl Monitor {
+    pub fn new(domain: &str) -> Self {
+        let e = Endpoint::new(domain, "test-monitor").expect("monitor endpoint");
+        Self {
+            joints: Default::default(),
+            bases: Default::default(),
+            objects: Default::default(),
+            command: Default::default(),
+            status: Default::default(),
+            joints_sub: e.subscriber(services::JOINT_STATES).expect("subscriber"),
+            bases_sub: e.subscriber(services::HAND_BASE_POSES).expect("subscriber"),
+            objects_sub: e.subscriber(services::OBJECT_POSES).expect("subscriber"),
+            command_sub: e.subscriber(services::COMMAND).expect("subscriber"),
+            status_sub: e.subscriber(services::PLANNER_STATUS).expect("subscriber"),
+            first_box: None,
+            _endpoint: e,
+        }
+    }
+
+    /// Takes the newest of everything.
+    pub fn poll(&mut self) {
+        self.joints_sub.take_newest(&mut self.joints).expect("receive");
+        self.bases_sub.take_newest(&mut self.bases).expect("receive");
+        if self.objects_sub.take_newest(&mut self.objects).expect("receive") && self.first_box.is_none() {
+            self.first_box = Some(self.objects.box_pose.position_m);
+        }
+        self.command_sub.take_newest(&mut self.command).expect("receive");
+        self.status_sub.take_newest(&mut self.status).expect("receive");
+    }
+
+    /// Commands received so far.
+    pub fn commands(&self) -> u64 {
+        self.command_sub.received()
+    }
+    /// Planner statuses received so far.
+    pub fn statuses(&self) -> u64 {
+        self.status_sub.received()
+    }
+    /// How far the box moved since the first message, m.
+    pub fn box_moved_m(&self) -> f64 {
+        let Some(a) = self.first_box else { return 0.0 };
+        let b = self.objects.box_pose.position_m;
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    }
+}

@@ -1,0 +1,99 @@
+//! Zero allocations per tick in both loops after start-up, shown with a counting global allocator.
+//!
+//! The bridge loop (embedded simulator behind the safety wrappers) and the planner loop run in
+//! this thread, alternating as the two processes would, over a real iceoryx2 domain; only
+//! allocations made by this thread while counting is on are counted.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use preshape_bridge::{BridgeLoop, options, simulated_backend};
+use preshape_interfaces::transport::Endpoint;
+use preshape_planner::PlannerLoop;
+use preshape_tests::unique_domain;
+
+struct Counting;
+
+thread_local! {
+    static ON: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: forwards to the system allocator; the bookkeeping touches only const thread-locals.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if ON.with(Cell::get) {
+            COUNT.with(|c| c.set(c.get() + 1));
+            trace();
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if ON.with(Cell::get) {
+            COUNT.with(|c| c.set(c.get() + 1));
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+/// With `PRESHAPE_ALLOC_TRACE=1`, prints where the first counted allocations come from.
+fn trace() {
+    if COUNT.with(Cell::get) <= 12 && TRACE.load(std::sync::atomic::Ordering::Relaxed) {
+        ON.with(|o| o.set(false));
+        eprintln!("allocation on the tick:\n{}", std::backtrace::Backtrace::force_capture());
+        ON.with(|o| o.set(true));
+    }
+}
+
+static TRACE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn counted<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    COUNT.with(|c| c.set(0));
+    ON.with(|o| o.set(true));
+    let r = f();
+    ON.with(|o| o.set(false));
+    (r, COUNT.with(Cell::get))
+}
+
+#[test]
+fn no_allocation_per_tick_in_either_loop() {
+    TRACE.store(std::env::var_os("PRESHAPE_ALLOC_TRACE").is_some(), std::sync::atomic::Ordering::Relaxed);
+    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
+    let domain = unique_domain("alloc");
+    let mut bridge = BridgeLoop::new(Endpoint::new(&domain, "alloc-bridge").expect("endpoint"), simulated_backend(&setup), options(&setup)).expect("bridge");
+    let mut planner = PlannerLoop::new(Endpoint::new(&domain, "alloc-planner").expect("endpoint"), &setup).expect("planner");
+    let period = setup.period_ns();
+    let mut now = 1_000_000_000u64;
+    bridge.start(now).expect("start");
+    planner.start().expect("start");
+    let step = |now: &mut u64, bridge: &mut BridgeLoop<_>, planner: &mut PlannerLoop| {
+        *now += period;
+        bridge.tick(*now).expect("bridge tick");
+        assert!(planner.poll().expect("planner tick"), "the planner saw no state");
+    };
+    // Start-up: the first ticks may allocate (lazy statics, first samples).
+    for _ in 0..300 {
+        step(&mut now, &mut bridge, &mut planner);
+    }
+    let ticks_before = planner.stats().ticks;
+    let ((), allocations) = counted(|| {
+        for _ in 0..3000 {
+            step(&mut now, &mut bridge, &mut planner);
+        }
+    });
+    assert_eq!(planner.stats().ticks - ticks_before, 3000, "every bridge cycle got a planner tick");
+    assert_eq!(bridge.stats().missed_commands, 0);
+    assert!(bridge.stats().commands >= 3000);
+    assert_eq!(allocations, 0, "allocations in 3000 ticks of both loops");
+    // The hands moved: the ticks did real work.
+    assert!(planner.status().base_error_m[0] < 0.01, "right base error {}", planner.status().base_error_m[0]);
+}

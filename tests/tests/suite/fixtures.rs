@@ -1,0 +1,145 @@
+//! Configuration and URDF fixtures, valid and invalid: each invalid one is rejected with the
+//! offending key or element (and value) in the message.
+
+use std::path::Path;
+
+use preshape_config::Setup;
+use preshape_model::HandModel;
+use preshape_tests::config_with;
+
+fn rejected(edits: &[(&str, &str)]) -> String {
+    let (_dir, path) = config_with(edits);
+    let err = Setup::load(&path).expect_err("the edited configuration must be rejected").to_string();
+    assert!(err.contains(path.to_str().expect("utf-8")), "error does not name the file: {err}");
+    err
+}
+
+#[test]
+fn the_shipped_configuration_loads() {
+    let (_dir, path) = config_with(&[]);
+    let s = Setup::load(&path).expect("default config");
+    assert_eq!(s.hands[1].name(), "sah_left");
+    assert_eq!(s.period_ns(), 1_000_000);
+}
+
+#[test]
+fn invalid_values_name_key_and_value() {
+    let cases: &[(&[(&str, &str)], &[&str])] = &[
+        (&[("rate_hz = 1000.0", "rate_hz = nan")], &["loop.rate_hz", "NaN"]),
+        (&[("rate_hz = 1000.0", "rate_hz = -5.0")], &["loop.rate_hz", "-5"]),
+        (&[("size_m = [0.06, 0.16, 0.10]", "size_m = [0.06, 0.0, 0.10]")], &["scene.box.size_m[1]", "= 0"]),
+        (&[("position_xy_m = [0.5, 0.0]", "position_xy_m = [0.5, 3.0]")], &["scene.box.position_xy_m[1]", "3", "off the table"]),
+        (&[("domain = \"preshape\"", "domain = \"a/b\"")], &["transport.domain", "a/b"]),
+        (&[("joint_speed_rad_s = 3.0", "joint_speed_rad_s = inf")], &["limits.joint_speed_rad_s", "inf"]),
+        (&[("command_timeout_ms = 50.0", "command_timeout_ms = 0.0")], &["bridge.command_timeout_ms"]),
+        (&[("thumb_palm_joint = 1.4, index_flex_joint", "thumb_palm_joint = 9.0, index_flex_joint")], &["planner.reach.right.joints_rad.thumb_palm_joint", "9", "outside"]),
+        (&[("thumb_palm_joint = 1.4, thumb_flex_joint = 0.3", "thumb_palm_joint = 1.4, thumb_dip_joint = 0.3")], &["planner.reach.left.joints_rad.thumb_dip_joint", "coupled"]),
+        (&[("thumb_palm_joint = 1.4, thumb_flex_joint = 0.3", "thumb_palm_joint = 1.4, pinky_flex_joint = 0.3")], &["pinky_flex_joint", "not a joint"]),
+        (
+            &[("# [[limits.joint]]\n# name = \"thumb_palm_joint\"\n# lower_rad = 0.0\n# upper_rad = 1.4", "[[limits.joint]]\nname = \"thumb_palm_joint\"\nlower_rad = -1.0\nupper_rad = 1.4")],
+            &["limits.joint[0].lower_rad", "-1", "below"],
+        ),
+    ];
+    for (edits, needles) in cases {
+        let err = rejected(edits);
+        for n in *needles {
+            assert!(err.contains(n), "{edits:?}: error {err:?} lacks {n:?}");
+        }
+    }
+}
+
+#[test]
+fn unknown_keys_and_syntax_errors_carry_the_line() {
+    let err = rejected(&[("rate_hz = 1000.0", "rate_hz = 1000.0\nrate_hertz = 5.0")]);
+    assert!(err.contains("rate_hertz") && err.contains(":15:"), "{err}");
+    let err = rejected(&[("rate_hz = 1000.0", "rate_hz = = 1000.0")]);
+    assert!(err.contains(":14:"), "{err}");
+}
+
+#[test]
+fn a_missing_urdf_names_the_key_and_file() {
+    let robots = Path::new(preshape_config::DEFAULT_CONFIG).parent().expect("dir").join("robots");
+    let shipped = robots.join("sah_left.urdf");
+    let err = rejected(&[(shipped.to_str().expect("utf-8"), "/nonexistent/left.urdf")]);
+    assert!(err.contains("hands.left.urdf") && err.contains("/nonexistent/left.urdf"), "{err}");
+}
+
+fn shipped_urdf() -> String {
+    let p = Path::new(preshape_config::DEFAULT_CONFIG).parent().expect("dir").join("robots/sah_right.urdf");
+    std::fs::read_to_string(p).expect("shipped urdf")
+}
+
+fn urdf_error(from: &str, to: &str) -> String {
+    let text = shipped_urdf();
+    assert!(text.contains(from), "fixture edit {from:?} does not match the URDF");
+    let broken = text.replacen(from, to, 1);
+    HandModel::from_urdf_str(&broken, "right_", "fixture.urdf").expect_err("broken URDF must be rejected").to_string()
+}
+
+#[test]
+fn invalid_urdfs_name_the_element() {
+    // A link without its collision box.
+    let start = "<link name=\"right_index_middle\">";
+    let text = shipped_urdf();
+    let i = text.find(start).expect("link");
+    let j = i + text[i..].find("<collision>").expect("collision");
+    let k = j + text[j..].find("</collision>").expect("end") + "</collision>".len();
+    let broken = format!("{}{}", &text[..j], &text[k..]);
+    let err = HandModel::from_urdf_str(&broken, "right_", "fixture.urdf").expect_err("rejected").to_string();
+    assert!(err.contains("right_index_middle") && err.contains("collision") && err.contains("fixture.urdf"), "{err}");
+
+    let cases = [
+        // A joint without limits.
+        (r#"<limit lower="0.069813" upper="1.308997" effort="3.0" velocity="6.283185"/>"#, "", &["right_", "no <limit>"][..]),
+        // A joint naming a parent that does not exist.
+        (r#"<parent link="right_ring_knuckle"/>"#, r#"<parent link="right_ring_knucle"/>"#, &["right_ring_flex_joint", "right_ring_knucle", "parent"][..]),
+        // A mimic of an unknown joint.
+        (r#"<mimic joint="right_middle_pip_joint""#, r#"<mimic joint="right_middle_pap_joint""#, &["right_middle_dip_joint", "right_middle_pap_joint"][..]),
+        // A collision that is not a box.
+        (r#"<geometry><box size="0.016 0.016 0.016"/></geometry>
+    </collision>"#, r#"<geometry><sphere radius="0.01"/></geometry>
+    </collision>"#, &["right_thumb_knuckle", "sphere"][..]),
+        // Upper below lower.
+        (r#"lower="-0.261799" upper="0.261799""#, r#"lower="0.261799" upper="-0.261799""#, &["right_thumb_abd_joint", "upper"][..]),
+        // Not XML.
+        ("</robot>", "", &["fixture.urdf", "not valid URDF"][..]),
+        // A joint the wire contract lacks.
+        (r#"name="right_ring_abd_joint""#, r#"name="right_ring_spread_joint""#, &["right_ring_abd_joint", "missing"][..]),
+    ];
+    for (from, to, needles) in cases {
+        let err = urdf_error(from, to);
+        for n in needles {
+            assert!(err.contains(n), "edit {from:?}: error {err:?} lacks {n:?}");
+        }
+    }
+}
+
+/// The shipped models are valid URDF for the usual ROS tools, not only for urdf-rs: urdfdom's
+/// `check_urdf` (Debian's liburdfdom-tools, installed by the README's set-up command) parses them.
+#[test]
+fn shipped_urdfs_pass_urdfdom_check_urdf() {
+    let robots = Path::new(preshape_config::DEFAULT_CONFIG).parent().expect("dir").join("robots");
+    for side in ["right", "left"] {
+        let out = std::process::Command::new("check_urdf")
+            .arg(robots.join(format!("sah_{side}.urdf")))
+            .output()
+            .expect("check_urdf is missing: install Debian's liburdfdom-tools (see README.md set-up)");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "check_urdf failed for {side}: {text}{}", String::from_utf8_lossy(&out.stderr));
+        assert!(text.contains(&format!("root Link: {side}_palm")), "{text}");
+    }
+}
+
+/// The generated files are what the generator writes (nobody edited them by hand).
+#[test]
+fn shipped_urdfs_match_their_generator() {
+    let robots = Path::new(preshape_config::DEFAULT_CONFIG).parent().expect("dir").join("robots");
+    let dir = tempfile::tempdir().expect("temp dir");
+    std::fs::copy(robots.join("gen_sah_urdf.py"), dir.path().join("gen_sah_urdf.py")).expect("copy generator");
+    let status = std::process::Command::new("python3").arg(dir.path().join("gen_sah_urdf.py")).status().expect("python3");
+    assert!(status.success());
+    for side in ["right", "left"] {
+        let f = format!("sah_{side}.urdf");
+        assert_eq!(std::fs::read_to_string(dir.path().join(&f)).expect("generated"), std::fs::read_to_string(robots.join(&f)).expect("shipped"), "{f} differs from its generator's output");
+    }
+}

@@ -1,0 +1,8 @@
+//! The integration suite. Every test that touches iceoryx2 uses its own domain
+//! (`preshape_tests::unique_domain`), so tests run in parallel with each other and with other
+//! iceoryx2 users on the machine.
+
+mod alloc;
+mod fixtures;
+mod kinematics;
+mod processes;

@@ -1,0 +1,182 @@
+//! The real daemons as separate processes: the live loop, clean stops, restarts after SIGKILL,
+//! and bad input.
+
+use std::time::Duration;
+
+use preshape_config::Setup;
+use preshape_model::wire::iso_from_pose;
+use preshape_tests::{Daemon, Monitor, config_with, default_config, unique_domain, wait_until};
+
+fn start(domain: &str, wake: &str) -> (Daemon, Daemon) {
+    let cfg = default_config();
+    let cfg = cfg.to_str().expect("utf-8 path");
+    let bridge = Daemon::spawn("preshape-bridge", &["--config", cfg, "--domain", domain, "--wake", wake]);
+    let planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", domain, "--wake", wake]);
+    (bridge, planner)
+}
+
+/// The hand state the monitor sees is at the configured reach target.
+fn assert_at_target(m: &Monitor) {
+    let setup = Setup::load(default_config()).expect("default config");
+    for (h, (side, target)) in setup.config.planner.reach.iter().into_iter().enumerate() {
+        let target = target.expect("default config has both targets");
+        let base = iso_from_pose(&m.bases.poses[h]).expect("valid base pose");
+        let goal = target.base_pose.to_isometry();
+        let err = (base.translation.vector - goal.translation.vector).norm();
+        assert!(err < 0.003, "{side} base is {err} m from its target");
+        assert!((base.rotation * goal.rotation.inverse()).angle() < 0.02, "{side} base orientation off target");
+        for (name, want) in &target.joints_rad {
+            let i = preshape_interfaces::JOINT_NAMES.iter().position(|n| n == name).expect("wire joint");
+            let got = m.joints.hands[h].position_rad[i];
+            assert!((got - want).abs() < 0.02, "{side} {name} is at {got}, target {want}");
+        }
+        let model = &setup.hands[h];
+        assert_eq!(model.limit_violation(&m.joints.hands[h].position_rad, 1e-9), None, "{side} hand outside its joint limits");
+    }
+}
+
+fn live_loop(wake: &str, cycles: u64) {
+    let domain = unique_domain(&format!("live-{wake}"));
+    let (mut bridge, mut planner) = start(&domain, wake);
+    let mut m = Monitor::new(&domain);
+    let ran = wait_until(Duration::from_secs(60), || {
+        m.poll();
+        m.joints.header.seq >= cycles && m.status.flags & preshape_interfaces::status_flags::TARGET_REACHED != 0
+    });
+    assert!(ran, "after 60 s: {} cycles, status flags {:#x}; planner stderr:\n{}", m.joints.header.seq, m.status.flags, planner.stderr());
+    assert_at_target(&m);
+    assert!(m.box_moved_m() < 1e-9, "the box moved {} m", m.box_moved_m());
+    assert_eq!(m.objects.held_by, -1, "nobody holds the box");
+    assert_eq!(m.objects.on_table, 1, "the box stays on the table");
+    assert_eq!(m.joints.hands.iter().map(|h| h.contact_groups).sum::<u32>(), 0, "no hand touches anything");
+
+    let ps = planner.terminate();
+    let bs = bridge.terminate();
+    assert!(ps.success(), "planner exit {ps}; stderr:\n{}", planner.stderr());
+    assert!(bs.success(), "bridge exit {bs}; stderr:\n{}", bridge.stderr());
+    assert!(bridge.summary_u64("cycles") >= cycles);
+    assert!(planner.summary_u64("ticks") >= cycles - 100, "planner ticked {} times", planner.summary_u64("ticks"));
+    assert_eq!(planner.summary_u64("missed_states"), 0, "gaps in the state sequence");
+    assert_eq!(bridge.summary_u64("missed_commands"), 0, "gaps in the command sequence");
+    assert_eq!(planner.summary_value("reached").as_deref(), Some("true"));
+    for d in [&planner, &bridge] {
+        assert!(!d.stderr().contains("panicked"), "{} panicked:\n{}", d.name, d.stderr());
+    }
+}
+
+#[test]
+fn live_loop_event_driven() {
+    live_loop("event", 3000);
+}
+
+#[test]
+fn live_loop_busy_poll() {
+    live_loop("spin", 2000);
+}
+
+#[test]
+fn sigint_stops_both_cleanly() {
+    let domain = unique_domain("sigint");
+    let (mut bridge, mut planner) = start(&domain, "event");
+    let mut m = Monitor::new(&domain);
+    assert!(wait_until(Duration::from_secs(20), || {
+        m.poll();
+        m.commands() > 100
+    }));
+    for d in [&planner, &bridge] {
+        d.signal(libc::SIGINT);
+    }
+    for d in [&mut planner, &mut bridge] {
+        let s = d.wait_timeout(Duration::from_secs(5)).unwrap_or_else(|| panic!("{} ignored SIGINT", d.name));
+        assert!(s.success(), "{} exit {s}", d.name);
+        assert!(d.stdout().contains("summary:"), "{} printed no summary", d.name);
+    }
+}
+
+/// A restarted process joins the same domain again with no manual clean-up.
+#[test]
+fn restart_after_sigkill_of_either_process() {
+    let domain = unique_domain("sigkill");
+    let cfg = default_config();
+    let cfg = cfg.to_str().expect("utf-8 path");
+    let args = ["--config", cfg, "--domain", domain.as_str()];
+    let (mut bridge, mut planner) = start(&domain, "event");
+    let mut m = Monitor::new(&domain);
+    assert!(wait_until(Duration::from_secs(20), || {
+        m.poll();
+        m.commands() > 200
+    }));
+
+    // Kill the planner: the bridge holds (watchdog), a new planner takes over.
+    planner.kill();
+    let before = m.commands();
+    let mut planner = Daemon::spawn("preshape-planner", &args);
+    assert!(
+        wait_until(Duration::from_secs(20), || {
+            m.poll();
+            m.commands() > before + 500
+        }),
+        "no commands from the restarted planner; its stderr:\n{}",
+        planner.stderr()
+    );
+
+    // Kill the bridge: a new bridge starts its sequence afresh and the planner follows it.
+    m.poll();
+    let old_seq = m.joints.header.seq;
+    bridge.kill();
+    let mut bridge = Daemon::spawn("preshape-bridge", &args);
+    assert!(
+        wait_until(Duration::from_secs(20), || {
+            m.poll();
+            m.joints.header.seq < old_seq
+        }),
+        "no states from the restarted bridge; its stderr:\n{}",
+        bridge.stderr()
+    );
+    let statuses = m.statuses();
+    assert!(
+        wait_until(Duration::from_secs(20), || {
+            m.poll();
+            m.statuses() > statuses + 500 && m.status.state_seq < old_seq + 100_000
+        }),
+        "planner did not follow the restarted bridge; bridge stderr:\n{}",
+        bridge.stderr()
+    );
+    assert!(planner.terminate().success());
+    assert!(bridge.terminate().success());
+    assert_eq!(bridge.summary_u64("missed_commands"), 0);
+}
+
+#[test]
+fn bad_configuration_exits_non_zero_naming_file_key_and_value() {
+    let (_dir, path) = config_with(&[("rate_hz = 1000.0", "rate_hz = nan")]);
+    let p = path.to_str().expect("utf-8 path");
+    for bin in ["preshape-bridge", "preshape-planner"] {
+        let mut d = Daemon::spawn(bin, &["--config", p]);
+        let s = d.wait_timeout(Duration::from_secs(10)).expect("exits");
+        assert_eq!(s.code(), Some(1), "{bin} exit {s}");
+        let err = d.stderr();
+        assert!(err.contains(p) && err.contains("loop.rate_hz") && err.contains("NaN"), "{bin} stderr:\n{err}");
+        assert!(!err.contains("panicked"), "{bin} panicked:\n{err}");
+    }
+    let mut d = Daemon::spawn("preshape-planner", &["--config", "/nonexistent/preshape.toml"]);
+    assert_eq!(d.wait_timeout(Duration::from_secs(10)).and_then(|s| s.code()), Some(1));
+    assert!(d.stderr().contains("/nonexistent/preshape.toml"), "stderr:\n{}", d.stderr());
+}
+
+#[test]
+fn bad_urdf_exits_non_zero_naming_the_element() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let robots = std::path::Path::new(preshape_config::DEFAULT_CONFIG).parent().expect("dir").join("robots");
+    let urdf = std::fs::read_to_string(robots.join("sah_right.urdf")).expect("urdf");
+    let broken = urdf.replacen("<parent link=\"right_index_proximal\"/>", "<parent link=\"right_index_phalanx\"/>", 1);
+    assert_ne!(broken, urdf);
+    let bad = dir.path().join("bad.urdf");
+    std::fs::write(&bad, broken).expect("write");
+    let shipped = robots.join("sah_right.urdf");
+    let (_cdir, path) = config_with(&[(shipped.to_str().expect("utf-8"), bad.to_str().expect("utf-8"))]);
+    let mut d = Daemon::spawn("preshape-bridge", &["--config", path.to_str().expect("utf-8")]);
+    assert_eq!(d.wait_timeout(Duration::from_secs(10)).and_then(|s| s.code()), Some(1));
+    let err = d.stderr();
+    assert!(err.contains("hands.right.urdf") && err.contains("right_index_pip_joint") && err.contains("right_index_phalanx"), "stderr:\n{err}");
+}
