@@ -29,3 +29,15 @@ pub const MAX_SUBSCRIBERS: usize = 8;
 /// Messages a message service keeps (see `transport`): a reader may fall this many behind
 /// before it misses one.
 pub const RING: usize = 32;
+
+/// Heartbeats are sent at this period.
+pub const HEARTBEAT_PERIOD: core::time::Duration = core::time::Duration::from_millis(100);
+
+/// How long a subscriber of a per-cycle service waits in silence before it looks for a restarted
+/// publisher: five cycles, and at least 20 ms.
+pub fn stale_after(period_ns: u64) -> core::time::Duration {
+    core::time::Duration::from_nanos((5 * period_ns).max(20_000_000))
+}
+
+/// The same for heartbeats: three heartbeat periods.
+pub const HEARTBEAT_STALE_AFTER: core::time::Duration = core::time::Duration::from_millis(300);

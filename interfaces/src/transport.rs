@@ -9,6 +9,12 @@
 //! `header.seq` whether it was overwritten before it could be read (counted as missed). Nothing is
 //! lost while a reader is fewer than `RING` messages behind.
 //!
+//! A crashed (SIGKILLed) publisher cannot hand its blackboard entries back (iceoryx2 0.10 keeps
+//! them marked as taken), so a restarted publisher takes the next free *generation* of the
+//! service (`<service>/g<N>`, N < [`GENERATIONS`]). A subscriber whose publisher has been silent
+//! for its `stale_after` looks for the generation with the newest message and follows it; a
+//! generation nobody uses any more is removed with its dead node.
+//!
 //! Why not iceoryx2 publish-subscribe: in 0.10 every `loan` boxes a small reference-counted
 //! state on the heap, and the tick must not allocate. Blackboard updates are lock-free copies
 //! into shared memory with no allocation. Wake-ups use iceoryx2 events, which do not allocate
@@ -17,8 +23,8 @@
 //! # Real-time
 //! [`Publisher::send`], [`Subscriber::take_newest`] (once connected), [`Notifier::notify`] and
 //! [`Listener`]'s waits do not allocate on success; they are the only system work on a tick.
-//! Construction allocates, and so does a subscriber's connection attempt while its publisher's
-//! service does not exist yet.
+//! Construction allocates, and so does a subscriber's search for its publisher while the
+//! publisher is missing or silent.
 //!
 //! # Crashes
 //! A process killed with SIGKILL leaves its iceoryx2 node behind. [`Endpoint::new`] removes the
@@ -33,6 +39,7 @@ use std::rc::Rc;
 use iceoryx2::port::{listener, notifier, reader, writer};
 use iceoryx2::prelude::*;
 
+use crate::clock::monotonic_ns;
 use crate::msg::{Command, Header, Heartbeat, HandBasePoses, JointStates, LAYOUT_VERSION, ObjectPoses, PlannerStatus};
 use crate::services::{MAX_PUBLISHERS, MAX_SUBSCRIBERS, RING};
 
@@ -169,19 +176,23 @@ impl Endpoint {
     /// A publisher of `T` on `service`: creates the service, or opens it when it exists (a peer
     /// reads it, or a crashed predecessor left it).
     pub fn publisher<T: Message>(&self, service: &'static str) -> Result<Publisher<T>, TransportError> {
-        let name = Self::service_name(service)?;
-        let mut last = String::new();
-        for attempt in 0..20u64 {
-            match self.try_publisher::<T>(service, &name) {
-                Ok(p) => return Ok(p),
-                Err(e) => {
-                    last = e;
-                    let _ = self.node.try_cleanup_dead_nodes();
-                    std::thread::sleep(Duration::from_millis(10 * (attempt + 1)));
+        let mut reasons = String::new();
+        for attempt in 0..5u64 {
+            for g in 0..GENERATIONS {
+                let name = generation_name(service, g)?;
+                match self.try_publisher::<T>(service, &name) {
+                    Ok(p) => return Ok(p),
+                    Err(e) => {
+                        if attempt == 4 {
+                            reasons.push_str(&format!("generation {g}: {e}; "));
+                        }
+                    }
                 }
             }
+            let _ = self.node.try_cleanup_dead_nodes();
+            std::thread::sleep(Duration::from_millis(20 * (attempt + 1)));
         }
-        Err(TransportError::Port { service, port: "publisher", reason: last })
+        Err(TransportError::Port { service, port: "publisher", reason: reasons })
     }
 
     fn try_publisher<T: Message>(&self, service: &'static str, name: &ServiceName) -> Result<Publisher<T>, String> {
@@ -209,11 +220,27 @@ impl Endpoint {
     }
 
     /// A subscriber of `T` on `service`. It connects when the publisher's service exists (at once,
-    /// or in a later [`Subscriber::take_newest`]).
-    pub fn subscriber<T: Message>(&self, service: &'static str) -> Result<Subscriber<T>, TransportError> {
-        let name = Self::service_name(service)?;
-        let mut s = Subscriber { node: self.node.clone(), name, link: None, service, last_seq: None, missed: 0, rejected: 0, received: 0 };
-        s.connect();
+    /// or in a later [`Subscriber::take_newest`]), and looks for a restarted publisher when the
+    /// current one has been silent for `stale_after`: give a few of the publisher's periods.
+    pub fn subscriber<T: Message>(&self, service: &'static str, stale_after: Duration) -> Result<Subscriber<T>, TransportError> {
+        let mut names = Vec::with_capacity(GENERATIONS);
+        for g in 0..GENERATIONS {
+            names.push(generation_name(service, g)?);
+        }
+        let mut s = Subscriber {
+            node: self.node.clone(),
+            names,
+            link: None,
+            service,
+            stale_ns: stale_after.as_nanos() as u64,
+            last_news_ns: 0,
+            last_search_ns: 0,
+            last_seq: None,
+            missed: 0,
+            rejected: 0,
+            received: 0,
+        };
+        s.search(monotonic_ns());
         Ok(s)
     }
 
@@ -239,6 +266,13 @@ impl Endpoint {
 }
 
 type Factory = iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>;
+
+/// Generations of a message service a restarted publisher can move to.
+pub const GENERATIONS: usize = 8;
+
+fn generation_name(service: &'static str, g: usize) -> Result<ServiceName, TransportError> {
+    ServiceName::new(&format!("{service}/g{g}")).map_err(|e| TransportError::Service { service, what: "name", reason: format!("{e:?}") })
+}
 
 /// Sends `T`, numbering the messages: the publisher owns `header.seq`.
 pub struct Publisher<T: Message> {
@@ -289,18 +323,44 @@ impl<T: Message> Publisher<T> {
 }
 
 struct Link<T: Message> {
+    generation: usize,
     slots: Vec<reader::EntryHandle<Ipc, u64, T>>,
     head: reader::EntryHandle<Ipc, u64, u64>,
     _reader: reader::Reader<Ipc, u64>,
     _factory: Factory,
 }
 
+impl<T: Message> Link<T> {
+    fn open(node: &Node<Ipc>, name: &ServiceName, generation: usize) -> Option<Self> {
+        let factory = node.service_builder(name).blackboard_opener::<u64>().max_readers(MAX_SUBSCRIBERS).open().ok()?;
+        let reader = factory.reader_builder().create().ok()?;
+        let mut slots = Vec::with_capacity(RING);
+        for k in 0..RING as u64 {
+            slots.push(reader.entry::<T>(&k).ok()?);
+        }
+        let head = reader.entry::<u64>(&(RING as u64)).ok()?;
+        Some(Self { generation, slots, head, _reader: reader, _factory: factory })
+    }
+
+    /// Stamp of the newest message, 0 when none.
+    fn newest_stamp(&self) -> u64 {
+        let head = *self.head.get();
+        if head == 0 {
+            return 0;
+        }
+        self.slots[(head % RING as u64) as usize].get().header().stamp_ns
+    }
+}
+
 /// Receives `T` and keeps count of what went missing.
 pub struct Subscriber<T: Message> {
     node: Rc<Node<Ipc>>,
-    name: ServiceName,
+    names: Vec<ServiceName>,
     link: Option<Link<T>>,
     service: &'static str,
+    stale_ns: u64,
+    last_news_ns: u64,
+    last_search_ns: u64,
     last_seq: Option<u64>,
     missed: u64,
     rejected: u64,
@@ -311,7 +371,7 @@ impl<T: Message> Debug for Subscriber<T> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Subscriber")
             .field("service", &self.service)
-            .field("connected", &self.link.is_some())
+            .field("generation", &self.link.as_ref().map(|l| l.generation))
             .field("last_seq", &self.last_seq)
             .field("missed", &self.missed)
             .field("rejected", &self.rejected)
@@ -320,23 +380,34 @@ impl<T: Message> Debug for Subscriber<T> {
 }
 
 impl<T: Message> Subscriber<T> {
-    fn connect(&mut self) {
-        let Ok(factory) = self.node.service_builder(&self.name).blackboard_opener::<u64>().max_readers(MAX_SUBSCRIBERS).open() else {
-            return;
-        };
-        let Ok(reader) = factory.reader_builder().create() else { return };
-        let mut slots = Vec::with_capacity(RING);
-        for k in 0..RING as u64 {
-            let Ok(e) = reader.entry::<T>(&k) else { return };
-            slots.push(e);
+    /// Connects to the generation with the newest message (allocates).
+    fn search(&mut self, now_ns: u64) {
+        self.last_search_ns = now_ns;
+        let current = self.link.as_ref().map_or(0, Link::newest_stamp);
+        let mut best: Option<(u64, Link<T>)> = None;
+        for (g, name) in self.names.iter().enumerate() {
+            if self.link.as_ref().is_some_and(|l| l.generation == g) {
+                continue;
+            }
+            let Some(link) = Link::open(&self.node, name, g) else { continue };
+            let stamp = link.newest_stamp();
+            // Not connected: take any generation (the newest). Connected: only a newer one.
+            let better = if self.link.is_some() { stamp > current } else { true };
+            if better && best.as_ref().is_none_or(|(s, _)| stamp > *s) {
+                best = Some((stamp, link));
+            }
         }
-        let Ok(head) = reader.entry::<u64>(&(RING as u64)) else { return };
-        self.link = Some(Link { slots, head, _reader: reader, _factory: factory });
+        if let Some((_, link)) = best {
+            self.link = Some(link);
+            // A new publisher numbers afresh.
+            self.last_seq = None;
+            self.last_news_ns = now_ns;
+        }
     }
 
-    /// Whether the publisher's service has been found.
-    pub fn connected(&self) -> bool {
-        self.link.is_some()
+    /// The generation of the publisher followed, once found.
+    pub fn generation(&self) -> Option<usize> {
+        self.link.as_ref().map(|l| l.generation)
     }
 
     /// Reads every message not seen yet and copies the newest valid one into `out`; returns
@@ -348,17 +419,29 @@ impl<T: Message> Subscriber<T> {
     /// # Real-time
     /// No allocation once connected.
     pub fn take_newest(&mut self, out: &mut T) -> Result<bool, TransportError> {
-        if self.link.is_none() {
-            self.connect();
+        let got = self.read(out);
+        if !got {
+            let now = monotonic_ns();
+            // Not connected: retry every 10 ms. Connected: look for a restarted publisher when
+            // this one has been silent for `stale_after`.
+            let retry = if self.link.is_some() { self.stale_ns } else { self.stale_ns.min(10_000_000) };
+            if now.saturating_sub(self.last_news_ns) > self.stale_ns && now.saturating_sub(self.last_search_ns) > retry {
+                self.search(now);
+                return Ok(self.read(out));
+            }
         }
-        let Some(link) = &self.link else { return Ok(false) };
+        Ok(got)
+    }
+
+    fn read(&mut self, out: &mut T) -> bool {
+        let Some(link) = &self.link else { return false };
         let head = *link.head.get();
         if head == 0 {
-            return Ok(false);
+            return false;
         }
         let ring = RING as u64;
         let first = match self.last_seq {
-            Some(last) if head == last => return Ok(false),
+            Some(last) if head == last => return false,
             Some(last) if head > last => last + 1,
             // First read, or a restarted publisher: only the newest counts.
             _ => head,
@@ -384,7 +467,10 @@ impl<T: Message> Subscriber<T> {
             got = true;
         }
         self.last_seq = Some(head);
-        Ok(got)
+        if got {
+            self.last_news_ns = monotonic_ns();
+        }
+        got
     }
 
     /// Messages lost between received ones.
@@ -444,12 +530,14 @@ impl Debug for Listener {
 
 impl Listener {
     /// Blocks until a notification or `timeout`; drains every pending notification (events
-    /// coalesce). Returns whether any arrived.
+    /// coalesce). Returns whether any arrived. A signal ends the wait early (with `false`), so the
+    /// caller sees its shutdown flag.
     pub fn wait(&self, timeout: Duration) -> Result<bool, TransportError> {
-        self.port
-            .timed_wait(|_| {}, timeout)
-            .map(|n| n > 0)
-            .map_err(|e| TransportError::Event { service: self.service, reason: format!("{e:?}") })
+        match self.port.timed_wait(|_| {}, timeout) {
+            Ok(n) => Ok(n > 0),
+            Err(listener::ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(TransportError::Event { service: self.service, reason: format!("{e:?}") }),
+        }
     }
 
     /// Drains pending notifications without blocking.

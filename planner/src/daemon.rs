@@ -94,15 +94,15 @@ impl PlannerLoop {
         let shapes = [HandShapes::new(&models[0]), HandShapes::new(&models[1])];
         let period_ns = setup.period_ns();
         Ok(Self {
-            joints_sub: endpoint.subscriber(services::JOINT_STATES)?,
-            bases_sub: endpoint.subscriber(services::HAND_BASE_POSES)?,
-            objects_sub: endpoint.subscriber(services::OBJECT_POSES)?,
+            joints_sub: endpoint.subscriber(services::JOINT_STATES, services::stale_after(period_ns))?,
+            bases_sub: endpoint.subscriber(services::HAND_BASE_POSES, services::stale_after(period_ns))?,
+            objects_sub: endpoint.subscriber(services::OBJECT_POSES, services::stale_after(period_ns))?,
             state_ready: endpoint.listener(services::STATE_READY)?,
             command_pub: endpoint.publisher(services::COMMAND)?,
             command_ready: endpoint.notifier(services::COMMAND_READY)?,
             status_pub: endpoint.publisher(services::PLANNER_STATUS)?,
             heartbeat_pub: endpoint.publisher(services::HEARTBEAT_PLANNER)?,
-            bridge_heartbeat: endpoint.subscriber(services::HEARTBEAT_BRIDGE)?,
+            bridge_heartbeat: endpoint.subscriber(services::HEARTBEAT_BRIDGE, services::HEARTBEAT_STALE_AFTER)?,
             joints: JointStates::default(),
             bases: HandBasePoses::default(),
             objects: ObjectPoses::default(),

@@ -81,10 +81,10 @@ fn run() -> anyhow::Result<()> {
     let (mut planner, planner_out) = spawn(&sibling("preshape-planner")?, "planner", &planner_args)?;
 
     let watch = Endpoint::new(&domain, "preshape-demo")?;
-    let mut states = watch.subscriber::<JointStates>(services::JOINT_STATES)?;
-    let mut objects = watch.subscriber::<ObjectPoses>(services::OBJECT_POSES)?;
-    let mut commands = watch.subscriber::<Command>(services::COMMAND)?;
-    let mut status = watch.subscriber::<PlannerStatus>(services::PLANNER_STATUS)?;
+    let mut states = watch.subscriber::<JointStates>(services::JOINT_STATES, services::stale_after(1_000_000))?;
+    let mut objects = watch.subscriber::<ObjectPoses>(services::OBJECT_POSES, services::stale_after(1_000_000))?;
+    let mut commands = watch.subscriber::<Command>(services::COMMAND, services::stale_after(1_000_000))?;
+    let mut status = watch.subscriber::<PlannerStatus>(services::PLANNER_STATUS, services::stale_after(1_000_000))?;
     let (mut js, mut ob, mut cmd, mut st) = (JointStates::default(), ObjectPoses::default(), Command::default(), PlannerStatus::default());
     let start = Instant::now();
     let (mut last_t, mut last_states, mut last_cmds) = (0.0, 0u64, 0u64);

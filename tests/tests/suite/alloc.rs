@@ -80,9 +80,16 @@ fn no_allocation_per_tick_in_either_loop() {
         bridge.tick(*now).expect("bridge tick");
         assert!(planner.poll().expect("planner tick"), "the planner saw no state");
     };
-    // Start-up: the first ticks may allocate (lazy statics, first samples).
-    for _ in 0..300 {
+    // Start-up: the first ticks may allocate (lazy statics, subscribers finding publishers that
+    // appeared after them, which they retry every 10 ms). Run at about real time until each side
+    // sees the other's heartbeat.
+    let started = std::time::Instant::now();
+    let mut warm = 0;
+    while warm < 300 || !(bridge.stats().planner_alive && planner.stats().bridge_alive) {
+        assert!(started.elapsed().as_secs() < 10, "the loops did not connect");
         step(&mut now, &mut bridge, &mut planner);
+        std::thread::sleep(std::time::Duration::from_micros(300));
+        warm += 1;
     }
     let ticks_before = planner.stats().ticks;
     let ((), allocations) = counted(|| {

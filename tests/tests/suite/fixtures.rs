@@ -51,9 +51,9 @@ fn invalid_values_name_key_and_value() {
 #[test]
 fn unknown_keys_and_syntax_errors_carry_the_line() {
     let err = rejected(&[("rate_hz = 1000.0", "rate_hz = 1000.0\nrate_hertz = 5.0")]);
-    assert!(err.contains("rate_hertz") && err.contains(":15:"), "{err}");
+    assert!(err.contains("rate_hertz") && err.contains(":10:"), "{err}");
     let err = rejected(&[("rate_hz = 1000.0", "rate_hz = = 1000.0")]);
-    assert!(err.contains(":14:"), "{err}");
+    assert!(err.contains(":9:"), "{err}");
 }
 
 #[test]
