@@ -11,7 +11,8 @@
 //!   effort) stops closing, so a hand squeezes a box without crushing it.
 //! - The box is held by a hand whose thumb group and palm or finger group touch it from opposing
 //!   sides: it then moves rigidly with that hand's base. A box not held is pushed out of any link
-//!   that penetrates it (sliding on the table) and, when released above the table, set down on it.
+//!   that presses into it deeper than a friction threshold (sliding on the table), unless links
+//!   press from opposing sides (it is squeezed); released above the table, it is set down on it.
 //!
 //! # Real-time
 //! After [`Sim::new`], [`Backend::read_state`] and [`Backend::write_command`] do not allocate.
@@ -40,6 +41,8 @@ pub enum SimError {
 const CONTACT_MARGIN: f64 = 1e-3;
 /// A table penetration deeper than this (m) undoes the hand's step.
 const TABLE_TOLERANCE: f64 = 2e-3;
+/// A link must press deeper than this (m) to slide the box: static friction.
+const PUSH_DEPTH: f64 = 5e-4;
 /// Longest simulated step (s); a longer gap (a stalled process) is integrated in pieces.
 const MAX_STEP_S: f64 = 0.005;
 
@@ -318,14 +321,23 @@ impl Sim {
             let lowest = self.lowest_corner_z();
             self.on_table = lowest <= self.top_of_table() + CONTACT_MARGIN;
         } else {
-            // Pushed out of penetrating links (horizontally while on the table).
+            // Pushed out of penetrating links (horizontally while on the table), unless links
+            // press from opposing sides: then it is squeezed and stays (static friction, quasi-
+            // static). Shallow contacts do not overcome friction.
             let mut push = Vector3::<f64>::zeros();
+            let mut first: Option<Vector3<f64>> = None;
+            let mut opposed = false;
             for hand in &self.hands {
                 for c in hand.box_contacts.iter().flatten() {
-                    if c.dist < 0.0 {
-                        let mut d = c.normal * (-c.dist);
+                    if c.dist < -PUSH_DEPTH {
+                        let mut d = c.normal * (-c.dist - PUSH_DEPTH);
                         if self.on_table {
                             d.z = 0.0;
+                        }
+                        match first {
+                            None => first = Some(d),
+                            Some(f) if f.dot(&d) < 0.0 => opposed = true,
+                            Some(_) => {}
                         }
                         for k in 0..3 {
                             if d[k].abs() > push[k].abs() {
@@ -334,6 +346,9 @@ impl Sim {
                         }
                     }
                 }
+            }
+            if opposed {
+                push = Vector3::zeros();
             }
             self.box_pose.translation.vector += push;
             // Set down on the table when released above it.
@@ -461,3 +476,123 @@ impl Backend for Sim {
 }
 
 const _: () = assert!(JOINTS_PER_HAND == NQ);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use preshape_config::{DEFAULT_CONFIG, Setup};
+    use preshape_interfaces::{RIGHT, LEFT};
+
+    /// The default scene with a small box in front of the right hand and the hand placed to grasp it.
+    fn grasp_scene() -> Setup {
+        let text = std::fs::read_to_string(DEFAULT_CONFIG).expect("default config")
+            .replace("size_m = [0.06, 0.16, 0.10]", "size_m = [0.08, 0.06, 0.10]")
+            .replace("position_xy_m = [0.5, 0.0]", "position_xy_m = [0.45, 0.0]")
+            .replace("position_m = [0.45, -0.45, 0.30]", "position_m = [0.45, -0.165, 0.155]");
+        Setup::from_str(&text, std::path::Path::new(DEFAULT_CONFIG)).expect("grasp scene")
+    }
+
+    fn command(hand: usize, q: &[f64; NQ], base: &Isometry3<f64>) -> Command {
+        let mut c = Command::default();
+        for h in 0..HANDS {
+            c.hands[h].mode = CommandMode::Hold as u32;
+        }
+        c.hands[hand].mode = CommandMode::Position as u32;
+        c.hands[hand].joint_position_rad = *q;
+        c.hands[hand].base_target = pose_from_iso(base);
+        c
+    }
+
+    fn run(sim: &mut Sim, cmd: &Command, t: &mut u64, ms: u64) -> StateFrame {
+        let mut f = StateFrame::default();
+        for _ in 0..ms {
+            *t += 1_000_000;
+            sim.write_command(cmd).expect("command");
+            sim.read_state(*t, &mut f).expect("state");
+        }
+        f
+    }
+
+    #[test]
+    fn a_closing_hand_holds_the_box_without_crushing_it_and_carries_it() {
+        let setup = grasp_scene();
+        let mut sim = Sim::new(&setup);
+        let mut t = 0;
+        let base = setup.config.hands.right.base_pose.to_isometry();
+        let box0 = sim.box_pose();
+        // Thumb into opposition first, fingers open.
+        let mut q = [0.0; NQ];
+        q[0] = 1.5;
+        setup.hands[RIGHT].clamp_to_limits(&mut q);
+        run(&mut sim, &command(RIGHT, &q, &base), &mut t, 1500);
+        assert_eq!(sim.held_by(), None);
+        // Close thumb (at its base joint) and fingers fully: the torque limit stops them on the box.
+        q[2] = 1.3;
+        q[3] = 0.1;
+        for f in [6, 10, 14] {
+            q[f] = 1.3;
+            q[f + 1] = 1.3;
+        }
+        setup.hands[RIGHT].clamp_to_limits(&mut q);
+        let f = run(&mut sim, &command(RIGHT, &q, &base), &mut t, 3000);
+        assert_eq!(sim.held_by(), Some(RIGHT), "opposing contacts hold the box");
+        assert_eq!(f.objects.held_by, 0);
+        let hand = &f.joints.hands[RIGHT];
+        assert!(hand.contact_groups & 0b110 == 0b110, "thumb and fingers touch: {:#b}", hand.contact_groups);
+        // Not crushed: the fingers stopped short of their closed targets, torques near the limit.
+        assert!(hand.position_rad[6] < 1.25, "index flexion {} went through the box", hand.position_rad[6]);
+        let max_tau = hand.torque_nm.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(max_tau > 0.5 && max_tau < 12.0, "contact torque {max_tau}");
+        // Lift: the box follows the hand.
+        let lifted = Isometry3::translation(0.0, 0.0, 0.08) * base;
+        let f = run(&mut sim, &command(RIGHT, &hand.position_rad, &lifted), &mut t, 2000);
+        let rise = sim.box_pose().translation.vector.z - box0.translation.vector.z;
+        assert!((rise - 0.08).abs() < 0.005, "the box rose {rise} m");
+        assert_eq!(f.objects.on_table, 0);
+        // Open the hand: the box is released and set down on the table.
+        let mut open = hand.position_rad;
+        open[2] = 0.0;
+        for k in [6, 10, 14] {
+            open[k] = 0.0;
+        }
+        setup.hands[RIGHT].clamp_to_limits(&mut open);
+        let f = run(&mut sim, &command(RIGHT, &open, &lifted), &mut t, 2000);
+        assert_eq!(sim.held_by(), None);
+        assert_eq!(f.objects.on_table, 1);
+        assert!((sim.box_pose().translation.vector.z - box0.translation.vector.z).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_hand_pushes_a_box_it_does_not_hold_along_the_table() {
+        let setup = grasp_scene();
+        let mut sim = Sim::new(&setup);
+        let mut t = 0;
+        let box0 = sim.box_pose();
+        // Left hand (palm down, fingers -y) swept in +x through where the box stands, fingers low.
+        let start = Isometry3::from_parts(Translation3::new(0.30, 0.20, 0.06), setup.config.hands.left.base_pose.to_isometry().rotation);
+        let mut q = setup.hands[LEFT].open();
+        run(&mut sim, &command(LEFT, &q, &start), &mut t, 3000);
+        assert_eq!(sim.box_pose(), box0, "not touched yet");
+        q[0] = 0.0;
+        let end = Isometry3::translation(0.25, 0.0, 0.0) * start;
+        let f = run(&mut sim, &command(LEFT, &q, &end), &mut t, 3000);
+        let moved = sim.box_pose().translation.vector - box0.translation.vector;
+        assert!(moved.x > 0.05, "box pushed along +x by {moved:?}");
+        assert!(moved.z.abs() < 1e-9, "the box stays on the table");
+        assert_eq!(f.objects.on_table, 1);
+        assert_eq!(sim.held_by(), None);
+    }
+
+    #[test]
+    fn the_table_stops_a_hand() {
+        let setup = grasp_scene();
+        let mut sim = Sim::new(&setup);
+        let mut t = 0;
+        let base = setup.config.hands.left.base_pose.to_isometry();
+        let down = Isometry3::translation(0.0, 0.0, -0.5) * base;
+        let f = run(&mut sim, &command(LEFT, &setup.hands[LEFT].open(), &down), &mut t, 4000);
+        let z = f.bases.poses[LEFT].position_m[2];
+        assert!(z > 0.0 && z < 0.1, "hand base stopped above the table at {z}");
+        assert!(f.joints.hands[LEFT].contact_groups != 0, "the hand touches the table");
+    }
+}
