@@ -168,7 +168,7 @@ impl<B: Backend> BridgeLoop<B> {
         self.state_ready.notify()?;
         self.stats.cycles = seq;
 
-        if seq % self.heartbeat_every == 0 {
+        if seq.is_multiple_of(self.heartbeat_every) {
             self.send_heartbeat(now_ns, LifeState::Running)?;
             if self.planner_heartbeat.take_newest(&mut self.planner_hb)? {
                 self.planner_hb_ns = Some(now_ns);

@@ -14,8 +14,8 @@
 
 use nalgebra::Isometry3;
 use preshape_interfaces::{Command, CommandMode, HANDS};
-use preshape_model::wire::{iso_from_pose, pose_from_iso};
 use preshape_model::motion::{step_joints_toward, step_pose_toward};
+use preshape_model::wire::{iso_from_pose, pose_from_iso};
 use preshape_model::{HandModel, NQ};
 
 use crate::backend::{Backend, StateFrame};
@@ -59,7 +59,15 @@ pub struct Safety<B> {
 
 impl<B: Backend> Safety<B> {
     pub fn new(inner: B, limits: SafetyLimits) -> Self {
-        Self { inner, limits, state: StateFrame::default(), have_state: false, last: [None; HANDS], out: Command::default(), counters: SafetyCounters::default() }
+        Self {
+            inner,
+            limits,
+            state: StateFrame::default(),
+            have_state: false,
+            last: [None; HANDS],
+            out: Command::default(),
+            counters: SafetyCounters::default(),
+        }
     }
     pub fn counters(&self) -> SafetyCounters {
         self.counters
@@ -109,7 +117,10 @@ impl<B: Backend> Backend for Safety<B> {
                 Some(CommandMode::Hold) => None,
                 Some(CommandMode::Position) => {
                     let base = iso_from_pose(&hc.base_target);
-                    let ok = finite(&hc.joint_position_rad) && finite(&hc.joint_velocity_rad_s) && hc.max_torque_nm.is_finite() && hc.max_torque_nm >= 0.0;
+                    let ok = finite(&hc.joint_position_rad)
+                        && finite(&hc.joint_velocity_rad_s)
+                        && hc.max_torque_nm.is_finite()
+                        && hc.max_torque_nm >= 0.0;
                     match base {
                         Some(b) if ok => Some(b),
                         _ => {
@@ -145,7 +156,8 @@ impl<B: Backend> Backend for Safety<B> {
             let mut stepped = q_prev;
             limited |= step_joints_toward(model, &mut stepped, &q, dt);
             let q = stepped;
-            let (limited_base, lb) = step_pose_toward(&base_prev, &base, self.limits.base_speed_m_s * dt, self.limits.base_angular_speed_rad_s * dt);
+            let (limited_base, lb) =
+                step_pose_toward(&base_prev, &base, self.limits.base_speed_m_s * dt, self.limits.base_angular_speed_rad_s * dt);
             limited |= lb;
             hc.joint_position_rad = q;
             hc.base_target = pose_from_iso(&limited_base);

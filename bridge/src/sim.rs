@@ -216,8 +216,8 @@ impl Sim {
             hand.model.forward(&hand.base, &hand.q, &mut hand.frames);
             hand.shapes.update(&hand.model, &hand.frames);
         }
-        for i in 0..NQ {
-            hand.qd[i] = (hand.q[i] - q_prev[i]) / dt;
+        for ((v, q), p) in hand.qd.iter_mut().zip(&hand.q).zip(&q_prev) {
+            *v = (q - p) / dt;
         }
         hand.base_lin = (hand.base.translation.vector - base_prev.translation.vector) / dt;
         hand.base_ang = (hand.base.rotation * base_prev.rotation.inverse()).scaled_axis() / dt;
@@ -281,7 +281,13 @@ impl Sim {
                 if d > ri + rj + CONTACT_MARGIN {
                     continue;
                 }
-                if let Ok(Some(_)) = query::contact(&a.shapes.parry_poses[i], &a.shapes.cuboids[i], &b.shapes.parry_poses[j], &b.shapes.cuboids[j], CONTACT_MARGIN) {
+                if let Ok(Some(_)) = query::contact(
+                    &a.shapes.parry_poses[i],
+                    &a.shapes.cuboids[i],
+                    &b.shapes.parry_poses[j],
+                    &b.shapes.cuboids[j],
+                    CONTACT_MARGIN,
+                ) {
                     a.contact_groups |= 1 << a.shapes.groups[i].index();
                     b.contact_groups |= 1 << b.shapes.groups[j].index();
                 }
@@ -481,11 +487,12 @@ const _: () = assert!(JOINTS_PER_HAND == NQ);
 mod tests {
     use super::*;
     use preshape_config::{DEFAULT_CONFIG, Setup};
-    use preshape_interfaces::{RIGHT, LEFT};
+    use preshape_interfaces::{LEFT, RIGHT};
 
     /// The default scene with a small box in front of the right hand and the hand placed to grasp it.
     fn grasp_scene() -> Setup {
-        let text = std::fs::read_to_string(DEFAULT_CONFIG).expect("default config")
+        let text = std::fs::read_to_string(DEFAULT_CONFIG)
+            .expect("default config")
             .replace("size_m = [0.06, 0.16, 0.10]", "size_m = [0.08, 0.06, 0.10]")
             .replace("position_xy_m = [0.5, 0.0]", "position_xy_m = [0.45, 0.0]")
             .replace("position_m = [0.45, -0.45, 0.30]", "position_m = [0.45, -0.165, 0.155]");

@@ -36,7 +36,7 @@ pub enum ConfigError {
     #[error("{file}: {key} = {value}: {reason}")]
     Invalid { file: PathBuf, key: String, value: String, reason: String },
     #[error("{file}: {key}: {source}")]
-    Model { file: PathBuf, key: String, source: ModelError },
+    Model { file: PathBuf, key: String, source: Box<ModelError> },
 }
 
 /// The whole configuration file.
@@ -374,8 +374,11 @@ impl Setup {
         let dir = file.parent().unwrap_or(Path::new("."));
         let load = |side: &str, h: &HandConfig| -> Result<HandModel, ConfigError> {
             let key = format!("hands.{side}.urdf");
-            let mut model = HandModel::from_urdf_file(dir.join(&h.urdf), &h.prefix)
-                .map_err(|source| ConfigError::Model { file: file.to_path_buf(), key, source })?;
+            let mut model = HandModel::from_urdf_file(dir.join(&h.urdf), &h.prefix).map_err(|e| ConfigError::Model {
+                file: file.to_path_buf(),
+                key,
+                source: Box::new(e),
+            })?;
             validate::apply_limits(&config, file, side, &mut model)?;
             Ok(model)
         };

@@ -59,9 +59,7 @@ impl Config {
     pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
         let c = Check { file };
         let d = &self.transport.domain;
-        let ok = !d.is_empty()
-            && d.len() <= 64
-            && d.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.');
+        let ok = !d.is_empty() && d.len() <= 64 && d.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.');
         if !ok {
             return Err(c.fail("transport.domain", format!("{d:?}"), "must be 1 to 64 letters, digits, '_', '-' or '.'"));
         }
@@ -69,7 +67,11 @@ impl Config {
         let period_ms = 1e3 / rate;
         let pt = c.positive("loop.peer_timeout_ms", self.r#loop.peer_timeout_ms)?;
         if pt < 3.0 * period_ms.max(100.0) {
-            return Err(c.fail("loop.peer_timeout_ms", pt, format!("must be at least 3 heartbeat periods ({} ms)", 3.0 * period_ms.max(100.0))));
+            return Err(c.fail(
+                "loop.peer_timeout_ms",
+                pt,
+                format!("must be at least 3 heartbeat periods ({} ms)", 3.0 * period_ms.max(100.0)),
+            ));
         }
         for (side, h) in self.hands.iter() {
             c.pose(&format!("hands.{side}.base_pose"), &h.base_pose)?;
@@ -140,10 +142,18 @@ pub(crate) fn apply_limits(config: &Config, file: &Path, side: &str, model: &mut
             return Err(c.fail(format!("{key}.name"), format!("{:?}", j.name), "is a coupled joint; limit its master instead"));
         }
         if j.lower_rad < info.lower_rad - 1e-9 {
-            return Err(c.fail(format!("{key}.lower_rad"), j.lower_rad, format!("is below the {side} URDF's limit {} of {}", info.lower_rad, info.name)));
+            return Err(c.fail(
+                format!("{key}.lower_rad"),
+                j.lower_rad,
+                format!("is below the {side} URDF's limit {} of {}", info.lower_rad, info.name),
+            ));
         }
         if j.upper_rad > info.upper_rad + 1e-9 {
-            return Err(c.fail(format!("{key}.upper_rad"), j.upper_rad, format!("is above the {side} URDF's limit {} of {}", info.upper_rad, info.name)));
+            return Err(c.fail(
+                format!("{key}.upper_rad"),
+                j.upper_rad,
+                format!("is above the {side} URDF's limit {} of {}", info.upper_rad, info.name),
+            ));
         }
         model.narrow_joint_limits(w, j.lower_rad, j.upper_rad);
     }

@@ -28,10 +28,8 @@ pub fn monotonic_ns() -> u64 {
 /// Sleeps until `deadline_ns` on `CLOCK_MONOTONIC`; returns early on a signal (the caller checks
 /// its shutdown flag and waits again if it wants).
 pub fn sleep_until_ns(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
+    let ts =
+        libc::timespec { tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t, tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long };
     // SAFETY: `ts` is a valid timespec; the remainder pointer may be null with TIMER_ABSTIME.
     unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, core::ptr::null_mut()) };
 }

@@ -40,7 +40,7 @@ use iceoryx2::port::{listener, notifier, reader, writer};
 use iceoryx2::prelude::*;
 
 use crate::clock::monotonic_ns;
-use crate::msg::{Command, Header, Heartbeat, HandBasePoses, JointStates, LAYOUT_VERSION, ObjectPoses, PlannerStatus};
+use crate::msg::{Command, HandBasePoses, Header, Heartbeat, JointStates, LAYOUT_VERSION, ObjectPoses, PlannerStatus};
 use crate::services::{MAX_PUBLISHERS, MAX_SUBSCRIBERS, RING};
 
 /// The iceoryx2 service flavour used for all inter-process services.
@@ -115,11 +115,7 @@ impl Endpoint {
     /// Joins `domain` as node `node_name`, after removing what dead nodes of the domain left.
     pub fn new(domain: &str, node_name: &str) -> Result<Self, TransportError> {
         let config = domain_config(domain)?;
-        let node_err = |reason: String| TransportError::Node {
-            domain: domain.to_owned(),
-            node: node_name.to_owned(),
-            reason,
-        };
+        let node_err = |reason: String| TransportError::Node { domain: domain.to_owned(), node: node_name.to_owned(), reason };
         let name = NodeName::new(node_name).map_err(|e| node_err(format!("{e:?}")))?;
         let node = NodeBuilder::new()
             .name(&name)
@@ -142,11 +138,7 @@ impl Endpoint {
     }
 
     fn service_name(service: &'static str) -> Result<ServiceName, TransportError> {
-        ServiceName::new(service).map_err(|e| TransportError::Service {
-            service,
-            what: "name",
-            reason: format!("{e:?}"),
-        })
+        ServiceName::new(service).map_err(|e| TransportError::Service { service, what: "name", reason: format!("{e:?}") })
     }
 
     fn event(&self, service: &'static str) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, TransportError> {
@@ -196,7 +188,8 @@ impl Endpoint {
     }
 
     fn try_publisher<T: Message>(&self, service: &'static str, name: &ServiceName) -> Result<Publisher<T>, String> {
-        let mut creator = self.node.service_builder(name).blackboard_creator::<u64>().max_readers(MAX_SUBSCRIBERS).max_nodes(MAX_SUBSCRIBERS + 2);
+        let mut creator =
+            self.node.service_builder(name).blackboard_creator::<u64>().max_readers(MAX_SUBSCRIBERS).max_nodes(MAX_SUBSCRIBERS + 2);
         for k in 0..RING as u64 {
             creator = creator.add::<T>(k, T::default());
         }
@@ -509,10 +502,7 @@ impl Notifier {
     /// # Real-time
     /// No allocation on success; one syscall per listener.
     pub fn notify(&self) -> Result<(), TransportError> {
-        self.port
-            .notify()
-            .map(|_| ())
-            .map_err(|e| TransportError::Event { service: self.service, reason: format!("{e:?}") })
+        self.port.notify().map(|_| ()).map_err(|e| TransportError::Event { service: self.service, reason: format!("{e:?}") })
     }
 }
 
@@ -542,9 +532,6 @@ impl Listener {
 
     /// Drains pending notifications without blocking.
     pub fn drain(&self) -> Result<bool, TransportError> {
-        self.port
-            .try_wait(|_| {})
-            .map(|n| n > 0)
-            .map_err(|e| TransportError::Event { service: self.service, reason: format!("{e:?}") })
+        self.port.try_wait(|_| {}).map(|n| n > 0).map_err(|e| TransportError::Event { service: self.service, reason: format!("{e:?}") })
     }
 }

@@ -7,7 +7,10 @@ use preshape_interfaces::*;
 
 #[test]
 fn header_pose_twist() {
-    assert_eq!((offset_of!(Header, seq), offset_of!(Header, stamp_ns), offset_of!(Header, layout_version), offset_of!(Header, reserved)), (0, 8, 16, 20));
+    assert_eq!(
+        (offset_of!(Header, seq), offset_of!(Header, stamp_ns), offset_of!(Header, layout_version), offset_of!(Header, reserved)),
+        (0, 8, 16, 20)
+    );
     assert_eq!((offset_of!(Pose, position_m), offset_of!(Pose, orientation_xyzw)), (0, 24));
     assert_eq!((offset_of!(Twist, linear_m_s), offset_of!(Twist, angular_rad_s)), (0, 24));
 }
@@ -89,7 +92,24 @@ fn type_names_are_explicit_and_versioned() {
     use iceoryx2::prelude::ZeroCopySend;
     // SAFETY: type_name only reads the name the derive generated.
     let names = unsafe {
-        [JointStates::type_name(), HandBasePoses::type_name(), ObjectPoses::type_name(), Command::type_name(), PlannerStatus::type_name(), Heartbeat::type_name()]
+        [
+            JointStates::type_name(),
+            HandBasePoses::type_name(),
+            ObjectPoses::type_name(),
+            Command::type_name(),
+            PlannerStatus::type_name(),
+            Heartbeat::type_name(),
+        ]
     };
-    assert_eq!(names, ["preshape::JointStates::v1", "preshape::HandBasePoses::v1", "preshape::ObjectPoses::v1", "preshape::Command::v1", "preshape::PlannerStatus::v1", "preshape::Heartbeat::v1"]);
+    assert_eq!(
+        names,
+        [
+            "preshape::JointStates::v1",
+            "preshape::HandBasePoses::v1",
+            "preshape::ObjectPoses::v1",
+            "preshape::Command::v1",
+            "preshape::PlannerStatus::v1",
+            "preshape::Heartbeat::v1"
+        ]
+    );
 }

@@ -84,7 +84,14 @@ impl HandModel {
     /// Like [`Self::point_jacobian`], with the coupling folded in: columns `6..6 + n` are the
     /// actuated joints of [`Self::actuated`] (a coupled joint's column is added, times its
     /// multiplier, to its master's); the remaining columns are zero.
-    pub fn point_jacobian_actuated(&self, frames: &Frames, link: usize, p: &Point3<f64>, full: &mut SMatrix<f64, 3, NX>, out: &mut SMatrix<f64, 3, NX>) {
+    pub fn point_jacobian_actuated(
+        &self,
+        frames: &Frames,
+        link: usize,
+        p: &Point3<f64>,
+        full: &mut SMatrix<f64, 3, NX>,
+        out: &mut SMatrix<f64, 3, NX>,
+    ) {
         self.point_jacobian(frames, link, p, full);
         out.fill(0.0);
         out.fixed_view_mut::<3, 6>(0, 0).copy_from(&full.fixed_view::<3, 6>(0, 0));
@@ -106,8 +113,5 @@ impl HandModel {
 /// axes through the base origin) to `base`.
 pub fn displace_base(base: &Isometry3<f64>, d: &[f64; 6]) -> Isometry3<f64> {
     let rot = UnitQuaternion::from_scaled_axis(Vector3::new(d[3], d[4], d[5]));
-    Isometry3::from_parts(
-        Translation3::from(base.translation.vector + Vector3::new(d[0], d[1], d[2])),
-        rot * base.rotation,
-    )
+    Isometry3::from_parts(Translation3::from(base.translation.vector + Vector3::new(d[0], d[1], d[2])), rot * base.rotation)
 }

@@ -19,14 +19,14 @@
 //! world axes through the base origin.
 
 pub mod geometry;
-pub mod motion;
-pub mod wire;
 mod kinematics;
+pub mod motion;
 mod urdf;
+pub mod wire;
 
 pub use kinematics::{Frames, NQ, NX, displace_base};
-pub use urdf::ModelError;
 pub use parry3d_f64 as parry;
+pub use urdf::ModelError;
 
 use nalgebra::{Isometry3, Unit, Vector3};
 
@@ -227,10 +227,7 @@ impl HandModel {
 
     /// The first joint outside its limits by more than `tol`, as `(wire index, value)`.
     pub fn limit_violation(&self, q: &[f64; NQ], tol: f64) -> Option<(usize, f64)> {
-        q.iter()
-            .zip(&self.joints)
-            .position(|(v, j)| !(*v >= j.lower_rad - tol && *v <= j.upper_rad + tol))
-            .map(|i| (i, q[i]))
+        q.iter().zip(&self.joints).position(|(v, j)| !(*v >= j.lower_rad - tol && *v <= j.upper_rad + tol)).map(|i| (i, q[i]))
     }
 }
 
@@ -260,10 +257,8 @@ mod tests {
         q[1] = 0.1;
         q[6] = 0.3;
         h.apply_coupling(&mut q);
-        let base = Isometry3::from_parts(
-            nalgebra::Translation3::new(0.1, -0.2, 0.3),
-            nalgebra::UnitQuaternion::from_euler_angles(0.3, -0.2, 0.5),
-        );
+        let base =
+            Isometry3::from_parts(nalgebra::Translation3::new(0.1, -0.2, 0.3), nalgebra::UnitQuaternion::from_euler_angles(0.3, -0.2, 0.5));
         let mut fr = h.new_frames();
         h.forward(&base, &q, &mut fr);
         let link = h.tip_link(Finger::Index);

@@ -30,7 +30,8 @@ pub fn step_joints_toward(model: &HandModel, q: &mut [f64; NQ], goal: &[f64; NQ]
 /// Returns the new pose and whether it was limited.
 pub fn step_pose_toward(from: &Isometry3<f64>, goal: &Isometry3<f64>, max_m: f64, max_rad: f64) -> (Isometry3<f64>, bool) {
     let dp = goal.translation.vector - from.translation.vector;
-    let (p, lp) = if dp.norm() > max_m { (from.translation.vector + dp * (max_m / dp.norm()), true) } else { (goal.translation.vector, false) };
+    let (p, lp) =
+        if dp.norm() > max_m { (from.translation.vector + dp * (max_m / dp.norm()), true) } else { (goal.translation.vector, false) };
     let dr = goal.rotation * from.rotation.inverse();
     let (r, lr) = if dr.angle() > max_rad {
         (UnitQuaternion::from_scaled_axis(dr.scaled_axis() * (max_rad / dr.angle())) * from.rotation, true)

@@ -69,10 +69,7 @@ fn iso(file: &str, joint: &str, pose: &urdf_rs::Pose) -> Result<Isometry3<f64>, 
             return Err(ModelError::BadOrigin { file: file.into(), joint: joint.into(), what, value: v });
         }
     }
-    Ok(Isometry3::from_parts(
-        Translation3::new(xyz[0], xyz[1], xyz[2]),
-        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
-    ))
+    Ok(Isometry3::from_parts(Translation3::new(xyz[0], xyz[1], xyz[2]), UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2])))
 }
 
 impl HandModel {
@@ -142,7 +139,7 @@ fn build(robot: &urdf_rs::Robot, prefix: &str, file: &str) -> Result<HandModel, 
                 if !l.upper.is_finite() {
                     return Err(bad("upper", l.upper, "must be finite"));
                 }
-                if !(l.upper > l.lower) {
+                if l.upper.partial_cmp(&l.lower) != Some(std::cmp::Ordering::Greater) {
                     return Err(bad("upper", l.upper, "must exceed lower"));
                 }
                 if !(l.velocity.is_finite() && l.velocity > 0.0) {
@@ -219,10 +216,8 @@ fn build(robot: &urdf_rs::Robot, prefix: &str, file: &str) -> Result<HandModel, 
             }
         };
         // Collision: exactly one box, except for frames (fixed, no geometry, no mass).
-        let is_frame = matches!(joint, LinkJoint::Fixed)
-            && ul.collision.is_empty()
-            && ul.visual.is_empty()
-            && ul.inertial.mass.value == 0.0;
+        let is_frame =
+            matches!(joint, LinkJoint::Fixed) && ul.collision.is_empty() && ul.visual.is_empty() && ul.inertial.mass.value == 0.0;
         let collision = match ul.collision.len() {
             0 if is_frame => None,
             0 => return Err(ModelError::MissingCollision { file: f(), link: ul.name.clone() }),
@@ -235,10 +230,7 @@ fn build(robot: &urdf_rs::Robot, prefix: &str, file: &str) -> Result<HandModel, 
                 if !s.iter().all(|v| v.is_finite() && *v > 0.0) {
                     return Err(ModelError::BadBox { file: f(), link: ul.name.clone(), size: s });
                 }
-                Some(CollisionBox {
-                    origin: iso(file, &ul.name, &c.origin)?,
-                    half_extents: Vector3::new(s[0], s[1], s[2]) * 0.5,
-                })
+                Some(CollisionBox { origin: iso(file, &ul.name, &c.origin)?, half_extents: Vector3::new(s[0], s[1], s[2]) * 0.5 })
             }
             n => return Err(ModelError::MultipleCollisions { file: f(), link: ul.name.clone(), count: n }),
         };

@@ -16,8 +16,8 @@ use preshape_config::Setup;
 use preshape_interfaces::clock::{WakeMode, monotonic_ns};
 use preshape_interfaces::transport::{Endpoint, Listener, Notifier, Publisher, Subscriber, TransportError};
 use preshape_interfaces::{
-    Command, HANDS, HandBasePoses, Header, Heartbeat, JointStates, LifeState, MotionStage, ObjectPoses, PlannerStatus, Role,
-    services, status_flags,
+    Command, HANDS, HandBasePoses, Header, Heartbeat, JointStates, LifeState, MotionStage, ObjectPoses, PlannerStatus, Role, services,
+    status_flags,
 };
 use preshape_model::HandModel;
 use preshape_model::geometry::HandShapes;
@@ -224,7 +224,7 @@ impl PlannerLoop {
         self.stats.missed_states = self.joints_sub.missed();
         self.stats.reached = progress.reached && self.reach.has_targets();
 
-        if self.stats.ticks % self.heartbeat_every == 0 {
+        if self.stats.ticks.is_multiple_of(self.heartbeat_every) {
             self.send_heartbeat(LifeState::Running)?;
             if self.bridge_heartbeat.take_newest(&mut self.bridge_hb)? {
                 self.bridge_hb_ns = Some(end);

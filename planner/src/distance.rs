@@ -57,7 +57,9 @@ impl GroupDistances {
                     if (c - other.poses[j].translation.vector).norm() - r - rj > RANGE_M {
                         continue;
                     }
-                    if let Ok(Some(c)) = query::contact(&hand.parry_poses[k], &hand.cuboids[k], &other.parry_poses[j], &other.cuboids[j], RANGE_M) {
+                    if let Ok(Some(c)) =
+                        query::contact(&hand.parry_poses[k], &hand.cuboids[k], &other.parry_poses[j], &other.cuboids[j], RANGE_M)
+                    {
                         d[g] = d[g].min(c.dist);
                     }
                 }

@@ -149,7 +149,9 @@ impl Daemon {
 
     /// Like [`Self::summary_value`], parsed as a number.
     pub fn summary_u64(&self, key: &str) -> u64 {
-        let v = self.summary_value(key).unwrap_or_else(|| panic!("{}: no {key}= in its summary; stdout:\n{}\nstderr:\n{}", self.name, self.stdout(), self.stderr()));
+        let v = self
+            .summary_value(key)
+            .unwrap_or_else(|| panic!("{}: no {key}= in its summary; stdout:\n{}\nstderr:\n{}", self.name, self.stdout(), self.stderr()));
         v.parse().unwrap_or_else(|_| panic!("{}: {key}={v} is not a count", self.name))
     }
 }

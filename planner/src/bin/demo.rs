@@ -74,7 +74,8 @@ fn run() -> anyhow::Result<()> {
     let setup = preshape_config::Setup::load(&args.config)?;
     let domain = format!("preshape-demo-{}", std::process::id());
     println!("preshape demo: bridge (embedded simulator) and planner at {} Hz in iceoryx2 domain {domain}", setup.config.r#loop.rate_hz);
-    let common = vec!["--config".into(), args.config.display().to_string(), "--domain".into(), domain.clone(), "--wake".into(), args.wake.clone()];
+    let common =
+        vec!["--config".into(), args.config.display().to_string(), "--domain".into(), domain.clone(), "--wake".into(), args.wake.clone()];
     let (mut bridge, bridge_out) = spawn(&sibling("preshape-bridge")?, "bridge", &common)?;
     let mut planner_args = common.clone();
     planner_args.extend(["--exit-when-reached".into(), "--timeout-s".into(), format!("{}", args.timeout_s)]);

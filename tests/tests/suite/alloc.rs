@@ -69,7 +69,8 @@ fn no_allocation_per_tick_in_either_loop() {
     TRACE.store(std::env::var_os("PRESHAPE_ALLOC_TRACE").is_some(), std::sync::atomic::Ordering::Relaxed);
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
     let domain = unique_domain("alloc");
-    let mut bridge = BridgeLoop::new(Endpoint::new(&domain, "alloc-bridge").expect("endpoint"), simulated_backend(&setup), options(&setup)).expect("bridge");
+    let mut bridge = BridgeLoop::new(Endpoint::new(&domain, "alloc-bridge").expect("endpoint"), simulated_backend(&setup), options(&setup))
+        .expect("bridge");
     let mut planner = PlannerLoop::new(Endpoint::new(&domain, "alloc-planner").expect("endpoint"), &setup).expect("planner");
     let period = setup.period_ns();
     let mut now = 1_000_000_000u64;

@@ -24,7 +24,8 @@ fn the_shipped_configuration_loads() {
 
 #[test]
 fn invalid_values_name_key_and_value() {
-    let cases: &[(&[(&str, &str)], &[&str])] = &[
+    type Case<'a> = (&'a [(&'a str, &'a str)], &'a [&'a str]);
+    let cases: &[Case] = &[
         (&[("rate_hz = 1000.0", "rate_hz = nan")], &["loop.rate_hz", "NaN"]),
         (&[("rate_hz = 1000.0", "rate_hz = -5.0")], &["loop.rate_hz", "-5"]),
         (&[("size_m = [0.06, 0.16, 0.10]", "size_m = [0.06, 0.0, 0.10]")], &["scene.box.size_m[1]", "= 0"]),
@@ -32,11 +33,23 @@ fn invalid_values_name_key_and_value() {
         (&[("domain = \"preshape\"", "domain = \"a/b\"")], &["transport.domain", "a/b"]),
         (&[("joint_speed_rad_s = 3.0", "joint_speed_rad_s = inf")], &["limits.joint_speed_rad_s", "inf"]),
         (&[("command_timeout_ms = 50.0", "command_timeout_ms = 0.0")], &["bridge.command_timeout_ms"]),
-        (&[("thumb_palm_joint = 1.4, index_flex_joint", "thumb_palm_joint = 9.0, index_flex_joint")], &["planner.reach.right.joints_rad.thumb_palm_joint", "9", "outside"]),
-        (&[("thumb_palm_joint = 1.4, thumb_flex_joint = 0.3", "thumb_palm_joint = 1.4, thumb_dip_joint = 0.3")], &["planner.reach.left.joints_rad.thumb_dip_joint", "coupled"]),
-        (&[("thumb_palm_joint = 1.4, thumb_flex_joint = 0.3", "thumb_palm_joint = 1.4, pinky_flex_joint = 0.3")], &["pinky_flex_joint", "not a joint"]),
         (
-            &[("# [[limits.joint]]\n# name = \"thumb_palm_joint\"\n# lower_rad = 0.0\n# upper_rad = 1.4", "[[limits.joint]]\nname = \"thumb_palm_joint\"\nlower_rad = -1.0\nupper_rad = 1.4")],
+            &[("thumb_palm_joint = 1.4, index_flex_joint", "thumb_palm_joint = 9.0, index_flex_joint")],
+            &["planner.reach.right.joints_rad.thumb_palm_joint", "9", "outside"],
+        ),
+        (
+            &[("thumb_palm_joint = 1.4, thumb_flex_joint = 0.3", "thumb_palm_joint = 1.4, thumb_dip_joint = 0.3")],
+            &["planner.reach.left.joints_rad.thumb_dip_joint", "coupled"],
+        ),
+        (
+            &[("thumb_palm_joint = 1.4, thumb_flex_joint = 0.3", "thumb_palm_joint = 1.4, pinky_flex_joint = 0.3")],
+            &["pinky_flex_joint", "not a joint"],
+        ),
+        (
+            &[(
+                "# [[limits.joint]]\n# name = \"thumb_palm_joint\"\n# lower_rad = 0.0\n# upper_rad = 1.4",
+                "[[limits.joint]]\nname = \"thumb_palm_joint\"\nlower_rad = -1.0\nupper_rad = 1.4",
+            )],
             &["limits.joint[0].lower_rad", "-1", "below"],
         ),
     ];
@@ -92,13 +105,25 @@ fn invalid_urdfs_name_the_element() {
         // A joint without limits.
         (r#"<limit lower="0.069813" upper="1.308997" effort="3.0" velocity="6.283185"/>"#, "", &["right_", "no <limit>"][..]),
         // A joint naming a parent that does not exist.
-        (r#"<parent link="right_ring_knuckle"/>"#, r#"<parent link="right_ring_knucle"/>"#, &["right_ring_flex_joint", "right_ring_knucle", "parent"][..]),
+        (
+            r#"<parent link="right_ring_knuckle"/>"#,
+            r#"<parent link="right_ring_knucle"/>"#,
+            &["right_ring_flex_joint", "right_ring_knucle", "parent"][..],
+        ),
         // A mimic of an unknown joint.
-        (r#"<mimic joint="right_middle_pip_joint""#, r#"<mimic joint="right_middle_pap_joint""#, &["right_middle_dip_joint", "right_middle_pap_joint"][..]),
+        (
+            r#"<mimic joint="right_middle_pip_joint""#,
+            r#"<mimic joint="right_middle_pap_joint""#,
+            &["right_middle_dip_joint", "right_middle_pap_joint"][..],
+        ),
         // A collision that is not a box.
-        (r#"<geometry><box size="0.016 0.016 0.016"/></geometry>
-    </collision>"#, r#"<geometry><sphere radius="0.01"/></geometry>
-    </collision>"#, &["right_thumb_knuckle", "sphere"][..]),
+        (
+            r#"<geometry><box size="0.016 0.016 0.016"/></geometry>
+    </collision>"#,
+            r#"<geometry><sphere radius="0.01"/></geometry>
+    </collision>"#,
+            &["right_thumb_knuckle", "sphere"][..],
+        ),
         // Upper below lower.
         (r#"lower="-0.261799" upper="0.261799""#, r#"lower="0.261799" upper="-0.261799""#, &["right_thumb_abd_joint", "upper"][..]),
         // Not XML.
@@ -140,6 +165,10 @@ fn shipped_urdfs_match_their_generator() {
     assert!(status.success());
     for side in ["right", "left"] {
         let f = format!("sah_{side}.urdf");
-        assert_eq!(std::fs::read_to_string(dir.path().join(&f)).expect("generated"), std::fs::read_to_string(robots.join(&f)).expect("shipped"), "{f} differs from its generator's output");
+        assert_eq!(
+            std::fs::read_to_string(dir.path().join(&f)).expect("generated"),
+            std::fs::read_to_string(robots.join(&f)).expect("shipped"),
+            "{f} differs from its generator's output"
+        );
     }
 }

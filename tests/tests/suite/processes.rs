@@ -178,5 +178,8 @@ fn bad_urdf_exits_non_zero_naming_the_element() {
     let mut d = Daemon::spawn("preshape-bridge", &["--config", path.to_str().expect("utf-8")]);
     assert_eq!(d.wait_timeout(Duration::from_secs(10)).and_then(|s| s.code()), Some(1));
     let err = d.stderr();
-    assert!(err.contains("hands.right.urdf") && err.contains("right_index_pip_joint") && err.contains("right_index_phalanx"), "stderr:\n{err}");
+    assert!(
+        err.contains("hands.right.urdf") && err.contains("right_index_pip_joint") && err.contains("right_index_phalanx"),
+        "stderr:\n{err}"
+    );
 }
