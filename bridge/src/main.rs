@@ -1,39 +1,23 @@
 //! `preshape-bridge`: the bridge daemon. Runs in the foreground (a service manager or `&` puts it
 //! in the background), stops cleanly on SIGTERM/SIGINT, and prints a one-line summary on exit.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Parser;
 use preshape_bridge::{BridgeLoop, options, simulated_backend};
-use preshape_config::{BackendKind, Overrides, Setup, Wake};
+use preshape_config::daemon::{DaemonArgs, exit_code, init_logging};
+use preshape_config::{BackendKind, Setup};
 use preshape_interfaces::clock::{Clock, Manual, Monotonic, Rate, WakeMode};
-use preshape_interfaces::runtime::{Shutdown, pin_to_core, set_fifo};
+use preshape_interfaces::runtime::Shutdown;
 use preshape_interfaces::transport::Endpoint;
 
 /// The preshape hardware/simulator bridge.
 #[derive(Debug, Parser)]
 #[command(version, about)]
 struct Args {
-    /// Configuration file.
-    #[arg(long, default_value = preshape_config::DEFAULT_CONFIG)]
-    config: PathBuf,
-    /// iceoryx2 domain, overriding `transport.domain`.
-    #[arg(long)]
-    domain: Option<String>,
-    /// Wake-up strategy, overriding `loop.wake`: "event" or "spin".
-    #[arg(long)]
-    wake: Option<Wake>,
-    /// Control rate in Hz, overriding `loop.rate_hz`.
-    #[arg(long)]
-    rate_hz: Option<f64>,
-    /// Core to pin the loop to, overriding `cores.bridge`.
-    #[arg(long)]
-    core: Option<usize>,
-    /// SCHED_FIFO priority for the loop (1-99; needs the permission).
-    #[arg(long)]
-    fifo: Option<i32>,
+    #[command(flatten)]
+    daemon: DaemonArgs,
     /// Stop after this many cycles (default: run until SIGTERM/SIGINT).
     #[arg(long)]
     cycles: Option<u64>,
@@ -43,33 +27,15 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    init_logging();
     let args = Args::parse();
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("preshape-bridge: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    exit_code("preshape-bridge", run(&args))
 }
 
 fn run(args: &Args) -> anyhow::Result<()> {
-    let mut setup = Setup::load(&args.config)?;
-    setup.apply(&Overrides { domain: args.domain.clone(), wake: args.wake, rate_hz: args.rate_hz })?;
+    let setup = args.daemon.start(|s| s.config.cores.bridge)?;
     let wake = setup.config.r#loop.wake.into();
     let shutdown = Shutdown::install().context("installing the SIGTERM/SIGINT handlers")?;
-    if let Some(core) = args.core.or(setup.config.cores.bridge) {
-        pin_to_core(core)?;
-    }
-    if let Some(p) = args.fifo {
-        set_fifo(p)?;
-    }
     let endpoint = Endpoint::new(&setup.config.transport.domain, "preshape-bridge")?;
     let BackendKind::Sim = setup.config.bridge.backend;
     let mut bridge = BridgeLoop::new(endpoint, simulated_backend(&setup), options(&setup))?;

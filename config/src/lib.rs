@@ -15,6 +15,7 @@
 //! The shipped files live beside this crate: `preshape.toml` (the default configuration, the
 //! paper's scene) and `robots/` (the SAH right and left hand URDFs).
 
+pub mod daemon;
 mod validate;
 
 use std::path::{Path, PathBuf};
