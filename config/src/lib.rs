@@ -238,14 +238,27 @@ pub struct BoxConfig {
     pub yaw_rad: f64,
     /// The face that carries the opening area.
     pub opening_face: Face,
+    /// The face the box stands on (default `-z`: its z axis points up).
+    #[serde(default = "BoxConfig::default_rests_on")]
+    pub rests_on: Face,
+}
+
+impl BoxConfig {
+    fn default_rests_on() -> Face {
+        Face::NegZ
+    }
 }
 
 impl Scene {
-    /// Pose of the box centre resting on the table.
+    /// Pose of the box centre resting on the table on its `rests_on` face, turned by `yaw_rad`.
     pub fn box_pose(&self) -> Isometry3<f64> {
-        let z = self.table.top_center_m[2] + 0.5 * self.box_.size_m[2];
+        let (axis, sign) = self.box_.rests_on.axis_sign();
+        let down = nalgebra::Vector3::ith(axis, sign);
+        let stand = UnitQuaternion::rotation_between(&down, &-nalgebra::Vector3::z())
+            .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI));
+        let z = self.table.top_center_m[2] + 0.5 * self.box_.size_m[axis];
         let [x, y] = self.box_.position_xy_m;
-        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(0.0, 0.0, self.box_.yaw_rad))
+        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(0.0, 0.0, self.box_.yaw_rad) * stand)
     }
 }
 

@@ -24,3 +24,8 @@ pub mod distance;
 pub mod reach;
 
 pub use daemon::{PlannerError, PlannerLoop, PlannerStats};
+pub mod area;
+pub mod plan;
+pub mod preshape;
+pub mod preshaping_box;
+pub mod priority;

@@ -1,0 +1,539 @@
+//! The whole grasp plan of a procedure (paper section III): priorities, grasping areas in priority
+//! order, preshaping boxes and preshapes for every grasp, with the paper's remedies when an area
+//! comes out empty or unusable.
+//!
+//! Areas are determined chain by chain in priority order (then by first task): a given motion's
+//! area is fixed (the camera's search area `G_c`, the right hand's crush and open areas at the
+//! opening face); a grasp chain's area is the whole box minus the areas of every higher-priority
+//! chain that shares a task with it (`G_r1 = G_o ∩ G_c2^c`, `G_l3 = G_o ∩ (G_r3 ∪ G_r4 ∪ G_r5)^c`).
+//! Within its area a grasp takes the available component whose preshaping box's palm face is
+//! nearest the hand's base and whose preshape solves; the next nearest otherwise.
+//!
+//! When a grasp chain finds nothing usable, the planner (as the paper says) first changes a
+//! priority (the failing grasp is raised above the other grasp chain that blocks it), then inserts
+//! a regrasp task (the hand puts the box down and grasps anew before the task whose area blocks
+//! it), recomputes, and reports what it changed. What still fails is reported as infeasible, with
+//! every reason.
+
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Vector3};
+use preshape_model::NQ;
+use serde::Serialize;
+
+use crate::area::{Area, BoxShape, Component, Face, opening_cell, search_area};
+use crate::preshape::{HandGeometry, Preshape, PreshapeOptions, PreshapeStatus};
+use crate::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
+use crate::priority::{Actor, Chain, HandRole, Procedure, Task, chains, derive_for, table};
+
+/// The scene a plan is made for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    pub box_shape: BoxShape,
+    /// Pose of the box centre (world).
+    pub box_pose: Isometry3<f64>,
+    pub opening_face: Face,
+    /// Hand base poses and joint angles now (right, left).
+    pub hand_bases: [Isometry3<f64>; 2],
+    pub hand_q: [[f64; NQ]; 2],
+}
+
+impl Scene {
+    /// The box face that looks down (the one resting on the table while the box is on it).
+    pub fn bottom_face(&self) -> Face {
+        let down = self.box_pose.rotation.inverse() * -Vector3::z();
+        *Face::ALL.iter().max_by(|a, b| a.normal().dot(&down).total_cmp(&b.normal().dot(&down))).expect("six faces")
+    }
+
+    /// The scene of a configuration: its box, and the hands at their start poses, open.
+    pub fn from_setup(setup: &preshape_config::Setup) -> Self {
+        let c = &setup.config;
+        Self {
+            box_shape: BoxShape::new(Vector3::from(c.scene.box_.size_m)),
+            box_pose: c.scene.box_pose(),
+            opening_face: Face::from_config(c.scene.box_.opening_face),
+            hand_bases: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
+            hand_q: [setup.hands[0].open(), setup.hands[1].open()],
+        }
+    }
+}
+
+/// The planner's fixed parts.
+#[derive(Debug, Clone)]
+pub struct GraspPlanner {
+    pub hands: [HandGeometry; 2],
+    pub clearance_m: f64,
+    pub preshape: PreshapeOptions,
+}
+
+impl GraspPlanner {
+    pub fn new(setup: &preshape_config::Setup) -> Self {
+        Self {
+            hands: [HandGeometry::measure(&setup.hands[0]), HandGeometry::measure(&setup.hands[1])],
+            clearance_m: 0.015,
+            preshape: PreshapeOptions::default(),
+        }
+    }
+}
+
+/// Outcome of a plan.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum PlanStatus {
+    /// Every grasp has a solved preshape.
+    Feasible,
+    /// Something cannot be done; `reasons` says what and why.
+    Infeasible { reasons: Vec<String> },
+}
+
+/// A pose in the report: position and unit quaternion `[x, y, z, w]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct JsonPose {
+    pub position_m: [f64; 3],
+    pub orientation_xyzw: [f64; 4],
+}
+
+impl JsonPose {
+    pub fn of(iso: &Isometry3<f64>) -> Self {
+        let t = iso.translation.vector;
+        let q = iso.rotation.quaternion();
+        Self { position_m: [t.x, t.y, t.z], orientation_xyzw: [q.i, q.j, q.k, q.w] }
+    }
+}
+
+/// The plan of one grasp chain.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GraspPlan {
+    pub actor: Actor,
+    /// Tasks (1-based) in which the hand keeps this grasp.
+    pub tasks: Vec<usize>,
+    pub priority: u32,
+    /// The grasping area's cells.
+    pub area: Vec<String>,
+    /// Components inside the area, and how many of them are available.
+    pub components: usize,
+    pub available: usize,
+    /// Components rejected, with the reason.
+    pub rejected: Vec<String>,
+    pub chosen: Option<ChosenGrasp>,
+    /// Why there is no preshape.
+    pub failure: Option<String>,
+}
+
+/// The chosen preshaping box and its preshape.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ChosenGrasp {
+    pub component: String,
+    /// Preshaping box pose (world) and full edge lengths.
+    pub preshaping_box_pose: JsonPose,
+    pub preshaping_box_size_m: [f64; 3],
+    pub grasp_width_m: f64,
+    /// Candidates tried before this one (nearer ones whose preshape failed).
+    pub tried_before: usize,
+    pub preshape: PreshapeReport,
+}
+
+/// A preshape solve, for the report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PreshapeReport {
+    pub status: PreshapeStatus,
+    pub reason: Option<String>,
+    pub fingers: Vec<&'static str>,
+    pub base_pose: JsonPose,
+    /// Joint angles by wire joint name.
+    pub joints_rad: Vec<(&'static str, f64)>,
+    pub residual_m: f64,
+    pub iterations: usize,
+    pub force_closure: bool,
+    pub solve_ms: f64,
+}
+
+impl PreshapeReport {
+    fn of(p: &Preshape) -> Self {
+        Self {
+            status: p.status,
+            reason: p.reason.clone(),
+            fingers: p.fingers.iter().map(|f| f.name()).collect(),
+            base_pose: JsonPose::of(&p.base),
+            joints_rad: preshape_interfaces::JOINT_NAMES.iter().copied().zip(p.q.iter().copied()).collect(),
+            residual_m: p.residual_m,
+            iterations: p.iterations,
+            force_closure: p.force_closure,
+            solve_ms: p.solve_time_s * 1e3,
+        }
+    }
+}
+
+/// One task of the (possibly amended) procedure.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TaskReport {
+    /// 1-based.
+    pub index: usize,
+    pub name: String,
+    pub priority: u32,
+    pub inserted: bool,
+    /// Priorities of right, left, camera (`None`: not used, the paper's `*`).
+    pub priorities: [Option<u32>; 3],
+    /// Areas of right, left, camera (cell names).
+    pub areas: [Vec<String>; 3],
+}
+
+/// The whole plan.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Plan {
+    pub status: PlanStatus,
+    pub tasks: Vec<TaskReport>,
+    pub grasps: Vec<GraspPlan>,
+    /// Priority changes and inserted tasks, in the order they were made.
+    pub changes: Vec<String>,
+    pub total_ms: f64,
+    /// The amended procedure the plan was made for.
+    #[serde(skip)]
+    pub procedure: Procedure,
+    /// Areas per task and actor, for checks.
+    #[serde(skip)]
+    pub areas: Vec<[Area; 3]>,
+    /// Chosen preshapes per grasp (same order as `grasps`).
+    #[serde(skip)]
+    pub preshapes: Vec<Option<(PreshapingBox, Preshape)>>,
+}
+
+struct Attempt {
+    chains: Vec<Chain>,
+    areas: Vec<Area>,
+    grasps: Vec<(usize, GraspPlan, Option<(PreshapingBox, Preshape)>)>,
+    failed: Vec<usize>,
+}
+
+fn given_area(role: HandRole, actor: Actor, scene: &Scene) -> Option<Area> {
+    match (actor, role) {
+        (Actor::Camera, _) => Some(search_area(&scene.box_shape)),
+        (_, HandRole::Crush | HandRole::Open) => Some(opening_cell(&scene.box_shape, scene.opening_face)),
+        _ => None,
+    }
+}
+
+fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPlanner) -> Attempt {
+    let b = &scene.box_shape;
+    let mut order: Vec<usize> = (0..chains.len()).collect();
+    order.sort_by_key(|&i| (chains[i].priority, chains[i].tasks[0], chains[i].actor));
+    let mut areas = vec![Area::EMPTY; chains.len()];
+    let mut done = vec![false; chains.len()];
+    let mut grasps = Vec::new();
+    let mut failed = Vec::new();
+    for &i in &order {
+        let c = &chains[i];
+        if let Some(a) = given_area(c.role, c.actor, scene) {
+            areas[i] = a;
+            done[i] = true;
+            continue;
+        }
+        // A grasp: everything the higher chains sharing a task do not use.
+        let blocked = (0..chains.len())
+            .filter(|&j| done[j] && chains[j].tasks.iter().any(|t| c.tasks.contains(t)))
+            .fold(Area::EMPTY, |u, j| u.union(areas[j]));
+        let area = Area::whole(b).minus(blocked);
+        areas[i] = area;
+        done[i] = true;
+        let hand = c.actor.index();
+        let bottom = c.tasks.iter().any(|&t| p.tasks[t].box_on_table).then(|| scene.bottom_face());
+        let geo = &planner.hands[hand];
+        let opts = PreshapingBoxOptions { clearance_m: planner.clearance_m, span_m: geo.span_m, reach_depth_m: geo.reach_depth_m };
+        let inside: Vec<Component> = Component::all(b).into_iter().filter(|k| area.contains(k.cells(b))).collect();
+        let mut rejected = Vec::new();
+        let mut candidates: Vec<(f64, PreshapingBox)> = Vec::new();
+        for k in &inside {
+            match PreshapingBox::build(b, *k, bottom, &opts) {
+                Ok(pb) => {
+                    let palm = scene.box_pose * pb.palm_point();
+                    candidates.push(((palm.coords - scene.hand_bases[hand].translation.vector).norm(), pb));
+                }
+                Err(why) => rejected.push(format!("{}: {why}", k.describe())),
+            }
+        }
+        candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut plan = GraspPlan {
+            actor: c.actor,
+            tasks: c.tasks.iter().map(|t| t + 1).collect(),
+            priority: c.priority,
+            area: area.names(b),
+            components: inside.len(),
+            available: candidates.len(),
+            rejected,
+            chosen: None,
+            failure: None,
+        };
+        let mut chosen = None;
+        let mut failures = Vec::new();
+        for (n, (_, pb)) in candidates.iter().enumerate() {
+            let world = scene.box_pose * pb.in_object;
+            let pre = geo.solve(pb, &world, &scene.hand_q[hand], &planner.preshape);
+            if pre.status == PreshapeStatus::Solved {
+                let s = pb.half * 2.0;
+                plan.chosen = Some(ChosenGrasp {
+                    component: pb.component.describe(),
+                    preshaping_box_pose: JsonPose::of(&world),
+                    preshaping_box_size_m: [s.x, s.y, s.z],
+                    grasp_width_m: pb.grasp_width_m,
+                    tried_before: n,
+                    preshape: PreshapeReport::of(&pre),
+                });
+                chosen = Some((*pb, pre));
+                break;
+            }
+            failures.push(format!("{}: preshape {:?}: {}", pb.component.describe(), pre.status, pre.reason.unwrap_or_default()));
+        }
+        if chosen.is_none() {
+            plan.failure = Some(if area.is_empty() {
+                "the grasping area is empty".to_owned()
+            } else if inside.is_empty() {
+                format!("no component (thumb face, its antipodal face and a palm face) lies inside the area {:?}", area.names(b))
+            } else if candidates.is_empty() {
+                format!("none of the {} components inside the area is available", inside.len())
+            } else {
+                format!("no preshape solves for the {} available components: {}", candidates.len(), failures.join("; "))
+            });
+            failed.push(i);
+        }
+        grasps.push((i, plan, chosen));
+    }
+    Attempt { chains, areas, grasps, failed }
+}
+
+/// Plans `procedure` for `scene`.
+pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Plan {
+    let start = Instant::now();
+    let mut p = procedure.clone();
+    let mut changes = Vec::new();
+    let mut cs = chains(&p);
+    let mut fixed: Vec<usize> = Vec::new();
+    let infeasible = |p: &Procedure, reasons: Vec<String>, changes: Vec<String>| Plan {
+        status: PlanStatus::Infeasible { reasons },
+        tasks: p
+            .tasks
+            .iter()
+            .enumerate()
+            .map(|(i, t)| TaskReport {
+                index: i + 1,
+                name: t.name.clone(),
+                priority: t.priority,
+                inserted: t.inserted,
+                priorities: [None; 3],
+                areas: Default::default(),
+            })
+            .collect(),
+        grasps: Vec::new(),
+        changes,
+        total_ms: start.elapsed().as_secs_f64() * 1e3,
+        procedure: p.clone(),
+        areas: Vec::new(),
+        preshapes: Vec::new(),
+    };
+    if let Err(e) = derive_for(&p, &mut cs, &fixed) {
+        return infeasible(&p, vec![format!("the procedure's priorities conflict: {e}")], changes);
+    }
+    let mut attempt = evaluate(&p, cs.clone(), scene, planner);
+    let mut tried_swaps: Vec<(Actor, usize, Actor, usize)> = Vec::new();
+    for _ in 0..4 {
+        let Some(&f) = attempt.failed.first() else { break };
+        let fc = attempt.chains[f].clone();
+        // Remedy 1: raise the failing grasp above a higher grasp chain sharing a task with it.
+        let blocker = (0..attempt.chains.len()).find(|&j| {
+            let o = &attempt.chains[j];
+            j != f
+                && o.priority < fc.priority
+                && o.role == HandRole::Grasp
+                && o.tasks.iter().any(|t| fc.tasks.contains(t))
+                && !tried_swaps.contains(&(fc.actor, fc.tasks[0], o.actor, o.tasks[0]))
+        });
+        if let Some(j) = blocker {
+            let o = attempt.chains[j].clone();
+            tried_swaps.push((fc.actor, fc.tasks[0], o.actor, o.tasks[0]));
+            let mut next = attempt.chains.clone();
+            next[f].priority = o.priority;
+            next[j].priority = fc.priority;
+            fixed = (0..next.len()).collect();
+            let _ = &fixed;
+            let trial = evaluate(&p, next, scene, planner);
+            if trial.failed.len() < attempt.failed.len() {
+                changes.push(format!(
+                    "raised the priority of the {} hand's grasping area (tasks {:?}) from {} to {}, above the {} hand's (now {}), because: {}",
+                    fc.actor.name(),
+                    fc.tasks.iter().map(|t| t + 1).collect::<Vec<_>>(),
+                    fc.priority,
+                    o.priority,
+                    o.actor.name(),
+                    fc.priority,
+                    failure_of(&attempt, f)
+                ));
+                attempt = trial;
+                continue;
+            }
+        }
+        // Remedy 2: insert a regrasp before the task whose area blocks this chain.
+        let Some(t) = fc.tasks.iter().copied().skip(1).find(|&t| {
+            attempt.chains.iter().enumerate().any(|(j, o)| {
+                j != f && o.priority < fc.priority && o.tasks.contains(&t) && !o.tasks.iter().any(|x| *x < t && fc.tasks.contains(x))
+            })
+        }) else {
+            break;
+        };
+        let hand = fc.actor;
+        let mut task = Task {
+            name: format!("put the box down and regrasp with the {} hand", hand.name()),
+            priority: p.tasks[t].priority,
+            right: HandRole::None,
+            left: HandRole::None,
+            camera: false,
+            main: None,
+            box_on_table: true,
+            inserted: true,
+        };
+        match hand {
+            Actor::Right => task.right = HandRole::Grasp,
+            _ => task.left = HandRole::Grasp,
+        }
+        let why = failure_of(&attempt, f);
+        p.tasks.insert(t, task);
+        changes.push(format!("inserted task {} \"{}\" because: {}", t + 1, p.tasks[t].name, why));
+        let mut next = chains(&p);
+        if let Err(e) = derive_for(&p, &mut next, &[]) {
+            return infeasible(&p, vec![format!("after inserting a regrasp the priorities conflict: {e}")], changes);
+        }
+        attempt = evaluate(&p, next, scene, planner);
+    }
+    let pr = table(&p, attempt.chains.clone());
+    let b = &scene.box_shape;
+    let mut areas = vec![[Area::EMPTY; 3]; p.tasks.len()];
+    for (i, c) in attempt.chains.iter().enumerate() {
+        for &t in &c.tasks {
+            areas[t][c.actor.index()] = attempt.areas[i];
+        }
+    }
+    let reasons: Vec<String> = attempt
+        .grasps
+        .iter()
+        .filter_map(|(_, g, _)| g.failure.as_ref().map(|f| format!("{} hand, tasks {:?}: {f}", g.actor.name(), g.tasks)))
+        .collect();
+    let mut grasps = attempt.grasps;
+    grasps.sort_by_key(|(i, _, _)| (attempt.chains[*i].tasks[0], attempt.chains[*i].actor));
+    Plan {
+        status: if reasons.is_empty() { PlanStatus::Feasible } else { PlanStatus::Infeasible { reasons } },
+        tasks: p
+            .tasks
+            .iter()
+            .enumerate()
+            .map(|(i, t)| TaskReport {
+                index: i + 1,
+                name: t.name.clone(),
+                priority: t.priority,
+                inserted: t.inserted,
+                priorities: pr.table[i],
+                areas: [areas[i][0].names(b), areas[i][1].names(b), areas[i][2].names(b)],
+            })
+            .collect(),
+        preshapes: grasps.iter().map(|(_, _, c)| c.clone()).collect(),
+        grasps: grasps.into_iter().map(|(_, g, _)| g).collect(),
+        changes,
+        total_ms: start.elapsed().as_secs_f64() * 1e3,
+        procedure: p,
+        areas,
+    }
+}
+
+fn failure_of(a: &Attempt, chain: usize) -> String {
+    a.grasps.iter().find(|(i, _, _)| *i == chain).and_then(|(_, g, _)| g.failure.clone()).unwrap_or_default()
+}
+
+impl Plan {
+    /// The plan as text: the priority table, the areas, each grasp.
+    pub fn to_text(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let star = |p: Option<u32>| p.map_or("*".to_owned(), |v| v.to_string());
+        let _ = writeln!(
+            s,
+            "plan: {}",
+            match &self.status {
+                PlanStatus::Feasible => "feasible".to_owned(),
+                PlanStatus::Infeasible { reasons } => format!("INFEASIBLE\n  - {}", reasons.join("\n  - ")),
+            }
+        );
+        for c in &self.changes {
+            let _ = writeln!(s, "changed: {c}");
+        }
+        let _ = writeln!(s, "\npriorities (1 highest, * unused)\n  task  p_r  p_l  p_c  name");
+        for t in &self.tasks {
+            let _ = writeln!(
+                s,
+                "  {:>4}  {:>3}  {:>3}  {:>3}  {}{}",
+                t.index,
+                star(t.priorities[0]),
+                star(t.priorities[1]),
+                star(t.priorities[2]),
+                t.name,
+                if t.inserted { " (inserted)" } else { "" }
+            );
+        }
+        let _ = writeln!(s, "\nareas");
+        for t in &self.tasks {
+            let _ = writeln!(s, "  task {}: right {:?}  left {:?}  camera {:?}", t.index, t.areas[0], t.areas[1], t.areas[2]);
+        }
+        let _ = writeln!(s, "\ngrasps");
+        for g in &self.grasps {
+            let _ = writeln!(
+                s,
+                "  {} hand, tasks {:?}, priority {}: {} components in the area, {} available",
+                g.actor.name(),
+                g.tasks,
+                g.priority,
+                g.components,
+                g.available
+            );
+            for r in &g.rejected {
+                let _ = writeln!(s, "    rejected {r}");
+            }
+            match (&g.chosen, &g.failure) {
+                (Some(c), _) => {
+                    let p = &c.preshape;
+                    let _ = writeln!(
+                        s,
+                        "    preshaping box: {} (width {:.3} m), centre {:?}, size {:?}",
+                        c.component,
+                        c.grasp_width_m,
+                        round3(&c.preshaping_box_pose.position_m),
+                        round3(&c.preshaping_box_size_m)
+                    );
+                    let _ = writeln!(
+                        s,
+                        "    preshape: {:?} after {} linearization(s), residual {:.3} mm, force closure {}, fingers {:?}, {:.2} ms",
+                        p.status,
+                        p.iterations,
+                        p.residual_m * 1e3,
+                        p.force_closure,
+                        p.fingers,
+                        p.solve_ms
+                    );
+                    let _ = writeln!(
+                        s,
+                        "    hand base: position {:?} quaternion {:?}",
+                        round3(&p.base_pose.position_m),
+                        round3(&p.base_pose.orientation_xyzw)
+                    );
+                    let joints: Vec<String> = p.joints_rad.iter().map(|(n, v)| format!("{n}={v:.3}")).collect();
+                    let _ = writeln!(s, "    joints: {}", joints.join(" "));
+                }
+                (None, Some(f)) => {
+                    let _ = writeln!(s, "    no grasp: {f}");
+                }
+                (None, None) => {}
+            }
+        }
+        let _ = writeln!(s, "\ntotal {:.2} ms", self.total_ms);
+        s
+    }
+}
+
+fn round3(v: &[f64]) -> Vec<f64> {
+    v.iter().map(|x| (x * 1000.0).round() / 1000.0).collect()
+}

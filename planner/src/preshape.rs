@@ -1,0 +1,382 @@
+//! Preshape planning (paper section III-D): desired fingertip positions from the preshaping box,
+//! then the hand base pose and joint angles from the linearized problem of eqs. (4)-(5):
+//!
+//! ```text
+//!   p_fid = p_h + R_h(phi_h) p_fi(q_i)                        (4)
+//!   min dx'dx  s.t.  A1 dx = b1 (eq. 4 linearized),  A2 dx <= b2 (joint limits)   (5)
+//! ```
+//!
+//! `x = [p_h; phi_h; q]` with `q` the actuated joints (the coupled distal joints follow their
+//! masters, so the coupling holds in every solution). The nominal state puts the hand base where
+//! the grasping plane of the current joint angles coincides with the preshaping box. The paper
+//! solves (5) once; [`PreshapeOptions::max_iterations`] > 1 re-linearizes at the solution until the
+//! fingertip error is below [`PreshapeOptions::tolerance_m`]. Each QP is solved with Clarabel.
+//!
+//! The *grasping plane* of fingertips: its origin is midway between the thumb tip and the centre
+//! of the other fingertips' triangle (or segment, or point); x is that triangle's normal (or the
+//! direction orthogonal to the segment through the thumb tip), pointing toward the thumb; y runs
+//! from the ring (last) to the index (first) fingertip. Force closure holds when the line along x
+//! through the thumb tip passes through the triangle (segment).
+
+use std::time::Instant;
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, SMatrix, Translation3, UnitQuaternion, Vector3};
+use preshape_model::{Finger, HandModel, NQ, NX, displace_base};
+use serde::Serialize;
+
+use crate::preshaping_box::PreshapingBox;
+
+/// Settings of the preshape solve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PreshapeOptions {
+    /// Linearizations at most (1 = the paper's single solve).
+    pub max_iterations: usize,
+    /// Stop when every fingertip is this close to its target, m.
+    pub tolerance_m: f64,
+    /// Fingertip spacing on the fingers' face, m (the SAH's finger pitch is about 40 mm).
+    pub finger_spacing_m: f64,
+    /// Longest base translation per linearization, m (longer QP steps are scaled down).
+    pub max_step_m: f64,
+    /// Largest rotation or joint change per linearization, rad.
+    pub max_step_rad: f64,
+}
+
+impl Default for PreshapeOptions {
+    fn default() -> Self {
+        Self { max_iterations: 30, tolerance_m: 1e-4, finger_spacing_m: 0.04, max_step_m: 0.05, max_step_rad: 0.35 }
+    }
+}
+
+/// How a preshape solve ended. Callers must match it: only `Solved` has a usable preshape.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum PreshapeStatus {
+    /// Every fingertip within the tolerance of its target.
+    Solved,
+    /// The last linearization's targets cannot be met within the joint limits.
+    Infeasible,
+    /// The iterations ran out before the tolerance was met (the residual says how close).
+    IterationLimit,
+    /// The QP solver failed numerically.
+    SolverFailure,
+}
+
+/// The result of a preshape solve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Preshape {
+    pub status: PreshapeStatus,
+    /// Why it is not `Solved`.
+    pub reason: Option<String>,
+    /// Hand base pose.
+    pub base: Isometry3<f64>,
+    /// Joint angles (wire order, coupled joints set).
+    pub q: [f64; NQ],
+    /// Fingers the grasp uses (the thumb first).
+    pub fingers: Vec<Finger>,
+    /// Their targets and reached positions (world).
+    pub targets: Vec<Point3<f64>>,
+    pub reached: Vec<Point3<f64>>,
+    /// Largest fingertip error, m.
+    pub residual_m: f64,
+    pub iterations: usize,
+    /// Whether the solved fingertips form a force-closure grasping plane.
+    pub force_closure: bool,
+    pub solve_time_s: f64,
+}
+
+/// A grasping plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GraspingPlane {
+    pub pose: Isometry3<f64>,
+    pub force_closure: bool,
+}
+
+/// The grasping plane of a thumb tip and the other fingertips (index first, ring last).
+pub fn grasping_plane(thumb: &Point3<f64>, others: &[Point3<f64>]) -> Option<GraspingPlane> {
+    let n = others.len();
+    if n == 0 {
+        return None;
+    }
+    let centroid = Point3::from(others.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n as f64);
+    let to_thumb = thumb - centroid;
+    let (mut x, fc) = if n >= 3 {
+        let normal = (others[1] - others[0]).cross(&(others[2] - others[0]));
+        let nn = normal.norm();
+        if nn < 1e-9 {
+            return None;
+        }
+        let normal = normal / nn * normal.dot(&to_thumb).signum();
+        (normal, inside_triangle(thumb, &normal, &others[0], &others[1], &others[2]))
+    } else if n == 2 {
+        let s = others[1] - others[0];
+        let t = (thumb - others[0]).dot(&s) / s.norm_squared();
+        let foot = others[0] + s * t;
+        ((thumb - foot), (-1e-9..=1.0 + 1e-9).contains(&t))
+    } else {
+        (to_thumb, true)
+    };
+    let xn = x.norm();
+    if xn < 1e-9 {
+        return None;
+    }
+    x /= xn;
+    let y_raw = if n >= 2 { others[0] - others[n - 1] } else { x.cross(&Vector3::z()) + x.cross(&Vector3::y()) * 1e-3 };
+    let mut y = y_raw - x * x.dot(&y_raw);
+    if y.norm() < 1e-9 {
+        y = x.cross(&Vector3::z());
+    }
+    let y = y.normalize();
+    let z = x.cross(&y);
+    let origin = Point3::from((thumb.coords + centroid.coords) * 0.5);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    Some(GraspingPlane {
+        pose: Isometry3::from_parts(Translation3::from(origin.coords), UnitQuaternion::from_rotation_matrix(&r)),
+        force_closure: fc,
+    })
+}
+
+fn inside_triangle(p: &Point3<f64>, n: &Vector3<f64>, a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> bool {
+    // Project p along n onto the triangle's plane, then barycentric signs.
+    let q = p - n * n.dot(&(p - a));
+    let s = |u: &Point3<f64>, v: &Point3<f64>| (v - u).cross(&(q - u)).dot(n);
+    let (d1, d2, d3) = (s(a, b), s(b, c), s(c, a));
+    (d1 >= -1e-12 && d2 >= -1e-12 && d3 >= -1e-12) || (d1 <= 1e-12 && d2 <= 1e-12 && d3 <= 1e-12)
+}
+
+/// What the planner knows of a hand's grasping geometry, measured from its model.
+#[derive(Debug, Clone)]
+pub struct HandGeometry {
+    pub model: HandModel,
+    /// +1 for a right hand (index on the grasping plane's +y), -1 for a left hand.
+    pub chirality: f64,
+    /// The preshape joint angles the solve starts from (thumb opposed, fingers slightly flexed).
+    pub q_nominal: [f64; NQ],
+    /// Grasping plane of `q_nominal` in the hand base frame.
+    pub plane_in_hand: Isometry3<f64>,
+    /// Largest thumb-to-finger distance at which the fingertips still face each other, m.
+    pub span_m: f64,
+    /// How deep below the palm surface the fingertips reach, m.
+    pub reach_depth_m: f64,
+}
+
+fn wire(name: &str) -> usize {
+    preshape_interfaces::JOINT_NAMES.iter().position(|n| *n == name).expect("a wire joint name")
+}
+
+impl HandGeometry {
+    /// Measures the hand (allocates; setup only).
+    pub fn measure(model: &HandModel) -> Self {
+        let mut q = [0.0; NQ];
+        let lim = |i: usize| (model.joints()[i].lower_rad, model.joints()[i].upper_rad);
+        let at = |i: usize, f: f64| {
+            let (lo, hi) = lim(i);
+            lo + f * (hi - lo)
+        };
+        q[wire("thumb_palm_joint")] = at(wire("thumb_palm_joint"), 0.95);
+        q[wire("thumb_flex_joint")] = at(wire("thumb_flex_joint"), 0.3);
+        q[wire("thumb_pip_joint")] = at(wire("thumb_pip_joint"), 0.1);
+        for f in ["index", "middle", "ring"] {
+            q[wire(&format!("{f}_flex_joint"))] = at(wire(&format!("{f}_flex_joint")), 0.45);
+            q[wire(&format!("{f}_pip_joint"))] = at(wire(&format!("{f}_pip_joint")), 0.2);
+        }
+        model.clamp_to_limits(&mut q);
+        let mut frames = model.new_frames();
+        model.forward(&Isometry3::identity(), &q, &mut frames);
+        let tips: Vec<Point3<f64>> = Finger::ALL.iter().map(|&f| model.fingertip(&frames, f)).collect();
+        let plane = grasping_plane(&tips[0], &tips[1..]).expect("the nominal preshape has a grasping plane");
+        // The plane's z is the palm normal for a right hand and its opposite for a left hand.
+        let chirality = (plane.pose.rotation * Vector3::z()).x.signum();
+        // Span and reach: sample thumb and finger flexion; keep poses whose pads face each other.
+        let (mut span, mut depth) = (0.0f64, 0.0f64);
+        let mut qs = q;
+        for i in 0..=12 {
+            for j in 0..=12 {
+                qs[wire("thumb_flex_joint")] = at(wire("thumb_flex_joint"), i as f64 / 12.0);
+                for f in ["index", "middle", "ring"] {
+                    qs[wire(&format!("{f}_flex_joint"))] = at(wire(&format!("{f}_flex_joint")), j as f64 / 12.0);
+                }
+                model.clamp_to_limits(&mut qs);
+                model.forward(&Isometry3::identity(), &qs, &mut frames);
+                let t = model.fingertip(&frames, Finger::Thumb);
+                let m = model.fingertip(&frames, Finger::Middle);
+                let pad_t = frames.links[model.tip_link(Finger::Thumb)].rotation * Vector3::x();
+                let pad_m = frames.links[model.tip_link(Finger::Middle)].rotation * Vector3::x();
+                let d = m - t;
+                if d.norm() > 1e-6 && pad_t.dot(&d) > 0.3 * d.norm() && pad_m.dot(&-d) > 0.3 * d.norm() {
+                    span = span.max(d.norm());
+                }
+                depth = depth.max(m.x.min(t.x));
+            }
+        }
+        Self { model: model.clone(), chirality, q_nominal: q, plane_in_hand: plane.pose, span_m: span, reach_depth_m: depth }
+    }
+
+    /// The fingers used for a preshaping box: all four when the fingers' face is wide enough for
+    /// three fingertips at the finger spacing, three for two, else the thumb and the middle finger.
+    pub fn fingers_for(&self, pb: &PreshapingBox, o: &PreshapeOptions) -> Vec<Finger> {
+        let width = 2.0 * pb.half.y;
+        if width >= 2.5 * o.finger_spacing_m {
+            vec![Finger::Thumb, Finger::Index, Finger::Middle, Finger::Ring]
+        } else if width >= 1.25 * o.finger_spacing_m {
+            vec![Finger::Thumb, Finger::Index, Finger::Middle]
+        } else {
+            vec![Finger::Thumb, Finger::Middle]
+        }
+    }
+
+    /// Desired fingertip positions (world) for a preshaping box placed at `pb_world`: the thumb at
+    /// the centre of the thumb face, the others spread along y on the fingers' face, so that their
+    /// grasping plane is the box's frame.
+    pub fn targets(&self, pb: &PreshapingBox, pb_world: &Isometry3<f64>, fingers: &[Finger], o: &PreshapeOptions) -> Vec<Point3<f64>> {
+        let others = fingers.len() - 1;
+        let s = o.finger_spacing_m.min(if others > 1 { 1.6 * pb.half.y / (others - 1) as f64 } else { 0.0 });
+        fingers
+            .iter()
+            .enumerate()
+            .map(|(k, f)| {
+                let local = if *f == Finger::Thumb {
+                    Point3::new(pb.half.x, 0.0, 0.0)
+                } else {
+                    // index (k = 1) on +y for a right hand, spread symmetrically.
+                    let offset = ((others as f64 - 1.0) * 0.5 - (k - 1) as f64) * s * self.chirality;
+                    Point3::new(-pb.half.x, offset, 0.0)
+                };
+                pb_world * local
+            })
+            .collect()
+    }
+
+    /// Solves eqs. (4)-(5) for a preshaping box at `pb_world`. The linearization starts from the
+    /// nominal preshape posture [`Self::q_nominal`] with the hand base placed so that its grasping
+    /// plane coincides with the preshaping box; `_q_now` (the current joint angles) is kept for
+    /// callers that plan from the current posture.
+    pub fn solve(&self, pb: &PreshapingBox, pb_world: &Isometry3<f64>, _q_now: &[f64; NQ], o: &PreshapeOptions) -> Preshape {
+        let q0 = &self.q_nominal;
+        let start = Instant::now();
+        let model = &self.model;
+        let fingers = self.fingers_for(pb, o);
+        let targets = self.targets(pb, pb_world, &fingers, o);
+        // Nominal state: the grasping plane (of the nominal preshape) on the preshaping box; for a
+        // left hand the plane is turned half about x so the index lies on -y.
+        let flip = if self.chirality > 0.0 { Isometry3::identity() } else { Isometry3::rotation(Vector3::x() * std::f64::consts::PI) };
+        let mut base = pb_world * flip * self.plane_in_hand.inverse();
+        let mut q = *q0;
+        model.clamp_to_limits(&mut q);
+        let na = model.actuated().len();
+        let nx = 6 + na;
+        let mut frames = model.new_frames();
+        let (mut full, mut act) = (SMatrix::<f64, 3, NX>::zeros(), SMatrix::<f64, 3, NX>::zeros());
+        let mut out = Preshape {
+            status: PreshapeStatus::IterationLimit,
+            reason: None,
+            base,
+            q,
+            fingers: fingers.clone(),
+            targets: targets.clone(),
+            reached: Vec::new(),
+            residual_m: f64::INFINITY,
+            iterations: 0,
+            force_closure: false,
+            solve_time_s: 0.0,
+        };
+        for it in 0..=o.max_iterations {
+            model.forward(&base, &q, &mut frames);
+            let reached: Vec<Point3<f64>> = fingers.iter().map(|&f| model.fingertip(&frames, f)).collect();
+            let residual = reached.iter().zip(&targets).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+            out.base = base;
+            out.q = q;
+            out.reached = reached.clone();
+            out.residual_m = residual;
+            out.iterations = it;
+            if residual <= o.tolerance_m {
+                out.status = PreshapeStatus::Solved;
+                break;
+            }
+            if it == o.max_iterations {
+                out.status = PreshapeStatus::IterationLimit;
+                out.reason = Some(format!("{it} linearizations left a fingertip {:.2} mm from its target", residual * 1e3));
+                break;
+            }
+            // A1 dx = b1: the linearized fingertip equations.
+            let (mut ri, mut ci, mut v) = (Vec::new(), Vec::new(), Vec::new());
+            let mut b = Vec::new();
+            for (k, &f) in fingers.iter().enumerate() {
+                let link = model.tip_link(f);
+                model.point_jacobian_actuated(&frames, link, &reached[k], &mut full, &mut act);
+                for r in 0..3 {
+                    for c in 0..nx {
+                        let a = act[(r, c)];
+                        if a != 0.0 {
+                            ri.push(3 * k + r);
+                            ci.push(c);
+                            v.push(a);
+                        }
+                    }
+                    b.push(targets[k][r] - reached[k][r]);
+                }
+            }
+            let neq = b.len();
+            // A2 dx <= b2: joint limits of the actuated joints.
+            for (a, &w) in model.actuated().iter().enumerate() {
+                let j = &model.joints()[w];
+                ri.push(neq + 2 * a);
+                ci.push(6 + a);
+                v.push(1.0);
+                b.push(j.upper_rad - q[w]);
+                ri.push(neq + 2 * a + 1);
+                ci.push(6 + a);
+                v.push(-1.0);
+                b.push(q[w] - j.lower_rad);
+            }
+            let a_mat = CscMatrix::new_from_triplets(b.len(), nx, ri, ci, v);
+            let p_mat = CscMatrix::identity(nx);
+            let cones = [SupportedConeT::ZeroConeT(neq), SupportedConeT::NonnegativeConeT(2 * na)];
+            let settings = DefaultSettingsBuilder::default().verbose(false).build().expect("valid settings");
+            let mut solver = match DefaultSolver::new(&p_mat, &vec![0.0; nx], &a_mat, &b, &cones, settings) {
+                Ok(s) => s,
+                Err(e) => {
+                    out.status = PreshapeStatus::SolverFailure;
+                    out.reason = Some(format!("Clarabel setup: {e}"));
+                    break;
+                }
+            };
+            solver.solve();
+            match solver.solution.status {
+                SolverStatus::Solved | SolverStatus::AlmostSolved => {}
+                SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                    out.status = PreshapeStatus::Infeasible;
+                    out.reason = Some(format!(
+                        "the fingertip targets cannot be reached within the joint limits (linearization {}, fingertip error {:.1} mm)",
+                        it + 1,
+                        residual * 1e3
+                    ));
+                    break;
+                }
+                other => {
+                    out.status = PreshapeStatus::SolverFailure;
+                    out.reason = Some(format!("Clarabel: {other:?}"));
+                    break;
+                }
+            }
+            // Damped step: the linearization holds near x_n only, so a long step is shortened
+            // (the direction is the QP's; the limits stay satisfied since they are convex).
+            let dx = &solver.solution.x;
+            let longest = (dx[0..3].iter().map(|v| v * v).sum::<f64>().sqrt() / o.max_step_m)
+                .max(dx[3..].iter().fold(0.0f64, |m, v| m.max(v.abs())) / o.max_step_rad);
+            let alpha = if longest > 1.0 { 1.0 / longest } else { 1.0 };
+            base = displace_base(&base, &[alpha * dx[0], alpha * dx[1], alpha * dx[2], alpha * dx[3], alpha * dx[4], alpha * dx[5]]);
+            for (a, &w) in model.actuated().iter().enumerate() {
+                q[w] += alpha * dx[6 + a];
+            }
+            model.clamp_to_limits(&mut q);
+        }
+        if out.reached.len() == fingers.len()
+            && let Some(gp) = grasping_plane(&out.reached[0], &out.reached[1..])
+        {
+            out.force_closure = gp.force_closure;
+        }
+        out.solve_time_s = start.elapsed().as_secs_f64();
+        out
+    }
+}
