@@ -10,7 +10,9 @@
 //! nearest the hand's base and whose preshape solves; the next nearest otherwise.
 //!
 //! When a grasp chain finds nothing usable, the planner (as the paper says) first changes a
-//! priority (the failing grasp is raised above the other grasp chain that blocks it), then inserts
+//! priority (the failing grasp is raised above the other grasp chain that blocks it, and then
+//! blocks only the cells of the grasp it takes, leaving the rest to the hand it was raised above),
+//! then inserts
 //! a regrasp task (the hand puts the box down and grasps anew before the task whose area blocks
 //! it), recomputes, and reports what it changed. What still fails is reported as infeasible, with
 //! every reason.
@@ -195,13 +197,17 @@ pub struct Plan {
     pub areas: Vec<[Area; 3]>,
     /// Chosen preshapes per grasp (same order as `grasps`).
     #[serde(skip)]
-    pub preshapes: Vec<Option<(PreshapingBox, Preshape)>>,
+    pub preshapes: Vec<Option<Chosen>>,
 }
+
+/// A chosen preshaping box with its solved preshape.
+pub type Chosen = (PreshapingBox, Preshape);
 
 struct Attempt {
     chains: Vec<Chain>,
     areas: Vec<Area>,
-    grasps: Vec<(usize, GraspPlan, Option<(PreshapingBox, Preshape)>)>,
+    /// Per grasp chain (by index into `chains`): its report and its grasp.
+    grasps: Vec<(usize, GraspPlan, Option<Chosen>)>,
     failed: Vec<usize>,
 }
 
@@ -213,11 +219,16 @@ fn given_area(role: HandRole, actor: Actor, scene: &Scene) -> Option<Area> {
     }
 }
 
-fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPlanner) -> Attempt {
+/// `narrow`: grasp chains (by actor and first task) that block only the cells of the grasp they take
+/// rather than their whole area (a chain raised by a priority change, so the hand it was raised
+/// above keeps the rest of the box).
+fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPlanner, narrow: &[(Actor, usize)]) -> Attempt {
     let b = &scene.box_shape;
     let mut order: Vec<usize> = (0..chains.len()).collect();
     order.sort_by_key(|&i| (chains[i].priority, chains[i].tasks[0], chains[i].actor));
     let mut areas = vec![Area::EMPTY; chains.len()];
+    // What each chain keeps others from: its area, or its grasp's cells when narrowed.
+    let mut blocks = vec![Area::EMPTY; chains.len()];
     let mut done = vec![false; chains.len()];
     let mut grasps = Vec::new();
     let mut failed = Vec::new();
@@ -225,15 +236,17 @@ fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPla
         let c = &chains[i];
         if let Some(a) = given_area(c.role, c.actor, scene) {
             areas[i] = a;
+            blocks[i] = a;
             done[i] = true;
             continue;
         }
         // A grasp: everything the higher chains sharing a task do not use.
         let blocked = (0..chains.len())
             .filter(|&j| done[j] && chains[j].tasks.iter().any(|t| c.tasks.contains(t)))
-            .fold(Area::EMPTY, |u, j| u.union(areas[j]));
+            .fold(Area::EMPTY, |u, j| u.union(blocks[j]));
         let area = Area::whole(b).minus(blocked);
         areas[i] = area;
+        blocks[i] = area;
         done[i] = true;
         let hand = c.actor.index();
         let bottom = c.tasks.iter().any(|&t| p.tasks[t].box_on_table).then(|| scene.bottom_face());
@@ -278,6 +291,11 @@ fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPla
                     tried_before: n,
                     preshape: PreshapeReport::of(&pre),
                 });
+                if narrow.contains(&(c.actor, c.tasks[0])) {
+                    blocks[i] = pb.component.cells(b);
+                    areas[i] = blocks[i];
+                    plan.area = areas[i].names(b);
+                }
                 chosen = Some((*pb, pre));
                 break;
             }
@@ -306,7 +324,6 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
     let mut p = procedure.clone();
     let mut changes = Vec::new();
     let mut cs = chains(&p);
-    let mut fixed: Vec<usize> = Vec::new();
     let infeasible = |p: &Procedure, reasons: Vec<String>, changes: Vec<String>| Plan {
         status: PlanStatus::Infeasible { reasons },
         tasks: p
@@ -329,10 +346,11 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
         areas: Vec::new(),
         preshapes: Vec::new(),
     };
-    if let Err(e) = derive_for(&p, &mut cs, &fixed) {
+    if let Err(e) = derive_for(&p, &mut cs, &[]) {
         return infeasible(&p, vec![format!("the procedure's priorities conflict: {e}")], changes);
     }
-    let mut attempt = evaluate(&p, cs.clone(), scene, planner);
+    let mut narrow: Vec<(Actor, usize)> = Vec::new();
+    let mut attempt = evaluate(&p, cs.clone(), scene, planner, &narrow);
     let mut tried_swaps: Vec<(Actor, usize, Actor, usize)> = Vec::new();
     for _ in 0..4 {
         let Some(&f) = attempt.failed.first() else { break };
@@ -352,9 +370,9 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
             let mut next = attempt.chains.clone();
             next[f].priority = o.priority;
             next[j].priority = fc.priority;
-            fixed = (0..next.len()).collect();
-            let _ = &fixed;
-            let trial = evaluate(&p, next, scene, planner);
+            let mut trial_narrow = narrow.clone();
+            trial_narrow.push((fc.actor, fc.tasks[0]));
+            let trial = evaluate(&p, next, scene, planner, &trial_narrow);
             if trial.failed.len() < attempt.failed.len() {
                 changes.push(format!(
                     "raised the priority of the {} hand's grasping area (tasks {:?}) from {} to {}, above the {} hand's (now {}), because: {}",
@@ -367,6 +385,7 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
                     failure_of(&attempt, f)
                 ));
                 attempt = trial;
+                narrow = trial_narrow;
                 continue;
             }
         }
@@ -400,7 +419,8 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
         if let Err(e) = derive_for(&p, &mut next, &[]) {
             return infeasible(&p, vec![format!("after inserting a regrasp the priorities conflict: {e}")], changes);
         }
-        attempt = evaluate(&p, next, scene, planner);
+        narrow.clear();
+        attempt = evaluate(&p, next, scene, planner, &narrow);
     }
     let pr = table(&p, attempt.chains.clone());
     let b = &scene.box_shape;

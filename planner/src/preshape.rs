@@ -49,6 +49,13 @@ impl Default for PreshapeOptions {
     }
 }
 
+impl PreshapeOptions {
+    /// The paper's solve: one linearization, its full step, accepted within 1 mm.
+    pub fn paper() -> Self {
+        Self { max_iterations: 1, tolerance_m: 1e-3, max_step_m: f64::INFINITY, max_step_rad: f64::INFINITY, ..Self::default() }
+    }
+}
+
 /// How a preshape solve ended. Callers must match it: only `Solved` has a usable preshape.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum PreshapeStatus {
@@ -150,10 +157,13 @@ pub struct HandGeometry {
     pub model: HandModel,
     /// +1 for a right hand (index on the grasping plane's +y), -1 for a left hand.
     pub chirality: f64,
-    /// The preshape joint angles the solve starts from (thumb opposed, fingers slightly flexed).
+    /// The preshape joint angles of a middle opening (thumb opposed, fingers slightly flexed).
     pub q_nominal: [f64; NQ],
     /// Grasping plane of `q_nominal` in the hand base frame.
     pub plane_in_hand: Isometry3<f64>,
+    /// Nominal preshapes of several openings: (thumb-to-fingers distance, joint angles, grasping
+    /// plane in the hand frame). The solve starts from the one whose opening fits the box.
+    pub nominals: Vec<(f64, [f64; NQ], Isometry3<f64>)>,
     /// Largest thumb-to-finger distance at which the fingertips still face each other, m.
     pub span_m: f64,
     /// How deep below the palm surface the fingertips reach, m.
@@ -185,6 +195,24 @@ impl HandGeometry {
         model.forward(&Isometry3::identity(), &q, &mut frames);
         let tips: Vec<Point3<f64>> = Finger::ALL.iter().map(|&f| model.fingertip(&frames, f)).collect();
         let plane = grasping_plane(&tips[0], &tips[1..]).expect("the nominal preshape has a grasping plane");
+        // Openings from wide to narrow: flex the fingers and the thumb together.
+        let mut nominals = Vec::new();
+        for k in 0..=10 {
+            let f = k as f64 / 10.0;
+            let mut qk = q;
+            qk[wire("thumb_flex_joint")] = at(wire("thumb_flex_joint"), 0.1 + 0.5 * f);
+            for name in ["index", "middle", "ring"] {
+                qk[wire(&format!("{name}_flex_joint"))] = at(wire(&format!("{name}_flex_joint")), 0.2 + 0.6 * f);
+                qk[wire(&format!("{name}_pip_joint"))] = at(wire(&format!("{name}_pip_joint")), 0.1 + 0.4 * f);
+            }
+            model.clamp_to_limits(&mut qk);
+            model.forward(&Isometry3::identity(), &qk, &mut frames);
+            let t: Vec<Point3<f64>> = Finger::ALL.iter().map(|&fi| model.fingertip(&frames, fi)).collect();
+            if let Some(gp) = grasping_plane(&t[0], &t[1..]) {
+                let centre = Point3::from((t[1].coords + t[2].coords + t[3].coords) / 3.0);
+                nominals.push(((t[0] - centre).norm(), qk, gp.pose));
+            }
+        }
         // The plane's z is the palm normal for a right hand and its opposite for a left hand.
         let chirality = (plane.pose.rotation * Vector3::z()).x.signum();
         // Span and reach: sample thumb and finger flexion; keep poses whose pads face each other.
@@ -209,7 +237,7 @@ impl HandGeometry {
                 depth = depth.max(m.x.min(t.x));
             }
         }
-        Self { model: model.clone(), chirality, q_nominal: q, plane_in_hand: plane.pose, span_m: span, reach_depth_m: depth }
+        Self { model: model.clone(), chirality, q_nominal: q, plane_in_hand: plane.pose, nominals, span_m: span, reach_depth_m: depth }
     }
 
     /// The fingers used for a preshaping box: all four when the fingers' face is wide enough for
@@ -248,24 +276,34 @@ impl HandGeometry {
     }
 
     /// Solves eqs. (4)-(5) for a preshaping box at `pb_world`. The linearization starts from the
-    /// nominal preshape posture [`Self::q_nominal`] with the hand base placed so that its grasping
-    /// plane coincides with the preshaping box; `_q_now` (the current joint angles) is kept for
-    /// callers that plan from the current posture.
+    /// nominal preshape (of [`Self::nominals`]) whose opening best fits the box, with the hand base
+    /// placed so that its grasping plane coincides with the preshaping box; `_q_now` (the current
+    /// joint angles) is kept for callers that plan from the current posture.
     pub fn solve(&self, pb: &PreshapingBox, pb_world: &Isometry3<f64>, _q_now: &[f64; NQ], o: &PreshapeOptions) -> Preshape {
-        let q0 = &self.q_nominal;
         let start = Instant::now();
         let model = &self.model;
         let fingers = self.fingers_for(pb, o);
         let targets = self.targets(pb, pb_world, &fingers, o);
-        // Nominal state: the grasping plane (of the nominal preshape) on the preshaping box; for a
-        // left hand the plane is turned half about x so the index lies on -y.
+        // Nominal state: the grasping plane of a nominal preshape on the preshaping box; for a left
+        // hand the plane is turned half about x so the index lies on -y. Of the nominal openings,
+        // the one whose fingertips start nearest their targets.
         let flip = if self.chirality > 0.0 { Isometry3::identity() } else { Isometry3::rotation(Vector3::x() * std::f64::consts::PI) };
-        let mut base = pb_world * flip * self.plane_in_hand.inverse();
+        let mut frames = model.new_frames();
+        let mut best: Option<(f64, [f64; NQ], Isometry3<f64>)> = None;
+        for (_, qn, plane) in self.nominals.iter().chain(std::iter::once(&(0.0, self.q_nominal, self.plane_in_hand))) {
+            let b = pb_world * flip * plane.inverse();
+            model.forward(&b, qn, &mut frames);
+            let err = fingers.iter().zip(&targets).map(|(&f, t)| (model.fingertip(&frames, f) - t).norm()).fold(0.0, f64::max);
+            if best.as_ref().is_none_or(|(e, _, _)| err < *e) {
+                best = Some((err, *qn, b));
+            }
+        }
+        let (_, q0, mut base) = best.expect("at least the middle nominal preshape");
+        let q0 = &q0;
         let mut q = *q0;
         model.clamp_to_limits(&mut q);
         let na = model.actuated().len();
         let nx = 6 + na;
-        let mut frames = model.new_frames();
         let (mut full, mut act) = (SMatrix::<f64, 3, NX>::zeros(), SMatrix::<f64, 3, NX>::zeros());
         let mut out = Preshape {
             status: PreshapeStatus::IterationLimit,
@@ -378,5 +416,44 @@ impl HandGeometry {
         }
         out.solve_time_s = start.elapsed().as_secs_f64();
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_sah_spans_a_hand_sized_box() {
+        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+        let [r, l] = [HandGeometry::measure(&setup.hands[0]), HandGeometry::measure(&setup.hands[1])];
+        eprintln!("span {:.3} m, reach depth {:.3} m", r.span_m, r.reach_depth_m);
+        assert!(r.span_m > 0.08 && r.span_m < 0.30, "span {}", r.span_m);
+        assert!((r.span_m - l.span_m).abs() < 1e-9, "mirrored hands span alike");
+        assert_eq!((r.chirality, l.chirality), (1.0, -1.0));
+    }
+}
+
+#[cfg(test)]
+mod convergence {
+    use super::*;
+    use crate::area::{BoxShape, Component, Face};
+    use crate::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
+
+    #[test]
+    fn iterations_converge_quadratically_on_the_papers_box() {
+        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+        let g = HandGeometry::measure(&setup.hands[0]);
+        let b = BoxShape::new(Vector3::new(0.06, 0.16, 0.10));
+        let o = PreshapingBoxOptions { clearance_m: 0.015, span_m: g.span_m, reach_depth_m: g.reach_depth_m };
+        let pb = PreshapingBox::build(&b, Component { thumb: Face(0), palm: Face(4), segment: 0 }, Some(Face(5)), &o).expect("pb");
+        let world = setup.config.scene.box_pose() * pb.in_object;
+        let mut errs = Vec::new();
+        for n in 0..8 {
+            let opts = PreshapeOptions { max_iterations: n, tolerance_m: 0.0, ..PreshapeOptions::default() };
+            errs.push(g.solve(&pb, &world, &g.q_nominal, &opts).residual_m);
+        }
+        eprintln!("residual per linearization: {errs:?}");
+        assert!(errs[7] < 1e-6 && errs[7] < errs[0] * 1e-3);
     }
 }

@@ -21,7 +21,8 @@ struct Args {
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
-    /// Solve each preshape with one linearization, as the paper does (default: iterate to 0.1 mm).
+    /// Solve each preshape with one undamped linearization, accepted within 1 mm, as the paper
+    /// does (default: iterate to 0.1 mm).
     #[arg(long)]
     single: bool,
 }
@@ -44,7 +45,7 @@ fn main() -> ExitCode {
     };
     let mut planner = GraspPlanner::new(&setup);
     if args.single {
-        planner.preshape.max_iterations = 1;
+        planner.preshape = preshape_planner::preshape::PreshapeOptions::paper();
     }
     let result = plan(&procedure, &Scene::from_setup(&setup), &planner);
     if args.json {

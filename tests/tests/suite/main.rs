@@ -4,5 +4,6 @@
 
 mod alloc;
 mod fixtures;
+mod grasp;
 mod kinematics;
 mod processes;

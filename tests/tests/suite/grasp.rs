@@ -1,0 +1,190 @@
+//! Grasp planning (paper section III) over scenes nobody tuned it for: random box sizes (from a
+//! few centimetres to beyond the hand's span), positions, yaw and the face the box stands on, and
+//! the opening area on any candidate face. Invariants hold in every plan; every outcome is clear.
+
+use std::sync::OnceLock;
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use preshape_planner::area::{Area, BoxShape, Face, opening_cell};
+use preshape_planner::plan::{GraspPlanner, Plan, PlanStatus, Scene, plan};
+use preshape_planner::preshape::PreshapeStatus;
+use preshape_planner::priority::{DEFAULT_PROCEDURE, HandRole, Procedure};
+use proptest::prelude::*;
+
+fn fixture() -> &'static (preshape_config::Setup, GraspPlanner, Procedure) {
+    static F: OnceLock<(preshape_config::Setup, GraspPlanner, Procedure)> = OnceLock::new();
+    F.get_or_init(|| {
+        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
+        let planner = GraspPlanner::new(&setup);
+        (setup, planner, Procedure::load(DEFAULT_PROCEDURE).expect("default procedure"))
+    })
+}
+
+/// A box of `size` standing on `bottom` at (x, y) with `yaw`, table top at z = 0.
+fn scene(size: Vector3<f64>, bottom: Face, x: f64, y: f64, yaw: f64, opening: Face) -> Scene {
+    let (setup, _, _) = fixture();
+    let mut s = Scene::from_setup(setup);
+    let down = bottom.normal();
+    let stand = UnitQuaternion::rotation_between(&down, &-Vector3::z())
+        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    s.box_shape = BoxShape::new(size);
+    s.box_pose =
+        Isometry3::from_parts(Translation3::new(x, y, 0.5 * size[bottom.axis()]), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw) * stand);
+    s.opening_face = opening;
+    s
+}
+
+/// Every invariant of a plan, whatever its outcome.
+fn check(p: &Plan, s: &Scene) {
+    let (setup, planner, _) = fixture();
+    let b = &s.box_shape;
+    let opening = opening_cell(b, s.opening_face);
+    assert_eq!(s.bottom_face(), s.bottom_face());
+    for (t, task) in p.procedure.tasks.iter().enumerate() {
+        let [r, l, _c] = p.areas[t];
+        // The left hand never touches the right hand's areas, nor the opening area while the right
+        // hand crushes or opens it.
+        if task.left != HandRole::None {
+            assert!(!l.touches(r), "task {}: left area {:?} overlaps the right hand's {:?}", t + 1, l.names(b), r.names(b));
+            if matches!(task.right, HandRole::Crush | HandRole::Open) {
+                assert!(!l.touches(opening), "task {}: left area {:?} covers the opening area", t + 1, l.names(b));
+            }
+        }
+    }
+    match &p.status {
+        PlanStatus::Feasible => assert!(p.grasps.iter().all(|g| g.chosen.is_some())),
+        PlanStatus::Infeasible { reasons } => {
+            assert!(!reasons.is_empty());
+            assert!(p.grasps.iter().any(|g| g.failure.is_some()) || p.grasps.is_empty());
+        }
+    }
+    for (g, chosen) in p.grasps.iter().zip(&p.preshapes) {
+        let Some((pb, pre)) = chosen else {
+            assert!(g.failure.as_deref().is_some_and(|f| !f.is_empty()), "a grasp without a preshape says why");
+            continue;
+        };
+        let hand = g.actor.index();
+        // No chosen face lies on the table in a task where the box rests on it.
+        if g.tasks.iter().any(|&t| p.procedure.tasks[t - 1].box_on_table) {
+            let bottom = s.bottom_face();
+            for f in [pb.component.thumb, pb.component.fingers(), pb.component.palm] {
+                assert_ne!(f, bottom, "grasp uses the face on the table");
+            }
+        }
+        // The grasp lies in its area.
+        let area = p.areas[g.tasks[0] - 1][hand];
+        assert!(area.contains(pb.component.cells(b)));
+        // Joint limits and coupling hold; the fingertips are on their targets.
+        let model = &setup.hands[hand];
+        assert_eq!(pre.status, PreshapeStatus::Solved);
+        assert_eq!(model.limit_violation(&pre.q, 1e-9), None, "preshape outside the joint limits");
+        let mut coupled = pre.q;
+        model.apply_coupling(&mut coupled);
+        assert_eq!(coupled, pre.q, "coupled joints follow their masters");
+        assert!(pre.residual_m <= 1e-3, "fingertip error {} m", pre.residual_m);
+        let mut frames = model.new_frames();
+        model.forward(&pre.base, &pre.q, &mut frames);
+        for (f, t) in pre.fingers.iter().zip(&pre.targets) {
+            let d = (model.fingertip(&frames, *f) - t).norm();
+            assert!(d <= 1e-3, "{f:?} fingertip {d} m from its target");
+        }
+        assert!(pb.grasp_width_m <= planner.hands[hand].span_m);
+    }
+}
+
+fn face(i: u8) -> Face {
+    Face(i)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    #[test]
+    fn plans_keep_their_invariants_on_random_boxes(
+        sx in 0.02f64..0.30, sy in 0.02f64..0.30, sz in 0.02f64..0.30,
+        bottom in 0u8..6, x in 0.35f64..0.65, y in -0.2f64..0.2, yaw in -3.1f64..3.1, opening in 0usize..4,
+    ) {
+        let size = Vector3::new(sx, sy, sz);
+        let b = BoxShape::new(size);
+        let opening_face = b.long_faces().nth(opening).expect("four long faces");
+        let s = scene(size, face(bottom), x, y, yaw, opening_face);
+        let (_, planner, procedure) = fixture();
+        let p = plan(procedure, &s, planner);
+        check(&p, &s);
+    }
+}
+
+#[test]
+fn the_papers_scene_is_feasible_and_gives_eq_3() {
+    let (setup, planner, procedure) = fixture();
+    let s = Scene::from_setup(setup);
+    let p = plan(procedure, &s, planner);
+    check(&p, &s);
+    assert_eq!(p.status, PlanStatus::Feasible, "{}", p.to_text());
+    assert!(p.changes.is_empty());
+    let table: Vec<[Option<u32>; 3]> = p.tasks.iter().map(|t| t.priorities).collect();
+    let n = None;
+    assert_eq!(table, vec![[Some(2), n, n], [Some(2), n, Some(1)], [Some(2), Some(3), n], [Some(1), Some(3), n], [Some(1), Some(3), n]]);
+    // Eq. (1): one area per chain; G_r1 = G_o minus the search area (two separated end parts).
+    let b = &s.box_shape;
+    assert_eq!(p.areas[0][0], p.areas[2][0]);
+    assert_eq!(p.areas[0][0], Area::whole(b).minus(preshape_planner::area::search_area(b)));
+    assert_eq!(p.areas[2][1], p.areas[4][1]);
+    assert_eq!(p.areas[2][1], Area::whole(b).minus(p.areas[2][0].union(p.areas[3][0]).union(p.areas[4][0])));
+}
+
+#[test]
+fn a_box_too_large_for_the_hand_is_infeasible_and_says_why() {
+    let size = Vector3::new(0.40, 0.50, 0.35);
+    let s = scene(size, Face(5), 0.5, 0.0, 0.0, Face(0));
+    let (_, planner, procedure) = fixture();
+    let p = plan(procedure, &s, planner);
+    check(&p, &s);
+    let PlanStatus::Infeasible { reasons } = &p.status else { panic!("a 0.35 m box cannot be grasped: {}", p.to_text()) };
+    assert!(reasons.iter().any(|r| r.contains("available")), "{reasons:?}");
+    assert!(p.grasps.iter().any(|g| g.rejected.iter().any(|r| r.contains("wider than the hand's span"))));
+}
+
+#[test]
+fn a_box_standing_on_its_opening_face_is_planned_around_the_table() {
+    // The opening face (+x) rests on the table in task 1: no grasp of task 1 may use it; later the
+    // box is in the hand and the opening area is worked on as usual.
+    let size = Vector3::new(0.06, 0.16, 0.10);
+    let s = scene(size, Face(0), 0.5, 0.0, 0.3, Face(0));
+    assert_eq!(s.bottom_face(), Face(0));
+    let (_, planner, procedure) = fixture();
+    let p = plan(procedure, &s, planner);
+    check(&p, &s);
+    assert_eq!(p.status, PlanStatus::Feasible, "{}", p.to_text());
+    let first = p.grasps.iter().find(|g| g.tasks.contains(&1)).expect("a task-1 grasp");
+    assert!(first.rejected.iter().any(|r| r.contains("+x rests on the table")), "{:?}", first.rejected);
+}
+
+#[test]
+fn an_impossible_priority_is_an_infeasible_plan_naming_the_task() {
+    let text = "[[task]]\nname = \"crush\"\npriority = 1\nright = \"crush\"\nmain = \"right\"\nbox_on_table = true\n\
+                [[task]]\nname = \"open while crushing\"\npriority = 1\nright = \"keep\"\nleft = \"open\"\nmain = \"left\"\n";
+    let procedure = Procedure::parse(text, "impossible.toml").expect("structurally valid");
+    let (setup, planner, _) = fixture();
+    let p = plan(&procedure, &Scene::from_setup(setup), planner);
+    let PlanStatus::Infeasible { reasons } = &p.status else { panic!("must be infeasible") };
+    assert!(reasons[0].contains("task 2") && reasons[0].contains("priorities"), "{reasons:?}");
+}
+
+#[test]
+fn an_unusable_area_is_remedied_by_a_priority_change_and_reported() {
+    // A tall box: the left hand's area of the paper's order (the centre of the faces beside the
+    // opening face) only offers grasps across the box's height, wider than the hand spans. The
+    // planner raises the left hand's area above the right hand's and plans again.
+    let size = Vector3::new(0.06, 0.40, 0.27);
+    let s = scene(size, Face(5), 0.5, 0.0, 0.0, Face(0));
+    let (_, planner, procedure) = fixture();
+    let p = plan(procedure, &s, planner);
+    check(&p, &s);
+    assert_eq!(p.status, PlanStatus::Feasible, "{}", p.to_text());
+    assert_eq!(p.changes.len(), 1, "{:?}", p.changes);
+    assert!(p.changes[0].contains("raised the priority of the left hand's grasping area"), "{}", p.changes[0]);
+    let left = p.tasks[2].priorities[1].expect("left used in task 3");
+    let right = p.tasks[2].priorities[0].expect("right used in task 3");
+    assert!(left < right, "left now above right in task 3");
+}
