@@ -6,7 +6,8 @@
 //! area is fixed (the camera's search area `G_c`, the right hand's crush and open areas at the
 //! opening face); a grasp chain's area is the whole box minus the areas of every higher-priority
 //! chain that shares a task with it (`G_r1 = G_o ∩ G_c2^c`, `G_l3 = G_o ∩ (G_r3 ∪ G_r4 ∪ G_r5)^c`).
-//! Within its area a grasp takes the available component whose preshaping box's palm face is
+//! A grasp chain that holds the box during or after the camera's search never includes the opening
+//! area. Within its area a grasp takes the available component whose preshaping box's palm face is
 //! nearest the hand's base and whose preshape solves; the next nearest otherwise.
 //!
 //! When a grasp chain finds nothing usable, the planner (as the paper says) first changes a
@@ -244,7 +245,12 @@ fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPla
         let blocked = (0..chains.len())
             .filter(|&j| done[j] && chains[j].tasks.iter().any(|t| c.tasks.contains(t)))
             .fold(Area::EMPTY, |u, j| u.union(blocks[j]));
-        let area = Area::whole(b).minus(blocked);
+        // Once the camera has found the opening area, no holding grasp may cover it (the paper:
+        // "the opening area must not be covered by the holding hand").
+        let first_search = p.tasks.iter().position(|t| t.camera);
+        let covers_search_or_later = first_search.is_some_and(|f| c.tasks.iter().any(|&t| t >= f));
+        let opening = if covers_search_or_later { opening_cell(b, scene.opening_face) } else { Area::EMPTY };
+        let area = Area::whole(b).minus(blocked).minus(opening);
         areas[i] = area;
         blocks[i] = area;
         done[i] = true;

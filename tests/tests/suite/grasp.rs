@@ -42,11 +42,12 @@ fn check(p: &Plan, s: &Scene) {
     assert_eq!(s.bottom_face(), s.bottom_face());
     for (t, task) in p.procedure.tasks.iter().enumerate() {
         let [r, l, _c] = p.areas[t];
-        // The left hand never touches the right hand's areas, nor the opening area while the right
-        // hand crushes or opens it.
+        // The left hand never touches the right hand's areas, nor the opening area once the camera
+        // has found it (from the paper's task 3 on, whatever was inserted before).
+        let searched = p.procedure.tasks[..=t].iter().any(|x| x.camera);
         if task.left != HandRole::None {
             assert!(!l.touches(r), "task {}: left area {:?} overlaps the right hand's {:?}", t + 1, l.names(b), r.names(b));
-            if matches!(task.right, HandRole::Crush | HandRole::Open) {
+            if searched {
                 assert!(!l.touches(opening), "task {}: left area {:?} covers the opening area", t + 1, l.names(b));
             }
         }
