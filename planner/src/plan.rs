@@ -181,6 +181,12 @@ pub struct TaskReport {
     pub areas: [Vec<String>; 3],
 }
 
+impl TaskReport {
+    fn of(i: usize, t: &Task, priorities: [Option<u32>; 3], areas: [Vec<String>; 3]) -> Self {
+        Self { index: i + 1, name: t.name.clone(), priority: t.priority, inserted: t.inserted, priorities, areas }
+    }
+}
+
 /// The whole plan.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Plan {
@@ -332,19 +338,7 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
     let mut cs = chains(&p);
     let infeasible = |p: &Procedure, reasons: Vec<String>, changes: Vec<String>| Plan {
         status: PlanStatus::Infeasible { reasons },
-        tasks: p
-            .tasks
-            .iter()
-            .enumerate()
-            .map(|(i, t)| TaskReport {
-                index: i + 1,
-                name: t.name.clone(),
-                priority: t.priority,
-                inserted: t.inserted,
-                priorities: [None; 3],
-                areas: Default::default(),
-            })
-            .collect(),
+        tasks: p.tasks.iter().enumerate().map(|(i, t)| TaskReport::of(i, t, [None; 3], Default::default())).collect(),
         grasps: Vec::new(),
         changes,
         total_ms: start.elapsed().as_secs_f64() * 1e3,
@@ -449,14 +443,7 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
             .tasks
             .iter()
             .enumerate()
-            .map(|(i, t)| TaskReport {
-                index: i + 1,
-                name: t.name.clone(),
-                priority: t.priority,
-                inserted: t.inserted,
-                priorities: pr.table[i],
-                areas: [areas[i][0].names(b), areas[i][1].names(b), areas[i][2].names(b)],
-            })
+            .map(|(i, t)| TaskReport::of(i, t, pr.table[i], [areas[i][0].names(b), areas[i][1].names(b), areas[i][2].names(b)]))
             .collect(),
         preshapes: grasps.iter().map(|(_, _, c)| c.clone()).collect(),
         grasps: grasps.into_iter().map(|(_, g, _)| g).collect(),
