@@ -346,7 +346,7 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
         areas: Vec::new(),
         preshapes: Vec::new(),
     };
-    if let Err(e) = derive_for(&p, &mut cs, &[]) {
+    if let Err(e) = derive_for(&p, &mut cs) {
         return infeasible(&p, vec![format!("the procedure's priorities conflict: {e}")], changes);
     }
     let mut narrow: Vec<(Actor, usize)> = Vec::new();
@@ -416,7 +416,7 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
         p.tasks.insert(t, task);
         changes.push(format!("inserted task {} \"{}\" because: {}", t + 1, p.tasks[t].name, why));
         let mut next = chains(&p);
-        if let Err(e) = derive_for(&p, &mut next, &[]) {
+        if let Err(e) = derive_for(&p, &mut next) {
             return infeasible(&p, vec![format!("after inserting a regrasp the priorities conflict: {e}")], changes);
         }
         narrow.clear();

@@ -198,12 +198,12 @@ pub fn chains(p: &Procedure) -> Vec<Chain> {
 /// Derives the priorities (see the module docs).
 pub fn derive(p: &Procedure) -> Result<Priorities, PriorityConflict> {
     let mut cs = chains(p);
-    derive_for(p, &mut cs, &[])?;
+    derive_for(p, &mut cs)?;
     Ok(table(p, cs))
 }
 
-/// Derives priorities for `cs`, with `fixed` chains (indices) already holding theirs.
-pub(crate) fn derive_for(p: &Procedure, cs: &mut [Chain], fixed: &[usize]) -> Result<(), PriorityConflict> {
+/// Derives the priorities of the chains `cs` of `p`, in place.
+pub(crate) fn derive_for(p: &Procedure, cs: &mut [Chain]) -> Result<(), PriorityConflict> {
     let conflict = |task: usize, reason: String| PriorityConflict::Conflict { task: task + 1, name: p.tasks[task].name.clone(), reason };
     // 1. Main actors.
     for (i, t) in p.tasks.iter().enumerate() {
@@ -212,17 +212,14 @@ pub(crate) fn derive_for(p: &Procedure, cs: &mut [Chain], fixed: &[usize]) -> Re
                 .iter()
                 .position(|c| c.actor == m && c.tasks.contains(&i))
                 .ok_or_else(|| conflict(i, format!("the main actor {} has no area", m.name())))?;
-            if fixed.contains(&c) {
-                continue;
-            }
             if cs[c].priority != 0 && cs[c].priority != t.priority {
                 return Err(conflict(i, format!("the {}'s area is main in tasks of different priorities", m.name())));
             }
             cs[c].priority = t.priority;
         }
     }
-    // Two mains in one task, or a main not the highest.
-    for (i, t) in p.tasks.iter().enumerate() {
+    // Two areas of one priority in one task.
+    for i in 0..p.tasks.len() {
         let here: Vec<&Chain> = cs.iter().filter(|c| c.tasks.contains(&i) && c.priority != 0).collect();
         for a in 0..here.len() {
             for b in a + 1..here.len() {
@@ -239,7 +236,6 @@ pub(crate) fn derive_for(p: &Procedure, cs: &mut [Chain], fixed: &[usize]) -> Re
                 }
             }
         }
-        let _ = t;
     }
     // 2. The rest, in order of their first task.
     for k in 0..cs.len() {
