@@ -22,6 +22,7 @@
 pub mod daemon;
 pub mod distance;
 pub mod reach;
+pub mod vector_field;
 
 pub use daemon::{PlannerError, PlannerLoop, PlannerStats};
 pub mod area;

@@ -39,6 +39,8 @@ pub struct Scene {
     /// Hand base poses and joint angles now (right, left).
     pub hand_bases: [Isometry3<f64>; 2],
     pub hand_q: [[f64; NQ]; 2],
+    /// The table: full edge lengths and the pose of its centre.
+    pub table: Option<(Vector3<f64>, Isometry3<f64>)>,
 }
 
 impl Scene {
@@ -57,6 +59,13 @@ impl Scene {
             opening_face: Face::from_config(c.scene.box_.opening_face),
             hand_bases: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
             hand_q: [setup.hands[0].open(), setup.hands[1].open()],
+            table: Some({
+                let t = &c.scene.table;
+                (
+                    Vector3::from(t.size_m),
+                    Isometry3::translation(t.top_center_m[0], t.top_center_m[1], t.top_center_m[2] - 0.5 * t.size_m[2]),
+                )
+            }),
         }
     }
 }
@@ -293,6 +302,11 @@ fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPla
         for (n, (_, pb)) in candidates.iter().enumerate() {
             let world = scene.box_pose * pb.in_object;
             let pre = geo.solve(pb, &world, &scene.hand_q[hand], &planner.preshape);
+            let clash = if pre.status == PreshapeStatus::Solved { preshape_clash(&geo.model, &pre, scene, bottom.is_some()) } else { None };
+            if let Some(what) = clash {
+                failures.push(format!("{}: the preshape would put link {what}", pb.component.describe()));
+                continue;
+            }
             if pre.status == PreshapeStatus::Solved {
                 let s = pb.half * 2.0;
                 plan.chosen = Some(ChosenGrasp {
@@ -452,6 +466,29 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
         procedure: p,
         areas,
     }
+}
+
+/// A link of the solved preshape inside the box or (when the box is on it) the table, named.
+fn preshape_clash(model: &preshape_model::HandModel, pre: &Preshape, scene: &Scene, on_table: bool) -> Option<String> {
+    use preshape_model::geometry::{HandShapes, cuboid, to_pose};
+    let mut frames = model.new_frames();
+    model.forward(&pre.base, &pre.q, &mut frames);
+    let mut shapes = HandShapes::new(model);
+    shapes.update(model, &frames);
+    let mut bodies = vec![("into the box", cuboid(&scene.box_shape.size), to_pose(&scene.box_pose))];
+    if on_table && let Some((size, pose)) = &scene.table {
+        bodies.push(("into the table", cuboid(size), to_pose(pose)));
+    }
+    for k in 0..shapes.links.len() {
+        for (what, shape, pose) in &bodies {
+            if let Ok(Some(c)) = preshape_model::parry::query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], pose, shape, 0.0)
+                && c.dist < -1e-4
+            {
+                return Some(format!("{} {what} ({:.1} mm deep)", model.links()[shapes.links[k]].name, -c.dist * 1e3));
+            }
+        }
+    }
+    None
 }
 
 fn failure_of(a: &Attempt, chain: usize) -> String {

@@ -7,10 +7,11 @@
 //! ```
 //!
 //! `x = [p_h; phi_h; q]` with `q` the actuated joints (the coupled distal joints follow their
-//! masters, so the coupling holds in every solution). The nominal state puts the hand base where
-//! the grasping plane of the current joint angles coincides with the preshaping box. The paper
+//! masters, so the coupling holds in every solution). The nominal state `x_0` puts the hand base
+//! where the grasping plane of a nominal preshape coincides with the preshaping box. The paper
 //! solves (5) once; [`PreshapeOptions::max_iterations`] > 1 re-linearizes at the solution until the
-//! fingertip error is below [`PreshapeOptions::tolerance_m`]. Each QP is solved with Clarabel.
+//! fingertip error is below [`PreshapeOptions::tolerance_m`], minimizing the distance to `x_0`
+//! (`|x_n + dx - x_0|^2`, eq. (5)'s objective at the first step). Each QP is solved with Clarabel.
 //!
 //! The *grasping plane* of fingertips: its origin is midway between the thumb tip and the centre
 //! of the other fingertips' triangle (or segment, or point); x is that triangle's normal (or the
@@ -208,7 +209,12 @@ impl HandGeometry {
             model.clamp_to_limits(&mut qk);
             model.forward(&Isometry3::identity(), &qk, &mut frames);
             let t: Vec<Point3<f64>> = Finger::ALL.iter().map(|&fi| model.fingertip(&frames, fi)).collect();
-            if let Some(gp) = grasping_plane(&t[0], &t[1..]) {
+            // Keep only openings whose grasping plane faces the palm's side like the middle one
+            // (a plane turned over would put the hand on the far side of the box).
+            if let Some(gp) = grasping_plane(&t[0], &t[1..])
+                && (gp.pose.rotation * Vector3::z()).dot(&(plane.pose.rotation * Vector3::z())) > 0.9
+                && (gp.pose.rotation * Vector3::y()).dot(&(plane.pose.rotation * Vector3::y())) > 0.9
+            {
                 let centre = Point3::from((t[1].coords + t[2].coords + t[3].coords) / 3.0);
                 nominals.push(((t[0] - centre).norm(), qk, gp.pose));
             }
@@ -300,6 +306,7 @@ impl HandGeometry {
         }
         let (_, q0, mut base) = best.expect("at least the middle nominal preshape");
         let q0 = &q0;
+        let base0 = base;
         let mut q = *q0;
         model.clamp_to_limits(&mut q);
         let na = model.actuated().len();
@@ -371,7 +378,18 @@ impl HandGeometry {
             let p_mat = CscMatrix::identity(nx);
             let cones = [SupportedConeT::ZeroConeT(neq), SupportedConeT::NonnegativeConeT(2 * na)];
             let settings = DefaultSettingsBuilder::default().verbose(false).build().expect("valid settings");
-            let mut solver = match DefaultSolver::new(&p_mat, &vec![0.0; nx], &a_mat, &b, &cones, settings) {
+            // The objective stays eq. (5)'s at the first linearization; at later ones it is the
+            // distance of the new state to the nominal state x_0 (not to the last iterate), so the
+            // iterations converge to the solution nearest the nominal preshape instead of drifting.
+            let mut lin = vec![0.0; nx];
+            let dp = base.translation.vector - base0.translation.vector;
+            let dr = (base.rotation * base0.rotation.inverse()).scaled_axis();
+            lin[..3].copy_from_slice(dp.as_slice());
+            lin[3..6].copy_from_slice(dr.as_slice());
+            for (a, &w) in model.actuated().iter().enumerate() {
+                lin[6 + a] = q[w] - q0[w];
+            }
+            let mut solver = match DefaultSolver::new(&p_mat, &lin, &a_mat, &b, &cones, settings) {
                 Ok(s) => s,
                 Err(e) => {
                     out.status = PreshapeStatus::SolverFailure;
@@ -441,7 +459,7 @@ mod convergence {
     use crate::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
 
     #[test]
-    fn iterations_converge_quadratically_on_the_papers_box() {
+    fn iterations_converge_to_the_solution_near_the_nominal_preshape() {
         let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
         let g = HandGeometry::measure(&setup.hands[0]);
         let b = BoxShape::new(Vector3::new(0.06, 0.16, 0.10));
@@ -449,11 +467,16 @@ mod convergence {
         let pb = PreshapingBox::build(&b, Component { thumb: Face(0), palm: Face(4), segment: 0 }, Some(Face(5)), &o).expect("pb");
         let world = setup.config.scene.box_pose() * pb.in_object;
         let mut errs = Vec::new();
-        for n in 0..8 {
+        for n in [0, 1, 2, 4, 8, 30] {
             let opts = PreshapeOptions { max_iterations: n, tolerance_m: 0.0, ..PreshapeOptions::default() };
             errs.push(g.solve(&pb, &world, &g.q_nominal, &opts).residual_m);
         }
-        eprintln!("residual per linearization: {errs:?}");
-        assert!(errs[7] < 1e-6 && errs[7] < errs[0] * 1e-3);
+        eprintln!("residual after 0, 1, 2, 4, 8, 30 linearizations: {errs:?}");
+        assert!(errs[5] < 1e-6 && errs[3] < errs[0] * 0.2, "{errs:?}");
+        let solved = g.solve(&pb, &world, &g.q_nominal, &PreshapeOptions::default());
+        assert_eq!(solved.status, PreshapeStatus::Solved);
+        // Palm on the top face: the hand stays above the box (the solution near the nominal
+        // placement, not one turned over under it).
+        assert!(solved.base.translation.vector.z > 0.10, "hand base at {}", solved.base.translation.vector);
     }
 }

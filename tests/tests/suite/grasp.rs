@@ -90,6 +90,18 @@ fn check(p: &Plan, s: &Scene) {
             assert!(d <= 1e-3, "{f:?} fingertip {d} m from its target");
         }
         assert!(pb.grasp_width_m <= planner.hands[hand].span_m);
+        // At preshape no link is inside the box (the preshaping box's clearance keeps it open).
+        let mut shapes = preshape_model::geometry::HandShapes::new(model);
+        shapes.update(model, &frames);
+        let box_shape = preshape_model::geometry::cuboid(&b.size);
+        let box_pose = preshape_model::geometry::to_pose(&s.box_pose);
+        for k in 0..shapes.links.len() {
+            if let Ok(Some(c)) =
+                preshape_model::parry::query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &box_pose, &box_shape, 0.0)
+            {
+                assert!(c.dist > -1e-4, "preshape link {} is {} m inside the box", model.links()[shapes.links[k]].name, -c.dist);
+            }
+        }
     }
 }
 

@@ -3,6 +3,7 @@
 //! iceoryx2 users on the machine.
 
 mod alloc;
+mod field;
 mod fixtures;
 mod grasp;
 mod kinematics;

@@ -1,0 +1,373 @@
+//! Vector-field motion planning (paper section IV): an attractive field toward the desired state
+//! (hand base pose and joint angles) and repulsive fields from the obstacles, acting on each link's
+//! collision box, with the paper's grouping.
+//!
+//! - Distances, witness points and directions come from parry (exact Euclidean distances between
+//!   the link boxes and the obstacle boxes; no per-pair LP).
+//! - **Grouped repulsion**: the links form three groups (palm B1, thumb B2, other fingers B3). For
+//!   each group the minimum distance is found, with every link within `tie_eps_m` of it counted as
+//!   a minimum too; the group's *reciprocal force* is the average of `G^T f` over those tied
+//!   minima, `G` the Jacobian of the reciprocal point. So a thumb and fingers at equal distances on
+//!   opposite faces push the hand base by opposite, cancelling amounts instead of into the box.
+//! - **Target components** by [`Stage`]: approach moves only the hand base with the summed group
+//!   forces; preshape moves base and joints (each group's force to its own joints), and only the
+//!   joints when close to the goal; grasp applies no repulsion and closes the fingers along the
+//!   internal-force directions (toward the grasp centre); the bridge's torque limit stops them.
+//! - **Desired collision** ([`Contact::ThumbTouches`], task 5): the thumb group may touch the target
+//!   object and is not repelled by it; before the thumb touches, the others' repulsion goes to the
+//!   base and the other fingers' joints, after it to the other fingers' joints only.
+//!
+//! # Real-time
+//! [`VectorField::step`] does not allocate; per hand and tick it makes at most 18 x (obstacles)
+//! box-box queries (pairs beyond the influence distance are culled by bounding spheres first) and
+//! at most 18 point Jacobians.
+
+use nalgebra::{Isometry3, Point3, SMatrix, SVector, Vector3};
+use preshape_interfaces::GROUPS;
+use preshape_model::geometry::{HandShapes, from_point, from_vector};
+use preshape_model::parry::query;
+use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
+
+use crate::distance::Obstacle;
+
+/// Gains and limits of the field.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FieldOptions {
+    /// Attractive gains: base position, base orientation, joints (1/s).
+    pub k_position: f64,
+    pub k_orientation: f64,
+    pub k_joint: f64,
+    /// Repulsive gain (m^2/s): the push is `k (1/d - 1/d0)`, capped at `max_repulsion_m_s`.
+    pub k_repulsion: f64,
+    pub max_repulsion_m_s: f64,
+    /// Influence distance `d0` of an obstacle, m.
+    pub influence_m: f64,
+    /// Influence distance of the object to be grasped, m: below the preshaping box's clearance, so
+    /// the preshape itself lies outside it.
+    pub target_influence_m: f64,
+    /// Links within this of their group's minimum distance count as minima too, m.
+    pub tie_eps_m: f64,
+    /// Speed limits of the resulting motion.
+    pub max_base_speed_m_s: f64,
+    pub max_base_angular_speed_rad_s: f64,
+    pub max_joint_speed_rad_s: f64,
+    /// Below this base position error the preshape stage moves only the joints, m.
+    pub close_to_goal_m: f64,
+    /// Closing speed of the grasp stage along the internal-force directions, at the fingertip, m/s.
+    pub closing_speed_m_s: f64,
+}
+
+impl Default for FieldOptions {
+    fn default() -> Self {
+        Self {
+            k_position: 2.0,
+            k_orientation: 2.0,
+            k_joint: 4.0,
+            k_repulsion: 2e-3,
+            max_repulsion_m_s: 1.0,
+            influence_m: 0.02,
+            target_influence_m: 0.01,
+            tie_eps_m: 2e-3,
+            max_base_speed_m_s: 0.2,
+            max_base_angular_speed_rad_s: 1.0,
+            max_joint_speed_rad_s: 2.0,
+            close_to_goal_m: 0.01,
+            closing_speed_m_s: 0.05,
+        }
+    }
+}
+
+/// Stage of a motion (paper section IV).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Bring the hand near the object: repulsion moves the base only.
+    Approach,
+    /// Reach the preshape: repulsion moves base and joints (only joints when close to the goal).
+    Preshape,
+    /// Close the fingers along the internal forces; no repulsion.
+    Grasp,
+}
+
+/// Which group may touch the target object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Contact {
+    /// Nothing may touch it (approach and preshape of an ordinary grasp).
+    None,
+    /// The thumb must reach it while palm and other fingers keep clear (task 5).
+    ThumbTouches,
+}
+
+/// A velocity for the hand: base twist (world, about the base origin) and joint speeds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Motion {
+    pub base_linear: Vector3<f64>,
+    pub base_angular: Vector3<f64>,
+    pub qd: [f64; NQ],
+}
+
+impl Default for Motion {
+    fn default() -> Self {
+        Self { base_linear: Vector3::zeros(), base_angular: Vector3::zeros(), qd: [0.0; NQ] }
+    }
+}
+
+/// What a step saw.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FieldReport {
+    /// Minimum distance of each group to what it must avoid, m (`INFINITY`: nothing in range).
+    pub min_distance_m: [f64; GROUPS],
+    /// Tied minima per group.
+    pub ties: [usize; GROUPS],
+    /// Distance queries made.
+    pub queries: usize,
+    /// Base position error to the goal, m; largest joint error, rad.
+    pub base_error_m: f64,
+    pub joint_error_rad: f64,
+}
+
+/// A link's nearest obstacle in a step.
+#[derive(Debug, Clone, Copy)]
+struct Near {
+    dist: f64,
+    /// Influence distance of that obstacle.
+    d0: f64,
+    point: Point3<f64>,
+    /// Unit direction from the obstacle toward the link (the way it is pushed).
+    away: Vector3<f64>,
+}
+
+/// The field, with its scratch (allocated once).
+#[derive(Debug, Clone)]
+pub struct VectorField {
+    pub options: FieldOptions,
+    near: Vec<Option<Near>>,
+    jac: SMatrix<f64, 3, NX>,
+    /// Group reciprocal forces in x-space (6 base, then the joints).
+    force: [SVector<f64, NX>; GROUPS],
+}
+
+impl VectorField {
+    /// A field for hands with up to `links` collision boxes (allocates; setup only).
+    pub fn new(options: FieldOptions, links: usize) -> Self {
+        Self { options, near: vec![None; links], jac: SMatrix::zeros(), force: [SVector::zeros(); GROUPS] }
+    }
+
+    /// The reciprocal force of group `g` from the last step, in x-space (6 base, then the joints).
+    pub fn group_force(&self, g: Group) -> &SVector<f64, NX> {
+        &self.force[g.index()]
+    }
+
+    /// One step for one hand at (`frames`, `shapes`, `q`): the velocity toward `goal_base`,
+    /// `goal_q`, avoiding `obstacles`. `target` is the index in `obstacles` of the object to be
+    /// grasped; `thumb_touching` whether the thumb already touches it.
+    ///
+    /// # Real-time
+    /// No allocation.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(
+        &mut self,
+        model: &HandModel,
+        frames: &Frames,
+        shapes: &HandShapes,
+        q: &[f64; NQ],
+        goal_base: &Isometry3<f64>,
+        goal_q: &[f64; NQ],
+        stage: Stage,
+        contact: Contact,
+        obstacles: &[Obstacle],
+        target: Option<usize>,
+        thumb_touching: bool,
+        out: &mut Motion,
+    ) -> FieldReport {
+        let o = self.options;
+        let base = frames.base;
+        // The attractive field.
+        let e_p = goal_base.translation.vector - base.translation.vector;
+        let e_r = (goal_base.rotation * base.rotation.inverse()).scaled_axis();
+        out.base_linear = e_p * o.k_position;
+        out.base_angular = e_r * o.k_orientation;
+        let mut joint_err = 0.0f64;
+        out.qd = [0.0; NQ];
+        for &i in model.actuated() {
+            let e = goal_q[i] - q[i];
+            joint_err = joint_err.max(e.abs());
+            out.qd[i] = e * o.k_joint;
+        }
+        let mut report = FieldReport {
+            min_distance_m: [f64::INFINITY; GROUPS],
+            ties: [0; GROUPS],
+            queries: 0,
+            base_error_m: e_p.norm(),
+            joint_error_rad: joint_err,
+        };
+        if stage == Stage::Grasp {
+            self.close(model, frames, out);
+            return report;
+        }
+        // Per link, the obstacle it is deepest into the influence zone of.
+        for k in 0..shapes.links.len() {
+            self.near[k] = None;
+            let g = shapes.groups[k];
+            let c = shapes.poses[k].translation.vector;
+            let r = shapes.cuboids[k].half_extents.length();
+            for (oi, ob) in obstacles.iter().enumerate() {
+                let is_target = Some(oi) == target;
+                if is_target && contact == Contact::ThumbTouches && g == Group::Thumb {
+                    continue;
+                }
+                let d0 = if is_target { o.target_influence_m } else { o.influence_m };
+                if (c - ob.center).norm() - r - ob.radius > d0 {
+                    continue;
+                }
+                report.queries += 1;
+                let Ok(Some(hit)) = query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &ob.pose, &ob.shape, d0) else { continue };
+                if self.near[k].is_none_or(|n| hit.dist / d0 < n.dist / n.d0) {
+                    self.near[k] = Some(Near { dist: hit.dist, d0, point: from_point(hit.point1), away: -from_vector(hit.normal1) });
+                }
+            }
+            if let Some(n) = self.near[k] {
+                report.min_distance_m[g.index()] = report.min_distance_m[g.index()].min(n.dist);
+            }
+        }
+        // Group reciprocal forces: the mean of G^T f over the tied minima.
+        for g in Group::ALL {
+            let gi = g.index();
+            self.force[gi].fill(0.0);
+            let d_min = report.min_distance_m[gi];
+            if !d_min.is_finite() {
+                continue;
+            }
+            let mut m = 0usize;
+            for k in 0..shapes.links.len() {
+                let Some(n) = self.near[k] else { continue };
+                if shapes.groups[k] != g || n.dist > d_min + o.tie_eps_m {
+                    continue;
+                }
+                let d = n.dist.max(1e-4);
+                let mag = if d < n.d0 { (o.k_repulsion * (1.0 / d - 1.0 / n.d0)).min(o.max_repulsion_m_s) } else { 0.0 };
+                model.point_jacobian(frames, shapes.links[k], &n.point, &mut self.jac);
+                self.force[gi] += self.jac.transpose() * (n.away * mag);
+                m += 1;
+            }
+            if m > 0 {
+                self.force[gi] /= m as f64;
+            }
+            report.ties[gi] = m;
+        }
+        // To the target components of the stage.
+        let close = report.base_error_m < o.close_to_goal_m;
+        let to_base = match (stage, contact) {
+            (Stage::Approach, _) => true,
+            (Stage::Preshape, Contact::None) => !close,
+            (Stage::Preshape, Contact::ThumbTouches) => !thumb_touching,
+            (Stage::Grasp, _) => false,
+        };
+        for g in Group::ALL {
+            let f = self.force[g.index()];
+            if to_base {
+                out.base_linear += Vector3::new(f[0], f[1], f[2]);
+                out.base_angular += Vector3::new(f[3], f[4], f[5]);
+            }
+            if stage == Stage::Preshape {
+                for (i, j) in model.joints().iter().enumerate() {
+                    if model.links()[j.link].group != g {
+                        continue;
+                    }
+                    // A coupled joint's share goes to its master.
+                    match j.mimic {
+                        None => out.qd[i] += f[6 + i],
+                        Some((m, k, _)) => out.qd[m] += k * f[6 + i],
+                    }
+                }
+            }
+        }
+        self.limit(model, out);
+        report
+    }
+
+    /// The grasp stage: the base holds, each finger moves along its internal-force direction
+    /// (toward the centre of the fingertips) through its Jacobian transpose.
+    fn close(&mut self, model: &HandModel, frames: &Frames, out: &mut Motion) {
+        let o = self.options;
+        out.base_linear = Vector3::zeros();
+        out.base_angular = Vector3::zeros();
+        out.qd = [0.0; NQ];
+        let mut centre = Vector3::zeros();
+        for f in Finger::ALL {
+            centre += model.fingertip(frames, f).coords;
+        }
+        centre /= Finger::ALL.len() as f64;
+        for f in Finger::ALL {
+            let p = model.fingertip(frames, f);
+            let Some(u) = (centre - p.coords).try_normalize(1e-9) else { continue };
+            let link = model.tip_link(f);
+            model.point_jacobian(frames, link, &p, &mut self.jac);
+            for &i in model.actuated() {
+                if model.joint_moves_link(i, link) {
+                    let col = self.jac.fixed_view::<3, 1>(0, 6 + i);
+                    // Jacobian transpose, scaled so that the finger's (about three) joints
+                    // together move the fingertip at about `closing_speed_m_s` along u.
+                    out.qd[i] += o.closing_speed_m_s * col.dot(&u) / col.norm_squared().max(1e-4) / 3.0;
+                }
+            }
+        }
+        self.limit(model, out);
+    }
+
+    fn limit(&self, model: &HandModel, out: &mut Motion) {
+        let o = self.options;
+        let v = out.base_linear.norm();
+        if v > o.max_base_speed_m_s {
+            out.base_linear *= o.max_base_speed_m_s / v;
+        }
+        let w = out.base_angular.norm();
+        if w > o.max_base_angular_speed_rad_s {
+            out.base_angular *= o.max_base_angular_speed_rad_s / w;
+        }
+        for (i, j) in model.joints().iter().enumerate() {
+            let lim = o.max_joint_speed_rad_s.min(j.max_speed_rad_s);
+            out.qd[i] = if j.mimic.is_some() { 0.0 } else { out.qd[i].clamp(-lim, lim) };
+        }
+    }
+}
+
+/// Detects a stall: no progress toward the goal over a window, or an oscillation around a point.
+///
+/// # Real-time
+/// [`StallDetector::update`] does not allocate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StallDetector {
+    /// Window length, ticks.
+    pub window: usize,
+    /// Progress below this fraction of the error over a window is a stall.
+    pub min_progress: f64,
+    /// Errors below this are "arrived", never a stall, m.
+    pub floor_m: f64,
+    ticks: usize,
+    start_error: f64,
+}
+
+impl StallDetector {
+    pub fn new(window: usize, min_progress: f64, floor_m: f64) -> Self {
+        Self { window, min_progress, floor_m, ticks: 0, start_error: f64::INFINITY }
+    }
+
+    /// Feeds the current error (m, joint errors weighted in); true when the window just closed
+    /// without progress.
+    pub fn update(&mut self, error: f64) -> bool {
+        if self.ticks == 0 {
+            self.start_error = error;
+        }
+        self.ticks += 1;
+        if self.ticks < self.window {
+            return false;
+        }
+        self.ticks = 0;
+        error > self.floor_m && error > self.start_error * (1.0 - self.min_progress)
+    }
+
+    /// Starts a new window (after an escape or a new goal).
+    pub fn reset(&mut self) {
+        self.ticks = 0;
+    }
+}
