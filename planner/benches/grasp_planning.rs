@@ -57,14 +57,21 @@ fn main() {
     for (label, planner) in [("one linearization, undamped, accepted within 1 mm (paper)", &single), ("iterated to 0.1 mm", &iterated)] {
         let (mut plan_ms, mut solve_ms, mut err_mm) = (Vec::new(), Vec::new(), Vec::new());
         let (mut feasible, mut total) = (0, 0);
+        let mut reasons_seen: Vec<String> = Vec::new();
         for _ in 0..5 {
             for s in &scenes {
                 let t = Instant::now();
                 let p = plan(&procedure, s, planner);
                 plan_ms.push(t.elapsed().as_secs_f64() * 1e3);
                 total += 1;
-                if p.status == PlanStatus::Feasible {
-                    feasible += 1;
+                match &p.status {
+                    PlanStatus::Feasible => feasible += 1,
+                    PlanStatus::Infeasible { reasons } => {
+                        if reasons_seen.len() < 3 && !reasons.is_empty() {
+                            let r = &reasons[0];
+                            reasons_seen.push(format!("box {:?}: {}", s.box_shape.size.as_slice(), &r[..r.len().min(400)]));
+                        }
+                    }
                 }
                 for g in p.grasps.iter().filter_map(|g| g.chosen.as_ref()) {
                     solve_ms.push(g.preshape.solve_ms);
@@ -85,6 +92,9 @@ fn main() {
             println!("  fingertip error:                  p50 {e50:.3} mm  p99 {e99:.3} mm  max {emax:.3} mm");
         }
         println!("  feasible plans: {feasible}/{total}");
+        for r in &reasons_seen {
+            println!("    e.g. infeasible: {r}");
+        }
     }
     // The single linearization's accuracy, measured directly on every preshaping box the iterated
     // planner chose (the single-step planner accepts no preshape worse than 1 mm).

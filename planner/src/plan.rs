@@ -76,6 +76,8 @@ pub struct GraspPlanner {
     pub hands: [HandGeometry; 2],
     pub clearance_m: f64,
     pub preshape: PreshapeOptions,
+    /// Preshapes tried per grasp, nearest candidates first (bounds the planning time).
+    pub max_candidates: usize,
 }
 
 impl GraspPlanner {
@@ -84,6 +86,7 @@ impl GraspPlanner {
             hands: [HandGeometry::measure(&setup.hands[0]), HandGeometry::measure(&setup.hands[1])],
             clearance_m: 0.015,
             preshape: PreshapeOptions::default(),
+            max_candidates: 6,
         }
     }
 }
@@ -299,7 +302,7 @@ fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPla
         };
         let mut chosen = None;
         let mut failures = Vec::new();
-        for (n, (_, pb)) in candidates.iter().enumerate() {
+        for (n, (_, pb)) in candidates.iter().enumerate().take(planner.max_candidates) {
             let world = scene.box_pose * pb.in_object;
             let pre = geo.solve(pb, &world, &scene.hand_q[hand], &planner.preshape);
             let clash = if pre.status == PreshapeStatus::Solved { preshape_clash(&geo.model, &pre, scene, bottom.is_some()) } else { None };
@@ -335,7 +338,12 @@ fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPla
             } else if candidates.is_empty() {
                 format!("none of the {} components inside the area is available", inside.len())
             } else {
-                format!("no preshape solves for the {} available components: {}", candidates.len(), failures.join("; "))
+                format!(
+                    "no preshape solves for the {} nearest of the {} available components: {}",
+                    candidates.len().min(planner.max_candidates),
+                    candidates.len(),
+                    failures.join("; ")
+                )
             });
             failed.push(i);
         }

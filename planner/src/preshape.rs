@@ -46,7 +46,7 @@ pub struct PreshapeOptions {
 
 impl Default for PreshapeOptions {
     fn default() -> Self {
-        Self { max_iterations: 30, tolerance_m: 1e-4, finger_spacing_m: 0.04, max_step_m: 0.05, max_step_rad: 0.35 }
+        Self { max_iterations: 15, tolerance_m: 1e-4, finger_spacing_m: 0.04, max_step_m: 0.05, max_step_rad: 0.35 }
     }
 }
 
@@ -297,6 +297,7 @@ impl HandGeometry {
         let mut frames = model.new_frames();
         let mut best: Option<(f64, [f64; NQ], Isometry3<f64>)> = None;
         for (_, qn, plane) in self.nominals.iter().chain(std::iter::once(&(0.0, self.q_nominal, self.plane_in_hand))) {
+            // (The grasping plane here is that of all four fingers; the targets use `fingers`.)
             let b = pb_world * flip * plane.inverse();
             model.forward(&b, qn, &mut frames);
             let err = fingers.iter().zip(&targets).map(|(&f, t)| (model.fingertip(&frames, f) - t).norm()).fold(0.0, f64::max);
@@ -304,11 +305,21 @@ impl HandGeometry {
                 best = Some((err, *qn, b));
             }
         }
-        let (_, q0, mut base) = best.expect("at least the middle nominal preshape");
+        let (_, mut q0, mut base) = best.expect("at least the middle nominal preshape");
+        // Fingers the grasp does not use stretch along the palm, out of the way of box and table
+        // (a curled finger would hang below the palm, where the object is).
+        for f in Finger::ALL {
+            if !fingers.contains(&f) {
+                for j in ["flex", "pip"] {
+                    let i = wire(&format!("{}_{j}_joint", f.name()));
+                    q0[i] = model.joints()[i].lower_rad;
+                }
+            }
+        }
+        model.clamp_to_limits(&mut q0);
         let q0 = &q0;
         let base0 = base;
         let mut q = *q0;
-        model.clamp_to_limits(&mut q);
         let na = model.actuated().len();
         let nx = 6 + na;
         let (mut full, mut act) = (SMatrix::<f64, 3, NX>::zeros(), SMatrix::<f64, 3, NX>::zeros());
