@@ -21,6 +21,7 @@
 
 pub mod daemon;
 pub mod distance;
+pub mod grasp_motion;
 pub mod reach;
 pub mod vector_field;
 

@@ -349,9 +349,16 @@ impl HandGeometry {
                 out.status = PreshapeStatus::Solved;
                 break;
             }
-            if it == o.max_iterations {
+            // A solve that converges is within millimetres after a few linearizations; one that
+            // is not is stopped early rather than run to the limit.
+            let hopeless = it >= 8 && residual > 2e-3;
+            if it == o.max_iterations || hopeless {
                 out.status = PreshapeStatus::IterationLimit;
-                out.reason = Some(format!("{it} linearizations left a fingertip {:.2} mm from its target", residual * 1e3));
+                out.reason = Some(format!(
+                    "{it} linearizations left a fingertip {:.2} mm from its target{}",
+                    residual * 1e3,
+                    if hopeless { " (not converging)" } else { "" }
+                ));
                 break;
             }
             // A1 dx = b1: the linearized fingertip equations.

@@ -105,3 +105,36 @@ fn no_allocation_per_tick_in_either_loop() {
     // The hands moved: the ticks did real work.
     assert!(planner.status().base_error_m[0] < 0.01, "right base error {}", planner.status().base_error_m[0]);
 }
+
+#[test]
+fn no_allocation_per_tick_in_the_grasp_motion() {
+    use nalgebra::{Isometry3, Vector3};
+    use preshape_planner::distance::Obstacle;
+    use preshape_planner::grasp_motion::{GraspGoal, GraspMotion};
+    use preshape_planner::plan::{GraspPlanner, Scene, plan};
+    use preshape_planner::priority::{DEFAULT_PROCEDURE, Procedure};
+    use preshape_planner::vector_field::{Contact, FieldOptions};
+
+    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
+    let model = &setup.hands[0];
+    let p = plan(&Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), &Scene::from_setup(&setup), &GraspPlanner::new(&setup));
+    let (pb, pre) = p.preshapes[0].as_ref().expect("a grasp");
+    let goal = GraspGoal::new(pre.base, pre.q, &(setup.config.scene.box_pose() * pb.in_object), 0.15);
+    let obstacles = [
+        Obstacle::new(&Vector3::from(setup.config.scene.box_.size_m), &setup.config.scene.box_pose()),
+        Obstacle::new(&Vector3::new(1.0, 1.4, 0.05), &Isometry3::translation(0.5, 0.0, -0.025)),
+    ];
+    let mut motion = GraspMotion::new(model, FieldOptions::default(), setup.config.hands.right.base_pose.to_isometry(), model.open(), goal);
+    for _ in 0..100 {
+        motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+    }
+    let (queries, allocations) = counted(|| {
+        let mut q = 0;
+        for _ in 0..3000 {
+            q += motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3).field.queries;
+        }
+        q
+    });
+    assert!(queries > 0, "the field measured distances");
+    assert_eq!(allocations, 0, "allocations in 3000 ticks of the grasp motion");
+}

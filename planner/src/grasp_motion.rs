@@ -1,0 +1,212 @@
+//! The motion to a planned grasp, tick by tick (paper section IV): the vector field of
+//! [`crate::vector_field`] driven through the stages, with stall detection and escape.
+//!
+//! 1. **Approach** a point backed off from the preshape along the preshaping box's palm normal
+//!    (repulsion moves the base only);
+//! 2. **Preshape**: the preshape's base pose and joint angles (repulsion to base and joints);
+//! 3. **Done** when within tolerance (the grasp stage closes the fingers, [`Stage::Grasp`]).
+//!
+//! The field runs on the *commanded* state, which this controller integrates and sends as position
+//! targets; the hand follows it. A moving target (the box carried by the other hand) is followed
+//! by adding its motion to the goal each tick (the paper compensates the holding hand's command).
+//! When no progress is made over a window ([`StallDetector`]), the controller escapes: up from
+//! where the hand is, then over to the approach point at that height, then on; each escape is
+//! counted and reported.
+//!
+//! # Real-time
+//! [`GraspMotion::tick`] does not allocate.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use preshape_model::geometry::HandShapes;
+use preshape_model::{Frames, HandModel, NQ};
+
+use crate::distance::Obstacle;
+use crate::vector_field::{Contact, FieldOptions, FieldReport, Motion, Stage, StallDetector, VectorField};
+
+/// Where a grasp motion goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GraspGoal {
+    /// The preshape: hand base pose and joint angles.
+    pub base: Isometry3<f64>,
+    pub q: [f64; NQ],
+    /// The approach point: `base` backed off along the preshaping box's palm normal.
+    pub via: Isometry3<f64>,
+}
+
+impl GraspGoal {
+    /// The goal of a preshape for a preshaping box at `pb_world`, approached from `backoff_m`
+    /// away along the palm normal.
+    pub fn new(base: Isometry3<f64>, q: [f64; NQ], pb_world: &Isometry3<f64>, backoff_m: f64) -> Self {
+        let back = pb_world.rotation * -Vector3::z() * backoff_m;
+        Self { base, q, via: Isometry3::from_parts(Translation3::from(base.translation.vector + back), base.rotation) }
+    }
+
+    /// The goal moved rigidly by `delta` (world), as the object it belongs to moved.
+    pub fn moved(&self, delta: &Isometry3<f64>) -> Self {
+        Self { base: delta * self.base, q: self.q, via: delta * self.via }
+    }
+}
+
+/// Where the motion is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    Approach,
+    Preshape,
+    /// Escaping a stall: first up, then over to the approach point.
+    Escape,
+    /// At the preshape.
+    Done,
+}
+
+/// What a tick reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionStatus {
+    pub phase: Phase,
+    pub field: FieldReport,
+    /// Stalls detected so far (each answered by an escape).
+    pub escapes: u32,
+}
+
+/// The controller.
+#[derive(Debug, Clone)]
+pub struct GraspMotion {
+    field: VectorField,
+    stall: StallDetector,
+    goal: GraspGoal,
+    phase: Phase,
+    /// Escape waypoints: up, then over.
+    escape: [Option<Isometry3<f64>>; 2],
+    escapes: u32,
+    /// The commanded state.
+    pub base: Isometry3<f64>,
+    pub q: [f64; NQ],
+    frames: Frames,
+    shapes: HandShapes,
+    motion: Motion,
+    /// Distance at which a waypoint counts as reached, m.
+    pub waypoint_tolerance_m: f64,
+    /// Tolerances of "at the preshape".
+    pub position_tolerance_m: f64,
+    pub joint_tolerance_rad: f64,
+    /// How far an escape goes up, m.
+    pub escape_height_m: f64,
+}
+
+impl GraspMotion {
+    /// A motion of `model` from the commanded state (`base`, `q`) to `goal` (allocates; setup).
+    pub fn new(model: &HandModel, options: FieldOptions, base: Isometry3<f64>, q: [f64; NQ], goal: GraspGoal) -> Self {
+        Self {
+            field: VectorField::new(options, model.collision_links().len()),
+            stall: StallDetector::new(300, 0.05, 3e-3),
+            goal,
+            phase: Phase::Approach,
+            escape: [None; 2],
+            escapes: 0,
+            base,
+            q,
+            frames: model.new_frames(),
+            shapes: HandShapes::new(model),
+            motion: Motion::default(),
+            waypoint_tolerance_m: 0.01,
+            position_tolerance_m: 2e-3,
+            joint_tolerance_rad: 0.01,
+            escape_height_m: 0.08,
+        }
+    }
+
+    pub fn goal(&self) -> &GraspGoal {
+        &self.goal
+    }
+
+    /// Follows a goal that moved (the box carried by the other hand moved by `delta`).
+    pub fn follow(&mut self, delta: &Isometry3<f64>) {
+        self.goal = self.goal.moved(delta);
+        for w in self.escape.iter_mut().flatten() {
+            *w = delta * *w;
+        }
+    }
+
+    /// One tick of `dt` seconds: updates the commanded state (`self.base`, `self.q`).
+    ///
+    /// # Real-time
+    /// No allocation.
+    pub fn tick(
+        &mut self,
+        model: &HandModel,
+        obstacles: &[Obstacle],
+        target: Option<usize>,
+        contact: Contact,
+        thumb_touching: bool,
+        dt: f64,
+    ) -> MotionStatus {
+        model.forward(&self.base, &self.q, &mut self.frames);
+        self.shapes.update(model, &self.frames);
+        let here = self.base.translation.vector;
+        // Waypoints reached.
+        match self.phase {
+            Phase::Approach if (self.goal.via.translation.vector - here).norm() < self.waypoint_tolerance_m => {
+                self.phase = Phase::Preshape;
+                self.stall.reset();
+            }
+            Phase::Escape => {
+                if let Some(w) = self.escape[0]
+                    && (w.translation.vector - here).norm() < self.waypoint_tolerance_m
+                {
+                    self.escape = [self.escape[1], None];
+                    self.stall.reset();
+                    if self.escape[0].is_none() {
+                        self.phase = Phase::Approach;
+                    }
+                }
+            }
+            _ => {}
+        }
+        let (stage, target_base) = match self.phase {
+            Phase::Approach => (Stage::Approach, self.goal.via),
+            Phase::Escape => (Stage::Approach, self.escape[0].unwrap_or(self.goal.via)),
+            Phase::Preshape | Phase::Done => (Stage::Preshape, self.goal.base),
+        };
+        let goal_q = self.goal.q;
+        let report = self.field.step(
+            model,
+            &self.frames,
+            &self.shapes,
+            &self.q,
+            &target_base,
+            &goal_q,
+            stage,
+            contact,
+            obstacles,
+            target,
+            thumb_touching,
+            &mut self.motion,
+        );
+        if self.phase == Phase::Preshape
+            && report.base_error_m < self.position_tolerance_m
+            && report.joint_error_rad < self.joint_tolerance_rad
+        {
+            self.phase = Phase::Done;
+        }
+        if self.phase != Phase::Done && self.stall.update(report.base_error_m + 0.02 * report.joint_error_rad) {
+            self.escapes += 1;
+            let up = here + Vector3::z() * self.escape_height_m;
+            let v = self.goal.via.translation.vector;
+            self.escape = [
+                Some(Isometry3::from_parts(Translation3::from(up), self.base.rotation)),
+                Some(Isometry3::from_parts(Translation3::new(v.x, v.y, up.z.max(v.z)), self.goal.via.rotation)),
+            ];
+            self.phase = Phase::Escape;
+        }
+        // Integrate the commanded state.
+        let m = &self.motion;
+        self.base = Isometry3::from_parts(
+            Translation3::from(self.base.translation.vector + m.base_linear * dt),
+            UnitQuaternion::from_scaled_axis(m.base_angular * dt) * self.base.rotation,
+        );
+        for &i in model.actuated() {
+            self.q[i] += m.qd[i] * dt;
+        }
+        model.clamp_to_limits(&mut self.q);
+        MotionStatus { phase: self.phase, field: report, escapes: self.escapes }
+    }
+}
