@@ -320,9 +320,24 @@ impl Default for Sim {
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Planner {
+    /// What the control loop does.
+    #[serde(default)]
+    pub mode: PlannerMode,
     /// The plain reach: per hand, a target the planner drives the hand to.
     #[serde(default)]
     pub reach: ReachTargets,
+}
+
+/// `planner.mode`
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlannerMode {
+    /// Drive the hands to `[planner.reach]` targets.
+    #[default]
+    Reach,
+    /// Plan the procedure's first grasp (paper section III) and move the right hand to its preshape
+    /// with the vector field (section IV).
+    Grasp,
 }
 
 /// `[planner.reach]`

@@ -287,6 +287,8 @@ pub mod status_flags {
     pub const STALE_STATE: u32 = 1 << 3;
     /// A task or target is infeasible; the planner holds.
     pub const INFEASIBLE: u32 = 1 << 4;
+    /// The motion stalled at least once and escaped (see the planner's logs).
+    pub const ESCAPED_STALL: u32 = 1 << 5;
 }
 
 /// Service `status`, planner -> anyone, once per planner tick.

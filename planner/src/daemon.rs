@@ -24,13 +24,27 @@ use preshape_model::geometry::HandShapes;
 use preshape_model::wire::iso_from_pose;
 
 use crate::distance::{GroupDistances, Obstacle};
+use crate::grasp_motion::{GraspGoal, GraspMotion, Phase};
 use crate::reach::Reach;
+use crate::vector_field::{Contact, FieldOptions};
+
+/// The grasp mode: the first grasp of the plan and the motion to it.
+#[derive(Debug)]
+struct GraspMode {
+    motion: GraspMotion,
+    started: bool,
+    escapes: u32,
+    /// The box pose the goal was last placed for: the goal follows the observed box.
+    box_pose: nalgebra::Isometry3<f64>,
+}
 
 /// Why the planner stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
     #[error(transparent)]
     Transport(#[from] TransportError),
+    #[error("cannot plan: {reason}")]
+    Plan { reason: String },
 }
 
 /// Counters of the loop.
@@ -69,6 +83,8 @@ pub struct PlannerLoop {
     bridge_hb: Heartbeat,
     bridge_hb_ns: Option<u64>,
     reach: Reach,
+    grasp: Option<GraspMode>,
+    infeasible: bool,
     models: [HandModel; HANDS],
     frames: [preshape_model::Frames; HANDS],
     shapes: [HandShapes; HANDS],
@@ -93,6 +109,34 @@ impl PlannerLoop {
         let frames = [models[0].new_frames(), models[1].new_frames()];
         let shapes = [HandShapes::new(&models[0]), HandShapes::new(&models[1])];
         let period_ns = setup.period_ns();
+        // Grasp mode: plan at setup (milliseconds; never on the tick).
+        let (grasp, infeasible) = match c.planner.mode {
+            preshape_config::PlannerMode::Reach => (None, false),
+            preshape_config::PlannerMode::Grasp => {
+                let procedure = crate::priority::Procedure::load(crate::priority::DEFAULT_PROCEDURE)
+                    .map_err(|e| PlannerError::Plan { reason: e.to_string() })?;
+                let plan = crate::plan::plan(&procedure, &crate::plan::Scene::from_setup(setup), &crate::plan::GraspPlanner::new(setup));
+                tracing::info!(status = ?plan.status, ms = plan.total_ms, "grasp plan");
+                let first = plan.grasps.iter().zip(&plan.preshapes).find(|(g, c)| g.actor == crate::priority::Actor::Right && c.is_some());
+                match first {
+                    Some((_, Some((pb, pre)))) => {
+                        let goal = GraspGoal::new(pre.base, pre.q, &(c.scene.box_pose() * pb.in_object), 0.15);
+                        let m = GraspMotion::new(
+                            &models[0],
+                            FieldOptions::default(),
+                            c.hands.right.base_pose.to_isometry(),
+                            models[0].open(),
+                            goal,
+                        );
+                        (Some(GraspMode { motion: m, started: false, escapes: 0, box_pose: c.scene.box_pose() }), false)
+                    }
+                    _ => {
+                        tracing::warn!("no feasible grasp for the right hand: holding");
+                        (None, true)
+                    }
+                }
+            }
+        };
         Ok(Self {
             joints_sub: endpoint.subscriber(services::JOINT_STATES, services::stale_after(period_ns))?,
             bases_sub: endpoint.subscriber(services::HAND_BASE_POSES, services::stale_after(period_ns))?,
@@ -111,6 +155,8 @@ impl PlannerLoop {
             bridge_hb: Heartbeat::default(),
             bridge_hb_ns: None,
             reach: Reach::new(setup),
+            grasp,
+            infeasible,
             models,
             frames,
             shapes,
@@ -188,7 +234,11 @@ impl PlannerLoop {
     }
 
     fn tick(&mut self, start_ns: u64) -> Result<(), PlannerError> {
-        let progress = self.reach.update(&self.joints, &self.bases, &mut self.cmd);
+        let mut progress = if self.grasp.is_some() || self.infeasible {
+            crate::reach::ReachProgress::default()
+        } else {
+            self.reach.update(&self.joints, &self.bases, &mut self.cmd)
+        };
         // World model from the measured state: per-group distances to box, table and other hand.
         if let Some(bp) = iso_from_pose(&self.objects.box_pose) {
             self.obstacles[0] = Obstacle::new(&Vector3::from(self.objects.box_size_m), &bp);
@@ -204,12 +254,55 @@ impl PlannerLoop {
             let other = &self.shapes[1 - h];
             self.status.min_distance_m[h] = GroupDistances::measure(&self.shapes[h], &self.obstacles, Some(other)).0;
         }
+        let mut stage = if progress.reached { MotionStage::Done } else { MotionStage::Approach };
+        if self.infeasible {
+            for hc in &mut self.cmd.hands {
+                hc.mode = preshape_interfaces::CommandMode::Hold as u32;
+            }
+            stage = MotionStage::Idle;
+        }
+        if let Some(g) = &mut self.grasp {
+            let js = &self.joints.hands[0];
+            if !g.started
+                && js.valid == 1
+                && let Some(b) = iso_from_pose(&self.bases.poses[0])
+            {
+                g.motion.reset(b, js.position_rad);
+                g.started = true;
+            }
+            if let Some(bp) = iso_from_pose(&self.objects.box_pose)
+                && self.objects.header.seq != 0
+            {
+                let delta = bp * g.box_pose.inverse();
+                g.motion.follow(&delta);
+                g.box_pose = bp;
+            }
+            if g.started {
+                let thumb = js.contact_groups & (1 << preshape_model::Group::Thumb.index()) != 0;
+                let dt = self.period_ns as f64 * 1e-9;
+                let st = g.motion.tick(&self.models[0], &self.obstacles, Some(0), Contact::None, thumb, dt);
+                g.escapes = st.escapes;
+                let hc = &mut self.cmd.hands[0];
+                hc.mode = preshape_interfaces::CommandMode::Position as u32;
+                hc.joint_position_rad = g.motion.q;
+                hc.base_target = preshape_model::wire::pose_from_iso(&g.motion.base);
+                self.cmd.hands[1].mode = preshape_interfaces::CommandMode::Hold as u32;
+                progress.base_error_m[0] = st.field.base_error_m;
+                progress.joint_error_rad[0] = st.field.joint_error_rad;
+                progress.reached = st.phase == Phase::Done;
+                stage = match st.phase {
+                    Phase::Approach | Phase::Escape => MotionStage::Approach,
+                    Phase::Preshape => MotionStage::Preshape,
+                    Phase::Done => MotionStage::Done,
+                };
+            }
+        }
 
         let seq = self.joints.header.seq;
         self.cmd.header = Header::new(0, monotonic_ns());
         self.cmd.state_seq = seq;
         self.cmd.task_step = 0;
-        self.cmd.motion_stage = if progress.reached { MotionStage::Done } else { MotionStage::Approach } as u32;
+        self.cmd.motion_stage = stage as u32;
         self.command_pub.send(&self.cmd)?;
         self.command_ready.notify()?;
 
@@ -222,7 +315,7 @@ impl PlannerLoop {
             self.stats.overruns += 1;
         }
         self.stats.missed_states = self.joints_sub.missed();
-        self.stats.reached = progress.reached && self.reach.has_targets();
+        self.stats.reached = progress.reached && (self.grasp.is_some() || self.reach.has_targets());
 
         if self.stats.ticks.is_multiple_of(self.heartbeat_every) {
             self.send_heartbeat(LifeState::Running)?;
@@ -248,6 +341,12 @@ impl PlannerLoop {
         }
         if !self.stats.bridge_alive {
             flags |= status_flags::PEER_LOST;
+        }
+        if self.infeasible {
+            flags |= status_flags::INFEASIBLE;
+        }
+        if self.grasp.as_ref().is_some_and(|g| g.escapes > 0) {
+            flags |= status_flags::ESCAPED_STALL;
         }
         if end.saturating_sub(self.joints.header.stamp_ns) > 2 * self.period_ns && self.joints.header.stamp_ns != 0 {
             flags |= status_flags::STALE_STATE;

@@ -114,6 +114,15 @@ impl GraspMotion {
         }
     }
 
+    /// Restarts from the commanded state (`base`, `q`), e.g. the first measured state.
+    pub fn reset(&mut self, base: Isometry3<f64>, q: [f64; NQ]) {
+        self.base = base;
+        self.q = q;
+        self.phase = Phase::Approach;
+        self.escape = [None; 2];
+        self.stall.reset();
+    }
+
     pub fn goal(&self) -> &GraspGoal {
         &self.goal
     }

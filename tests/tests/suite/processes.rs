@@ -184,3 +184,35 @@ fn bad_urdf_exits_non_zero_naming_the_element() {
         "stderr:\n{err}"
     );
 }
+
+/// Grasp mode: the planner plans the first grasp (section III) and moves the right hand to its
+/// preshape with the vector field (section IV), through the two processes.
+#[test]
+fn the_planner_moves_the_hand_to_its_planned_preshape() {
+    let domain = unique_domain("grasp");
+    let (_dir, path) = config_with(&[("[planner.reach]", "[planner]\nmode = \"grasp\"\n\n[planner.reach]")]);
+    let cfg = path.to_str().expect("utf-8");
+    let mut bridge = Daemon::spawn("preshape-bridge", &["--config", cfg, "--domain", &domain]);
+    let mut planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", &domain]);
+    let mut m = Monitor::new(&domain);
+    let mut touched = 0u32;
+    let done = wait_until(Duration::from_secs(60), || {
+        m.poll();
+        touched |= m.joints.hands[0].contact_groups;
+        m.status.flags & preshape_interfaces::status_flags::TARGET_REACHED != 0
+    });
+    assert!(
+        done,
+        "not at the preshape: stage {}, errors {:?} m; planner stderr:\n{}",
+        m.status.motion_stage,
+        m.status.base_error_m,
+        planner.stderr()
+    );
+    assert_eq!(m.status.motion_stage, preshape_interfaces::MotionStage::Done as u32);
+    assert_eq!(touched, 0, "the hand touched something on its way: groups {touched:#b}");
+    assert!(m.box_moved_m() < 1e-9, "the box moved");
+    assert!(m.status.min_distance_m[0].iter().all(|d| *d > 2e-3), "{:?}", m.status.min_distance_m[0]);
+    assert!(planner.terminate().success());
+    assert!(bridge.terminate().success());
+    assert_eq!(planner.summary_u64("missed_states"), 0);
+}
