@@ -120,7 +120,7 @@ impl PlannerLoop {
                 let first = plan.grasps.iter().zip(&plan.preshapes).find(|(g, c)| g.actor == crate::priority::Actor::Right && c.is_some());
                 match first {
                     Some((_, Some((pb, pre)))) => {
-                        let goal = GraspGoal::new(pre.base, pre.q, &(c.scene.box_pose() * pb.in_object), 0.15);
+                        let goal = GraspGoal::new(pre.base, pre.q, &(c.scene.box_pose() * pb.in_object), 0.15).with_fingers(&pre.fingers);
                         let m = GraspMotion::new(
                             &models[0],
                             FieldOptions::default(),
@@ -294,6 +294,7 @@ impl PlannerLoop {
                     Phase::Approach | Phase::Escape => MotionStage::Approach,
                     Phase::Preshape => MotionStage::Preshape,
                     Phase::Done => MotionStage::Done,
+                    Phase::Grasp => MotionStage::Grasp,
                 };
             }
         }

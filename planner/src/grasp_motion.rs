@@ -31,6 +31,8 @@ pub struct GraspGoal {
     pub q: [f64; NQ],
     /// The approach point: `base` backed off along the preshaping box's palm normal.
     pub via: Isometry3<f64>,
+    /// Fingers the grasp uses, in `Finger` order (thumb, index, middle, ring).
+    pub fingers: [bool; 4],
 }
 
 impl GraspGoal {
@@ -38,12 +40,21 @@ impl GraspGoal {
     /// away along the palm normal.
     pub fn new(base: Isometry3<f64>, q: [f64; NQ], pb_world: &Isometry3<f64>, backoff_m: f64) -> Self {
         let back = pb_world.rotation * -Vector3::z() * backoff_m;
-        Self { base, q, via: Isometry3::from_parts(Translation3::from(base.translation.vector + back), base.rotation) }
+        Self { base, q, via: Isometry3::from_parts(Translation3::from(base.translation.vector + back), base.rotation), fingers: [true; 4] }
+    }
+
+    /// The same goal, closing only `fingers` in the grasp stage.
+    pub fn with_fingers(mut self, fingers: &[preshape_model::Finger]) -> Self {
+        self.fingers = [false; 4];
+        for f in fingers {
+            self.fingers[*f as usize] = true;
+        }
+        self
     }
 
     /// The goal moved rigidly by `delta` (world), as the object it belongs to moved.
     pub fn moved(&self, delta: &Isometry3<f64>) -> Self {
-        Self { base: delta * self.base, q: self.q, via: delta * self.via }
+        Self { base: delta * self.base, q: self.q, via: delta * self.via, fingers: self.fingers }
     }
 }
 
@@ -56,6 +67,8 @@ pub enum Phase {
     Escape,
     /// At the preshape.
     Done,
+    /// Closing the fingers along the internal forces (after [`GraspMotion::close`]).
+    Grasp,
 }
 
 /// What a tick reports.
@@ -112,6 +125,13 @@ impl GraspMotion {
             joint_tolerance_rad: 0.01,
             escape_height_m: 0.08,
         }
+    }
+
+    /// Starts the grasp stage: the fingers close along the internal-force directions from the
+    /// preshape; the bridge's joint torque limit (the command's `max_torque_nm`) stops them on the
+    /// object.
+    pub fn close(&mut self) {
+        self.phase = Phase::Grasp;
     }
 
     /// Restarts from the commanded state (`base`, `q`), e.g. the first measured state.
@@ -174,8 +194,10 @@ impl GraspMotion {
             Phase::Approach => (Stage::Approach, self.goal.via),
             Phase::Escape => (Stage::Approach, self.escape[0].unwrap_or(self.goal.via)),
             Phase::Preshape | Phase::Done => (Stage::Preshape, self.goal.base),
+            Phase::Grasp => (Stage::Grasp, self.goal.base),
         };
         let goal_q = self.goal.q;
+        self.field.closing_fingers = self.goal.fingers;
         let report = self.field.step(
             model,
             &self.frames,
@@ -196,7 +218,7 @@ impl GraspMotion {
         {
             self.phase = Phase::Done;
         }
-        if self.phase != Phase::Done && self.stall.update(report.base_error_m + 0.02 * report.joint_error_rad) {
+        if !matches!(self.phase, Phase::Done | Phase::Grasp) && self.stall.update(report.base_error_m + 0.02 * report.joint_error_rad) {
             self.escapes += 1;
             let up = here + Vector3::z() * self.escape_height_m;
             let v = self.goal.via.translation.vector;

@@ -140,6 +140,8 @@ struct Near {
 #[derive(Debug, Clone)]
 pub struct VectorField {
     pub options: FieldOptions,
+    /// Fingers the grasp stage closes (the grasp's), in [`Finger`] order; the others hold.
+    pub closing_fingers: [bool; 4],
     near: Vec<Option<Near>>,
     jac: SMatrix<f64, 3, NX>,
     /// Group reciprocal forces in x-space (6 base, then the joints).
@@ -149,7 +151,7 @@ pub struct VectorField {
 impl VectorField {
     /// A field for hands with up to `links` collision boxes (allocates; setup only).
     pub fn new(options: FieldOptions, links: usize) -> Self {
-        Self { options, near: vec![None; links], jac: SMatrix::zeros(), force: [SVector::zeros(); GROUPS] }
+        Self { options, closing_fingers: [true; 4], near: vec![None; links], jac: SMatrix::zeros(), force: [SVector::zeros(); GROUPS] }
     }
 
     /// The reciprocal force of group `g` from the last step, in x-space (6 base, then the joints).
@@ -285,19 +287,26 @@ impl VectorField {
         report
     }
 
-    /// The grasp stage: the base holds, each finger moves along its internal-force direction
-    /// (toward the centre of the fingertips) through its Jacobian transpose.
+    /// The grasp stage: the base holds, each closing finger moves along its internal-force direction
+    /// (toward the grasp centre) through its Jacobian transpose.
     fn close(&mut self, model: &HandModel, frames: &Frames, out: &mut Motion) {
         let o = self.options;
         out.base_linear = Vector3::zeros();
         out.base_angular = Vector3::zeros();
         out.qd = [0.0; NQ];
-        let mut centre = Vector3::zeros();
-        for f in Finger::ALL {
-            centre += model.fingertip(frames, f).coords;
+        // The grasp centre: midway between the thumb tip and the other closing fingertips.
+        let mut others = Vector3::zeros();
+        let mut n = 0.0;
+        for f in Finger::ALL.into_iter().skip(1).filter(|f| self.closing_fingers[*f as usize]) {
+            others += model.fingertip(frames, f).coords;
+            n += 1.0;
         }
-        centre /= Finger::ALL.len() as f64;
-        for f in Finger::ALL {
+        if n == 0.0 {
+            self.limit(model, out);
+            return;
+        }
+        let centre = (model.fingertip(frames, Finger::Thumb).coords + others / n) * 0.5;
+        for f in Finger::ALL.into_iter().filter(|f| self.closing_fingers[*f as usize]) {
             let p = model.fingertip(frames, f);
             let Some(u) = (centre - p.coords).try_normalize(1e-9) else { continue };
             let link = model.tip_link(f);

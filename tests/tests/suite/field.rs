@@ -18,7 +18,7 @@ use preshape_planner::vector_field::{Contact, FieldOptions};
 pub fn preshape_goal(setup: &preshape_config::Setup) -> GraspGoal {
     let p = plan(&Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), &Scene::from_setup(setup), &GraspPlanner::new(setup));
     let (pb, pre) = p.preshapes[0].as_ref().expect("the right hand's first grasp");
-    GraspGoal::new(pre.base, pre.q, &(setup.config.scene.box_pose() * pb.in_object), 0.15)
+    GraspGoal::new(pre.base, pre.q, &(setup.config.scene.box_pose() * pb.in_object), 0.15).with_fingers(&pre.fingers)
 }
 
 pub fn scene_obstacles(setup: &preshape_config::Setup, extra: &[Obstacle]) -> Vec<Obstacle> {
@@ -166,4 +166,61 @@ fn a_box_moved_along_a_path_is_reached() {
     let err = ((pose.inverse() * motion.base).translation.vector - relative.translation.vector).norm();
     assert!(err < 3e-3, "the hand is {err} m off its preshape relative to the box");
     assert!(closest > 2e-3, "came within {closest} m of the moving box");
+}
+
+/// After the preshape, the grasp stage closes the fingers along the internal forces until the
+/// bridge's torque limit stops them on the box: the box is held, not crushed, and lifts with the hand.
+#[test]
+fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
+    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+    let model = &setup.hands[RIGHT];
+    let mut sim = Sim::new(&setup);
+    let mut frame = preshape_bridge::StateFrame::default();
+    let mut t = 1_000_000u64;
+    sim.read_state(t, &mut frame).expect("state");
+    let obstacles = scene_obstacles(&setup, &[]);
+    let mut motion = GraspMotion::new(
+        model,
+        FieldOptions::default(),
+        setup.config.hands.right.base_pose.to_isometry(),
+        frame.joints.hands[RIGHT].position_rad,
+        preshape_goal(&setup),
+    );
+    let limit = 0.4;
+    let mut step = |motion: &mut GraspMotion, frame: &mut preshape_bridge::StateFrame, t: &mut u64, lift: f64| {
+        let st = motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        let mut cmd = Command::default();
+        cmd.hands[RIGHT].mode = CommandMode::Position as u32;
+        cmd.hands[RIGHT].joint_position_rad = motion.q;
+        cmd.hands[RIGHT].base_target = pose_from_iso(&(Isometry3::translation(0.0, 0.0, lift) * motion.base));
+        cmd.hands[RIGHT].max_torque_nm = limit;
+        sim.write_command(&cmd).expect("command");
+        *t += 1_000_000;
+        sim.read_state(*t, frame).expect("state");
+        st
+    };
+    let mut reached = false;
+    for _ in 0..20_000 {
+        if step(&mut motion, &mut frame, &mut t, 0.0).phase == Phase::Done {
+            reached = true;
+            break;
+        }
+    }
+    assert!(reached, "no preshape");
+    motion.close();
+    for _ in 0..3000 {
+        step(&mut motion, &mut frame, &mut t, 0.0);
+    }
+    assert_eq!(frame.objects.held_by, 0, "the right hand holds the box; contacts {:#b}", frame.joints.hands[RIGHT].contact_groups);
+    // Not crushed: the measured joints stopped on the box while the commanded ones went on.
+    let measured = frame.joints.hands[RIGHT].position_rad;
+    let stopped = model.actuated().iter().filter(|&&i| motion.q[i] - measured[i] > 0.05).count();
+    assert!(stopped >= 2, "joints stopped on the box by the torque limit: {stopped}");
+    let tau = frame.joints.hands[RIGHT].torque_nm.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(tau > 0.5 * limit, "pressing: largest joint torque {tau} N m");
+    let z0 = frame.objects.box_pose.position_m[2];
+    for k in 0..1500 {
+        step(&mut motion, &mut frame, &mut t, 0.05 * (k as f64 / 1500.0));
+    }
+    assert!(frame.objects.box_pose.position_m[2] - z0 > 0.03, "the box lifts with the hand");
 }
