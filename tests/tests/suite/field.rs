@@ -224,3 +224,43 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
     }
     assert!(frame.objects.box_pose.position_m[2] - z0 > 0.03, "the box lifts with the hand");
 }
+
+/// Task 5's motion with a desired collision: the thumb must reach the box while palm and other
+/// fingers keep clear (before the thumb touches, their repulsion moves base and finger joints,
+/// after it only the finger joints).
+#[test]
+fn the_thumb_touches_the_box_while_palm_and_fingers_keep_clear() {
+    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+    let model = &setup.hands[RIGHT];
+    let mut sim = Sim::new(&setup);
+    let mut frame = preshape_bridge::StateFrame::default();
+    let mut t = 1_000_000u64;
+    sim.read_state(t, &mut frame).expect("state");
+    let obstacles = scene_obstacles(&setup, &[]);
+    // The preshape with the thumb flexed further, into the box face: the attraction drives it there.
+    let mut goal = preshape_goal(&setup);
+    let flex = preshape_interfaces::JOINT_NAMES.iter().position(|n| *n == "thumb_flex_joint").expect("joint");
+    goal.q[flex] = (goal.q[flex] + 0.5).min(model.joints()[flex].upper_rad);
+    let mut motion = GraspMotion::new(model, FieldOptions::default(), setup.config.hands.right.base_pose.to_isometry(), frame.joints.hands[RIGHT].position_rad, goal);
+    let (mut touched, mut thumb_touched) = (0u32, false);
+    for _ in 0..20_000 {
+        let thumb = frame.joints.hands[RIGHT].contact_groups & 0b010 != 0;
+        motion.tick(model, &obstacles, Some(0), Contact::ThumbTouches, thumb, 1e-3);
+        let mut cmd = Command::default();
+        cmd.hands[RIGHT].mode = CommandMode::Position as u32;
+        cmd.hands[RIGHT].joint_position_rad = motion.q;
+        cmd.hands[RIGHT].base_target = pose_from_iso(&motion.base);
+        cmd.hands[RIGHT].max_torque_nm = 0.3;
+        sim.write_command(&cmd).expect("command");
+        t += 1_000_000;
+        sim.read_state(t, &mut frame).expect("state");
+        touched |= frame.joints.hands[RIGHT].contact_groups;
+        thumb_touched |= frame.joints.hands[RIGHT].contact_groups & 0b010 != 0;
+        if thumb_touched && motion.goal().base.translation.vector.metric_distance(&motion.base.translation.vector) < 5e-3 {
+            break;
+        }
+    }
+    assert!(thumb_touched, "the thumb never reached the box");
+    assert_eq!(touched & 0b101, 0, "palm or fingers touched: groups {touched:#b}");
+    assert_eq!(frame.objects.held_by, -1, "touching is not holding");
+}
