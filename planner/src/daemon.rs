@@ -89,6 +89,9 @@ pub struct PlannerLoop {
     frames: [preshape_model::Frames; HANDS],
     shapes: [HandShapes; HANDS],
     obstacles: [Obstacle; 2],
+    /// What the vector field avoids: box, table and the other hand's links (capacity fixed at
+    /// setup; refilled each tick without allocating).
+    field_obstacles: Vec<Obstacle>,
     table: (Vector3<f64>, nalgebra::Isometry3<f64>),
     period_ns: u64,
     peer_timeout_ns: u64,
@@ -161,6 +164,7 @@ impl PlannerLoop {
             frames,
             shapes,
             obstacles: [Obstacle::new(&box_size, &setup.config.scene.box_pose()), Obstacle::new(&table_size, &table_pose)],
+            field_obstacles: Vec::with_capacity(2 + setup.hands[1].collision_links().len()),
             table: (table_size, table_pose),
             period_ns,
             peer_timeout_ns: (c.r#loop.peer_timeout_ms * 1e6) as u64,
@@ -280,7 +284,22 @@ impl PlannerLoop {
             if g.started {
                 let thumb = js.contact_groups & (1 << preshape_model::Group::Thumb.index()) != 0;
                 let dt = self.period_ns as f64 * 1e-9;
-                let st = g.motion.tick(&self.models[0], &self.obstacles, Some(0), Contact::None, thumb, dt);
+                // Box, table, and the left hand's links.
+                self.field_obstacles.clear();
+                self.field_obstacles.extend_from_slice(&self.obstacles);
+                let left = &self.shapes[1];
+                for k in 0..left.links.len() {
+                    if self.field_obstacles.len() == self.field_obstacles.capacity() {
+                        break;
+                    }
+                    self.field_obstacles.push(Obstacle {
+                        shape: left.cuboids[k],
+                        pose: left.parry_poses[k],
+                        center: left.poses[k].translation.vector,
+                        radius: left.cuboids[k].half_extents.length(),
+                    });
+                }
+                let st = g.motion.tick(&self.models[0], &self.field_obstacles, Some(0), Contact::None, thumb, dt);
                 g.escapes = st.escapes;
                 let hc = &mut self.cmd.hands[0];
                 hc.mode = preshape_interfaces::CommandMode::Position as u32;

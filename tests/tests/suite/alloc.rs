@@ -66,8 +66,18 @@ fn counted<R>(f: impl FnOnce() -> R) -> (R, u64) {
 
 #[test]
 fn no_allocation_per_tick_in_either_loop() {
+    loops_do_not_allocate(preshape_config::PlannerMode::Reach);
+}
+
+#[test]
+fn no_allocation_per_tick_in_either_loop_in_grasp_mode() {
+    loops_do_not_allocate(preshape_config::PlannerMode::Grasp);
+}
+
+fn loops_do_not_allocate(mode: preshape_config::PlannerMode) {
     TRACE.store(std::env::var_os("PRESHAPE_ALLOC_TRACE").is_some(), std::sync::atomic::Ordering::Relaxed);
-    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
+    let mut setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
+    setup.config.planner.mode = mode;
     let domain = unique_domain("alloc");
     let mut bridge = BridgeLoop::new(Endpoint::new(&domain, "alloc-bridge").expect("endpoint"), simulated_backend(&setup), options(&setup))
         .expect("bridge");
@@ -102,8 +112,16 @@ fn no_allocation_per_tick_in_either_loop() {
     assert_eq!(bridge.stats().missed_commands, 0);
     assert!(bridge.stats().commands >= 3000);
     assert_eq!(allocations, 0, "allocations in 3000 ticks of both loops");
-    // The hands moved: the ticks did real work.
-    assert!(planner.status().base_error_m[0] < 0.01, "right base error {}", planner.status().base_error_m[0]);
+    // The hands moved: the ticks did real work (the reach is done in 3 s; the grasp motion has
+    // at least left the start for its approach point, 0.5 m away).
+    let err = planner.status().base_error_m[0];
+    match mode {
+        preshape_config::PlannerMode::Reach => assert!(err < 0.01, "right base error {err}"),
+        preshape_config::PlannerMode::Grasp => {
+            assert!(err < 0.3, "right base error {err}");
+            assert_ne!(planner.status().motion_stage, preshape_interfaces::MotionStage::Idle as u32);
+        }
+    }
 }
 
 #[test]

@@ -241,7 +241,13 @@ fn the_thumb_touches_the_box_while_palm_and_fingers_keep_clear() {
     let mut goal = preshape_goal(&setup);
     let flex = preshape_interfaces::JOINT_NAMES.iter().position(|n| *n == "thumb_flex_joint").expect("joint");
     goal.q[flex] = (goal.q[flex] + 0.5).min(model.joints()[flex].upper_rad);
-    let mut motion = GraspMotion::new(model, FieldOptions::default(), setup.config.hands.right.base_pose.to_isometry(), frame.joints.hands[RIGHT].position_rad, goal);
+    let mut motion = GraspMotion::new(
+        model,
+        FieldOptions::default(),
+        setup.config.hands.right.base_pose.to_isometry(),
+        frame.joints.hands[RIGHT].position_rad,
+        goal,
+    );
     let (mut touched, mut thumb_touched) = (0u32, false);
     for _ in 0..20_000 {
         let thumb = frame.joints.hands[RIGHT].contact_groups & 0b010 != 0;
