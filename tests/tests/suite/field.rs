@@ -270,3 +270,13 @@ fn the_thumb_touches_the_box_while_palm_and_fingers_keep_clear() {
     assert_eq!(touched & 0b101, 0, "palm or fingers touched: groups {touched:#b}");
     assert_eq!(frame.objects.held_by, -1, "touching is not holding");
 }
+
+/// A box at the table's edge: the preshape and the way to it keep clear of the table's edge too.
+#[test]
+fn a_box_at_the_table_edge_is_reached_clear_of_the_edge() {
+    let (_dir, path) = preshape_tests::config_with(&[("position_xy_m = [0.5, 0.0]", "position_xy_m = [0.96, -0.25]")]);
+    let setup = preshape_config::Setup::load(&path).expect("edge scene");
+    let run = drive(&setup, preshape_goal(&setup), &[], 30_000);
+    assert!(run.reached, "not at the preshape after {} ticks ({} escapes)", run.ticks, run.escapes);
+    assert!(run.closest_m > 2e-3, "came within {} m of the box or the table", run.closest_m);
+}
