@@ -380,3 +380,69 @@ impl StallDetector {
         self.ticks = 0;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plan::{GraspPlanner, Scene, plan};
+    use crate::priority::{DEFAULT_PROCEDURE, Procedure};
+    use nalgebra::{Rotation3, Translation3, UnitQuaternion};
+
+    /// Distance from the collision boxes of `links` to `ob`, the smallest.
+    fn dist(shapes: &HandShapes, ob: &Obstacle, group: Group) -> f64 {
+        (0..shapes.links.len())
+            .filter(|&k| shapes.groups[k] == group)
+            .filter_map(|k| query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &ob.pose, &ob.shape, 1.0).ok().flatten())
+            .map(|c| c.dist)
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// The paper's first problem: the thumb and the other fingers at equal distances from
+    /// obstacles on opposite sides (the antipodal faces of a grasp). Per group, the reciprocal
+    /// force is averaged over the tied minima, so the two groups push the hand base by equal and
+    /// opposite amounts, although two fingertips tie against one thumb.
+    #[test]
+    fn grouped_repulsion_cancels_between_thumb_and_fingers() {
+        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+        let p = plan(&Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), &Scene::from_setup(&setup), &GraspPlanner::new(&setup));
+        let (_, pre) = p.preshapes[0].as_ref().expect("the right hand's first grasp");
+        let model = &setup.hands[0];
+        let mut frames = model.new_frames();
+        model.forward(&pre.base, &pre.q, &mut frames);
+        let mut shapes = HandShapes::new(model);
+        shapes.update(model, &frames);
+        let thumb = model.fingertip(&frames, Finger::Thumb);
+        let fingers =
+            Point3::from((model.fingertip(&frames, Finger::Index).coords + model.fingertip(&frames, Finger::Middle).coords) * 0.5);
+        let u = (thumb - fingers).normalize();
+        // Two thin plates across the grasp axis, beyond the thumb tip and beyond the fingertips,
+        // placed so that each group's nearest link is 6 mm away.
+        let plate = |at: Point3<f64>| {
+            let r = UnitQuaternion::from_rotation_matrix(&Rotation3::rotation_between(&Vector3::z(), &u).expect("rotation"));
+            Obstacle::new(&Vector3::new(0.05, 0.05, 0.002), &Isometry3::from_parts(Translation3::from(at.coords), r))
+        };
+        let (mut a, mut b) = (thumb + u * 0.02, fingers - u * 0.02);
+        for _ in 0..3 {
+            let (da, db) = (dist(&shapes, &plate(a), Group::Thumb), dist(&shapes, &plate(b), Group::Fingers));
+            a += u * (0.006 - da);
+            b -= u * (0.006 - db);
+        }
+        let obstacles = [plate(a), plate(b)];
+        let options = FieldOptions { influence_m: 0.02, tie_eps_m: 2e-3, ..FieldOptions::default() };
+        let mut field = VectorField::new(options, shapes.links.len());
+        let mut m = Motion::default();
+        let r =
+            field.step(model, &frames, &shapes, &pre.q, &pre.base, &pre.q, Stage::Approach, Contact::None, &obstacles, None, false, &mut m);
+        assert!((r.min_distance_m[1] - 0.006).abs() < 5e-4 && (r.min_distance_m[2] - 0.006).abs() < 5e-4, "{:?}", r.min_distance_m);
+        let push = |g| {
+            let f = field.group_force(g);
+            Vector3::new(f[0], f[1], f[2]).dot(&u)
+        };
+        let (pt, pf) = (push(Group::Thumb), push(Group::Fingers));
+        assert!(pt < 0.0 && pf > 0.0, "each group is pushed away from its plate: thumb {pt}, fingers {pf}");
+        assert!(r.ties[2] >= 2, "index and middle fingertips tie: {:?}", r.ties);
+        // The base, at the goal, moves only by the repulsion: the two groups cancel along the axis.
+        let net = m.base_linear.dot(&u);
+        assert!(net.abs() < 0.2 * pt.abs(), "net push {net} along the grasp axis (thumb {pt}, fingers {pf})");
+    }
+}
