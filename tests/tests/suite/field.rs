@@ -32,6 +32,37 @@ pub fn scene_obstacles(setup: &preshape_config::Setup, extra: &[Obstacle]) -> Ve
     v
 }
 
+/// The embedded simulator driven by position commands for the right hand, one millisecond a step.
+pub struct Rig {
+    pub sim: Sim,
+    pub frame: preshape_bridge::StateFrame,
+    t: u64,
+}
+
+impl Rig {
+    pub fn new(setup: &preshape_config::Setup) -> Self {
+        let mut rig = Self { sim: Sim::new(setup), frame: preshape_bridge::StateFrame::default(), t: 1_000_000 };
+        rig.sim.read_state(rig.t, &mut rig.frame).expect("state");
+        rig
+    }
+
+    /// Commands the motion's state (base raised by `lift_m`) with a joint torque limit, steps 1 ms.
+    pub fn send(&mut self, motion: &GraspMotion, max_torque_nm: f64, lift_m: f64) {
+        let mut cmd = Command::default();
+        cmd.hands[RIGHT].mode = CommandMode::Position as u32;
+        cmd.hands[RIGHT].joint_position_rad = motion.q;
+        cmd.hands[RIGHT].base_target = pose_from_iso(&(Isometry3::translation(0.0, 0.0, lift_m) * motion.base));
+        cmd.hands[RIGHT].max_torque_nm = max_torque_nm;
+        self.sim.write_command(&cmd).expect("command");
+        self.t += 1_000_000;
+        self.sim.read_state(self.t, &mut self.frame).expect("state");
+    }
+
+    pub fn contacts(&self) -> u32 {
+        self.frame.joints.hands[RIGHT].contact_groups
+    }
+}
+
 pub struct Run {
     pub reached: bool,
     pub ticks: usize,
@@ -43,31 +74,18 @@ pub struct Run {
 
 fn drive(setup: &preshape_config::Setup, goal: GraspGoal, extra: &[Obstacle], max_ticks: usize) -> Run {
     let model = &setup.hands[RIGHT];
-    let mut sim = Sim::new(setup);
-    let mut frame = preshape_bridge::StateFrame::default();
-    let mut t = 1_000_000u64;
-    sim.read_state(t, &mut frame).expect("state");
+    let mut rig = Rig::new(setup);
     let obstacles = scene_obstacles(setup, extra);
-    let mut motion = GraspMotion::new(
-        model,
-        FieldOptions::default(),
-        setup.config.hands.right.base_pose.to_isometry(),
-        frame.joints.hands[RIGHT].position_rad,
-        goal,
-    );
+    let start_q = rig.frame.joints.hands[RIGHT].position_rad;
+    let mut motion = GraspMotion::new(model, FieldOptions::default(), setup.config.hands.right.base_pose.to_isometry(), start_q, goal);
     let (mut mf, mut ms) = (model.new_frames(), HandShapes::new(model));
     let mut run = Run { reached: false, ticks: 0, closest_m: f64::INFINITY, max_queries: 0, escapes: 0 };
     for tick in 0..max_ticks {
         let st = motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
         run.max_queries = run.max_queries.max(st.field.queries);
         run.escapes = st.escapes;
-        let mut cmd = Command::default();
-        cmd.hands[RIGHT].mode = CommandMode::Position as u32;
-        cmd.hands[RIGHT].joint_position_rad = motion.q;
-        cmd.hands[RIGHT].base_target = pose_from_iso(&motion.base);
-        sim.write_command(&cmd).expect("command");
-        t += 1_000_000;
-        sim.read_state(t, &mut frame).expect("state");
+        rig.send(&motion, 0.0, 0.0);
+        let frame = &rig.frame;
         let mb = iso_from_pose(&frame.bases.poses[RIGHT]).expect("pose");
         model.forward(&mb, &frame.joints.hands[RIGHT].position_rad, &mut mf);
         ms.update(model, &mf);
@@ -174,34 +192,17 @@ fn a_box_moved_along_a_path_is_reached() {
 fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
     let model = &setup.hands[RIGHT];
-    let mut sim = Sim::new(&setup);
-    let mut frame = preshape_bridge::StateFrame::default();
-    let mut t = 1_000_000u64;
-    sim.read_state(t, &mut frame).expect("state");
+    let mut rig = Rig::new(&setup);
     let obstacles = scene_obstacles(&setup, &[]);
-    let mut motion = GraspMotion::new(
-        model,
-        FieldOptions::default(),
-        setup.config.hands.right.base_pose.to_isometry(),
-        frame.joints.hands[RIGHT].position_rad,
-        preshape_goal(&setup),
-    );
+    let start = setup.config.hands.right.base_pose.to_isometry();
+    let mut motion =
+        GraspMotion::new(model, FieldOptions::default(), start, rig.frame.joints.hands[RIGHT].position_rad, preshape_goal(&setup));
     let limit = 0.4;
-    let mut step = |motion: &mut GraspMotion, frame: &mut preshape_bridge::StateFrame, t: &mut u64, lift: f64| {
-        let st = motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
-        let mut cmd = Command::default();
-        cmd.hands[RIGHT].mode = CommandMode::Position as u32;
-        cmd.hands[RIGHT].joint_position_rad = motion.q;
-        cmd.hands[RIGHT].base_target = pose_from_iso(&(Isometry3::translation(0.0, 0.0, lift) * motion.base));
-        cmd.hands[RIGHT].max_torque_nm = limit;
-        sim.write_command(&cmd).expect("command");
-        *t += 1_000_000;
-        sim.read_state(*t, frame).expect("state");
-        st
-    };
     let mut reached = false;
     for _ in 0..20_000 {
-        if step(&mut motion, &mut frame, &mut t, 0.0).phase == Phase::Done {
+        let st = motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        rig.send(&motion, limit, 0.0);
+        if st.phase == Phase::Done {
             reached = true;
             break;
         }
@@ -209,9 +210,11 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
     assert!(reached, "no preshape");
     motion.close();
     for _ in 0..3000 {
-        step(&mut motion, &mut frame, &mut t, 0.0);
+        motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        rig.send(&motion, limit, 0.0);
     }
-    assert_eq!(frame.objects.held_by, 0, "the right hand holds the box; contacts {:#b}", frame.joints.hands[RIGHT].contact_groups);
+    let frame = &rig.frame;
+    assert_eq!(frame.objects.held_by, 0, "the right hand holds the box; contacts {:#b}", rig.contacts());
     // Not crushed: the measured joints stopped on the box while the commanded ones went on.
     let measured = frame.joints.hands[RIGHT].position_rad;
     let stopped = model.actuated().iter().filter(|&&i| motion.q[i] - measured[i] > 0.05).count();
@@ -220,9 +223,10 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
     assert!(tau > 0.5 * limit, "pressing: largest joint torque {tau} N m");
     let z0 = frame.objects.box_pose.position_m[2];
     for k in 0..1500 {
-        step(&mut motion, &mut frame, &mut t, 0.05 * (k as f64 / 1500.0));
+        motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        rig.send(&motion, limit, 0.05 * (k as f64 / 1500.0));
     }
-    assert!(frame.objects.box_pose.position_m[2] - z0 > 0.03, "the box lifts with the hand");
+    assert!(rig.frame.objects.box_pose.position_m[2] - z0 > 0.03, "the box lifts with the hand");
 }
 
 /// Task 5's motion with a desired collision: the thumb must reach the box while palm and other
@@ -232,43 +236,28 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
 fn the_thumb_touches_the_box_while_palm_and_fingers_keep_clear() {
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
     let model = &setup.hands[RIGHT];
-    let mut sim = Sim::new(&setup);
-    let mut frame = preshape_bridge::StateFrame::default();
-    let mut t = 1_000_000u64;
-    sim.read_state(t, &mut frame).expect("state");
+    let mut rig = Rig::new(&setup);
     let obstacles = scene_obstacles(&setup, &[]);
     // The preshape with the thumb flexed further, into the box face: the attraction drives it there.
     let mut goal = preshape_goal(&setup);
     let flex = preshape_interfaces::JOINT_NAMES.iter().position(|n| *n == "thumb_flex_joint").expect("joint");
     goal.q[flex] = (goal.q[flex] + 0.5).min(model.joints()[flex].upper_rad);
-    let mut motion = GraspMotion::new(
-        model,
-        FieldOptions::default(),
-        setup.config.hands.right.base_pose.to_isometry(),
-        frame.joints.hands[RIGHT].position_rad,
-        goal,
-    );
+    let start = setup.config.hands.right.base_pose.to_isometry();
+    let mut motion = GraspMotion::new(model, FieldOptions::default(), start, rig.frame.joints.hands[RIGHT].position_rad, goal);
     let (mut touched, mut thumb_touched) = (0u32, false);
     for _ in 0..20_000 {
-        let thumb = frame.joints.hands[RIGHT].contact_groups & 0b010 != 0;
+        let thumb = rig.contacts() & 0b010 != 0;
         motion.tick(model, &obstacles, Some(0), Contact::ThumbTouches, thumb, 1e-3);
-        let mut cmd = Command::default();
-        cmd.hands[RIGHT].mode = CommandMode::Position as u32;
-        cmd.hands[RIGHT].joint_position_rad = motion.q;
-        cmd.hands[RIGHT].base_target = pose_from_iso(&motion.base);
-        cmd.hands[RIGHT].max_torque_nm = 0.3;
-        sim.write_command(&cmd).expect("command");
-        t += 1_000_000;
-        sim.read_state(t, &mut frame).expect("state");
-        touched |= frame.joints.hands[RIGHT].contact_groups;
-        thumb_touched |= frame.joints.hands[RIGHT].contact_groups & 0b010 != 0;
+        rig.send(&motion, 0.3, 0.0);
+        touched |= rig.contacts();
+        thumb_touched |= rig.contacts() & 0b010 != 0;
         if thumb_touched && motion.goal().base.translation.vector.metric_distance(&motion.base.translation.vector) < 5e-3 {
             break;
         }
     }
     assert!(thumb_touched, "the thumb never reached the box");
     assert_eq!(touched & 0b101, 0, "palm or fingers touched: groups {touched:#b}");
-    assert_eq!(frame.objects.held_by, -1, "touching is not holding");
+    assert_eq!(rig.frame.objects.held_by, -1, "touching is not holding");
 }
 
 /// A box at the table's edge: the preshape and the way to it keep clear of the table's edge too.
