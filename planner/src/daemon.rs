@@ -305,6 +305,7 @@ impl PlannerLoop {
                 hc.mode = preshape_interfaces::CommandMode::Position as u32;
                 hc.joint_position_rad = g.motion.q;
                 hc.base_target = preshape_model::wire::pose_from_iso(&g.motion.base);
+                hc.max_torque_nm = g.motion.max_torque_nm;
                 self.cmd.hands[1].mode = preshape_interfaces::CommandMode::Hold as u32;
                 progress.base_error_m[0] = st.field.base_error_m;
                 progress.joint_error_rad[0] = st.field.joint_error_rad;

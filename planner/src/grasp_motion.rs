@@ -103,6 +103,8 @@ pub struct GraspMotion {
     pub joint_tolerance_rad: f64,
     /// How far an escape goes up, m.
     pub escape_height_m: f64,
+    /// Joint torque limit of the grasp stage for the bridge, N m (0: the bridge's default).
+    pub max_torque_nm: f64,
 }
 
 impl GraspMotion {
@@ -124,14 +126,16 @@ impl GraspMotion {
             position_tolerance_m: 2e-3,
             joint_tolerance_rad: 0.01,
             escape_height_m: 0.08,
+            max_torque_nm: 0.0,
         }
     }
 
     /// Starts the grasp stage: the fingers close along the internal-force directions from the
-    /// preshape; the bridge's joint torque limit (the command's `max_torque_nm`) stops them on the
-    /// object.
-    pub fn close(&mut self) {
+    /// preshape until the joint torque limit `max_torque_nm` stops them on the object (the limit
+    /// goes to the bridge in the command: a holding grasp uses a small one, a crush a larger one).
+    pub fn close(&mut self, max_torque_nm: f64) {
         self.phase = Phase::Grasp;
+        self.max_torque_nm = max_torque_nm;
     }
 
     /// Restarts from the commanded state (`base`, `q`), e.g. the first measured state.

@@ -208,10 +208,10 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
         }
     }
     assert!(reached, "no preshape");
-    motion.close();
+    motion.close(limit);
     for _ in 0..3000 {
         motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
-        rig.send(&motion, limit, 0.0);
+        rig.send(&motion, motion.max_torque_nm, 0.0);
     }
     let frame = &rig.frame;
     assert_eq!(frame.objects.held_by, 0, "the right hand holds the box; contacts {:#b}", rig.contacts());
@@ -224,9 +224,26 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
     let z0 = frame.objects.box_pose.position_m[2];
     for k in 0..1500 {
         motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
-        rig.send(&motion, limit, 0.05 * (k as f64 / 1500.0));
+        rig.send(&motion, motion.max_torque_nm, 0.05 * (k as f64 / 1500.0));
     }
     assert!(rig.frame.objects.box_pose.position_m[2] - z0 > 0.03, "the box lifts with the hand");
+
+    // A crush closes with its own, larger limit: the same closing presses harder.
+    let mut crush = GraspMotion::new(model, FieldOptions::default(), start, model.open(), preshape_goal(&setup));
+    let mut rig2 = Rig::new(&setup);
+    for _ in 0..20_000 {
+        if crush.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3).phase == Phase::Done {
+            break;
+        }
+        rig2.send(&crush, 0.0, 0.0);
+    }
+    crush.close(4.0 * limit);
+    for _ in 0..3000 {
+        crush.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        rig2.send(&crush, crush.max_torque_nm, 0.0);
+    }
+    let crush_tau = rig2.frame.joints.hands[RIGHT].torque_nm.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(crush_tau > 1.2 * tau, "the crush presses harder: {crush_tau} vs {tau} N m");
 }
 
 /// Task 5's motion with a desired collision: the thumb must reach the box while palm and other
