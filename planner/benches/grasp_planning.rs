@@ -56,13 +56,20 @@ fn main() {
     println!("grasp planning benchmark: {} scenes (the paper's and seeded random boxes), {} rounds each", scenes.len(), 5);
     for (label, planner) in [("one linearization, undamped, accepted within 1 mm (paper)", &single), ("iterated to 0.1 mm", &iterated)] {
         let (mut plan_ms, mut solve_ms, mut err_mm) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut feasible_ms, mut infeasible_ms) = (Vec::new(), Vec::new());
         let (mut feasible, mut total) = (0, 0);
         let mut reasons_seen: Vec<String> = Vec::new();
         for _ in 0..5 {
             for s in &scenes {
                 let t = Instant::now();
                 let p = plan(&procedure, s, planner);
-                plan_ms.push(t.elapsed().as_secs_f64() * 1e3);
+                let ms = t.elapsed().as_secs_f64() * 1e3;
+                plan_ms.push(ms);
+                if p.status == PlanStatus::Feasible {
+                    feasible_ms.push(ms)
+                } else {
+                    infeasible_ms.push(ms)
+                }
                 total += 1;
                 match &p.status {
                     PlanStatus::Feasible => feasible += 1,
@@ -85,6 +92,12 @@ fn main() {
             "  whole plan (5 tasks, both hands): p50 {p50:.2} ms  p99 {p99:.2} ms  max {max:.2} ms   (target p99 < 20 ms: {:.1}x margin)",
             20.0 / p99
         );
+        for (what, v) in [("feasible plans", &feasible_ms), ("infeasible plans (time to prove it)", &infeasible_ms)] {
+            if !v.is_empty() {
+                let (a, b, c) = percentiles(v.to_vec());
+                println!("    {what}: p50 {a:.2} ms  p99 {b:.2} ms  max {c:.2} ms");
+            }
+        }
         if !solve_ms.is_empty() {
             let (s50, s99, smax) = percentiles(solve_ms);
             let (e50, e99, emax) = percentiles(err_mm);
