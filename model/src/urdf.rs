@@ -96,10 +96,9 @@ fn build(robot: &urdf_rs::Robot, prefix: &str, file: &str) -> Result<HandModel, 
     // Structure: every joint names existing links, every link has at most one parent.
     let mut parent_joint: Vec<Option<usize>> = vec![None; robot.links.len()];
     for (ji, j) in robot.joints.iter().enumerate() {
-        let Some(&p) = link_idx.get(j.parent.link.as_str()) else {
+        if !link_idx.contains_key(j.parent.link.as_str()) {
             return Err(ModelError::MissingParent { file: f(), joint: j.name.clone(), parent: j.parent.link.clone() });
-        };
-        let _ = p;
+        }
         let Some(&c) = link_idx.get(j.child.link.as_str()) else {
             return Err(ModelError::MissingChild { file: f(), joint: j.name.clone(), child: j.child.link.clone() });
         };
