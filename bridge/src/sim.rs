@@ -128,7 +128,7 @@ impl Sim {
         };
         let t = &c.scene.table;
         let table_size = Vector3::from(t.size_m);
-        let table_pose = Isometry3::translation(t.top_center_m[0], t.top_center_m[1], t.top_center_m[2] - 0.5 * t.size_m[2]);
+        let table_pose = t.center_pose();
         let box_size = Vector3::from(c.scene.box_.size_m);
         Self {
             hands: [hand(0, c.hands.right.base_pose.to_isometry()), hand(1, c.hands.left.base_pose.to_isometry())],

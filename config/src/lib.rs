@@ -190,6 +190,14 @@ pub struct Table {
     pub size_m: [f64; 3],
 }
 
+impl Table {
+    /// Pose of the table's centre (its top face is `top_center_m`).
+    pub fn center_pose(&self) -> Isometry3<f64> {
+        let [x, y, z] = self.top_center_m;
+        Isometry3::translation(x, y, z - 0.5 * self.size_m[2])
+    }
+}
+
 /// A face of the box, in the box frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 pub enum Face {

@@ -24,7 +24,7 @@ fn main() {
     let c = &setup.config;
     let obstacles = [
         Obstacle::new(&Vector3::from(c.scene.box_.size_m), &c.scene.box_pose()),
-        Obstacle::new(&Vector3::new(1.0, 1.4, 0.05), &Isometry3::translation(0.5, 0.0, -0.025)),
+        Obstacle::new(&Vector3::from(c.scene.table.size_m), &c.scene.table.center_pose()),
         Obstacle::new(&Vector3::new(0.06, 0.06, 0.60), &Isometry3::translation(0.56, -0.17, 0.30)),
     ];
     // Both hands move: the right to its first grasp, the left to its grasp (task 3).

@@ -92,7 +92,6 @@ pub struct PlannerLoop {
     /// What the vector field avoids: box, table and the other hand's links (capacity fixed at
     /// setup; refilled each tick without allocating).
     field_obstacles: Vec<Obstacle>,
-    table: (Vector3<f64>, nalgebra::Isometry3<f64>),
     period_ns: u64,
     peer_timeout_ns: u64,
     heartbeat_every: u64,
@@ -106,7 +105,7 @@ impl PlannerLoop {
         let c = &setup.config;
         let t = &c.scene.table;
         let table_size = Vector3::from(t.size_m);
-        let table_pose = nalgebra::Isometry3::translation(t.top_center_m[0], t.top_center_m[1], t.top_center_m[2] - 0.5 * t.size_m[2]);
+        let table_pose = t.center_pose();
         let box_size = Vector3::from(c.scene.box_.size_m);
         let models = setup.hands.clone();
         let frames = [models[0].new_frames(), models[1].new_frames()];
@@ -165,7 +164,6 @@ impl PlannerLoop {
             shapes,
             obstacles: [Obstacle::new(&box_size, &setup.config.scene.box_pose()), Obstacle::new(&table_size, &table_pose)],
             field_obstacles: Vec::with_capacity(2 + setup.hands[1].collision_links().len()),
-            table: (table_size, table_pose),
             period_ns,
             peer_timeout_ns: (c.r#loop.peer_timeout_ms * 1e6) as u64,
             heartbeat_every: (100_000_000 / period_ns.max(1)).max(1),
@@ -247,7 +245,6 @@ impl PlannerLoop {
         if let Some(bp) = iso_from_pose(&self.objects.box_pose) {
             self.obstacles[0] = Obstacle::new(&Vector3::from(self.objects.box_size_m), &bp);
         }
-        self.obstacles[1] = Obstacle::new(&self.table.0, &self.table.1);
         for h in 0..HANDS {
             if let Some(base) = iso_from_pose(&self.bases.poses[h]) {
                 self.models[h].forward(&base, &self.joints.hands[h].position_rad, &mut self.frames[h]);

@@ -59,13 +59,7 @@ impl Scene {
             opening_face: Face::from_config(c.scene.box_.opening_face),
             hand_bases: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
             hand_q: [setup.hands[0].open(), setup.hands[1].open()],
-            table: Some({
-                let t = &c.scene.table;
-                (
-                    Vector3::from(t.size_m),
-                    Isometry3::translation(t.top_center_m[0], t.top_center_m[1], t.top_center_m[2] - 0.5 * t.size_m[2]),
-                )
-            }),
+            table: Some((Vector3::from(c.scene.table.size_m), c.scene.table.center_pose())),
         }
     }
 }

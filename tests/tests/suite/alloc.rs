@@ -126,7 +126,7 @@ fn loops_do_not_allocate(mode: preshape_config::PlannerMode) {
 
 #[test]
 fn no_allocation_per_tick_in_the_grasp_motion() {
-    use nalgebra::{Isometry3, Vector3};
+    use nalgebra::Vector3;
     use preshape_planner::distance::Obstacle;
     use preshape_planner::grasp_motion::{GraspGoal, GraspMotion};
     use preshape_planner::plan::{GraspPlanner, Scene, plan};
@@ -140,7 +140,7 @@ fn no_allocation_per_tick_in_the_grasp_motion() {
     let goal = GraspGoal::new(pre.base, pre.q, &(setup.config.scene.box_pose() * pb.in_object), 0.15);
     let obstacles = [
         Obstacle::new(&Vector3::from(setup.config.scene.box_.size_m), &setup.config.scene.box_pose()),
-        Obstacle::new(&Vector3::new(1.0, 1.4, 0.05), &Isometry3::translation(0.5, 0.0, -0.025)),
+        Obstacle::new(&Vector3::from(setup.config.scene.table.size_m), &setup.config.scene.table.center_pose()),
     ];
     let mut motion = GraspMotion::new(model, FieldOptions::default(), setup.config.hands.right.base_pose.to_isometry(), model.open(), goal);
     for _ in 0..100 {

@@ -23,10 +23,7 @@ pub fn preshape_goal(setup: &preshape_config::Setup) -> GraspGoal {
 
 pub fn scene_obstacles(setup: &preshape_config::Setup, extra: &[Obstacle]) -> Vec<Obstacle> {
     let tc = &setup.config.scene.table;
-    let table = Obstacle::new(
-        &Vector3::from(tc.size_m),
-        &Isometry3::translation(tc.top_center_m[0], tc.top_center_m[1], tc.top_center_m[2] - 0.5 * tc.size_m[2]),
-    );
+    let table = Obstacle::new(&Vector3::from(tc.size_m), &tc.center_pose());
     let mut v = vec![Obstacle::new(&Vector3::from(setup.config.scene.box_.size_m), &setup.config.scene.box_pose()), table];
     v.extend_from_slice(extra);
     v
