@@ -105,6 +105,9 @@ pub struct GraspMotion {
     pub escape_height_m: f64,
     /// Joint torque limit of the grasp stage for the bridge, N m (0: the bridge's default).
     pub max_torque_nm: f64,
+    /// Whether the target's influence is fitted to the goal (done on the first tick that sees
+    /// the target; the goal then keeps its pose relative to the object).
+    fitted: bool,
 }
 
 impl GraspMotion {
@@ -127,6 +130,7 @@ impl GraspMotion {
             joint_tolerance_rad: 0.01,
             escape_height_m: 0.08,
             max_torque_nm: 0.0,
+            fitted: false,
         }
     }
 
@@ -147,15 +151,26 @@ impl GraspMotion {
         self.stall.reset();
     }
 
+    /// The velocity the last tick commanded (integrated into `base` and `q`).
+    pub fn motion(&self) -> &Motion {
+        &self.motion
+    }
+
     pub fn goal(&self) -> &GraspGoal {
         &self.goal
     }
 
-    /// Follows a goal that moved (the box carried by the other hand moved by `delta`).
+    /// Follows a goal that moved (the box carried by the other hand moved by `delta`). Near the
+    /// object (preshape, at it, closing) the commanded base moves with it too: the paper adds the
+    /// holding hand's motion to the approaching hand's command, so the hand keeps its pose
+    /// relative to the moving box and the field only corrects what is left.
     pub fn follow(&mut self, delta: &Isometry3<f64>) {
         self.goal = self.goal.moved(delta);
         for w in self.escape.iter_mut().flatten() {
             *w = delta * *w;
+        }
+        if matches!(self.phase, Phase::Preshape | Phase::Done | Phase::Grasp) {
+            self.base = delta * self.base;
         }
     }
 
@@ -172,6 +187,14 @@ impl GraspMotion {
         thumb_touching: bool,
         dt: f64,
     ) -> MotionStatus {
+        if !self.fitted
+            && let Some(t) = target.and_then(|t| obstacles.get(t))
+        {
+            model.forward(&self.goal.base, &self.goal.q, &mut self.frames);
+            self.shapes.update(model, &self.frames);
+            self.field.fit_target_influence(&self.shapes, t);
+            self.fitted = true;
+        }
         model.forward(&self.base, &self.q, &mut self.frames);
         self.shapes.update(model, &self.frames);
         let here = self.base.translation.vector;

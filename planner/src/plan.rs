@@ -22,6 +22,7 @@ use std::time::Instant;
 
 use nalgebra::{Isometry3, Vector3};
 use preshape_model::NQ;
+use preshape_model::geometry::HandShapes;
 use serde::Serialize;
 
 use crate::area::{Area, BoxShape, Component, Face, opening_cell, search_area};
@@ -72,6 +73,13 @@ pub struct GraspPlanner {
     pub preshape: PreshapeOptions,
     /// Preshapes tried per grasp, nearest candidates first (bounds the planning time).
     pub max_candidates: usize,
+    /// How far the motion backs off from the preshape along the palm normal for its approach, m
+    /// (the planner keeps that corridor clear of the other hand's grasp).
+    pub approach_m: f64,
+    /// Least distance between the two hands' links, at the preshape and along its approach, when
+    /// both hold the box in the same task, m (the vector field's influence distance: closer, the
+    /// other hand would repel the preshape away).
+    pub hand_clearance_m: f64,
 }
 
 impl GraspPlanner {
@@ -81,6 +89,8 @@ impl GraspPlanner {
             clearance_m: 0.015,
             preshape: PreshapeOptions::default(),
             max_candidates: 6,
+            approach_m: 0.12,
+            hand_clearance_m: crate::vector_field::FieldOptions::default().influence_m,
         }
     }
 }
@@ -222,7 +232,12 @@ struct Attempt {
     /// Per grasp chain (by index into `chains`): its report and its grasp.
     grasps: Vec<(usize, GraspPlan, Option<Chosen>)>,
     failed: Vec<usize>,
+    /// (failing chain, chain whose grasp its candidates came too close to).
+    clashes: Vec<(usize, usize)>,
 }
+
+/// A grasp candidate left out by backtracking: the chain (actor, first task) and its component.
+type Excluded = (Actor, usize, Component);
 
 fn given_area(role: HandRole, actor: Actor, scene: &Scene) -> Option<Area> {
     match (actor, role) {
@@ -235,7 +250,14 @@ fn given_area(role: HandRole, actor: Actor, scene: &Scene) -> Option<Area> {
 /// `narrow`: grasp chains (by actor and first task) that block only the cells of the grasp they take
 /// rather than their whole area (a chain raised by a priority change, so the hand it was raised
 /// above keeps the rest of the box).
-fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPlanner, narrow: &[(Actor, usize)]) -> Attempt {
+fn evaluate(
+    p: &Procedure,
+    chains: Vec<Chain>,
+    scene: &Scene,
+    planner: &GraspPlanner,
+    narrow: &[(Actor, usize)],
+    excluded: &[(Excluded, String)],
+) -> Attempt {
     let b = &scene.box_shape;
     let mut order: Vec<usize> = (0..chains.len()).collect();
     order.sort_by_key(|&i| (chains[i].priority, chains[i].tasks[0], chains[i].actor));
@@ -245,6 +267,7 @@ fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPla
     let mut done = vec![false; chains.len()];
     let mut grasps = Vec::new();
     let mut failed = Vec::new();
+    let mut clashes = Vec::new();
     for &i in &order {
         let c = &chains[i];
         if let Some(a) = given_area(c.role, c.actor, scene) {
@@ -274,6 +297,10 @@ fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPla
         let mut rejected = Vec::new();
         let mut candidates: Vec<(f64, PreshapingBox)> = Vec::new();
         for k in &inside {
+            if let Some((_, why)) = excluded.iter().find(|(e, _)| *e == (c.actor, c.tasks[0], *k)) {
+                rejected.push(format!("{}: left out so that the other hand's grasp fits ({why})", k.describe()));
+                continue;
+            }
             match PreshapingBox::build(b, *k, bottom, &opts) {
                 Ok(pb) => {
                     let palm = scene.box_pose * pb.palm_point();
@@ -294,12 +321,33 @@ fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPla
             chosen: None,
             failure: None,
         };
+        // The other hand's grasps in a task this one shares: both hands are on the box then.
+        let others: Vec<(usize, &preshape_model::HandModel, HandShapes)> = grasps
+            .iter()
+            .filter(|(j, _, ch): &&(usize, GraspPlan, Option<Chosen>)| {
+                chains[*j].actor != c.actor && ch.is_some() && chains[*j].tasks.iter().any(|t| c.tasks.contains(t))
+            })
+            .filter_map(|(j, _, ch)| {
+                let model = &planner.hands[chains[*j].actor.index()].model;
+                ch.as_ref().map(|(_, pre)| (*j, model, shapes_at(model, &pre.base, &pre.q)))
+            })
+            .collect();
         let mut chosen = None;
         let mut failures = Vec::new();
+        let mut clashed = None;
         for (n, (_, pb)) in candidates.iter().enumerate().take(planner.max_candidates) {
             let world = scene.box_pose * pb.in_object;
             let pre = geo.solve(pb, &world, &scene.hand_q[hand], &planner.preshape);
-            let clash = if pre.status == PreshapeStatus::Solved { preshape_clash(&geo.model, &pre, scene, bottom.is_some()) } else { None };
+            let clash = if pre.status == PreshapeStatus::Solved {
+                preshape_clash(&geo.model, &pre, scene, bottom.is_some()).or_else(|| {
+                    let back = world.rotation * -Vector3::z() * planner.approach_m;
+                    let (j, what) = hand_clash(&geo.model, &pre, &back, &others, planner.hand_clearance_m)?;
+                    clashed = clashed.or(Some(j));
+                    Some(what)
+                })
+            } else {
+                None
+            };
             if let Some(what) = clash {
                 failures.push(format!("{}: the preshape would put link {what}", pb.component.describe()));
                 continue;
@@ -340,10 +388,13 @@ fn evaluate(p: &Procedure, chains: Vec<Chain>, scene: &Scene, planner: &GraspPla
                 )
             });
             failed.push(i);
+            if let Some(j) = clashed {
+                clashes.push((i, j));
+            }
         }
         grasps.push((i, plan, chosen));
     }
-    Attempt { chains, areas, grasps, failed }
+    Attempt { chains, areas, grasps, failed, clashes }
 }
 
 /// Plans `procedure` for `scene`.
@@ -366,10 +417,39 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
         return infeasible(&p, vec![format!("the procedure's priorities conflict: {e}")], changes);
     }
     let mut narrow: Vec<(Actor, usize)> = Vec::new();
-    let mut attempt = evaluate(&p, cs.clone(), scene, planner, &narrow);
+    let mut excluded: Vec<(Excluded, String)> = Vec::new();
+    let mut attempt = evaluate(&p, cs.clone(), scene, planner, &narrow, &excluded);
     let mut tried_swaps: Vec<(Actor, usize, Actor, usize)> = Vec::new();
     for _ in 0..4 {
         let Some(&f) = attempt.failed.first() else { break };
+        // Remedy 0: the failing grasp came too close to the other hand's grasp in a shared task:
+        // let that grasp take its next candidates, as long as that helps.
+        if let Some(&(_, j)) = attempt.clashes.iter().find(|(i, _)| *i == f) {
+            let mut trial_excluded = excluded.clone();
+            let mut better = None;
+            let mut holder = j;
+            for _ in 0..planner.max_candidates {
+                let Some(k) = chosen_component(&attempt, holder) else { break };
+                let oc = &attempt.chains[holder];
+                trial_excluded.push(((oc.actor, oc.tasks[0], k), failure_of(&attempt, f)));
+                let trial = evaluate(&p, attempt.chains.clone(), scene, planner, &narrow, &trial_excluded);
+                if trial.failed.len() < attempt.failed.len() {
+                    better = Some(trial);
+                    break;
+                }
+                // Still clashing (or the holder failed): try the holder's next candidate.
+                if chosen_component(&trial, holder).is_none() {
+                    break;
+                }
+                holder = trial.clashes.iter().find(|(i, _)| *i == f).map_or(holder, |c| c.1);
+            }
+            // Not a change of the procedure: the holder's report lists the candidates left out.
+            if let Some(trial) = better {
+                excluded = trial_excluded;
+                attempt = trial;
+                continue;
+            }
+        }
         let fc = attempt.chains[f].clone();
         // Remedy 1: raise the failing grasp above a higher grasp chain sharing a task with it.
         let blocker = (0..attempt.chains.len()).find(|&j| {
@@ -388,7 +468,7 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
             next[j].priority = fc.priority;
             let mut trial_narrow = narrow.clone();
             trial_narrow.push((fc.actor, fc.tasks[0]));
-            let trial = evaluate(&p, next, scene, planner, &trial_narrow);
+            let trial = evaluate(&p, next, scene, planner, &trial_narrow, &excluded);
             if trial.failed.len() < attempt.failed.len() {
                 changes.push(format!(
                     "raised the priority of the {} hand's grasping area (tasks {:?}) from {} to {}, above the {} hand's (now {}), because: {}",
@@ -436,7 +516,8 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
             return infeasible(&p, vec![format!("after inserting a regrasp the priorities conflict: {e}")], changes);
         }
         narrow.clear();
-        attempt = evaluate(&p, next, scene, planner, &narrow);
+        excluded.clear();
+        attempt = evaluate(&p, next, scene, planner, &narrow, &excluded);
     }
     let pr = table(&p, attempt.chains.clone());
     let b = &scene.box_shape;
@@ -470,13 +551,65 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
     }
 }
 
-/// A link of the solved preshape inside the box or (when the box is on it) the table, named.
-fn preshape_clash(model: &preshape_model::HandModel, pre: &Preshape, scene: &Scene, on_table: bool) -> Option<String> {
-    use preshape_model::geometry::{HandShapes, cuboid, to_pose};
+/// The collision boxes of `model` at (`base`, `q`).
+fn shapes_at(model: &preshape_model::HandModel, base: &Isometry3<f64>, q: &[f64; NQ]) -> HandShapes {
     let mut frames = model.new_frames();
-    model.forward(&pre.base, &pre.q, &mut frames);
+    model.forward(base, q, &mut frames);
     let mut shapes = HandShapes::new(model);
     shapes.update(model, &frames);
+    shapes
+}
+
+/// A link of the solved preshape, or of the preshape backed off along `back` for the approach
+/// (checked at five points of the way), closer than `clearance_m` to a link of the other hand's
+/// grasp in `others`, named.
+fn hand_clash(
+    model: &preshape_model::HandModel,
+    pre: &Preshape,
+    back: &Vector3<f64>,
+    others: &[(usize, &preshape_model::HandModel, HandShapes)],
+    clearance_m: f64,
+) -> Option<(usize, String)> {
+    for s in [0.0, 0.25, 0.5, 0.75, 1.0] {
+        let base = Isometry3::from_parts((pre.base.translation.vector + back * s).into(), pre.base.rotation);
+        let shapes = shapes_at(model, &base, &pre.q);
+        for (chain, other_model, other) in others {
+            for k in 0..shapes.links.len() {
+                for j in 0..other.links.len() {
+                    if let Ok(Some(c)) = preshape_model::parry::query::contact(
+                        &shapes.parry_poses[k],
+                        &shapes.cuboids[k],
+                        &other.parry_poses[j],
+                        &other.cuboids[j],
+                        clearance_m,
+                    ) && c.dist < clearance_m
+                    {
+                        let at = if s == 0.0 {
+                            "at the preshape".to_owned()
+                        } else {
+                            format!("{:.0} mm along the approach", s * back.norm() * 1e3)
+                        };
+                        return Some((
+                            *chain,
+                            format!(
+                                "{} within {:.1} mm of the other hand's {} {at}",
+                                model.links()[shapes.links[k]].name,
+                                c.dist * 1e3,
+                                other_model.links()[other.links[j]].name
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+    }
+    None
+}
+
+/// A link of the solved preshape inside the box or (when the box is on it) the table, named.
+fn preshape_clash(model: &preshape_model::HandModel, pre: &Preshape, scene: &Scene, on_table: bool) -> Option<String> {
+    use preshape_model::geometry::{cuboid, to_pose};
+    let shapes = shapes_at(model, &pre.base, &pre.q);
     let mut bodies = vec![("into the box", cuboid(&scene.box_shape.size), to_pose(&scene.box_pose))];
     if on_table && let Some((size, pose)) = &scene.table {
         bodies.push(("into the table", cuboid(size), to_pose(pose)));
@@ -491,6 +624,11 @@ fn preshape_clash(model: &preshape_model::HandModel, pre: &Preshape, scene: &Sce
         }
     }
     None
+}
+
+/// The component of `chain`'s chosen grasp in `a`.
+fn chosen_component(a: &Attempt, chain: usize) -> Option<Component> {
+    a.grasps.iter().find(|(i, _, _)| *i == chain).and_then(|(_, _, c)| c.as_ref()).map(|(pb, _)| pb.component)
 }
 
 fn failure_of(a: &Attempt, chain: usize) -> String {

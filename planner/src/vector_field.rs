@@ -42,8 +42,9 @@ pub struct FieldOptions {
     pub max_repulsion_m_s: f64,
     /// Influence distance `d0` of an obstacle, m.
     pub influence_m: f64,
-    /// Influence distance of the object to be grasped, m: below the preshaping box's clearance, so
-    /// the preshape itself lies outside it.
+    /// Influence distance of the object to be grasped, m. Per link it is lowered below that
+    /// link's distance at the goal ([`VectorField::fit_target_influence`]), so the preshape itself
+    /// always lies outside it.
     pub target_influence_m: f64,
     /// Links within this of their group's minimum distance count as minima too, m.
     pub tie_eps_m: f64,
@@ -55,6 +56,13 @@ pub struct FieldOptions {
     pub close_to_goal_m: f64,
     /// Closing speed of the grasp stage along the internal-force directions, at the fingertip, m/s.
     pub closing_speed_m_s: f64,
+    /// Velocity damper: inside an obstacle's influence distance `d0` a link may approach it at
+    /// most at `damper_speed_m_s (d - d_s) / (d0 - d_s)`, `d_s` = `safety_m` (and must move away
+    /// below `d_s`). This keeps the attraction (and a fast rotation of the hand) from pushing a link
+    /// through the repulsion, and damps the motion near obstacles so it does not chatter.
+    /// `f64::INFINITY` turns the damper off.
+    pub damper_speed_m_s: f64,
+    pub safety_m: f64,
 }
 
 impl Default for FieldOptions {
@@ -73,6 +81,8 @@ impl Default for FieldOptions {
             max_joint_speed_rad_s: 2.0,
             close_to_goal_m: 0.01,
             closing_speed_m_s: 0.05,
+            damper_speed_m_s: 0.1,
+            safety_m: 3e-3,
         }
     }
 }
@@ -143,6 +153,8 @@ pub struct VectorField {
     /// Fingers the grasp stage closes (the grasp's), in [`Finger`] order; the others hold.
     pub closing_fingers: [bool; 4],
     near: Vec<Option<Near>>,
+    /// Per link, the target's influence distance (see [`FieldOptions::target_influence_m`]).
+    target_d0: Vec<f64>,
     jac: SMatrix<f64, 3, NX>,
     /// Group reciprocal forces in x-space (6 base, then the joints).
     force: [SVector<f64, NX>; GROUPS],
@@ -151,7 +163,32 @@ pub struct VectorField {
 impl VectorField {
     /// A field for hands with up to `links` collision boxes (allocates; setup only).
     pub fn new(options: FieldOptions, links: usize) -> Self {
-        Self { options, closing_fingers: [true; 4], near: vec![None; links], jac: SMatrix::zeros(), force: [SVector::zeros(); GROUPS] }
+        Self {
+            options,
+            closing_fingers: [true; 4],
+            near: vec![None; links],
+            target_d0: vec![options.target_influence_m; links],
+            jac: SMatrix::zeros(),
+            force: [SVector::zeros(); GROUPS],
+        }
+    }
+
+    /// Lowers the target's influence distance per link to 80% of that link's distance from
+    /// `target` at the goal (`goal_shapes`, the hand's collision boxes at the goal state), but not
+    /// below 1 mm: links that end close to the object (fingertips of a tight preshape) are not
+    /// pushed off their goal. Call when the goal changes relative to the object.
+    ///
+    /// # Real-time
+    /// No allocation (18 box-box queries).
+    pub fn fit_target_influence(&mut self, goal_shapes: &HandShapes, target: &Obstacle) {
+        let d0 = self.options.target_influence_m;
+        for k in 0..goal_shapes.links.len().min(self.target_d0.len()) {
+            let d = query::contact(&goal_shapes.parry_poses[k], &goal_shapes.cuboids[k], &target.pose, &target.shape, d0)
+                .ok()
+                .flatten()
+                .map_or(d0, |c| c.dist);
+            self.target_d0[k] = (0.8 * d).clamp(1e-3, d0);
+        }
     }
 
     /// The reciprocal force of group `g` from the last step, in x-space (6 base, then the joints).
@@ -217,7 +254,7 @@ impl VectorField {
                 if is_target && contact == Contact::ThumbTouches && g == Group::Thumb {
                     continue;
                 }
-                let d0 = if is_target { o.target_influence_m } else { o.influence_m };
+                let d0 = if is_target { self.target_d0[k] } else { o.influence_m };
                 if (c - ob.center).norm() - r - ob.radius > d0 {
                     continue;
                 }
@@ -284,7 +321,68 @@ impl VectorField {
             }
         }
         self.limit(model, out);
+        self.damp(model, frames, shapes, stage, to_base, out);
         report
+    }
+
+    /// The velocity damper (see [`FieldOptions::damper_speed_m_s`]): for each link inside an
+    /// obstacle's influence, the part of the motion that moves its nearest point toward the
+    /// obstacle faster than allowed is removed, through the components the stage lets repulsion
+    /// move (the base when `to_base`, the link's own group's joints in the preshape stage).
+    fn damp(&mut self, model: &HandModel, frames: &Frames, shapes: &HandShapes, stage: Stage, to_base: bool, out: &mut Motion) {
+        let o = self.options;
+        if !o.damper_speed_m_s.is_finite() {
+            return;
+        }
+        for k in 0..shapes.links.len() {
+            let Some(n) = self.near[k] else { continue };
+            if n.dist >= n.d0 {
+                continue;
+            }
+            let safety = o.safety_m.min(0.5 * n.d0);
+            let allowed = o.damper_speed_m_s * (n.dist - safety) / (n.d0 - safety);
+            model.point_jacobian(frames, shapes.links[k], &n.point, &mut self.jac);
+            // Fold the coupling in: a coupled joint moves with its master.
+            for (i, j) in model.joints().iter().enumerate() {
+                if let Some((m, mult, _)) = j.mimic {
+                    let col = self.jac.fixed_view::<3, 1>(0, 6 + i) * mult;
+                    let mut master = self.jac.fixed_view_mut::<3, 1>(0, 6 + m);
+                    master += col;
+                    self.jac.fixed_view_mut::<3, 1>(0, 6 + i).fill(0.0);
+                }
+            }
+            let toward = -n.away;
+            // g = J^T n over the components the stage allows.
+            let mut g: SVector<f64, NX> = self.jac.transpose() * toward;
+            if !to_base {
+                g.fixed_rows_mut::<6>(0).fill(0.0);
+            }
+            let group = shapes.groups[k];
+            for (i, j) in model.joints().iter().enumerate() {
+                if stage != Stage::Preshape || model.links()[j.link].group != group || j.mimic.is_some() {
+                    g[6 + i] = 0.0;
+                }
+            }
+            let gg = g.norm_squared();
+            if gg < 1e-12 {
+                continue;
+            }
+            let mut speed =
+                toward.dot(&(self.jac.fixed_view::<3, 3>(0, 0) * out.base_linear + self.jac.fixed_view::<3, 3>(0, 3) * out.base_angular));
+            for i in 0..NQ {
+                speed += toward.dot(&self.jac.fixed_view::<3, 1>(0, 6 + i).into_owned()) * out.qd[i];
+            }
+            if speed <= allowed {
+                continue;
+            }
+            let c = (speed - allowed) / gg;
+            out.base_linear -= Vector3::new(g[0], g[1], g[2]) * c;
+            out.base_angular -= Vector3::new(g[3], g[4], g[5]) * c;
+            for i in 0..NQ {
+                out.qd[i] -= g[6 + i] * c;
+            }
+        }
+        self.limit(model, out);
     }
 
     /// The grasp stage: the base holds, each closing finger moves along its internal-force direction
@@ -444,5 +542,62 @@ mod tests {
         // The base, at the goal, moves only by the repulsion: the two groups cancel along the axis.
         let net = m.base_linear.dot(&u);
         assert!(net.abs() < 0.2 * pt.abs(), "net push {net} along the grasp axis (thumb {pt}, fingers {pf})");
+    }
+    /// The hand pressed toward a plate by a goal far behind it, the field run on its own
+    /// commanded state. Without the velocity damper the attraction and the repulsion trade places
+    /// every tick (the base velocity reverses, the hand chatters by millimetres); with it the
+    /// hand settles just outside the safety distance.
+    #[test]
+    fn the_velocity_damper_stops_chatter_at_an_obstacle() {
+        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+        let model = &setup.hands[0];
+        let start = setup.config.hands.right.base_pose.to_isometry();
+        let run = |options: FieldOptions| {
+            let (mut base, mut q) = (start, model.open());
+            let goal_q = q;
+            let mut frames = model.new_frames();
+            let mut shapes = HandShapes::new(model);
+            model.forward(&base, &q, &mut frames);
+            // A plate 5 cm beyond the middle fingertip, across the fingers' direction; the goal 1 m on.
+            let tip = model.fingertip(&frames, Finger::Middle).coords - base.translation.vector;
+            let dir = tip.normalize();
+            let r = UnitQuaternion::from_rotation_matrix(&Rotation3::rotation_between(&Vector3::z(), &dir).expect("rotation"));
+            let at = base.translation.vector + tip + dir * 0.06;
+            let plate = Obstacle::new(&Vector3::new(0.4, 0.4, 0.02), &Isometry3::from_parts(Translation3::from(at), r));
+            let goal = Isometry3::from_parts(Translation3::from(base.translation.vector + dir), base.rotation);
+            let mut field = VectorField::new(options, model.collision_links().len());
+            let mut m = Motion::default();
+            let (mut reversals, mut last, mut lo, mut hi, mut closest) = (0, 0.0f64, f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY);
+            for tick in 0..4000 {
+                model.forward(&base, &q, &mut frames);
+                shapes.update(model, &frames);
+                let rep =
+                    field.step(model, &frames, &shapes, &q, &goal, &goal_q, Stage::Preshape, Contact::None, &[plate], None, false, &mut m);
+                closest = rep.min_distance_m.iter().fold(closest, |a, &b| a.min(b));
+                let v = m.base_linear.dot(&dir);
+                if tick >= 3000 {
+                    // A reversal between speeds above 1 mm/s (not numerical noise at rest).
+                    reversals += usize::from(v * last < 0.0 && v.abs().min(last.abs()) > 1e-3);
+                    let p = base.translation.vector.dot(&dir);
+                    (lo, hi) = (lo.min(p), hi.max(p));
+                }
+                last = v;
+                base = Isometry3::from_parts(
+                    Translation3::from(base.translation.vector + m.base_linear * 1e-3),
+                    UnitQuaternion::from_scaled_axis(m.base_angular * 1e-3) * base.rotation,
+                );
+                for &i in model.actuated() {
+                    q[i] += m.qd[i] * 1e-3;
+                }
+                model.clamp_to_limits(&mut q);
+            }
+            (reversals, hi - lo, closest)
+        };
+        let (plain_rev, plain_p2p, _) = run(FieldOptions { damper_speed_m_s: f64::INFINITY, ..FieldOptions::default() });
+        assert!(plain_rev > 500 && plain_p2p > 1e-4, "the scene makes a plain field chatter: {plain_rev} reversals, {plain_p2p} m");
+        let o = FieldOptions::default();
+        let (rev, p2p, closest) = run(o);
+        assert!(rev < 5 && p2p < 1e-5, "damped: {rev} reversals in 1000 ticks, {p2p} m peak to peak");
+        assert!(closest > o.safety_m - 5e-4, "damped: settles outside the safety distance ({closest} m)");
     }
 }

@@ -5,7 +5,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use preshape_bridge::Backend;
 use preshape_bridge::sim::Sim;
-use preshape_interfaces::{Command, CommandMode, RIGHT};
+use preshape_interfaces::{Command, CommandMode, LEFT, RIGHT};
 use preshape_model::geometry::HandShapes;
 use preshape_model::parry::query;
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
@@ -29,30 +29,42 @@ pub fn scene_obstacles(setup: &preshape_config::Setup, extra: &[Obstacle]) -> Ve
     v
 }
 
-/// The embedded simulator driven by position commands for the right hand, one millisecond a step.
+/// The embedded simulator driven by position commands, one millisecond a step.
 pub struct Rig {
     pub sim: Sim,
     pub frame: preshape_bridge::StateFrame,
+    cmd: Command,
     t: u64,
 }
 
 impl Rig {
     pub fn new(setup: &preshape_config::Setup) -> Self {
-        let mut rig = Self { sim: Sim::new(setup), frame: preshape_bridge::StateFrame::default(), t: 1_000_000 };
+        let mut rig = Self { sim: Sim::new(setup), frame: preshape_bridge::StateFrame::default(), cmd: Command::default(), t: 1_000_000 };
         rig.sim.read_state(rig.t, &mut rig.frame).expect("state");
         rig
     }
 
-    /// Commands the motion's state (base raised by `lift_m`) with a joint torque limit, steps 1 ms.
-    pub fn send(&mut self, motion: &GraspMotion, max_torque_nm: f64, lift_m: f64) {
-        let mut cmd = Command::default();
-        cmd.hands[RIGHT].mode = CommandMode::Position as u32;
-        cmd.hands[RIGHT].joint_position_rad = motion.q;
-        cmd.hands[RIGHT].base_target = pose_from_iso(&(Isometry3::translation(0.0, 0.0, lift_m) * motion.base));
-        cmd.hands[RIGHT].max_torque_nm = max_torque_nm;
-        self.sim.write_command(&cmd).expect("command");
+    /// Sets hand `hand`'s position command for the next step.
+    pub fn set(&mut self, hand: usize, q: &[f64; preshape_model::NQ], base: &Isometry3<f64>, max_torque_nm: f64) {
+        let hc = &mut self.cmd.hands[hand];
+        hc.mode = CommandMode::Position as u32;
+        hc.joint_position_rad = *q;
+        hc.base_target = pose_from_iso(base);
+        hc.max_torque_nm = max_torque_nm;
+    }
+
+    /// Sends the commands and steps 1 ms.
+    pub fn step(&mut self) {
+        self.sim.write_command(&self.cmd).expect("command");
         self.t += 1_000_000;
         self.sim.read_state(self.t, &mut self.frame).expect("state");
+    }
+
+    /// Commands the right hand to the motion's state (base raised by `lift_m`) with a joint torque
+    /// limit, steps 1 ms.
+    pub fn send(&mut self, motion: &GraspMotion, max_torque_nm: f64, lift_m: f64) {
+        self.set(RIGHT, &motion.q, &(Isometry3::translation(0.0, 0.0, lift_m) * motion.base), max_torque_nm);
+        self.step();
     }
 
     pub fn contacts(&self) -> u32 {
@@ -67,6 +79,9 @@ pub struct Run {
     pub closest_m: f64,
     pub max_queries: usize,
     pub escapes: u32,
+    /// Ticks near an obstacle (a group inside the influence distance) whose commanded base
+    /// velocity reversed direction (chatter).
+    pub reversals: usize,
 }
 
 fn drive(setup: &preshape_config::Setup, goal: GraspGoal, extra: &[Obstacle], max_ticks: usize) -> Run {
@@ -76,10 +91,20 @@ fn drive(setup: &preshape_config::Setup, goal: GraspGoal, extra: &[Obstacle], ma
     let start_q = rig.frame.joints.hands[RIGHT].position_rad;
     let mut motion = GraspMotion::new(model, FieldOptions::default(), setup.config.hands.right.base_pose.to_isometry(), start_q, goal);
     let (mut mf, mut ms) = (model.new_frames(), HandShapes::new(model));
-    let mut run = Run { reached: false, ticks: 0, closest_m: f64::INFINITY, max_queries: 0, escapes: 0 };
+    let mut run = Run { reached: false, ticks: 0, closest_m: f64::INFINITY, max_queries: 0, escapes: 0, reversals: 0 };
+    let mut last_v: Option<Vector3<f64>> = None;
     for tick in 0..max_ticks {
         let st = motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
         run.max_queries = run.max_queries.max(st.field.queries);
+        let v = motion.motion().base_linear;
+        if let Some(lv) = last_v
+            && st.phase != Phase::Escape
+            && st.field.min_distance_m.iter().any(|d| d.is_finite())
+            && v.dot(&lv) < 0.0
+        {
+            run.reversals += 1;
+        }
+        last_v = Some(v);
         run.escapes = st.escapes;
         rig.send(&motion, 0.0, 0.0);
         let frame = &rig.frame;
@@ -111,25 +136,72 @@ fn the_hand_reaches_its_preshape_keeping_clear_of_box_and_table() {
     assert!(run.max_queries <= 18 * 2, "at most one query per link and obstacle: {}", run.max_queries);
 }
 
+/// Smallest distance from the hand's links, at its start (open), at the approach point and at the
+/// preshape (both with the preshape's joints), to `ob`: a scene's obstacle must leave those free.
+fn goal_clearance(setup: &preshape_config::Setup, goal: &GraspGoal, ob: &Obstacle) -> f64 {
+    let model = &setup.hands[RIGHT];
+    let (mut f, mut sh) = (model.new_frames(), HandShapes::new(model));
+    let mut d = f64::INFINITY;
+    let start = setup.config.hands.right.base_pose.to_isometry();
+    for (base, q) in [(start, model.open()), (goal.via, goal.q), (goal.base, goal.q)] {
+        model.forward(&base, &q, &mut f);
+        sh.update(model, &f);
+        for k in 0..sh.links.len() {
+            if let Ok(Some(c)) = query::contact(&sh.parry_poses[k], &sh.cuboids[k], &ob.pose, &ob.shape, 1.0) {
+                d = d.min(c.dist);
+            }
+        }
+    }
+    d
+}
+
+/// The obstacle `place(s)` for the `s` along the way from the start to the approach point (in the
+/// table plane: the point and the unit direction of the way) that leaves start, approach point and
+/// preshape most room: obstacles are placed from the grasp the planner chose, not tuned to one.
+fn place_on_the_way(setup: &preshape_config::Setup, goal: &GraspGoal, place: impl Fn(Vector3<f64>, Vector3<f64>) -> Obstacle) -> Obstacle {
+    let start = setup.config.hands.right.base_pose.to_isometry().translation.vector;
+    let mut way = goal.via.translation.vector - start;
+    way.z = 0.0;
+    let dir = way.normalize();
+    let ob = (1..20)
+        .map(|i| place(start + way * (i as f64 / 20.0), dir))
+        .max_by(|a, b| goal_clearance(setup, goal, a).total_cmp(&goal_clearance(setup, goal, b)))
+        .expect("candidates");
+    assert!(goal_clearance(setup, goal, &ob) > 0.02, "scene: the obstacle leaves start, approach point and preshape free");
+    ob
+}
+
 #[test]
 fn the_hand_goes_around_a_second_box_beside_the_target() {
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
-    // A tall second box (a post) beside the target, where the fingers sweep on the straight way
-    // from the start to the approach point.
-    let post = Obstacle::new(&Vector3::new(0.06, 0.06, 0.60), &Isometry3::translation(0.56, -0.17, 0.30));
-    let run = drive(&setup, preshape_goal(&setup), &[post], 30_000);
+    let goal = preshape_goal(&setup);
+    // A tall second box (a post) on the straight way from the start to the approach point, beside
+    // the base's line, where the fingers sweep.
+    let post = place_on_the_way(&setup, &goal, |at, way| {
+        let side = Vector3::z().cross(&way) * 0.07;
+        Obstacle::new(&Vector3::new(0.06, 0.06, 0.60), &Isometry3::translation(at.x + side.x, at.y + side.y, 0.30))
+    });
+    let run = drive(&setup, goal, &[post], 30_000);
     assert!(run.closest_m > 2e-3, "came within {} m of an obstacle", run.closest_m);
     assert!(run.closest_m < 0.02, "the post was not in the way (closest {} m)", run.closest_m);
+    assert!(run.reversals < 5, "the motion chattered near the post: {} reversals", run.reversals);
     assert!(run.reached, "not at the preshape after {} ticks ({} escapes)", run.ticks, run.escapes);
 }
 
 #[test]
 fn a_wall_that_traps_the_plain_field_is_detected_and_escaped() {
-    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
-    // A wide wall between the hand and the box, taller than the approach point: the attraction
-    // pushes the fingers head-on into it, where a plain field stops.
-    let wall = Obstacle::new(&Vector3::new(0.60, 0.02, 0.45), &Isometry3::translation(0.55, -0.13, 0.225));
-    let run = drive(&setup, preshape_goal(&setup), &[wall], 40_000);
+    // The right hand starts farther out, so that a wall fits between it and the box.
+    let (_dir, path) = preshape_tests::config_with(&[("position_m = [0.45, -0.45, 0.30]", "position_m = [0.45, -0.75, 0.30]")]);
+    let setup = preshape_config::Setup::load(&path).expect("scene with the hand farther out");
+    let goal = preshape_goal(&setup);
+    // A wide wall across the way from the start to the approach point, taller than the approach
+    // point: the attraction pushes the fingers head-on into it, where a plain field stops.
+    let height = goal.via.translation.vector.z + 0.08;
+    let wall = place_on_the_way(&setup, &goal, |at, way| {
+        let yaw = UnitQuaternion::from_euler_angles(0.0, 0.0, way.y.atan2(way.x) + core::f64::consts::FRAC_PI_2);
+        Obstacle::new(&Vector3::new(0.60, 0.02, height), &Isometry3::from_parts(Translation3::new(at.x, at.y, height / 2.0), yaw))
+    });
+    let run = drive(&setup, goal, &[wall], 40_000);
     assert!(run.escapes >= 1, "the stall was not detected");
     assert!(run.closest_m > 2e-3, "came within {} m of the wall", run.closest_m);
     assert!(run.reached, "not at the preshape after {} ticks ({} escapes)", run.ticks, run.escapes);
@@ -282,4 +354,124 @@ fn a_box_at_the_table_edge_is_reached_clear_of_the_edge() {
     let run = drive(&setup, preshape_goal(&setup), &[], 30_000);
     assert!(run.reached, "not at the preshape after {} ticks ({} escapes)", run.ticks, run.escapes);
     assert!(run.closest_m > 2e-3, "came within {} m of the box or the table", run.closest_m);
+}
+
+/// The paper's regrasp of a moving box: the right hand holds the box and carries it along a path
+/// (lifting, sliding sideways and turning), while the left hand plans its grasp relative to the box,
+/// follows the box as the simulator reports it, reaches its preshape and closes while the box is
+/// still moving. When the right hand lets go, the left hand holds the box and carries it.
+#[test]
+fn a_box_carried_by_the_other_hand_is_grasped_while_it_moves() {
+    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+    let procedure = Procedure::load(DEFAULT_PROCEDURE).expect("procedure");
+    let p = plan(&procedure, &Scene::from_setup(&setup), &GraspPlanner::new(&setup));
+    let left_grasp = p.grasps.iter().zip(&p.preshapes).find_map(|(g, c)| (g.actor == preshape_planner::priority::Actor::Left).then_some(c));
+    let (pb, pre) = left_grasp.and_then(|c| c.as_ref()).expect("the left hand's grasp");
+    let box0 = setup.config.scene.box_pose();
+    let (rm, lm) = (&setup.hands[RIGHT], &setup.hands[LEFT]);
+    let mut rig = Rig::new(&setup);
+    let obstacles = scene_obstacles(&setup, &[]);
+
+    // 1. The right hand grasps and holds the box.
+    let start = setup.config.hands.right.base_pose.to_isometry();
+    let mut right = GraspMotion::new(rm, FieldOptions::default(), start, rig.frame.joints.hands[RIGHT].position_rad, preshape_goal(&setup));
+    let limit = 0.4;
+    for _ in 0..20_000 {
+        if right.tick(rm, &obstacles, Some(0), Contact::None, false, 1e-3).phase == Phase::Done {
+            break;
+        }
+        rig.send(&right, limit, 0.0);
+    }
+    right.close(limit);
+    for _ in 0..1500 {
+        right.tick(rm, &obstacles, Some(0), Contact::None, false, 1e-3);
+        rig.send(&right, limit, 0.0);
+    }
+    assert_eq!(rig.frame.objects.held_by, RIGHT as i32, "the right hand holds the box");
+
+    // 2. The right hand carries the box along a path; the left hand grasps it on the way.
+    let left_start = setup.config.hands.left.base_pose.to_isometry();
+    let observed = |rig: &Rig| iso_from_pose(&rig.frame.objects.box_pose).expect("box pose");
+    let mut seen = observed(&rig);
+    // The left grasp was planned at the box's scene pose: place it for the box where it is.
+    let goal = GraspGoal::new(pre.base, pre.q, &(box0 * pb.in_object), 0.12).with_fingers(&pre.fingers).moved(&(seen * box0.inverse()));
+    let mut left = GraspMotion::new(lm, FieldOptions::default(), left_start, rig.frame.joints.hands[LEFT].position_rad, goal);
+    let right_hold = right.q;
+    let right_base = right.base;
+    // The carry: up 22 cm over 2 s (the left grasp's stretched ring finger reaches far below the box), then 6 cm along +y and 0.25 rad about z over the next 8 s.
+    let carry = |t: f64| {
+        let up = (t / 2.0).min(1.0);
+        let on = ((t - 2.0) / 8.0).clamp(0.0, 1.0);
+        let c = right_base.translation.vector;
+        Isometry3::translation(0.0, 0.06 * on, 0.22 * up)
+            * Isometry3::translation(c.x, c.y, c.z)
+            * UnitQuaternion::from_euler_angles(0.0, 0.0, 0.25 * on)
+            * Isometry3::translation(-c.x, -c.y, -c.z)
+    };
+    let (mut left_touched, mut closed_at, mut moved_while_closing) = (0u32, None, 0.0f64);
+    let mut tick = 0usize;
+    while tick < 30_000 {
+        let t = tick as f64 * 1e-3;
+        let now = observed(&rig);
+        left.follow(&(now * seen.inverse()));
+        seen = now;
+        // The left hand avoids the box (the target), the table and the right hand's links.
+        let mut obs = vec![Obstacle::new(&Vector3::from(setup.config.scene.box_.size_m), &now), obstacles[1]];
+        let (mut rf, mut rs) = (rm.new_frames(), HandShapes::new(rm));
+        rm.forward(&iso_from_pose(&rig.frame.bases.poses[RIGHT]).expect("pose"), &rig.frame.joints.hands[RIGHT].position_rad, &mut rf);
+        rs.update(rm, &rf);
+        for k in 0..rs.links.len() {
+            obs.push(Obstacle {
+                shape: rs.cuboids[k],
+                pose: rs.parry_poses[k],
+                center: rs.poses[k].translation.vector,
+                radius: rs.cuboids[k].half_extents.length(),
+            });
+        }
+        let st = left.tick(lm, &obs, Some(0), Contact::None, false, 1e-3);
+        if st.phase == Phase::Done && closed_at.is_none() {
+            assert!(t > 2.0, "the left hand was at its preshape before the box moved sideways ({t} s)");
+            left.close(limit);
+            closed_at = Some(tick);
+        }
+        match closed_at {
+            None => left_touched |= rig.frame.joints.hands[LEFT].contact_groups,
+            Some(c) => {
+                let moved = carry(t).translation.vector - carry(c as f64 * 1e-3).translation.vector;
+                moved_while_closing = moved_while_closing.max(moved.norm());
+            }
+        }
+        rig.set(RIGHT, &right_hold, &(carry(t) * right_base), limit);
+        rig.set(LEFT, &left.q, &left.base, left.max_torque_nm);
+        rig.step();
+        assert_eq!(rig.frame.objects.held_by, RIGHT as i32, "the right hand kept the box at {t} s");
+        tick += 1;
+        if closed_at.is_some_and(|c| tick > c + 1500) {
+            break;
+        }
+    }
+    let closed_at = closed_at.expect("the left hand never reached its preshape on the moving box");
+    assert_eq!(left_touched, 0, "the left hand touched something before closing: groups {left_touched:#b}");
+    assert!(moved_while_closing > 5e-3, "the box moved only {moved_while_closing} m while the left hand closed (closed at {closed_at} ms)");
+    let left_contacts = rig.frame.joints.hands[LEFT].contact_groups;
+    assert!(left_contacts & 0b010 != 0 && left_contacts & 0b100 != 0, "thumb and fingers on the box: {left_contacts:#b}");
+
+    // 3. The right hand opens and backs off: the box stays in the left hand, which lifts it.
+    let away = Isometry3::translation(0.0, -0.10, 0.0) * carry(tick as f64 * 1e-3) * right_base;
+    for k in 0..1500 {
+        let s = (k as f64 / 500.0).min(1.0);
+        let q: [f64; preshape_model::NQ] = core::array::from_fn(|i| right_hold[i] + (rm.open()[i] - right_hold[i]) * s);
+        let base = if k < 500 { carry(tick as f64 * 1e-3) * right_base } else { away };
+        rig.set(RIGHT, &q, &base, limit);
+        rig.set(LEFT, &left.q, &left.base, left.max_torque_nm);
+        rig.step();
+    }
+    assert_eq!(rig.frame.objects.held_by, LEFT as i32, "the box went over to the left hand");
+    let z0 = rig.frame.objects.box_pose.position_m[2];
+    for k in 0..1000 {
+        let lift = Isometry3::translation(0.0, 0.0, 0.03 * (k as f64 / 1000.0));
+        rig.set(LEFT, &left.q, &(lift * left.base), left.max_torque_nm);
+        rig.step();
+    }
+    assert!(rig.frame.objects.box_pose.position_m[2] - z0 > 0.02, "the left hand carries the box");
 }

@@ -103,6 +103,46 @@ fn check(p: &Plan, s: &Scene) {
             }
         }
     }
+    // Two hands on the box in the same task keep the planner's hand clearance at their preshapes.
+    let shapes_of = |hand: usize, pre: &preshape_planner::preshape::Preshape| {
+        let model = &setup.hands[hand];
+        let mut frames = model.new_frames();
+        model.forward(&pre.base, &pre.q, &mut frames);
+        let mut shapes = preshape_model::geometry::HandShapes::new(model);
+        shapes.update(model, &frames);
+        shapes
+    };
+    for (a, ca) in p.grasps.iter().zip(&p.preshapes) {
+        for (b, cb) in p.grasps.iter().zip(&p.preshapes) {
+            let (Some((_, pa)), Some((_, pb))) = (ca, cb) else { continue };
+            if a.actor != preshape_planner::priority::Actor::Right || b.actor != preshape_planner::priority::Actor::Left {
+                continue;
+            }
+            if !a.tasks.iter().any(|t| b.tasks.contains(t)) {
+                continue;
+            }
+            let (ra, lb) = (shapes_of(0, pa), shapes_of(1, pb));
+            for i in 0..ra.links.len() {
+                for j in 0..lb.links.len() {
+                    if let Ok(Some(c)) = preshape_model::parry::query::contact(
+                        &ra.parry_poses[i],
+                        &ra.cuboids[i],
+                        &lb.parry_poses[j],
+                        &lb.cuboids[j],
+                        planner.hand_clearance_m,
+                    ) {
+                        assert!(
+                            c.dist >= planner.hand_clearance_m - 1e-6,
+                            "tasks {:?}/{:?}: the hands' preshapes come within {} m",
+                            a.tasks,
+                            b.tasks,
+                            c.dist
+                        );
+                    }
+                }
+            }
+        }
+    }
 }
 
 fn face(i: u8) -> Face {
