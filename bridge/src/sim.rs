@@ -8,7 +8,8 @@
 //!   and the two hands' links against each other.
 //! - The table is rigid: a hand step that would push a link deeper into it is undone.
 //! - A joint whose contact torque exceeds its limit (the command's `max_torque_nm`, else the URDF
-//!   effort) stops closing, so a hand squeezes a box without crushing it.
+//!   effort) stops closing, so a hand squeezes a box without crushing it. (A stopped joint is not
+//!   back-driven: the reaction torque its neighbours' closing puts on it can exceed its limit.)
 //! - The box is held by a hand whose thumb group and palm or finger group touch it from opposing
 //!   sides: it then moves rigidly with that hand's base. A box not held is pushed out of any link
 //!   that presses into it deeper than a friction threshold (sliding on the table), unless links
@@ -381,15 +382,7 @@ impl Sim {
         let mut changed = false;
         for &i in hand.model.actuated() {
             let limit = if hand.max_torque_nm > 0.0 { hand.max_torque_nm } else { hand.model.joints()[i].max_effort_nm };
-            // Sum over the joint and those coupled to it.
-            let mut tau = hand.torque[i];
-            for (k, j) in hand.model.joints().iter().enumerate() {
-                if let Some((m, mult, _)) = j.mimic
-                    && m == i
-                {
-                    tau += mult * hand.torque[k];
-                }
-            }
+            let tau = hand.model.coupled_torque(&hand.torque, i);
             // Only motion that increases the pressing torque is stopped.
             let moving_into = (hand.q[i] - q_before[i]) * -tau > 0.0;
             if tau.abs() > limit && moving_into {

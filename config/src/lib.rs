@@ -325,15 +325,29 @@ impl Default for Sim {
 }
 
 /// `[planner]`
-#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Planner {
     /// What the control loop does.
     #[serde(default)]
     pub mode: PlannerMode,
+    /// Grasp mode: the joint torque limit the fingers close with at the preshape, N m (holds the
+    /// box without crushing it).
+    #[serde(default = "default_grasp_torque")]
+    pub grasp_torque_nm: f64,
     /// The plain reach: per hand, a target the planner drives the hand to.
     #[serde(default)]
     pub reach: ReachTargets,
+}
+
+fn default_grasp_torque() -> f64 {
+    0.4
+}
+
+impl Default for Planner {
+    fn default() -> Self {
+        Self { mode: PlannerMode::default(), grasp_torque_nm: default_grasp_torque(), reach: ReachTargets::default() }
+    }
 }
 
 /// `planner.mode`
@@ -343,8 +357,9 @@ pub enum PlannerMode {
     /// Drive the hands to `[planner.reach]` targets.
     #[default]
     Reach,
-    /// Plan the procedure's first grasp (paper section III) and move the right hand to its preshape
-    /// with the vector field (section IV).
+    /// Plan the procedure's first grasp (paper section III), move the right hand to its preshape
+    /// with the vector field (section IV) and close it along the internal forces until the torque
+    /// limit `grasp_torque_nm` holds the box.
     Grasp,
 }
 

@@ -115,6 +115,7 @@ impl Config {
         c.positive("sim.joint_time_constant_s", self.sim.joint_time_constant_s)?;
         c.positive("sim.base_time_constant_s", self.sim.base_time_constant_s)?;
         c.positive("sim.contact_stiffness_n_m", self.sim.contact_stiffness_n_m)?;
+        c.positive("planner.grasp_torque_nm", self.planner.grasp_torque_nm)?;
         let r = &self.planner.reach;
         c.positive("planner.reach.position_tolerance_m", r.position_tolerance_m)?;
         c.positive("planner.reach.joint_tolerance_rad", r.joint_tolerance_rad)?;

@@ -289,6 +289,8 @@ pub mod status_flags {
     pub const INFEASIBLE: u32 = 1 << 4;
     /// The motion stalled at least once and escaped (see the planner's logs).
     pub const ESCAPED_STALL: u32 = 1 << 5;
+    /// The grasp holds: the thumb and the other fingers (or palm) touch the object.
+    pub const GRASPED: u32 = 1 << 6;
 }
 
 /// Service `status`, planner -> anyone, once per planner tick.

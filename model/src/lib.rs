@@ -217,6 +217,15 @@ impl HandModel {
         }
     }
 
+    /// The torque an actuated joint `i` carries: its own plus, times their multipliers, those of
+    /// the joints coupled to it (what its motor and its torque limit see).
+    pub fn coupled_torque(&self, tau: &[f64; NQ], i: usize) -> f64 {
+        self.joints.iter().enumerate().fold(tau[i], |sum, (k, j)| match j.mimic {
+            Some((m, mult, _)) if m == i => sum + mult * tau[k],
+            _ => sum,
+        })
+    }
+
     /// Clamps every joint into its limits, then applies the coupling.
     pub fn clamp_to_limits(&self, q: &mut [f64; NQ]) {
         for (qi, j) in q.iter_mut().zip(&self.joints) {

@@ -34,6 +34,12 @@ struct GraspMode {
     motion: GraspMotion,
     started: bool,
     escapes: u32,
+    /// Joint torque limit of the closing, N m.
+    torque_nm: f64,
+    /// The preshape was reached (the closing has started).
+    reached: bool,
+    /// Thumb and fingers (or palm) touch the object while closing.
+    grasped: bool,
     /// The box pose the goal was last placed for: the goal follows the observed box.
     box_pose: nalgebra::Isometry3<f64>,
 }
@@ -130,7 +136,18 @@ impl PlannerLoop {
                             models[0].open(),
                             goal,
                         );
-                        (Some(GraspMode { motion: m, started: false, escapes: 0, box_pose: c.scene.box_pose() }), false)
+                        (
+                            Some(GraspMode {
+                                motion: m,
+                                started: false,
+                                escapes: 0,
+                                torque_nm: c.planner.grasp_torque_nm,
+                                reached: false,
+                                grasped: false,
+                                box_pose: c.scene.box_pose(),
+                            }),
+                            false,
+                        )
                     }
                     _ => {
                         tracing::warn!("no feasible grasp for the right hand: holding");
@@ -298,6 +315,13 @@ impl PlannerLoop {
                 }
                 let st = g.motion.tick(&self.models[0], &self.field_obstacles, Some(0), Contact::None, thumb, dt);
                 g.escapes = st.escapes;
+                // At the preshape: close along the internal forces until the torque limit holds.
+                if st.phase == Phase::Done {
+                    g.motion.close(g.torque_nm);
+                    g.reached = true;
+                }
+                let others = js.contact_groups & !(1 << preshape_model::Group::Thumb.index()) != 0;
+                g.grasped = st.phase == Phase::Grasp && thumb && others;
                 let hc = &mut self.cmd.hands[0];
                 hc.mode = preshape_interfaces::CommandMode::Position as u32;
                 hc.joint_position_rad = g.motion.q;
@@ -306,7 +330,7 @@ impl PlannerLoop {
                 self.cmd.hands[1].mode = preshape_interfaces::CommandMode::Hold as u32;
                 progress.base_error_m[0] = st.field.base_error_m;
                 progress.joint_error_rad[0] = st.field.joint_error_rad;
-                progress.reached = st.phase == Phase::Done;
+                progress.reached = g.reached;
                 stage = match st.phase {
                     Phase::Approach | Phase::Escape => MotionStage::Approach,
                     Phase::Preshape => MotionStage::Preshape,
@@ -365,6 +389,9 @@ impl PlannerLoop {
         }
         if self.grasp.as_ref().is_some_and(|g| g.escapes > 0) {
             flags |= status_flags::ESCAPED_STALL;
+        }
+        if self.grasp.as_ref().is_some_and(|g| g.grasped) {
+            flags |= status_flags::GRASPED;
         }
         if end.saturating_sub(self.joints.header.stamp_ns) > 2 * self.period_ns && self.joints.header.stamp_ns != 0 {
             flags |= status_flags::STALE_STATE;

@@ -240,3 +240,9 @@ impl Monitor {
         ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
     }
 }
+
+/// The largest torque an actuated joint of `model` carries (its own and its coupled joints'), N m:
+/// what a torque limit applies to.
+pub fn motor_torque(model: &preshape_model::HandModel, tau: &[f64; preshape_model::NQ]) -> f64 {
+    model.actuated().iter().fold(0.0f64, |m, &i| m.max(model.coupled_torque(tau, i).abs()))
+}

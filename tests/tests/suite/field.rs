@@ -288,7 +288,7 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
     let measured = frame.joints.hands[RIGHT].position_rad;
     let stopped = model.actuated().iter().filter(|&&i| motion.q[i] - measured[i] > 0.05).count();
     assert!(stopped >= 2, "joints stopped on the box by the torque limit: {stopped}");
-    let tau = frame.joints.hands[RIGHT].torque_nm.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let tau = preshape_tests::motor_torque(model, &frame.joints.hands[RIGHT].torque_nm);
     assert!(tau > 0.5 * limit, "pressing: largest joint torque {tau} N m");
     let z0 = frame.objects.box_pose.position_m[2];
     for k in 0..1500 {
@@ -311,7 +311,7 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
         crush.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
         rig2.send(&crush, crush.max_torque_nm, 0.0);
     }
-    let crush_tau = rig2.frame.joints.hands[RIGHT].torque_nm.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let crush_tau = preshape_tests::motor_torque(model, &rig2.frame.joints.hands[RIGHT].torque_nm);
     assert!(crush_tau > 1.2 * tau, "the crush presses harder: {crush_tau} vs {tau} N m");
 }
 

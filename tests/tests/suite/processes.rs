@@ -185,33 +185,50 @@ fn bad_urdf_exits_non_zero_naming_the_element() {
     );
 }
 
-/// Grasp mode: the planner plans the first grasp (section III) and moves the right hand to its
-/// preshape with the vector field (section IV), through the two processes.
+/// Grasp mode: the planner plans the first grasp (section III), moves the right hand to its
+/// preshape with the vector field (section IV) and closes it along the internal forces until the
+/// torque limit holds the box, through the two processes.
 #[test]
-fn the_planner_moves_the_hand_to_its_planned_preshape() {
+fn the_planner_moves_the_hand_to_its_planned_preshape_and_grasps_the_box() {
+    use preshape_interfaces::status_flags::{GRASPED, HAVE_STATE, TARGET_REACHED};
     let domain = unique_domain("grasp");
-    let (_dir, path) = config_with(&[("[planner.reach]", "[planner]\nmode = \"grasp\"\n\n[planner.reach]")]);
+    let (_dir, path) = config_with(&[("mode = \"reach\"", "mode = \"grasp\"")]);
     let cfg = path.to_str().expect("utf-8");
     let mut bridge = Daemon::spawn("preshape-bridge", &["--config", cfg, "--domain", &domain]);
     let mut planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", &domain]);
     let mut m = Monitor::new(&domain);
     let mut touched = 0u32;
-    let done = wait_until(Duration::from_secs(60), || {
+    let mut closest = [f64::INFINITY; 3];
+    let reached = wait_until(Duration::from_secs(60), || {
         m.poll();
-        touched |= m.joints.hands[0].contact_groups;
-        m.status.flags & preshape_interfaces::status_flags::TARGET_REACHED != 0
+        if m.status.flags & (HAVE_STATE | TARGET_REACHED) == HAVE_STATE {
+            touched |= m.joints.hands[0].contact_groups;
+            for (c, d) in closest.iter_mut().zip(m.status.min_distance_m[0]) {
+                *c = c.min(d);
+            }
+        }
+        m.status.flags & TARGET_REACHED != 0
     });
     assert!(
-        done,
+        reached,
         "not at the preshape: stage {}, errors {:?} m; planner stderr:\n{}",
         m.status.motion_stage,
         m.status.base_error_m,
         planner.stderr()
     );
-    assert_eq!(m.status.motion_stage, preshape_interfaces::MotionStage::Done as u32);
     assert_eq!(touched, 0, "the hand touched something on its way: groups {touched:#b}");
-    assert!(m.box_moved_m() < 1e-9, "the box moved");
-    assert!(m.status.min_distance_m[0].iter().all(|d| *d > 2e-3), "{:?}", m.status.min_distance_m[0]);
+    assert!(m.box_moved_m() < 1e-9, "the box moved before the grasp");
+    assert!(closest.iter().all(|d| *d > 2e-3), "closest per group on the way: {closest:?} m");
+    let grasped = wait_until(Duration::from_secs(20), || {
+        m.poll();
+        m.status.flags & GRASPED != 0 && m.objects.held_by == 0
+    });
+    assert!(grasped, "not grasped: stage {}, flags {:#b}, held by {}", m.status.motion_stage, m.status.flags, m.objects.held_by);
+    assert_eq!(m.status.motion_stage, preshape_interfaces::MotionStage::Grasp as u32);
+    // Pressing on the box: the fingers stopped on it by the torque limit.
+    let setup = preshape_config::Setup::load(&path).expect("config");
+    let tau = preshape_tests::motor_torque(&setup.hands[0], &m.joints.hands[0].torque_nm);
+    assert!(tau > 0.5 * 0.4, "largest joint torque {tau} N m (closing limit 0.4)");
     assert!(planner.terminate().success());
     assert!(bridge.terminate().success());
     assert_eq!(planner.summary_u64("missed_states"), 0);
