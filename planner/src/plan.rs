@@ -239,6 +239,9 @@ struct Attempt {
 /// A grasp candidate left out by backtracking: the chain (actor, first task) and its component.
 type Excluded = (Actor, usize, Component);
 
+/// Preshapes solved within one plan, by hand, component and the box face on the table.
+type Solved = std::collections::HashMap<(usize, Component, Option<Face>), Preshape>;
+
 fn given_area(role: HandRole, actor: Actor, scene: &Scene) -> Option<Area> {
     match (actor, role) {
         (Actor::Camera, _) => Some(search_area(&scene.box_shape)),
@@ -257,6 +260,7 @@ fn evaluate(
     planner: &GraspPlanner,
     narrow: &[(Actor, usize)],
     excluded: &[(Excluded, String)],
+    solved: &mut Solved,
 ) -> Attempt {
     let b = &scene.box_shape;
     let mut order: Vec<usize> = (0..chains.len()).collect();
@@ -337,7 +341,12 @@ fn evaluate(
         let mut clashed = None;
         for (n, (_, pb)) in candidates.iter().enumerate().take(planner.max_candidates) {
             let world = scene.box_pose * pb.in_object;
-            let pre = geo.solve(pb, &world, &scene.hand_q[hand], &planner.preshape);
+            // The same hand, component and face on the table give the same preshape: solved once
+            // per plan, however often remedies re-evaluate the procedure.
+            let pre = solved
+                .entry((hand, pb.component, bottom))
+                .or_insert_with(|| geo.solve(pb, &world, &scene.hand_q[hand], &planner.preshape))
+                .clone();
             let clash = if pre.status == PreshapeStatus::Solved {
                 preshape_clash(&geo.model, &pre, scene, bottom.is_some()).or_else(|| {
                     let back = world.rotation * -Vector3::z() * planner.approach_m;
@@ -418,7 +427,8 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
     }
     let mut narrow: Vec<(Actor, usize)> = Vec::new();
     let mut excluded: Vec<(Excluded, String)> = Vec::new();
-    let mut attempt = evaluate(&p, cs.clone(), scene, planner, &narrow, &excluded);
+    let mut solved = Solved::new();
+    let mut attempt = evaluate(&p, cs.clone(), scene, planner, &narrow, &excluded, &mut solved);
     let mut tried_swaps: Vec<(Actor, usize, Actor, usize)> = Vec::new();
     for _ in 0..4 {
         let Some(&f) = attempt.failed.first() else { break };
@@ -432,7 +442,7 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
                 let Some(k) = chosen_component(&attempt, holder) else { break };
                 let oc = &attempt.chains[holder];
                 trial_excluded.push(((oc.actor, oc.tasks[0], k), failure_of(&attempt, f)));
-                let trial = evaluate(&p, attempt.chains.clone(), scene, planner, &narrow, &trial_excluded);
+                let trial = evaluate(&p, attempt.chains.clone(), scene, planner, &narrow, &trial_excluded, &mut solved);
                 if trial.failed.len() < attempt.failed.len() {
                     better = Some(trial);
                     break;
@@ -468,7 +478,7 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
             next[j].priority = fc.priority;
             let mut trial_narrow = narrow.clone();
             trial_narrow.push((fc.actor, fc.tasks[0]));
-            let trial = evaluate(&p, next, scene, planner, &trial_narrow, &excluded);
+            let trial = evaluate(&p, next, scene, planner, &trial_narrow, &excluded, &mut solved);
             if trial.failed.len() < attempt.failed.len() {
                 changes.push(format!(
                     "raised the priority of the {} hand's grasping area (tasks {:?}) from {} to {}, above the {} hand's (now {}), because: {}",
@@ -517,7 +527,7 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
         }
         narrow.clear();
         excluded.clear();
-        attempt = evaluate(&p, next, scene, planner, &narrow, &excluded);
+        attempt = evaluate(&p, next, scene, planner, &narrow, &excluded, &mut solved);
     }
     let pr = table(&p, attempt.chains.clone());
     let b = &scene.box_shape;
