@@ -16,11 +16,15 @@
 //! - **Desired collision** ([`Contact::ThumbTouches`], task 5): the thumb group may touch the target
 //!   object and is not repelled by it; before the thumb touches, the others' repulsion goes to the
 //!   base and the other fingers' joints, after it to the other fingers' joints only.
+//! - **Velocity damper** (beyond the paper): inside an obstacle's influence a link may approach it
+//!   only at a speed falling to zero at the safety distance ([`FieldOptions::damper_speed_m_s`]),
+//!   so neither the attraction nor a fast turn of the hand pushes a link through the repulsion,
+//!   and the hand settles at an obstacle instead of chattering.
 //!
 //! # Real-time
 //! [`VectorField::step`] does not allocate; per hand and tick it makes at most 18 x (obstacles)
 //! box-box queries (pairs beyond the influence distance are culled by bounding spheres first) and
-//! at most 18 point Jacobians.
+//! at most 2 x 18 point Jacobians (reciprocal forces and the damper).
 
 use nalgebra::{Isometry3, Point3, SMatrix, SVector, Vector3};
 use preshape_interfaces::GROUPS;
