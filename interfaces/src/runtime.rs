@@ -45,8 +45,13 @@ pub enum SchedError {
 }
 
 /// Pins the calling thread to `core`.
+///
+/// Cores are counted as the machine has them online, not as the calling thread's current
+/// affinity allows: a process started by an already pinned parent can still move to another core.
 pub fn pin_to_core(core: usize) -> Result<(), SchedError> {
-    let available = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // SAFETY: sysconf has no preconditions.
+    let online = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    let available = if online > 0 { online as usize } else { std::thread::available_parallelism().map_or(1, |n| n.get()) };
     if core >= available || core >= libc::CPU_SETSIZE as usize {
         return Err(SchedError::NoSuchCore { core, available });
     }

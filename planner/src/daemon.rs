@@ -226,6 +226,10 @@ impl PlannerLoop {
                 let until = monotonic_ns() + timeout.as_nanos() as u64;
                 loop {
                     if self.poll()? {
+                        // The bridge notifies every state; nobody waits on them while spinning,
+                        // so they are drained here (after the command went out), or they would
+                        // pile up in the event's queue.
+                        self.state_ready.drain()?;
                         return Ok(true);
                     }
                     if monotonic_ns() >= until {

@@ -7,4 +7,5 @@ mod field;
 mod fixtures;
 mod grasp;
 mod kinematics;
+mod latency;
 mod processes;

@@ -1,0 +1,549 @@
+//! `preshape-latency`: latency on two cores, measured side by side in one run.
+//!
+//! This process (pinned to the first core) measures; the other end of every round trip is a
+//! separate process pinned to the second core: a copy of this binary in its hidden `serve` role,
+//! or the real `preshape-planner` daemon. For each wake-up strategy (busy-poll and event-driven):
+//!
+//! 1. the **control round trip**: a state published as the bridge does, the planner's tick, its
+//!    command back ([`control`]); the planner's compute time comes from its status message, so
+//!    the transport's share is known per sample;
+//! 2. the **transport round trip** alone with the project's message types ([`pingpong`]);
+//! 3. the same payload over the **baselines**: raw iceoryx2 publish-subscribe, a Unix domain
+//!    socket and TCP on loopback;
+//!
+//! and the **fixed-rate loop** at each requested rate ([`rate`]): wake-up lateness, period error
+//! and deadline misses. An optional soak runs the control round trip at 1 kHz for a long time and
+//! counts lost messages and missed deadlines.
+//!
+//! Output: a table with p50/p90/p99/p99.9/max and the ratios to each baseline on stdout, the
+//! results as JSON and a latency distribution plot (PNG) in `--out`.
+
+mod control;
+mod pingpong;
+mod rate;
+mod report;
+mod stats;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, ExitCode, Stdio};
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use preshape_interfaces::clock::{Clock, Monotonic, Rate, WakeMode, monotonic_ns};
+use preshape_interfaces::runtime::{pin_to_core, set_fifo};
+use preshape_interfaces::transport::Endpoint;
+
+use crate::pingpong::{Client, Echo, Kind};
+use crate::report::{ControlResult, Report, RoundTrip, SoakResult};
+use crate::stats::Samples;
+
+#[derive(Debug, Parser)]
+#[command(name = "preshape-latency", about = "Latency of the preshape loop and its transport on two pinned cores, with baselines")]
+struct Cli {
+    #[command(subcommand)]
+    role: Option<Role>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Debug, Subcommand)]
+enum Role {
+    /// The echo end of a round trip (started by the harness itself).
+    #[command(hide = true)]
+    Serve(ServeArgs),
+}
+
+/// Which wake-up strategies to measure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Wakes {
+    Spin,
+    Event,
+    Both,
+}
+
+impl Wakes {
+    fn modes(self) -> &'static [WakeMode] {
+        match self {
+            Wakes::Spin => &[WakeMode::Spin],
+            Wakes::Event => &[WakeMode::Event],
+            Wakes::Both => &[WakeMode::Spin, WakeMode::Event],
+        }
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+struct RunArgs {
+    /// The two cores: the measuring side, then the other end.
+    #[arg(long, value_delimiter = ',', default_value = "0,1")]
+    cores: Vec<usize>,
+    /// Round trips measured per transport and wake-up strategy (after the warm-up).
+    #[arg(long, default_value_t = 20_000)]
+    iterations: u64,
+    /// Control round trips per wake-up strategy (paced at 1 kHz, as the bridge sends states).
+    #[arg(long, default_value_t = 10_000)]
+    control_iterations: u64,
+    /// Round trips run and discarded before measuring.
+    #[arg(long, default_value_t = 1_000)]
+    warmup: u64,
+    /// Wake-up strategies to measure.
+    #[arg(long, value_enum, default_value = "both")]
+    wake: Wakes,
+    /// Rates of the fixed-rate loop measurement, Hz.
+    #[arg(long, value_delimiter = ',', default_value = "1000,500,2000")]
+    rates: Vec<f64>,
+    /// Seconds of the fixed-rate loop per rate and wake-up strategy.
+    #[arg(long, default_value_t = 5.0)]
+    rate_seconds: f64,
+    /// Seconds of a 1 kHz control soak after the rest (0: none; 600 for the 10-minute soak).
+    #[arg(long, default_value_t = 0.0)]
+    soak_seconds: f64,
+    /// SCHED_FIFO priority for both sides (1-99; needs CAP_SYS_NICE or an rtprio limit).
+    #[arg(long)]
+    fifo: Option<i32>,
+    /// A few thousand iterations and short loops (what CI runs).
+    #[arg(long)]
+    short: bool,
+    /// Where results.json and latency.png go.
+    #[arg(long, default_value = "target/latency")]
+    out: PathBuf,
+    /// iceoryx2 domain for the run (default: a private one per run).
+    #[arg(long)]
+    domain: Option<String>,
+    /// Configuration for the planner of the control round trip.
+    #[arg(long, default_value = preshape_config::DEFAULT_CONFIG)]
+    config: PathBuf,
+}
+
+#[derive(Debug, Clone, Args)]
+struct ServeArgs {
+    #[arg(long, value_enum)]
+    kind: Kind,
+    #[arg(long, value_enum)]
+    wake: WakeArg,
+    #[arg(long)]
+    core: Option<usize>,
+    #[arg(long)]
+    fifo: Option<i32>,
+    #[arg(long)]
+    domain: String,
+    /// Socket path or `host:port` for the socket baselines.
+    #[arg(long, default_value = "")]
+    addr: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum WakeArg {
+    Spin,
+    Event,
+}
+
+impl From<WakeArg> for WakeMode {
+    fn from(w: WakeArg) -> Self {
+        match w {
+            WakeArg::Spin => WakeMode::Spin,
+            WakeArg::Event => WakeMode::Event,
+        }
+    }
+}
+
+fn wake_name(w: WakeMode) -> &'static str {
+    match w {
+        WakeMode::Spin => "spin",
+        WakeMode::Event => "event",
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.role {
+        Some(Role::Serve(a)) => serve(&a),
+        None => run(cli.run),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("preshape-latency: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn schedule(core: Option<usize>, fifo: Option<i32>) -> Result<()> {
+    if let Some(c) = core {
+        pin_to_core(c).with_context(|| format!("pinning to core {c}"))?;
+    }
+    if let Some(p) = fifo {
+        set_fifo(p).with_context(|| format!("SCHED_FIFO priority {p}"))?;
+    }
+    Ok(())
+}
+
+/// The echo end: answers pings until none came for 3 s (or the socket closed).
+fn serve(a: &ServeArgs) -> Result<()> {
+    schedule(a.core, a.fifo)?;
+    let wake = WakeMode::from(a.wake);
+    let endpoint;
+    let mut echo: Box<dyn Echo> = match a.kind {
+        Kind::Project => {
+            endpoint = Endpoint::new(&a.domain, "latency-echo")?;
+            Box::new(pingpong::ProjectEcho::new(&endpoint, wake)?)
+        }
+        Kind::Iceoryx2 => Box::new(pingpong::RawEcho::new(&a.domain, wake)?),
+        Kind::Uds | Kind::Tcp => pingpong::connect(a.kind, &a.addr, wake)?,
+    };
+    let mut idle_since = monotonic_ns();
+    loop {
+        match echo.echo_one(Duration::from_millis(100)) {
+            Ok(true) => idle_since = monotonic_ns(),
+            Ok(false) if monotonic_ns() - idle_since > 3_000_000_000 => return Ok(()),
+            Ok(false) => {}
+            // The measuring side closed its socket: done.
+            Err(_) if matches!(a.kind, Kind::Uds | Kind::Tcp) => return Ok(()),
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// A child process stopped (SIGTERM, then SIGKILL) when dropped.
+struct Peer {
+    child: Child,
+    name: String,
+}
+
+impl Peer {
+    fn spawn(program: &Path, args: &[String], name: &str) -> Result<Self> {
+        let child = std::process::Command::new(program)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .with_context(|| format!("starting {}", program.display()))?;
+        Ok(Self { child, name: name.to_owned() })
+    }
+
+    fn check_alive(&mut self) -> Result<()> {
+        if let Some(status) = self.child.try_wait()? {
+            bail!("{} exited early ({status})", self.name);
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        if let Ok(pid) = i32::try_from(self.child.id()) {
+            // SAFETY: sending a signal to our own child process.
+            unsafe {
+                libc::kill(pid, libc::SIGTERM);
+            }
+        }
+        let until = monotonic_ns() + 2_000_000_000;
+        while monotonic_ns() < until {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+struct Plan {
+    cores: [usize; 2],
+    iterations: u64,
+    control_iterations: u64,
+    warmup: u64,
+    rate_seconds: f64,
+}
+
+fn run(mut a: RunArgs) -> Result<()> {
+    if a.cores.len() != 2 {
+        bail!("--cores takes two cores, e.g. 0,1 (got {:?})", a.cores);
+    }
+    if a.short {
+        a.iterations = a.iterations.min(3_000);
+        a.control_iterations = a.control_iterations.min(2_000);
+        a.warmup = a.warmup.min(200);
+        a.rate_seconds = a.rate_seconds.min(0.5);
+    }
+    for r in &a.rates {
+        if !(r.is_finite() && *r > 0.0 && *r <= 20_000.0) {
+            bail!("--rates: {r} Hz is not a rate in (0, 20000]");
+        }
+    }
+    let plan = Plan {
+        cores: [a.cores[0], a.cores[1]],
+        iterations: a.iterations,
+        control_iterations: a.control_iterations,
+        warmup: a.warmup,
+        rate_seconds: a.rate_seconds,
+    };
+    let domain = a.domain.clone().unwrap_or_else(|| format!("latency-{}", std::process::id()));
+    schedule(Some(plan.cores[0]), a.fifo)?;
+    let exe = std::env::current_exe().context("finding this binary")?;
+    let planner = exe.with_file_name("preshape-planner");
+    if !planner.exists() {
+        bail!("{} is missing: build it with `cargo build --release --bins`", planner.display());
+    }
+    let setup = preshape_config::Setup::load(&a.config)?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let mut report = Report::new(&domain, plan.cores, a.fifo, a.short);
+
+    for &wake in a.wake.modes() {
+        for kind in Kind::ALL {
+            let rt = transport_round_trip(&exe, &domain, kind, wake, &plan, a.fifo)?;
+            println!("{:<22} {:<5} {}  lost {}", kind.name(), wake_name(wake), rt.summary.line(), rt.lost);
+            report.round_trips.push(rt);
+        }
+        let c = control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, plan.control_iterations, 0.0)?;
+        println!(
+            "{:<22} {:<5} {}  late {}, planner missed {}",
+            "control round trip",
+            wake_name(wake),
+            c.round_trip.line(),
+            c.late,
+            c.planner_missed_states
+        );
+        println!("{:<22} {:<5} {}", "  planner compute", wake_name(wake), c.compute.line());
+        println!("{:<22} {:<5} {}", "  transport share", wake_name(wake), c.transport_share.line());
+        report.control.push(c);
+    }
+    for &hz in &a.rates {
+        for &wake in a.wake.modes() {
+            let l = rate::measure(hz, wake, plan.rate_seconds);
+            println!(
+                "loop {:>6.0} Hz {:<5} lateness {}  period error p99 {:.2} us  misses {} of {} ({:.3}%)",
+                hz,
+                wake_name(wake),
+                l.lateness.line(),
+                l.period_error.p99_us,
+                l.misses,
+                l.cycles,
+                l.miss_fraction * 100.0
+            );
+            report.loops.push(l);
+        }
+    }
+    if a.soak_seconds > 0.0 {
+        let wake = a.wake.modes()[0];
+        let n = (a.soak_seconds * 1000.0) as u64;
+        let c = control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, n, a.soak_seconds)?;
+        let soak = SoakResult::of(&c, a.soak_seconds);
+        println!(
+            "soak {:.0} s at 1 kHz ({}): {} lost, {} deadline misses ({:.4}%)",
+            a.soak_seconds,
+            wake_name(wake),
+            soak.lost,
+            soak.deadline_misses,
+            soak.miss_fraction * 100.0
+        );
+        report.soak = Some(soak);
+    }
+    report.finish(setup.period_ns());
+    println!();
+    for r in &report.ratios {
+        println!("{}", r.line());
+    }
+    let json = a.out.join("results.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", json.display()))?;
+    let png = a.out.join("latency.png");
+    report::plot(&report, &png)?;
+    println!("\nwrote {} and {}", json.display(), png.display());
+    Ok(())
+}
+
+/// Warm-up, then `n` round trips; the samples and how many pings got no pong within 100 ms.
+fn measure(client: &mut dyn Client, warmup: u64, n: u64) -> Result<(Samples, u64)> {
+    let mut samples = Samples::new();
+    let mut lost = 0;
+    for i in 0..warmup + n {
+        match client.round_trip(i, 100_000_000)? {
+            Some(ns) if i >= warmup => samples.record(ns),
+            Some(_) => {}
+            None if i >= warmup => lost += 1,
+            None => {}
+        }
+    }
+    Ok((samples, lost))
+}
+
+/// Sends pings until the echo answers one (it may still be starting), at most 10 s.
+fn handshake(client: &mut dyn Client, peer: &mut Peer) -> Result<()> {
+    let until = monotonic_ns() + 10_000_000_000;
+    let mut i = u64::MAX / 2;
+    while monotonic_ns() < until {
+        peer.check_alive()?;
+        if client.round_trip(i, 10_000_000)?.is_some() {
+            return Ok(());
+        }
+        i += 1;
+    }
+    bail!("{} did not answer within 10 s", peer.name)
+}
+
+fn serve_args(kind: Kind, wake: WakeMode, domain: &str, core: usize, fifo: Option<i32>, addr: &str) -> Vec<String> {
+    let mut v = vec![
+        "serve".to_owned(),
+        "--kind".to_owned(),
+        kind.key().to_owned(),
+        "--wake".to_owned(),
+        wake_name(wake).to_owned(),
+        "--core".to_owned(),
+        core.to_string(),
+        "--domain".to_owned(),
+        domain.to_owned(),
+        "--addr".to_owned(),
+        addr.to_owned(),
+    ];
+    if let Some(p) = fifo {
+        v.extend(["--fifo".to_owned(), p.to_string()]);
+    }
+    v
+}
+
+fn transport_round_trip(exe: &Path, domain: &str, kind: Kind, wake: WakeMode, plan: &Plan, fifo: Option<i32>) -> Result<RoundTrip> {
+    // Each measurement in its own sub-domain: nothing left from the previous one interferes.
+    let domain = format!("{domain}-{}-{}", kind.key(), wake_name(wake));
+    let name = format!("{} echo ({})", kind.name(), wake_name(wake));
+    let (samples, lost) = match kind {
+        Kind::Project | Kind::Iceoryx2 => {
+            let mut peer = Peer::spawn(exe, &serve_args(kind, wake, &domain, plan.cores[1], fifo, ""), &name)?;
+            let endpoint;
+            let mut client: Box<dyn Client> = if kind == Kind::Project {
+                endpoint = Endpoint::new(&domain, "latency-client")?;
+                Box::new(pingpong::ProjectClient::new(&endpoint, wake)?)
+            } else {
+                Box::new(pingpong::RawClient::new(&domain, wake)?)
+            };
+            handshake(client.as_mut(), &mut peer)?;
+            measure(client.as_mut(), plan.warmup, plan.iterations)?
+        }
+        Kind::Uds => {
+            let dir = std::env::temp_dir().join(format!("preshape-latency-{}", std::process::id()));
+            std::fs::create_dir_all(&dir)?;
+            let path = dir.join(format!("{}.sock", wake_name(wake)));
+            let _ = std::fs::remove_file(&path);
+            let listener = std::os::unix::net::UnixListener::bind(&path).with_context(|| format!("binding {}", path.display()))?;
+            let addr = path.to_string_lossy().into_owned();
+            let mut peer = Peer::spawn(exe, &serve_args(kind, wake, &domain, plan.cores[1], fifo, &addr), &name)?;
+            let (stream, _) = listener.accept()?;
+            let mut client = pingpong::Stream::unix(stream, wake)?;
+            handshake(&mut client, &mut peer)?;
+            let r = measure(&mut client, plan.warmup, plan.iterations)?;
+            drop(client);
+            let _ = std::fs::remove_dir_all(&dir);
+            r
+        }
+        Kind::Tcp => {
+            let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+            let addr = listener.local_addr()?.to_string();
+            let mut peer = Peer::spawn(exe, &serve_args(kind, wake, &domain, plan.cores[1], fifo, &addr), &name)?;
+            let (stream, _) = listener.accept()?;
+            let mut client = pingpong::Stream::tcp(stream, wake)?;
+            handshake(&mut client, &mut peer)?;
+            measure(&mut client, plan.warmup, plan.iterations)?
+        }
+    };
+    Ok(RoundTrip {
+        transport: kind,
+        wake: wake_name(wake),
+        ping_bytes: pingpong::PING_BYTES,
+        pong_bytes: pingpong::PONG_BYTES,
+        summary: samples.summary(),
+        lost,
+        cdf: samples.cdf(),
+    })
+}
+
+/// The control round trip through a `preshape-planner` process, paced at the configured rate;
+/// with `soak_s > 0` also counts the cycles whose command did not come back within the period.
+#[allow(clippy::too_many_arguments)]
+fn control_round_trip(
+    planner: &Path,
+    config: &Path,
+    setup: &preshape_config::Setup,
+    domain: &str,
+    wake: WakeMode,
+    plan: &Plan,
+    fifo: Option<i32>,
+    n: u64,
+    soak_s: f64,
+) -> Result<ControlResult> {
+    let domain = format!("{domain}-control-{}{}", wake_name(wake), if soak_s > 0.0 { "-soak" } else { "" });
+    let mut args = vec![
+        "--config".to_owned(),
+        config.to_string_lossy().into_owned(),
+        "--domain".to_owned(),
+        domain.clone(),
+        "--wake".to_owned(),
+        wake_name(wake).to_owned(),
+        "--core".to_owned(),
+        plan.cores[1].to_string(),
+    ];
+    if let Some(p) = fifo {
+        args.extend(["--fifo".to_owned(), p.to_string()]);
+    }
+    let mut peer = Peer::spawn(planner, &args, &format!("preshape-planner ({})", wake_name(wake)))?;
+    let endpoint = Endpoint::new(&domain, "latency-bridge")?;
+    let mut bridge = control::FakeBridge::new(&endpoint, setup, wake)?;
+    let period = setup.period_ns();
+    // Until the planner answers (it may still be starting).
+    let until = monotonic_ns() + 10_000_000_000;
+    loop {
+        peer.check_alive()?;
+        if bridge.round_trip(period)?.is_some() {
+            break;
+        }
+        if monotonic_ns() > until {
+            bail!("the planner did not answer a state within 10 s");
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let clock = Monotonic;
+    let mut rate = Rate::new(period, clock.now_ns());
+    let (mut rt, mut compute, mut share) = (Samples::new(), Samples::new(), Samples::new());
+    let (mut late, mut no_status) = (0u64, 0u64);
+    let mut missed_before = 0;
+    for i in 0..plan.warmup + n {
+        if i == plan.warmup {
+            missed_before = bridge.planner_missed_states();
+            rate = Rate::new(period, clock.now_ns());
+        }
+        rate.wait(&clock, wake);
+        // A command that is not back within the period missed its deadline.
+        let Some(s) = bridge.round_trip(period)? else {
+            if i >= plan.warmup {
+                late += 1;
+            }
+            continue;
+        };
+        if i < plan.warmup {
+            continue;
+        }
+        rt.record(s.round_trip_ns);
+        match s.compute_ns {
+            Some(c) => {
+                compute.record(c);
+                share.record(s.round_trip_ns.saturating_sub(c));
+            }
+            None => no_status += 1,
+        }
+    }
+    peer.check_alive()?;
+    Ok(ControlResult {
+        wake: wake_name(wake),
+        period_us: period as f64 / 1e3,
+        round_trip: rt.summary(),
+        compute: compute.summary(),
+        transport_share: share.summary(),
+        late,
+        planner_missed_states: bridge.planner_missed_states().saturating_sub(missed_before),
+        without_status: no_status,
+        pacing_overruns: rate.overruns(),
+        cycles: rate.cycles(),
+        cdf: rt.cdf(),
+    })
+}
