@@ -27,7 +27,9 @@ impl Machine {
             .and_then(|l| l.split(':').nth(1))
             .map_or_else(|| "unknown".to_owned(), |s| s.trim().to_owned());
         Self {
-            cpus: std::thread::available_parallelism().map_or(0, |n| n.get()),
+            // Online CPUs of the machine (this process is pinned to one by now).
+            // SAFETY: sysconf has no preconditions.
+            cpus: usize::try_from(unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }).unwrap_or(0),
             cpu_model,
             kernel: std::fs::read_to_string("/proc/sys/kernel/osrelease").map_or_else(|_| "unknown".to_owned(), |s| s.trim().to_owned()),
         }
