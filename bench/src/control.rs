@@ -89,16 +89,10 @@ impl FakeBridge {
             if self.command.take_newest(&mut self.cmd)? && self.cmd.state_seq == seq {
                 break monotonic_ns() - t0;
             }
-            let now = monotonic_ns();
-            if now >= until {
+            if monotonic_ns() >= until {
                 return Ok(None);
             }
-            match self.wake {
-                WakeMode::Spin => core::hint::spin_loop(),
-                WakeMode::Event => {
-                    self.command_ready.wait(Duration::from_nanos(until - now))?;
-                }
-            }
+            crate::pingpong::wait_or_spin(self.wake, &self.command_ready, until)?;
         };
         // The planner notifies each command; while spinning nobody waited on them.
         self.command_ready.drain()?;

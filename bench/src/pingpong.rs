@@ -71,7 +71,9 @@ pub trait Echo {
     fn echo_one(&mut self, timeout: Duration) -> Result<bool>;
 }
 
-fn wait_or_spin(wake: WakeMode, listener: &transport::Listener, until_ns: u64) -> Result<()> {
+/// One wait for a reply: a spin-loop hint when busy-polling, else a wait on `listener` until
+/// `until_ns` at most.
+pub fn wait_or_spin(wake: WakeMode, listener: &transport::Listener, until_ns: u64) -> Result<()> {
     match wake {
         WakeMode::Spin => core::hint::spin_loop(),
         WakeMode::Event => {
@@ -200,6 +202,23 @@ impl<Out: ZeroCopySend + core::fmt::Debug + Copy + 'static, In: ZeroCopySend + c
     }
 }
 
+/// A publish-subscribe service both sides open with the same settings: two ports each way at
+/// most, no history, a small buffer that overwrites the oldest sample.
+fn pubsub_service<T: ZeroCopySend + core::fmt::Debug + Copy + 'static>(
+    node: &Node<Ipc>,
+    name: &ServiceName,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>> {
+    node.service_builder(name)
+        .publish_subscribe::<T>()
+        .max_publishers(2)
+        .max_subscribers(2)
+        .subscriber_max_buffer_size(4)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| raw_error(name.as_str(), e))
+}
+
 fn raw_error(what: &str, e: impl core::fmt::Debug) -> anyhow::Error {
     anyhow::anyhow!("raw iceoryx2: {what}: {e:?}")
 }
@@ -215,34 +234,12 @@ impl<Out: ZeroCopySend + core::fmt::Debug + Copy + 'static, In: ZeroCopySend + c
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
             .map_err(|e| raw_error("node", e))?;
-        let pubsub = |s: &str| -> Result<_> {
-            let sn = ServiceName::new(s).map_err(|e| raw_error("service name", e))?;
-            Ok(sn)
-        };
-        let out_service = node
-            .service_builder(&pubsub(out)?)
-            .publish_subscribe::<Out>()
-            .max_publishers(2)
-            .max_subscribers(2)
-            .subscriber_max_buffer_size(4)
-            .history_size(0)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(|e| raw_error(out, e))?;
-        let in_service = node
-            .service_builder(&pubsub(inp)?)
-            .publish_subscribe::<In>()
-            .max_publishers(2)
-            .max_subscribers(2)
-            .subscriber_max_buffer_size(4)
-            .history_size(0)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(|e| raw_error(inp, e))?;
+        let name = |s: &str| ServiceName::new(s).map_err(|e| raw_error("service name", e));
+        let out_service = pubsub_service::<Out>(&node, &name(out)?)?;
+        let in_service = pubsub_service::<In>(&node, &name(inp)?)?;
         let out_event =
-            node.service_builder(&pubsub(&format!("{out}/ready"))?).event().open_or_create().map_err(|e| raw_error("event", e))?;
-        let in_event =
-            node.service_builder(&pubsub(&format!("{inp}/ready"))?).event().open_or_create().map_err(|e| raw_error("event", e))?;
+            node.service_builder(&name(&format!("{out}/ready"))?).event().open_or_create().map_err(|e| raw_error("event", e))?;
+        let in_event = node.service_builder(&name(&format!("{inp}/ready"))?).event().open_or_create().map_err(|e| raw_error("event", e))?;
         Ok(Self {
             wake,
             publisher: out_service.publisher_builder().create().map_err(|e| raw_error("publisher", e))?,
