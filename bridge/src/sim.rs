@@ -15,19 +15,28 @@
 //!   that presses into it deeper than a friction threshold (sliding on the table), unless links
 //!   press from opposing sides (it is squeezed); released above the table, it is set down on it.
 //!
+//! - The **opening area** (the middle third of the opening face, [`preshape_config::BoxConfig::
+//!   opening_area`]) is intact until the contact force pressing on it reaches `sim.crush_force_n`:
+//!   then it is crushed. A crushed area's flap follows the thumb tip that touched it; once the
+//!   tip has dragged it `sim.open_travel_m` from where it took hold, the flap is open.
+//! - A fixed **camera** (`[scene.camera]`) reports the opening area only while it sees it: the
+//!   area's centre inside the view cone and range, the face turned toward the camera, and no hand
+//!   link in the line of sight (as the paper's texture-based detector would).
+//!
 //! # Real-time
 //! After [`Sim::new`], [`Backend::read_state`] and [`Backend::write_command`] do not allocate.
 //! Cost per step: forward kinematics of both hands, 2 x 18 x 2 box-box contact queries, and the
 //! cross-hand pairs whose bounding spheres overlap.
 
+use nalgebra::Point3;
 use nalgebra::{Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
-use preshape_config::Setup;
-use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, JOINTS_PER_HAND};
-use preshape_model::geometry::{HandShapes, cuboid, from_point, from_vector, to_pose};
+use preshape_config::{OpeningArea, Setup};
+use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, JOINTS_PER_HAND, opening_state};
+use preshape_model::geometry::{HandShapes, cuboid, from_point, from_vector, segment_blocked, to_pose};
 use preshape_model::parry::query;
 use preshape_model::parry::shape::Cuboid;
 use preshape_model::wire::{iso_from_pose, pose_from_iso, twist};
-use preshape_model::{Frames, Group, HandModel, NQ, NX};
+use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
 
 use crate::backend::{Backend, StateFrame};
 
@@ -74,6 +83,38 @@ struct SimHand {
     box_contacts: Vec<Option<LinkContact>>,
 }
 
+/// State of the opening area (the wire's [`preshape_interfaces::opening_state`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Opening {
+    Intact,
+    Crushed,
+    Open,
+}
+
+impl Opening {
+    pub const fn wire(self) -> u32 {
+        match self {
+            Opening::Intact => opening_state::INTACT,
+            Opening::Crushed => opening_state::CRUSHED,
+            Opening::Open => opening_state::OPEN,
+        }
+    }
+}
+
+/// The fixed camera, in world terms.
+#[derive(Debug, Clone, Copy)]
+struct SimCamera {
+    position: Point3<f64>,
+    /// Unit optical axis.
+    axis: Vector3<f64>,
+    cos_half_fov: f64,
+    range: f64,
+    cos_max_incidence: f64,
+}
+
+/// A thumb tip closer than this to the crushed opening area takes hold of its flap, m.
+const FLAP_GRIP: f64 = 5e-3;
+
 /// The simulated world.
 #[derive(Debug, Clone)]
 pub struct Sim {
@@ -94,6 +135,16 @@ pub struct Sim {
     base_ang_speed: f64,
     last_ns: Option<u64>,
     jac_scratch: SMatrix<f64, 3, NX>,
+    camera: SimCamera,
+    opening_area: OpeningArea,
+    opening_face: i32,
+    opening: Opening,
+    /// Contact force on the opening area in the last step, N.
+    opening_force: f64,
+    crush_force: f64,
+    open_travel: f64,
+    /// The hand whose thumb holds the crushed flap, and where (box frame) it took hold.
+    flap_grip: Option<(usize, Vector3<f64>)>,
 }
 
 impl Sim {
@@ -149,6 +200,64 @@ impl Sim {
             base_ang_speed: c.limits.base_angular_speed_rad_s,
             last_ns: None,
             jac_scratch: SMatrix::zeros(),
+            camera: {
+                let cam = &c.scene.camera;
+                let position = Point3::from(cam.position_m);
+                let axis = (Point3::from(cam.look_at_m) - position).normalize();
+                SimCamera {
+                    position,
+                    axis,
+                    cos_half_fov: (0.5 * cam.fov_deg).to_radians().cos(),
+                    range: cam.range_m,
+                    cos_max_incidence: cam.max_incidence_deg.to_radians().cos(),
+                }
+            },
+            opening_area: c.scene.box_.opening_area(),
+            opening_face: c.scene.box_.opening_face.index(),
+            opening: Opening::Intact,
+            opening_force: 0.0,
+            crush_force: c.sim.crush_force_n,
+            open_travel: c.sim.open_travel_m,
+            flap_grip: None,
+        }
+    }
+
+    /// State of the opening area.
+    pub fn opening(&self) -> Opening {
+        self.opening
+    }
+
+    /// Whether the camera sees the opening area now.
+    pub fn opening_visible(&self) -> bool {
+        let a = &self.opening_area;
+        let c = self.box_pose * Point3::from(a.center);
+        let n = self.box_pose.rotation * Vector3::from(a.normal);
+        let cam = &self.camera;
+        let to_cam = cam.position - c;
+        let d = to_cam.norm();
+        d <= cam.range
+            && d > 1e-9
+            && n.dot(&to_cam) >= cam.cos_max_incidence * d
+            && cam.axis.dot(&-to_cam) >= cam.cos_half_fov * d
+            && !segment_blocked(&[&self.hands[0].shapes, &self.hands[1].shapes], &cam.position, &c)
+    }
+
+    /// Advances the opening area: crushed by enough force, opened by the thumb dragging its flap.
+    fn step_opening(&mut self) {
+        match self.opening {
+            Opening::Intact if self.opening_force >= self.crush_force => self.opening = Opening::Crushed,
+            Opening::Crushed => {
+                let to_box = self.box_pose.inverse();
+                for (h, hand) in self.hands.iter().enumerate() {
+                    let tip = (to_box * hand.model.fingertip(&hand.frames, Finger::Thumb)).coords;
+                    match self.flap_grip {
+                        None if self.opening_area.contains(&[tip.x, tip.y, tip.z], FLAP_GRIP) => self.flap_grip = Some((h, tip)),
+                        Some((g, at)) if g == h && (tip - at).norm() >= self.open_travel => self.opening = Opening::Open,
+                        _ => {}
+                    }
+                }
+            }
+            _ => {}
         }
     }
 
@@ -231,6 +340,9 @@ impl Sim {
         let top = self.top_of_table();
         let stiffness = self.stiffness;
         let jac = &mut self.jac_scratch;
+        let to_box = self.box_pose.inverse();
+        let opening = self.opening_area;
+        let opening_force = &mut self.opening_force;
         let hand = &mut self.hands[h];
         hand.torque = [0.0; NQ];
         hand.contact_groups = 0;
@@ -252,6 +364,12 @@ impl Sim {
                 let p = from_point(c.point1);
                 let depth = (-c.dist).max(0.0);
                 if depth > 0.0 {
+                    if is_box {
+                        let on_box = to_box * from_point(c.point2);
+                        if opening.contains(&[on_box.x, on_box.y, on_box.z], 3e-3) {
+                            *opening_force += stiffness * depth;
+                        }
+                    }
                     // Force on the link: pushed back along -n.
                     let f = -n * (stiffness * depth);
                     hand.model.point_jacobian(&hand.frames, link, &p, jac);
@@ -399,6 +517,7 @@ impl Sim {
 
     /// Advances the world by `dt` seconds.
     pub fn step(&mut self, dt: f64) {
+        self.opening_force = 0.0;
         for h in 0..HANDS {
             let q_before = self.hands[h].q;
             self.step_hand(h, dt);
@@ -407,6 +526,7 @@ impl Sim {
         }
         self.hand_hand_contacts();
         self.step_box(dt);
+        self.step_opening();
     }
 
     fn fill(&self, out: &mut StateFrame) {
@@ -427,11 +547,13 @@ impl Sim {
         o.box_size_m = [self.box_size.x, self.box_size.y, self.box_size.z];
         o.held_by = self.held.map_or(-1, |(h, _)| h as i32);
         o.on_table = self.on_table as u32;
-        // No camera model yet: the box pose is ground truth and always "seen"; the opening area
-        // is never reported.
+        // The box pose is ground truth and always reported; the opening area only while seen.
         o.camera.box_visible = 1;
-        o.camera.opening_visible = 0;
-        o.camera.opening_face = -1;
+        let seen = self.opening_visible();
+        o.camera.opening_visible = u32::from(seen);
+        o.camera.opening_face = if seen { self.opening_face } else { -1 };
+        o.camera.opening_center_box_m = if seen { self.opening_area.center } else { [0.0; 3] };
+        o.camera.opening_state = self.opening.wire();
     }
 }
 
@@ -594,5 +716,120 @@ mod tests {
         let z = f.bases.poses[LEFT].position_m[2];
         assert!(z > 0.0 && z < 0.1, "hand base stopped above the table at {z}");
         assert!(f.joints.hands[LEFT].contact_groups != 0, "the hand touches the table");
+    }
+
+    fn scene_with(edits: &[(&str, &str)]) -> Setup {
+        let mut text = std::fs::read_to_string(DEFAULT_CONFIG).expect("default config");
+        for (a, b) in edits {
+            assert!(text.contains(a), "edit {a:?}");
+            text = text.replacen(a, b, 1);
+        }
+        Setup::from_str(&text, std::path::Path::new(DEFAULT_CONFIG)).expect("scene")
+    }
+
+    /// The base pose that puts `finger`'s tip (joints `q`) at `target` with the tip's direction
+    /// from the base along `dir`.
+    fn place_tip(setup: &Setup, q: &[f64; NQ], finger: Finger, target: &Point3<f64>, dir: &Vector3<f64>) -> Isometry3<f64> {
+        let model = &setup.hands[RIGHT];
+        let r0 = setup.config.hands.right.base_pose.to_isometry().rotation;
+        let mut f = model.new_frames();
+        model.forward(&Isometry3::from_parts(Translation3::identity(), r0), q, &mut f);
+        let tip = model.fingertip(&f, finger).coords;
+        // Half a turn about a perpendicular axis when the tip points exactly away from `dir`.
+        let turn = UnitQuaternion::rotation_between(&tip, dir).unwrap_or_else(|| {
+            let perp = if tip.x.abs() < 0.9 * tip.norm() { tip.cross(&Vector3::x()) } else { tip.cross(&Vector3::y()) };
+            UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(perp), core::f64::consts::PI)
+        });
+        Isometry3::from_parts(Translation3::from(target.coords - turn * tip), turn * r0)
+    }
+
+    #[test]
+    fn the_camera_sees_the_opening_area_only_when_it_can() {
+        let mut f = StateFrame::default();
+        // The default scene: the opening face +x looks at the camera in front of the table.
+        let setup = scene_with(&[]);
+        let mut sim = Sim::new(&setup);
+        sim.read_state(1, &mut f).expect("state");
+        assert_eq!((f.objects.camera.opening_visible, f.objects.camera.opening_face), (1, 0));
+        let a = setup.config.scene.box_.opening_area();
+        assert_eq!(f.objects.camera.opening_center_box_m, a.center);
+        assert_eq!(f.objects.camera.opening_state, opening_state::INTACT);
+        // The opening area on the face turned away from the camera.
+        let mut sim = Sim::new(&scene_with(&[("opening_face = \"+x\"", "opening_face = \"-x\"")]));
+        sim.read_state(1, &mut f).expect("state");
+        assert_eq!((f.objects.camera.opening_visible, f.objects.camera.opening_face), (0, -1));
+        // Out of range.
+        let mut sim = Sim::new(&scene_with(&[("range_m = 1.5", "range_m = 0.5")]));
+        sim.read_state(1, &mut f).expect("state");
+        assert_eq!(f.objects.camera.opening_visible, 0);
+        // Outside the view cone.
+        let mut sim = Sim::new(&scene_with(&[("look_at_m = [0.5, 0.0, 0.2]", "look_at_m = [0.5, 1.0, 0.2]")]));
+        sim.read_state(1, &mut f).expect("state");
+        assert_eq!(f.objects.camera.opening_visible, 0);
+        // A hand in the line of sight.
+        let setup = scene_with(&[]);
+        let mut sim = Sim::new(&setup);
+        let (cam, area) = (Point3::from(setup.config.scene.camera.position_m), setup.config.scene.box_pose() * Point3::from(a.center));
+        let mid = Point3::from((cam.coords + area.coords) * 0.5);
+        let base = Isometry3::from_parts(Translation3::from(mid.coords), setup.config.hands.right.base_pose.to_isometry().rotation);
+        let mut t = 1;
+        let f = run(&mut sim, &command(RIGHT, &setup.hands[RIGHT].open(), &base), &mut t, 4000);
+        assert_eq!(f.objects.camera.opening_visible, 0, "the right hand's palm blocks the view");
+    }
+
+    /// Pressing on the opening area crushes it, pressing elsewhere does not; the thumb then drags
+    /// the crushed area's flap open.
+    #[test]
+    fn the_opening_area_is_crushed_by_force_and_opened_by_the_thumb() {
+        let setup = scene_with(&[]);
+        let a = setup.config.scene.box_.opening_area();
+        let n = Vector3::from(a.normal);
+        let world = |p: Vector3<f64>| setup.config.scene.box_pose() * Point3::from(p);
+        let model = &setup.hands[RIGHT];
+        let open = model.open();
+        let mut t = 1;
+        // The middle fingertip pressing 6 mm into the face beside the opening area: no crush.
+        let mut sim = Sim::new(&setup);
+        // Beyond the area along the face, by more than the spread of the fingers.
+        let beside = Vector3::from(a.center) + Vector3::new(0.0, a.half[1] + 0.045, 0.0);
+        let away = place_tip(&setup, &open, Finger::Middle, &world(beside + n * 0.05), &-n);
+        let press = place_tip(&setup, &open, Finger::Middle, &world(beside - n * 0.006), &-n);
+        // Over the box first, then down in front of the face.
+        let above = |p: &Isometry3<f64>| Isometry3::translation(0.0, 0.0, 0.3) * p;
+        run(&mut sim, &command(RIGHT, &open, &above(&away)), &mut t, 4000);
+        run(&mut sim, &command(RIGHT, &open, &away), &mut t, 3000);
+        assert_eq!(sim.opening(), Opening::Intact, "not touched yet");
+        run(&mut sim, &command(RIGHT, &open, &press), &mut t, 1500);
+        assert_eq!(sim.opening(), Opening::Intact, "pressed beside the area");
+        // The same on the opening area: crushed.
+        let mut sim = Sim::new(&setup);
+        let centre = Vector3::from(a.center);
+        let away = place_tip(&setup, &open, Finger::Middle, &world(centre + n * 0.05), &-n);
+        let press = place_tip(&setup, &open, Finger::Middle, &world(centre - n * 0.006), &-n);
+        run(&mut sim, &command(RIGHT, &open, &above(&away)), &mut t, 4000);
+        run(&mut sim, &command(RIGHT, &open, &away), &mut t, 3000);
+        assert_eq!(sim.opening(), Opening::Intact, "not touched yet");
+        let f = run(&mut sim, &command(RIGHT, &open, &press), &mut t, 1500);
+        assert_eq!(sim.opening(), Opening::Crushed);
+        assert_eq!(f.objects.camera.opening_state, opening_state::CRUSHED);
+        // Back off; put the thumb tip onto the crushed area (placed there: how a hand gets there is
+        // the planner's business), then drag it 4 cm away along the face's normal: open.
+        run(&mut sim, &command(RIGHT, &open, &away), &mut t, 1500);
+        let n_now = sim.box_pose().rotation * n;
+        let on_area = sim.box_pose() * Point3::from(a.center) + n_now * 0.002;
+        let touch = place_tip(&setup, &open, Finger::Thumb, &on_area, &-n_now);
+        let pull = Isometry3::translation(n_now.x * 0.04, n_now.y * 0.04, n_now.z * 0.04) * touch;
+        {
+            let hand = &mut sim.hands[RIGHT];
+            (hand.base, hand.base_cmd, hand.q, hand.q_cmd) = (touch, touch, open, open);
+            hand.model.forward(&hand.base, &hand.q, &mut hand.frames);
+            hand.shapes.update(&hand.model, &hand.frames);
+        }
+        run(&mut sim, &command(RIGHT, &open, &touch), &mut t, 5);
+        assert_eq!(sim.opening(), Opening::Crushed, "touching alone does not open it");
+        assert!(sim.flap_grip.is_some(), "the thumb took hold of the flap");
+        let f = run(&mut sim, &command(RIGHT, &open, &pull), &mut t, 1500);
+        assert_eq!(sim.opening(), Opening::Open);
+        assert_eq!(f.objects.camera.opening_state, opening_state::OPEN);
     }
 }

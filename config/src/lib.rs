@@ -178,6 +178,35 @@ pub struct Scene {
     pub table: Table,
     #[serde(rename = "box")]
     pub box_: BoxConfig,
+    /// The fixed camera that looks for the opening area.
+    #[serde(default)]
+    pub camera: Camera,
+}
+
+/// `[scene.camera]`: a fixed camera with a view cone and a range. It sees the opening area when
+/// the area's centre lies inside the cone and the range, the opening face looks toward the
+/// camera, and no hand link is in the line of sight (the texture-based detector of the paper).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Camera {
+    /// Optical centre, m.
+    pub position_m: [f64; 3],
+    /// A point on the optical axis, m.
+    pub look_at_m: [f64; 3],
+    /// Full opening angle of the view cone, degrees.
+    pub fov_deg: f64,
+    /// Farthest distance at which the area is detected, m.
+    pub range_m: f64,
+    /// Largest angle between the opening face's normal and the direction to the camera at which
+    /// the area is still detected, degrees.
+    pub max_incidence_deg: f64,
+}
+
+impl Default for Camera {
+    fn default() -> Self {
+        // In front of the table, looking at the workspace above the box.
+        Self { position_m: [1.3, 0.0, 0.45], look_at_m: [0.5, 0.0, 0.2], fov_deg: 60.0, range_m: 1.5, max_incidence_deg: 60.0 }
+    }
 }
 
 /// `[scene.table]`: a cuboid whose top face is the support plane.
@@ -255,6 +284,44 @@ impl BoxConfig {
     fn default_rests_on() -> Face {
         Face::NegZ
     }
+
+    /// The opening area in the box frame: the middle third, along the box's longest edge, of the
+    /// opening face, or the whole face when it is an end face (the planner's crush and open cell).
+    /// Its centre, its outward unit normal and its half extents along the box axes (zero along the
+    /// normal).
+    pub fn opening_area(&self) -> OpeningArea {
+        let (axis, sign) = self.opening_face.axis_sign();
+        let longest = (1..3).fold(0, |m, i| if self.size_m[i] > self.size_m[m] { i } else { m });
+        let mut center = [0.0; 3];
+        center[axis] = sign * 0.5 * self.size_m[axis];
+        let mut normal = [0.0; 3];
+        normal[axis] = sign;
+        let mut half = [0.0; 3];
+        for (i, h) in half.iter_mut().enumerate() {
+            if i != axis {
+                *h = if i == longest && axis != longest { self.size_m[i] / 6.0 } else { 0.5 * self.size_m[i] };
+            }
+        }
+        OpeningArea { center, normal, half }
+    }
+}
+
+/// Where the opening area is on the box (box frame), see [`BoxConfig::opening_area`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OpeningArea {
+    pub center: [f64; 3],
+    pub normal: [f64; 3],
+    pub half: [f64; 3],
+}
+
+impl OpeningArea {
+    /// Whether the box-frame point `p` lies on the area (within `tol_m` of its face).
+    pub fn contains(&self, p: &[f64; 3], tol_m: f64) -> bool {
+        (0..3).all(|i| {
+            let d = (p[i] - self.center[i]).abs();
+            if self.normal[i] != 0.0 { d <= tol_m } else { d <= self.half[i] + tol_m }
+        })
+    }
 }
 
 impl Scene {
@@ -300,6 +367,13 @@ pub struct Sim {
     /// Stiffness turning penetration into a contact force, N/m (for reported joint torques).
     #[serde(default = "Sim::default_contact_stiffness")]
     pub contact_stiffness_n_m: f64,
+    /// Total contact force on the opening area that crushes it (its perforation gives), N.
+    #[serde(default = "Sim::default_crush_force")]
+    pub crush_force_n: f64,
+    /// How far the thumb must drag the crushed opening area's flap (away from the face or along
+    /// it) while touching it until the flap is open, m.
+    #[serde(default = "Sim::default_open_travel")]
+    pub open_travel_m: f64,
 }
 
 impl Sim {
@@ -312,6 +386,12 @@ impl Sim {
     fn default_contact_stiffness() -> f64 {
         20000.0
     }
+    fn default_crush_force() -> f64 {
+        6.0
+    }
+    fn default_open_travel() -> f64 {
+        0.03
+    }
 }
 
 impl Default for Sim {
@@ -320,6 +400,8 @@ impl Default for Sim {
             joint_time_constant_s: Self::default_joint_tau(),
             base_time_constant_s: Self::default_base_tau(),
             contact_stiffness_n_m: Self::default_contact_stiffness(),
+            crush_force_n: Self::default_crush_force(),
+            open_travel_m: Self::default_open_travel(),
         }
     }
 }
@@ -504,5 +586,27 @@ impl Setup {
             c.r#loop.rate_hz = r;
         }
         c.validate(&self.file)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tea_box(face: Face) -> BoxConfig {
+        BoxConfig { size_m: [0.06, 0.16, 0.10], position_xy_m: [0.5, 0.0], yaw_rad: 0.0, opening_face: face, rests_on: Face::NegZ }
+    }
+
+    #[test]
+    fn the_opening_area_is_the_middle_third_of_a_long_face_or_a_whole_end_face() {
+        let a = tea_box(Face::PosX).opening_area();
+        assert_eq!(a.center, [0.03, 0.0, 0.0]);
+        assert_eq!(a.normal, [1.0, 0.0, 0.0]);
+        assert!((a.half[1] - 0.16 / 6.0).abs() < 1e-12 && (a.half[2] - 0.05).abs() < 1e-12 && a.half[0] == 0.0);
+        assert!(a.contains(&[0.03, 0.02, -0.04], 1e-3) && !a.contains(&[0.03, 0.03, 0.0], 1e-3) && !a.contains(&[0.02, 0.0, 0.0], 1e-3));
+        // An end face (normal along the longest edge) is whole.
+        let e = tea_box(Face::NegY).opening_area();
+        assert_eq!((e.center, e.normal), ([0.0, -0.08, 0.0], [0.0, -1.0, 0.0]));
+        assert!((e.half[0] - 0.03).abs() < 1e-12 && (e.half[2] - 0.05).abs() < 1e-12);
     }
 }

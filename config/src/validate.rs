@@ -115,6 +115,18 @@ impl Config {
         c.positive("sim.joint_time_constant_s", self.sim.joint_time_constant_s)?;
         c.positive("sim.base_time_constant_s", self.sim.base_time_constant_s)?;
         c.positive("sim.contact_stiffness_n_m", self.sim.contact_stiffness_n_m)?;
+        c.positive("sim.crush_force_n", self.sim.crush_force_n)?;
+        c.positive("sim.open_travel_m", self.sim.open_travel_m)?;
+        let cam = &self.scene.camera;
+        c.finite3("scene.camera.position_m", &cam.position_m)?;
+        c.finite3("scene.camera.look_at_m", &cam.look_at_m)?;
+        let axis: f64 = (0..3).map(|i| (cam.look_at_m[i] - cam.position_m[i]).powi(2)).sum::<f64>().sqrt();
+        if axis < 1e-6 {
+            return Err(c.fail("scene.camera.look_at_m", format!("{:?}", cam.look_at_m), "must differ from scene.camera.position_m"));
+        }
+        c.in_range("scene.camera.fov_deg", cam.fov_deg, 1.0, 179.0)?;
+        c.positive("scene.camera.range_m", cam.range_m)?;
+        c.in_range("scene.camera.max_incidence_deg", cam.max_incidence_deg, 1.0, 90.0)?;
         c.positive("planner.grasp_torque_nm", self.planner.grasp_torque_nm)?;
         let r = &self.planner.reach;
         c.positive("planner.reach.position_tolerance_m", r.position_tolerance_m)?;

@@ -169,10 +169,21 @@ pub struct CameraReport {
     /// Face of the box (box frame) that carries the opening area when detected: 0 +x, 1 -x, 2 +y,
     /// 3 -y, 4 +z, 5 -z; -1 while unknown.
     pub opening_face: i32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// State of the opening area as the bridge knows it: [`opening_state`] (always reported,
+    /// seen or not).
+    pub opening_state: u32,
     /// Centre of the detected opening area in the box frame, m.
     pub opening_center_box_m: [f64; 3],
+}
+
+/// Values of [`CameraReport::opening_state`].
+pub mod opening_state {
+    /// Untouched.
+    pub const INTACT: u32 = 0;
+    /// Pressed in (its perforation gave): the flap can be pinched.
+    pub const CRUSHED: u32 = 1;
+    /// The flap is open: the box is open.
+    pub const OPEN: u32 = 2;
 }
 
 /// Service `state/objects`, bridge -> planner, once per bridge cycle, same `seq` as `state/joints`.

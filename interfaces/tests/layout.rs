@@ -45,6 +45,7 @@ fn object_poses() {
     assert_eq!(offset_of!(CameraReport, box_visible), 0);
     assert_eq!(offset_of!(CameraReport, opening_visible), 4);
     assert_eq!(offset_of!(CameraReport, opening_face), 8);
+    assert_eq!(offset_of!(CameraReport, opening_state), 12);
     assert_eq!(offset_of!(CameraReport, opening_center_box_m), 16);
     assert_eq!(size_of::<ObjectPoses>(), 200);
 }

@@ -31,6 +31,35 @@ pub fn cuboid(size: &Vector3<f64>) -> Cuboid {
     Cuboid::new(Vector::new(0.5 * size.x, 0.5 * size.y, 0.5 * size.z))
 }
 
+/// Whether any of `hands`' collision boxes cuts the segment from `a` to `b` (a line of sight).
+///
+/// # Real-time
+/// No allocation: a bounding-sphere test per box, a ray cast for the few it cannot rule out.
+pub fn segment_blocked(hands: &[&HandShapes], a: &Point3<f64>, b: &Point3<f64>) -> bool {
+    use parry3d_f64::query::{Ray, RayCast};
+    let d = b - a;
+    let len = d.norm();
+    if len < 1e-9 {
+        return false;
+    }
+    let u = d / len;
+    let ray = Ray::new(Vector::new(a.x, a.y, a.z), Vector::new(u.x, u.y, u.z));
+    for shapes in hands {
+        for k in 0..shapes.links.len() {
+            let c = shapes.poses[k].translation.vector - a.coords;
+            let along = c.dot(&u).clamp(0.0, len);
+            let r = shapes.cuboids[k].half_extents.length();
+            if (c - u * along).norm() > r {
+                continue;
+            }
+            if shapes.cuboids[k].cast_ray(&shapes.parry_poses[k], &ray, len, true).is_some() {
+                return true;
+            }
+        }
+    }
+    false
+}
+
 /// The collision boxes of one hand, placed in the world by [`Self::update`].
 #[derive(Debug, Clone)]
 pub struct HandShapes {
