@@ -37,6 +37,10 @@ pub struct GroupDistances(pub [f64; GROUPS]);
 
 impl GroupDistances {
     /// Measures `hand` against `obstacles` and the links of `other` (the other hand).
+    ///
+    /// A pair is queried only when its bounding spheres could be closer than both the range and
+    /// the group's minimum found so far (exact: a pair that cannot beat the minimum cannot change
+    /// it).
     pub fn measure(hand: &HandShapes, obstacles: &[Obstacle], other: Option<&HandShapes>) -> Self {
         let mut d = [f64::INFINITY; GROUPS];
         for k in 0..hand.links.len() {
@@ -44,7 +48,7 @@ impl GroupDistances {
             let c = hand.poses[k].translation.vector;
             let r = hand.cuboids[k].half_extents.length();
             for o in obstacles {
-                if (c - o.center).norm() - r - o.radius > RANGE_M {
+                if (c - o.center).norm() - r - o.radius > RANGE_M.min(d[g]) {
                     continue;
                 }
                 if let Ok(Some(c)) = query::contact(&hand.parry_poses[k], &hand.cuboids[k], &o.pose, &o.shape, RANGE_M) {
@@ -54,7 +58,7 @@ impl GroupDistances {
             if let Some(other) = other {
                 for j in 0..other.links.len() {
                     let rj = other.cuboids[j].half_extents.length();
-                    if (c - other.poses[j].translation.vector).norm() - r - rj > RANGE_M {
+                    if (c - other.poses[j].translation.vector).norm() - r - rj > RANGE_M.min(d[g]) {
                         continue;
                     }
                     if let Ok(Some(c)) =
@@ -66,5 +70,51 @@ impl GroupDistances {
             }
         }
         Self(d)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    /// The culled measurement equals querying every pair within range.
+    #[test]
+    fn culling_does_not_change_the_group_minima() {
+        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+        let (right, left) = (&setup.hands[0], &setup.hands[1]);
+        let sc = &setup.config.scene;
+        let obstacles = [
+            Obstacle::new(&Vector3::from(sc.box_.size_m), &sc.box_pose()),
+            Obstacle::new(&Vector3::from(sc.table.size_m), &sc.table.center_pose()),
+        ];
+        let (mut rf, mut lf) = (right.new_frames(), left.new_frames());
+        let (mut rs, mut ls) = (HandShapes::new(right), HandShapes::new(left));
+        let lb = setup.config.hands.left.base_pose.to_isometry();
+        left.forward(&Isometry3::from_parts(Translation3::new(0.5, 0.25, 0.2), lb.rotation), &left.open(), &mut lf);
+        ls.update(left, &lf);
+        let rb = setup.config.hands.right.base_pose.to_isometry();
+        for i in 0..40 {
+            let s = i as f64 / 40.0;
+            let pose = Isometry3::from_parts(
+                Translation3::new(0.45 + 0.1 * (7.0 * s).sin(), -0.45 + 0.4 * s, 0.05 + 0.25 * (1.0 - s)),
+                UnitQuaternion::from_euler_angles(0.3 * (5.0 * s).cos(), 0.2 * s, 0.5 * s) * rb.rotation,
+            );
+            right.forward(&pose, &right.open(), &mut rf);
+            rs.update(right, &rf);
+            let got = GroupDistances::measure(&rs, &obstacles, Some(&ls));
+            let mut want = [f64::INFINITY; GROUPS];
+            for k in 0..rs.links.len() {
+                let g = rs.groups[k].index();
+                let others =
+                    obstacles.iter().map(|o| (o.pose, o.shape)).chain((0..ls.links.len()).map(|j| (ls.parry_poses[j], ls.cuboids[j])));
+                for (p, sh) in others {
+                    if let Ok(Some(c)) = query::contact(&rs.parry_poses[k], &rs.cuboids[k], &p, &sh, RANGE_M) {
+                        want[g] = want[g].min(c.dist);
+                    }
+                }
+            }
+            assert_eq!(got.0, want, "pose {i}");
+        }
     }
 }
