@@ -23,6 +23,7 @@ pub mod daemon;
 pub mod distance;
 pub mod grasp_motion;
 pub mod reach;
+pub mod search;
 pub mod vector_field;
 
 pub use daemon::{PlannerError, PlannerLoop, PlannerStats};

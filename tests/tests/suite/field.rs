@@ -475,3 +475,63 @@ fn a_box_carried_by_the_other_hand_is_grasped_while_it_moves() {
     }
     assert!(rig.frame.objects.box_pose.position_m[2] - z0 > 0.02, "the left hand carries the box");
 }
+
+/// Task 2: the right hand holds the box, lifts it and turns it before the camera until the
+/// camera reports the opening area; the face found is the one that carries it, wherever that is
+/// and however the box stands, and the box never leaves the hand.
+#[test]
+fn the_camera_search_finds_the_opening_area_on_any_candidate_face() {
+    use preshape_planner::search::{CameraSearch, SearchOptions, SearchPhase};
+    let op = "opening_face = \"+x\"";
+    let cases: [(&[(&str, &str)], i32); 5] = [
+        (&[], 0),
+        (&[(op, "opening_face = \"-x\"")], 1),
+        (&[(op, "opening_face = \"+z\"")], 4),
+        // Upside down: the opening area on the face that now looks down.
+        (&[(op, "opening_face = \"-z\""), ("rests_on = \"-z\"", "rests_on = \"+z\"")], 5),
+        (&[("yaw_rad = 0.0", "yaw_rad = 1.2")], 0),
+    ];
+    for (edits, face) in cases {
+        let to = format!("{edits:?}");
+        let (_dir, path) = preshape_tests::config_with(edits);
+        let setup = preshape_config::Setup::load(&path).expect("scene");
+        let model = &setup.hands[RIGHT];
+        let mut rig = Rig::new(&setup);
+        let obstacles = scene_obstacles(&setup, &[]);
+        let start = setup.config.hands.right.base_pose.to_isometry();
+        let mut grasp =
+            GraspMotion::new(model, FieldOptions::default(), start, rig.frame.joints.hands[RIGHT].position_rad, preshape_goal(&setup));
+        for _ in 0..20_000 {
+            if grasp.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3).phase == Phase::Done {
+                break;
+            }
+            rig.send(&grasp, 0.4, 0.0);
+        }
+        grasp.close(0.4);
+        for _ in 0..1500 {
+            grasp.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+            rig.send(&grasp, 0.4, 0.0);
+        }
+        assert_eq!(rig.frame.objects.held_by, RIGHT as i32, "{to}: the right hand holds the box");
+        let box_pose = iso_from_pose(&rig.frame.objects.box_pose).expect("box pose");
+        let camera = nalgebra::Point3::from(setup.config.scene.camera.position_m);
+        let size = Vector3::from(rig.frame.objects.box_size_m);
+        let mut search = CameraSearch::new(grasp.base, box_pose, &size, &camera, SearchOptions::default());
+        let mut found = None;
+        for _ in 0..30_000 {
+            let phase = search.tick(&rig.frame.objects.camera, 1e-3);
+            rig.set(RIGHT, &grasp.q, &search.base, 0.4);
+            rig.step();
+            assert_eq!(rig.frame.objects.held_by, RIGHT as i32, "{to}: the box stays in the hand during the search");
+            match phase {
+                SearchPhase::Found(f) => {
+                    found = Some(f);
+                    break;
+                }
+                SearchPhase::NotFound => break,
+                _ => {}
+            }
+        }
+        assert_eq!(found, Some(face), "{to}: the face the camera found ({:?})", search.phase());
+    }
+}

@@ -1,0 +1,199 @@
+//! The camera's search for the opening area (the paper's task 2, "find the opening area with the
+//! camera while rotating the box"): the hand that holds the box lifts it, turns it about the
+//! vertical so that its longest edge lies across the camera's line of sight, then turns it about
+//! that edge a quarter turn at a time, so each face containing the longest edge (the search area
+//! `G_c`) faces the camera in turn (straight on and turned aside, to look past the holding hand),
+//! until the camera reports the opening area.
+//!
+//! The holding hand carries the box rigidly, so each view of the box is a pose of the hand base:
+//! `base = box_view * box_start^-1 * base_start`. The commanded base moves toward it within speed
+//! limits; at each view the search dwells while the hand settles. The camera's report is watched
+//! all along: the search ends as soon as the opening area is seen.
+//!
+//! # Real-time
+//! [`CameraSearch::tick`] does not allocate.
+
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use preshape_interfaces::CameraReport;
+use preshape_model::motion::step_pose_toward;
+
+/// Views: each of the four faces that contain the longest edge, straight on and turned 40° to
+/// either side about the vertical (to look past the holding hand).
+pub const VIEWS: usize = 12;
+
+/// Turns about the vertical tried at each quarter turn, rad.
+const ASIDE: [f64; 3] = [0.0, 0.7, -0.7];
+
+/// Where the search is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SearchPhase {
+    /// Moving the box to view `n`.
+    Turning(usize),
+    /// At view `n`, waiting for the hand to settle and the camera to look.
+    Looking(usize),
+    /// The camera reported the opening area on this face (box frame, the wire's face index).
+    Found(i32),
+    /// No view showed it.
+    NotFound,
+}
+
+/// Settings of the search.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SearchOptions {
+    /// How far the box is lifted above where it was grasped, m.
+    pub lift_m: f64,
+    /// Speed limits of the commanded hand base.
+    pub speed_m_s: f64,
+    pub angular_speed_rad_s: f64,
+    /// How long to look at each view after the commanded base arrived, s (covers the hand's lag).
+    pub look_s: f64,
+}
+
+impl Default for SearchOptions {
+    fn default() -> Self {
+        Self { lift_m: 0.25, speed_m_s: 0.15, angular_speed_rad_s: 0.8, look_s: 0.4 }
+    }
+}
+
+/// The search, tick by tick.
+#[derive(Debug, Clone)]
+pub struct CameraSearch {
+    options: SearchOptions,
+    /// Hand base poses of the views.
+    views: [Isometry3<f64>; VIEWS],
+    phase: SearchPhase,
+    looked_s: f64,
+    /// The commanded hand base.
+    pub base: Isometry3<f64>,
+}
+
+impl CameraSearch {
+    /// A search by the hand at `base` holding the box at `box_pose` (edges `box_size`, m), for a
+    /// camera at `camera`.
+    pub fn new(
+        base: Isometry3<f64>,
+        box_pose: Isometry3<f64>,
+        box_size: &Vector3<f64>,
+        camera: &Point3<f64>,
+        options: SearchOptions,
+    ) -> Self {
+        let longest = (1..3).fold(0, |m, i| if box_size[i] > box_size[m] { i } else { m });
+        let centre = box_pose.translation.vector + Vector3::z() * options.lift_m;
+        let edge = box_pose.rotation * Vector3::ith(longest, 1.0);
+        // The longest edge across the line of sight, horizontal: the turns about it then show
+        // each long face to the camera.
+        let mut sight = camera.coords - centre;
+        sight.z = 0.0;
+        let across = Vector3::z().cross(&sight).try_normalize(1e-9).unwrap_or_else(Vector3::y);
+        let flat = Vector3::new(edge.x, edge.y, 0.0).try_normalize(1e-9).unwrap_or(across);
+        // Of the two directions across, the one the edge is nearer to (the smaller turn).
+        let target = if flat.dot(&across) >= 0.0 { across } else { -across };
+        let level = UnitQuaternion::rotation_between(&edge, &target).unwrap_or_else(UnitQuaternion::identity);
+        let grip = box_pose.inverse() * base;
+        let axis = Unit::new_normalize(target);
+        let views = core::array::from_fn(|v| {
+            let (k, a) = (v / ASIDE.len(), ASIDE[v % ASIDE.len()]);
+            let turn = UnitQuaternion::from_axis_angle(&axis, k as f64 * core::f64::consts::FRAC_PI_2);
+            let aside = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a);
+            Isometry3::from_parts(Translation3::from(centre), aside * turn * level * box_pose.rotation) * grip
+        });
+        Self { options, views, phase: SearchPhase::Turning(0), looked_s: 0.0, base }
+    }
+
+    pub fn phase(&self) -> SearchPhase {
+        self.phase
+    }
+
+    /// The hand base pose of view `n`.
+    pub fn view(&self, n: usize) -> Isometry3<f64> {
+        self.views[n.min(VIEWS - 1)]
+    }
+
+    /// One tick of `dt` s with what the camera reports now; moves `self.base`.
+    pub fn tick(&mut self, camera: &CameraReport, dt: f64) -> SearchPhase {
+        let o = self.options;
+        if matches!(self.phase, SearchPhase::Turning(_) | SearchPhase::Looking(_))
+            && camera.opening_visible == 1
+            && camera.opening_face >= 0
+        {
+            self.phase = SearchPhase::Found(camera.opening_face);
+            return self.phase;
+        }
+        match self.phase {
+            SearchPhase::Turning(n) => {
+                let (next, limited) = step_pose_toward(&self.base, &self.views[n], o.speed_m_s * dt, o.angular_speed_rad_s * dt);
+                self.base = next;
+                if !limited {
+                    self.phase = SearchPhase::Looking(n);
+                    self.looked_s = 0.0;
+                }
+            }
+            SearchPhase::Looking(n) => {
+                self.looked_s += dt;
+                if self.looked_s >= o.look_s {
+                    self.phase = if n + 1 < VIEWS { SearchPhase::Turning(n + 1) } else { SearchPhase::NotFound };
+                }
+            }
+            SearchPhase::Found(_) | SearchPhase::NotFound => {}
+        }
+        self.phase
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn search() -> CameraSearch {
+        let box_pose = Isometry3::translation(0.5, 0.0, 0.05);
+        let base = Isometry3::translation(0.5, -0.1, 0.2);
+        CameraSearch::new(base, box_pose, &Vector3::new(0.06, 0.16, 0.10), &Point3::new(1.3, 0.0, 0.45), SearchOptions::default())
+    }
+
+    #[test]
+    fn every_view_is_tried_then_the_search_gives_up() {
+        let mut s = search();
+        let unseen = CameraReport { opening_face: -1, ..CameraReport::default() };
+        let mut views = Vec::new();
+        for _ in 0..200_000 {
+            let p = s.tick(&unseen, 1e-3);
+            if let SearchPhase::Looking(n) = p
+                && views.last() != Some(&n)
+            {
+                views.push(n);
+            }
+            if p == SearchPhase::NotFound {
+                break;
+            }
+        }
+        assert_eq!(views, (0..VIEWS).collect::<Vec<_>>());
+        assert_eq!(s.phase(), SearchPhase::NotFound);
+        // The views lift the box and keep the grip: the base stays at its distance from the box.
+        for n in 0..VIEWS {
+            let v = s.view(n);
+            let d: f64 = (v.translation.vector - Vector3::new(0.5, 0.0, 0.3)).norm();
+            let grip: f64 = Vector3::new(0.0, -0.1, 0.15).norm();
+            assert!((d - grip).abs() < 1e-9, "view {n}: {d}");
+        }
+    }
+
+    #[test]
+    fn the_search_stops_where_the_camera_sees_the_opening_area() {
+        let mut s = search();
+        let seen = CameraReport { opening_visible: 1, opening_face: 1, ..CameraReport::default() };
+        let unseen = CameraReport { opening_face: -1, ..CameraReport::default() };
+        let mut t = 0;
+        loop {
+            let report = if matches!(s.phase(), SearchPhase::Looking(2)) { &seen } else { &unseen };
+            if let SearchPhase::Found(f) = s.tick(report, 1e-3) {
+                assert_eq!(f, 1);
+                break;
+            }
+            t += 1;
+            assert!(t < 100_000, "never found");
+        }
+        let at = s.base;
+        s.tick(&unseen, 1e-3);
+        assert_eq!(s.base, at, "the hand stays where the area was seen");
+    }
+}
