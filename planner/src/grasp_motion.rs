@@ -101,6 +101,12 @@ pub struct GraspMotion {
     /// Tolerances of "at the preshape".
     pub position_tolerance_m: f64,
     pub joint_tolerance_rad: f64,
+    /// A preshape whose base is in place and whose joints have stopped within this of their goal
+    /// (held off by the object's repulsion) counts as reached, rad.
+    pub settled_joint_tolerance_rad: f64,
+    /// Ticks the joint error has not improved (see `settled_joint_tolerance_rad`), and the best.
+    settle_ticks: u32,
+    best_joint_error: f64,
     /// How far an escape goes up, m.
     pub escape_height_m: f64,
     /// Joint torque limit of the grasp stage for the bridge, N m (0: the bridge's default).
@@ -128,6 +134,9 @@ impl GraspMotion {
             waypoint_tolerance_m: 0.01,
             position_tolerance_m: 2e-3,
             joint_tolerance_rad: 0.01,
+            settled_joint_tolerance_rad: 0.1,
+            settle_ticks: 0,
+            best_joint_error: f64::INFINITY,
             escape_height_m: 0.08,
             max_torque_nm: 0.0,
             fitted: false,
@@ -239,11 +248,20 @@ impl GraspMotion {
             thumb_touching,
             &mut self.motion,
         );
-        if self.phase == Phase::Preshape
-            && report.base_error_m < self.position_tolerance_m
-            && report.joint_error_rad < self.joint_tolerance_rad
-        {
-            self.phase = Phase::Done;
+        if self.phase == Phase::Preshape && report.base_error_m < self.position_tolerance_m {
+            // Settled: no improvement of the joint error by 1% over 200 ticks.
+            if report.joint_error_rad < 0.99 * self.best_joint_error {
+                self.best_joint_error = report.joint_error_rad;
+                self.settle_ticks = 0;
+            } else {
+                self.settle_ticks += 1;
+            }
+            let settled = self.settle_ticks >= 200 && report.joint_error_rad < self.settled_joint_tolerance_rad;
+            if report.joint_error_rad < self.joint_tolerance_rad || settled {
+                self.phase = Phase::Done;
+            }
+        } else {
+            (self.settle_ticks, self.best_joint_error) = (0, f64::INFINITY);
         }
         if !matches!(self.phase, Phase::Done | Phase::Grasp) && self.stall.update(report.base_error_m + 0.02 * report.joint_error_rad) {
             self.escapes += 1;

@@ -24,6 +24,7 @@ pub mod distance;
 pub mod grasp_motion;
 pub mod reach;
 pub mod search;
+pub mod sequencer;
 pub mod vector_field;
 
 pub use daemon::{PlannerError, PlannerLoop, PlannerStats};

@@ -7,8 +7,9 @@
 //!
 //! The holding hand carries the box rigidly, so each view of the box is a pose of the hand base:
 //! `base = box_view * box_start^-1 * base_start`. The commanded base moves toward it within speed
-//! limits; at each view the search dwells while the hand settles. The camera's report is watched
-//! all along: the search ends as soon as the opening area is seen.
+//! limits; at each view the search dwells while the hand settles, and ends as soon as the camera
+//! reports the opening area (so it ends with the box lifted, the opening face toward the camera,
+//! ready for the regrasp).
 //!
 //! # Real-time
 //! [`CameraSearch::tick`] does not allocate.
@@ -112,7 +113,7 @@ impl CameraSearch {
     /// One tick of `dt` s with what the camera reports now; moves `self.base`.
     pub fn tick(&mut self, camera: &CameraReport, dt: f64) -> SearchPhase {
         let o = self.options;
-        if matches!(self.phase, SearchPhase::Turning(_) | SearchPhase::Looking(_))
+        if matches!(self.phase, SearchPhase::Looking(_))
             && camera.opening_visible == 1
             && camera.opening_face >= 0
         {

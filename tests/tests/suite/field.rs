@@ -55,7 +55,12 @@ impl Rig {
 
     /// Sends the commands and steps 1 ms.
     pub fn step(&mut self) {
-        self.sim.write_command(&self.cmd).expect("command");
+        self.cmd_step(&self.cmd.clone());
+    }
+
+    /// Sends `cmd` (both hands) and steps 1 ms.
+    pub fn cmd_step(&mut self, cmd: &Command) {
+        self.sim.write_command(cmd).expect("command");
         self.t += 1_000_000;
         self.sim.read_state(self.t, &mut self.frame).expect("state");
     }
@@ -534,4 +539,61 @@ fn the_camera_search_finds_the_opening_area_on_any_candidate_face() {
         }
         assert_eq!(found, Some(face), "{to}: the face the camera found ({:?})", search.phase());
     }
+}
+
+/// Runs the sequencer against the embedded simulator until the box is open, the sequence failed,
+/// or `max_s` of simulated time; returns the steps with their start times and the sequencer.
+pub fn run_sequence(setup: &preshape_config::Setup, max_s: f64) -> (Vec<(preshape_planner::sequencer::Step, f64)>, Result<(), String>) {
+    use preshape_planner::sequencer::{Observed, Sequencer, SequencerOptions, Step};
+    let mut seq = match Sequencer::new(setup, SequencerOptions::default()) {
+        Ok(s) => s,
+        Err(e) => return (Vec::new(), Err(e)),
+    };
+    let mut rig = Rig::new(setup);
+    let table = scene_obstacles(setup, &[])[1];
+    let mut cmd = Command::default();
+    let mut steps = vec![(seq.step(), 0.0)];
+    for tick in 0..(max_s * 1000.0) as usize {
+        let t = tick as f64 * 1e-3;
+        let f = &rig.frame;
+        let step = seq.tick(&Observed { joints: &f.joints, bases: &f.bases, objects: &f.objects }, &table, 1e-3, &mut cmd);
+        if std::env::var("SEQDBG").is_ok() && tick % 1000 == 0 {
+            eprintln!("t {t} {step:?} R {:?} L {:?} held {} lc {:#b} rc {:#b} open {}", seq.motion_status(0).map(|s| (s.phase, s.field.base_error_m, s.escapes, s.field.min_distance_m)), seq.motion_status(1).map(|s| (s.phase, s.field.base_error_m, s.field.joint_error_rad, s.field.min_distance_m)), f.objects.held_by, f.joints.hands[1].contact_groups, f.joints.hands[0].contact_groups, f.objects.camera.opening_state);
+        }
+        if std::env::var("SEQDBG").is_ok() && tick == 20000 {
+            let m = &setup.hands[1];
+            let (mut fr, mut sh) = (m.new_frames(), HandShapes::new(m));
+            m.forward(&iso_from_pose(&f.bases.poses[1]).unwrap(), &f.joints.hands[1].position_rad, &mut fr);
+            sh.update(m, &fr);
+            let rm = &setup.hands[0];
+            let (mut rf, mut rs) = (rm.new_frames(), HandShapes::new(rm));
+            rm.forward(&iso_from_pose(&f.bases.poses[0]).unwrap(), &f.joints.hands[0].position_rad, &mut rf);
+            rs.update(rm, &rf);
+            let bo = Obstacle::new(&Vector3::from(f.objects.box_size_m), &iso_from_pose(&f.objects.box_pose).unwrap());
+            for k in 0..sh.links.len() {
+                let db = query::contact(&sh.parry_poses[k], &sh.cuboids[k], &bo.pose, &bo.shape, 1.0).unwrap().map(|c| c.dist);
+                let dr = (0..rs.links.len()).filter_map(|j| query::contact(&sh.parry_poses[k], &sh.cuboids[k], &rs.parry_poses[j], &rs.cuboids[j], 1.0).unwrap().map(|c| c.dist)).fold(f64::INFINITY, f64::min);
+                eprintln!("LINK {} box {db:?} right {dr:.4}", m.links()[sh.links[k]].name);
+            }
+        }
+        if steps.last().is_some_and(|(s, _)| *s != step) {
+            steps.push((step, t));
+        }
+        match step {
+            Step::Done => return (steps, Ok(())),
+            Step::Failed => return (steps, Err(seq.failure().unwrap_or("failed").to_owned())),
+            _ => {}
+        }
+        rig.cmd_step(&cmd);
+    }
+    let why = format!("still at step {:?} after {max_s} s", seq.step());
+    (steps, Err(why))
+}
+
+#[test]
+fn the_papers_box_is_opened_by_the_sequencer_in_the_simulator() {
+    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+    let (steps, result) = run_sequence(&setup, 120.0);
+    eprintln!("{steps:?}");
+    assert!(result.is_ok(), "{result:?}; steps {steps:?}");
 }

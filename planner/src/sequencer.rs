@@ -1,0 +1,549 @@
+//! The task sequencer (paper Table I): the box opening, step by step, from what the bridge
+//! reports, commanding both hands.
+//!
+//! | step | what | ends when | fails when |
+//! |---|---|---|---|
+//! | 1 grasp | the right hand's first grasp (section III), reached with the vector field and closed along the internal forces | the right hand holds the box | no preshape reached, not held in time |
+//! | 2 search | the camera search ([`crate::search`]) while the right hand turns the box | the camera reports the opening area | no view shows it |
+//! | 3 regrasp | replanned with the face found: the left hand's grasp away from the opening area, reached while the right hand holds the box with the opening face toward the camera, closed | the left hand's thumb and fingers are on the box | not reached or not holding in time |
+//! | 4 release | the right hand opens and backs off | the left hand holds the box alone | the box is dropped |
+//! | 5 crush | the right hand's fingertips in front of the opening area, then pressing along its normal with the crush torque limit | the area is crushed | pressed too deep without effect |
+//! | 6 open | the thumb brought to the crushed area (desired collision: the thumb touches, the rest keep clear), then drawn away | the flap is open | not open after the pull |
+//!
+//! (The paper's five tasks; the hand-over of task 3 is split into regrasp and release.) Each step has a
+//! timeout. The plan is made from the scene at start-up, and made again after the search with the
+//! face the camera found; the left hand's grasp is placed on the box where the box is then.
+//!
+//! # Real-time
+//! [`Sequencer::tick`] does not allocate, except in the one tick that replans after the search
+//! (a few milliseconds; moving it off the control thread is still to do).
+
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use preshape_config::Setup;
+use preshape_interfaces::{
+    Command, CommandMode, HANDS, HandBasePoses, JointStates, LEFT, ObjectPoses, RIGHT, opening_state,
+};
+use preshape_model::geometry::HandShapes;
+use preshape_model::wire::{iso_from_pose, pose_from_iso};
+use preshape_model::{Finger, Frames, Group, HandModel, NQ};
+
+use crate::area::Face;
+use crate::distance::Obstacle;
+use crate::grasp_motion::{GraspGoal, GraspMotion, Phase};
+use crate::plan::{GraspPlanner, Scene, plan};
+use crate::priority::{Actor, DEFAULT_PROCEDURE, Procedure};
+use crate::search::{CameraSearch, SearchOptions, SearchPhase};
+use crate::vector_field::{Contact, FieldOptions};
+
+/// The steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Step {
+    Grasp,
+    Search,
+    Regrasp,
+    Release,
+    Crush,
+    Open,
+    /// The box is open.
+    Done,
+    /// Stopped; [`Sequencer::failure`] says why.
+    Failed,
+}
+
+impl Step {
+    pub const fn name(self) -> &'static str {
+        match self {
+            Step::Grasp => "grasp the box with the right hand",
+            Step::Search => "find the opening area with the camera while rotating the box",
+            Step::Regrasp => "regrasp with the left hand away from the opening area",
+            Step::Release => "release the right hand",
+            Step::Crush => "crush the opening area with the right hand",
+            Step::Open => "pinch and open the opening area",
+            Step::Done => "done",
+            Step::Failed => "failed",
+        }
+    }
+
+    /// The paper's task number (1-5) of the step.
+    pub const fn task(self) -> u32 {
+        match self {
+            Step::Grasp => 1,
+            Step::Search => 2,
+            Step::Regrasp | Step::Release => 3,
+            Step::Crush => 4,
+            Step::Open | Step::Done | Step::Failed => 5,
+        }
+    }
+
+    /// Longest time the step may take, s.
+    pub const fn timeout_s(self) -> f64 {
+        match self {
+            Step::Grasp => 30.0,
+            Step::Search => 60.0,
+            Step::Regrasp => 30.0,
+            Step::Release => 5.0,
+            Step::Crush => 20.0,
+            Step::Open => 20.0,
+            Step::Done | Step::Failed => f64::INFINITY,
+        }
+    }
+}
+
+/// What the bridge reported this cycle.
+#[derive(Debug, Clone, Copy)]
+pub struct Observed<'a> {
+    pub joints: &'a JointStates,
+    pub bases: &'a HandBasePoses,
+    pub objects: &'a ObjectPoses,
+}
+
+/// Settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SequencerOptions {
+    /// Joint torque limit of a holding grasp, N m.
+    pub grasp_torque_nm: f64,
+    /// Joint torque limit of the crush, N m.
+    pub crush_torque_nm: f64,
+    /// Speed of the crush's press and of the opening's pull, m/s.
+    pub press_speed_m_s: f64,
+    /// Deepest the crush presses past the face before it gives up, m.
+    pub max_press_m: f64,
+    /// How far the thumb pulls the flap, m.
+    pub pull_m: f64,
+    /// How long a hold must last before it counts, s.
+    pub settle_s: f64,
+}
+
+impl Default for SequencerOptions {
+    fn default() -> Self {
+        Self { grasp_torque_nm: 0.4, crush_torque_nm: 1.5, press_speed_m_s: 0.02, max_press_m: 0.03, pull_m: 0.06, settle_s: 0.2 }
+    }
+}
+
+/// Sub-phases of the crush and open steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Work {
+    Approach,
+    Press,
+    Retreat,
+}
+
+/// The sequencer.
+#[derive(Debug)]
+pub struct Sequencer {
+    models: [HandModel; HANDS],
+    planner: GraspPlanner,
+    procedure: Procedure,
+    scene: Scene,
+    options: SequencerOptions,
+    step: Step,
+    step_s: f64,
+    settled_s: f64,
+    failure: Option<String>,
+    /// Motions of the right and left hand (to their grasps, or to the crush and open poses).
+    motions: [Option<GraspMotion>; HANDS],
+    search: Option<CameraSearch>,
+    /// The face the camera found.
+    found: Option<Face>,
+    work: Work,
+    pressed_m: f64,
+    /// Commanded state of each hand (what goes out when no motion drives it).
+    base: [Isometry3<f64>; HANDS],
+    q: [[f64; NQ]; HANDS],
+    torque: [f64; HANDS],
+    started: bool,
+    obstacles: Vec<Obstacle>,
+    frames: [Frames; HANDS],
+    shapes: [HandShapes; HANDS],
+    /// Box pose when the right hand's grasp was planned (the scene's).
+    box0: Isometry3<f64>,
+    box_config: preshape_config::BoxConfig,
+    camera: [f64; 3],
+    /// What each hand's motion reported last.
+    status: [Option<crate::grasp_motion::MotionStatus>; HANDS],
+}
+
+fn obstacle_of(shapes: &HandShapes, k: usize) -> Obstacle {
+    Obstacle { shape: shapes.cuboids[k], pose: shapes.parry_poses[k], center: shapes.poses[k].translation.vector, radius: shapes.cuboids[k].half_extents.length() }
+}
+
+/// The hand base pose that puts `finger`'s tip (joints `q`) at `target`, the tip's direction from
+/// the base along `dir`, turning the hand from `current` as little as possible.
+pub fn place_fingertip(
+    model: &HandModel,
+    frames: &mut Frames,
+    current: &UnitQuaternion<f64>,
+    q: &[f64; NQ],
+    finger: Finger,
+    target: &Point3<f64>,
+    dir: &Vector3<f64>,
+) -> Isometry3<f64> {
+    model.forward(&Isometry3::from_parts(Translation3::identity(), *current), q, frames);
+    let tip = model.fingertip(frames, finger).coords;
+    let turn = UnitQuaternion::rotation_between(&tip, dir).unwrap_or_else(|| {
+        let perp = if tip.x.abs() < 0.9 * tip.norm() { tip.cross(&Vector3::x()) } else { tip.cross(&Vector3::y()) };
+        UnitQuaternion::from_axis_angle(&Unit::new_normalize(perp), core::f64::consts::PI)
+    });
+    Isometry3::from_parts(Translation3::from(target.coords - turn * tip), turn * current)
+}
+
+impl Sequencer {
+    /// Plans the scene of `setup` (allocates; setup). Fails with the planner's reasons when the
+    /// task is infeasible.
+    pub fn new(setup: &Setup, options: SequencerOptions) -> Result<Self, String> {
+        let procedure = Procedure::load(DEFAULT_PROCEDURE).map_err(|e| e.to_string())?;
+        let planner = GraspPlanner::new(setup);
+        let scene = Scene::from_setup(setup);
+        let p = plan(&procedure, &scene, &planner);
+        if let crate::plan::PlanStatus::Infeasible { reasons } = &p.status {
+            return Err(format!("the task is infeasible: {}", reasons.join("; ")));
+        }
+        let (pb, pre) = p
+            .grasps
+            .iter()
+            .zip(&p.preshapes)
+            .find_map(|(g, c)| (g.actor == Actor::Right).then_some(c.clone()).flatten())
+            .ok_or("no grasp for the right hand")?;
+        let c = &setup.config;
+        let goal = GraspGoal::new(pre.base, pre.q, &(scene.box_pose * pb.in_object), 0.15).with_fingers(&pre.fingers);
+        let models = setup.hands.clone();
+        let right = GraspMotion::new(&models[RIGHT], FieldOptions::default(), c.hands.right.base_pose.to_isometry(), models[RIGHT].open(), goal);
+        let links = models[0].collision_links().len() + models[1].collision_links().len();
+        Ok(Self {
+            frames: [models[0].new_frames(), models[1].new_frames()],
+            shapes: [HandShapes::new(&models[0]), HandShapes::new(&models[1])],
+            base: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
+            q: [models[0].open(), models[1].open()],
+            models,
+            planner,
+            procedure,
+            box0: scene.box_pose,
+            scene,
+            options,
+            step: Step::Grasp,
+            step_s: 0.0,
+            settled_s: 0.0,
+            failure: None,
+            motions: [Some(right), None],
+            search: None,
+            found: None,
+            work: Work::Approach,
+            pressed_m: 0.0,
+            torque: [0.0; HANDS],
+            started: false,
+            obstacles: Vec::with_capacity(2 + links),
+            box_config: c.scene.box_.clone(),
+            camera: c.scene.camera.position_m,
+            status: [None; HANDS],
+        })
+    }
+
+    pub fn step(&self) -> Step {
+        self.step
+    }
+
+    /// What hand `h`'s motion reported on its last tick (while one drives it).
+    pub fn motion_status(&self, h: usize) -> Option<crate::grasp_motion::MotionStatus> {
+        self.status[h]
+    }
+
+    /// Why the sequence stopped, when it failed.
+    pub fn failure(&self) -> Option<&str> {
+        self.failure.as_deref()
+    }
+
+    /// The face the camera found the opening area on.
+    pub fn found_face(&self) -> Option<Face> {
+        self.found
+    }
+
+    /// Seconds in the current step.
+    pub fn step_seconds(&self) -> f64 {
+        self.step_s
+    }
+
+    fn fail(&mut self, why: String) {
+        self.failure = Some(format!("step {} ({}): {why}", self.step.task(), self.step.name()));
+        self.step = Step::Failed;
+    }
+
+    fn next(&mut self, step: Step) {
+        self.step = step;
+        self.step_s = 0.0;
+        self.settled_s = 0.0;
+        self.work = Work::Approach;
+        self.pressed_m = 0.0;
+    }
+
+    /// True once `cond` has held for the settle time.
+    fn settled(&mut self, cond: bool, dt: f64) -> bool {
+        self.settled_s = if cond { self.settled_s + dt } else { 0.0 };
+        self.settled_s >= self.options.settle_s
+    }
+
+    /// Box, table and the other hand's links, from the measured state.
+    fn fill_obstacles(&mut self, hand: usize, box_pose: &Isometry3<f64>, box_size: &Vector3<f64>, table: &Obstacle) {
+        self.obstacles.clear();
+        self.obstacles.push(Obstacle::new(box_size, box_pose));
+        self.obstacles.push(*table);
+        let other = &self.shapes[1 - hand];
+        for k in 0..other.links.len() {
+            if self.obstacles.len() < self.obstacles.capacity() {
+                self.obstacles.push(obstacle_of(other, k));
+            }
+        }
+    }
+
+    /// One control tick of `dt` s: reads `obs`, writes both hands' commands into `cmd`.
+    pub fn tick(&mut self, obs: &Observed<'_>, table: &Obstacle, dt: f64, cmd: &mut Command) -> Step {
+        let Some(box_pose) = iso_from_pose(&obs.objects.box_pose) else { return self.step };
+        let box_size = Vector3::from(obs.objects.box_size_m);
+        let mut measured = [Isometry3::identity(); HANDS];
+        for h in 0..HANDS {
+            if let Some(b) = iso_from_pose(&obs.bases.poses[h]) {
+                measured[h] = b;
+                self.models[h].forward(&b, &obs.joints.hands[h].position_rad, &mut self.frames[h]);
+                self.shapes[h].update(&self.models[h], &self.frames[h]);
+            }
+        }
+        if !self.started {
+            for h in 0..HANDS {
+                self.base[h] = measured[h];
+                self.q[h] = obs.joints.hands[h].position_rad;
+            }
+            if let Some(m) = &mut self.motions[RIGHT] {
+                m.reset(measured[RIGHT], self.q[RIGHT]);
+            }
+            self.started = true;
+        }
+        self.step_s += dt;
+        if self.step_s > self.step.timeout_s() {
+            let s = self.step_s;
+            self.fail(format!("timed out after {s:.1} s"));
+        }
+        let contacts = |h: usize| obs.joints.hands[h].contact_groups;
+        let thumb_and_fingers = |h: usize| contacts(h) & (1 << Group::Thumb.index()) != 0 && contacts(h) & (1 << Group::Fingers.index()) != 0;
+        let area = self.opening_area(&box_pose);
+        match self.step {
+            Step::Grasp => {
+                self.fill_obstacles(RIGHT, &box_pose, &box_size, table);
+                let m = self.motions[RIGHT].as_mut().expect("the right hand's motion");
+                let st = m.tick(&self.models[RIGHT], &self.obstacles, Some(0), Contact::None, false, dt);
+                self.status[RIGHT] = Some(st);
+                if st.phase == Phase::Done {
+                    m.close(self.options.grasp_torque_nm);
+                }
+                (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, m.max_torque_nm);
+                let held = obs.objects.held_by == RIGHT as i32;
+                if st.phase == Phase::Grasp && self.settled(held, dt) {
+                    let camera = Point3::from(self.camera);
+                    self.search = Some(CameraSearch::new(self.base[RIGHT], box_pose, &box_size, &camera, SearchOptions::default()));
+                    self.motions[RIGHT] = None;
+                    self.next(Step::Search);
+                }
+            }
+            Step::Search => {
+                let s = self.search.as_mut().expect("the search");
+                match s.tick(&obs.objects.camera, dt) {
+                    SearchPhase::Found(f) => {
+                        self.base[RIGHT] = s.base;
+                        self.found = Some(Face(f as u8));
+                        match self.plan_left(&box_pose) {
+                            Ok(m) => {
+                                self.motions[LEFT] = Some(m);
+                                self.next(Step::Regrasp);
+                            }
+                            Err(why) => self.fail(why),
+                        }
+                    }
+                    SearchPhase::NotFound => self.fail("the camera did not see the opening area on any face it was shown".to_owned()),
+                    _ => self.base[RIGHT] = s.base,
+                }
+                if obs.objects.held_by != RIGHT as i32 && self.step == Step::Search {
+                    self.fail("the box left the right hand".to_owned());
+                }
+            }
+            Step::Regrasp => {
+                self.fill_obstacles(LEFT, &box_pose, &box_size, table);
+                let m = self.motions[LEFT].as_mut().expect("the left hand's motion");
+                let st = m.tick(&self.models[LEFT], &self.obstacles, Some(0), Contact::None, false, dt);
+                self.status[LEFT] = Some(st);
+                if st.phase == Phase::Done {
+                    m.close(self.options.grasp_torque_nm);
+                }
+                (self.base[LEFT], self.q[LEFT], self.torque[LEFT]) = (m.base, m.q, m.max_torque_nm);
+                if st.phase == Phase::Grasp && self.settled(thumb_and_fingers(LEFT), dt) {
+                    self.next(Step::Release);
+                }
+            }
+            Step::Release => {
+                // Open the fingers, then back off from the box.
+                let open = self.models[RIGHT].open();
+                preshape_model::motion::step_joints_toward(&self.models[RIGHT], &mut self.q[RIGHT], &open, dt);
+                if self.step_s > 0.5 {
+                    let away = (self.base[RIGHT].translation.vector - box_pose.translation.vector).try_normalize(1e-9).unwrap_or_else(Vector3::z);
+                    self.base[RIGHT].translation.vector += away * (0.1 * dt);
+                }
+                if self.step_s > 0.5 && self.settled(obs.objects.held_by == LEFT as i32 && contacts(RIGHT) == 0, dt) && self.step_s > 1.5 {
+                    self.next(Step::Crush);
+                }
+            }
+            Step::Crush | Step::Open => self.work_on_opening(obs, &box_pose, &box_size, table, &area, dt),
+            Step::Done | Step::Failed => {}
+        }
+        if matches!(self.step, Step::Crush | Step::Open | Step::Done) && obs.objects.held_by != LEFT as i32 {
+            self.fail("the left hand lost the box".to_owned());
+        }
+        for h in 0..HANDS {
+            let hc = &mut cmd.hands[h];
+            hc.mode = if self.step == Step::Failed { CommandMode::Hold } else { CommandMode::Position } as u32;
+            hc.joint_position_rad = self.q[h];
+            hc.base_target = pose_from_iso(&self.base[h]);
+            hc.max_torque_nm = self.torque[h];
+        }
+        self.step
+    }
+
+    /// The opening area on the face found (the configured one until then): world centre and
+    /// outward normal.
+    fn opening_area(&self, box_pose: &Isometry3<f64>) -> (Point3<f64>, Vector3<f64>) {
+        let mut b = self.box_config.clone();
+        if let Some(f) = self.found {
+            b.opening_face = config_face(f);
+        }
+        let a = b.opening_area();
+        (box_pose * Point3::from(a.center), box_pose.rotation * Vector3::from(a.normal))
+    }
+
+    /// Replans with the face found and places the left hand's grasp on the box where it is now.
+    fn plan_left(&mut self, box_now: &Isometry3<f64>) -> Result<GraspMotion, String> {
+        let found = self.found.ok_or("no face found")?;
+        let mut scene = self.scene.clone();
+        scene.opening_face = found;
+        let p = plan(&self.procedure, &scene, &self.planner);
+        let (pb, pre) = p
+            .grasps
+            .iter()
+            .zip(&p.preshapes)
+            .find_map(|(g, c)| (g.actor == Actor::Left).then_some(c.clone()).flatten())
+            .ok_or_else(|| {
+                let why = match &p.status {
+                    crate::plan::PlanStatus::Infeasible { reasons } => reasons.join("; "),
+                    crate::plan::PlanStatus::Feasible => "no grasp for the left hand".to_owned(),
+                };
+                format!("with the opening area on face {found:?} the left hand has no grasp: {why}")
+            })?;
+        let delta = box_now * self.box0.inverse();
+        let goal = GraspGoal::new(pre.base, pre.q, &(self.box0 * pb.in_object), 0.12).with_fingers(&pre.fingers).moved(&delta);
+        // The grasp was planned beside the right hand's planned grasp; check it beside the right
+        // hand where it is.
+        let left = &self.models[LEFT];
+        let mut frames = left.new_frames();
+        left.forward(&goal.base, &goal.q, &mut frames);
+        let mut shapes = HandShapes::new(left);
+        shapes.update(left, &frames);
+        let d = crate::distance::GroupDistances::measure(&shapes, &[], Some(&self.shapes[RIGHT]));
+        let closest = d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        if closest < 0.01 {
+            return Err(format!("the left hand's grasp would come within {:.1} mm of the right hand", closest * 1e3));
+        }
+        Ok(GraspMotion::new(left, FieldOptions::default(), self.base[LEFT], self.q[LEFT], goal))
+    }
+
+    /// Steps 5 and 6: the right hand in front of the opening area, then pressing (crush) or
+    /// touching with the thumb and pulling (open).
+    fn work_on_opening(
+        &mut self,
+        obs: &Observed<'_>,
+        box_pose: &Isometry3<f64>,
+        box_size: &Vector3<f64>,
+        table: &Obstacle,
+        area: &(Point3<f64>, Vector3<f64>),
+        dt: f64,
+    ) {
+        let (c, n) = *area;
+        let crush = self.step == Step::Crush;
+        let model = &self.models[RIGHT];
+        if self.motions[RIGHT].is_none() {
+            let mut q = model.open();
+            let flex: &[(&str, f64)] = if crush {
+                &[("index_flex_joint", 0.2), ("middle_flex_joint", 0.2), ("ring_flex_joint", 0.2)]
+            } else {
+                &[
+                    ("index_flex_joint", 1.3),
+                    ("middle_flex_joint", 1.3),
+                    ("ring_flex_joint", 1.3),
+                    ("index_pip_joint", 1.3),
+                    ("middle_pip_joint", 1.3),
+                    ("ring_pip_joint", 1.3),
+                ]
+            };
+            for (name, v) in flex {
+                if let Some(i) = preshape_interfaces::JOINT_NAMES.iter().position(|j| j == name) {
+                    q[i] = *v;
+                }
+            }
+            model.clamp_to_limits(&mut q);
+            let (finger, standoff) = if crush { (Finger::Middle, 0.03) } else { (Finger::Thumb, 0.02) };
+            let mut frames = model.new_frames();
+            let pre = place_fingertip(model, &mut frames, &self.base[RIGHT].rotation, &q, finger, &(c + n * standoff), &-n);
+            let via = Isometry3::from_parts(Translation3::from(pre.translation.vector + n * 0.10), pre.rotation);
+            let goal = GraspGoal { base: pre, q, via, fingers: [!crush, crush, crush, false] };
+            self.motions[RIGHT] = Some(GraspMotion::new(model, FieldOptions::default(), self.base[RIGHT], self.q[RIGHT], goal));
+            self.work = Work::Approach;
+        }
+        match self.work {
+            Work::Approach => {
+                self.fill_obstacles(RIGHT, box_pose, box_size, table);
+                let thumb = obs.joints.hands[RIGHT].contact_groups & (1 << Group::Thumb.index()) != 0;
+                let contact = if crush { Contact::None } else { Contact::ThumbTouches };
+                let m = self.motions[RIGHT].as_mut().expect("the right hand's motion");
+                let st = m.tick(&self.models[RIGHT], &self.obstacles, Some(0), contact, thumb, dt);
+                self.status[RIGHT] = Some(st);
+                (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
+                if st.phase == Phase::Done {
+                    self.work = Work::Press;
+                    self.pressed_m = 0.0;
+                }
+            }
+            Work::Press => {
+                let step = self.options.press_speed_m_s * dt;
+                self.base[RIGHT].translation.vector -= n * step;
+                self.pressed_m += step;
+                self.torque[RIGHT] = if crush { self.options.crush_torque_nm } else { self.options.grasp_torque_nm };
+                let tip = self.models[RIGHT].fingertip(&self.frames[RIGHT], Finger::Thumb);
+                let done = if crush {
+                    obs.objects.camera.opening_state >= opening_state::CRUSHED
+                } else {
+                    (tip - c).dot(&n) < 0.004
+                };
+                if done {
+                    self.work = Work::Retreat;
+                    self.pressed_m = 0.0;
+                } else if self.pressed_m > 0.03 + self.options.max_press_m {
+                    let what = if crush { "pressed" } else { "reached for the flap" };
+                    self.fail(format!("{what} {:.0} mm along the face's normal without effect", self.pressed_m * 1e3));
+                }
+            }
+            Work::Retreat => {
+                let step = if crush { 0.1 * dt } else { self.options.press_speed_m_s * dt };
+                self.base[RIGHT].translation.vector += n * step;
+                self.pressed_m += step;
+                if crush && self.pressed_m >= 0.05 {
+                    self.motions[RIGHT] = None;
+                    self.next(Step::Open);
+                } else if !crush && obs.objects.camera.opening_state == opening_state::OPEN {
+                    self.next(Step::Done);
+                } else if !crush && self.pressed_m >= self.options.pull_m {
+                    self.fail(format!("the flap did not open after a {:.0} mm pull", self.pressed_m * 1e3));
+                }
+            }
+        }
+    }
+}
+
+/// The configuration's face for a planner face.
+fn config_face(f: Face) -> preshape_config::Face {
+    use preshape_config::Face as C;
+    [C::PosX, C::NegX, C::PosY, C::NegY, C::PosZ, C::NegZ][usize::from(f.0.min(5))]
+}
