@@ -113,10 +113,7 @@ impl CameraSearch {
     /// One tick of `dt` s with what the camera reports now; moves `self.base`.
     pub fn tick(&mut self, camera: &CameraReport, dt: f64) -> SearchPhase {
         let o = self.options;
-        if matches!(self.phase, SearchPhase::Looking(_))
-            && camera.opening_visible == 1
-            && camera.opening_face >= 0
-        {
+        if matches!(self.phase, SearchPhase::Looking(_)) && camera.opening_visible == 1 && camera.opening_face >= 0 {
             self.phase = SearchPhase::Found(camera.opening_face);
             return self.phase;
         }

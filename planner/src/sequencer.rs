@@ -20,9 +20,7 @@
 
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use preshape_config::Setup;
-use preshape_interfaces::{
-    Command, CommandMode, HANDS, HandBasePoses, JointStates, LEFT, ObjectPoses, RIGHT, opening_state,
-};
+use preshape_interfaces::{Command, CommandMode, HANDS, HandBasePoses, JointStates, LEFT, ObjectPoses, RIGHT, opening_state};
 use preshape_model::geometry::HandShapes;
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ};
@@ -164,7 +162,12 @@ pub struct Sequencer {
 }
 
 fn obstacle_of(shapes: &HandShapes, k: usize) -> Obstacle {
-    Obstacle { shape: shapes.cuboids[k], pose: shapes.parry_poses[k], center: shapes.poses[k].translation.vector, radius: shapes.cuboids[k].half_extents.length() }
+    Obstacle {
+        shape: shapes.cuboids[k],
+        pose: shapes.parry_poses[k],
+        center: shapes.poses[k].translation.vector,
+        radius: shapes.cuboids[k].half_extents.length(),
+    }
 }
 
 /// The hand base pose that puts `finger`'s tip (joints `q`) at `target`, the tip's direction from
@@ -207,7 +210,8 @@ impl Sequencer {
         let c = &setup.config;
         let goal = GraspGoal::new(pre.base, pre.q, &(scene.box_pose * pb.in_object), 0.15).with_fingers(&pre.fingers);
         let models = setup.hands.clone();
-        let right = GraspMotion::new(&models[RIGHT], FieldOptions::default(), c.hands.right.base_pose.to_isometry(), models[RIGHT].open(), goal);
+        let right =
+            GraspMotion::new(&models[RIGHT], FieldOptions::default(), c.hands.right.base_pose.to_isometry(), models[RIGHT].open(), goal);
         let links = models[0].collision_links().len() + models[1].collision_links().len();
         Ok(Self {
             frames: [models[0].new_frames(), models[1].new_frames()],
@@ -299,17 +303,17 @@ impl Sequencer {
         let Some(box_pose) = iso_from_pose(&obs.objects.box_pose) else { return self.step };
         let box_size = Vector3::from(obs.objects.box_size_m);
         let mut measured = [Isometry3::identity(); HANDS];
-        for h in 0..HANDS {
+        for (h, at) in measured.iter_mut().enumerate() {
             if let Some(b) = iso_from_pose(&obs.bases.poses[h]) {
-                measured[h] = b;
+                *at = b;
                 self.models[h].forward(&b, &obs.joints.hands[h].position_rad, &mut self.frames[h]);
                 self.shapes[h].update(&self.models[h], &self.frames[h]);
             }
         }
         if !self.started {
-            for h in 0..HANDS {
-                self.base[h] = measured[h];
-                self.q[h] = obs.joints.hands[h].position_rad;
+            self.base = measured;
+            for (q, js) in self.q.iter_mut().zip(&obs.joints.hands) {
+                *q = js.position_rad;
             }
             if let Some(m) = &mut self.motions[RIGHT] {
                 m.reset(measured[RIGHT], self.q[RIGHT]);
@@ -322,7 +326,8 @@ impl Sequencer {
             self.fail(format!("timed out after {s:.1} s"));
         }
         let contacts = |h: usize| obs.joints.hands[h].contact_groups;
-        let thumb_and_fingers = |h: usize| contacts(h) & (1 << Group::Thumb.index()) != 0 && contacts(h) & (1 << Group::Fingers.index()) != 0;
+        let thumb_and_fingers =
+            |h: usize| contacts(h) & (1 << Group::Thumb.index()) != 0 && contacts(h) & (1 << Group::Fingers.index()) != 0;
         let area = self.opening_area(&box_pose);
         match self.step {
             Step::Grasp => {
@@ -381,7 +386,8 @@ impl Sequencer {
                 let open = self.models[RIGHT].open();
                 preshape_model::motion::step_joints_toward(&self.models[RIGHT], &mut self.q[RIGHT], &open, dt);
                 if self.step_s > 0.5 {
-                    let away = (self.base[RIGHT].translation.vector - box_pose.translation.vector).try_normalize(1e-9).unwrap_or_else(Vector3::z);
+                    let away =
+                        (self.base[RIGHT].translation.vector - box_pose.translation.vector).try_normalize(1e-9).unwrap_or_else(Vector3::z);
                     self.base[RIGHT].translation.vector += away * (0.1 * dt);
                 }
                 if self.step_s > 0.5 && self.settled(obs.objects.held_by == LEFT as i32 && contacts(RIGHT) == 0, dt) && self.step_s > 1.5 {
@@ -421,18 +427,16 @@ impl Sequencer {
         let mut scene = self.scene.clone();
         scene.opening_face = found;
         let p = plan(&self.procedure, &scene, &self.planner);
-        let (pb, pre) = p
-            .grasps
-            .iter()
-            .zip(&p.preshapes)
-            .find_map(|(g, c)| (g.actor == Actor::Left).then_some(c.clone()).flatten())
-            .ok_or_else(|| {
-                let why = match &p.status {
-                    crate::plan::PlanStatus::Infeasible { reasons } => reasons.join("; "),
-                    crate::plan::PlanStatus::Feasible => "no grasp for the left hand".to_owned(),
-                };
-                format!("with the opening area on face {found:?} the left hand has no grasp: {why}")
-            })?;
+        let (pb, pre) =
+            p.grasps.iter().zip(&p.preshapes).find_map(|(g, c)| (g.actor == Actor::Left).then_some(c.clone()).flatten()).ok_or_else(
+                || {
+                    let why = match &p.status {
+                        crate::plan::PlanStatus::Infeasible { reasons } => reasons.join("; "),
+                        crate::plan::PlanStatus::Feasible => "no grasp for the left hand".to_owned(),
+                    };
+                    format!("with the opening area on face {found:?} the left hand has no grasp: {why}")
+                },
+            )?;
         let delta = box_now * self.box0.inverse();
         let goal = GraspGoal::new(pre.base, pre.q, &(self.box0 * pb.in_object), 0.12).with_fingers(&pre.fingers).moved(&delta);
         // The grasp was planned beside the right hand's planned grasp; check it beside the right
@@ -496,9 +500,11 @@ impl Sequencer {
             Work::Approach => {
                 self.fill_obstacles(RIGHT, box_pose, box_size, table);
                 let thumb = obs.joints.hands[RIGHT].contact_groups & (1 << Group::Thumb.index()) != 0;
-                let contact = if crush { Contact::None } else { Contact::ThumbTouches };
+                // The crush's approach keeps the whole hand 2 cm clear of the box (an ordinary
+                // obstacle: its pose stops 3 cm short); the opening's lets the thumb touch it.
+                let (contact, target) = if crush { (Contact::None, None) } else { (Contact::ThumbTouches, Some(0)) };
                 let m = self.motions[RIGHT].as_mut().expect("the right hand's motion");
-                let st = m.tick(&self.models[RIGHT], &self.obstacles, Some(0), contact, thumb, dt);
+                let st = m.tick(&self.models[RIGHT], &self.obstacles, target, contact, thumb, dt);
                 self.status[RIGHT] = Some(st);
                 (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
                 if st.phase == Phase::Done {
@@ -512,11 +518,7 @@ impl Sequencer {
                 self.pressed_m += step;
                 self.torque[RIGHT] = if crush { self.options.crush_torque_nm } else { self.options.grasp_torque_nm };
                 let tip = self.models[RIGHT].fingertip(&self.frames[RIGHT], Finger::Thumb);
-                let done = if crush {
-                    obs.objects.camera.opening_state >= opening_state::CRUSHED
-                } else {
-                    (tip - c).dot(&n) < 0.004
-                };
+                let done = if crush { obs.objects.camera.opening_state >= opening_state::CRUSHED } else { (tip - c).dot(&n) < 0.004 };
                 if done {
                     self.work = Work::Retreat;
                     self.pressed_m = 0.0;

@@ -325,15 +325,16 @@ impl VectorField {
             }
         }
         self.limit(model, out);
-        self.damp(model, frames, shapes, stage, to_base, out);
+        self.damp(model, frames, shapes, to_base, out);
         report
     }
 
     /// The velocity damper (see [`FieldOptions::damper_speed_m_s`]): for each link inside an
-    /// obstacle's influence, the part of the motion that moves its nearest point toward the
-    /// obstacle faster than allowed is removed, through the components the stage lets repulsion
-    /// move (the base when `to_base`, the link's own group's joints in the preshape stage).
-    fn damp(&mut self, model: &HandModel, frames: &Frames, shapes: &HandShapes, stage: Stage, to_base: bool, out: &mut Motion) {
+    /// obstacle's influence whose nearest point approaches it faster than allowed, the whole
+    /// motion is slowed down to the allowed approach; inside the safety distance, the link is moved
+    /// away at the allowed rate through the base (when the stage lets repulsion move it) and its
+    /// own group's joints.
+    fn damp(&mut self, model: &HandModel, frames: &Frames, shapes: &HandShapes, to_base: bool, out: &mut Motion) {
         let o = self.options;
         if !o.damper_speed_m_s.is_finite() {
             return;
@@ -361,9 +362,11 @@ impl VectorField {
             if !to_base {
                 g.fixed_rows_mut::<6>(0).fill(0.0);
             }
+            // The link's own group's joints in every stage: the damper is a safety constraint on
+            // the whole motion (the joints' attraction moves fingers too), not a repulsion target.
             let group = shapes.groups[k];
             for (i, j) in model.joints().iter().enumerate() {
-                if stage != Stage::Preshape || model.links()[j.link].group != group || j.mimic.is_some() {
+                if model.links()[j.link].group != group || j.mimic.is_some() {
                     g[6 + i] = 0.0;
                 }
             }
@@ -379,11 +382,22 @@ impl VectorField {
             if speed <= allowed {
                 continue;
             }
-            let c = (speed - allowed) / gg;
-            out.base_linear -= Vector3::new(g[0], g[1], g[2]) * c;
-            out.base_angular -= Vector3::new(g[3], g[4], g[5]) * c;
-            for i in 0..NQ {
-                out.qd[i] -= g[6 + i] * c;
+            if allowed >= 0.0 {
+                // Slow the whole motion down: a uniform scale keeps it within every speed limit
+                // (a correction added to it could be clipped by them again) and cannot speed up
+                // any other link's approach.
+                let s = allowed / speed;
+                out.base_linear *= s;
+                out.base_angular *= s;
+                out.qd.iter_mut().for_each(|v| *v *= s);
+            } else {
+                // Inside the safety distance: move away at the allowed rate.
+                let c = (speed - allowed) / gg;
+                out.base_linear -= Vector3::new(g[0], g[1], g[2]) * c;
+                out.base_angular -= Vector3::new(g[3], g[4], g[5]) * c;
+                for i in 0..NQ {
+                    out.qd[i] -= g[6 + i] * c;
+                }
             }
         }
         self.limit(model, out);

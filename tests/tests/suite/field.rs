@@ -541,59 +541,115 @@ fn the_camera_search_finds_the_opening_area_on_any_candidate_face() {
     }
 }
 
+/// What a sequence run did.
+#[derive(Debug)]
+pub struct SequenceRun {
+    /// Steps with the simulated time they started at, s.
+    pub steps: Vec<(preshape_planner::sequencer::Step, f64)>,
+    pub result: Result<(), String>,
+    /// Broken invariants, each once with the time it was first seen.
+    pub violations: Vec<String>,
+    pub found_face: Option<i32>,
+}
+
 /// Runs the sequencer against the embedded simulator until the box is open, the sequence failed,
-/// or `max_s` of simulated time; returns the steps with their start times and the sequencer.
-pub fn run_sequence(setup: &preshape_config::Setup, max_s: f64) -> (Vec<(preshape_planner::sequencer::Step, f64)>, Result<(), String>) {
+/// or `max_s` of simulated time, checking throughout: no hand touches anything while its motion
+/// approaches (only the thumb may touch the box while it reaches for the flap), the left hand never
+/// touches the opening area, and the opening face looks toward the camera while it is crushed and
+/// opened.
+pub fn run_sequence(setup: &preshape_config::Setup, max_s: f64) -> SequenceRun {
     use preshape_planner::sequencer::{Observed, Sequencer, SequencerOptions, Step};
+    let mut run = SequenceRun { steps: Vec::new(), result: Ok(()), violations: Vec::new(), found_face: None };
     let mut seq = match Sequencer::new(setup, SequencerOptions::default()) {
         Ok(s) => s,
-        Err(e) => return (Vec::new(), Err(e)),
+        Err(e) => {
+            run.result = Err(e);
+            return run;
+        }
     };
     let mut rig = Rig::new(setup);
     let table = scene_obstacles(setup, &[])[1];
     let mut cmd = Command::default();
-    let mut steps = vec![(seq.step(), 0.0)];
+    run.steps.push((seq.step(), 0.0));
+    let camera = nalgebra::Point3::from(setup.config.scene.camera.position_m);
+    let lm = &setup.hands[LEFT];
+    let (mut lf, mut ls) = (lm.new_frames(), HandShapes::new(lm));
+    let violate = |run: &mut SequenceRun, what: String, t: f64| {
+        if !run.violations.iter().any(|v| v.starts_with(&what)) {
+            run.violations.push(format!("{what} (first at {t:.3} s)"));
+        }
+    };
     for tick in 0..(max_s * 1000.0) as usize {
         let t = tick as f64 * 1e-3;
-        let f = &rig.frame;
+        let f = rig.frame;
         let step = seq.tick(&Observed { joints: &f.joints, bases: &f.bases, objects: &f.objects }, &table, 1e-3, &mut cmd);
-        if std::env::var("SEQDBG").is_ok() && tick % 1000 == 0 {
-            eprintln!("t {t} {step:?} R {:?} L {:?} held {} lc {:#b} rc {:#b} open {}", seq.motion_status(0).map(|s| (s.phase, s.field.base_error_m, s.escapes, s.field.min_distance_m)), seq.motion_status(1).map(|s| (s.phase, s.field.base_error_m, s.field.joint_error_rad, s.field.min_distance_m)), f.objects.held_by, f.joints.hands[1].contact_groups, f.joints.hands[0].contact_groups, f.objects.camera.opening_state);
+        if run.steps.last().is_some_and(|(s, _)| *s != step) {
+            run.steps.push((step, t));
         }
-        if std::env::var("SEQDBG").is_ok() && tick == 20000 {
-            let m = &setup.hands[1];
-            let (mut fr, mut sh) = (m.new_frames(), HandShapes::new(m));
-            m.forward(&iso_from_pose(&f.bases.poses[1]).unwrap(), &f.joints.hands[1].position_rad, &mut fr);
-            sh.update(m, &fr);
-            let rm = &setup.hands[0];
-            let (mut rf, mut rs) = (rm.new_frames(), HandShapes::new(rm));
-            rm.forward(&iso_from_pose(&f.bases.poses[0]).unwrap(), &f.joints.hands[0].position_rad, &mut rf);
-            rs.update(rm, &rf);
-            let bo = Obstacle::new(&Vector3::from(f.objects.box_size_m), &iso_from_pose(&f.objects.box_pose).unwrap());
-            for k in 0..sh.links.len() {
-                let db = query::contact(&sh.parry_poses[k], &sh.cuboids[k], &bo.pose, &bo.shape, 1.0).unwrap().map(|c| c.dist);
-                let dr = (0..rs.links.len()).filter_map(|j| query::contact(&sh.parry_poses[k], &sh.cuboids[k], &rs.parry_poses[j], &rs.cuboids[j], 1.0).unwrap().map(|c| c.dist)).fold(f64::INFINITY, f64::min);
-                eprintln!("LINK {} box {db:?} right {dr:.4}", m.links()[sh.links[k]].name);
+        // Invariants, on what the simulator reports.
+        for h in [RIGHT, LEFT] {
+            let approaching = seq.motion_status(h).is_some_and(|s| matches!(s.phase, Phase::Approach | Phase::Preshape | Phase::Escape));
+            let allowed = if step == Step::Open && h == RIGHT { 0b010 } else { 0 };
+            let c = f.joints.hands[h].contact_groups & !allowed;
+            if approaching && c != 0 && matches!(step, Step::Grasp | Step::Regrasp | Step::Crush | Step::Open) {
+                violate(&mut run, format!("hand {h} touched something (groups {c:#b}) while approaching in step {step:?}"), t);
             }
         }
-        if steps.last().is_some_and(|(s, _)| *s != step) {
-            steps.push((step, t));
+        let box_pose = iso_from_pose(&f.objects.box_pose).expect("box pose");
+        let mut b = setup.config.scene.box_.clone();
+        if let Some(face) = seq.found_face() {
+            b.opening_face = [
+                preshape_config::Face::PosX,
+                preshape_config::Face::NegX,
+                preshape_config::Face::PosY,
+                preshape_config::Face::NegY,
+                preshape_config::Face::PosZ,
+                preshape_config::Face::NegZ,
+            ][usize::from(face.0)];
+        }
+        let a = b.opening_area();
+        let thin = Vector3::from(a.half) * 2.0 + Vector3::from(a.normal).abs() * 0.002;
+        let area = Obstacle::new(&thin, &(box_pose * Isometry3::translation(a.center[0], a.center[1], a.center[2])));
+        if let Some(lb) = iso_from_pose(&f.bases.poses[LEFT]) {
+            lm.forward(&lb, &f.joints.hands[LEFT].position_rad, &mut lf);
+            ls.update(lm, &lf);
+            let touching = (0..ls.links.len())
+                .any(|k| query::contact(&ls.parry_poses[k], &ls.cuboids[k], &area.pose, &area.shape, 0.0).ok().flatten().is_some());
+            if touching && seq.found_face().is_some() {
+                violate(&mut run, "the left hand touched the opening area".to_owned(), t);
+            }
+        }
+        if matches!(step, Step::Crush | Step::Open) {
+            let c = box_pose * nalgebra::Point3::from(a.center);
+            let n = box_pose.rotation * Vector3::from(a.normal);
+            let to_cam = (camera - c).normalize();
+            if n.dot(&to_cam) < 0.5 {
+                violate(&mut run, format!("the opening face turned away from the camera in step {step:?}"), t);
+            }
         }
         match step {
-            Step::Done => return (steps, Ok(())),
-            Step::Failed => return (steps, Err(seq.failure().unwrap_or("failed").to_owned())),
+            Step::Done => break,
+            Step::Failed => {
+                run.result = Err(seq.failure().unwrap_or("failed").to_owned());
+                break;
+            }
             _ => {}
         }
         rig.cmd_step(&cmd);
+        if tick + 1 == (max_s * 1000.0) as usize {
+            run.result = Err(format!("still at step {:?} after {max_s} s", seq.step()));
+        }
     }
-    let why = format!("still at step {:?} after {max_s} s", seq.step());
-    (steps, Err(why))
+    run.found_face = seq.found_face().map(|f| i32::from(f.0));
+    run
 }
 
 #[test]
 fn the_papers_box_is_opened_by_the_sequencer_in_the_simulator() {
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
-    let (steps, result) = run_sequence(&setup, 120.0);
-    eprintln!("{steps:?}");
-    assert!(result.is_ok(), "{result:?}; steps {steps:?}");
+    let run = run_sequence(&setup, 120.0);
+    eprintln!("{:?}", run.steps);
+    assert!(run.result.is_ok(), "{:?}; steps {:?}", run.result, run.steps);
+    assert!(run.violations.is_empty(), "{:#?}", run.violations);
+    assert_eq!(run.found_face, Some(0), "the camera found the opening area on +x");
 }

@@ -225,7 +225,12 @@ fn the_planner_moves_the_hand_to_its_planned_preshape_and_grasps_the_box() {
     });
     assert!(grasped, "not grasped: stage {}, flags {:#b}, held by {}", m.status.motion_stage, m.status.flags, m.objects.held_by);
     assert_eq!(m.status.motion_stage, preshape_interfaces::MotionStage::Grasp as u32);
-    // Pressing on the box: the fingers stopped on it by the torque limit.
+    // Pressing on the box: the fingers go on closing until the torque limit stops them on it.
+    wait_until(Duration::from_secs(1), || {
+        m.poll();
+        false
+    });
+    assert_ne!(m.status.flags & GRASPED, 0, "the grasp still holds");
     let setup = preshape_config::Setup::load(&path).expect("config");
     let tau = preshape_tests::motor_torque(&setup.hands[0], &m.joints.hands[0].torque_nm);
     assert!(tau > 0.5 * 0.4, "largest joint torque {tau} N m (closing limit 0.4)");
