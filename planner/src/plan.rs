@@ -387,7 +387,16 @@ fn evaluate(
             } else if inside.is_empty() {
                 format!("no component (thumb face, its antipodal face and a palm face) lies inside the area {:?}", area.names(b))
             } else if candidates.is_empty() {
-                format!("none of the {} components inside the area is available", inside.len())
+                // Say why, once per kind of reason (the components differ only in the numbers).
+                let mut why: Vec<&str> = Vec::new();
+                for r in &plan.rejected {
+                    let reason = r.split_once(": ").map_or(r.as_str(), |(_, w)| w);
+                    let kind = reason.split(|c: char| c.is_ascii_digit()).next().unwrap_or(reason);
+                    if why.len() < 3 && !why.iter().any(|w| w.starts_with(kind)) {
+                        why.push(reason);
+                    }
+                }
+                format!("none of the {} components inside the area is available ({})", inside.len(), why.join("; "))
             } else {
                 format!(
                     "no preshape solves for the {} nearest of the {} available components: {}",

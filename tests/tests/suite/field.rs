@@ -653,3 +653,40 @@ fn the_papers_box_is_opened_by_the_sequencer_in_the_simulator() {
     assert!(run.violations.is_empty(), "{:#?}", run.violations);
     assert_eq!(run.found_face, Some(0), "the camera found the opening area on +x");
 }
+
+/// Seeded variants of the scene open too: another box size, a turned box, the opening area on
+/// other candidate faces; and an impossible box ends with an infeasibility report, not a hang.
+#[test]
+fn variants_of_the_scene_are_opened_or_reported_infeasible() {
+    let cases: [(&str, &[(&str, &str)]); 3] = [
+        ("a larger box", &[("size_m = [0.06, 0.16, 0.10]", "size_m = [0.07, 0.19, 0.11]")]),
+        ("a turned box", &[("yaw_rad = 0.0", "yaw_rad = 0.5")]),
+        ("the opening area on -x", &[("opening_face = \"+x\"", "opening_face = \"-x\"")]),
+    ];
+    let mut failures = Vec::new();
+    for (name, edits) in cases {
+        let (_dir, path) = preshape_tests::config_with(edits);
+        let setup = preshape_config::Setup::load(&path).expect("scene");
+        let run = run_sequence(&setup, 150.0);
+        if run.result.is_err() || !run.violations.is_empty() {
+            failures.push(format!("{name}: {:?} {:?}; steps {:?}", run.result, run.violations, run.steps));
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+
+    // The opening area on top: the left hand would have to hold the middle of the box from below,
+    // beside the right hand's grasp; no pair of grasps keeps the hands 2 cm apart, and the plan
+    // says so before anything moves.
+    let (_dir, path) = preshape_tests::config_with(&[("opening_face = \"+x\"", "opening_face = \"+z\"")]);
+    let run = run_sequence(&preshape_config::Setup::load(&path).expect("scene"), 5.0);
+    let why = run.result.expect_err("infeasible");
+    assert!(why.contains("left hand") && why.contains("of the other hand's"), "{why}");
+
+    // Too large for the hand: reported at once, naming why.
+    let (_dir, path) = preshape_tests::config_with(&[("size_m = [0.06, 0.16, 0.10]", "size_m = [0.40, 0.50, 0.45]")]);
+    let setup = preshape_config::Setup::load(&path).expect("scene");
+    let run = run_sequence(&setup, 5.0);
+    let why = run.result.expect_err("an impossible box is infeasible");
+    assert!(why.contains("infeasible") && why.contains("span"), "{why}");
+    assert!(run.steps.is_empty(), "nothing moved: {:?}", run.steps);
+}
