@@ -2,6 +2,8 @@
 //! test, child processes that never outlive a failing test, configuration fixtures, and a monitor
 //! that watches the wire like any third participant.
 
+pub mod rig;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};

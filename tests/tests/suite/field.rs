@@ -3,78 +3,21 @@
 //! distances are checked every tick on the simulated hand.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use preshape_bridge::Backend;
-use preshape_bridge::sim::Sim;
-use preshape_interfaces::{Command, CommandMode, LEFT, RIGHT};
+use preshape_interfaces::{LEFT, RIGHT};
 use preshape_model::geometry::HandShapes;
 use preshape_model::parry::query;
-use preshape_model::wire::{iso_from_pose, pose_from_iso};
+use preshape_model::wire::iso_from_pose;
 use preshape_planner::distance::Obstacle;
 use preshape_planner::grasp_motion::{GraspGoal, GraspMotion, Phase};
 use preshape_planner::plan::{GraspPlanner, Scene, plan};
 use preshape_planner::priority::{DEFAULT_PROCEDURE, Procedure};
 use preshape_planner::vector_field::{Contact, FieldOptions};
+use preshape_tests::rig::{Rig, run_sequence, scene_obstacles};
 
 pub fn preshape_goal(setup: &preshape_config::Setup) -> GraspGoal {
     let p = plan(&Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), &Scene::from_setup(setup), &GraspPlanner::new(setup));
     let (pb, pre) = p.preshapes[0].as_ref().expect("the right hand's first grasp");
     GraspGoal::new(pre.base, pre.q, &(setup.config.scene.box_pose() * pb.in_object), 0.15).with_fingers(&pre.fingers)
-}
-
-pub fn scene_obstacles(setup: &preshape_config::Setup, extra: &[Obstacle]) -> Vec<Obstacle> {
-    let tc = &setup.config.scene.table;
-    let table = Obstacle::new(&Vector3::from(tc.size_m), &tc.center_pose());
-    let mut v = vec![Obstacle::new(&Vector3::from(setup.config.scene.box_.size_m), &setup.config.scene.box_pose()), table];
-    v.extend_from_slice(extra);
-    v
-}
-
-/// The embedded simulator driven by position commands, one millisecond a step.
-pub struct Rig {
-    pub sim: Sim,
-    pub frame: preshape_bridge::StateFrame,
-    cmd: Command,
-    t: u64,
-}
-
-impl Rig {
-    pub fn new(setup: &preshape_config::Setup) -> Self {
-        let mut rig = Self { sim: Sim::new(setup), frame: preshape_bridge::StateFrame::default(), cmd: Command::default(), t: 1_000_000 };
-        rig.sim.read_state(rig.t, &mut rig.frame).expect("state");
-        rig
-    }
-
-    /// Sets hand `hand`'s position command for the next step.
-    pub fn set(&mut self, hand: usize, q: &[f64; preshape_model::NQ], base: &Isometry3<f64>, max_torque_nm: f64) {
-        let hc = &mut self.cmd.hands[hand];
-        hc.mode = CommandMode::Position as u32;
-        hc.joint_position_rad = *q;
-        hc.base_target = pose_from_iso(base);
-        hc.max_torque_nm = max_torque_nm;
-    }
-
-    /// Sends the commands and steps 1 ms.
-    pub fn step(&mut self) {
-        self.cmd_step(&self.cmd.clone());
-    }
-
-    /// Sends `cmd` (both hands) and steps 1 ms.
-    pub fn cmd_step(&mut self, cmd: &Command) {
-        self.sim.write_command(cmd).expect("command");
-        self.t += 1_000_000;
-        self.sim.read_state(self.t, &mut self.frame).expect("state");
-    }
-
-    /// Commands the right hand to the motion's state (base raised by `lift_m`) with a joint torque
-    /// limit, steps 1 ms.
-    pub fn send(&mut self, motion: &GraspMotion, max_torque_nm: f64, lift_m: f64) {
-        self.set(RIGHT, &motion.q, &(Isometry3::translation(0.0, 0.0, lift_m) * motion.base), max_torque_nm);
-        self.step();
-    }
-
-    pub fn contacts(&self) -> u32 {
-        self.frame.joints.hands[RIGHT].contact_groups
-    }
 }
 
 pub struct Run {
@@ -539,109 +482,6 @@ fn the_camera_search_finds_the_opening_area_on_any_candidate_face() {
         }
         assert_eq!(found, Some(face), "{to}: the face the camera found ({:?})", search.phase());
     }
-}
-
-/// What a sequence run did.
-#[derive(Debug)]
-pub struct SequenceRun {
-    /// Steps with the simulated time they started at, s.
-    pub steps: Vec<(preshape_planner::sequencer::Step, f64)>,
-    pub result: Result<(), String>,
-    /// Broken invariants, each once with the time it was first seen.
-    pub violations: Vec<String>,
-    pub found_face: Option<i32>,
-}
-
-/// Runs the sequencer against the embedded simulator until the box is open, the sequence failed,
-/// or `max_s` of simulated time, checking throughout: no hand touches anything while its motion
-/// approaches (only the thumb may touch the box while it reaches for the flap), the left hand never
-/// touches the opening area, and the opening face looks toward the camera while it is crushed and
-/// opened.
-pub fn run_sequence(setup: &preshape_config::Setup, max_s: f64) -> SequenceRun {
-    use preshape_planner::sequencer::{Observed, Sequencer, SequencerOptions, Step};
-    let mut run = SequenceRun { steps: Vec::new(), result: Ok(()), violations: Vec::new(), found_face: None };
-    let mut seq = match Sequencer::new(setup, SequencerOptions::default()) {
-        Ok(s) => s,
-        Err(e) => {
-            run.result = Err(e);
-            return run;
-        }
-    };
-    let mut rig = Rig::new(setup);
-    let table = scene_obstacles(setup, &[])[1];
-    let mut cmd = Command::default();
-    run.steps.push((seq.step(), 0.0));
-    let camera = nalgebra::Point3::from(setup.config.scene.camera.position_m);
-    let lm = &setup.hands[LEFT];
-    let (mut lf, mut ls) = (lm.new_frames(), HandShapes::new(lm));
-    let violate = |run: &mut SequenceRun, what: String, t: f64| {
-        if !run.violations.iter().any(|v| v.starts_with(&what)) {
-            run.violations.push(format!("{what} (first at {t:.3} s)"));
-        }
-    };
-    for tick in 0..(max_s * 1000.0) as usize {
-        let t = tick as f64 * 1e-3;
-        let f = rig.frame;
-        let step = seq.tick(&Observed { joints: &f.joints, bases: &f.bases, objects: &f.objects }, &table, 1e-3, &mut cmd);
-        if run.steps.last().is_some_and(|(s, _)| *s != step) {
-            run.steps.push((step, t));
-        }
-        // Invariants, on what the simulator reports.
-        for h in [RIGHT, LEFT] {
-            let approaching = seq.motion_status(h).is_some_and(|s| matches!(s.phase, Phase::Approach | Phase::Preshape | Phase::Escape));
-            let allowed = if step == Step::Open && h == RIGHT { 0b010 } else { 0 };
-            let c = f.joints.hands[h].contact_groups & !allowed;
-            if approaching && c != 0 && matches!(step, Step::Grasp | Step::Regrasp | Step::Crush | Step::Open) {
-                violate(&mut run, format!("hand {h} touched something (groups {c:#b}) while approaching in step {step:?}"), t);
-            }
-        }
-        let box_pose = iso_from_pose(&f.objects.box_pose).expect("box pose");
-        let mut b = setup.config.scene.box_.clone();
-        if let Some(face) = seq.found_face() {
-            b.opening_face = [
-                preshape_config::Face::PosX,
-                preshape_config::Face::NegX,
-                preshape_config::Face::PosY,
-                preshape_config::Face::NegY,
-                preshape_config::Face::PosZ,
-                preshape_config::Face::NegZ,
-            ][usize::from(face.0)];
-        }
-        let a = b.opening_area();
-        let thin = Vector3::from(a.half) * 2.0 + Vector3::from(a.normal).abs() * 0.002;
-        let area = Obstacle::new(&thin, &(box_pose * Isometry3::translation(a.center[0], a.center[1], a.center[2])));
-        if let Some(lb) = iso_from_pose(&f.bases.poses[LEFT]) {
-            lm.forward(&lb, &f.joints.hands[LEFT].position_rad, &mut lf);
-            ls.update(lm, &lf);
-            let touching = (0..ls.links.len())
-                .any(|k| query::contact(&ls.parry_poses[k], &ls.cuboids[k], &area.pose, &area.shape, 0.0).ok().flatten().is_some());
-            if touching && seq.found_face().is_some() {
-                violate(&mut run, "the left hand touched the opening area".to_owned(), t);
-            }
-        }
-        if matches!(step, Step::Crush | Step::Open) {
-            let c = box_pose * nalgebra::Point3::from(a.center);
-            let n = box_pose.rotation * Vector3::from(a.normal);
-            let to_cam = (camera - c).normalize();
-            if n.dot(&to_cam) < 0.5 {
-                violate(&mut run, format!("the opening face turned away from the camera in step {step:?}"), t);
-            }
-        }
-        match step {
-            Step::Done => break,
-            Step::Failed => {
-                run.result = Err(seq.failure().unwrap_or("failed").to_owned());
-                break;
-            }
-            _ => {}
-        }
-        rig.cmd_step(&cmd);
-        if tick + 1 == (max_s * 1000.0) as usize {
-            run.result = Err(format!("still at step {:?} after {max_s} s", seq.step()));
-        }
-    }
-    run.found_face = seq.found_face().map(|f| i32::from(f.0));
-    run
 }
 
 #[test]

@@ -1,0 +1,101 @@
+//! Scenario benchmark of the whole box opening (paper Table I), printed, not asserted: seeded
+//! random scenes (box size, position and yaw on the table, which face carries the opening area,
+//! which face it stands on), each run by the task sequencer against the embedded simulator, in
+//! one process and faster than real time. Prints how far each scene got, the success rate per
+//! step and end to end on the feasible scenes, the failure reasons, and the scenes reported
+//! infeasible before anything moved (with their reasons). Run:
+//! `cargo bench -p preshape-tests --bench scenarios` (`-- 50` for another number of scenes).
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use preshape_planner::sequencer::Step;
+use preshape_tests::rig::run_sequence;
+use proptest::test_runner::{RngAlgorithm, TestRng};
+use rand::RngExt;
+
+const FACES: [&str; 4] = ["+x", "-x", "+z", "-z"];
+
+fn main() {
+    let n: usize = std::env::args().filter_map(|a| a.parse().ok()).next().unwrap_or(200);
+    let mut rng = TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]);
+    let (mut infeasible, mut reached) = (Vec::new(), BTreeMap::<&'static str, usize>::new());
+    let (mut opened, mut feasible) = (0usize, 0usize);
+    let mut failures: BTreeMap<String, usize> = BTreeMap::new();
+    let order = [Step::Grasp, Step::Search, Step::Regrasp, Step::Release, Step::Crush, Step::Open, Step::Done];
+    let started = Instant::now();
+    let mut sim_s = 0.0;
+    for i in 0..n {
+        let size = [rng.random_range(0.04..0.10), rng.random_range(0.10..0.24), rng.random_range(0.06..0.14)];
+        let xy = [rng.random_range(0.42..0.58), rng.random_range(-0.10..0.10)];
+        let yaw: f64 = rng.random_range(-0.6..0.6);
+        let face = FACES[rng.random_range(0..FACES.len())];
+        let upside_down = rng.random_range(0..4) == 0;
+        let size_s = format!("size_m = [{:.3}, {:.3}, {:.3}]", size[0], size[1], size[2]);
+        let xy_s = format!("position_xy_m = [{:.3}, {:.3}]", xy[0], xy[1]);
+        let yaw_s = format!("yaw_rad = {yaw:.3}");
+        let face_s = format!("opening_face = \"{face}\"");
+        let mut edits = vec![
+            ("size_m = [0.06, 0.16, 0.10]", size_s.as_str()),
+            ("position_xy_m = [0.5, 0.0]", xy_s.as_str()),
+            ("yaw_rad = 0.0", yaw_s.as_str()),
+            ("opening_face = \"+x\"", face_s.as_str()),
+        ];
+        if upside_down {
+            edits.push(("rests_on = \"-z\"", "rests_on = \"+z\""));
+        }
+        let (_dir, path) = preshape_tests::config_with(&edits);
+        let setup = match preshape_config::Setup::load(&path) {
+            Ok(s) => s,
+            Err(e) => {
+                println!("scene {i}: rejected by the configuration: {e}");
+                continue;
+            }
+        };
+        let scene = format!("{size_s} {xy_s} {yaw_s} {face_s}{}", if upside_down { " upside down" } else { "" });
+        let run = run_sequence(&setup, 180.0);
+        if run.steps.is_empty() {
+            infeasible.push((scene, run.result.err().unwrap_or_default()));
+            continue;
+        }
+        feasible += 1;
+        sim_s += run.steps.last().map_or(0.0, |s| s.1);
+        for (step, _) in &run.steps {
+            *reached.entry(step.name()).or_default() += 1;
+        }
+        match (&run.result, run.violations.is_empty()) {
+            (Ok(()), true) => opened += 1,
+            (Ok(()), false) => {
+                *failures.entry(format!("opened, but: {}", run.violations[0].split(" (first").next().unwrap_or(""))).or_default() += 1
+            }
+            (Err(e), _) => {
+                // Group by the reason without its numbers.
+                let key: String = e.chars().filter(|c| !c.is_ascii_digit() && *c != '.').collect();
+                *failures.entry(key).or_default() += 1;
+                println!("scene {i} ({scene}): {e}");
+            }
+        }
+    }
+    println!("\n{n} seeded scenes, {:.0} s wall, {sim_s:.0} s simulated", started.elapsed().as_secs_f64());
+    println!("reported infeasible before moving: {} of {n}", infeasible.len());
+    let mut kinds: BTreeMap<String, usize> = BTreeMap::new();
+    for (_, why) in &infeasible {
+        let k: String = why.chars().filter(|c| !c.is_ascii_digit() && *c != '.').take(160).collect();
+        *kinds.entry(k).or_default() += 1;
+    }
+    for (k, c) in &kinds {
+        println!("  {c:4}  {k}");
+    }
+    println!("feasible: {feasible}; steps reached (of the feasible scenes):");
+    for s in order {
+        let c = reached.get(s.name()).copied().unwrap_or(0);
+        println!("  {:5.1}%  {}", 100.0 * c as f64 / feasible.max(1) as f64, s.name());
+    }
+    println!(
+        "end to end: {opened} of {feasible} feasible scenes opened with no broken invariant: {:.1}% (target 95%)",
+        100.0 * opened as f64 / feasible.max(1) as f64
+    );
+    for (k, c) in &failures {
+        println!("  {c:4}  {k}");
+    }
+}
