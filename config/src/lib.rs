@@ -433,7 +433,7 @@ impl Default for Planner {
 }
 
 /// `planner.mode`
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum PlannerMode {
     /// Drive the hands to `[planner.reach]` targets.
@@ -443,6 +443,9 @@ pub enum PlannerMode {
     /// with the vector field (section IV) and close it along the internal forces until the torque
     /// limit `grasp_torque_nm` holds the box.
     Grasp,
+    /// The whole box opening (paper Table I): grasp, camera search, regrasp with the left hand,
+    /// crush and open, by the task sequencer.
+    Task,
 }
 
 /// `[planner.reach]`

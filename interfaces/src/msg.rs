@@ -302,6 +302,8 @@ pub mod status_flags {
     pub const ESCAPED_STALL: u32 = 1 << 5;
     /// The grasp holds: the thumb and the other fingers (or palm) touch the object.
     pub const GRASPED: u32 = 1 << 6;
+    /// Task mode: a step of the sequence failed; the planner holds (its log says why).
+    pub const TASK_FAILED: u32 = 1 << 7;
 }
 
 /// Service `status`, planner -> anyone, once per planner tick.

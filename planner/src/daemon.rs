@@ -7,7 +7,8 @@
 //!
 //! # Real-time
 //! [`PlannerLoop::poll`] does not allocate, lock or log; the test suite proves it with a counting
-//! allocator.
+//! allocator (reach and grasp modes). In task mode the one tick that replans after the camera
+//! search allocates (see [`crate::sequencer`]).
 
 use core::time::Duration;
 
@@ -26,6 +27,7 @@ use preshape_model::wire::iso_from_pose;
 use crate::distance::{GroupDistances, Obstacle};
 use crate::grasp_motion::{GraspGoal, GraspMotion, Phase};
 use crate::reach::Reach;
+use crate::sequencer::{Observed, Sequencer, SequencerOptions, Step};
 use crate::vector_field::{Contact, FieldOptions};
 
 /// The grasp mode: the first grasp of the plan and the motion to it.
@@ -90,7 +92,12 @@ pub struct PlannerLoop {
     bridge_hb_ns: Option<u64>,
     reach: Reach,
     grasp: Option<GraspMode>,
+    /// Task mode: the sequencer, and the wire number of its last step before a failure.
+    task: Option<Sequencer>,
+    task_step: u32,
     infeasible: bool,
+    /// Why the task or grasp is infeasible (logged at start-up).
+    infeasible_reason: Option<String>,
     models: [HandModel; HANDS],
     frames: [preshape_model::Frames; HANDS],
     shapes: [HandShapes; HANDS],
@@ -117,9 +124,24 @@ impl PlannerLoop {
         let frames = [models[0].new_frames(), models[1].new_frames()];
         let shapes = [HandShapes::new(&models[0]), HandShapes::new(&models[1])];
         let period_ns = setup.period_ns();
+        // Task mode: the sequencer plans at setup.
+        let (task, task_reason) = match c.planner.mode {
+            preshape_config::PlannerMode::Task => {
+                let options = SequencerOptions { grasp_torque_nm: c.planner.grasp_torque_nm, ..SequencerOptions::default() };
+                match Sequencer::new(setup, options) {
+                    Ok(s) => (Some(s), None),
+                    Err(why) => {
+                        tracing::error!(%why, "the box opening cannot be done: holding");
+                        (None, Some(why))
+                    }
+                }
+            }
+            _ => (None, None),
+        };
         // Grasp mode: plan at setup (milliseconds; never on the tick).
         let (grasp, infeasible) = match c.planner.mode {
             preshape_config::PlannerMode::Reach => (None, false),
+            preshape_config::PlannerMode::Task => (None, task.is_none()),
             preshape_config::PlannerMode::Grasp => {
                 let procedure = crate::priority::Procedure::load(crate::priority::DEFAULT_PROCEDURE)
                     .map_err(|e| PlannerError::Plan { reason: e.to_string() })?;
@@ -175,7 +197,10 @@ impl PlannerLoop {
             bridge_hb_ns: None,
             reach: Reach::new(setup),
             grasp,
+            task,
+            task_step: 0,
             infeasible,
+            infeasible_reason: task_reason,
             models,
             frames,
             shapes,
@@ -257,7 +282,7 @@ impl PlannerLoop {
     }
 
     fn tick(&mut self, start_ns: u64) -> Result<(), PlannerError> {
-        let mut progress = if self.grasp.is_some() || self.infeasible {
+        let mut progress = if self.grasp.is_some() || self.task.is_some() || self.infeasible {
             crate::reach::ReachProgress::default()
         } else {
             self.reach.update(&self.joints, &self.bases, &mut self.cmd)
@@ -344,10 +369,35 @@ impl PlannerLoop {
             }
         }
 
+        let mut task_failed = false;
+        if let Some(t) = &mut self.task {
+            let obs = Observed { joints: &self.joints, bases: &self.bases, objects: &self.objects };
+            let step = t.tick(&obs, &self.obstacles[1], self.period_ns as f64 * 1e-9, &mut self.cmd);
+            task_failed = step == Step::Failed;
+            if !task_failed {
+                self.task_step = step.index();
+            }
+            let hand = if step == Step::Regrasp { 1 } else { 0 };
+            stage = match t.motion_status(hand).map(|m| m.phase) {
+                _ if step == Step::Done || task_failed => MotionStage::Done,
+                Some(Phase::Approach | Phase::Escape) => MotionStage::Approach,
+                Some(Phase::Preshape) => MotionStage::Preshape,
+                Some(Phase::Grasp) => MotionStage::Grasp,
+                Some(Phase::Done) | None => MotionStage::Done,
+            };
+            progress.reached = step == Step::Done;
+            for h in 0..HANDS {
+                if let Some(m) = t.motion_status(h) {
+                    progress.base_error_m[h] = m.field.base_error_m;
+                    progress.joint_error_rad[h] = m.field.joint_error_rad;
+                }
+            }
+        }
+
         let seq = self.joints.header.seq;
         self.cmd.header = Header::new(0, monotonic_ns());
         self.cmd.state_seq = seq;
-        self.cmd.task_step = 0;
+        self.cmd.task_step = self.task_step;
         self.cmd.motion_stage = stage as u32;
         self.command_pub.send(&self.cmd)?;
         self.command_ready.notify()?;
@@ -361,7 +411,7 @@ impl PlannerLoop {
             self.stats.overruns += 1;
         }
         self.stats.missed_states = self.joints_sub.missed();
-        self.stats.reached = progress.reached && (self.grasp.is_some() || self.reach.has_targets());
+        self.stats.reached = progress.reached && (self.grasp.is_some() || self.task.is_some() || self.reach.has_targets());
 
         if self.stats.ticks.is_multiple_of(self.heartbeat_every) {
             self.send_heartbeat(LifeState::Running)?;
@@ -379,7 +429,7 @@ impl PlannerLoop {
         s.overruns = self.stats.overruns;
         s.missed_states = self.stats.missed_states;
         s.compute_ns = compute;
-        s.task_step = 0;
+        s.task_step = self.task_step;
         s.motion_stage = self.cmd.motion_stage;
         let mut flags = status_flags::HAVE_STATE;
         if self.stats.reached {
@@ -397,12 +447,25 @@ impl PlannerLoop {
         if self.grasp.as_ref().is_some_and(|g| g.grasped) {
             flags |= status_flags::GRASPED;
         }
+        if task_failed {
+            flags |= status_flags::TASK_FAILED;
+        }
         if end.saturating_sub(self.joints.header.stamp_ns) > 2 * self.period_ns && self.joints.header.stamp_ns != 0 {
             flags |= status_flags::STALE_STATE;
         }
         s.flags = flags;
         self.status_pub.send(&self.status)?;
         Ok(())
+    }
+
+    /// The task sequencer (task mode).
+    pub fn task(&self) -> Option<&Sequencer> {
+        self.task.as_ref()
+    }
+
+    /// Why the configured task or grasp cannot be done, when it cannot.
+    pub fn infeasible_reason(&self) -> Option<&str> {
+        self.infeasible_reason.as_deref()
     }
 
     pub fn stats(&self) -> PlannerStats {

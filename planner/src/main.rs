@@ -10,6 +10,7 @@ use preshape_config::daemon::{DaemonArgs, exit_code, init_logging};
 use preshape_interfaces::runtime::Shutdown;
 use preshape_interfaces::transport::Endpoint;
 use preshape_planner::PlannerLoop;
+use preshape_planner::sequencer::Step;
 
 /// The preshape grasp and motion planner.
 #[derive(Debug, Parser)]
@@ -17,7 +18,11 @@ use preshape_planner::PlannerLoop;
 struct Args {
     #[command(flatten)]
     daemon: DaemonArgs,
-    /// Exit (status 0) once every reach target is reached.
+    /// What the loop does, overriding `planner.mode`: reach, grasp or task.
+    #[arg(long, value_enum)]
+    mode: Option<preshape_config::PlannerMode>,
+    /// Exit once done: status 0 when every reach target is reached (the box is open, in task
+    /// mode), 1 when the task failed.
     #[arg(long)]
     exit_when_reached: bool,
     /// Give up (status 1) when not done after this many seconds.
@@ -32,7 +37,10 @@ fn main() -> ExitCode {
 }
 
 fn run(args: &Args) -> anyhow::Result<()> {
-    let setup = args.daemon.start(|s| s.config.cores.planner)?;
+    let mut setup = args.daemon.start(|s| s.config.cores.planner)?;
+    if let Some(m) = args.mode {
+        setup.config.planner.mode = m;
+    }
     let wake = setup.config.r#loop.wake.into();
     let shutdown = Shutdown::install().context("installing the SIGTERM/SIGINT handlers")?;
     let endpoint = Endpoint::new(&setup.config.transport.domain, "preshape-planner")?;
@@ -43,15 +51,41 @@ fn run(args: &Args) -> anyhow::Result<()> {
         wake = ?setup.config.r#loop.wake,
         "planner running"
     );
+    if let Some(why) = planner.infeasible_reason()
+        && args.exit_when_reached
+    {
+        anyhow::bail!("{why}");
+    }
     planner.start()?;
     let timeout = Duration::from_nanos(2 * setup.period_ns());
     let started = Instant::now();
     let deadline = args.timeout_s.map(Duration::from_secs_f64);
     let (mut alive, mut reached, mut have_state) = (false, false, false);
     let mut result = Ok(());
+    let mut task_step = None;
+    let mut step_started = Instant::now();
     while !shutdown.requested() {
         let ticked = planner.wait_and_poll(wake, timeout)?;
         let s = planner.stats();
+        if let Some(t) = planner.task()
+            && task_step != Some(t.step())
+        {
+            let previous = task_step.replace(t.step());
+            let took_s = step_started.elapsed().as_secs_f64();
+            step_started = Instant::now();
+            match (t.step(), previous) {
+                (Step::Failed, _) => {
+                    let why = t.failure().unwrap_or("unknown").to_owned();
+                    tracing::error!(%why, "task failed: holding");
+                    if args.exit_when_reached {
+                        result = Err(anyhow::anyhow!("the task failed: {why}"));
+                        break;
+                    }
+                }
+                (step, Some(prev)) => tracing::info!(step = step.index(), name = step.name(), previous = prev.name(), took_s, "task step"),
+                (step, None) => tracing::info!(step = step.index(), name = step.name(), "task step"),
+            }
+        }
         // State changes only: nothing is logged per tick.
         if ticked && !have_state {
             tracing::info!("first state received");
@@ -68,7 +102,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
         if s.reached != reached {
             reached = s.reached;
             if reached {
-                tracing::info!(after_s = started.elapsed().as_secs_f64(), "reach target reached");
+                let what = if planner.task().is_some() { "the box is open" } else { "reach target reached" };
+                tracing::info!(after_s = started.elapsed().as_secs_f64(), "{what}");
             }
             if reached && args.exit_when_reached {
                 break;

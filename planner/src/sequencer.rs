@@ -62,6 +62,36 @@ impl Step {
         }
     }
 
+    /// Number of the step on the wire (`task_step` in task mode): 1 grasp, 2 search, 3 regrasp,
+    /// 4 release, 5 crush, 6 open, 7 done; 0 for failed (the status flags say so, and the step
+    /// reported before is the one that failed).
+    pub const fn index(self) -> u32 {
+        match self {
+            Step::Grasp => 1,
+            Step::Search => 2,
+            Step::Regrasp => 3,
+            Step::Release => 4,
+            Step::Crush => 5,
+            Step::Open => 6,
+            Step::Done => 7,
+            Step::Failed => 0,
+        }
+    }
+
+    /// The step of wire number `i` (see [`Self::index`]).
+    pub const fn from_index(i: u32) -> Option<Self> {
+        Some(match i {
+            1 => Step::Grasp,
+            2 => Step::Search,
+            3 => Step::Regrasp,
+            4 => Step::Release,
+            5 => Step::Crush,
+            6 => Step::Open,
+            7 => Step::Done,
+            _ => return None,
+        })
+    }
+
     /// The paper's task number (1-5) of the step.
     pub const fn task(self) -> u32 {
         match self {

@@ -1,6 +1,8 @@
 //! `preshape-demo`: starts the bridge (embedded simulator) and the planner as two processes in a
 //! private iceoryx2 domain, watches the traffic between them and prints what happens; exits 0 when
-//! the planner reports the reach done with no message lost.
+//! the planner reports the reach done with no message lost. With `--task`, the planner runs the
+//! whole box opening (paper Table I); the demo prints each step with its duration and exits 0
+//! when the box is open, non-zero with the reason when not.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -11,6 +13,7 @@ use anyhow::{Context, bail};
 use clap::Parser;
 use preshape_interfaces::transport::Endpoint;
 use preshape_interfaces::{Command, JointStates, ObjectPoses, PlannerStatus, services, status_flags};
+use preshape_planner::sequencer::Step;
 
 /// Runs the box-scene demo: bridge and planner as two processes.
 #[derive(Debug, Parser)]
@@ -22,9 +25,12 @@ struct Args {
     /// Wake-up strategy of both processes: "event" or "spin".
     #[arg(long, default_value = "event")]
     wake: String,
-    /// Give up after this many seconds.
-    #[arg(long, default_value_t = 30.0)]
-    timeout_s: f64,
+    /// Give up after this many seconds (default 30, with --task 180).
+    #[arg(long)]
+    timeout_s: Option<f64>,
+    /// Open the box: the planner runs the task sequencer.
+    #[arg(long)]
+    task: bool,
 }
 
 fn sibling(name: &str) -> anyhow::Result<PathBuf> {
@@ -71,6 +77,7 @@ fn main() -> ExitCode {
 
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
+    let timeout_s = args.timeout_s.unwrap_or(if args.task { 180.0 } else { 30.0 });
     let setup = preshape_config::Setup::load(&args.config)?;
     let domain = format!("preshape-demo-{}", std::process::id());
     println!("preshape demo: bridge (embedded simulator) and planner at {} Hz in iceoryx2 domain {domain}", setup.config.r#loop.rate_hz);
@@ -78,7 +85,10 @@ fn run() -> anyhow::Result<()> {
         vec!["--config".into(), args.config.display().to_string(), "--domain".into(), domain.clone(), "--wake".into(), args.wake.clone()];
     let (mut bridge, bridge_out) = spawn(&sibling("preshape-bridge")?, "bridge", &common)?;
     let mut planner_args = common.clone();
-    planner_args.extend(["--exit-when-reached".into(), "--timeout-s".into(), format!("{}", args.timeout_s)]);
+    planner_args.extend(["--exit-when-reached".into(), "--timeout-s".into(), format!("{timeout_s}")]);
+    if args.task {
+        planner_args.extend(["--mode".into(), "task".into()]);
+    }
     let (mut planner, planner_out) = spawn(&sibling("preshape-planner")?, "planner", &planner_args)?;
 
     let watch = Endpoint::new(&domain, "preshape-demo")?;
@@ -90,6 +100,8 @@ fn run() -> anyhow::Result<()> {
     let start = Instant::now();
     let (mut last_t, mut last_states, mut last_cmds) = (0.0, 0u64, 0u64);
     let mut first_box = None;
+    let (mut step, mut step_t) = (0u32, 0.0f64);
+    let mut timeline: Vec<(u32, f64, f64)> = Vec::new();
     let planner_exit = loop {
         std::thread::sleep(Duration::from_millis(5));
         states.take_newest(&mut js)?;
@@ -100,7 +112,17 @@ fn run() -> anyhow::Result<()> {
             first_box = Some(ob.box_pose.position_m);
         }
         let t = start.elapsed().as_secs_f64();
-        if t - last_t >= 0.25 {
+        if args.task && st.task_step != step {
+            if let Some(prev) = Step::from_index(step) {
+                println!("t={t:6.2} s  step {} done: {} ({:.2} s)", step, prev.name(), t - step_t);
+                timeline.push((step, step_t, t));
+            }
+            if let Some(next) = Step::from_index(st.task_step).filter(|s| *s != Step::Done) {
+                println!("t={t:6.2} s  step {}: {}", st.task_step, next.name());
+            }
+            (step, step_t) = (st.task_step, t);
+        }
+        if !args.task && t - last_t >= 0.25 {
             let (ns, nc) = (states.received(), commands.received());
             let dt = t - last_t;
             println!(
@@ -127,7 +149,7 @@ fn run() -> anyhow::Result<()> {
             let _ = planner.wait();
             bail!("the bridge exited early ({code})");
         }
-        if t > args.timeout_s + 5.0 {
+        if t > timeout_s + 5.0 {
             terminate(&planner);
             terminate(&bridge);
             bail!("no result after {t:.1} s");
@@ -151,6 +173,10 @@ fn run() -> anyhow::Result<()> {
         st.flags
     );
     if !planner_exit.success() {
+        if args.task {
+            let failed = Step::from_index(step).map_or("before the first step", |s| s.name());
+            bail!("the box was not opened: the planner stopped ({planner_exit}) in step {step} ({failed}); its log above says why");
+        }
         bail!("the planner failed ({planner_exit})");
     }
     if !bridge_exit.success() {
@@ -158,6 +184,17 @@ fn run() -> anyhow::Result<()> {
     }
     if st.flags & status_flags::TARGET_REACHED == 0 {
         bail!("the planner exited without reporting the target reached");
+    }
+    if args.task {
+        if ob.camera.opening_state != preshape_interfaces::opening_state::OPEN {
+            bail!("the planner reported done but the simulator's box is not open (state {})", ob.camera.opening_state);
+        }
+        println!("timeline:");
+        for (n, a, b) in &timeline {
+            println!("  {n} {:<62} {a:6.2} s .. {b:6.2} s  ({:.2} s)", Step::from_index(*n).map_or("", |s| s.name()), b - a);
+        }
+        println!("demo done: the box is open; both processes stopped cleanly");
+        return Ok(());
     }
     println!("demo done: both hands reached their targets; both processes stopped cleanly");
     Ok(())

@@ -74,6 +74,13 @@ fn no_allocation_per_tick_in_either_loop_in_grasp_mode() {
     loops_do_not_allocate(preshape_config::PlannerMode::Grasp);
 }
 
+/// Task mode: the 3000 ticks lie in the first step (the grasp); the one tick that replans after
+/// the camera search is the documented exception.
+#[test]
+fn no_allocation_per_tick_in_either_loop_in_task_mode() {
+    loops_do_not_allocate(preshape_config::PlannerMode::Task);
+}
+
 fn loops_do_not_allocate(mode: preshape_config::PlannerMode) {
     TRACE.store(std::env::var_os("PRESHAPE_ALLOC_TRACE").is_some(), std::sync::atomic::Ordering::Relaxed);
     let mut setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
@@ -117,7 +124,7 @@ fn loops_do_not_allocate(mode: preshape_config::PlannerMode) {
     let err = planner.status().base_error_m[0];
     match mode {
         preshape_config::PlannerMode::Reach => assert!(err < 0.01, "right base error {err}"),
-        preshape_config::PlannerMode::Grasp => {
+        preshape_config::PlannerMode::Grasp | preshape_config::PlannerMode::Task => {
             assert!(err < 0.3, "right base error {err}");
             assert_ne!(planner.status().motion_stage, preshape_interfaces::MotionStage::Idle as u32);
         }

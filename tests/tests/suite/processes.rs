@@ -238,3 +238,34 @@ fn the_planner_moves_the_hand_to_its_planned_preshape_and_grasps_the_box() {
     assert!(bridge.terminate().success());
     assert_eq!(planner.summary_u64("missed_states"), 0);
 }
+
+/// Task mode through the two real processes: the planner's sequencer opens the paper's box in the
+/// bridge's simulator (grasp, camera search, regrasp, release, crush, open) and exits 0.
+#[test]
+fn the_planner_opens_the_box_through_both_processes() {
+    use preshape_interfaces::status_flags::{TARGET_REACHED, TASK_FAILED};
+    let domain = unique_domain("task");
+    let cfg = default_config();
+    let cfg = cfg.to_str().expect("utf-8");
+    let mut bridge = Daemon::spawn("preshape-bridge", &["--config", cfg, "--domain", &domain]);
+    let mut planner = Daemon::spawn(
+        "preshape-planner",
+        &["--config", cfg, "--domain", &domain, "--mode", "task", "--exit-when-reached", "--timeout-s", "150"],
+    );
+    let mut m = Monitor::new(&domain);
+    let mut steps: Vec<u32> = Vec::new();
+    let done = wait_until(Duration::from_secs(170), || {
+        m.poll();
+        if steps.last() != Some(&m.status.task_step) && m.status.task_step != 0 {
+            steps.push(m.status.task_step);
+        }
+        m.status.flags & (TARGET_REACHED | TASK_FAILED) != 0
+    });
+    assert!(done, "no result: step {}; planner stderr:\n{}", m.status.task_step, planner.stderr());
+    assert_eq!(m.status.flags & TASK_FAILED, 0, "the task failed; planner stderr:\n{}", planner.stderr());
+    assert_eq!(steps, vec![1, 2, 3, 4, 5, 6, 7], "every step in order");
+    assert_eq!(m.objects.camera.opening_state, preshape_interfaces::opening_state::OPEN, "the box is open");
+    assert_eq!(m.objects.held_by, 1, "the left hand holds the box");
+    assert!(planner.wait_timeout(Duration::from_secs(10)).is_some_and(|s| s.success()), "the planner exits 0 when done");
+    assert!(bridge.terminate().success());
+}
