@@ -111,8 +111,8 @@ pub struct GraspMotion {
     pub escape_height_m: f64,
     /// Joint torque limit of the grasp stage for the bridge, N m (0: the bridge's default).
     pub max_torque_nm: f64,
-    /// Whether the target's influence is fitted to the goal (done on the first tick that sees
-    /// the target; the goal then keeps its pose relative to the object).
+    /// Whether the influences are fitted to the goal (on the first tick; the goal then keeps its
+    /// pose relative to the object).
     fitted: bool,
 }
 
@@ -196,12 +196,10 @@ impl GraspMotion {
         thumb_touching: bool,
         dt: f64,
     ) -> MotionStatus {
-        if !self.fitted
-            && let Some(t) = target.and_then(|t| obstacles.get(t))
-        {
+        if !self.fitted {
             model.forward(&self.goal.base, &self.goal.q, &mut self.frames);
             self.shapes.update(model, &self.frames);
-            self.field.fit_target_influence(&self.shapes, t);
+            self.field.fit_influence(&self.shapes, obstacles, target);
             self.fitted = true;
         }
         model.forward(&self.base, &self.q, &mut self.frames);
@@ -263,7 +261,14 @@ impl GraspMotion {
         } else {
             (self.settle_ticks, self.best_joint_error) = (0, f64::INFINITY);
         }
-        if !matches!(self.phase, Phase::Done | Phase::Grasp) && self.stall.update(report.base_error_m + 0.02 * report.joint_error_rad) {
+        let stalled =
+            !matches!(self.phase, Phase::Done | Phase::Grasp) && self.stall.update(report.base_error_m + 0.02 * report.joint_error_rad);
+        if stalled && self.phase == Phase::Approach && report.base_error_m < 3.0 * self.waypoint_tolerance_m {
+            // Held a little short of the approach point (by the table's repulsion, say): it has
+            // done its work; go on to the preshape rather than escape.
+            self.phase = Phase::Preshape;
+            self.stall.reset();
+        } else if stalled {
             self.escapes += 1;
             let up = here + Vector3::z() * self.escape_height_m;
             let v = self.goal.via.translation.vector;

@@ -47,7 +47,7 @@ pub struct FieldOptions {
     /// Influence distance `d0` of an obstacle, m.
     pub influence_m: f64,
     /// Influence distance of the object to be grasped, m. Per link it is lowered below that
-    /// link's distance at the goal ([`VectorField::fit_target_influence`]), so the preshape itself
+    /// link's distance at the goal ([`VectorField::fit_influence`]), so the preshape itself
     /// always lies outside it.
     pub target_influence_m: f64,
     /// Links within this of their group's minimum distance count as minima too, m.
@@ -157,8 +157,10 @@ pub struct VectorField {
     /// Fingers the grasp stage closes (the grasp's), in [`Finger`] order; the others hold.
     pub closing_fingers: [bool; 4],
     near: Vec<Option<Near>>,
-    /// Per link, the target's influence distance (see [`FieldOptions::target_influence_m`]).
+    /// Per link, the target's influence distance (see [`FieldOptions::target_influence_m`]) and
+    /// the other obstacles' ([`VectorField::fit_influence`]).
     target_d0: Vec<f64>,
+    other_d0: Vec<f64>,
     jac: SMatrix<f64, 3, NX>,
     /// Group reciprocal forces in x-space (6 base, then the joints).
     force: [SVector<f64, NX>; GROUPS],
@@ -172,26 +174,40 @@ impl VectorField {
             closing_fingers: [true; 4],
             near: vec![None; links],
             target_d0: vec![options.target_influence_m; links],
+            other_d0: vec![options.influence_m; links],
             jac: SMatrix::zeros(),
             force: [SVector::zeros(); GROUPS],
         }
     }
 
-    /// Lowers the target's influence distance per link to 80% of that link's distance from
-    /// `target` at the goal (`goal_shapes`, the hand's collision boxes at the goal state), but not
-    /// below 1 mm: links that end close to the object (fingertips of a tight preshape) are not
-    /// pushed off their goal. Call when the goal changes relative to the object.
+    /// Fits the influence distances to the goal (`goal_shapes`, the hand's collision boxes at the
+    /// goal state) so that the goal itself is never repelled: per link, the target's influence
+    /// becomes at most 80% of that link's distance from `obstacles[target]` at the goal, and every
+    /// other obstacle's at most 80% of its distance from the nearest other obstacle there (a side
+    /// grasp of a low box ends close to the table), but not below 1 mm. Call when the goal
+    /// changes relative to the obstacles.
     ///
     /// # Real-time
-    /// No allocation (18 box-box queries).
-    pub fn fit_target_influence(&mut self, goal_shapes: &HandShapes, target: &Obstacle) {
-        let d0 = self.options.target_influence_m;
+    /// No allocation (18 x obstacles box-box queries).
+    pub fn fit_influence(&mut self, goal_shapes: &HandShapes, obstacles: &[Obstacle], target: Option<usize>) {
+        let (dt, d0) = (self.options.target_influence_m, self.options.influence_m);
         for k in 0..goal_shapes.links.len().min(self.target_d0.len()) {
-            let d = query::contact(&goal_shapes.parry_poses[k], &goal_shapes.cuboids[k], &target.pose, &target.shape, d0)
-                .ok()
-                .flatten()
-                .map_or(d0, |c| c.dist);
-            self.target_d0[k] = (0.8 * d).clamp(1e-3, d0);
+            let (mut to_target, mut to_other) = (dt, d0);
+            for (oi, ob) in obstacles.iter().enumerate() {
+                let range = if Some(oi) == target { dt } else { d0 };
+                let Some(c) =
+                    query::contact(&goal_shapes.parry_poses[k], &goal_shapes.cuboids[k], &ob.pose, &ob.shape, range).ok().flatten()
+                else {
+                    continue;
+                };
+                if Some(oi) == target {
+                    to_target = to_target.min(c.dist);
+                } else {
+                    to_other = to_other.min(c.dist);
+                }
+            }
+            self.target_d0[k] = (0.8 * to_target).clamp(1e-3, dt);
+            self.other_d0[k] = (0.8 * to_other).clamp(1e-3, d0);
         }
     }
 
@@ -258,7 +274,7 @@ impl VectorField {
                 if is_target && contact == Contact::ThumbTouches && g == Group::Thumb {
                     continue;
                 }
-                let d0 = if is_target { self.target_d0[k] } else { o.influence_m };
+                let d0 = if is_target { self.target_d0[k] } else { self.other_d0[k] };
                 if (c - ob.center).norm() - r - ob.radius > d0 {
                     continue;
                 }
