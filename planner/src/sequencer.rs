@@ -361,16 +361,9 @@ impl Sequencer {
         let area = self.opening_area(&box_pose);
         match self.step {
             Step::Grasp => {
-                self.fill_obstacles(RIGHT, &box_pose, &box_size, table);
-                let m = self.motions[RIGHT].as_mut().expect("the right hand's motion");
-                let st = m.tick(&self.models[RIGHT], &self.obstacles, Some(0), Contact::None, false, dt);
-                self.status[RIGHT] = Some(st);
-                if st.phase == Phase::Done {
-                    m.close(self.options.grasp_torque_nm);
-                }
-                (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, m.max_torque_nm);
+                let phase = self.drive_grasp(RIGHT, &box_pose, &box_size, table, dt);
                 let held = obs.objects.held_by == RIGHT as i32;
-                if st.phase == Phase::Grasp && self.settled(held, dt) {
+                if phase == Some(Phase::Grasp) && self.settled(held, dt) {
                     let camera = Point3::from(self.camera);
                     self.search = Some(CameraSearch::new(self.base[RIGHT], box_pose, &box_size, &camera, SearchOptions::default()));
                     self.motions[RIGHT] = None;
@@ -378,7 +371,10 @@ impl Sequencer {
                 }
             }
             Step::Search => {
-                let s = self.search.as_mut().expect("the search");
+                let Some(s) = self.search.as_mut() else {
+                    self.fail("no search under way".to_owned());
+                    return self.step;
+                };
                 match s.tick(&obs.objects.camera, dt) {
                     SearchPhase::Found(f) => {
                         self.base[RIGHT] = s.base;
@@ -399,15 +395,8 @@ impl Sequencer {
                 }
             }
             Step::Regrasp => {
-                self.fill_obstacles(LEFT, &box_pose, &box_size, table);
-                let m = self.motions[LEFT].as_mut().expect("the left hand's motion");
-                let st = m.tick(&self.models[LEFT], &self.obstacles, Some(0), Contact::None, false, dt);
-                self.status[LEFT] = Some(st);
-                if st.phase == Phase::Done {
-                    m.close(self.options.grasp_torque_nm);
-                }
-                (self.base[LEFT], self.q[LEFT], self.torque[LEFT]) = (m.base, m.q, m.max_torque_nm);
-                if st.phase == Phase::Grasp && self.settled(thumb_and_fingers(LEFT), dt) {
+                let phase = self.drive_grasp(LEFT, &box_pose, &box_size, table, dt);
+                if phase == Some(Phase::Grasp) && self.settled(thumb_and_fingers(LEFT), dt) {
                     self.next(Step::Release);
                 }
             }
@@ -438,6 +427,20 @@ impl Sequencer {
             hc.max_torque_nm = self.torque[h];
         }
         self.step
+    }
+
+    /// One tick of hand `h`'s grasp motion (avoiding the box, the table and the other hand),
+    /// closing once at the preshape; its phase, `None` when no motion drives the hand.
+    fn drive_grasp(&mut self, h: usize, box_pose: &Isometry3<f64>, box_size: &Vector3<f64>, table: &Obstacle, dt: f64) -> Option<Phase> {
+        self.fill_obstacles(h, box_pose, box_size, table);
+        let m = self.motions[h].as_mut()?;
+        let st = m.tick(&self.models[h], &self.obstacles, Some(0), Contact::None, false, dt);
+        self.status[h] = Some(st);
+        if st.phase == Phase::Done {
+            m.close(self.options.grasp_torque_nm);
+        }
+        (self.base[h], self.q[h], self.torque[h]) = (m.base, m.q, m.max_torque_nm);
+        Some(st.phase)
     }
 
     /// The opening area on the face found (the configured one until then): world centre and
@@ -533,7 +536,7 @@ impl Sequencer {
                 // The crush's approach keeps the whole hand 2 cm clear of the box (an ordinary
                 // obstacle: its pose stops 3 cm short); the opening's lets the thumb touch it.
                 let (contact, target) = if crush { (Contact::None, None) } else { (Contact::ThumbTouches, Some(0)) };
-                let m = self.motions[RIGHT].as_mut().expect("the right hand's motion");
+                let Some(m) = self.motions[RIGHT].as_mut() else { return };
                 let st = m.tick(&self.models[RIGHT], &self.obstacles, target, contact, thumb, dt);
                 self.status[RIGHT] = Some(st);
                 (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
