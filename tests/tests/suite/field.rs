@@ -20,6 +20,26 @@ pub fn preshape_goal(setup: &preshape_config::Setup) -> GraspGoal {
     GraspGoal::new(pre.base, pre.q, &(setup.config.scene.box_pose() * pb.in_object), 0.15).with_fingers(&pre.fingers)
 }
 
+/// The right hand to its planned preshape in the simulator, then closed for 1.5 s with the joint
+/// torque limit `limit_nm`; the motion, in its grasp phase.
+fn grasp_and_close(setup: &preshape_config::Setup, rig: &mut Rig, obstacles: &[Obstacle], limit_nm: f64) -> GraspMotion {
+    let model = &setup.hands[RIGHT];
+    let start = setup.config.hands.right.base_pose.to_isometry();
+    let mut m = GraspMotion::new(model, FieldOptions::default(), start, rig.frame.joints.hands[RIGHT].position_rad, preshape_goal(setup));
+    for _ in 0..20_000 {
+        if m.tick(model, obstacles, Some(0), Contact::None, false, 1e-3).phase == Phase::Done {
+            break;
+        }
+        rig.send(&m, limit_nm, 0.0);
+    }
+    m.close(limit_nm);
+    for _ in 0..1500 {
+        m.tick(model, obstacles, Some(0), Contact::None, false, 1e-3);
+        rig.send(&m, limit_nm, 0.0);
+    }
+    m
+}
+
 pub struct Run {
     pub reached: bool,
     pub ticks: usize,
@@ -321,20 +341,8 @@ fn a_box_carried_by_the_other_hand_is_grasped_while_it_moves() {
     let obstacles = scene_obstacles(&setup, &[]);
 
     // 1. The right hand grasps and holds the box.
-    let start = setup.config.hands.right.base_pose.to_isometry();
-    let mut right = GraspMotion::new(rm, FieldOptions::default(), start, rig.frame.joints.hands[RIGHT].position_rad, preshape_goal(&setup));
     let limit = 0.4;
-    for _ in 0..20_000 {
-        if right.tick(rm, &obstacles, Some(0), Contact::None, false, 1e-3).phase == Phase::Done {
-            break;
-        }
-        rig.send(&right, limit, 0.0);
-    }
-    right.close(limit);
-    for _ in 0..1500 {
-        right.tick(rm, &obstacles, Some(0), Contact::None, false, 1e-3);
-        rig.send(&right, limit, 0.0);
-    }
+    let right = grasp_and_close(&setup, &mut rig, &obstacles, limit);
     assert_eq!(rig.frame.objects.held_by, RIGHT as i32, "the right hand holds the box");
 
     // 2. The right hand carries the box along a path; the left hand grasps it on the way.
@@ -443,23 +451,9 @@ fn the_camera_search_finds_the_opening_area_on_any_candidate_face() {
         let to = format!("{edits:?}");
         let (_dir, path) = preshape_tests::config_with(edits);
         let setup = preshape_config::Setup::load(&path).expect("scene");
-        let model = &setup.hands[RIGHT];
         let mut rig = Rig::new(&setup);
         let obstacles = scene_obstacles(&setup, &[]);
-        let start = setup.config.hands.right.base_pose.to_isometry();
-        let mut grasp =
-            GraspMotion::new(model, FieldOptions::default(), start, rig.frame.joints.hands[RIGHT].position_rad, preshape_goal(&setup));
-        for _ in 0..20_000 {
-            if grasp.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3).phase == Phase::Done {
-                break;
-            }
-            rig.send(&grasp, 0.4, 0.0);
-        }
-        grasp.close(0.4);
-        for _ in 0..1500 {
-            grasp.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
-            rig.send(&grasp, 0.4, 0.0);
-        }
+        let grasp = grasp_and_close(&setup, &mut rig, &obstacles, 0.4);
         assert_eq!(rig.frame.objects.held_by, RIGHT as i32, "{to}: the right hand holds the box");
         let box_pose = iso_from_pose(&rig.frame.objects.box_pose).expect("box pose");
         let camera = nalgebra::Point3::from(setup.config.scene.camera.position_m);
