@@ -66,7 +66,8 @@ fn main() {
         match (&run.result, run.violations.is_empty()) {
             (Ok(()), true) => opened += 1,
             (Ok(()), false) => {
-                *failures.entry(format!("opened, but: {}", run.violations[0].split(" (first").next().unwrap_or(""))).or_default() += 1
+                *failures.entry(format!("opened, but: {}", run.violations[0].split(" (first").next().unwrap_or(""))).or_default() += 1;
+                println!("scene {i} ({scene}): opened, but {}", run.violations.join("; "));
             }
             (Err(e), _) => {
                 // Group by the reason without its numbers.
