@@ -371,6 +371,15 @@ impl Sequencer {
                 }
             }
             Step::Search => {
+                // The waiting left hand backs off 15 cm from the box (horizontally), out of the way
+                // of the box the right hand lifts and turns.
+                let mut away = self.base[LEFT].translation.vector - box_pose.translation.vector;
+                away.z = 0.0;
+                if self.step_s <= 1.0
+                    && let Some(u) = away.try_normalize(1e-9)
+                {
+                    self.base[LEFT].translation.vector += u * (0.15 * dt);
+                }
                 let Some(s) = self.search.as_mut() else {
                     self.fail("no search under way".to_owned());
                     return self.step;
