@@ -727,20 +727,12 @@ mod tests {
         Setup::from_str(&text, std::path::Path::new(DEFAULT_CONFIG)).expect("scene")
     }
 
-    /// The base pose that puts `finger`'s tip (joints `q`) at `target` with the tip's direction
-    /// from the base along `dir`.
+    /// The right hand's base pose that puts `finger`'s tip (joints `q`) at `target`, pointing
+    /// along `dir`, turned from its start orientation.
     fn place_tip(setup: &Setup, q: &[f64; NQ], finger: Finger, target: &Point3<f64>, dir: &Vector3<f64>) -> Isometry3<f64> {
         let model = &setup.hands[RIGHT];
         let r0 = setup.config.hands.right.base_pose.to_isometry().rotation;
-        let mut f = model.new_frames();
-        model.forward(&Isometry3::from_parts(Translation3::identity(), r0), q, &mut f);
-        let tip = model.fingertip(&f, finger).coords;
-        // Half a turn about a perpendicular axis when the tip points exactly away from `dir`.
-        let turn = UnitQuaternion::rotation_between(&tip, dir).unwrap_or_else(|| {
-            let perp = if tip.x.abs() < 0.9 * tip.norm() { tip.cross(&Vector3::x()) } else { tip.cross(&Vector3::y()) };
-            UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(perp), core::f64::consts::PI)
-        });
-        Isometry3::from_parts(Translation3::from(target.coords - turn * tip), turn * r0)
+        model.place_fingertip(&mut model.new_frames(), &r0, q, finger, target, dir)
     }
 
     #[test]

@@ -249,6 +249,10 @@ impl Face {
     pub const fn index(self) -> i32 {
         self as i32
     }
+    /// The face of wire index `i` (0 +x, 1 -x, 2 +y, 3 -y, 4 +z, 5 -z; larger is -z).
+    pub const fn from_index(i: u8) -> Self {
+        [Face::PosX, Face::NegX, Face::PosY, Face::NegY, Face::PosZ, Face::NegZ][if i > 5 { 5 } else { i as usize }]
+    }
     /// Axis (0 x, 1 y, 2 z) and sign of the face normal.
     pub const fn axis_sign(self) -> (usize, f64) {
         match self {

@@ -81,6 +81,30 @@ impl HandModel {
         }
     }
 
+    /// The hand base pose that puts `finger`'s tip (joints `q`) at `target`, the tip's direction
+    /// from the base along `dir`, turning the hand from `current` as little as possible (half a
+    /// turn about a perpendicular axis when the tip points exactly away from `dir`).
+    ///
+    /// # Real-time
+    /// No allocation (`frames` is scratch).
+    pub fn place_fingertip(
+        &self,
+        frames: &mut Frames,
+        current: &UnitQuaternion<f64>,
+        q: &[f64; JOINTS_PER_HAND],
+        finger: Finger,
+        target: &Point3<f64>,
+        dir: &Vector3<f64>,
+    ) -> Isometry3<f64> {
+        self.forward(&Isometry3::from_parts(Translation3::identity(), *current), q, frames);
+        let tip = self.fingertip(frames, finger).coords;
+        let turn = UnitQuaternion::rotation_between(&tip, dir).unwrap_or_else(|| {
+            let perp = if tip.x.abs() < 0.9 * tip.norm() { tip.cross(&Vector3::x()) } else { tip.cross(&Vector3::y()) };
+            UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(perp), core::f64::consts::PI)
+        });
+        Isometry3::from_parts(Translation3::from(target.coords - turn * tip), turn * current)
+    }
+
     /// Like [`Self::point_jacobian`], with the coupling folded in: columns `6..6 + n` are the
     /// actuated joints of [`Self::actuated`] (a coupled joint's column is added, times its
     /// multiplier, to its master's); the remaining columns are zero.

@@ -18,7 +18,7 @@
 //! [`Sequencer::tick`] does not allocate, except in the one tick that replans after the search
 //! (a few milliseconds; moving it off the control thread is still to do).
 
-use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use preshape_config::Setup;
 use preshape_interfaces::{Command, CommandMode, HANDS, HandBasePoses, JointStates, LEFT, ObjectPoses, RIGHT, opening_state};
 use preshape_model::geometry::HandShapes;
@@ -198,26 +198,6 @@ fn obstacle_of(shapes: &HandShapes, k: usize) -> Obstacle {
         center: shapes.poses[k].translation.vector,
         radius: shapes.cuboids[k].half_extents.length(),
     }
-}
-
-/// The hand base pose that puts `finger`'s tip (joints `q`) at `target`, the tip's direction from
-/// the base along `dir`, turning the hand from `current` as little as possible.
-pub fn place_fingertip(
-    model: &HandModel,
-    frames: &mut Frames,
-    current: &UnitQuaternion<f64>,
-    q: &[f64; NQ],
-    finger: Finger,
-    target: &Point3<f64>,
-    dir: &Vector3<f64>,
-) -> Isometry3<f64> {
-    model.forward(&Isometry3::from_parts(Translation3::identity(), *current), q, frames);
-    let tip = model.fingertip(frames, finger).coords;
-    let turn = UnitQuaternion::rotation_between(&tip, dir).unwrap_or_else(|| {
-        let perp = if tip.x.abs() < 0.9 * tip.norm() { tip.cross(&Vector3::x()) } else { tip.cross(&Vector3::y()) };
-        UnitQuaternion::from_axis_angle(&Unit::new_normalize(perp), core::f64::consts::PI)
-    });
-    Isometry3::from_parts(Translation3::from(target.coords - turn * tip), turn * current)
 }
 
 impl Sequencer {
@@ -457,7 +437,7 @@ impl Sequencer {
     fn opening_area(&self, box_pose: &Isometry3<f64>) -> (Point3<f64>, Vector3<f64>) {
         let mut b = self.box_config.clone();
         if let Some(f) = self.found {
-            b.opening_face = config_face(f);
+            b.opening_face = preshape_config::Face::from_index(f.0);
         }
         let a = b.opening_area();
         (box_pose * Point3::from(a.center), box_pose.rotation * Vector3::from(a.normal))
@@ -532,7 +512,7 @@ impl Sequencer {
             model.clamp_to_limits(&mut q);
             let (finger, standoff) = if crush { (Finger::Middle, 0.03) } else { (Finger::Thumb, 0.02) };
             let mut frames = model.new_frames();
-            let pre = place_fingertip(model, &mut frames, &self.base[RIGHT].rotation, &q, finger, &(c + n * standoff), &-n);
+            let pre = model.place_fingertip(&mut frames, &self.base[RIGHT].rotation, &q, finger, &(c + n * standoff), &-n);
             let via = Isometry3::from_parts(Translation3::from(pre.translation.vector + n * 0.10), pre.rotation);
             let goal = GraspGoal { base: pre, q, via, fingers: [!crush, crush, crush, false] };
             self.motions[RIGHT] = Some(GraspMotion::new(model, FieldOptions::default(), self.base[RIGHT], self.q[RIGHT], goal));
@@ -584,10 +564,4 @@ impl Sequencer {
             }
         }
     }
-}
-
-/// The configuration's face for a planner face.
-fn config_face(f: Face) -> preshape_config::Face {
-    use preshape_config::Face as C;
-    [C::PosX, C::NegX, C::PosY, C::NegY, C::PosZ, C::NegZ][usize::from(f.0.min(5))]
 }

@@ -126,14 +126,7 @@ pub fn run_sequence(setup: &preshape_config::Setup, max_s: f64) -> SequenceRun {
         let box_pose = iso_from_pose(&f.objects.box_pose).expect("box pose");
         let mut b = setup.config.scene.box_.clone();
         if let Some(face) = seq.found_face() {
-            b.opening_face = [
-                preshape_config::Face::PosX,
-                preshape_config::Face::NegX,
-                preshape_config::Face::PosY,
-                preshape_config::Face::NegY,
-                preshape_config::Face::PosZ,
-                preshape_config::Face::NegZ,
-            ][usize::from(face.0)];
+            b.opening_face = preshape_config::Face::from_index(face.0);
         }
         let a = b.opening_area();
         let thin = Vector3::from(a.half) * 2.0 + Vector3::from(a.normal).abs() * 0.002;
