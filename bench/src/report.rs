@@ -264,19 +264,10 @@ impl Report {
     }
 }
 
-/// A TrueType font for the plot's text, from the usual system places (Debian's fonts-dejavu-core).
+/// A TrueType font for the plot's text (see [`preshape_config::plot_font`]).
 fn load_font() -> Result<()> {
-    let candidates = [
-        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-        "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-        "/usr/share/fonts/TTF/DejaVuSans.ttf",
-        "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
-    ];
-    let path = candidates
-        .iter()
-        .find(|p| Path::new(p).exists())
-        .ok_or_else(|| anyhow!("no TrueType font found for the plot (looked for {candidates:?}; Debian: apt install fonts-dejavu-core)"))?;
-    let bytes: &'static [u8] = Box::leak(std::fs::read(path).with_context(|| format!("reading {path}"))?.into_boxed_slice());
+    let (path, bytes) = preshape_config::plot_font().map_err(|e| anyhow!(e))?;
+    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
     plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).map_err(|_| anyhow!("{path} is not a usable TrueType font"))
 }
 

@@ -2,7 +2,10 @@
 //! private iceoryx2 domain, watches the traffic between them and prints what happens; exits 0 when
 //! the planner reports the reach done with no message lost. With `--task`, the planner runs the
 //! whole box opening (paper Table I); the demo prints each step with its duration and exits 0
-//! when the box is open, non-zero with the reason when not.
+//! when the box is open, non-zero with the reason when not. It draws what it watched into
+//! `--plots` (see [`plots`]).
+
+mod plots;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -12,7 +15,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use clap::Parser;
 use preshape_interfaces::transport::Endpoint;
-use preshape_interfaces::{Command, JointStates, ObjectPoses, PlannerStatus, services, status_flags};
+use preshape_interfaces::{Command, HandBasePoses, JointStates, ObjectPoses, PlannerStatus, services, status_flags};
+use preshape_model::wire::iso_from_pose;
 use preshape_planner::sequencer::Step;
 
 /// Runs the box-scene demo: bridge and planner as two processes.
@@ -31,6 +35,12 @@ struct Args {
     /// Open the box: the planner runs the task sequencer.
     #[arg(long)]
     task: bool,
+    /// Folder for the pictures of the run (PNG; created).
+    #[arg(long, default_value = "target/demo")]
+    plots: PathBuf,
+    /// Draw no pictures.
+    #[arg(long)]
+    no_plots: bool,
 }
 
 fn sibling(name: &str) -> anyhow::Result<PathBuf> {
@@ -96,7 +106,10 @@ fn run() -> anyhow::Result<()> {
     let mut objects = watch.subscriber::<ObjectPoses>(services::OBJECT_POSES, services::stale_after(1_000_000))?;
     let mut commands = watch.subscriber::<Command>(services::COMMAND, services::stale_after(1_000_000))?;
     let mut status = watch.subscriber::<PlannerStatus>(services::PLANNER_STATUS, services::stale_after(1_000_000))?;
+    let mut bases = watch.subscriber::<HandBasePoses>(services::HAND_BASE_POSES, services::stale_after(1_000_000))?;
     let (mut js, mut ob, mut cmd, mut st) = (JointStates::default(), ObjectPoses::default(), Command::default(), PlannerStatus::default());
+    let mut bp = HandBasePoses::default();
+    let mut samples: Vec<plots::Sample> = Vec::with_capacity(64 * 1024);
     let start = Instant::now();
     let (mut last_t, mut last_states, mut last_cmds) = (0.0, 0u64, 0u64);
     let mut first_box = None;
@@ -108,6 +121,24 @@ fn run() -> anyhow::Result<()> {
         objects.take_newest(&mut ob)?;
         commands.take_newest(&mut cmd)?;
         status.take_newest(&mut st)?;
+        bases.take_newest(&mut bp)?;
+        if let (Some(right), Some(left), Some(box_pose)) =
+            (iso_from_pose(&bp.poses[0]), iso_from_pose(&bp.poses[1]), iso_from_pose(&ob.box_pose))
+            && states.received() > 0
+            && status.received() > 0
+        {
+            samples.push(plots::Sample {
+                t: start.elapsed().as_secs_f64(),
+                step: st.task_step,
+                q: [js.hands[0].position_rad, js.hands[1].position_rad],
+                contacts: [js.hands[0].contact_groups, js.hands[1].contact_groups],
+                distance_m: st.min_distance_m,
+                bases: [right, left],
+                box_pose,
+                box_size_m: ob.box_size_m,
+                opening_state: ob.camera.opening_state,
+            });
+        }
         if first_box.is_none() && objects.received() > 0 {
             first_box = Some(ob.box_pose.position_m);
         }
@@ -172,6 +203,16 @@ fn run() -> anyhow::Result<()> {
         moved,
         st.flags
     );
+    if args.task && Step::from_index(step).is_some_and(|s| s != Step::Done) {
+        // The step under way when the planner stopped ends there.
+        timeline.push((step, step_t, samples.last().map_or(step_t, |s| s.t)));
+    }
+    if !args.no_plots {
+        match plots::write_all(&args.plots, &setup, &samples, &timeline) {
+            Ok(files) => println!("pictures: {}", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")),
+            Err(e) => println!("no pictures: {e:#}"),
+        }
+    }
     if !planner_exit.success() {
         if args.task {
             let failed = Step::from_index(step).map_or("before the first step", |s| s.name());
