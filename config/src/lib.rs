@@ -181,6 +181,34 @@ pub struct Scene {
     /// The fixed camera that looks for the opening area.
     #[serde(default)]
     pub camera: Camera,
+    /// Boxes standing on the table that the hands keep clear of (`[[scene.obstacles]]`; none by
+    /// default).
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleConfig>,
+}
+
+/// `[[scene.obstacles]]`: a box standing on the table (a post, a wall, another package).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleConfig {
+    /// Edge lengths along its x, y, z (z up), m.
+    pub size_m: [f64; 3],
+    /// Position of its centre on the table (x, y), m.
+    pub position_xy_m: [f64; 2],
+    /// Rotation about the vertical, rad.
+    #[serde(default)]
+    pub yaw_rad: f64,
+}
+
+impl ObstacleConfig {
+    /// Pose of its centre, standing on `table`.
+    pub fn pose(&self, table: &Table) -> Isometry3<f64> {
+        let [x, y] = self.position_xy_m;
+        Isometry3::from_parts(
+            Translation3::new(x, y, table.top_center_m[2] + 0.5 * self.size_m[2]),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, self.yaw_rad),
+        )
+    }
 }
 
 /// `[scene.camera]`: a fixed camera with a view cone and a range. It sees the opening area when

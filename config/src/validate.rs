@@ -111,6 +111,33 @@ impl Config {
                 ));
             }
         }
+        for (i, o) in self.scene.obstacles.iter().enumerate() {
+            let key = format!("scene.obstacles[{i}]");
+            c.positive3(&format!("{key}.size_m"), &o.size_m)?;
+            for (k, s) in o.size_m.iter().enumerate() {
+                c.in_range(&format!("{key}.size_m[{k}]"), *s, 1e-3, 2.0)?;
+            }
+            c.finite3(&format!("{key}.position_xy_m"), &o.position_xy_m)?;
+            c.finite(&format!("{key}.yaw_rad"), o.yaw_rad)?;
+            for k in 0..2 {
+                if (o.position_xy_m[k] - t.top_center_m[k]).abs() > 0.5 * t.size_m[k] {
+                    return Err(c.fail(
+                        format!("{key}.position_xy_m[{k}]"),
+                        o.position_xy_m[k],
+                        format!("puts the obstacle's centre off the table (table spans {} m about {})", t.size_m[k], t.top_center_m[k]),
+                    ));
+                }
+            }
+            // Footprints on the table: the obstacle must not stand where the box stands.
+            let stands = footprint(&self.scene.box_, &self.scene.box_pose());
+            if rectangles_overlap((o.position_xy_m, [0.5 * o.size_m[0], 0.5 * o.size_m[1]], o.yaw_rad), stands) {
+                return Err(c.fail(
+                    format!("{key}.position_xy_m"),
+                    format!("{:?}", o.position_xy_m),
+                    "puts the obstacle where the box stands (their footprints on the table overlap)",
+                ));
+            }
+        }
         c.positive("bridge.command_timeout_ms", self.bridge.command_timeout_ms)?;
         c.positive("sim.joint_time_constant_s", self.sim.joint_time_constant_s)?;
         c.positive("sim.base_time_constant_s", self.sim.base_time_constant_s)?;
@@ -192,4 +219,29 @@ pub(crate) fn check_reach(config: &Config, file: &Path, hands: &[HandModel; 2]) 
         }
     }
     Ok(())
+}
+
+/// A rectangle on the table: centre, half extents, yaw.
+type Rect = ([f64; 2], [f64; 2], f64);
+
+/// The box's footprint on the table (it stands on a face, turned by its yaw).
+fn footprint(b: &crate::BoxConfig, pose: &nalgebra::Isometry3<f64>) -> Rect {
+    // Half extents of the box along the world's x and y of its own turned frame: the box axes
+    // that lie flat, measured along the yaw.
+    let r = pose.rotation;
+    let (cy, sy) = (b.yaw_rad.cos(), b.yaw_rad.sin());
+    let (u, v) = (nalgebra::Vector3::new(cy, sy, 0.0), nalgebra::Vector3::new(-sy, cy, 0.0));
+    let half =
+        |dir: &nalgebra::Vector3<f64>| (0..3).map(|k| (r * nalgebra::Vector3::ith(k, 0.5 * b.size_m[k])).dot(dir).abs()).sum::<f64>();
+    (b.position_xy_m, [half(&u), half(&v)], b.yaw_rad)
+}
+
+/// Whether two rectangles on the table overlap (separating axes).
+fn rectangles_overlap(a: Rect, b: Rect) -> bool {
+    let axes = |yaw: f64| [[yaw.cos(), yaw.sin()], [-yaw.sin(), yaw.cos()]];
+    let (aa, ba) = (axes(a.2), axes(b.2));
+    let d = [b.0[0] - a.0[0], b.0[1] - a.0[1]];
+    let dot = |p: [f64; 2], q: [f64; 2]| p[0] * q[0] + p[1] * q[1];
+    let radius = |axes: &[[f64; 2]; 2], half: [f64; 2], n: [f64; 2]| half[0] * dot(axes[0], n).abs() + half[1] * dot(axes[1], n).abs();
+    aa.iter().chain(ba.iter()).all(|&n| dot(d, n).abs() <= radius(&aa, a.1, n) + radius(&ba, b.1, n))
 }

@@ -165,6 +165,23 @@ pub fn opening_cell(b: &BoxShape, opening_face: Face) -> Area {
     if b.is_long_face(opening_face) { Area::cell(opening_face, 1) } else { Area::cell(opening_face, b.end_segment(opening_face)) }
 }
 
+/// The space in front of the opening cell (see [`opening_cell`]) that the hand working on it
+/// needs: the cell, extruded `depth_m` out along the face's normal. Half extents and the pose of
+/// its centre, in the box frame.
+pub fn opening_corridor(b: &BoxShape, opening_face: Face, depth_m: f64) -> (Vector3<f64>, Vector3<f64>) {
+    let axis = opening_face.axis();
+    let mut half = b.size * 0.5;
+    let mut center = Vector3::zeros();
+    if b.is_long_face(opening_face) {
+        let (lo, hi) = b.segment_range(1);
+        half[b.longest] = 0.5 * (hi - lo);
+        center[b.longest] = 0.5 * (lo + hi);
+    }
+    half[axis] = 0.5 * depth_m;
+    center[axis] = opening_face.sign() * (0.5 * b.size[axis] + 0.5 * depth_m);
+    (half, center)
+}
+
 /// One grasp's contact faces (Fig. 3): thumb face, its antipodal face for the other fingers, the
 /// palm face, and the segment along the longest edge.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]

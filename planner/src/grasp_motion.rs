@@ -107,8 +107,15 @@ pub struct GraspMotion {
     /// Ticks the joint error has not improved (see `settled_joint_tolerance_rad`), and the best.
     settle_ticks: u32,
     best_joint_error: f64,
+    /// A preshape stalled within this base distance (and the settled joint tolerance) of its
+    /// goal counts as reached, m.
+    pub held_short_tolerance_m: f64,
     /// How far an escape goes up, m.
     pub escape_height_m: f64,
+    /// The way out the escapes take (see [`Self::escape_direction`]), and the point the escape
+    /// under way goes out to (until it gets there).
+    escape_way: usize,
+    escape_out: Option<Vector3<f64>>,
     /// Joint torque limit of the grasp stage for the bridge, N m (0: the bridge's default).
     pub max_torque_nm: f64,
     /// Whether the influences are fitted to the goal (on the first tick; the goal then keeps its
@@ -137,10 +144,28 @@ impl GraspMotion {
             settled_joint_tolerance_rad: 0.1,
             settle_ticks: 0,
             best_joint_error: f64::INFINITY,
+            held_short_tolerance_m: 0.01,
             escape_height_m: 0.08,
+            escape_way: 0,
+            escape_out: None,
             max_torque_nm: 0.0,
             fitted: false,
         }
+    }
+
+    /// The same motion toward a new `goal` from the commanded state (`base`, `q`), as if new,
+    /// without allocating (the sequencer's next step on the tick).
+    pub fn retarget(&mut self, base: Isometry3<f64>, q: [f64; NQ], goal: GraspGoal) {
+        self.goal = goal;
+        (self.base, self.q) = (base, q);
+        self.phase = Phase::Approach;
+        (self.escape, self.escapes) = ([None; 2], 0);
+        (self.escape_way, self.escape_out) = (0, None);
+        self.motion = Motion::default();
+        (self.settle_ticks, self.best_joint_error) = (0, f64::INFINITY);
+        self.max_torque_nm = 0.0;
+        self.fitted = false;
+        self.stall.reset();
     }
 
     /// Starts the grasp stage: the fingers close along the internal-force directions from the
@@ -183,6 +208,21 @@ impl GraspMotion {
         }
     }
 
+    /// Where the next escape goes (a unit vector). Up first (over what is in the way; again and
+    /// higher while the escapes get out); when an escape stalls before it got out, the next way
+    /// of: up and away from the obstacles, away alone, sideways of the way to the goal (either
+    /// side), down, so a hand under a box or beside the other hand finds a way out.
+    fn escape_direction(&self, here: &Vector3<f64>) -> Vector3<f64> {
+        let away = self.field.away();
+        let to_goal = self.goal.via.translation.vector - here;
+        let side = Vector3::z().cross(&to_goal).try_normalize(1e-9).unwrap_or_else(Vector3::y);
+        let candidates = [Vector3::z(), Vector3::z() + away, Vector3::new(away.x, away.y, 0.0), side, -side, -Vector3::z() + away * 0.5];
+        (0..candidates.len())
+            .map(|i| candidates[(self.escape_way + i) % candidates.len()])
+            .find_map(|c| c.try_normalize(1e-6))
+            .unwrap_or_else(Vector3::z)
+    }
+
     /// One tick of `dt` seconds: updates the commanded state (`self.base`, `self.q`).
     ///
     /// # Real-time
@@ -216,6 +256,7 @@ impl GraspMotion {
                     && (w.translation.vector - here).norm() < self.waypoint_tolerance_m
                 {
                     self.escape = [self.escape[1], None];
+                    self.escape_out = None;
                     self.stall.reset();
                     if self.escape[0].is_none() {
                         self.phase = Phase::Approach;
@@ -268,13 +309,30 @@ impl GraspMotion {
             // done its work; go on to the preshape rather than escape.
             self.phase = Phase::Preshape;
             self.stall.reset();
+        } else if stalled
+            && self.phase == Phase::Preshape
+            && report.base_error_m < self.held_short_tolerance_m
+            && report.joint_error_rad < self.settled_joint_tolerance_rad
+        {
+            // Held a few millimetres short of the preshape by the object's repulsion (the
+            // damper's safety distance keeps a link off a box that moved since the plan): close
+            // from here; going away and back would end here again.
+            self.phase = Phase::Done;
         } else if stalled {
+            if self.phase == Phase::Escape && self.escape_out.is_some() {
+                // This way out is blocked: the next.
+                self.escape_way += 1;
+            }
+            let d = self.escape_direction(&here);
             self.escapes += 1;
-            let up = here + Vector3::z() * self.escape_height_m;
+            let out = here + d * self.escape_height_m;
             let v = self.goal.via.translation.vector;
+            // Over the approach point when the escape went up; straight to it otherwise.
+            let over = if d.z > 0.3 { Vector3::new(v.x, v.y, out.z.max(v.z)) } else { v };
+            self.escape_out = Some(out);
             self.escape = [
-                Some(Isometry3::from_parts(Translation3::from(up), self.base.rotation)),
-                Some(Isometry3::from_parts(Translation3::new(v.x, v.y, up.z.max(v.z)), self.goal.via.rotation)),
+                Some(Isometry3::from_parts(Translation3::from(out), self.base.rotation)),
+                Some(Isometry3::from_parts(Translation3::from(over), self.goal.via.rotation)),
             ];
             self.phase = Phase::Escape;
         }

@@ -26,7 +26,7 @@ use preshape_model::geometry::HandShapes;
 use serde::Serialize;
 
 use crate::area::{Area, BoxShape, Component, Face, opening_cell, search_area};
-use crate::preshape::{HandGeometry, Preshape, PreshapeOptions, PreshapeStatus};
+use crate::preshape::{HandGeometry, KeepOut, Preshape, PreshapeOptions, PreshapeStatus};
 use crate::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
 use crate::priority::{Actor, Chain, HandRole, Procedure, Task, chains, derive_for, table};
 
@@ -336,6 +336,22 @@ fn evaluate(
                 ch.as_ref().map(|(_, pre)| (*j, model, shapes_at(model, &pre.base, &pre.q)))
             })
             .collect();
+        // A hand that holds the box while the other crushes or opens the opening area keeps the
+        // space in front of it clear (the paper: the holding hand must not cover the opening
+        // area, for the camera and for the working hand).
+        let other_works_at_opening = c
+            .tasks
+            .iter()
+            .any(|&t| Actor::ALL.iter().any(|&a| a != c.actor && matches!(p.tasks[t].role(a), HandRole::Crush | HandRole::Open)));
+        let keeps_opening_clear = covers_search_or_later && other_works_at_opening;
+        // The preshape keeps its links off the box (and the table it stands on), a millimetre
+        // beyond the checks below, for the linearization's error.
+        let mut keep_out = vec![KeepOut::cuboid(&scene.box_shape.size, &scene.box_pose, BOX_CLEARANCE_M + 1e-3)];
+        if bottom.is_some()
+            && let Some((size, pose)) = &scene.table
+        {
+            keep_out.push(KeepOut::cuboid(size, pose, TABLE_CLEARANCE_M + 1e-3));
+        }
         let mut chosen = None;
         let mut failures = Vec::new();
         let mut clashed = None;
@@ -345,15 +361,17 @@ fn evaluate(
             // per plan, however often remedies re-evaluate the procedure.
             let pre = solved
                 .entry((hand, pb.component, bottom))
-                .or_insert_with(|| geo.solve(pb, &world, &scene.hand_q[hand], &planner.preshape))
+                .or_insert_with(|| geo.solve_clear(pb, &world, &scene.hand_q[hand], &planner.preshape, &keep_out))
                 .clone();
             let clash = if pre.status == PreshapeStatus::Solved {
-                preshape_clash(&geo.model, &pre, scene, bottom.is_some()).or_else(|| {
-                    let back = world.rotation * -Vector3::z() * planner.approach_m;
-                    let (j, what) = hand_clash(&geo.model, &pre, &back, &others, planner.hand_clearance_m)?;
-                    clashed = clashed.or(Some(j));
-                    Some(what)
-                })
+                preshape_clash(&geo.model, &pre, scene, bottom.is_some())
+                    .or_else(|| keeps_opening_clear.then(|| covers_opening(&geo.model, &pre, scene, planner)).flatten())
+                    .or_else(|| {
+                        let back = world.rotation * -Vector3::z() * planner.approach_m;
+                        let (j, what) = hand_clash(&geo.model, &pre, &back, &others, planner.hand_clearance_m)?;
+                        clashed = clashed.or(Some(j));
+                        Some(what)
+                    })
             } else {
                 None
             };
@@ -629,17 +647,69 @@ fn hand_clash(
 fn preshape_clash(model: &preshape_model::HandModel, pre: &Preshape, scene: &Scene, on_table: bool) -> Option<String> {
     use preshape_model::geometry::{cuboid, to_pose};
     let shapes = shapes_at(model, &pre.base, &pre.q);
-    let mut bodies = vec![("into the box", cuboid(&scene.box_shape.size), to_pose(&scene.box_pose))];
-    if on_table && let Some((size, pose)) = &scene.table {
-        bodies.push(("into the table", cuboid(size), to_pose(pose)));
-    }
+    let (box_shape, box_pose) = (cuboid(&scene.box_shape.size), to_pose(&scene.box_pose));
+    let table = scene.table.as_ref().map(|(size, pose)| (cuboid(size), to_pose(pose)));
     for k in 0..shapes.links.len() {
-        for (what, shape, pose) in &bodies {
-            if let Ok(Some(c)) = preshape_model::parry::query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], pose, shape, 0.0)
-                && c.dist < -1e-4
-            {
-                return Some(format!("{} {what} ({:.1} mm deep)", model.links()[shapes.links[k]].name, -c.dist * 1e3));
-            }
+        let link = &model.links()[shapes.links[k]].name;
+        let contact = |shape, pose, range| {
+            preshape_model::parry::query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], pose, shape, range).ok().flatten()
+        };
+        if let Some(c) = contact(&box_shape, &box_pose, BOX_CLEARANCE_M)
+            && c.dist < BOX_CLEARANCE_M
+        {
+            return Some(if c.dist < 0.0 {
+                format!("{link} into the box ({:.1} mm deep)", -c.dist * 1e3)
+            } else {
+                format!(
+                    "{link} {:.1} mm from the box before the grasp closes (a preshape keeps {:.0} mm)",
+                    c.dist * 1e3,
+                    BOX_CLEARANCE_M * 1e3
+                )
+            });
+        }
+        if on_table
+            && let Some((shape, pose)) = &table
+            && let Some(c) = contact(shape, pose, TABLE_CLEARANCE_M)
+            && c.dist < TABLE_CLEARANCE_M
+        {
+            return Some(if c.dist < 0.0 {
+                format!("{link} into the table ({:.1} mm deep)", -c.dist * 1e3)
+            } else {
+                format!("{link} {:.1} mm above the table (a preshape keeps {:.0} mm)", c.dist * 1e3, TABLE_CLEARANCE_M * 1e3)
+            });
+        }
+    }
+    None
+}
+
+/// Least distance of a preshape's links from the box, m: the preshape is reached touching
+/// nothing; the grasp stage makes the contacts.
+const BOX_CLEARANCE_M: f64 = 2e-3;
+
+/// Least distance of a preshape's links from the table the box stands on, m: the motion's
+/// damper keeps links this far from obstacles, and a link closer would touch the table on the
+/// way in.
+const TABLE_CLEARANCE_M: f64 = 4e-3;
+
+/// A link of the solved preshape in the space in front of the opening area (see
+/// [`crate::area::opening_corridor`], as deep as the approach, widened by the hands' clearance),
+/// named.
+fn covers_opening(model: &preshape_model::HandModel, pre: &Preshape, scene: &Scene, planner: &GraspPlanner) -> Option<String> {
+    use preshape_model::geometry::{cuboid, to_pose};
+    let (half, center) = crate::area::opening_corridor(&scene.box_shape, scene.opening_face, planner.approach_m);
+    let pose = scene.box_pose * Isometry3::translation(center.x, center.y, center.z);
+    let (shape, pose) = (cuboid(&(half * 2.0)), to_pose(&pose));
+    let shapes = shapes_at(model, &pre.base, &pre.q);
+    for k in 0..shapes.links.len() {
+        if let Ok(Some(c)) =
+            preshape_model::parry::query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &pose, &shape, planner.hand_clearance_m)
+            && c.dist < planner.hand_clearance_m
+        {
+            return Some(format!(
+                "{} {:.1} mm from the space in front of the opening area (it must stay uncovered)",
+                model.links()[shapes.links[k]].name,
+                c.dist * 1e3
+            ));
         }
     }
     None

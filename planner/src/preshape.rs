@@ -24,6 +24,10 @@ use std::time::Instant;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, SMatrix, Translation3, UnitQuaternion, Vector3};
+use preshape_model::geometry::{HandShapes, cuboid, from_point, from_vector, to_pose};
+use preshape_model::parry::math::Pose;
+use preshape_model::parry::query;
+use preshape_model::parry::shape::Cuboid;
 use preshape_model::{Finger, HandModel, NQ, NX, displace_base};
 use serde::Serialize;
 
@@ -54,6 +58,24 @@ impl PreshapeOptions {
     /// The paper's solve: one linearization, its full step, accepted within 1 mm.
     pub fn paper() -> Self {
         Self { max_iterations: 1, tolerance_m: 1e-3, max_step_m: f64::INFINITY, max_step_rad: f64::INFINITY, ..Self::default() }
+    }
+}
+
+/// The fingertip error below which [`HandGeometry::solve_clear`] adds the clearance rows, m.
+const CLEARANCE_FROM_RESIDUAL_M: f64 = 5e-3;
+
+/// A body the links of a preshape keep clear of (see [`HandGeometry::solve_clear`]).
+#[derive(Debug, Clone, Copy)]
+pub struct KeepOut {
+    pub shape: Cuboid,
+    pub pose: Pose,
+    pub clearance_m: f64,
+}
+
+impl KeepOut {
+    /// A box of full edge lengths `size` at `pose`.
+    pub fn cuboid(size: &Vector3<f64>, pose: &Isometry3<f64>, clearance_m: f64) -> Self {
+        Self { shape: cuboid(size), pose: to_pose(pose), clearance_m }
     }
 }
 
@@ -285,7 +307,22 @@ impl HandGeometry {
     /// nominal preshape (of [`Self::nominals`]) whose opening best fits the box, with the hand base
     /// placed so that its grasping plane coincides with the preshaping box; `_q_now` (the current
     /// joint angles) is kept for callers that plan from the current posture.
-    pub fn solve(&self, pb: &PreshapingBox, pb_world: &Isometry3<f64>, _q_now: &[f64; NQ], o: &PreshapeOptions) -> Preshape {
+    pub fn solve(&self, pb: &PreshapingBox, pb_world: &Isometry3<f64>, q_now: &[f64; NQ], o: &PreshapeOptions) -> Preshape {
+        self.solve_clear(pb, pb_world, q_now, o, &[])
+    }
+
+    /// [`Self::solve`], keeping every link of the hand at least its clearance from each body of
+    /// `keep_out` (the object itself, the table): eq. (5) with one more linearized inequality per
+    /// link near a body, `n^T J dx <= d - clearance` (`n` the unit normal from the link toward the
+    /// body at their closest points, `d` their distance, `J` the link point's Jacobian).
+    pub fn solve_clear(
+        &self,
+        pb: &PreshapingBox,
+        pb_world: &Isometry3<f64>,
+        _q_now: &[f64; NQ],
+        o: &PreshapeOptions,
+        keep_out: &[KeepOut],
+    ) -> Preshape {
         let start = Instant::now();
         let model = &self.model;
         let fingers = self.fingers_for(pb, o);
@@ -323,6 +360,7 @@ impl HandGeometry {
         let na = model.actuated().len();
         let nx = 6 + na;
         let (mut full, mut act) = (SMatrix::<f64, 3, NX>::zeros(), SMatrix::<f64, 3, NX>::zeros());
+        let mut shapes = HandShapes::new(model);
         let mut out = Preshape {
             status: PreshapeStatus::IterationLimit,
             reason: None,
@@ -392,9 +430,35 @@ impl HandGeometry {
                 v.push(-1.0);
                 b.push(q[w] - j.lower_rad);
             }
+            // Clearance of the links from the keep-out bodies (only those within reach of a step),
+            // once the fingertips are near their targets: far from them a linearization's step
+            // is long and the linearized clearance would be wrong.
+            shapes.update(model, &frames);
+            let near_targets = residual < CLEARANCE_FROM_RESIDUAL_M;
+            for k in 0..if near_targets { shapes.links.len() } else { 0 } {
+                for body in keep_out {
+                    let range = body.clearance_m + o.max_step_m.min(0.05);
+                    let Ok(Some(c)) = query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &body.pose, &body.shape, range) else {
+                        continue;
+                    };
+                    let (point, n) = (from_point(c.point1), from_vector(c.normal1));
+                    model.point_jacobian_actuated(&frames, shapes.links[k], &point, &mut full, &mut act);
+                    let row = b.len();
+                    for col in 0..nx {
+                        let a = (0..3).map(|r| n[r] * act[(r, col)]).sum::<f64>();
+                        if a != 0.0 {
+                            ri.push(row);
+                            ci.push(col);
+                            v.push(a);
+                        }
+                    }
+                    b.push(c.dist - body.clearance_m);
+                }
+            }
+            let nineq = b.len() - neq;
             let a_mat = CscMatrix::new_from_triplets(b.len(), nx, ri, ci, v);
             let p_mat = CscMatrix::identity(nx);
-            let cones = [SupportedConeT::ZeroConeT(neq), SupportedConeT::NonnegativeConeT(2 * na)];
+            let cones = [SupportedConeT::ZeroConeT(neq), SupportedConeT::NonnegativeConeT(nineq)];
             let settings = DefaultSettingsBuilder::default().verbose(false).build().expect("valid settings");
             // The objective stays eq. (5)'s at the first linearization; at later ones it is the
             // distance of the new state to the nominal state x_0 (not to the last iterate), so the
@@ -421,7 +485,8 @@ impl HandGeometry {
                 SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
                     out.status = PreshapeStatus::Infeasible;
                     out.reason = Some(format!(
-                        "the fingertip targets cannot be reached within the joint limits (linearization {}, fingertip error {:.1} mm)",
+                        "the fingertip targets cannot be reached within the joint limits{} (linearization {}, fingertip error {:.1} mm)",
+                        if keep_out.is_empty() { "" } else { " keeping the links clear of the box and the table" },
                         it + 1,
                         residual * 1e3
                     ));
@@ -467,6 +532,57 @@ mod tests {
         assert!(r.span_m > 0.08 && r.span_m < 0.30, "span {}", r.span_m);
         assert!((r.span_m - l.span_m).abs() < 1e-9, "mirrored hands span alike");
         assert_eq!((r.chirality, l.chirality), (1.0, -1.0));
+    }
+}
+
+#[cfg(test)]
+mod clearance {
+    use super::*;
+    use crate::area::{BoxShape, Component};
+    use crate::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
+
+    /// Nearest distance of any link of the preshape to the box, m.
+    fn nearest(g: &HandGeometry, pre: &Preshape, size: &Vector3<f64>, pose: &Isometry3<f64>) -> f64 {
+        let mut frames = g.model.new_frames();
+        g.model.forward(&pre.base, &pre.q, &mut frames);
+        let mut shapes = HandShapes::new(&g.model);
+        shapes.update(&g.model, &frames);
+        let (shape, at) = (cuboid(size), to_pose(pose));
+        (0..shapes.links.len())
+            .filter_map(|k| query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &at, &shape, 0.1).ok().flatten())
+            .map(|c| c.dist)
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    #[test]
+    fn the_links_keep_their_clearance_from_the_box_where_the_plain_solve_touches_it() {
+        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+        let g = HandGeometry::measure(&setup.hands[0]);
+        let pose = setup.config.scene.box_pose();
+        let (mut plain_touching, mut solved) = (0, 0);
+        for size in [Vector3::new(0.047, 0.176, 0.109), Vector3::new(0.06, 0.16, 0.10), Vector3::new(0.09, 0.12, 0.07)] {
+            let b = BoxShape::new(size);
+            let o = PreshapingBoxOptions { clearance_m: 0.015, span_m: g.span_m, reach_depth_m: g.reach_depth_m };
+            for c in Component::all(&b) {
+                let Ok(pb) = PreshapingBox::build(&b, c, None, &o) else { continue };
+                let world = pose * pb.in_object;
+                let keep = [KeepOut::cuboid(&size, &pose, 0.003)];
+                let clear = g.solve_clear(&pb, &world, &g.q_nominal, &PreshapeOptions::default(), &keep);
+                let plain = g.solve(&pb, &world, &g.q_nominal, &PreshapeOptions::default());
+                if plain.status == PreshapeStatus::Solved && nearest(&g, &plain, &size, &pose) < 0.002 {
+                    plain_touching += 1;
+                }
+                if clear.status == PreshapeStatus::Solved {
+                    solved += 1;
+                    let d = nearest(&g, &clear, &size, &pose);
+                    assert!(d > 0.0025, "{} of box {size:?}: a link {:.2} mm from the box", c.describe(), d * 1e3);
+                    assert!(clear.residual_m <= PreshapeOptions::default().tolerance_m);
+                }
+            }
+        }
+        eprintln!("solved with clearance: {solved}; plain solves with a link within 2 mm: {plain_touching}");
+        assert!(solved > 10, "the clearance leaves most grasps solvable ({solved})");
+        assert!(plain_touching > 0, "some plain preshapes put a link against the box (the case the clearance is for)");
     }
 }
 

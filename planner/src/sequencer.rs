@@ -140,11 +140,24 @@ pub struct SequencerOptions {
     pub pull_m: f64,
     /// How long a hold must last before it counts, s.
     pub settle_s: f64,
+    /// How far the right hand backs off from the box after the hand-over, m.
+    pub back_off_m: f64,
+    /// Escapes from stalls a motion may make before its step fails as stuck.
+    pub max_escapes: u32,
 }
 
 impl Default for SequencerOptions {
     fn default() -> Self {
-        Self { grasp_torque_nm: 0.4, crush_torque_nm: 1.5, press_speed_m_s: 0.02, max_press_m: 0.03, pull_m: 0.06, settle_s: 0.2 }
+        Self {
+            grasp_torque_nm: 0.4,
+            crush_torque_nm: 1.5,
+            press_speed_m_s: 0.02,
+            max_press_m: 0.03,
+            pull_m: 0.06,
+            settle_s: 0.2,
+            back_off_m: 0.12,
+            max_escapes: 10,
+        }
     }
 }
 
@@ -168,8 +181,10 @@ pub struct Sequencer {
     step_s: f64,
     settled_s: f64,
     failure: Option<String>,
-    /// Motions of the right and left hand (to their grasps, or to the crush and open poses).
-    motions: [Option<GraspMotion>; HANDS],
+    /// Motions of the right and left hand (to their grasps, to the crush and open poses, away
+    /// from the box), allocated once and retargeted; `active` says which drives its hand.
+    motions: [GraspMotion; HANDS],
+    active: [bool; HANDS],
     search: Option<CameraSearch>,
     /// The face the camera found.
     found: Option<Face>,
@@ -189,6 +204,9 @@ pub struct Sequencer {
     camera: [f64; 3],
     /// What each hand's motion reported last.
     status: [Option<crate::grasp_motion::MotionStatus>; HANDS],
+    /// Scratch kinematics and shapes of the right hand, for placing a fingertip.
+    scratch: Frames,
+    scratch_shapes: HandShapes,
 }
 
 fn obstacle_of(shapes: &HandShapes, k: usize) -> Obstacle {
@@ -222,9 +240,14 @@ impl Sequencer {
         let models = setup.hands.clone();
         let right =
             GraspMotion::new(&models[RIGHT], FieldOptions::default(), c.hands.right.base_pose.to_isometry(), models[RIGHT].open(), goal);
+        // The left hand's motion gets its goal after the search.
+        let left =
+            GraspMotion::new(&models[LEFT], FieldOptions::default(), c.hands.left.base_pose.to_isometry(), models[LEFT].open(), goal);
         let links = models[0].collision_links().len() + models[1].collision_links().len();
         Ok(Self {
             frames: [models[0].new_frames(), models[1].new_frames()],
+            scratch: models[RIGHT].new_frames(),
+            scratch_shapes: HandShapes::new(&models[RIGHT]),
             shapes: [HandShapes::new(&models[0]), HandShapes::new(&models[1])],
             base: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
             q: [models[0].open(), models[1].open()],
@@ -238,7 +261,8 @@ impl Sequencer {
             step_s: 0.0,
             settled_s: 0.0,
             failure: None,
-            motions: [Some(right), None],
+            motions: [right, left],
+            active: [true, false],
             search: None,
             found: None,
             work: Work::Approach,
@@ -325,9 +349,7 @@ impl Sequencer {
             for (q, js) in self.q.iter_mut().zip(&obs.joints.hands) {
                 *q = js.position_rad;
             }
-            if let Some(m) = &mut self.motions[RIGHT] {
-                m.reset(measured[RIGHT], self.q[RIGHT]);
-            }
+            self.motions[RIGHT].reset(measured[RIGHT], self.q[RIGHT]);
             self.started = true;
         }
         self.step_s += dt;
@@ -346,7 +368,7 @@ impl Sequencer {
                 if phase == Some(Phase::Grasp) && self.settled(held, dt) {
                     let camera = Point3::from(self.camera);
                     self.search = Some(CameraSearch::new(self.base[RIGHT], box_pose, &box_size, &camera, SearchOptions::default()));
-                    self.motions[RIGHT] = None;
+                    self.active[RIGHT] = false;
                     self.next(Step::Search);
                 }
             }
@@ -369,8 +391,8 @@ impl Sequencer {
                         self.base[RIGHT] = s.base;
                         self.found = Some(Face(f as u8));
                         match self.plan_left(&box_pose) {
-                            Ok(m) => {
-                                self.motions[LEFT] = Some(m);
+                            Ok(goal) => {
+                                self.start_motion(LEFT, goal);
                                 self.next(Step::Regrasp);
                             }
                             Err(why) => self.fail(why),
@@ -390,20 +412,52 @@ impl Sequencer {
                 }
             }
             Step::Release => {
-                // Open the fingers, then back off from the box.
-                let open = self.models[RIGHT].open();
-                preshape_model::motion::step_joints_toward(&self.models[RIGHT], &mut self.q[RIGHT], &open, dt);
-                if self.step_s > 0.5 {
-                    let away =
-                        (self.base[RIGHT].translation.vector - box_pose.translation.vector).try_normalize(1e-9).unwrap_or_else(Vector3::z);
-                    self.base[RIGHT].translation.vector += away * (0.1 * dt);
-                }
-                if self.step_s > 0.5 && self.settled(obs.objects.held_by == LEFT as i32 && contacts(RIGHT) == 0, dt) && self.step_s > 1.5 {
-                    self.next(Step::Crush);
+                // Open the fingers where they are, then back off from the box along the way from
+                // its centre to the palm, through the field (around the left hand).
+                if self.step_s <= 0.5 {
+                    let open = self.models[RIGHT].open();
+                    preshape_model::motion::step_joints_toward(&self.models[RIGHT], &mut self.q[RIGHT], &open, dt);
+                } else {
+                    if !self.active[RIGHT] {
+                        // Away from the box and from the left hand's palm.
+                        let palm_of =
+                            |sh: &HandShapes| sh.poses[sh.groups.iter().position(|g| *g == Group::Palm).unwrap_or(0)].translation.vector;
+                        let palm = palm_of(&self.shapes[RIGHT]);
+                        let unit = |v: Vector3<f64>| v.try_normalize(1e-9).unwrap_or_else(Vector3::zeros);
+                        let mut away = unit(palm - box_pose.translation.vector) + unit(palm - palm_of(&self.shapes[LEFT])) * 0.7;
+                        // Never down toward the table (a hand that held the box from below).
+                        away.z = away.z.max(0.3);
+                        let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::z);
+                        let mut back = self.base[RIGHT];
+                        back.translation.vector += away * self.options.back_off_m;
+                        self.start_motion(RIGHT, GraspGoal { base: back, q: self.models[RIGHT].open(), via: back, fingers: [false; 4] });
+                    }
+                    self.fill_obstacles(RIGHT, &box_pose, &box_size, table);
+                    let m = &mut self.motions[RIGHT];
+                    let st = m.tick(&self.models[RIGHT], &self.obstacles, None, Contact::None, false, dt);
+                    self.status[RIGHT] = Some(st);
+                    (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
+                    let clear =
+                        obs.objects.held_by == LEFT as i32 && contacts(RIGHT) == 0 && matches!(st.phase, Phase::Preshape | Phase::Done);
+                    if self.settled(clear, dt) && self.step_s > 1.5 {
+                        self.active[RIGHT] = false;
+                        self.next(Step::Crush);
+                    }
                 }
             }
             Step::Crush | Step::Open => self.work_on_opening(obs, &box_pose, &box_size, table, &area, dt),
             Step::Done | Step::Failed => {}
+        }
+        for (h, name) in [(RIGHT, "right"), (LEFT, "left")] {
+            if let Some(st) = self.status[h].filter(|st| self.active[h] && st.escapes > self.options.max_escapes)
+                && self.step != Step::Failed
+            {
+                self.fail(format!(
+                    "the {name} hand's motion is stuck: {} escapes from stalls, still {:.0} mm from its goal",
+                    st.escapes,
+                    st.field.base_error_m * 1e3
+                ));
+            }
         }
         if matches!(self.step, Step::Crush | Step::Open | Step::Done) && obs.objects.held_by != LEFT as i32 {
             self.fail("the left hand lost the box".to_owned());
@@ -421,8 +475,11 @@ impl Sequencer {
     /// One tick of hand `h`'s grasp motion (avoiding the box, the table and the other hand),
     /// closing once at the preshape; its phase, `None` when no motion drives the hand.
     fn drive_grasp(&mut self, h: usize, box_pose: &Isometry3<f64>, box_size: &Vector3<f64>, table: &Obstacle, dt: f64) -> Option<Phase> {
+        if !self.active[h] {
+            return None;
+        }
         self.fill_obstacles(h, box_pose, box_size, table);
-        let m = self.motions[h].as_mut()?;
+        let m = &mut self.motions[h];
         let st = m.tick(&self.models[h], &self.obstacles, Some(0), Contact::None, false, dt);
         self.status[h] = Some(st);
         if st.phase == Phase::Done {
@@ -443,8 +500,14 @@ impl Sequencer {
         (box_pose * Point3::from(a.center), box_pose.rotation * Vector3::from(a.normal))
     }
 
+    /// Hand `h`'s motion, from its commanded state, to `goal`; it drives the hand from now on.
+    fn start_motion(&mut self, h: usize, goal: GraspGoal) {
+        self.motions[h].retarget(self.base[h], self.q[h], goal);
+        self.active[h] = true;
+    }
+
     /// Replans with the face found and places the left hand's grasp on the box where it is now.
-    fn plan_left(&mut self, box_now: &Isometry3<f64>) -> Result<GraspMotion, String> {
+    fn plan_left(&mut self, box_now: &Isometry3<f64>) -> Result<GraspGoal, String> {
         let found = self.found.ok_or("no face found")?;
         let mut scene = self.scene.clone();
         scene.opening_face = found;
@@ -473,7 +536,53 @@ impl Sequencer {
         if closest < 0.01 {
             return Err(format!("the left hand's grasp would come within {:.1} mm of the right hand", closest * 1e3));
         }
-        Ok(GraspMotion::new(left, FieldOptions::default(), self.base[LEFT], self.q[LEFT], goal))
+        Ok(goal)
+    }
+
+    /// The right hand's pose that puts `finger`'s tip (joints `q`) at `tip`, pointing along `-n`,
+    /// and its approach point 10 cm out along `n`: of twelve turns about `n`, the one that keeps
+    /// the hand farthest from the left hand, the table and the box (at the pose and at the
+    /// approach point), the smallest turn from the hand's present orientation among equals.
+    /// No allocation (scratch kinematics).
+    #[allow(clippy::too_many_arguments)]
+    fn clearest_pose_at(
+        &mut self,
+        q: &[f64; NQ],
+        finger: Finger,
+        tip: &Point3<f64>,
+        n: &Vector3<f64>,
+        box_pose: &Isometry3<f64>,
+        box_size: &Vector3<f64>,
+        table: &Obstacle,
+    ) -> (Isometry3<f64>, Isometry3<f64>) {
+        let model = &self.models[RIGHT];
+        let axis = nalgebra::Unit::new_normalize(*n);
+        let obstacles = [Obstacle::new(box_size, box_pose), *table];
+        let mut best: Option<(f64, Isometry3<f64>, Isometry3<f64>)> = None;
+        for k in 0..12 {
+            // 0, +30, -30, +60, ... degrees: the smaller turns first.
+            let turn = f64::from((k + 1) / 2) * if k % 2 == 0 { -1.0 } else { 1.0 } * core::f64::consts::PI / 6.0;
+            let from = nalgebra::UnitQuaternion::from_axis_angle(&axis, turn) * self.base[RIGHT].rotation;
+            let pre = model.place_fingertip(&mut self.scratch, &from, q, finger, tip, &-n);
+            let via = Isometry3::from_parts(Translation3::from(pre.translation.vector + n * 0.10), pre.rotation);
+            let mut clear = f64::INFINITY;
+            for pose in [&pre, &via] {
+                model.forward(pose, q, &mut self.scratch);
+                self.scratch_shapes.update(model, &self.scratch);
+                // The pressing fingertip is in front of the box by design; the box counts for the
+                // palm and the thumb only.
+                let d = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles, Some(&self.shapes[LEFT])).0;
+                let to_box = d[Group::Palm.index()].min(d[Group::Thumb.index()]);
+                let others = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[1..], Some(&self.shapes[LEFT])).0;
+                clear = clear.min(to_box).min(others.iter().fold(f64::INFINITY, |a, &b| a.min(b)));
+            }
+            // Clearance beyond 5 cm buys nothing; among those, the first (smallest turn) wins.
+            let score = clear.min(0.05);
+            if best.is_none_or(|(b, _, _)| score > b + 1e-4) {
+                best = Some((score, pre, via));
+            }
+        }
+        best.map_or_else(|| (self.base[RIGHT], self.base[RIGHT]), |(_, pre, via)| (pre, via))
     }
 
     /// Steps 5 and 6: the right hand in front of the opening area, then pressing (crush) or
@@ -489,8 +598,8 @@ impl Sequencer {
     ) {
         let (c, n) = *area;
         let crush = self.step == Step::Crush;
-        let model = &self.models[RIGHT];
-        if self.motions[RIGHT].is_none() {
+        if !self.active[RIGHT] {
+            let model = &self.models[RIGHT];
             let mut q = model.open();
             let flex: &[(&str, f64)] = if crush {
                 &[("index_flex_joint", 0.2), ("middle_flex_joint", 0.2), ("ring_flex_joint", 0.2)]
@@ -511,11 +620,9 @@ impl Sequencer {
             }
             model.clamp_to_limits(&mut q);
             let (finger, standoff) = if crush { (Finger::Middle, 0.03) } else { (Finger::Thumb, 0.02) };
-            let mut frames = model.new_frames();
-            let pre = model.place_fingertip(&mut frames, &self.base[RIGHT].rotation, &q, finger, &(c + n * standoff), &-n);
-            let via = Isometry3::from_parts(Translation3::from(pre.translation.vector + n * 0.10), pre.rotation);
+            let (pre, via) = self.clearest_pose_at(&q, finger, &(c + n * standoff), &n, box_pose, box_size, table);
             let goal = GraspGoal { base: pre, q, via, fingers: [!crush, crush, crush, false] };
-            self.motions[RIGHT] = Some(GraspMotion::new(model, FieldOptions::default(), self.base[RIGHT], self.q[RIGHT], goal));
+            self.start_motion(RIGHT, goal);
             self.work = Work::Approach;
         }
         match self.work {
@@ -525,7 +632,7 @@ impl Sequencer {
                 // The crush's approach keeps the whole hand 2 cm clear of the box (an ordinary
                 // obstacle: its pose stops 3 cm short); the opening's lets the thumb touch it.
                 let (contact, target) = if crush { (Contact::None, None) } else { (Contact::ThumbTouches, Some(0)) };
-                let Some(m) = self.motions[RIGHT].as_mut() else { return };
+                let m = &mut self.motions[RIGHT];
                 let st = m.tick(&self.models[RIGHT], &self.obstacles, target, contact, thumb, dt);
                 self.status[RIGHT] = Some(st);
                 (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
@@ -554,7 +661,7 @@ impl Sequencer {
                 self.base[RIGHT].translation.vector += n * step;
                 self.pressed_m += step;
                 if crush && self.pressed_m >= 0.05 {
-                    self.motions[RIGHT] = None;
+                    self.active[RIGHT] = false;
                     self.next(Step::Open);
                 } else if !crush && obs.objects.camera.opening_state == opening_state::OPEN {
                     self.next(Step::Done);

@@ -215,6 +215,13 @@ impl VectorField {
     pub fn group_force(&self, g: Group) -> &SVector<f64, NX> {
         &self.force[g.index()]
     }
+    /// The way out of the last step's obstacles: the mean of the links' directions away from
+    /// their nearest obstacle, each weighted by how deep it is in that obstacle's influence
+    /// (unit length; zero when no link was near anything).
+    pub fn away(&self) -> Vector3<f64> {
+        let sum = self.near.iter().flatten().fold(Vector3::zeros(), |a, n| a + n.away * (1.0 - n.dist / n.d0).max(0.0));
+        sum.try_normalize(1e-9).unwrap_or_else(Vector3::zeros)
+    }
 
     /// One step for one hand at (`frames`, `shapes`, `q`): the velocity toward `goal_base`,
     /// `goal_q`, avoiding `obstacles`. `target` is the index in `obstacles` of the object to be

@@ -4,20 +4,23 @@
 //! one process and faster than real time. Prints how far each scene got, the success rate per
 //! step and end to end on the feasible scenes, the failure reasons, and the scenes reported
 //! infeasible before anything moved (with their reasons). Run:
-//! `cargo bench -p preshape-tests --bench scenarios` (`-- 50` for another number of scenes).
+//! `cargo bench -p preshape-tests --bench scenarios` (`-- 50` for another number of scenes;
+//! `-- --scene 6` runs scene 6 alone and traces it every 0.25 s of simulated time).
 
 use std::collections::BTreeMap;
 use std::time::Instant;
 
 use preshape_planner::sequencer::Step;
-use preshape_tests::rig::run_sequence;
+use preshape_tests::rig::run_sequence_traced;
 use proptest::test_runner::{RngAlgorithm, TestRng};
 use rand::RngExt;
 
 const FACES: [&str; 4] = ["+x", "-x", "+z", "-z"];
 
 fn main() {
-    let n: usize = std::env::args().filter_map(|a| a.parse().ok()).next().unwrap_or(200);
+    let args: Vec<String> = std::env::args().collect();
+    let only: Option<usize> = args.iter().position(|a| a == "--scene").and_then(|i| args.get(i + 1)).and_then(|a| a.parse().ok());
+    let n: usize = only.map_or_else(|| args.iter().filter_map(|a| a.parse().ok()).next().unwrap_or(200), |i| i + 1);
     let mut rng = TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]);
     let (mut infeasible, mut reached) = (Vec::new(), BTreeMap::<&'static str, usize>::new());
     let (mut opened, mut feasible) = (0usize, 0usize);
@@ -44,6 +47,9 @@ fn main() {
         if upside_down {
             edits.push(("rests_on = \"-z\"", "rests_on = \"+z\""));
         }
+        if only.is_some_and(|o| o != i) {
+            continue;
+        }
         let (_dir, path) = preshape_tests::config_with(&edits);
         let setup = match preshape_config::Setup::load(&path) {
             Ok(s) => s,
@@ -53,9 +59,13 @@ fn main() {
             }
         };
         let scene = format!("{size_s} {xy_s} {yaw_s} {face_s}{}", if upside_down { " upside down" } else { "" });
-        let run = run_sequence(&setup, 180.0);
+        let run = run_sequence_traced(&setup, 180.0, only.map(|_| 0.25));
         if run.steps.is_empty() {
-            infeasible.push((scene, run.result.err().unwrap_or_default()));
+            let why = run.result.err().unwrap_or_default();
+            if only.is_some() {
+                println!("scene {i} ({scene}): {why}");
+            }
+            infeasible.push((scene, why));
             continue;
         }
         feasible += 1;

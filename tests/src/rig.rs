@@ -86,6 +86,13 @@ pub struct SequenceRun {
 /// touches the opening area, and the opening face looks toward the camera while it is crushed and
 /// opened.
 pub fn run_sequence(setup: &preshape_config::Setup, max_s: f64) -> SequenceRun {
+    run_sequence_traced(setup, max_s, None)
+}
+
+/// [`run_sequence`], printing every `trace_every_s` of simulated time (when given) what the
+/// sequencer and the simulator are doing: step, each hand's motion phase, errors, group distances,
+/// contacts, who holds the box and the opening area's state.
+pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_every_s: Option<f64>) -> SequenceRun {
     use preshape_planner::sequencer::{Observed, Sequencer, SequencerOptions, Step};
     let mut run = SequenceRun { steps: Vec::new(), result: Ok(()), violations: Vec::new(), found_face: None };
     let mut seq = match Sequencer::new(setup, SequencerOptions::default()) {
@@ -113,6 +120,52 @@ pub fn run_sequence(setup: &preshape_config::Setup, max_s: f64) -> SequenceRun {
         let step = seq.tick(&Observed { joints: &f.joints, bases: &f.bases, objects: &f.objects }, &table, 1e-3, &mut cmd);
         if run.steps.last().is_some_and(|(s, _)| *s != step) {
             run.steps.push((step, t));
+        }
+        if let Some(every) = trace_every_s
+            && (tick % ((every * 1000.0).round() as usize).max(1) == 0 || run.steps.last().is_some_and(|(_, at)| *at == t))
+        {
+            let mut line = format!("t={t:7.3} {step:?} held_by={} opening={}", f.objects.held_by, f.objects.camera.opening_state);
+            // Each hand's nearest distance to the box, the table and the other hand.
+            let mut shapes = [HandShapes::new(&setup.hands[RIGHT]), HandShapes::new(&setup.hands[LEFT])];
+            for (h, sh) in shapes.iter_mut().enumerate() {
+                let m = &setup.hands[h];
+                let mut fr = m.new_frames();
+                if let Some(b) = iso_from_pose(&f.bases.poses[h]) {
+                    m.forward(&b, &f.joints.hands[h].position_rad, &mut fr);
+                    sh.update(m, &fr);
+                }
+            }
+            let bx = Obstacle::new(&Vector3::from(f.objects.box_size_m), &iso_from_pose(&f.objects.box_pose).unwrap_or_default());
+            let min = |d: preshape_planner::distance::GroupDistances| d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+            use preshape_planner::distance::GroupDistances as D;
+            line += &format!(
+                " near(box/table/other) R {:.3}/{:.3}/{:.3} L {:.3}/{:.3}/{:.3}",
+                min(D::measure(&shapes[0], &[bx], None)),
+                min(D::measure(&shapes[0], &[table], None)),
+                min(D::measure(&shapes[0], &[], Some(&shapes[1]))),
+                min(D::measure(&shapes[1], &[bx], None)),
+                min(D::measure(&shapes[1], &[table], None)),
+                min(D::measure(&shapes[1], &[], Some(&shapes[0]))),
+            );
+            for h in [RIGHT, LEFT] {
+                let c = f.joints.hands[h].contact_groups;
+                match seq.motion_status(h) {
+                    Some(s) => {
+                        line += &format!(
+                            " | h{h} {:?} base_err={:.3} joint_err={:.2} dist={:.3}/{:.3}/{:.3} esc={} contacts={c:#05b}",
+                            s.phase,
+                            s.field.base_error_m,
+                            s.field.joint_error_rad,
+                            s.field.min_distance_m[0],
+                            s.field.min_distance_m[1],
+                            s.field.min_distance_m[2],
+                            s.escapes
+                        )
+                    }
+                    None => line += &format!(" | h{h} - contacts={c:#05b}"),
+                }
+            }
+            println!("{line}");
         }
         // Invariants, on what the simulator reports.
         for h in [RIGHT, LEFT] {

@@ -492,10 +492,11 @@ fn the_papers_box_is_opened_by_the_sequencer_in_the_simulator() {
 /// other candidate faces; and an impossible box ends with an infeasibility report, not a hang.
 #[test]
 fn variants_of_the_scene_are_opened_or_reported_infeasible() {
-    let cases: [(&str, &[(&str, &str)]); 3] = [
+    let cases: [(&str, &[(&str, &str)]); 4] = [
         ("a larger box", &[("size_m = [0.06, 0.16, 0.10]", "size_m = [0.07, 0.19, 0.11]")]),
         ("a turned box", &[("yaw_rad = 0.0", "yaw_rad = 0.5")]),
         ("the opening area on -x", &[("opening_face = \"+x\"", "opening_face = \"-x\"")]),
+        ("the opening area on top", &[("opening_face = \"+x\"", "opening_face = \"+z\"")]),
     ];
     let mut failures = Vec::new();
     for (name, edits) in cases {
@@ -507,14 +508,6 @@ fn variants_of_the_scene_are_opened_or_reported_infeasible() {
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");
-
-    // The opening area on top: the left hand would have to hold the middle of the box from below,
-    // beside the right hand's grasp; no pair of grasps keeps the hands 2 cm apart, and the plan
-    // says so before anything moves.
-    let (_dir, path) = preshape_tests::config_with(&[("opening_face = \"+x\"", "opening_face = \"+z\"")]);
-    let run = run_sequence(&preshape_config::Setup::load(&path).expect("scene"), 5.0);
-    let why = run.result.expect_err("infeasible");
-    assert!(why.contains("left hand") && why.contains("of the other hand's"), "{why}");
 
     // Too large for the hand: reported at once, naming why.
     let (_dir, path) = preshape_tests::config_with(&[("size_m = [0.06, 0.16, 0.10]", "size_m = [0.40, 0.50, 0.45]")]);

@@ -90,16 +90,50 @@ fn check(p: &Plan, s: &Scene) {
             assert!(d <= 1e-3, "{f:?} fingertip {d} m from its target");
         }
         assert!(pb.grasp_width_m <= planner.hands[hand].span_m);
-        // At preshape no link is inside the box (the preshaping box's clearance keeps it open).
+        // At preshape every link keeps 2 mm from the box (the grasp stage makes the contacts).
         let mut shapes = preshape_model::geometry::HandShapes::new(model);
         shapes.update(model, &frames);
         let box_shape = preshape_model::geometry::cuboid(&b.size);
         let box_pose = preshape_model::geometry::to_pose(&s.box_pose);
         for k in 0..shapes.links.len() {
             if let Ok(Some(c)) =
-                preshape_model::parry::query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &box_pose, &box_shape, 0.0)
+                preshape_model::parry::query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &box_pose, &box_shape, 0.01)
             {
-                assert!(c.dist > -1e-4, "preshape link {} is {} m inside the box", model.links()[shapes.links[k]].name, -c.dist);
+                assert!(
+                    c.dist > 2e-3 - 1e-6,
+                    "preshape link {} is {:.2} mm from the box",
+                    model.links()[shapes.links[k]].name,
+                    c.dist * 1e3
+                );
+            }
+        }
+        // A hand holding the box while the other crushes or opens it leaves the space in front of
+        // the opening area free, as deep as the approach.
+        let works_at_opening = g.tasks.iter().any(|&t| {
+            let task = &p.procedure.tasks[t - 1];
+            let other = if hand == 0 { task.left } else { task.right };
+            matches!(other, HandRole::Crush | HandRole::Open)
+        });
+        if works_at_opening && g.tasks.iter().any(|&t| p.procedure.tasks[..t].iter().any(|x| x.camera)) {
+            let (half, centre) = preshape_planner::area::opening_corridor(b, s.opening_face, planner.approach_m);
+            let corridor = preshape_model::geometry::cuboid(&(half * 2.0));
+            let at = preshape_model::geometry::to_pose(&(s.box_pose * nalgebra::Isometry3::translation(centre.x, centre.y, centre.z)));
+            for k in 0..shapes.links.len() {
+                if let Ok(Some(c)) = preshape_model::parry::query::contact(
+                    &shapes.parry_poses[k],
+                    &shapes.cuboids[k],
+                    &at,
+                    &corridor,
+                    planner.hand_clearance_m,
+                ) {
+                    assert!(
+                        c.dist >= planner.hand_clearance_m - 1e-6,
+                        "tasks {:?}: link {} {:.1} mm from the space in front of the opening area",
+                        g.tasks,
+                        model.links()[shapes.links[k]].name,
+                        c.dist * 1e3
+                    );
+                }
             }
         }
     }
