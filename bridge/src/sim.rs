@@ -6,7 +6,10 @@
 //!   within the base speed limits.
 //! - The table and the box are parry cuboids; every link's collision box is checked against both,
 //!   and the two hands' links against each other.
-//! - The table is rigid: a hand step that would push a link deeper into it is undone.
+//! - The table is rigid: a hand step that would push a link deeper into it is undone. The scene's
+//!   obstacles (`[[scene.obstacles]]`, boxes standing on the table) are rigid and touched like the
+//!   table (their contacts count in the links' contact groups). The box the hands carry is not
+//!   checked against them: the planner keeps the box's way clear of them.
 //! - A joint whose contact torque exceeds its limit (the command's `max_torque_nm`, else the URDF
 //!   effort) stops closing, so a hand squeezes a box without crushing it. (A stopped joint is not
 //!   back-driven: the reaction torque its neighbours' closing puts on it can exceed its limit.)
@@ -32,8 +35,7 @@ use nalgebra::Point3;
 use nalgebra::{Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
 use preshape_config::{OpeningArea, Setup};
 use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, JOINTS_PER_HAND, opening_state};
-use preshape_model::geometry::{HandShapes, cuboid, from_point, from_vector, segment_blocked, to_pose};
-use preshape_model::parry::query;
+use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, segment_blocked, to_pose};
 use preshape_model::parry::shape::Cuboid;
 use preshape_model::wire::{iso_from_pose, pose_from_iso, twist};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
@@ -121,6 +123,8 @@ pub struct Sim {
     hands: [SimHand; HANDS],
     table: Cuboid,
     table_pose: Isometry3<f64>,
+    /// The scene's obstacles: rigid like the table (shape, pose, bounding radius).
+    obstacles: Vec<(Cuboid, Isometry3<f64>, f64)>,
     box_shape: Cuboid,
     box_size: Vector3<f64>,
     box_pose: Isometry3<f64>,
@@ -186,6 +190,15 @@ impl Sim {
             hands: [hand(0, c.hands.right.base_pose.to_isometry()), hand(1, c.hands.left.base_pose.to_isometry())],
             table: cuboid(&table_size),
             table_pose,
+            obstacles: c
+                .scene
+                .obstacles
+                .iter()
+                .map(|o| {
+                    let size = Vector3::from(o.size_m);
+                    (cuboid(&size), o.pose(t), 0.5 * size.norm())
+                })
+                .collect(),
             box_shape: cuboid(&box_size),
             box_size,
             box_pose: c.scene.box_pose(),
@@ -275,14 +288,23 @@ impl Sim {
         self.table_pose.translation.vector.z + self.table.half_extents.z
     }
 
-    /// Deepest penetration of any link of hand `h` into the table (0 when none).
+    /// Deepest penetration of any link of hand `h` into the table or an obstacle (0 when none).
     fn table_penetration(&self, h: usize) -> f64 {
         let s = &self.hands[h].shapes;
         let tp = to_pose(&self.table_pose);
         let mut worst = 0.0f64;
         for k in 0..s.links.len() {
-            if let Ok(Some(c)) = query::contact(&s.parry_poses[k], &s.cuboids[k], &tp, &self.table, 0.0) {
+            if let Some(c) = cuboid_contact(&s.parry_poses[k], &s.cuboids[k], &tp, &self.table, 0.0) {
                 worst = worst.max(-c.dist);
+            }
+            let r = s.cuboids[k].half_extents.length();
+            for (shape, pose, radius) in &self.obstacles {
+                if (s.poses[k].translation.vector - pose.translation.vector).norm() > r + radius {
+                    continue;
+                }
+                if let Some(c) = cuboid_contact(&s.parry_poses[k], &s.cuboids[k], &to_pose(pose), shape, 0.0) {
+                    worst = worst.max(-c.dist);
+                }
             }
         }
         worst
@@ -348,13 +370,25 @@ impl Sim {
         hand.contact_groups = 0;
         for k in 0..hand.shapes.links.len() {
             let (pose, shape) = (&hand.shapes.parry_poses[k], &hand.shapes.cuboids[k]);
-            let box_c = query::contact(pose, shape, &bp, &self.box_shape, CONTACT_MARGIN).ok().flatten();
-            // Only links near the table's top need the table query.
-            let table_c = if hand.shapes.poses[k].translation.vector.z - top < 0.1 {
-                query::contact(pose, shape, &tp, &self.table, CONTACT_MARGIN).ok().flatten()
+            let box_c = cuboid_contact(pose, shape, &bp, &self.box_shape, CONTACT_MARGIN);
+            // Only links near the table's top need the table query; the nearest obstacle within
+            // reach counts like the table.
+            let mut table_c = if hand.shapes.poses[k].translation.vector.z - top < 0.1 {
+                cuboid_contact(pose, shape, &tp, &self.table, CONTACT_MARGIN)
             } else {
                 None
             };
+            let r = shape.half_extents.length();
+            for (o_shape, o_pose, radius) in &self.obstacles {
+                if (hand.shapes.poses[k].translation.vector - o_pose.translation.vector).norm() > r + radius + CONTACT_MARGIN {
+                    continue;
+                }
+                if let Some(c) = cuboid_contact(pose, shape, &to_pose(o_pose), o_shape, CONTACT_MARGIN)
+                    && table_c.is_none_or(|t| c.dist < t.dist)
+                {
+                    table_c = Some(c);
+                }
+            }
             let link = hand.shapes.links[k];
             let group = hand.shapes.groups[k];
             hand.box_contacts[k] = None;
@@ -400,13 +434,15 @@ impl Sim {
                 if d > ri + rj + CONTACT_MARGIN {
                     continue;
                 }
-                if let Ok(Some(_)) = query::contact(
+                if cuboid_contact(
                     &a.shapes.parry_poses[i],
                     &a.shapes.cuboids[i],
                     &b.shapes.parry_poses[j],
                     &b.shapes.cuboids[j],
                     CONTACT_MARGIN,
-                ) {
+                )
+                .is_some()
+                {
                     a.contact_groups |= 1 << a.shapes.groups[i].index();
                     b.contact_groups |= 1 << b.shapes.groups[j].index();
                 }

@@ -31,6 +31,89 @@ pub fn cuboid(size: &Vector3<f64>) -> Cuboid {
     Cuboid::new(Vector::new(0.5 * size.x, 0.5 * size.y, 0.5 * size.z))
 }
 
+/// Contact between two cuboids at `pos1` and `pos2` (world frame), as `parry::query::contact`
+/// gives it: closest points, normals from the first toward the second, and the signed distance
+/// (negative when they overlap); `None` when they are farther apart than `prediction` or a pose
+/// is not finite.
+///
+/// # Real-time
+/// No allocation. `query::contact` resolves overlapping shapes with EPA, which allocates on every
+/// call; here overlapping cuboids are resolved by their 15 separating axes (the three face normals
+/// of each and the nine edge cross products: the smallest overlap along them is the penetration
+/// depth), and separated ones go to parry's GJK, which does not allocate.
+pub fn cuboid_contact(pos1: &Pose, c1: &Cuboid, pos2: &Pose, c2: &Cuboid, prediction: f64) -> Option<parry3d_f64::query::Contact> {
+    let finite = |p: &Pose| p.translation.is_finite() && p.rotation.is_finite();
+    if !finite(pos1) || !finite(pos2) {
+        return None;
+    }
+    match penetration(pos1, c1, pos2, c2) {
+        Some(c) => Some(c),
+        None => parry3d_f64::query::contact(pos1, c1, pos2, c2, prediction).ok().flatten(),
+    }
+}
+
+/// The contact of two overlapping cuboids by separating axes, or `None` when an axis separates
+/// them.
+fn penetration(pos1: &Pose, c1: &Cuboid, pos2: &Pose, c2: &Cuboid) -> Option<parry3d_f64::query::Contact> {
+    let a = [pos1.rotation * Vector::X, pos1.rotation * Vector::Y, pos1.rotation * Vector::Z];
+    let b = [pos2.rotation * Vector::X, pos2.rotation * Vector::Y, pos2.rotation * Vector::Z];
+    let (ha, hb) = (c1.half_extents, c2.half_extents);
+    let d = pos2.translation - pos1.translation;
+    let radius =
+        |axes: &[Vector; 3], h: Vector, l: Vector| h.x * axes[0].dot(l).abs() + h.y * axes[1].dot(l).abs() + h.z * axes[2].dot(l).abs();
+    // The axis of least overlap: (overlap, unit axis from 1 toward 2, kind: 0 face of 1, 1 face of 2, 2 edges).
+    let mut best = (f64::INFINITY, Vector::X, 0u8);
+    let mut test = |l: Vector, kind: u8| -> bool {
+        let len = l.length();
+        if len < 1e-9 {
+            return true;
+        }
+        let l = l / len;
+        let overlap = radius(&a, ha, l) + radius(&b, hb, l) - d.dot(l).abs();
+        if overlap < 0.0 {
+            return false;
+        }
+        // Face axes win ties against edge axes (their contact points are exact).
+        if overlap < best.0 - if kind == 2 { 1e-9 } else { 0.0 } {
+            best = (overlap, if d.dot(l) < 0.0 { -l } else { l }, kind);
+        }
+        true
+    };
+    for l in a {
+        if !test(l, 0) {
+            return None;
+        }
+    }
+    for l in b {
+        if !test(l, 1) {
+            return None;
+        }
+    }
+    for ea in a {
+        for eb in b {
+            if !test(ea.cross(eb), 2) {
+                return None;
+            }
+        }
+    }
+    let (depth, n, kind) = best;
+    // The deepest point of one box into the other along n.
+    let support = |pos: &Pose, axes: &[Vector; 3], h: Vector, dir: Vector| {
+        pos.translation
+            + axes[0] * h.x * axes[0].dot(dir).signum()
+            + axes[1] * h.y * axes[1].dot(dir).signum()
+            + axes[2] * h.z * axes[2].dot(dir).signum()
+    };
+    let (p1, p2) = if kind == 0 {
+        let p2 = support(pos2, &b, hb, -n);
+        (p2 + n * depth, p2)
+    } else {
+        let p1 = support(pos1, &a, ha, n);
+        (p1, p1 - n * depth)
+    };
+    Some(parry3d_f64::query::Contact::new(p1, p2, n, -n, -depth))
+}
+
 /// Whether any of `hands`' collision boxes cuts the segment from `a` to `b` (a line of sight).
 ///
 /// # Real-time
@@ -97,5 +180,56 @@ impl HandShapes {
             self.poses[k] = p;
             self.parry_poses[k] = to_pose(&p);
         }
+    }
+}
+
+#[cfg(test)]
+mod contact_tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn pose(t: [f64; 3], axis_angle: [f64; 3]) -> Pose {
+        to_pose(&Isometry3::new(Vector3::from(t), Vector3::from(axis_angle)))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+        /// The allocation-free contact agrees with parry's general one (GJK, and EPA for
+        /// overlaps) on whether two boxes are within the prediction, and on their signed distance.
+        #[test]
+        fn cuboid_contact_agrees_with_parrys_contact(
+            h1 in prop::array::uniform3(0.005f64..0.08), h2 in prop::array::uniform3(0.005f64..0.08),
+            t in prop::array::uniform3(-0.15f64..0.15), r1 in prop::array::uniform3(-3.0f64..3.0), r2 in prop::array::uniform3(-3.0f64..3.0),
+        ) {
+            let (c1, c2) = (Cuboid::new(Vector::from(h1)), Cuboid::new(Vector::from(h2)));
+            let (p1, p2) = (pose([0.01, -0.02, 0.03], r1), pose(t, r2));
+            let prediction = 0.01;
+            let ours = cuboid_contact(&p1, &c1, &p2, &c2, prediction);
+            let theirs = parry3d_f64::query::contact(&p1, &c1, &p2, &c2, prediction).expect("cuboids are supported");
+            match (ours, theirs) {
+                (Some(a), Some(b)) => {
+                    prop_assert!((a.dist - b.dist).abs() < 1e-4 * (1.0 + b.dist.abs() * 10.0), "distance {} vs parry's {}", a.dist, b.dist);
+                    // The normal points from the first box toward the second.
+                    let n = from_vector(a.normal1);
+                    prop_assert!((n.norm() - 1.0).abs() < 1e-9);
+                }
+                (None, None) => {}
+                // Within a hair of the prediction either may round the other way.
+                (Some(a), None) => prop_assert!(a.dist > prediction - 1e-6, "only ours: {}", a.dist),
+                (None, Some(b)) => prop_assert!(b.dist > prediction - 1e-6, "only parry's: {}", b.dist),
+            }
+        }
+    }
+
+    #[test]
+    fn a_pose_that_is_not_finite_has_no_contact() {
+        let c = Cuboid::new(Vector::new(0.1, 0.1, 0.1));
+        let bad = to_pose(&Isometry3::translation(f64::NAN, 0.0, 0.0));
+        assert!(cuboid_contact(&bad, &c, &Pose::IDENTITY, &c, 0.01).is_none());
+        assert!(cuboid_contact(&Pose::IDENTITY, &c, &Pose::IDENTITY, &c, 0.01).is_some_and(|k| k.dist < -0.19));
+        // Two boxes 1 cm into each other along x.
+        let k = cuboid_contact(&Pose::IDENTITY, &c, &to_pose(&Isometry3::translation(0.19, 0.0, 0.0)), &c, 0.0).expect("overlap");
+        assert!((k.dist + 0.01).abs() < 1e-12 && (from_vector(k.normal1) - Vector3::x()).norm() < 1e-12, "{k:?}");
+        assert!((from_point(k.point1).x - 0.1).abs() < 1e-12 && (from_point(k.point2).x - 0.09).abs() < 1e-12, "{k:?}");
     }
 }

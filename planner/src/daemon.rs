@@ -101,8 +101,10 @@ pub struct PlannerLoop {
     models: [HandModel; HANDS],
     frames: [preshape_model::Frames; HANDS],
     shapes: [HandShapes; HANDS],
-    obstacles: [Obstacle; 2],
-    /// What the vector field avoids: box, table and the other hand's links (capacity fixed at
+    /// The box (from the measured state), then what does not move: the table and the scene's
+    /// obstacles.
+    obstacles: Vec<Obstacle>,
+    /// What the vector field avoids: box, table, obstacles and the other hand's links (capacity fixed at
     /// setup; refilled each tick without allocating).
     field_obstacles: Vec<Obstacle>,
     period_ns: u64,
@@ -116,9 +118,6 @@ impl PlannerLoop {
     /// Opens the planner's services in `endpoint`'s domain (allocates; setup only).
     pub fn new(endpoint: Endpoint, setup: &Setup) -> Result<Self, PlannerError> {
         let c = &setup.config;
-        let t = &c.scene.table;
-        let table_size = Vector3::from(t.size_m);
-        let table_pose = t.center_pose();
         let box_size = Vector3::from(c.scene.box_.size_m);
         let models = setup.hands.clone();
         let frames = [models[0].new_frames(), models[1].new_frames()];
@@ -204,8 +203,10 @@ impl PlannerLoop {
             models,
             frames,
             shapes,
-            obstacles: [Obstacle::new(&box_size, &setup.config.scene.box_pose()), Obstacle::new(&table_size, &table_pose)],
-            field_obstacles: Vec::with_capacity(2 + setup.hands[1].collision_links().len()),
+            obstacles: std::iter::once(Obstacle::new(&box_size, &setup.config.scene.box_pose()))
+                .chain(crate::distance::fixed_obstacles(c))
+                .collect(),
+            field_obstacles: Vec::with_capacity(2 + c.scene.obstacles.len() + setup.hands[1].collision_links().len()),
             period_ns,
             peer_timeout_ns: (c.r#loop.peer_timeout_ms * 1e6) as u64,
             heartbeat_every: (100_000_000 / period_ns.max(1)).max(1),
@@ -372,7 +373,7 @@ impl PlannerLoop {
         let mut task_failed = false;
         if let Some(t) = &mut self.task {
             let obs = Observed { joints: &self.joints, bases: &self.bases, objects: &self.objects };
-            let step = t.tick(&obs, &self.obstacles[1], self.period_ns as f64 * 1e-9, &mut self.cmd);
+            let step = t.tick(&obs, &self.obstacles[1..], self.period_ns as f64 * 1e-9, &mut self.cmd);
             task_failed = step == Step::Failed;
             if !task_failed {
                 self.task_step = step.index();

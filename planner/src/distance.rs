@@ -7,9 +7,8 @@
 
 use nalgebra::{Isometry3, Vector3};
 use preshape_interfaces::GROUPS;
-use preshape_model::geometry::{HandShapes, cuboid, to_pose};
+use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, to_pose};
 use preshape_model::parry::math::Pose;
-use preshape_model::parry::query;
 use preshape_model::parry::shape::Cuboid;
 
 /// Beyond this distance (m) obstacles are not measured: the group reports `f64::INFINITY`.
@@ -29,6 +28,14 @@ impl Obstacle {
     pub fn new(size: &Vector3<f64>, pose: &Isometry3<f64>) -> Self {
         Self { shape: cuboid(size), pose: to_pose(pose), center: pose.translation.vector, radius: 0.5 * size.norm() }
     }
+}
+
+/// What does not move in a scene: the table, then the scene's obstacles (`[[scene.obstacles]]`).
+pub fn fixed_obstacles(c: &preshape_config::Config) -> Vec<Obstacle> {
+    let t = &c.scene.table;
+    std::iter::once(Obstacle::new(&Vector3::from(t.size_m), &t.center_pose()))
+        .chain(c.scene.obstacles.iter().map(|o| Obstacle::new(&Vector3::from(o.size_m), &o.pose(t))))
+        .collect()
 }
 
 /// Minimum distance of each motion group (palm, thumb, other fingers), m.
@@ -51,7 +58,7 @@ impl GroupDistances {
                 if (c - o.center).norm() - r - o.radius > RANGE_M.min(d[g]) {
                     continue;
                 }
-                if let Ok(Some(c)) = query::contact(&hand.parry_poses[k], &hand.cuboids[k], &o.pose, &o.shape, RANGE_M) {
+                if let Some(c) = cuboid_contact(&hand.parry_poses[k], &hand.cuboids[k], &o.pose, &o.shape, RANGE_M) {
                     d[g] = d[g].min(c.dist);
                 }
             }
@@ -61,8 +68,8 @@ impl GroupDistances {
                     if (c - other.poses[j].translation.vector).norm() - r - rj > RANGE_M.min(d[g]) {
                         continue;
                     }
-                    if let Ok(Some(c)) =
-                        query::contact(&hand.parry_poses[k], &hand.cuboids[k], &other.parry_poses[j], &other.cuboids[j], RANGE_M)
+                    if let Some(c) =
+                        cuboid_contact(&hand.parry_poses[k], &hand.cuboids[k], &other.parry_poses[j], &other.cuboids[j], RANGE_M)
                     {
                         d[g] = d[g].min(c.dist);
                     }
@@ -109,7 +116,7 @@ mod tests {
                 let others =
                     obstacles.iter().map(|o| (o.pose, o.shape)).chain((0..ls.links.len()).map(|j| (ls.parry_poses[j], ls.cuboids[j])));
                 for (p, sh) in others {
-                    if let Ok(Some(c)) = query::contact(&rs.parry_poses[k], &rs.cuboids[k], &p, &sh, RANGE_M) {
+                    if let Some(c) = cuboid_contact(&rs.parry_poses[k], &rs.cuboids[k], &p, &sh, RANGE_M) {
                         want[g] = want[g].min(c.dist);
                     }
                 }

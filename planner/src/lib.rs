@@ -26,6 +26,7 @@ pub mod reach;
 pub mod search;
 pub mod sequencer;
 pub mod vector_field;
+pub mod worker;
 
 pub use daemon::{PlannerError, PlannerLoop, PlannerStats};
 pub mod area;

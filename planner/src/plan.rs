@@ -22,7 +22,7 @@ use std::time::Instant;
 
 use nalgebra::{Isometry3, Vector3};
 use preshape_model::NQ;
-use preshape_model::geometry::HandShapes;
+use preshape_model::geometry::{HandShapes, cuboid_contact};
 use serde::Serialize;
 
 use crate::area::{Area, BoxShape, Component, Face, opening_cell, search_area};
@@ -42,6 +42,9 @@ pub struct Scene {
     pub hand_q: [[f64; NQ]; 2],
     /// The table: full edge lengths and the pose of its centre.
     pub table: Option<(Vector3<f64>, Isometry3<f64>)>,
+    /// Other boxes in the way (full edge lengths, pose of the centre), kept clear of by the
+    /// preshapes and their approaches.
+    pub obstacles: Vec<(Vector3<f64>, Isometry3<f64>)>,
 }
 
 impl Scene {
@@ -61,6 +64,7 @@ impl Scene {
             hand_bases: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
             hand_q: [setup.hands[0].open(), setup.hands[1].open()],
             table: Some((Vector3::from(c.scene.table.size_m), c.scene.table.center_pose())),
+            obstacles: c.scene.obstacles.iter().map(|o| (Vector3::from(o.size_m), o.pose(&c.scene.table))).collect(),
         }
     }
 }
@@ -352,6 +356,7 @@ fn evaluate(
         {
             keep_out.push(KeepOut::cuboid(size, pose, TABLE_CLEARANCE_M + 1e-3));
         }
+        keep_out.extend(scene.obstacles.iter().map(|(size, pose)| KeepOut::cuboid(size, pose, OBSTACLE_CLEARANCE_M + 1e-3)));
         let mut chosen = None;
         let mut failures = Vec::new();
         let mut clashed = None;
@@ -364,10 +369,11 @@ fn evaluate(
                 .or_insert_with(|| geo.solve_clear(pb, &world, &scene.hand_q[hand], &planner.preshape, &keep_out))
                 .clone();
             let clash = if pre.status == PreshapeStatus::Solved {
+                let back = world.rotation * -Vector3::z() * planner.approach_m;
                 preshape_clash(&geo.model, &pre, scene, bottom.is_some())
+                    .or_else(|| obstacle_clash(&geo.model, &pre, &back, scene))
                     .or_else(|| keeps_opening_clear.then(|| covers_opening(&geo.model, &pre, scene, planner)).flatten())
                     .or_else(|| {
-                        let back = world.rotation * -Vector3::z() * planner.approach_m;
                         let (j, what) = hand_clash(&geo.model, &pre, &back, &others, planner.hand_clearance_m)?;
                         clashed = clashed.or(Some(j));
                         Some(what)
@@ -613,13 +619,9 @@ fn hand_clash(
         for (chain, other_model, other) in others {
             for k in 0..shapes.links.len() {
                 for j in 0..other.links.len() {
-                    if let Ok(Some(c)) = preshape_model::parry::query::contact(
-                        &shapes.parry_poses[k],
-                        &shapes.cuboids[k],
-                        &other.parry_poses[j],
-                        &other.cuboids[j],
-                        clearance_m,
-                    ) && c.dist < clearance_m
+                    if let Some(c) =
+                        cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], &other.parry_poses[j], &other.cuboids[j], clearance_m)
+                        && c.dist < clearance_m
                     {
                         let at = if s == 0.0 {
                             "at the preshape".to_owned()
@@ -651,9 +653,7 @@ fn preshape_clash(model: &preshape_model::HandModel, pre: &Preshape, scene: &Sce
     let table = scene.table.as_ref().map(|(size, pose)| (cuboid(size), to_pose(pose)));
     for k in 0..shapes.links.len() {
         let link = &model.links()[shapes.links[k]].name;
-        let contact = |shape, pose, range| {
-            preshape_model::parry::query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], pose, shape, range).ok().flatten()
-        };
+        let contact = |shape, pose, range| cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], pose, shape, range);
         if let Some(c) = contact(&box_shape, &box_pose, BOX_CLEARANCE_M)
             && c.dist < BOX_CLEARANCE_M
         {
@@ -686,6 +686,35 @@ fn preshape_clash(model: &preshape_model::HandModel, pre: &Preshape, scene: &Sce
 /// nothing; the grasp stage makes the contacts.
 const BOX_CLEARANCE_M: f64 = 2e-3;
 
+/// Least distance of a preshape's links, and of its approach, from the scene's obstacles, m.
+const OBSTACLE_CLEARANCE_M: f64 = 5e-3;
+
+/// A link of the preshape, or of the hand on its way in along `back` (5 points), nearer than
+/// [`OBSTACLE_CLEARANCE_M`] to one of the scene's obstacles, named.
+fn obstacle_clash(model: &preshape_model::HandModel, pre: &Preshape, back: &Vector3<f64>, scene: &Scene) -> Option<String> {
+    use preshape_model::geometry::{cuboid, to_pose};
+    if scene.obstacles.is_empty() {
+        return None;
+    }
+    let bodies: Vec<_> = scene.obstacles.iter().map(|(size, pose)| (cuboid(size), to_pose(pose))).collect();
+    for s in [0.0, 0.25, 0.5, 0.75, 1.0] {
+        let base = Isometry3::from_parts((pre.base.translation.vector + back * s).into(), pre.base.rotation);
+        let shapes = shapes_at(model, &base, &pre.q);
+        for k in 0..shapes.links.len() {
+            for (i, (shape, pose)) in bodies.iter().enumerate() {
+                if let Some(c) = cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], pose, shape, OBSTACLE_CLEARANCE_M)
+                    && c.dist < OBSTACLE_CLEARANCE_M
+                {
+                    let at =
+                        if s == 0.0 { "at the preshape".to_owned() } else { format!("{:.0} mm along the approach", s * back.norm() * 1e3) };
+                    return Some(format!("{} {:.1} mm from obstacle {i} {at}", model.links()[shapes.links[k]].name, c.dist * 1e3));
+                }
+            }
+        }
+    }
+    None
+}
+
 /// Least distance of a preshape's links from the table the box stands on, m: the motion's
 /// damper keeps links this far from obstacles, and a link closer would touch the table on the
 /// way in.
@@ -701,8 +730,7 @@ fn covers_opening(model: &preshape_model::HandModel, pre: &Preshape, scene: &Sce
     let (shape, pose) = (cuboid(&(half * 2.0)), to_pose(&pose));
     let shapes = shapes_at(model, &pre.base, &pre.q);
     for k in 0..shapes.links.len() {
-        if let Ok(Some(c)) =
-            preshape_model::parry::query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &pose, &shape, planner.hand_clearance_m)
+        if let Some(c) = cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], &pose, &shape, planner.hand_clearance_m)
             && c.dist < planner.hand_clearance_m
         {
             return Some(format!(

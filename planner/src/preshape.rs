@@ -24,9 +24,8 @@ use std::time::Instant;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, SMatrix, Translation3, UnitQuaternion, Vector3};
-use preshape_model::geometry::{HandShapes, cuboid, from_point, from_vector, to_pose};
+use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, to_pose};
 use preshape_model::parry::math::Pose;
-use preshape_model::parry::query;
 use preshape_model::parry::shape::Cuboid;
 use preshape_model::{Finger, HandModel, NQ, NX, displace_base};
 use serde::Serialize;
@@ -438,7 +437,7 @@ impl HandGeometry {
             for k in 0..if near_targets { shapes.links.len() } else { 0 } {
                 for body in keep_out {
                     let range = body.clearance_m + o.max_step_m.min(0.05);
-                    let Ok(Some(c)) = query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &body.pose, &body.shape, range) else {
+                    let Some(c) = cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], &body.pose, &body.shape, range) else {
                         continue;
                     };
                     let (point, n) = (from_point(c.point1), from_vector(c.normal1));
@@ -549,7 +548,7 @@ mod clearance {
         shapes.update(&g.model, &frames);
         let (shape, at) = (cuboid(size), to_pose(pose));
         (0..shapes.links.len())
-            .filter_map(|k| query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &at, &shape, 0.1).ok().flatten())
+            .filter_map(|k| cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], &at, &shape, 0.1))
             .map(|c| c.dist)
             .fold(f64::INFINITY, f64::min)
     }

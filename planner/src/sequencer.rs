@@ -15,8 +15,10 @@
 //! face the camera found; the left hand's grasp is placed on the box where the box is then.
 //!
 //! # Real-time
-//! [`Sequencer::tick`] does not allocate, except in the one tick that replans after the search
-//! (a few milliseconds; moving it off the control thread is still to do).
+//! [`Sequencer::tick`] does not allocate, lock or wait (only a failure's message allocates). The
+//! regrasp plan after the search (milliseconds) is made by the planning thread
+//! ([`crate::worker`]); the right hand holds the box where the camera saw the area until it
+//! comes.
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use preshape_config::Setup;
@@ -32,6 +34,7 @@ use crate::plan::{GraspPlanner, Scene, plan};
 use crate::priority::{Actor, DEFAULT_PROCEDURE, Procedure};
 use crate::search::{CameraSearch, SearchOptions, SearchPhase};
 use crate::vector_field::{Contact, FieldOptions};
+use crate::worker::{PlanningWorker, RegraspRequest};
 
 /// The steps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -173,9 +176,10 @@ enum Work {
 #[derive(Debug)]
 pub struct Sequencer {
     models: [HandModel; HANDS],
-    planner: GraspPlanner,
-    procedure: Procedure,
-    scene: Scene,
+    /// Makes the regrasp plan after the search, off the control thread.
+    worker: PlanningWorker,
+    /// A regrasp plan was asked for and has not come yet.
+    awaiting_plan: bool,
     options: SequencerOptions,
     step: Step,
     step_s: f64,
@@ -198,8 +202,6 @@ pub struct Sequencer {
     obstacles: Vec<Obstacle>,
     frames: [Frames; HANDS],
     shapes: [HandShapes; HANDS],
-    /// Box pose when the right hand's grasp was planned (the scene's).
-    box0: Isometry3<f64>,
     box_config: preshape_config::BoxConfig,
     camera: [f64; 3],
     /// What each hand's motion reported last.
@@ -207,6 +209,8 @@ pub struct Sequencer {
     /// Scratch kinematics and shapes of the right hand, for placing a fingertip.
     scratch: Frames,
     scratch_shapes: HandShapes,
+    /// Scratch kinematics and shapes of the left hand.
+    scratch_left: (Frames, HandShapes),
 }
 
 fn obstacle_of(shapes: &HandShapes, k: usize) -> Obstacle {
@@ -248,14 +252,13 @@ impl Sequencer {
             frames: [models[0].new_frames(), models[1].new_frames()],
             scratch: models[RIGHT].new_frames(),
             scratch_shapes: HandShapes::new(&models[RIGHT]),
+            scratch_left: (models[LEFT].new_frames(), HandShapes::new(&models[LEFT])),
             shapes: [HandShapes::new(&models[0]), HandShapes::new(&models[1])],
             base: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
             q: [models[0].open(), models[1].open()],
             models,
-            planner,
-            procedure,
-            box0: scene.box_pose,
-            scene,
+            worker: PlanningWorker::start(procedure, scene, planner).map_err(|e| format!("starting the planning thread: {e}"))?,
+            awaiting_plan: false,
             options,
             step: Step::Grasp,
             step_s: 0.0,
@@ -269,7 +272,7 @@ impl Sequencer {
             pressed_m: 0.0,
             torque: [0.0; HANDS],
             started: false,
-            obstacles: Vec::with_capacity(2 + links),
+            obstacles: Vec::with_capacity(2 + c.scene.obstacles.len() + links),
             box_config: c.scene.box_.clone(),
             camera: c.scene.camera.position_m,
             status: [None; HANDS],
@@ -319,11 +322,15 @@ impl Sequencer {
         self.settled_s >= self.options.settle_s
     }
 
-    /// Box, table and the other hand's links, from the measured state.
-    fn fill_obstacles(&mut self, hand: usize, box_pose: &Isometry3<f64>, box_size: &Vector3<f64>, table: &Obstacle) {
+    /// Box, table, the scene's obstacles and the other hand's links, from the measured state.
+    fn fill_obstacles(&mut self, hand: usize, box_pose: &Isometry3<f64>, box_size: &Vector3<f64>, fixed: &[Obstacle]) {
         self.obstacles.clear();
         self.obstacles.push(Obstacle::new(box_size, box_pose));
-        self.obstacles.push(*table);
+        for o in fixed {
+            if self.obstacles.len() < self.obstacles.capacity() {
+                self.obstacles.push(*o);
+            }
+        }
         let other = &self.shapes[1 - hand];
         for k in 0..other.links.len() {
             if self.obstacles.len() < self.obstacles.capacity() {
@@ -333,7 +340,10 @@ impl Sequencer {
     }
 
     /// One control tick of `dt` s: reads `obs`, writes both hands' commands into `cmd`.
-    pub fn tick(&mut self, obs: &Observed<'_>, table: &Obstacle, dt: f64, cmd: &mut Command) -> Step {
+    ///
+    /// `fixed` is what does not move: the table, then the scene's obstacles
+    /// ([`crate::distance::fixed_obstacles`]).
+    pub fn tick(&mut self, obs: &Observed<'_>, fixed: &[Obstacle], dt: f64, cmd: &mut Command) -> Step {
         let Some(box_pose) = iso_from_pose(&obs.objects.box_pose) else { return self.step };
         let box_size = Vector3::from(obs.objects.box_size_m);
         let mut measured = [Isometry3::identity(); HANDS];
@@ -363,7 +373,7 @@ impl Sequencer {
         let area = self.opening_area(&box_pose);
         match self.step {
             Step::Grasp => {
-                let phase = self.drive_grasp(RIGHT, &box_pose, &box_size, table, dt);
+                let phase = self.drive_grasp(RIGHT, &box_pose, &box_size, fixed, dt);
                 let held = obs.objects.held_by == RIGHT as i32;
                 if phase == Some(Phase::Grasp) && self.settled(held, dt) {
                     let camera = Point3::from(self.camera);
@@ -386,27 +396,46 @@ impl Sequencer {
                     self.fail("no search under way".to_owned());
                     return self.step;
                 };
-                match s.tick(&obs.objects.camera, dt) {
-                    SearchPhase::Found(f) => {
-                        self.base[RIGHT] = s.base;
-                        self.found = Some(Face(f as u8));
-                        match self.plan_left(&box_pose) {
-                            Ok(goal) => {
-                                self.start_motion(LEFT, goal);
-                                self.next(Step::Regrasp);
+                if self.awaiting_plan {
+                    // The right hand holds the box where the camera saw the area until the
+                    // planning thread answers.
+                    match self.worker.poll() {
+                        Some(Ok(goal)) => {
+                            self.awaiting_plan = false;
+                            match self.left_clear_of_right(&goal) {
+                                Ok(()) => {
+                                    self.start_motion(LEFT, goal);
+                                    self.next(Step::Regrasp);
+                                }
+                                Err(why) => self.fail(why),
                             }
-                            Err(why) => self.fail(why),
                         }
+                        Some(Err(why)) => {
+                            self.awaiting_plan = false;
+                            self.fail(why);
+                        }
+                        None => {}
                     }
-                    SearchPhase::NotFound => self.fail("the camera did not see the opening area on any face it was shown".to_owned()),
-                    _ => self.base[RIGHT] = s.base,
+                } else {
+                    match s.tick(&obs.objects.camera, dt) {
+                        SearchPhase::Found(f) => {
+                            self.base[RIGHT] = s.base;
+                            self.found = Some(Face(f as u8));
+                            self.worker.request(RegraspRequest { face: Face(f as u8), box_now: box_pose });
+                            self.awaiting_plan = true;
+                        }
+                        SearchPhase::NotFound => {
+                            self.fail("the camera did not see the opening area on any face it was shown".to_owned());
+                        }
+                        _ => self.base[RIGHT] = s.base,
+                    }
                 }
                 if obs.objects.held_by != RIGHT as i32 && self.step == Step::Search {
                     self.fail("the box left the right hand".to_owned());
                 }
             }
             Step::Regrasp => {
-                let phase = self.drive_grasp(LEFT, &box_pose, &box_size, table, dt);
+                let phase = self.drive_grasp(LEFT, &box_pose, &box_size, fixed, dt);
                 if phase == Some(Phase::Grasp) && self.settled(thumb_and_fingers(LEFT), dt) {
                     self.next(Step::Release);
                 }
@@ -432,7 +461,7 @@ impl Sequencer {
                         back.translation.vector += away * self.options.back_off_m;
                         self.start_motion(RIGHT, GraspGoal { base: back, q: self.models[RIGHT].open(), via: back, fingers: [false; 4] });
                     }
-                    self.fill_obstacles(RIGHT, &box_pose, &box_size, table);
+                    self.fill_obstacles(RIGHT, &box_pose, &box_size, fixed);
                     let m = &mut self.motions[RIGHT];
                     let st = m.tick(&self.models[RIGHT], &self.obstacles, None, Contact::None, false, dt);
                     self.status[RIGHT] = Some(st);
@@ -445,7 +474,7 @@ impl Sequencer {
                     }
                 }
             }
-            Step::Crush | Step::Open => self.work_on_opening(obs, &box_pose, &box_size, table, &area, dt),
+            Step::Crush | Step::Open => self.work_on_opening(obs, &box_pose, &box_size, fixed, &area, dt),
             Step::Done | Step::Failed => {}
         }
         for (h, name) in [(RIGHT, "right"), (LEFT, "left")] {
@@ -472,13 +501,14 @@ impl Sequencer {
         self.step
     }
 
-    /// One tick of hand `h`'s grasp motion (avoiding the box, the table and the other hand),
+    /// One tick of hand `h`'s grasp motion (avoiding the box, the table, the obstacles and the
+    /// other hand),
     /// closing once at the preshape; its phase, `None` when no motion drives the hand.
-    fn drive_grasp(&mut self, h: usize, box_pose: &Isometry3<f64>, box_size: &Vector3<f64>, table: &Obstacle, dt: f64) -> Option<Phase> {
+    fn drive_grasp(&mut self, h: usize, box_pose: &Isometry3<f64>, box_size: &Vector3<f64>, fixed: &[Obstacle], dt: f64) -> Option<Phase> {
         if !self.active[h] {
             return None;
         }
-        self.fill_obstacles(h, box_pose, box_size, table);
+        self.fill_obstacles(h, box_pose, box_size, fixed);
         let m = &mut self.motions[h];
         let st = m.tick(&self.models[h], &self.obstacles, Some(0), Contact::None, false, dt);
         self.status[h] = Some(st);
@@ -506,37 +536,18 @@ impl Sequencer {
         self.active[h] = true;
     }
 
-    /// Replans with the face found and places the left hand's grasp on the box where it is now.
-    fn plan_left(&mut self, box_now: &Isometry3<f64>) -> Result<GraspGoal, String> {
-        let found = self.found.ok_or("no face found")?;
-        let mut scene = self.scene.clone();
-        scene.opening_face = found;
-        let p = plan(&self.procedure, &scene, &self.planner);
-        let (pb, pre) =
-            p.grasps.iter().zip(&p.preshapes).find_map(|(g, c)| (g.actor == Actor::Left).then_some(c.clone()).flatten()).ok_or_else(
-                || {
-                    let why = match &p.status {
-                        crate::plan::PlanStatus::Infeasible { reasons } => reasons.join("; "),
-                        crate::plan::PlanStatus::Feasible => "no grasp for the left hand".to_owned(),
-                    };
-                    format!("with the opening area on face {found:?} the left hand has no grasp: {why}")
-                },
-            )?;
-        let delta = box_now * self.box0.inverse();
-        let goal = GraspGoal::new(pre.base, pre.q, &(self.box0 * pb.in_object), 0.12).with_fingers(&pre.fingers).moved(&delta);
-        // The grasp was planned beside the right hand's planned grasp; check it beside the right
-        // hand where it is.
+    /// The left hand's grasp was planned beside the right hand's planned grasp; checks it beside
+    /// the right hand where it is. No allocation, except the failure's message.
+    fn left_clear_of_right(&mut self, goal: &GraspGoal) -> Result<(), String> {
         let left = &self.models[LEFT];
-        let mut frames = left.new_frames();
-        left.forward(&goal.base, &goal.q, &mut frames);
-        let mut shapes = HandShapes::new(left);
-        shapes.update(left, &frames);
-        let d = crate::distance::GroupDistances::measure(&shapes, &[], Some(&self.shapes[RIGHT]));
+        left.forward(&goal.base, &goal.q, &mut self.scratch_left.0);
+        self.scratch_left.1.update(left, &self.scratch_left.0);
+        let d = crate::distance::GroupDistances::measure(&self.scratch_left.1, &[], Some(&self.shapes[RIGHT]));
         let closest = d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b));
         if closest < 0.01 {
             return Err(format!("the left hand's grasp would come within {:.1} mm of the right hand", closest * 1e3));
         }
-        Ok(goal)
+        Ok(())
     }
 
     /// The right hand's pose that puts `finger`'s tip (joints `q`) at `tip`, pointing along `-n`,
@@ -553,11 +564,19 @@ impl Sequencer {
         n: &Vector3<f64>,
         box_pose: &Isometry3<f64>,
         box_size: &Vector3<f64>,
-        table: &Obstacle,
+        fixed: &[Obstacle],
     ) -> (Isometry3<f64>, Isometry3<f64>) {
+        // The box, then what does not move (the other hand is measured on its own).
+        self.obstacles.clear();
+        self.obstacles.push(Obstacle::new(box_size, box_pose));
+        for o in fixed {
+            if self.obstacles.len() < self.obstacles.capacity() {
+                self.obstacles.push(*o);
+            }
+        }
+        let obstacles = &self.obstacles;
         let model = &self.models[RIGHT];
         let axis = nalgebra::Unit::new_normalize(*n);
-        let obstacles = [Obstacle::new(box_size, box_pose), *table];
         let mut best: Option<(f64, Isometry3<f64>, Isometry3<f64>)> = None;
         for k in 0..12 {
             // 0, +30, -30, +60, ... degrees: the smaller turns first.
@@ -571,7 +590,7 @@ impl Sequencer {
                 self.scratch_shapes.update(model, &self.scratch);
                 // The pressing fingertip is in front of the box by design; the box counts for the
                 // palm and the thumb only.
-                let d = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles, Some(&self.shapes[LEFT])).0;
+                let d = crate::distance::GroupDistances::measure(&self.scratch_shapes, obstacles, Some(&self.shapes[LEFT])).0;
                 let to_box = d[Group::Palm.index()].min(d[Group::Thumb.index()]);
                 let others = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[1..], Some(&self.shapes[LEFT])).0;
                 clear = clear.min(to_box).min(others.iter().fold(f64::INFINITY, |a, &b| a.min(b)));
@@ -592,7 +611,7 @@ impl Sequencer {
         obs: &Observed<'_>,
         box_pose: &Isometry3<f64>,
         box_size: &Vector3<f64>,
-        table: &Obstacle,
+        fixed: &[Obstacle],
         area: &(Point3<f64>, Vector3<f64>),
         dt: f64,
     ) {
@@ -620,14 +639,14 @@ impl Sequencer {
             }
             model.clamp_to_limits(&mut q);
             let (finger, standoff) = if crush { (Finger::Middle, 0.03) } else { (Finger::Thumb, 0.02) };
-            let (pre, via) = self.clearest_pose_at(&q, finger, &(c + n * standoff), &n, box_pose, box_size, table);
+            let (pre, via) = self.clearest_pose_at(&q, finger, &(c + n * standoff), &n, box_pose, box_size, fixed);
             let goal = GraspGoal { base: pre, q, via, fingers: [!crush, crush, crush, false] };
             self.start_motion(RIGHT, goal);
             self.work = Work::Approach;
         }
         match self.work {
             Work::Approach => {
-                self.fill_obstacles(RIGHT, box_pose, box_size, table);
+                self.fill_obstacles(RIGHT, box_pose, box_size, fixed);
                 let thumb = obs.joints.hands[RIGHT].contact_groups & (1 << Group::Thumb.index()) != 0;
                 // The crush's approach keeps the whole hand 2 cm clear of the box (an ordinary
                 // obstacle: its pose stops 3 cm short); the opening's lets the thumb touch it.

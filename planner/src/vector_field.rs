@@ -28,7 +28,7 @@
 
 use nalgebra::{Isometry3, Point3, SMatrix, SVector, Vector3};
 use preshape_interfaces::GROUPS;
-use preshape_model::geometry::{HandShapes, from_point, from_vector};
+use preshape_model::geometry::{HandShapes, cuboid_contact, from_point, from_vector};
 use preshape_model::parry::query;
 use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
 
@@ -193,17 +193,21 @@ impl VectorField {
         let (dt, d0) = (self.options.target_influence_m, self.options.influence_m);
         for k in 0..goal_shapes.links.len().min(self.target_d0.len()) {
             let (mut to_target, mut to_other) = (dt, d0);
+            let (c, r) = (goal_shapes.poses[k].translation.vector, goal_shapes.cuboids[k].half_extents.length());
             for (oi, ob) in obstacles.iter().enumerate() {
                 let range = if Some(oi) == target { dt } else { d0 };
-                let Some(c) =
-                    query::contact(&goal_shapes.parry_poses[k], &goal_shapes.cuboids[k], &ob.pose, &ob.shape, range).ok().flatten()
-                else {
+                if (c - ob.center).norm() - r - ob.radius > range {
+                    continue;
+                }
+                // The distance alone (zero when they overlap): parry's penetration depth (EPA)
+                // would allocate.
+                let Ok(d) = query::distance(&goal_shapes.parry_poses[k], &goal_shapes.cuboids[k], &ob.pose, &ob.shape) else {
                     continue;
                 };
                 if Some(oi) == target {
-                    to_target = to_target.min(c.dist);
+                    to_target = to_target.min(d.distance);
                 } else {
-                    to_other = to_other.min(c.dist);
+                    to_other = to_other.min(d.distance);
                 }
             }
             self.target_d0[k] = (0.8 * to_target).clamp(1e-3, dt);
@@ -286,7 +290,7 @@ impl VectorField {
                     continue;
                 }
                 report.queries += 1;
-                let Ok(Some(hit)) = query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &ob.pose, &ob.shape, d0) else { continue };
+                let Some(hit) = cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], &ob.pose, &ob.shape, d0) else { continue };
                 if self.near[k].is_none_or(|n| hit.dist / d0 < n.dist / n.d0) {
                     self.near[k] = Some(Near { dist: hit.dist, d0, point: from_point(hit.point1), away: -from_vector(hit.normal1) });
                 }
@@ -531,7 +535,7 @@ mod tests {
     fn dist(shapes: &HandShapes, ob: &Obstacle, group: Group) -> f64 {
         (0..shapes.links.len())
             .filter(|&k| shapes.groups[k] == group)
-            .filter_map(|k| query::contact(&shapes.parry_poses[k], &shapes.cuboids[k], &ob.pose, &ob.shape, 1.0).ok().flatten())
+            .filter_map(|k| cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], &ob.pose, &ob.shape, 1.0))
             .map(|c| c.dist)
             .fold(f64::INFINITY, f64::min)
     }

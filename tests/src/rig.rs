@@ -5,17 +5,15 @@ use nalgebra::{Isometry3, Vector3};
 use preshape_bridge::Backend;
 use preshape_bridge::sim::Sim;
 use preshape_interfaces::{Command, CommandMode, LEFT, RIGHT};
-use preshape_model::geometry::HandShapes;
-use preshape_model::parry::query;
+use preshape_model::geometry::{HandShapes, cuboid_contact};
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
 use preshape_planner::distance::Obstacle;
 use preshape_planner::grasp_motion::{GraspMotion, Phase};
 
-/// The box and the table of `setup`'s scene as obstacles, then `extra`.
+/// The box, the table and the obstacles of `setup`'s scene as obstacles, then `extra`.
 pub fn scene_obstacles(setup: &preshape_config::Setup, extra: &[Obstacle]) -> Vec<Obstacle> {
-    let tc = &setup.config.scene.table;
-    let table = Obstacle::new(&Vector3::from(tc.size_m), &tc.center_pose());
-    let mut v = vec![Obstacle::new(&Vector3::from(setup.config.scene.box_.size_m), &setup.config.scene.box_pose()), table];
+    let mut v = vec![Obstacle::new(&Vector3::from(setup.config.scene.box_.size_m), &setup.config.scene.box_pose())];
+    v.extend(preshape_planner::distance::fixed_obstacles(&setup.config));
     v.extend_from_slice(extra);
     v
 }
@@ -103,7 +101,8 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
         }
     };
     let mut rig = Rig::new(setup);
-    let table = scene_obstacles(setup, &[])[1];
+    let fixed = preshape_planner::distance::fixed_obstacles(&setup.config);
+    let table = fixed[0];
     let mut cmd = Command::default();
     run.steps.push((seq.step(), 0.0));
     let camera = nalgebra::Point3::from(setup.config.scene.camera.position_m);
@@ -117,7 +116,7 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
     for tick in 0..(max_s * 1000.0) as usize {
         let t = tick as f64 * 1e-3;
         let f = rig.frame;
-        let step = seq.tick(&Observed { joints: &f.joints, bases: &f.bases, objects: &f.objects }, &table, 1e-3, &mut cmd);
+        let step = seq.tick(&Observed { joints: &f.joints, bases: &f.bases, objects: &f.objects }, &fixed, 1e-3, &mut cmd);
         if run.steps.last().is_some_and(|(s, _)| *s != step) {
             run.steps.push((step, t));
         }
@@ -187,8 +186,8 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
         if let Some(lb) = iso_from_pose(&f.bases.poses[LEFT]) {
             lm.forward(&lb, &f.joints.hands[LEFT].position_rad, &mut lf);
             ls.update(lm, &lf);
-            let touching = (0..ls.links.len())
-                .any(|k| query::contact(&ls.parry_poses[k], &ls.cuboids[k], &area.pose, &area.shape, 0.0).ok().flatten().is_some());
+            let touching =
+                (0..ls.links.len()).any(|k| cuboid_contact(&ls.parry_poses[k], &ls.cuboids[k], &area.pose, &area.shape, 0.0).is_some());
             if touching && seq.found_face().is_some() {
                 violate(&mut run, "the left hand touched the opening area".to_owned(), t);
             }

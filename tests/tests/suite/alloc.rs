@@ -74,8 +74,8 @@ fn no_allocation_per_tick_in_either_loop_in_grasp_mode() {
     loops_do_not_allocate(preshape_config::PlannerMode::Grasp);
 }
 
-/// Task mode: the 3000 ticks lie in the first step (the grasp); the one tick that replans after
-/// the camera search is the documented exception.
+/// Task mode through the daemon's loop: the 3000 ticks lie in the first step (the grasp); the
+/// whole task is counted by `no_allocation_in_any_tick_of_the_whole_box_opening`.
 #[test]
 fn no_allocation_per_tick_in_either_loop_in_task_mode() {
     loops_do_not_allocate(preshape_config::PlannerMode::Task);
@@ -162,4 +162,42 @@ fn no_allocation_per_tick_in_the_grasp_motion() {
     });
     assert!(queries > 0, "the field measured distances");
     assert_eq!(allocations, 0, "allocations in 3000 ticks of the grasp motion");
+}
+
+/// The sequencer's every tick, from the first grasp to the open box, and every step of the
+/// embedded simulator it drives (in this thread, one millisecond a step): no allocation, the
+/// regrasp plan included (the planning thread makes it; its allocations are on its own thread),
+/// the contacts of grasping, crushing and opening included.
+#[test]
+fn no_allocation_in_any_tick_of_the_whole_box_opening() {
+    use preshape_bridge::Backend;
+    use preshape_planner::sequencer::{Observed, Sequencer, SequencerOptions, Step};
+
+    TRACE.store(std::env::var_os("PRESHAPE_ALLOC_TRACE").is_some(), std::sync::atomic::Ordering::Relaxed);
+    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
+    let mut seq = Sequencer::new(&setup, SequencerOptions::default()).expect("the paper's task is feasible");
+    let mut sim = preshape_bridge::sim::Sim::new(&setup);
+    let fixed = preshape_planner::distance::fixed_obstacles(&setup.config);
+    let (mut frame, mut cmd) = (preshape_bridge::StateFrame::default(), preshape_interfaces::Command::default());
+    let mut t = 1_000_000u64;
+    sim.read_state(t, &mut frame).expect("state");
+    let (mut allocations, mut sim_allocations, mut ticks, mut steps) = (0u64, 0u64, 0u64, vec![seq.step()]);
+    while !matches!(seq.step(), Step::Done | Step::Failed) {
+        assert!(ticks < 200_000, "the box is not open after {ticks} ticks, at step {:?}", seq.step());
+        let (step, n) =
+            counted(|| seq.tick(&Observed { joints: &frame.joints, bases: &frame.bases, objects: &frame.objects }, &fixed, 1e-3, &mut cmd));
+        allocations += n;
+        ticks += 1;
+        if steps.last() != Some(&step) {
+            steps.push(step);
+        }
+        t += 1_000_000;
+        let (r, n) = counted(|| sim.write_command(&cmd).and_then(|()| sim.read_state(t, &mut frame)));
+        r.expect("simulator step");
+        sim_allocations += n;
+    }
+    assert_eq!(seq.step(), Step::Done, "failed: {:?}", seq.failure());
+    assert_eq!(sim_allocations, 0, "allocations in {ticks} steps of the simulator");
+    assert_eq!(steps, [Step::Grasp, Step::Search, Step::Regrasp, Step::Release, Step::Crush, Step::Open, Step::Done]);
+    assert_eq!(allocations, 0, "allocations in {ticks} ticks of the sequencer");
 }

@@ -1,0 +1,141 @@
+//! The planning worker: the planner's slow speed (section III, milliseconds, allocating) on its
+//! own thread, so the control tick (section IV) never waits for it.
+//!
+//! The sequencer hands over a request (what it observed: the face the camera found, where the box
+//! is) and polls for the answer on later ticks; both go through lock-free bounded queues
+//! (crossbeam's `ArrayQueue`, preallocated), and the worker sleeps (`park`) until a request comes.
+//! Nothing on the tick's side allocates, locks or waits. The worker holds its own copy of what a
+//! plan needs (procedure, planner, the scene at start-up).
+//!
+//! The one request today is the regrasp of task 3: replan the procedure with the face found and
+//! place the left hand's grasp on the box where it is now.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+
+use crossbeam_queue::ArrayQueue;
+use nalgebra::Isometry3;
+
+use crate::area::Face;
+use crate::grasp_motion::GraspGoal;
+use crate::plan::{GraspPlanner, PlanStatus, Scene, plan};
+use crate::priority::{Actor, Procedure};
+
+/// What the sequencer asks for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RegraspRequest {
+    /// The face the camera found the opening area on.
+    pub face: Face,
+    /// Where the box is now.
+    pub box_now: Isometry3<f64>,
+}
+
+/// The answer: the left hand's goal on the box where it is now, or why there is none.
+pub type RegraspAnswer = Result<GraspGoal, String>;
+
+/// The worker thread and its two queues.
+#[derive(Debug)]
+pub struct PlanningWorker {
+    requests: Arc<ArrayQueue<RegraspRequest>>,
+    answers: Arc<ArrayQueue<RegraspAnswer>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl PlanningWorker {
+    /// Starts the thread (allocates; setup). `scene` is the scene the first plan was made for
+    /// (its box pose is where the left grasp is planned, then moved to the box where it is).
+    pub fn start(procedure: Procedure, scene: Scene, planner: GraspPlanner) -> std::io::Result<Self> {
+        let requests = Arc::new(ArrayQueue::new(1));
+        let answers = Arc::new(ArrayQueue::new(1));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (rq, an, st) = (Arc::clone(&requests), Arc::clone(&answers), Arc::clone(&stop));
+        let thread = std::thread::Builder::new().name("preshape-planning".into()).spawn(move || {
+            while !st.load(Ordering::Acquire) {
+                match rq.pop() {
+                    Some(r) => {
+                        let answer = regrasp(&procedure, &scene, &planner, &r);
+                        // The sequencer takes one answer per request; a stale one is replaced.
+                        let _ = an.force_push(answer);
+                    }
+                    None => std::thread::park(),
+                }
+            }
+        })?;
+        Ok(Self { requests, answers, stop, thread: Some(thread) })
+    }
+
+    /// Asks for a regrasp plan (replacing a request not yet taken). No allocation, no lock.
+    pub fn request(&self, r: RegraspRequest) {
+        let _ = self.answers.pop();
+        let _ = self.requests.force_push(r);
+        if let Some(t) = &self.thread {
+            t.thread().unpark();
+        }
+    }
+
+    /// The answer, once there is one. No allocation, no lock.
+    pub fn poll(&self) -> Option<RegraspAnswer> {
+        self.answers.pop()
+    }
+}
+
+impl Drop for PlanningWorker {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            t.thread().unpark();
+            let _ = t.join();
+        }
+    }
+}
+
+/// Replans with the face found and places the left hand's grasp on the box where it is now.
+pub fn regrasp(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner, r: &RegraspRequest) -> RegraspAnswer {
+    let mut scene = scene.clone();
+    scene.opening_face = r.face;
+    let p = plan(procedure, &scene, planner);
+    let (pb, pre) =
+        p.grasps.iter().zip(&p.preshapes).find_map(|(g, c)| (g.actor == Actor::Left).then_some(c.clone()).flatten()).ok_or_else(|| {
+            let why = match &p.status {
+                PlanStatus::Infeasible { reasons } => reasons.join("; "),
+                PlanStatus::Feasible => "no grasp for the left hand".to_owned(),
+            };
+            format!("with the opening area on face {} the left hand has no grasp: {why}", r.face.name())
+        })?;
+    let delta = r.box_now * scene.box_pose.inverse();
+    Ok(GraspGoal::new(pre.base, pre.q, &(scene.box_pose * pb.in_object), 0.12).with_fingers(&pre.fingers).moved(&delta))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::priority::DEFAULT_PROCEDURE;
+
+    #[test]
+    fn the_worker_answers_a_request_with_the_plan_the_caller_would_make() {
+        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+        let (procedure, scene, planner) =
+            (Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), Scene::from_setup(&setup), GraspPlanner::new(&setup));
+        let worker = PlanningWorker::start(procedure.clone(), scene.clone(), planner.clone()).expect("thread");
+        assert!(worker.poll().is_none(), "no answer before a request");
+        let r = RegraspRequest { face: Face(1), box_now: Isometry3::translation(0.0, 0.0, 0.25) * scene.box_pose };
+        worker.request(r);
+        let start = std::time::Instant::now();
+        let answer = loop {
+            if let Some(a) = worker.poll() {
+                break a;
+            }
+            assert!(start.elapsed().as_secs() < 30, "no answer from the worker");
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        };
+        let here = regrasp(&procedure, &scene, &planner, &r);
+        assert_eq!(answer, here, "the worker's plan is the caller's");
+        let goal = answer.expect("the paper's box with the opening area on -x has a left grasp");
+        // Planned on the box at the start, moved with it: 25 cm up.
+        let planned = regrasp(&procedure, &scene, &planner, &RegraspRequest { box_now: scene.box_pose, ..r }).expect("left grasp");
+        assert!((goal.base.translation.vector - planned.base.translation.vector - nalgebra::Vector3::z() * 0.25).norm() < 1e-9);
+        drop(worker);
+    }
+}
