@@ -208,6 +208,27 @@ impl GraspMotion {
         }
     }
 
+    /// Keeps the commanded state near the measured one while the hand closes in on the object
+    /// (the preshape stage): the base at most `max_lead_m` and `max_lead_rad` ahead, each joint
+    /// at most `max_lead_rad` ahead. The field measures distances on the commanded state; with
+    /// the lead bounded they are the hand's to within it, however the hand lags its command.
+    pub fn limit_lead(&mut self, measured_base: &Isometry3<f64>, measured_q: &[f64; NQ], max_lead_m: f64, max_lead_rad: f64) {
+        if self.phase != Phase::Preshape {
+            return;
+        }
+        let d = self.base.translation.vector - measured_base.translation.vector;
+        if d.norm() > max_lead_m {
+            self.base.translation.vector = measured_base.translation.vector + d * (max_lead_m / d.norm());
+        }
+        let r = (self.base.rotation * measured_base.rotation.inverse()).scaled_axis();
+        if r.norm() > max_lead_rad {
+            self.base.rotation = UnitQuaternion::from_scaled_axis(r * (max_lead_rad / r.norm())) * measured_base.rotation;
+        }
+        for (q, m) in self.q.iter_mut().zip(measured_q) {
+            *q = q.clamp(m - max_lead_rad, m + max_lead_rad);
+        }
+    }
+
     /// Where the next escape goes (a unit vector). Up first (over what is in the way; again and
     /// higher while the escapes get out); when an escape stalls before it got out, the next way
     /// of: up and away from the obstacles, away alone, sideways of the way to the goal (either

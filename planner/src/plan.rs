@@ -684,7 +684,7 @@ fn preshape_clash(model: &preshape_model::HandModel, pre: &Preshape, scene: &Sce
 
 /// Least distance of a preshape's links from the box, m: the preshape is reached touching
 /// nothing; the grasp stage makes the contacts.
-const BOX_CLEARANCE_M: f64 = 2e-3;
+const BOX_CLEARANCE_M: f64 = 4e-3;
 
 /// Least distance of a preshape's links, and of its approach, from the scene's obstacles, m.
 const OBSTACLE_CLEARANCE_M: f64 = 5e-3;

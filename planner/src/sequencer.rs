@@ -147,6 +147,10 @@ pub struct SequencerOptions {
     pub back_off_m: f64,
     /// Escapes from stalls a motion may make before its step fails as stuck.
     pub max_escapes: u32,
+    /// How far a grasp motion's command may run ahead of the measured hand near the object
+    /// (see [`GraspMotion::limit_lead`]): base, m; base rotation and joints, rad.
+    pub max_lead_m: f64,
+    pub max_lead_rad: f64,
 }
 
 impl Default for SequencerOptions {
@@ -160,6 +164,8 @@ impl Default for SequencerOptions {
             settle_s: 0.2,
             back_off_m: 0.12,
             max_escapes: 10,
+            max_lead_m: 0.004,
+            max_lead_rad: 0.1,
         }
     }
 }
@@ -209,6 +215,11 @@ pub struct Sequencer {
     /// Scratch kinematics and shapes of the right hand, for placing a fingertip.
     scratch: Frames,
     scratch_shapes: HandShapes,
+    /// The box pose the left hand's goal is placed relative to (during the regrasp).
+    regrasp_box: Isometry3<f64>,
+    /// The hands as the bridge reported them this tick.
+    measured_base: [Isometry3<f64>; HANDS],
+    measured_q: [[f64; NQ]; HANDS],
     /// Scratch kinematics and shapes of the left hand.
     scratch_left: (Frames, HandShapes),
 }
@@ -253,6 +264,9 @@ impl Sequencer {
             scratch: models[RIGHT].new_frames(),
             scratch_shapes: HandShapes::new(&models[RIGHT]),
             scratch_left: (models[LEFT].new_frames(), HandShapes::new(&models[LEFT])),
+            measured_base: [Isometry3::identity(); HANDS],
+            regrasp_box: Isometry3::identity(),
+            measured_q: [[0.0; NQ]; HANDS],
             shapes: [HandShapes::new(&models[0]), HandShapes::new(&models[1])],
             base: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
             q: [models[0].open(), models[1].open()],
@@ -354,6 +368,10 @@ impl Sequencer {
                 self.shapes[h].update(&self.models[h], &self.frames[h]);
             }
         }
+        self.measured_base = measured;
+        for (q, js) in self.measured_q.iter_mut().zip(&obs.joints.hands) {
+            *q = js.position_rad;
+        }
         if !self.started {
             self.base = measured;
             for (q, js) in self.q.iter_mut().zip(&obs.joints.hands) {
@@ -402,6 +420,10 @@ impl Sequencer {
                     match self.worker.poll() {
                         Some(Ok(goal)) => {
                             self.awaiting_plan = false;
+                            // Planned on the box where it was when asked; placed on the box where
+                            // it is now (it may have settled in the hand since).
+                            let goal = goal.moved(&(box_pose * self.regrasp_box.inverse()));
+                            self.regrasp_box = box_pose;
                             match self.left_clear_of_right(&goal) {
                                 Ok(()) => {
                                     self.start_motion(LEFT, goal);
@@ -422,6 +444,7 @@ impl Sequencer {
                             self.base[RIGHT] = s.base;
                             self.found = Some(Face(f as u8));
                             self.worker.request(RegraspRequest { face: Face(f as u8), box_now: box_pose });
+                            self.regrasp_box = box_pose;
                             self.awaiting_plan = true;
                         }
                         SearchPhase::NotFound => {
@@ -435,6 +458,13 @@ impl Sequencer {
                 }
             }
             Step::Regrasp => {
+                // The left hand's goal keeps its place on the box, should the box move in the
+                // right hand.
+                let moved = box_pose * self.regrasp_box.inverse();
+                if moved.translation.vector.norm() > 1e-5 || moved.rotation.angle() > 1e-5 {
+                    self.motions[LEFT].follow(&moved);
+                    self.regrasp_box = box_pose;
+                }
                 let phase = self.drive_grasp(LEFT, &box_pose, &box_size, fixed, dt);
                 if phase == Some(Phase::Grasp) && self.settled(thumb_and_fingers(LEFT), dt) {
                     self.next(Step::Release);
@@ -510,6 +540,7 @@ impl Sequencer {
         }
         self.fill_obstacles(h, box_pose, box_size, fixed);
         let m = &mut self.motions[h];
+        m.limit_lead(&self.measured_base[h], &self.measured_q[h], self.options.max_lead_m, self.options.max_lead_rad);
         let st = m.tick(&self.models[h], &self.obstacles, Some(0), Contact::None, false, dt);
         self.status[h] = Some(st);
         if st.phase == Phase::Done {
