@@ -754,6 +754,24 @@ mod tests {
         assert!(f.joints.hands[LEFT].contact_groups != 0, "the hand touches the table");
     }
 
+    #[test]
+    fn an_obstacle_stops_a_hand_like_the_table() {
+        // A wide block under the left hand's start, 10 cm tall, away from the box.
+        let base = grasp_scene().config.hands.left.base_pose.to_isometry();
+        let [x, y, _] = base.translation.vector.into();
+        let setup = scene_with(&[(
+            "# [[scene.obstacles]]\n# size_m = [0.04, 0.04, 0.20]\n# position_xy_m = [0.5, 0.25]",
+            &format!("[[scene.obstacles]]\nsize_m = [0.30, 0.30, 0.10]\nposition_xy_m = [{x}, {y}]"),
+        )]);
+        let mut sim = Sim::new(&setup);
+        let mut t = 0;
+        let down = Isometry3::translation(0.0, 0.0, -0.5) * base;
+        let f = run(&mut sim, &command(LEFT, &setup.hands[LEFT].open(), &down), &mut t, 4000);
+        let z = f.bases.poses[LEFT].position_m[2];
+        assert!(z > 0.1, "hand base stopped above the 10 cm block, at {z}");
+        assert!(f.joints.hands[LEFT].contact_groups != 0, "the hand touches the block");
+    }
+
     fn scene_with(edits: &[(&str, &str)]) -> Setup {
         let mut text = std::fs::read_to_string(DEFAULT_CONFIG).expect("default config");
         for (a, b) in edits {

@@ -5,13 +5,14 @@
 //! |---|---|---|---|
 //! | 1 grasp | the right hand's first grasp (section III), reached with the vector field and closed along the internal forces | the right hand holds the box | no preshape reached, not held in time |
 //! | 2 search | the camera search ([`crate::search`]) while the right hand turns the box | the camera reports the opening area | no view shows it |
-//! | 3 regrasp | replanned with the face found: the left hand's grasp away from the opening area, reached while the right hand holds the box with the opening face toward the camera, closed | the left hand's thumb and fingers are on the box | not reached or not holding in time |
-//! | 4 release | the right hand opens and backs off | the left hand holds the box alone | the box is dropped |
-//! | 5 crush | the right hand's fingertips in front of the opening area, then pressing along its normal with the crush torque limit | the area is crushed | pressed too deep without effect |
+//! | 3 regrasp | replanned with the face found (by the planning thread, [`crate::worker`]): the left hand's grasp away from the opening area, placed on the box where it is when the plan arrives and kept there, reached while the right hand holds the box with the opening face toward the camera, closed | the left hand's thumb and fingers are on the box | no grasp, the grasp beside the right hand, not reached or not holding in time |
+//! | 4 release | the right hand opens, then backs off through the field (away from the box and the left hand, never down) | the left hand holds the box alone | the box is dropped |
+//! | 5 crush | the right hand's middle fingertip in front of the opening area (of twelve turns about the face's normal, the pose clearest of the left hand, the table and the obstacles), then pressing along its normal with the crush torque limit | the area is crushed | pressed too deep without effect |
 //! | 6 open | the thumb brought to the crushed area (desired collision: the thumb touches, the rest keep clear), then drawn away | the flap is open | not open after the pull |
 //!
 //! (The paper's five tasks; the hand-over of task 3 is split into regrasp and release.) Each step has a
-//! timeout. The plan is made from the scene at start-up, and made again after the search with the
+//! timeout; a motion that keeps stalling (more than [`SequencerOptions::max_escapes`] escapes) fails
+//! its step as stuck. The plan is made from the scene at start-up, and made again after the search with the
 //! face the camera found; the left hand's grasp is placed on the box where the box is then.
 //!
 //! # Real-time
@@ -112,7 +113,7 @@ impl Step {
             Step::Grasp => 30.0,
             Step::Search => 60.0,
             Step::Regrasp => 30.0,
-            Step::Release => 5.0,
+            Step::Release => 10.0,
             Step::Crush => 20.0,
             Step::Open => 20.0,
             Step::Done | Step::Failed => f64::INFINITY,
@@ -484,6 +485,14 @@ impl Sequencer {
                         let palm = palm_of(&self.shapes[RIGHT]);
                         let unit = |v: Vector3<f64>| v.try_normalize(1e-9).unwrap_or_else(Vector3::zeros);
                         let mut away = unit(palm - box_pose.translation.vector) + unit(palm - palm_of(&self.shapes[LEFT])) * 0.7;
+                        // And away from an obstacle nearby (within 30 cm, horizontally).
+                        for o in fixed.iter().skip(1) {
+                            let mut from = palm - o.center;
+                            from.z = 0.0;
+                            if from.norm() < 0.3 + o.radius {
+                                away += unit(from) * 0.7;
+                            }
+                        }
                         // Never down toward the table (a hand that held the box from below).
                         away.z = away.z.max(0.3);
                         let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::z);

@@ -76,6 +76,8 @@ pub struct SequenceRun {
     /// Broken invariants, each once with the time it was first seen.
     pub violations: Vec<String>,
     pub found_face: Option<i32>,
+    /// Closest each hand came to the scene's obstacles (not the table), m (`INFINITY` without).
+    pub closest_to_obstacles_m: [f64; 2],
 }
 
 /// Runs the sequencer against the embedded simulator until the box is open, the sequence failed,
@@ -92,7 +94,13 @@ pub fn run_sequence(setup: &preshape_config::Setup, max_s: f64) -> SequenceRun {
 /// contacts, who holds the box and the opening area's state.
 pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_every_s: Option<f64>) -> SequenceRun {
     use preshape_planner::sequencer::{Observed, Sequencer, SequencerOptions, Step};
-    let mut run = SequenceRun { steps: Vec::new(), result: Ok(()), violations: Vec::new(), found_face: None };
+    let mut run = SequenceRun {
+        steps: Vec::new(),
+        result: Ok(()),
+        violations: Vec::new(),
+        found_face: None,
+        closest_to_obstacles_m: [f64::INFINITY; 2],
+    };
     let mut seq = match Sequencer::new(setup, SequencerOptions::default()) {
         Ok(s) => s,
         Err(e) => {
@@ -183,6 +191,18 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
         let a = b.opening_area();
         let thin = Vector3::from(a.half) * 2.0 + Vector3::from(a.normal).abs() * 0.002;
         let area = Obstacle::new(&thin, &(box_pose * Isometry3::translation(a.center[0], a.center[1], a.center[2])));
+        if fixed.len() > 1 && tick % 10 == 0 {
+            for h in [RIGHT, LEFT] {
+                let m = &setup.hands[h];
+                let (mut fr, mut sh) = (m.new_frames(), HandShapes::new(m));
+                if let Some(b) = iso_from_pose(&f.bases.poses[h]) {
+                    m.forward(&b, &f.joints.hands[h].position_rad, &mut fr);
+                    sh.update(m, &fr);
+                    let d = preshape_planner::distance::GroupDistances::measure(&sh, &fixed[1..], None);
+                    run.closest_to_obstacles_m[h] = d.0.iter().fold(run.closest_to_obstacles_m[h], |a, &b| a.min(b));
+                }
+            }
+        }
         if let Some(lb) = iso_from_pose(&f.bases.poses[LEFT]) {
             lm.forward(&lb, &f.joints.hands[LEFT].position_rad, &mut lf);
             ls.update(lm, &lf);

@@ -492,11 +492,13 @@ fn the_papers_box_is_opened_by_the_sequencer_in_the_simulator() {
 /// other candidate faces; and an impossible box ends with an infeasibility report, not a hang.
 #[test]
 fn variants_of_the_scene_are_opened_or_reported_infeasible() {
-    let cases: [(&str, &[(&str, &str)]); 4] = [
+    let post = "[[scene.obstacles]]\nsize_m = [0.04, 0.04, 0.20]\nposition_xy_m = [0.62, -0.12]";
+    let cases: [(&str, &[(&str, &str)]); 5] = [
         ("a larger box", &[("size_m = [0.06, 0.16, 0.10]", "size_m = [0.07, 0.19, 0.11]")]),
         ("a turned box", &[("yaw_rad = 0.0", "yaw_rad = 0.5")]),
         ("the opening area on -x", &[("opening_face = \"+x\"", "opening_face = \"-x\"")]),
         ("the opening area on top", &[("opening_face = \"+x\"", "opening_face = \"+z\"")]),
+        ("a post beside the box", &[("# [[scene.obstacles]]\n# size_m = [0.04, 0.04, 0.20]\n# position_xy_m = [0.5, 0.25]", post)]),
     ];
     let mut failures = Vec::new();
     for (name, edits) in cases {
@@ -505,6 +507,12 @@ fn variants_of_the_scene_are_opened_or_reported_infeasible() {
         let run = run_sequence(&setup, 150.0);
         if run.result.is_err() || !run.violations.is_empty() {
             failures.push(format!("{name}: {:?} {:?}; steps {:?}", run.result, run.violations, run.steps));
+        }
+        if !setup.config.scene.obstacles.is_empty() {
+            // The post was in the way: the right hand passed within 5 cm of it (and, the
+            // invariants say, never touched it while approaching).
+            let near = run.closest_to_obstacles_m[0];
+            assert!(near < 0.05, "{name}: the right hand never came near the post ({near} m)");
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");

@@ -31,6 +31,27 @@ fn invalid_values_name_key_and_value() {
         (&[("size_m = [0.06, 0.16, 0.10]", "size_m = [0.06, 0.0, 0.10]")], &["scene.box.size_m[1]", "= 0"]),
         (&[("position_xy_m = [0.5, 0.0]", "position_xy_m = [0.5, 3.0]")], &["scene.box.position_xy_m[1]", "3", "off the table"]),
         (&[("domain = \"preshape\"", "domain = \"a/b\"")], &["transport.domain", "a/b"]),
+        (
+            &[(
+                "# [[scene.obstacles]]\n# size_m = [0.04, 0.04, 0.20]\n# position_xy_m = [0.5, 0.25]",
+                "[[scene.obstacles]]\nsize_m = [0.04, 0.04, 0.20]\nposition_xy_m = [0.52, 0.05]",
+            )],
+            &["scene.obstacles[0].position_xy_m", "[0.52, 0.05]", "where the box stands"],
+        ),
+        (
+            &[(
+                "# [[scene.obstacles]]\n# size_m = [0.04, 0.04, 0.20]\n# position_xy_m = [0.5, 0.25]",
+                "[[scene.obstacles]]\nsize_m = [0.04, -0.04, 0.20]\nposition_xy_m = [0.5, 0.25]",
+            )],
+            &["scene.obstacles[0].size_m[1]", "-0.04"],
+        ),
+        (
+            &[(
+                "# [[scene.obstacles]]\n# size_m = [0.04, 0.04, 0.20]\n# position_xy_m = [0.5, 0.25]",
+                "[[scene.obstacles]]\nsize_m = [0.04, 0.04, 0.20]\nposition_xy_m = [0.5, 0.9]",
+            )],
+            &["scene.obstacles[0].position_xy_m[1]", "off the table"],
+        ),
         (&[("joint_speed_rad_s = 3.0", "joint_speed_rad_s = inf")], &["limits.joint_speed_rad_s", "inf"]),
         (&[("command_timeout_ms = 50.0", "command_timeout_ms = 0.0")], &["bridge.command_timeout_ms"]),
         (
