@@ -127,10 +127,27 @@ fn main() {
     }
     println!("\n{n} seeded scenes, {:.0} s wall, {sim_s:.0} s simulated", started.elapsed().as_secs_f64());
     println!("reported infeasible before moving: {} of {n}", infeasible.len());
+    // By the hand whose grasp failed first and what stopped its candidates.
+    const KINDS: [(&str, &str); 12] = [
+        ("into the table", "a link into the table"),
+        ("above the table", "a link too near the table"),
+        ("into the box", "a link into the box"),
+        ("from the box before", "a link too near the box"),
+        ("within the joint limits", "targets out of reach within the joint limits"),
+        ("of the other hand's", "too near the other hand's grasp"),
+        ("in front of the opening area", "covering the opening area"),
+        ("from obstacle", "too near an obstacle"),
+        ("span", "wider than the hand's span"),
+        ("linearizations left", "the preshape iterations did not converge"),
+        ("grasping area is empty", "an empty grasping area"),
+        ("is available", "no component available in the area"),
+    ];
     let mut kinds: BTreeMap<String, usize> = BTreeMap::new();
     for (_, why) in &infeasible {
-        let k: String = why.chars().filter(|c| !c.is_ascii_digit() && *c != '.').take(160).collect();
-        *kinds.entry(k).or_default() += 1;
+        let hand =
+            if why.find("left hand").unwrap_or(usize::MAX) < why.find("right hand").unwrap_or(usize::MAX) { "left" } else { "right" };
+        let what: Vec<&str> = KINDS.iter().filter(|(needle, _)| why.contains(needle)).map(|(_, name)| *name).collect();
+        *kinds.entry(format!("{hand} hand: {}", if what.is_empty() { "other".to_owned() } else { what.join(", ") })).or_default() += 1;
     }
     for (k, c) in &kinds {
         println!("  {c:4}  {k}");

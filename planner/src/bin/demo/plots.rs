@@ -96,6 +96,18 @@ fn step_marks(chart: &mut Chart<'_, '_>, timeline: &[Span], (y_bottom, y_top): (
     Ok(())
 }
 
+/// The series' legend, top right, in `size` point text.
+fn legend<'a>(chart: &mut Chart<'a, 'a>, size: u32) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font(("sans-serif", size))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(pe)
+}
+
 fn distances(path: &Path, samples: &[Sample], timeline: &[Span]) -> Result<()> {
     let root = BitMapBackend::new(path, (1400, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(pe)?;
@@ -131,13 +143,7 @@ fn distances(path: &Path, samples: &[Sample], timeline: &[Span]) -> Result<()> {
             chart.draw_series(touching).map_err(pe)?;
         }
         step_marks(&mut chart, timeline, (lo, DISTANCE_CLIP_MM))?;
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(pe)?;
+        legend(&mut chart, 14)?;
     }
     root.present().with_context(|| format!("writing {}", path.display()))
 }
@@ -164,14 +170,7 @@ fn joints(path: &Path, samples: &[Sample], timeline: &[Span]) -> Result<()> {
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
         }
         step_marks(&mut chart, timeline, (lo - 0.1, hi + 0.2))?;
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font(("sans-serif", 11))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(pe)?;
+        legend(&mut chart, 11)?;
     }
     root.present().with_context(|| format!("writing {}", path.display()))
 }
