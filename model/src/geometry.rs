@@ -192,31 +192,47 @@ mod contact_tests {
         to_pose(&Isometry3::new(Vector3::from(t), Vector3::from(axis_angle)))
     }
 
+    fn moved(p: &Pose, by: Vector) -> Pose {
+        Pose::from_parts(p.translation + by, p.rotation)
+    }
+
+    fn overlap(p1: &Pose, c1: &Cuboid, p2: &Pose, c2: &Cuboid) -> bool {
+        parry3d_f64::query::intersection_test(p1, c1, p2, c2).expect("cuboids are supported").intersecting
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(2000))]
-        /// The allocation-free contact agrees with parry's general one (GJK, and EPA for
-        /// overlaps) on whether two boxes are within the prediction, and on their signed distance.
+        /// Separated boxes: the same contact as parry's (GJK). Overlapping boxes: the depth is
+        /// the least translation that separates them: moving the second box along the normal by
+        /// the depth separates them, and moving it by less along any of 24 other directions
+        /// does not. (Parry's EPA is not the oracle here: it can stop short of the least depth.)
         #[test]
-        fn cuboid_contact_agrees_with_parrys_contact(
+        fn cuboid_contact_is_the_least_separating_translation(
             h1 in prop::array::uniform3(0.005f64..0.08), h2 in prop::array::uniform3(0.005f64..0.08),
             t in prop::array::uniform3(-0.15f64..0.15), r1 in prop::array::uniform3(-3.0f64..3.0), r2 in prop::array::uniform3(-3.0f64..3.0),
+            dirs in prop::collection::vec(prop::array::uniform3(-1.0f64..1.0), 24),
         ) {
             let (c1, c2) = (Cuboid::new(Vector::from(h1)), Cuboid::new(Vector::from(h2)));
             let (p1, p2) = (pose([0.01, -0.02, 0.03], r1), pose(t, r2));
             let prediction = 0.01;
             let ours = cuboid_contact(&p1, &c1, &p2, &c2, prediction);
-            let theirs = parry3d_f64::query::contact(&p1, &c1, &p2, &c2, prediction).expect("cuboids are supported");
-            match (ours, theirs) {
-                (Some(a), Some(b)) => {
-                    prop_assert!((a.dist - b.dist).abs() < 1e-4 * (1.0 + b.dist.abs() * 10.0), "distance {} vs parry's {}", a.dist, b.dist);
-                    // The normal points from the first box toward the second.
-                    let n = from_vector(a.normal1);
-                    prop_assert!((n.norm() - 1.0).abs() < 1e-9);
+            if overlap(&p1, &c1, &p2, &c2) {
+                let c = ours.expect("overlapping boxes are in contact");
+                let (depth, n) = (-c.dist, c.normal1);
+                prop_assert!(depth >= 0.0 && (n.length() - 1.0).abs() < 1e-9);
+                prop_assert!(!overlap(&p1, &c1, &moved(&p2, n * (depth + 1e-6)), &c2), "moving by the depth {depth} along the normal separates");
+                if depth > 1e-4 {
+                    for d in dirs.iter().filter_map(|d| Vector::from(*d).try_normalize()) {
+                        prop_assert!(overlap(&p1, &c1, &moved(&p2, d * (depth - 1e-4)), &c2), "a shorter move along {d:?} separates: {depth} is not the least");
+                    }
                 }
-                (None, None) => {}
-                // Within a hair of the prediction either may round the other way.
-                (Some(a), None) => prop_assert!(a.dist > prediction - 1e-6, "only ours: {}", a.dist),
-                (None, Some(b)) => prop_assert!(b.dist > prediction - 1e-6, "only parry's: {}", b.dist),
+            } else {
+                let theirs = parry3d_f64::query::contact(&p1, &c1, &p2, &c2, prediction).expect("cuboids are supported");
+                match (ours, theirs) {
+                    (Some(a), Some(b)) => prop_assert!((a.dist - b.dist).abs() < 1e-9, "distance {} vs parry's {}", a.dist, b.dist),
+                    (None, None) => {}
+                    (a, b) => prop_assert!(false, "ours {a:?}, parry's {b:?}"),
+                }
             }
         }
     }

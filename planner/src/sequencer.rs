@@ -171,6 +171,9 @@ impl Default for SequencerOptions {
     }
 }
 
+/// Turns about the opening face's normal tried for the crush's and the opening's hand pose.
+const TURNS: usize = 12;
+
 /// Sub-phases of the crush and open steps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Work {
@@ -218,6 +221,10 @@ pub struct Sequencer {
     scratch_shapes: HandShapes,
     /// The box pose the left hand's goal is placed relative to (during the regrasp).
     regrasp_box: Isometry3<f64>,
+    /// Turns tried for the crush's or the opening's pose, and the clearest so far (see
+    /// [`Self::pose_at_turn`]).
+    turns_tried: usize,
+    best_turn: Option<(f64, Isometry3<f64>, Isometry3<f64>)>,
     /// The hands as the bridge reported them this tick.
     measured_base: [Isometry3<f64>; HANDS],
     measured_q: [[f64; NQ]; HANDS],
@@ -267,6 +274,8 @@ impl Sequencer {
             scratch_left: (models[LEFT].new_frames(), HandShapes::new(&models[LEFT])),
             measured_base: [Isometry3::identity(); HANDS],
             regrasp_box: Isometry3::identity(),
+            turns_tried: 0,
+            best_turn: None,
             measured_q: [[0.0; NQ]; HANDS],
             shapes: [HandShapes::new(&models[0]), HandShapes::new(&models[1])],
             base: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
@@ -324,6 +333,7 @@ impl Sequencer {
     }
 
     fn next(&mut self, step: Step) {
+        (self.turns_tried, self.best_turn) = (0, None);
         self.step = step;
         self.step_s = 0.0;
         self.settled_s = 0.0;
@@ -590,14 +600,16 @@ impl Sequencer {
         Ok(())
     }
 
-    /// The right hand's pose that puts `finger`'s tip (joints `q`) at `tip`, pointing along `-n`,
-    /// and its approach point 10 cm out along `n`: of twelve turns about `n`, the one that keeps
-    /// the hand farthest from the left hand, the table and the box (at the pose and at the
-    /// approach point), the smallest turn from the hand's present orientation among equals.
-    /// No allocation (scratch kinematics).
+    /// Turn `k` of the twelve ([`TURNS`]) about `n` for the right hand's pose that puts
+    /// `finger`'s tip (joints `q`) at `tip`, pointing along `-n`, and its approach point 10 cm
+    /// out along `n`: how clear the hand keeps of the left hand, the table, the obstacles and the
+    /// box (at the pose and at the approach point; capped at 5 cm), the pose and the approach point.
+    /// The crush and the opening try one turn per tick and take the clearest, the smallest turn
+    /// from the hand's present orientation among equals. No allocation (scratch kinematics).
     #[allow(clippy::too_many_arguments)]
-    fn clearest_pose_at(
+    fn pose_at_turn(
         &mut self,
+        k: usize,
         q: &[f64; NQ],
         finger: Finger,
         tip: &Point3<f64>,
@@ -605,7 +617,7 @@ impl Sequencer {
         box_pose: &Isometry3<f64>,
         box_size: &Vector3<f64>,
         fixed: &[Obstacle],
-    ) -> (Isometry3<f64>, Isometry3<f64>) {
+    ) -> (f64, Isometry3<f64>, Isometry3<f64>) {
         // The box, then what does not move (the other hand is measured on its own).
         self.obstacles.clear();
         self.obstacles.push(Obstacle::new(box_size, box_pose));
@@ -617,10 +629,9 @@ impl Sequencer {
         let obstacles = &self.obstacles;
         let model = &self.models[RIGHT];
         let axis = nalgebra::Unit::new_normalize(*n);
-        let mut best: Option<(f64, Isometry3<f64>, Isometry3<f64>)> = None;
-        for k in 0..12 {
+        {
             // 0, +30, -30, +60, ... degrees: the smaller turns first.
-            let turn = f64::from((k + 1) / 2) * if k % 2 == 0 { -1.0 } else { 1.0 } * core::f64::consts::PI / 6.0;
+            let turn = k.div_ceil(2) as f64 * if k.is_multiple_of(2) { -1.0 } else { 1.0 } * core::f64::consts::PI / 6.0;
             let from = nalgebra::UnitQuaternion::from_axis_angle(&axis, turn) * self.base[RIGHT].rotation;
             let pre = model.place_fingertip(&mut self.scratch, &from, q, finger, tip, &-n);
             let via = Isometry3::from_parts(Translation3::from(pre.translation.vector + n * 0.10), pre.rotation);
@@ -635,13 +646,9 @@ impl Sequencer {
                 let others = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[1..], Some(&self.shapes[LEFT])).0;
                 clear = clear.min(to_box).min(others.iter().fold(f64::INFINITY, |a, &b| a.min(b)));
             }
-            // Clearance beyond 5 cm buys nothing; among those, the first (smallest turn) wins.
-            let score = clear.min(0.05);
-            if best.is_none_or(|(b, _, _)| score > b + 1e-4) {
-                best = Some((score, pre, via));
-            }
+            // Clearance beyond 5 cm buys nothing.
+            (clear.min(0.05), pre, via)
         }
-        best.map_or_else(|| (self.base[RIGHT], self.base[RIGHT]), |(_, pre, via)| (pre, via))
     }
 
     /// Steps 5 and 6: the right hand in front of the opening area, then pressing (crush) or
@@ -679,7 +686,17 @@ impl Sequencer {
             }
             model.clamp_to_limits(&mut q);
             let (finger, standoff) = if crush { (Finger::Middle, 0.03) } else { (Finger::Thumb, 0.02) };
-            let (pre, via) = self.clearest_pose_at(&q, finger, &(c + n * standoff), &n, box_pose, box_size, fixed);
+            // One turn per tick (a few hundred microseconds each), the hand holding meanwhile.
+            let candidate = self.pose_at_turn(self.turns_tried, &q, finger, &(c + n * standoff), &n, box_pose, box_size, fixed);
+            if self.best_turn.is_none_or(|(b, _, _)| candidate.0 > b + 1e-4) {
+                self.best_turn = Some(candidate);
+            }
+            self.turns_tried += 1;
+            if self.turns_tried < TURNS {
+                return;
+            }
+            let (_, pre, via) = self.best_turn.take().unwrap_or((0.0, self.base[RIGHT], self.base[RIGHT]));
+            self.turns_tried = 0;
             let goal = GraspGoal { base: pre, q, via, fingers: [!crush, crush, crush, false] };
             self.start_motion(RIGHT, goal);
             self.work = Work::Approach;

@@ -5,7 +5,8 @@
 //! is) and polls for the answer on later ticks; both go through lock-free bounded queues
 //! (crossbeam's `ArrayQueue`, preallocated), and the worker sleeps (`park`) until a request comes.
 //! Nothing on the tick's side allocates, locks or waits. The worker holds its own copy of what a
-//! plan needs (procedure, planner, the scene at start-up).
+//! plan needs (procedure, planner, the scene at start-up). It inherits the planner's core but runs
+//! at nice 10 in the ordinary scheduling class, so the control tick preempts it.
 //!
 //! The one request today is the regrasp of task 3: replan the procedure with the face found and
 //! place the left hand's grasp on the box where it is now.
@@ -52,6 +53,7 @@ impl PlanningWorker {
         let stop = Arc::new(AtomicBool::new(false));
         let (rq, an, st) = (Arc::clone(&requests), Arc::clone(&answers), Arc::clone(&stop));
         let thread = std::thread::Builder::new().name("preshape-planning".into()).spawn(move || {
+            yield_to_the_control_thread();
             while !st.load(Ordering::Acquire) {
                 match rq.pop() {
                     Some(r) => {
@@ -88,6 +90,19 @@ impl Drop for PlanningWorker {
             t.thread().unpark();
             let _ = t.join();
         }
+    }
+}
+
+/// Makes the calling thread (the worker) give way to the control thread it shares a core with:
+/// the ordinary scheduling class even when the planner runs SCHED_FIFO (a FIFO worker would hold
+/// the core for the whole plan), and nice 10, so a waking control tick preempts it.
+fn yield_to_the_control_thread() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain system calls on the calling thread; failures only leave the priority as is.
+    unsafe {
+        libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param);
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, 10);
     }
 }
 
