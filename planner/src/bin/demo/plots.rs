@@ -253,13 +253,15 @@ fn bodies(setup: &Setup, s: &Sample, shapes: &mut [HandShapes; HANDS], ax: (usiz
     }
     // The opening area last, on top (its colour tells its state).
     let a = c.box_.opening_area();
-    let thin = Vector3::from(a.half) + Vector3::from(a.normal).abs() * 0.002;
+    // Drawn as a 6 mm slab standing out of the face, so that it shows at this scale.
+    let thin = Vector3::from(a.half) + Vector3::from(a.normal).abs() * 0.003;
+    let at = Vector3::from(a.center) + Vector3::from(a.normal) * 0.003;
     let area_color = match s.opening_state {
         opening_state::OPEN => RGBColor(40, 170, 60),
         opening_state::CRUSHED => RGBColor(230, 120, 20),
         _ => RGBColor(230, 200, 30),
     };
-    out.push((outline(&(s.box_pose * Isometry3::translation(a.center[0], a.center[1], a.center[2])), &thin, ax), area_color, 0.9));
+    out.push((outline(&(s.box_pose * Isometry3::translation(at.x, at.y, at.z)), &thin, ax), area_color, 0.9));
     out
 }
 
