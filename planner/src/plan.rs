@@ -22,7 +22,9 @@ use std::time::Instant;
 
 use nalgebra::{Isometry3, Vector3};
 use preshape_model::NQ;
-use preshape_model::geometry::{HandShapes, cuboid_contact};
+use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, to_pose};
+use preshape_model::parry::math::Pose;
+use preshape_model::parry::shape::Cuboid;
 use serde::Serialize;
 
 use crate::area::{Area, BoxShape, Component, Face, opening_cell, search_area};
@@ -603,6 +605,26 @@ fn shapes_at(model: &preshape_model::HandModel, base: &Isometry3<f64>, q: &[f64;
     shapes
 }
 
+/// The first link of `shapes` nearer than `clearance_m` to the cuboid `shape` at `pose` (negative:
+/// inside it): its index in `shapes` and the distance.
+fn link_within(shapes: &HandShapes, shape: &Cuboid, pose: &Pose, clearance_m: f64) -> Option<(usize, f64)> {
+    (0..shapes.links.len()).find_map(|k| {
+        cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], pose, shape, clearance_m)
+            .filter(|c| c.dist < clearance_m)
+            .map(|c| (k, c.dist))
+    })
+}
+
+/// The hand at the preshape and backed off along `back` for the approach: five points of the
+/// way, each with the words that say where it is.
+fn along_approach(model: &preshape_model::HandModel, pre: &Preshape, back: &Vector3<f64>) -> impl Iterator<Item = (HandShapes, String)> {
+    [0.0, 0.25, 0.5, 0.75, 1.0].into_iter().map(move |s| {
+        let base = Isometry3::from_parts((pre.base.translation.vector + back * s).into(), pre.base.rotation);
+        let at = if s == 0.0 { "at the preshape".to_owned() } else { format!("{:.0} mm along the approach", s * back.norm() * 1e3) };
+        (shapes_at(model, &base, &pre.q), at)
+    })
+}
+
 /// A link of the solved preshape, or of the preshape backed off along `back` for the approach
 /// (checked at five points of the way), closer than `clearance_m` to a link of the other hand's
 /// grasp in `others`, named.
@@ -613,31 +635,12 @@ fn hand_clash(
     others: &[(usize, &preshape_model::HandModel, HandShapes)],
     clearance_m: f64,
 ) -> Option<(usize, String)> {
-    for s in [0.0, 0.25, 0.5, 0.75, 1.0] {
-        let base = Isometry3::from_parts((pre.base.translation.vector + back * s).into(), pre.base.rotation);
-        let shapes = shapes_at(model, &base, &pre.q);
+    for (shapes, at) in along_approach(model, pre, back) {
         for (chain, other_model, other) in others {
-            for k in 0..shapes.links.len() {
-                for j in 0..other.links.len() {
-                    if let Some(c) =
-                        cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], &other.parry_poses[j], &other.cuboids[j], clearance_m)
-                        && c.dist < clearance_m
-                    {
-                        let at = if s == 0.0 {
-                            "at the preshape".to_owned()
-                        } else {
-                            format!("{:.0} mm along the approach", s * back.norm() * 1e3)
-                        };
-                        return Some((
-                            *chain,
-                            format!(
-                                "{} within {:.1} mm of the other hand's {} {at}",
-                                model.links()[shapes.links[k]].name,
-                                c.dist * 1e3,
-                                other_model.links()[other.links[j]].name
-                            ),
-                        ));
-                    }
+            for j in 0..other.links.len() {
+                if let Some((k, d)) = link_within(&shapes, &other.cuboids[j], &other.parry_poses[j], clearance_m) {
+                    let (link, theirs) = (&model.links()[shapes.links[k]].name, &other_model.links()[other.links[j]].name);
+                    return Some((*chain, format!("{link} within {:.1} mm of the other hand's {theirs} {at}", d * 1e3)));
                 }
             }
         }
@@ -645,39 +648,27 @@ fn hand_clash(
     None
 }
 
-/// A link of the solved preshape inside the box or (when the box is on it) the table, named.
+/// A link of the solved preshape inside or too near the box or (when the box is on it) the
+/// table, named.
 fn preshape_clash(model: &preshape_model::HandModel, pre: &Preshape, scene: &Scene, on_table: bool) -> Option<String> {
-    use preshape_model::geometry::{cuboid, to_pose};
     let shapes = shapes_at(model, &pre.base, &pre.q);
-    let (box_shape, box_pose) = (cuboid(&scene.box_shape.size), to_pose(&scene.box_pose));
-    let table = scene.table.as_ref().map(|(size, pose)| (cuboid(size), to_pose(pose)));
-    for k in 0..shapes.links.len() {
-        let link = &model.links()[shapes.links[k]].name;
-        let contact = |shape, pose, range| cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], pose, shape, range);
-        if let Some(c) = contact(&box_shape, &box_pose, BOX_CLEARANCE_M)
-            && c.dist < BOX_CLEARANCE_M
-        {
-            return Some(if c.dist < 0.0 {
-                format!("{link} into the box ({:.1} mm deep)", -c.dist * 1e3)
-            } else {
-                format!(
-                    "{link} {:.1} mm from the box before the grasp closes (a preshape keeps {:.0} mm)",
-                    c.dist * 1e3,
-                    BOX_CLEARANCE_M * 1e3
-                )
-            });
-        }
-        if on_table
-            && let Some((shape, pose)) = &table
-            && let Some(c) = contact(shape, pose, TABLE_CLEARANCE_M)
-            && c.dist < TABLE_CLEARANCE_M
-        {
-            return Some(if c.dist < 0.0 {
-                format!("{link} into the table ({:.1} mm deep)", -c.dist * 1e3)
-            } else {
-                format!("{link} {:.1} mm above the table (a preshape keeps {:.0} mm)", c.dist * 1e3, TABLE_CLEARANCE_M * 1e3)
-            });
-        }
+    let name = |k: usize| &model.links()[shapes.links[k]].name;
+    if let Some((k, d)) = link_within(&shapes, &cuboid(&scene.box_shape.size), &to_pose(&scene.box_pose), BOX_CLEARANCE_M) {
+        return Some(if d < 0.0 {
+            format!("{} into the box ({:.1} mm deep)", name(k), -d * 1e3)
+        } else {
+            format!("{} {:.1} mm from the box before the grasp closes (a preshape keeps {:.0} mm)", name(k), d * 1e3, BOX_CLEARANCE_M * 1e3)
+        });
+    }
+    if on_table
+        && let Some((size, pose)) = &scene.table
+        && let Some((k, d)) = link_within(&shapes, &cuboid(size), &to_pose(pose), TABLE_CLEARANCE_M)
+    {
+        return Some(if d < 0.0 {
+            format!("{} into the table ({:.1} mm deep)", name(k), -d * 1e3)
+        } else {
+            format!("{} {:.1} mm above the table (a preshape keeps {:.0} mm)", name(k), d * 1e3, TABLE_CLEARANCE_M * 1e3)
+        });
     }
     None
 }
@@ -692,23 +683,14 @@ const OBSTACLE_CLEARANCE_M: f64 = 5e-3;
 /// A link of the preshape, or of the hand on its way in along `back` (5 points), nearer than
 /// [`OBSTACLE_CLEARANCE_M`] to one of the scene's obstacles, named.
 fn obstacle_clash(model: &preshape_model::HandModel, pre: &Preshape, back: &Vector3<f64>, scene: &Scene) -> Option<String> {
-    use preshape_model::geometry::{cuboid, to_pose};
     if scene.obstacles.is_empty() {
         return None;
     }
     let bodies: Vec<_> = scene.obstacles.iter().map(|(size, pose)| (cuboid(size), to_pose(pose))).collect();
-    for s in [0.0, 0.25, 0.5, 0.75, 1.0] {
-        let base = Isometry3::from_parts((pre.base.translation.vector + back * s).into(), pre.base.rotation);
-        let shapes = shapes_at(model, &base, &pre.q);
-        for k in 0..shapes.links.len() {
-            for (i, (shape, pose)) in bodies.iter().enumerate() {
-                if let Some(c) = cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], pose, shape, OBSTACLE_CLEARANCE_M)
-                    && c.dist < OBSTACLE_CLEARANCE_M
-                {
-                    let at =
-                        if s == 0.0 { "at the preshape".to_owned() } else { format!("{:.0} mm along the approach", s * back.norm() * 1e3) };
-                    return Some(format!("{} {:.1} mm from obstacle {i} {at}", model.links()[shapes.links[k]].name, c.dist * 1e3));
-                }
+    for (shapes, at) in along_approach(model, pre, back) {
+        for (i, (shape, pose)) in bodies.iter().enumerate() {
+            if let Some((k, d)) = link_within(&shapes, shape, pose, OBSTACLE_CLEARANCE_M) {
+                return Some(format!("{} {:.1} mm from obstacle {i} {at}", model.links()[shapes.links[k]].name, d * 1e3));
             }
         }
     }
@@ -724,23 +706,15 @@ const TABLE_CLEARANCE_M: f64 = 4e-3;
 /// [`crate::area::opening_corridor`], as deep as the approach, widened by the hands' clearance),
 /// named.
 fn covers_opening(model: &preshape_model::HandModel, pre: &Preshape, scene: &Scene, planner: &GraspPlanner) -> Option<String> {
-    use preshape_model::geometry::{cuboid, to_pose};
     let (half, center) = crate::area::opening_corridor(&scene.box_shape, scene.opening_face, planner.approach_m);
     let pose = scene.box_pose * Isometry3::translation(center.x, center.y, center.z);
-    let (shape, pose) = (cuboid(&(half * 2.0)), to_pose(&pose));
     let shapes = shapes_at(model, &pre.base, &pre.q);
-    for k in 0..shapes.links.len() {
-        if let Some(c) = cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], &pose, &shape, planner.hand_clearance_m)
-            && c.dist < planner.hand_clearance_m
-        {
-            return Some(format!(
-                "{} {:.1} mm from the space in front of the opening area (it must stay uncovered)",
-                model.links()[shapes.links[k]].name,
-                c.dist * 1e3
-            ));
-        }
-    }
-    None
+    let (k, d) = link_within(&shapes, &cuboid(&(half * 2.0)), &to_pose(&pose), planner.hand_clearance_m)?;
+    Some(format!(
+        "{} {:.1} mm from the space in front of the opening area (it must stay uncovered)",
+        model.links()[shapes.links[k]].name,
+        d * 1e3
+    ))
 }
 
 /// The component of `chain`'s chosen grasp in `a`.

@@ -114,8 +114,9 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
     let mut cmd = Command::default();
     run.steps.push((seq.step(), 0.0));
     let camera = nalgebra::Point3::from(setup.config.scene.camera.position_m);
-    let lm = &setup.hands[LEFT];
-    let (mut lf, mut ls) = (lm.new_frames(), HandShapes::new(lm));
+    // Both hands as the simulator reports them, refreshed every tick.
+    let mut frames = [setup.hands[RIGHT].new_frames(), setup.hands[LEFT].new_frames()];
+    let mut now = [HandShapes::new(&setup.hands[RIGHT]), HandShapes::new(&setup.hands[LEFT])];
     let violate = |run: &mut SequenceRun, what: String, t: f64| {
         if !run.violations.iter().any(|v| v.starts_with(&what)) {
             run.violations.push(format!("{what} (first at {t:.3} s)"));
@@ -128,20 +129,18 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
         if run.steps.last().is_some_and(|(s, _)| *s != step) {
             run.steps.push((step, t));
         }
+        for h in [RIGHT, LEFT] {
+            if let Some(b) = iso_from_pose(&f.bases.poses[h]) {
+                setup.hands[h].forward(&b, &f.joints.hands[h].position_rad, &mut frames[h]);
+                now[h].update(&setup.hands[h], &frames[h]);
+            }
+        }
         if let Some(every) = trace_every_s
             && (tick % ((every * 1000.0).round() as usize).max(1) == 0 || run.steps.last().is_some_and(|(_, at)| *at == t))
         {
             let mut line = format!("t={t:7.3} {step:?} held_by={} opening={}", f.objects.held_by, f.objects.camera.opening_state);
             // Each hand's nearest distance to the box, the table and the other hand.
-            let mut shapes = [HandShapes::new(&setup.hands[RIGHT]), HandShapes::new(&setup.hands[LEFT])];
-            for (h, sh) in shapes.iter_mut().enumerate() {
-                let m = &setup.hands[h];
-                let mut fr = m.new_frames();
-                if let Some(b) = iso_from_pose(&f.bases.poses[h]) {
-                    m.forward(&b, &f.joints.hands[h].position_rad, &mut fr);
-                    sh.update(m, &fr);
-                }
-            }
+            let shapes = &now;
             let bx = Obstacle::new(&Vector3::from(f.objects.box_size_m), &iso_from_pose(&f.objects.box_pose).unwrap_or_default());
             let min = |d: preshape_planner::distance::GroupDistances| d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b));
             use preshape_planner::distance::GroupDistances as D;
@@ -191,26 +190,17 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
         let a = b.opening_area();
         let thin = Vector3::from(a.half) * 2.0 + Vector3::from(a.normal).abs() * 0.002;
         let area = Obstacle::new(&thin, &(box_pose * Isometry3::translation(a.center[0], a.center[1], a.center[2])));
-        if fixed.len() > 1 && tick % 10 == 0 {
+        if fixed.len() > 1 {
             for h in [RIGHT, LEFT] {
-                let m = &setup.hands[h];
-                let (mut fr, mut sh) = (m.new_frames(), HandShapes::new(m));
-                if let Some(b) = iso_from_pose(&f.bases.poses[h]) {
-                    m.forward(&b, &f.joints.hands[h].position_rad, &mut fr);
-                    sh.update(m, &fr);
-                    let d = preshape_planner::distance::GroupDistances::measure(&sh, &fixed[1..], None);
-                    run.closest_to_obstacles_m[h] = d.0.iter().fold(run.closest_to_obstacles_m[h], |a, &b| a.min(b));
-                }
+                let d = preshape_planner::distance::GroupDistances::measure(&now[h], &fixed[1..], None);
+                run.closest_to_obstacles_m[h] = d.0.iter().fold(run.closest_to_obstacles_m[h], |a, &b| a.min(b));
             }
         }
-        if let Some(lb) = iso_from_pose(&f.bases.poses[LEFT]) {
-            lm.forward(&lb, &f.joints.hands[LEFT].position_rad, &mut lf);
-            ls.update(lm, &lf);
-            let touching =
-                (0..ls.links.len()).any(|k| cuboid_contact(&ls.parry_poses[k], &ls.cuboids[k], &area.pose, &area.shape, 0.0).is_some());
-            if touching && seq.found_face().is_some() {
-                violate(&mut run, "the left hand touched the opening area".to_owned(), t);
-            }
+        let ls = &now[LEFT];
+        let touching =
+            (0..ls.links.len()).any(|k| cuboid_contact(&ls.parry_poses[k], &ls.cuboids[k], &area.pose, &area.shape, 0.0).is_some());
+        if touching && seq.found_face().is_some() {
+            violate(&mut run, "the left hand touched the opening area".to_owned(), t);
         }
         if matches!(step, Step::Crush | Step::Open) {
             let c = box_pose * nalgebra::Point3::from(a.center);
