@@ -8,8 +8,9 @@
 //!   and the two hands' links against each other.
 //! - The table is rigid: a hand step that would push a link deeper into it is undone. The scene's
 //!   obstacles (`[[scene.obstacles]]`, boxes standing on the table) are rigid and touched like the
-//!   table (their contacts count in the links' contact groups). The box the hands carry is not
-//!   checked against them: the planner keeps the box's way clear of them.
+//!   table (their contacts count in the links' contact groups). The box a hand carries is rigid
+//!   against both as well: a step of the holding hand's base that would press the box deeper into
+//!   the table or an obstacle is undone.
 //! - A joint whose contact torque exceeds its limit (the command's `max_torque_nm`, else the URDF
 //!   effort) stops closing, so a hand squeezes a box without crushing it. (A stopped joint is not
 //!   back-driven: the reaction torque its neighbours' closing puts on it can exceed its limit.)
@@ -310,6 +311,19 @@ impl Sim {
         worst
     }
 
+    /// Deepest penetration of the box at `pose` into the table or an obstacle (0 when none).
+    fn box_penetration(&self, pose: &Isometry3<f64>) -> f64 {
+        let bp = to_pose(pose);
+        let depth = |shape: &Cuboid, at: &Isometry3<f64>| {
+            cuboid_contact(&bp, &self.box_shape, &to_pose(at), shape, 0.0).map_or(0.0, |c| (-c.dist).max(0.0))
+        };
+        let reach = 0.5 * self.box_size.norm();
+        self.obstacles
+            .iter()
+            .filter(|(_, at, radius)| (at.translation.vector - pose.translation.vector).norm() <= reach + radius)
+            .fold(depth(&self.table, &self.table_pose), |worst, (shape, at, _)| worst.max(depth(shape, at)))
+    }
+
     fn step_hand(&mut self, h: usize, dt: f64) {
         let hand = &mut self.hands[h];
         let (q_prev, base_prev) = (hand.q, hand.base);
@@ -340,10 +354,21 @@ impl Sim {
         hand.model.forward(&hand.base, &hand.q, &mut hand.frames);
         hand.shapes.update(&hand.model, &hand.frames);
         let pen = self.table_penetration(h);
+        // The box this hand carries is rigid against the table and the obstacles too: a base step
+        // that would press it deeper into one is undone (the fingers keep their step).
+        let carried = match self.held {
+            Some((holder, rel)) if holder == h => {
+                let pen_after = self.box_penetration(&(self.hands[h].base * rel));
+                pen_after > TABLE_TOLERANCE && pen_after > self.box_penetration(&self.box_pose)
+            }
+            _ => false,
+        };
         let hand = &mut self.hands[h];
-        if pen > TABLE_TOLERANCE {
-            // The table is rigid: undo the step.
-            hand.q = q_prev;
+        if pen > TABLE_TOLERANCE || carried {
+            // The table and the obstacles are rigid: undo the step.
+            if pen > TABLE_TOLERANCE {
+                hand.q = q_prev;
+            }
             hand.base = base_prev;
             hand.model.forward(&hand.base, &hand.q, &mut hand.frames);
             hand.shapes.update(&hand.model, &hand.frames);
@@ -640,14 +665,35 @@ mod tests {
     use preshape_config::{DEFAULT_CONFIG, Setup};
     use preshape_interfaces::{LEFT, RIGHT};
 
-    /// The default scene with a small box in front of the right hand and the hand placed to grasp it.
+    /// Edits of the default scene: a small box in front of the right hand, the hand placed to
+    /// grasp it.
+    const GRASP_EDITS: [(&str, &str); 3] = [
+        ("size_m = [0.06, 0.16, 0.10]", "size_m = [0.08, 0.06, 0.10]"),
+        ("position_xy_m = [0.5, 0.0]", "position_xy_m = [0.45, 0.0]"),
+        ("position_m = [0.45, -0.45, 0.30]", "position_m = [0.45, -0.165, 0.155]"),
+    ];
+
     fn grasp_scene() -> Setup {
-        let text = std::fs::read_to_string(DEFAULT_CONFIG)
-            .expect("default config")
-            .replace("size_m = [0.06, 0.16, 0.10]", "size_m = [0.08, 0.06, 0.10]")
-            .replace("position_xy_m = [0.5, 0.0]", "position_xy_m = [0.45, 0.0]")
-            .replace("position_m = [0.45, -0.45, 0.30]", "position_m = [0.45, -0.165, 0.155]");
-        Setup::from_str(&text, std::path::Path::new(DEFAULT_CONFIG)).expect("grasp scene")
+        scene_with(&GRASP_EDITS)
+    }
+
+    /// Closes the right hand (at its start pose) on the box: thumb into opposition, then thumb
+    /// and fingers closed fully, stopped on the box by the torque limit. Returns the joints.
+    fn close_on_box(sim: &mut Sim, setup: &Setup, t: &mut u64) -> StateFrame {
+        let base = setup.config.hands.right.base_pose.to_isometry();
+        let mut q = [0.0; NQ];
+        q[0] = 1.5;
+        setup.hands[RIGHT].clamp_to_limits(&mut q);
+        run(sim, &command(RIGHT, &q, &base), t, 1500);
+        assert_eq!(sim.held_by(), None);
+        q[2] = 1.3;
+        q[3] = 0.1;
+        for f in [6, 10, 14] {
+            q[f] = 1.3;
+            q[f + 1] = 1.3;
+        }
+        setup.hands[RIGHT].clamp_to_limits(&mut q);
+        run(sim, &command(RIGHT, &q, &base), t, 3000)
     }
 
     fn command(hand: usize, q: &[f64; NQ], base: &Isometry3<f64>) -> Command {
@@ -678,21 +724,8 @@ mod tests {
         let mut t = 0;
         let base = setup.config.hands.right.base_pose.to_isometry();
         let box0 = sim.box_pose();
-        // Thumb into opposition first, fingers open.
-        let mut q = [0.0; NQ];
-        q[0] = 1.5;
-        setup.hands[RIGHT].clamp_to_limits(&mut q);
-        run(&mut sim, &command(RIGHT, &q, &base), &mut t, 1500);
-        assert_eq!(sim.held_by(), None);
         // Close thumb (at its base joint) and fingers fully: the torque limit stops them on the box.
-        q[2] = 1.3;
-        q[3] = 0.1;
-        for f in [6, 10, 14] {
-            q[f] = 1.3;
-            q[f + 1] = 1.3;
-        }
-        setup.hands[RIGHT].clamp_to_limits(&mut q);
-        let f = run(&mut sim, &command(RIGHT, &q, &base), &mut t, 3000);
+        let f = close_on_box(&mut sim, &setup, &mut t);
         assert_eq!(sim.held_by(), Some(RIGHT), "opposing contacts hold the box");
         assert_eq!(f.objects.held_by, 0);
         let hand = &f.joints.hands[RIGHT];
@@ -718,6 +751,36 @@ mod tests {
         assert_eq!(sim.held_by(), None);
         assert_eq!(f.objects.on_table, 1);
         assert!((sim.box_pose().translation.vector.z - box0.translation.vector.z).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_carried_box_is_stopped_by_the_table_and_by_an_obstacle() {
+        // A block 10 cm beyond the box along +x, taller than the box.
+        let block = "[[scene.obstacles]]\nsize_m = [0.06, 0.20, 0.20]\nposition_xy_m = [0.62, 0.0]";
+        let mut edits = GRASP_EDITS.to_vec();
+        edits.push(("# [[scene.obstacles]]\n# size_m = [0.04, 0.04, 0.20]\n# position_xy_m = [0.5, 0.25]", block));
+        let setup = scene_with(&edits);
+        let mut sim = Sim::new(&setup);
+        let mut t = 0;
+        let base = setup.config.hands.right.base_pose.to_isometry();
+        let q = close_on_box(&mut sim, &setup, &mut t).joints.hands[RIGHT].position_rad;
+        assert_eq!(sim.held_by(), Some(RIGHT));
+        let top = setup.config.scene.table.top_center_m[2];
+        // Pushed down: the box stays on the table, the hand stops with it.
+        let down = Isometry3::translation(0.0, 0.0, -0.10) * base;
+        run(&mut sim, &command(RIGHT, &q, &down), &mut t, 2000);
+        assert_eq!(sim.held_by(), Some(RIGHT));
+        let bottom = sim.lowest_corner_z();
+        assert!(bottom > top - TABLE_TOLERANCE - 1e-4, "the carried box went {} mm into the table", (top - bottom) * 1e3);
+        // Carried 20 cm along +x at its height: it stops at the block.
+        let lifted = Isometry3::translation(0.0, 0.0, 0.02) * base;
+        run(&mut sim, &command(RIGHT, &q, &lifted), &mut t, 1000);
+        let across = Isometry3::translation(0.20, 0.0, 0.02) * base;
+        run(&mut sim, &command(RIGHT, &q, &across), &mut t, 4000);
+        assert_eq!(sim.held_by(), Some(RIGHT), "still held");
+        let front = sim.box_pose().translation.vector.x + 0.04;
+        assert!(front > 0.56 && front < 0.59 + TABLE_TOLERANCE + 1e-4, "the box's front face stopped at {front} m (block at 0.59 m)");
+        assert!(sim.box_penetration(&sim.box_pose()) <= TABLE_TOLERANCE + 1e-4);
     }
 
     #[test]

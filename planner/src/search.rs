@@ -1,5 +1,6 @@
 //! The camera's search for the opening area (the paper's task 2, "find the opening area with the
-//! camera while rotating the box"): the hand that holds the box lifts it, turns it about the
+//! camera while rotating the box"): the hand that holds the box lifts it straight up (turning it
+//! near the table would sweep its corners into the table or a nearby obstacle), turns it about the
 //! vertical so that its longest edge lies across the camera's line of sight, then turns it about
 //! that edge a quarter turn at a time, so each face containing the longest edge (the search area
 //! `G_c`) faces the camera in turn (straight on and turned aside, to look past the holding hand),
@@ -28,6 +29,8 @@ const ASIDE: [f64; 3] = [0.0, 0.7, -0.7];
 /// Where the search is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SearchPhase {
+    /// Lifting the box straight up, before any turn.
+    Lifting,
     /// Moving the box to view `n`.
     Turning(usize),
     /// At view `n`, waiting for the hand to settle and the camera to look.
@@ -60,6 +63,8 @@ impl Default for SearchOptions {
 #[derive(Debug, Clone)]
 pub struct CameraSearch {
     options: SearchOptions,
+    /// Hand base pose with the box lifted, not yet turned.
+    lifted: Isometry3<f64>,
     /// Hand base poses of the views.
     views: [Isometry3<f64>; VIEWS],
     phase: SearchPhase,
@@ -98,7 +103,8 @@ impl CameraSearch {
             let aside = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a);
             Isometry3::from_parts(Translation3::from(centre), aside * turn * level * box_pose.rotation) * grip
         });
-        Self { options, views, phase: SearchPhase::Turning(0), looked_s: 0.0, base }
+        let lifted = Translation3::new(0.0, 0.0, options.lift_m) * base;
+        Self { options, lifted, views, phase: SearchPhase::Lifting, looked_s: 0.0, base }
     }
 
     pub fn phase(&self) -> SearchPhase {
@@ -118,6 +124,13 @@ impl CameraSearch {
             return self.phase;
         }
         match self.phase {
+            SearchPhase::Lifting => {
+                let (next, limited) = step_pose_toward(&self.base, &self.lifted, o.speed_m_s * dt, o.angular_speed_rad_s * dt);
+                self.base = next;
+                if !limited {
+                    self.phase = SearchPhase::Turning(0);
+                }
+            }
             SearchPhase::Turning(n) => {
                 let (next, limited) = step_pose_toward(&self.base, &self.views[n], o.speed_m_s * dt, o.angular_speed_rad_s * dt);
                 self.base = next;
@@ -153,8 +166,18 @@ mod tests {
         let mut s = search();
         let unseen = CameraReport { opening_face: -1, ..CameraReport::default() };
         let mut views = Vec::new();
+        // Until the first turn, the hand rises without turning or moving sideways.
+        let start = s.base;
+        let mut lifted = None;
         for _ in 0..200_000 {
             let p = s.tick(&unseen, 1e-3);
+            if lifted.is_none() {
+                let d = s.base.translation.vector - start.translation.vector;
+                assert!(d.xy().norm() < 1e-12 && s.base.rotation.angle_to(&start.rotation) < 1e-12, "lifting moved {d:?}");
+                if p != SearchPhase::Lifting {
+                    lifted = Some(d.z);
+                }
+            }
             if let SearchPhase::Looking(n) = p
                 && views.last() != Some(&n)
             {
@@ -165,6 +188,8 @@ mod tests {
             }
         }
         assert_eq!(views, (0..VIEWS).collect::<Vec<_>>());
+        let lifted = lifted.expect("the lift ended");
+        assert!((lifted - 0.25).abs() < 1e-9, "lifted {lifted} m before the first turn");
         assert_eq!(s.phase(), SearchPhase::NotFound);
         // The views lift the box and keep the grip: the base stays at its distance from the box.
         for n in 0..VIEWS {

@@ -196,6 +196,18 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
                 run.closest_to_obstacles_m[h] = d.0.iter().fold(run.closest_to_obstacles_m[h], |a, &b| a.min(b));
             }
         }
+        // The box (held or not) presses into no obstacle, and into the table no deeper than the
+        // simulator's contact tolerance.
+        let bx = Obstacle::new(&Vector3::from(f.objects.box_size_m), &box_pose);
+        for (k, o) in fixed.iter().enumerate() {
+            let allowed = if k == 0 { 2e-3 } else { 0.0 };
+            if let Some(c) = cuboid_contact(&bx.pose, &bx.shape, &o.pose, &o.shape, 0.0)
+                && -c.dist > allowed + 1e-4
+            {
+                let what = if k == 0 { "the table".to_owned() } else { format!("obstacle {k}") };
+                violate(&mut run, format!("the box pressed into {what} in step {step:?}"), t);
+            }
+        }
         let ls = &now[LEFT];
         let touching =
             (0..ls.links.len()).any(|k| cuboid_contact(&ls.parry_poses[k], &ls.cuboids[k], &area.pose, &area.shape, 0.0).is_some());
