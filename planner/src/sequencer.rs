@@ -221,6 +221,11 @@ pub struct Sequencer {
     scratch_shapes: HandShapes,
     /// The box pose the left hand's goal is placed relative to (during the regrasp).
     regrasp_box: Isometry3<f64>,
+    /// The way the right hand came to its first grasp, reversed, in its base frame (unit): the
+    /// way its fingers leave the box when it lets go.
+    retreat_in_hand: Vector3<f64>,
+    /// Where the right hand's base was when it began to back off from the box.
+    release_from: Vector3<f64>,
     /// Turns tried for the crush's or the opening's pose, and the clearest so far (see
     /// [`Self::pose_at_turn`]).
     turns_tried: usize,
@@ -274,6 +279,10 @@ impl Sequencer {
             scratch_left: (models[LEFT].new_frames(), HandShapes::new(&models[LEFT])),
             measured_base: [Isometry3::identity(); HANDS],
             regrasp_box: Isometry3::identity(),
+            retreat_in_hand: (goal.base.rotation.inverse() * (goal.via.translation.vector - goal.base.translation.vector))
+                .try_normalize(1e-9)
+                .unwrap_or_else(Vector3::zeros),
+            release_from: Vector3::zeros(),
             turns_tried: 0,
             best_turn: None,
             measured_q: [[0.0; NQ]; HANDS],
@@ -482,19 +491,22 @@ impl Sequencer {
                 }
             }
             Step::Release => {
-                // Open the fingers where they are, then back off from the box along the way from
-                // its centre to the palm, through the field (around the left hand).
+                // Open the fingers where they are, then back off from the box the way the hand came
+                // to it, through the field (around the left hand).
                 if self.step_s <= 0.5 {
                     let open = self.models[RIGHT].open();
                     preshape_model::motion::step_joints_toward(&self.models[RIGHT], &mut self.q[RIGHT], &open, dt);
                 } else {
                     if !self.active[RIGHT] {
-                        // Away from the box and from the left hand's palm.
+                        // Back along the first grasp's approach (the fingers leave the box the way they
+                        // came; the box's centre may lie off to one side of a grasp near its end),
+                        // and away from the left hand's palm.
                         let palm_of =
                             |sh: &HandShapes| sh.poses[sh.groups.iter().position(|g| *g == Group::Palm).unwrap_or(0)].translation.vector;
                         let palm = palm_of(&self.shapes[RIGHT]);
                         let unit = |v: Vector3<f64>| v.try_normalize(1e-9).unwrap_or_else(Vector3::zeros);
-                        let mut away = unit(palm - box_pose.translation.vector) + unit(palm - palm_of(&self.shapes[LEFT])) * 0.7;
+                        let retreat = self.base[RIGHT].rotation * self.retreat_in_hand;
+                        let mut away = retreat + unit(palm - palm_of(&self.shapes[LEFT])) * 0.7;
                         // And away from an obstacle nearby (within 30 cm, horizontally).
                         for o in fixed.iter().skip(1) {
                             let mut from = palm - o.center;
@@ -507,6 +519,7 @@ impl Sequencer {
                         away.z = away.z.max(0.3);
                         let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::z);
                         let mut back = self.base[RIGHT];
+                        self.release_from = back.translation.vector;
                         back.translation.vector += away * self.options.back_off_m;
                         self.start_motion(RIGHT, GraspGoal { base: back, q: self.models[RIGHT].open(), via: back, fingers: [false; 4] });
                     }
@@ -515,8 +528,13 @@ impl Sequencer {
                     let st = m.tick(&self.models[RIGHT], &self.obstacles, None, Contact::None, false, dt);
                     self.status[RIGHT] = Some(st);
                     (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
-                    let clear =
-                        obs.objects.held_by == LEFT as i32 && contacts(RIGHT) == 0 && matches!(st.phase, Phase::Preshape | Phase::Done);
+                    // Clear: at its goal, or half way there with no link within the field's influence
+                    // of anything (an obstacle may keep it from the goal itself).
+                    let gone = (self.measured_base[RIGHT].translation.vector - self.release_from).norm() >= 0.5 * self.options.back_off_m
+                        && st.field.min_distance_m.iter().all(|d| d.is_infinite());
+                    let clear = obs.objects.held_by == LEFT as i32
+                        && contacts(RIGHT) == 0
+                        && (matches!(st.phase, Phase::Preshape | Phase::Done) || gone);
                     if self.settled(clear, dt) && self.step_s > 1.5 {
                         self.active[RIGHT] = false;
                         self.next(Step::Crush);
