@@ -36,7 +36,7 @@ use nalgebra::Point3;
 use nalgebra::{Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
 use preshape_config::{OpeningArea, Setup};
 use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, JOINTS_PER_HAND, opening_state};
-use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, segment_blocked, to_pose};
+use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, lowest_z, segment_blocked, to_pose};
 use preshape_model::parry::shape::Cuboid;
 use preshape_model::wire::{iso_from_pose, pose_from_iso, twist};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
@@ -289,7 +289,8 @@ impl Sim {
         self.table_pose.translation.vector.z + self.table.half_extents.z
     }
 
-    /// Deepest penetration of any link of hand `h` into the table or an obstacle (0 when none).
+    /// Deepest penetration of any link of hand `h` (as it is now) into the table or an obstacle (0
+    /// when none).
     fn table_penetration(&self, h: usize) -> f64 {
         let s = &self.hands[h].shapes;
         let tp = to_pose(&self.table_pose);
@@ -325,6 +326,7 @@ impl Sim {
     }
 
     fn step_hand(&mut self, h: usize, dt: f64) {
+        let pen_before = self.table_penetration(h);
         let hand = &mut self.hands[h];
         let (q_prev, base_prev) = (hand.q, hand.base);
         let (q_des, base_des) = match hand.mode {
@@ -353,9 +355,19 @@ impl Sim {
         );
         hand.model.forward(&hand.base, &hand.q, &mut hand.frames);
         hand.shapes.update(&hand.model, &hand.frames);
-        let pen = self.table_penetration(h);
+        let mut pen = self.table_penetration(h);
+        if pen > TABLE_TOLERANCE && pen > pen_before {
+            // The table and the obstacles are rigid: a step that presses a link deeper than the
+            // tolerance is undone, the joints' first (fingers closing onto an obstacle), then the
+            // base's. A step that leaves an obstacle a link is in is not undone.
+            let hand = &mut self.hands[h];
+            hand.q = q_prev;
+            hand.model.forward(&hand.base, &hand.q, &mut hand.frames);
+            hand.shapes.update(&hand.model, &hand.frames);
+            pen = self.table_penetration(h);
+        }
         // The box this hand carries is rigid against the table and the obstacles too: a base step
-        // that would press it deeper into one is undone (the fingers keep their step).
+        // that would press it deeper into one is undone.
         let carried = match self.held {
             Some((holder, rel)) if holder == h => {
                 let pen_after = self.box_penetration(&(self.hands[h].base * rel));
@@ -364,11 +376,7 @@ impl Sim {
             _ => false,
         };
         let hand = &mut self.hands[h];
-        if pen > TABLE_TOLERANCE || carried {
-            // The table and the obstacles are rigid: undo the step.
-            if pen > TABLE_TOLERANCE {
-                hand.q = q_prev;
-            }
+        if (pen > TABLE_TOLERANCE && pen > pen_before) || carried {
             hand.base = base_prev;
             hand.model.forward(&hand.base, &hand.q, &mut hand.frames);
             hand.shapes.update(&hand.model, &hand.frames);
@@ -548,11 +556,7 @@ impl Sim {
     }
 
     fn lowest_corner_z(&self) -> f64 {
-        let h = self.box_size * 0.5;
-        let r = self.box_pose.rotation.to_rotation_matrix();
-        let m = r.matrix();
-        // z of the lowest corner: centre z minus the extent of the box along world z.
-        self.box_pose.translation.vector.z - (m[(2, 0)].abs() * h.x + m[(2, 1)].abs() * h.y + m[(2, 2)].abs() * h.z)
+        lowest_z(&self.box_pose, &(self.box_size * 0.5))
     }
 
     /// Torque limit: a joint whose contact torque exceeds its limit returns to where it was.

@@ -26,6 +26,13 @@ pub fn from_point(v: Vector) -> Point3<f64> {
     Point3::new(v.x, v.y, v.z)
 }
 
+/// Height of the lowest corner of a box with half edges `half` at `pose`.
+pub fn lowest_z(pose: &Isometry3<f64>, half: &Vector3<f64>) -> f64 {
+    let r = pose.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    pose.translation.vector.z - (m[(2, 0)].abs() * half.x + m[(2, 1)].abs() * half.y + m[(2, 2)].abs() * half.z)
+}
+
 /// A cuboid of full edge lengths `size`.
 pub fn cuboid(size: &Vector3<f64>) -> Cuboid {
     Cuboid::new(Vector::new(0.5 * size.x, 0.5 * size.y, 0.5 * size.z))

@@ -9,8 +9,10 @@
 //! The holding hand carries the box rigidly, so each view of the box is a pose of the hand base:
 //! `base = box_view * box_start^-1 * base_start`. The commanded base moves toward it within speed
 //! limits; at each view the search dwells while the hand settles, and ends as soon as the camera
-//! reports the opening area (so it ends with the box lifted, the opening face toward the camera,
-//! ready for the regrasp).
+//! reports the opening area. Then it turns the box, about its centre, by the least rotation that
+//! points the opening face straight at the camera (a face seen at a grazing 60° would turn out of
+//! view at the slightest slip during the hand-over), so it ends with the box lifted, the opening
+//! face toward the camera, ready for the regrasp.
 //!
 //! # Real-time
 //! [`CameraSearch::tick`] does not allocate.
@@ -35,6 +37,8 @@ pub enum SearchPhase {
     Turning(usize),
     /// At view `n`, waiting for the hand to settle and the camera to look.
     Looking(usize),
+    /// The camera reported the opening area on this face; turning it straight toward the camera.
+    Facing(i32),
     /// The camera reported the opening area on this face (box frame, the wire's face index).
     Found(i32),
     /// No view showed it.
@@ -67,6 +71,12 @@ pub struct CameraSearch {
     lifted: Isometry3<f64>,
     /// Hand base poses of the views.
     views: [Isometry3<f64>; VIEWS],
+    /// The box in the hand's base frame, its half edges, and the camera.
+    box_in_base: Isometry3<f64>,
+    half: Vector3<f64>,
+    camera: Point3<f64>,
+    /// Hand base pose with the found face toward the camera.
+    facing: Isometry3<f64>,
     phase: SearchPhase,
     looked_s: f64,
     /// The commanded hand base.
@@ -104,7 +114,18 @@ impl CameraSearch {
             Isometry3::from_parts(Translation3::from(centre), aside * turn * level * box_pose.rotation) * grip
         });
         let lifted = Translation3::new(0.0, 0.0, options.lift_m) * base;
-        Self { options, lifted, views, phase: SearchPhase::Lifting, looked_s: 0.0, base }
+        Self {
+            options,
+            lifted,
+            views,
+            box_in_base: grip.inverse(),
+            half: box_size * 0.5,
+            camera: *camera,
+            facing: base,
+            phase: SearchPhase::Lifting,
+            looked_s: 0.0,
+            base,
+        }
     }
 
     pub fn phase(&self) -> SearchPhase {
@@ -116,12 +137,37 @@ impl CameraSearch {
         self.views[n.min(VIEWS - 1)]
     }
 
+    /// Visits the hand base poses the search commands on its way to view `n` from the one before
+    /// (or from the lifted pose), every `dt` s, ending at the view.
+    pub fn way_to_view(&self, n: usize, dt: f64, mut visit: impl FnMut(&Isometry3<f64>)) {
+        let o = self.options;
+        let n = n.min(VIEWS - 1);
+        let mut at = if n == 0 { self.lifted } else { self.views[n - 1] };
+        // A quarter turn and an aside take a few seconds; the bound only guards the loop.
+        for _ in 0..10_000 {
+            let (next, limited) = step_pose_toward(&at, &self.views[n], o.speed_m_s * dt, o.angular_speed_rad_s * dt);
+            visit(&next);
+            at = next;
+            if !limited {
+                break;
+            }
+        }
+    }
+
+    /// Raises view `n` by `dz` m (a turn that would bring the hand or the box too near the table
+    /// below is made higher up).
+    pub fn raise_view(&mut self, n: usize, dz: f64) {
+        if let Some(v) = self.views.get_mut(n) {
+            v.translation.vector.z += dz;
+        }
+    }
+
     /// One tick of `dt` s with what the camera reports now; moves `self.base`.
     pub fn tick(&mut self, camera: &CameraReport, dt: f64) -> SearchPhase {
         let o = self.options;
         if matches!(self.phase, SearchPhase::Looking(_)) && camera.opening_visible == 1 && camera.opening_face >= 0 {
-            self.phase = SearchPhase::Found(camera.opening_face);
-            return self.phase;
+            self.facing = self.facing_pose(camera.opening_face);
+            self.phase = SearchPhase::Facing(camera.opening_face);
         }
         match self.phase {
             SearchPhase::Lifting => {
@@ -145,9 +191,41 @@ impl CameraSearch {
                     self.phase = if n + 1 < VIEWS { SearchPhase::Turning(n + 1) } else { SearchPhase::NotFound };
                 }
             }
+            SearchPhase::Facing(f) => {
+                let (next, limited) = step_pose_toward(&self.base, &self.facing, o.speed_m_s * dt, o.angular_speed_rad_s * dt);
+                self.base = next;
+                if !limited {
+                    self.phase = SearchPhase::Found(f);
+                }
+            }
             SearchPhase::Found(_) | SearchPhase::NotFound => {}
         }
         self.phase
+    }
+
+    /// The hand base pose that turns the box, about its centre, by the least rotation that points
+    /// face `face`'s normal (from the face's centre) at the camera. The turn moves the face's
+    /// centre, so it is refined a few times (each cuts the error by the ratio of the box's size to
+    /// the camera's distance).
+    fn facing_pose(&self, face: i32) -> Isometry3<f64> {
+        let (axis, sign) = preshape_config::Face::from_index(face.clamp(0, 5) as u8).axis_sign();
+        let start = self.base * self.box_in_base;
+        let mut rotation = start.rotation;
+        for _ in 0..4 {
+            let normal = rotation * Vector3::ith(axis, sign);
+            let centre = start.translation.vector + rotation * Vector3::ith(axis, sign * self.half[axis]);
+            let turn = (self.camera.coords - centre)
+                .try_normalize(1e-9)
+                .and_then(|to_camera| UnitQuaternion::rotation_between(&normal, &to_camera))
+                .unwrap_or_else(UnitQuaternion::identity);
+            rotation = turn * rotation;
+        }
+        Isometry3::from_parts(start.translation, rotation) * self.box_in_base.inverse()
+    }
+
+    /// The box pose the search commands, given where the hand holds it.
+    pub fn box_pose(&self) -> Isometry3<f64> {
+        self.base * self.box_in_base
     }
 }
 
@@ -215,8 +293,15 @@ mod tests {
             t += 1;
             assert!(t < 100_000, "never found");
         }
+        // The found face (-x) looks straight at the camera, from where the box was lifted to.
+        let b = s.box_pose();
+        let normal = b.rotation * -Vector3::x();
+        let centre = b * Point3::new(-0.03, 0.0, 0.0);
+        let to_camera = (Point3::new(1.3, 0.0, 0.45) - centre).normalize();
+        assert!(normal.angle(&to_camera) < 1e-4, "the face is {} rad off the camera", normal.angle(&to_camera));
+        assert!((b.translation.vector - Vector3::new(0.5, 0.0, 0.30)).norm() < 1e-9, "turned about its centre: {b}");
         let at = s.base;
         s.tick(&unseen, 1e-3);
-        assert_eq!(s.base, at, "the hand stays where the area was seen");
+        assert_eq!(s.base, at, "the hand stays where the face looks at the camera");
     }
 }

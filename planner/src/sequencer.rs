@@ -24,7 +24,7 @@
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use preshape_config::Setup;
 use preshape_interfaces::{Command, CommandMode, HANDS, HandBasePoses, JointStates, LEFT, ObjectPoses, RIGHT, opening_state};
-use preshape_model::geometry::HandShapes;
+use preshape_model::geometry::{HandShapes, from_vector, lowest_z};
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ};
 
@@ -36,6 +36,10 @@ use crate::priority::{Actor, DEFAULT_PROCEDURE, Procedure};
 use crate::search::{CameraSearch, SearchOptions, SearchPhase};
 use crate::vector_field::{Contact, FieldOptions};
 use crate::worker::{PlanningWorker, RegraspRequest};
+
+/// How far above the table (or a nearby obstacle's top) the hand and the box stay in every view
+/// of the camera search, m.
+pub const SEARCH_FLOOR_CLEARANCE_M: f64 = 0.04;
 
 /// The steps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -415,7 +419,9 @@ impl Sequencer {
                 let held = obs.objects.held_by == RIGHT as i32;
                 if phase == Some(Phase::Grasp) && self.settled(held, dt) {
                     let camera = Point3::from(self.camera);
-                    self.search = Some(CameraSearch::new(self.base[RIGHT], box_pose, &box_size, &camera, SearchOptions::default()));
+                    let mut search = CameraSearch::new(self.base[RIGHT], box_pose, &box_size, &camera, SearchOptions::default());
+                    self.keep_views_above(&mut search, &box_pose, &box_size, fixed);
+                    self.search = Some(search);
                     self.active[RIGHT] = false;
                     self.next(Step::Search);
                 }
@@ -596,6 +602,38 @@ impl Sequencer {
         }
         let a = b.opening_area();
         (box_pose * Point3::from(a.center), box_pose.rotation * Vector3::from(a.normal))
+    }
+
+    /// Raises each of the search's views whose hand or box would come within
+    /// [`SEARCH_FLOOR_CLEARANCE_M`] of what lies below: the table, or the top of an obstacle near
+    /// the box (a box turned upside down swings the hand that holds it under it). No allocation
+    /// (scratch kinematics).
+    fn keep_views_above(&mut self, search: &mut CameraSearch, box_pose: &Isometry3<f64>, box_size: &Vector3<f64>, fixed: &[Obstacle]) {
+        let reach = 0.5 * box_size.norm() + 0.3;
+        let box_in_hand = self.base[RIGHT].inverse() * box_pose;
+        let floor = fixed.iter().enumerate().fold(f64::NEG_INFINITY, |floor, (k, o)| {
+            let mut apart = o.center - box_pose.translation.vector;
+            apart.z = 0.0;
+            let top = o.center.z + o.shape.half_extents.z;
+            if k == 0 || apart.norm() < reach + o.radius { floor.max(top) } else { floor }
+        });
+        let model = &self.models[RIGHT];
+        let half_box = box_size * 0.5;
+        for n in 0..crate::search::VIEWS {
+            // On the way to the view from the previous one as it is commanded (a turn about the
+            // box can swing the hand lower on the way than at either end), and at the view.
+            let mut low = f64::INFINITY;
+            search.way_to_view(n, 0.05, |at| {
+                model.forward(at, &self.measured_q[RIGHT], &mut self.scratch);
+                self.scratch_shapes.update(model, &self.scratch);
+                let sh = &self.scratch_shapes;
+                low = (0..sh.links.len())
+                    .map(|k| lowest_z(&sh.poses[k], &from_vector(sh.cuboids[k].half_extents)))
+                    .fold(low, f64::min)
+                    .min(lowest_z(&(at * box_in_hand), &half_box));
+            });
+            search.raise_view(n, (floor + SEARCH_FLOOR_CLEARANCE_M - low).max(0.0));
+        }
     }
 
     /// Hand `h`'s motion, from its commanded state, to `goal`; it drives the hand from now on.

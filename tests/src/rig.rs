@@ -153,6 +153,16 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
                 min(D::measure(&shapes[1], &[table], None)),
                 min(D::measure(&shapes[1], &[], Some(&shapes[0]))),
             );
+            // How far each hand's base lags its command, and the box's nearest obstacle.
+            let lag = |h: usize| match (iso_from_pose(&cmd.hands[h].base_target), iso_from_pose(&f.bases.poses[h])) {
+                (Some(a), Some(b)) => (a.translation.vector - b.translation.vector).norm(),
+                _ => f64::NAN,
+            };
+            let box_to_obstacles = fixed[1..]
+                .iter()
+                .filter_map(|o| cuboid_contact(&bx.pose, &bx.shape, &o.pose, &o.shape, 1.0).map(|c| c.dist))
+                .fold(f64::INFINITY, f64::min);
+            line += &format!(" lag R {:.3} L {:.3} box-obstacles {box_to_obstacles:.3}", lag(RIGHT), lag(LEFT));
             for h in [RIGHT, LEFT] {
                 let c = f.joints.hands[h].contact_groups;
                 match seq.motion_status(h) {
