@@ -839,6 +839,34 @@ mod tests {
         assert!(f.joints.hands[LEFT].contact_groups != 0, "the hand touches the block");
     }
 
+    #[test]
+    fn a_hand_inside_an_obstacle_may_leave_it_but_not_go_deeper() {
+        // A block whose top is 1 cm above the left hand's lowest link: the hand starts inside it.
+        let setup = grasp_scene();
+        let base = setup.config.hands.left.base_pose.to_isometry();
+        let sim = Sim::new(&setup);
+        let s = &sim.hands[LEFT].shapes;
+        let low = (0..s.links.len()).map(|k| lowest_z(&s.poses[k], &from_vector(s.cuboids[k].half_extents))).fold(f64::INFINITY, f64::min);
+        let [x, y, _] = base.translation.vector.into();
+        let block = format!("[[scene.obstacles]]\nsize_m = [0.30, 0.30, {:.4}]\nposition_xy_m = [{x}, {y}]", low + 0.01);
+        let mut edits = GRASP_EDITS.to_vec();
+        edits.push(("# [[scene.obstacles]]\n# size_m = [0.04, 0.04, 0.20]\n# position_xy_m = [0.5, 0.25]", &block));
+        let setup = scene_with(&edits);
+        let mut sim = Sim::new(&setup);
+        let mut t = 0;
+        let inside = sim.table_penetration(LEFT);
+        assert!(inside > TABLE_TOLERANCE, "the hand starts {inside} m inside the block");
+        // Down: nothing moves deeper.
+        let down = Isometry3::translation(0.0, 0.0, -0.05) * base;
+        run(&mut sim, &command(LEFT, &setup.hands[LEFT].open(), &down), &mut t, 500);
+        assert!(sim.table_penetration(LEFT) <= inside + 1e-9, "went deeper: {}", sim.table_penetration(LEFT));
+        // Up: the hand leaves the block.
+        let up = Isometry3::translation(0.0, 0.0, 0.05) * base;
+        let f = run(&mut sim, &command(LEFT, &setup.hands[LEFT].open(), &up), &mut t, 2000);
+        assert!((f.bases.poses[LEFT].position_m[2] - up.translation.vector.z).abs() < 0.005, "the hand rose out of the block");
+        assert_eq!(sim.table_penetration(LEFT), 0.0);
+    }
+
     fn scene_with(edits: &[(&str, &str)]) -> Setup {
         let mut text = std::fs::read_to_string(DEFAULT_CONFIG).expect("default config");
         for (a, b) in edits {

@@ -493,12 +493,26 @@ fn the_papers_box_is_opened_by_the_sequencer_in_the_simulator() {
 #[test]
 fn variants_of_the_scene_are_opened_or_reported_infeasible() {
     let post = "[[scene.obstacles]]\nsize_m = [0.04, 0.04, 0.20]\nposition_xy_m = [0.62, -0.12]";
-    let cases: [(&str, &[(&str, &str)]); 5] = [
+    let block = "[[scene.obstacles]]\nsize_m = [0.05, 0.04, 0.09]\nposition_xy_m = [0.56, -0.069]\nyaw_rad = 0.72";
+    let cases: [(&str, &[(&str, &str)]); 6] = [
         ("a larger box", &[("size_m = [0.06, 0.16, 0.10]", "size_m = [0.07, 0.19, 0.11]")]),
         ("a turned box", &[("yaw_rad = 0.0", "yaw_rad = 0.5")]),
         ("the opening area on -x", &[("opening_face = \"+x\"", "opening_face = \"-x\"")]),
         ("the opening area on top", &[("opening_face = \"+x\"", "opening_face = \"+z\"")]),
         ("a post beside the box", &[("# [[scene.obstacles]]\n# size_m = [0.04, 0.04, 0.20]\n# position_xy_m = [0.5, 0.25]", post)]),
+        // The search turns this box so that the hand holding it swings under it, toward the
+        // block (a finger once landed on the block's top and froze the hand).
+        (
+            "an upside-down box beside a low block",
+            &[
+                ("size_m = [0.06, 0.16, 0.10]", "size_m = [0.087, 0.145, 0.088]"),
+                ("position_xy_m = [0.5, 0.0]", "position_xy_m = [0.515, 0.089]"),
+                ("yaw_rad = 0.0", "yaw_rad = -0.473"),
+                ("opening_face = \"+x\"", "opening_face = \"-x\""),
+                ("rests_on = \"-z\"", "rests_on = \"+z\""),
+                ("# [[scene.obstacles]]\n# size_m = [0.04, 0.04, 0.20]\n# position_xy_m = [0.5, 0.25]", block),
+            ],
+        ),
     ];
     let mut failures = Vec::new();
     for (name, edits) in cases {
@@ -508,7 +522,7 @@ fn variants_of_the_scene_are_opened_or_reported_infeasible() {
         if run.result.is_err() || !run.violations.is_empty() {
             failures.push(format!("{name}: {:?} {:?}; steps {:?}", run.result, run.violations, run.steps));
         }
-        if !setup.config.scene.obstacles.is_empty() {
+        if name == "a post beside the box" {
             // The post was in the way: the right hand passed within 5 cm of it (and, the
             // invariants say, never touched it while approaching).
             let near = run.closest_to_obstacles_m[0];
