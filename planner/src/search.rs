@@ -137,6 +137,16 @@ impl CameraSearch {
         self.views[n.min(VIEWS - 1)]
     }
 
+    /// The hand base pose with the box lifted, before the first view.
+    pub fn lifted(&self) -> Isometry3<f64> {
+        self.lifted
+    }
+
+    /// The box held by the hand at base pose `base`.
+    pub fn box_at(&self, base: &Isometry3<f64>) -> Isometry3<f64> {
+        base * self.box_in_base
+    }
+
     /// Visits the hand base poses the search commands on its way to view `n` from the one before
     /// (or from the lifted pose), every `dt` s, ending at the view.
     pub fn way_to_view(&self, n: usize, dt: f64, mut visit: impl FnMut(&Isometry3<f64>)) {

@@ -204,6 +204,8 @@ pub struct Sequencer {
     motions: [GraspMotion; HANDS],
     active: [bool; HANDS],
     search: Option<CameraSearch>,
+    /// How many of the search's views have been raised clear of what lies below.
+    views_raised: usize,
     /// The face the camera found.
     found: Option<Face>,
     work: Work,
@@ -304,6 +306,7 @@ impl Sequencer {
             motions: [right, left],
             active: [true, false],
             search: None,
+            views_raised: 0,
             found: None,
             work: Work::Approach,
             pressed_m: 0.0,
@@ -419,9 +422,8 @@ impl Sequencer {
                 let held = obs.objects.held_by == RIGHT as i32;
                 if phase == Some(Phase::Grasp) && self.settled(held, dt) {
                     let camera = Point3::from(self.camera);
-                    let mut search = CameraSearch::new(self.base[RIGHT], box_pose, &box_size, &camera, SearchOptions::default());
-                    self.keep_views_above(&mut search, &box_pose, &box_size, fixed);
-                    self.search = Some(search);
+                    self.search = Some(CameraSearch::new(self.base[RIGHT], box_pose, &box_size, &camera, SearchOptions::default()));
+                    self.views_raised = 0;
                     self.active[RIGHT] = false;
                     self.next(Step::Search);
                 }
@@ -435,6 +437,16 @@ impl Sequencer {
                     && let Some(u) = away.try_normalize(1e-9)
                 {
                     self.base[LEFT].translation.vector += u * (0.15 * dt);
+                }
+                // First, one view a tick, the views are raised clear of what lies below; the box
+                // stays where it is meanwhile (a dozen ticks).
+                let raising = self.views_raised < crate::search::VIEWS;
+                if raising {
+                    if let Some(mut s) = self.search.take() {
+                        self.keep_view_above(&mut s, self.views_raised, &box_size, fixed);
+                        self.search = Some(s);
+                    }
+                    self.views_raised += 1;
                 }
                 let Some(s) = self.search.as_mut() else {
                     self.fail("no search under way".to_owned());
@@ -464,7 +476,7 @@ impl Sequencer {
                         }
                         None => {}
                     }
-                } else {
+                } else if !raising {
                     match s.tick(&obs.objects.camera, dt) {
                         SearchPhase::Found(f) => {
                             self.base[RIGHT] = s.base;
@@ -604,13 +616,14 @@ impl Sequencer {
         (box_pose * Point3::from(a.center), box_pose.rotation * Vector3::from(a.normal))
     }
 
-    /// Raises each of the search's views whose hand or box would come within
-    /// [`SEARCH_FLOOR_CLEARANCE_M`] of what lies below: the table, or the top of an obstacle near
-    /// the box (a box turned upside down swings the hand that holds it under it). No allocation
-    /// (scratch kinematics).
-    fn keep_views_above(&mut self, search: &mut CameraSearch, box_pose: &Isometry3<f64>, box_size: &Vector3<f64>, fixed: &[Obstacle]) {
+    /// Raises the search's view `n` when the hand or the box would come within
+    /// [`SEARCH_FLOOR_CLEARANCE_M`] of what lies below on the way to it or at it: the table, or
+    /// the top of an obstacle near the box (a box turned upside down swings the hand that holds
+    /// it under it). No allocation (scratch kinematics); some 60 hand poses (a tenth of a
+    /// millisecond).
+    fn keep_view_above(&mut self, search: &mut CameraSearch, n: usize, box_size: &Vector3<f64>, fixed: &[Obstacle]) {
         let reach = 0.5 * box_size.norm() + 0.3;
-        let box_in_hand = self.base[RIGHT].inverse() * box_pose;
+        let box_pose = search.box_at(&search.lifted());
         let floor = fixed.iter().enumerate().fold(f64::NEG_INFINITY, |floor, (k, o)| {
             let mut apart = o.center - box_pose.translation.vector;
             apart.z = 0.0;
@@ -619,21 +632,19 @@ impl Sequencer {
         });
         let model = &self.models[RIGHT];
         let half_box = box_size * 0.5;
-        for n in 0..crate::search::VIEWS {
-            // On the way to the view from the previous one as it is commanded (a turn about the
-            // box can swing the hand lower on the way than at either end), and at the view.
-            let mut low = f64::INFINITY;
-            search.way_to_view(n, 0.05, |at| {
-                model.forward(at, &self.measured_q[RIGHT], &mut self.scratch);
-                self.scratch_shapes.update(model, &self.scratch);
-                let sh = &self.scratch_shapes;
-                low = (0..sh.links.len())
-                    .map(|k| lowest_z(&sh.poses[k], &from_vector(sh.cuboids[k].half_extents)))
-                    .fold(low, f64::min)
-                    .min(lowest_z(&(at * box_in_hand), &half_box));
-            });
-            search.raise_view(n, (floor + SEARCH_FLOOR_CLEARANCE_M - low).max(0.0));
-        }
+        // On the way to the view from the previous one as it is commanded (a turn about the box
+        // can swing the hand lower on the way than at either end), and at the view.
+        let mut low = f64::INFINITY;
+        search.way_to_view(n, 0.05, |at| {
+            model.forward(at, &self.measured_q[RIGHT], &mut self.scratch);
+            self.scratch_shapes.update(model, &self.scratch);
+            let sh = &self.scratch_shapes;
+            low = (0..sh.links.len())
+                .map(|k| lowest_z(&sh.poses[k], &from_vector(sh.cuboids[k].half_extents)))
+                .fold(low, f64::min)
+                .min(lowest_z(&search.box_at(at), &half_box));
+        });
+        search.raise_view(n, (floor + SEARCH_FLOOR_CLEARANCE_M - low).max(0.0));
     }
 
     /// Hand `h`'s motion, from its commanded state, to `goal`; it drives the hand from now on.
