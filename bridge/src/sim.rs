@@ -6,7 +6,9 @@
 //!   within the base speed limits.
 //! - The table and the box are parry cuboids; every link's collision box is checked against both,
 //!   and the two hands' links against each other.
-//! - The table is rigid: a hand step that would push a link deeper into it is undone. The scene's
+//! - The table is rigid: a hand step that would push a link more than 2 mm deep, and deeper than
+//!   it was, into it is undone (the joints' step first; the base's too when that is not enough);
+//!   a step that takes a link out is never undone. The scene's
 //!   obstacles (`[[scene.obstacles]]`, boxes standing on the table) are rigid and touched like the
 //!   table (their contacts count in the links' contact groups). The box a hand carries is rigid
 //!   against both as well: a step of the holding hand's base that would press the box deeper into

@@ -181,16 +181,12 @@ impl CameraSearch {
         }
         match self.phase {
             SearchPhase::Lifting => {
-                let (next, limited) = step_pose_toward(&self.base, &self.lifted, o.speed_m_s * dt, o.angular_speed_rad_s * dt);
-                self.base = next;
-                if !limited {
+                if self.move_toward(self.lifted, dt) {
                     self.phase = SearchPhase::Turning(0);
                 }
             }
             SearchPhase::Turning(n) => {
-                let (next, limited) = step_pose_toward(&self.base, &self.views[n], o.speed_m_s * dt, o.angular_speed_rad_s * dt);
-                self.base = next;
-                if !limited {
+                if self.move_toward(self.views[n], dt) {
                     self.phase = SearchPhase::Looking(n);
                     self.looked_s = 0.0;
                 }
@@ -202,15 +198,22 @@ impl CameraSearch {
                 }
             }
             SearchPhase::Facing(f) => {
-                let (next, limited) = step_pose_toward(&self.base, &self.facing, o.speed_m_s * dt, o.angular_speed_rad_s * dt);
-                self.base = next;
-                if !limited {
+                if self.move_toward(self.facing, dt) {
                     self.phase = SearchPhase::Found(f);
                 }
             }
             SearchPhase::Found(_) | SearchPhase::NotFound => {}
         }
         self.phase
+    }
+
+    /// Moves the commanded base one tick of `dt` s toward `target` within the speed limits; true
+    /// once there.
+    fn move_toward(&mut self, target: Isometry3<f64>, dt: f64) -> bool {
+        let o = self.options;
+        let (next, limited) = step_pose_toward(&self.base, &target, o.speed_m_s * dt, o.angular_speed_rad_s * dt);
+        self.base = next;
+        !limited
     }
 
     /// The hand base pose that turns the box, about its centre, by the least rotation that points
