@@ -291,40 +291,30 @@ impl Sim {
         self.table_pose.translation.vector.z + self.table.half_extents.z
     }
 
+    /// Deepest penetration of a cuboid `shape` at `pose` (bounding radius `radius`) into the table
+    /// or an obstacle (0 when none).
+    fn fixed_penetration(&self, shape: &Cuboid, pose: &Isometry3<f64>, radius: f64) -> f64 {
+        let p = to_pose(pose);
+        let depth =
+            |other: &Cuboid, at: &Isometry3<f64>| cuboid_contact(&p, shape, &to_pose(at), other, 0.0).map_or(0.0, |c| (-c.dist).max(0.0));
+        self.obstacles
+            .iter()
+            .filter(|(_, at, r)| (at.translation.vector - pose.translation.vector).norm() <= radius + r)
+            .fold(depth(&self.table, &self.table_pose), |worst, (other, at, _)| worst.max(depth(other, at)))
+    }
+
     /// Deepest penetration of any link of hand `h` (as it is now) into the table or an obstacle (0
     /// when none).
     fn table_penetration(&self, h: usize) -> f64 {
         let s = &self.hands[h].shapes;
-        let tp = to_pose(&self.table_pose);
-        let mut worst = 0.0f64;
-        for k in 0..s.links.len() {
-            if let Some(c) = cuboid_contact(&s.parry_poses[k], &s.cuboids[k], &tp, &self.table, 0.0) {
-                worst = worst.max(-c.dist);
-            }
-            let r = s.cuboids[k].half_extents.length();
-            for (shape, pose, radius) in &self.obstacles {
-                if (s.poses[k].translation.vector - pose.translation.vector).norm() > r + radius {
-                    continue;
-                }
-                if let Some(c) = cuboid_contact(&s.parry_poses[k], &s.cuboids[k], &to_pose(pose), shape, 0.0) {
-                    worst = worst.max(-c.dist);
-                }
-            }
-        }
-        worst
+        (0..s.links.len())
+            .map(|k| self.fixed_penetration(&s.cuboids[k], &s.poses[k], s.cuboids[k].half_extents.length()))
+            .fold(0.0, f64::max)
     }
 
     /// Deepest penetration of the box at `pose` into the table or an obstacle (0 when none).
     fn box_penetration(&self, pose: &Isometry3<f64>) -> f64 {
-        let bp = to_pose(pose);
-        let depth = |shape: &Cuboid, at: &Isometry3<f64>| {
-            cuboid_contact(&bp, &self.box_shape, &to_pose(at), shape, 0.0).map_or(0.0, |c| (-c.dist).max(0.0))
-        };
-        let reach = 0.5 * self.box_size.norm();
-        self.obstacles
-            .iter()
-            .filter(|(_, at, radius)| (at.translation.vector - pose.translation.vector).norm() <= reach + radius)
-            .fold(depth(&self.table, &self.table_pose), |worst, (shape, at, _)| worst.max(depth(shape, at)))
+        self.fixed_penetration(&self.box_shape, pose, 0.5 * self.box_size.norm())
     }
 
     fn step_hand(&mut self, h: usize, dt: f64) {
