@@ -216,14 +216,8 @@ impl GraspMotion {
         if self.phase != Phase::Preshape {
             return;
         }
-        let d = self.base.translation.vector - measured_base.translation.vector;
-        if d.norm() > max_lead_m {
-            self.base.translation.vector = measured_base.translation.vector + d * (max_lead_m / d.norm());
-        }
-        let r = (self.base.rotation * measured_base.rotation.inverse()).scaled_axis();
-        if r.norm() > max_lead_rad {
-            self.base.rotation = UnitQuaternion::from_scaled_axis(r * (max_lead_rad / r.norm())) * measured_base.rotation;
-        }
+        // The measured base stepped toward the command by at most the lead.
+        self.base = preshape_model::motion::step_pose_toward(measured_base, &self.base, max_lead_m, max_lead_rad).0;
         for (q, m) in self.q.iter_mut().zip(measured_q) {
             *q = q.clamp(m - max_lead_rad, m + max_lead_rad);
         }
