@@ -336,12 +336,7 @@ impl PlannerLoop {
                     if self.field_obstacles.len() == self.field_obstacles.capacity() {
                         break;
                     }
-                    self.field_obstacles.push(Obstacle {
-                        shape: left.cuboids[k],
-                        pose: left.parry_poses[k],
-                        center: left.poses[k].translation.vector,
-                        radius: left.cuboids[k].half_extents.length(),
-                    });
+                    self.field_obstacles.push(Obstacle::of_link(left, k));
                 }
                 let st = g.motion.tick(&self.models[0], &self.field_obstacles, Some(0), Contact::None, thumb, dt);
                 g.escapes = st.escapes;

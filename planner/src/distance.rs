@@ -28,6 +28,16 @@ impl Obstacle {
     pub fn new(size: &Vector3<f64>, pose: &Isometry3<f64>) -> Self {
         Self { shape: cuboid(size), pose: to_pose(pose), center: pose.translation.vector, radius: 0.5 * size.norm() }
     }
+
+    /// Collision box `k` of a hand, as an obstacle for the other hand.
+    pub fn of_link(shapes: &HandShapes, k: usize) -> Self {
+        Self {
+            shape: shapes.cuboids[k],
+            pose: shapes.parry_poses[k],
+            center: shapes.poses[k].translation.vector,
+            radius: shapes.cuboids[k].half_extents.length(),
+        }
+    }
 }
 
 /// What does not move in a scene: the table, then the scene's obstacles (`[[scene.obstacles]]`).

@@ -243,15 +243,6 @@ pub struct Sequencer {
     scratch_left: (Frames, HandShapes),
 }
 
-fn obstacle_of(shapes: &HandShapes, k: usize) -> Obstacle {
-    Obstacle {
-        shape: shapes.cuboids[k],
-        pose: shapes.parry_poses[k],
-        center: shapes.poses[k].translation.vector,
-        radius: shapes.cuboids[k].half_extents.length(),
-    }
-}
-
 impl Sequencer {
     /// Plans the scene of `setup` (allocates; setup). Fails with the planner's reasons when the
     /// task is infeasible.
@@ -375,7 +366,7 @@ impl Sequencer {
         let other = &self.shapes[1 - hand];
         for k in 0..other.links.len() {
             if self.obstacles.len() < self.obstacles.capacity() {
-                self.obstacles.push(obstacle_of(other, k));
+                self.obstacles.push(Obstacle::of_link(other, k));
             }
         }
     }
