@@ -1,6 +1,8 @@
 //! The plug-in seam: what a hardware or simulator backend provides to the bridge loop.
 
-use preshape_interfaces::{Command, HandBasePoses, JointStates, ObjectPoses};
+use preshape_config::Setup;
+use preshape_interfaces::{BaseKind, Command, HANDS, HandBasePoses, JointStates, ObjectPoses};
+use preshape_model::wire::pose_from_iso;
 
 /// One cycle's worth of state, as the backend reports it. Headers (sequence numbers and stamps) are
 /// filled by the bridge loop; a backend fills the rest.
@@ -9,6 +11,29 @@ pub struct StateFrame {
     pub joints: JointStates,
     pub bases: HandBasePoses,
     pub objects: ObjectPoses,
+}
+
+impl StateFrame {
+    /// The start state the configuration describes, as the built-in backends report it before
+    /// their first step: each hand valid, at its `[hands.<side>] base_pose` (a floating base, at
+    /// rest) with the fingers open (the lower end of each joint's range, or 0 where the range
+    /// holds it, the coupled joints following their masters: always within the limits); no
+    /// contacts, no torques; no box (`camera.box_visible = 0`, `held_by = -1`,
+    /// `camera.opening_face = -1`, an identity box pose of zero size). A backend that sees a box
+    /// writes it over.
+    pub fn at_start(setup: &Setup) -> Self {
+        let mut f = StateFrame::default();
+        for (h, (_, hand)) in setup.config.hands.iter().into_iter().enumerate().take(HANDS) {
+            let js = &mut f.joints.hands[h];
+            js.position_rad = setup.hands[h].open();
+            js.valid = 1;
+            f.bases.poses[h] = pose_from_iso(&hand.base_pose.to_isometry());
+            f.bases.kind[h] = BaseKind::Floating as u32;
+        }
+        f.objects.held_by = -1;
+        f.objects.camera.opening_face = -1;
+        f
+    }
 }
 
 /// A robot (or a simulation of one) driven by the bridge.
@@ -22,6 +47,12 @@ pub struct StateFrame {
 /// simulator advances its time to `now_ns` (so an injected clock runs it faster than real time).
 /// Neither may allocate after `start` (the loop's zero-allocation test covers the embedded
 /// simulator).
+///
+/// # Life cycle
+/// `start` once before the first cycle; `stop` once after the last (after the loop commanded a
+/// hold). The bridge may `start` again after a `stop` (the conformance suite does): report the
+/// state where the device was stopped. The first `read_state` after `start` reports the start
+/// state ([`StateFrame::at_start`] for a simulator; the measured one for a device).
 pub trait Backend {
     /// The backend's own error; it should name the device, port or value concerned.
     type Error: std::error::Error + Send + Sync + 'static;

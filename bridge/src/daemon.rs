@@ -39,6 +39,18 @@ pub struct BridgeOptions {
     pub peer_timeout_ns: u64,
 }
 
+impl BridgeOptions {
+    /// The options the configuration sets: the loop's period, `bridge.command_timeout_ms`,
+    /// `loop.peer_timeout_ms`.
+    pub fn from_setup(setup: &preshape_config::Setup) -> Self {
+        Self {
+            period_ns: setup.period_ns(),
+            command_timeout_ns: (setup.config.bridge.command_timeout_ms * 1e6) as u64,
+            peer_timeout_ns: (setup.config.r#loop.peer_timeout_ms * 1e6) as u64,
+        }
+    }
+}
+
 /// Counters of the loop.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BridgeStats {

@@ -4,8 +4,12 @@
 //! states, hand base poses and object poses over iceoryx2, and applies the newest command from the
 //! planner through the [`safety`] wrappers. Backends:
 //! - [`sim::Sim`], the embedded simulator (the default; needs nothing installed);
+//! - [`mirror::Mirror`], commanded joints become measured ones (bring-up, testing against nothing);
 //! - your own: implement [`Backend`] (read state into a buffer, write a command, start/stop) and
-//!   run it in a [`BridgeLoop`].
+//!   hand it to the [`runner`] ([`runner::BridgeDaemon::run`]), which does everything else. The
+//!   [`conformance`] suite (feature `conformance`) checks a backend against the contract.
+//!
+//! Every backend runs through the same runner, safety wrappers and bridge loop; none is special.
 //!
 //! ```
 //! use preshape_bridge::{Backend, StateFrame, sim::Sim};
@@ -18,35 +22,15 @@
 //! ```
 
 pub mod backend;
+#[cfg(feature = "conformance")]
+pub mod conformance;
 pub mod daemon;
+pub mod mirror;
+pub mod runner;
 pub mod safety;
 pub mod sim;
 
 pub use backend::{Backend, StateFrame};
 pub use daemon::{BridgeError, BridgeLoop, BridgeOptions, BridgeStats};
-pub use safety::{Safety, SafetyLimits};
-
-use preshape_config::Setup;
-
-/// The embedded simulator behind the safety wrappers, as the configuration describes it.
-pub fn simulated_backend(setup: &Setup) -> Safety<sim::Sim> {
-    let c = &setup.config;
-    Safety::new(
-        sim::Sim::new(setup),
-        SafetyLimits {
-            hands: setup.hands.clone(),
-            base_speed_m_s: c.limits.base_speed_m_s,
-            base_angular_speed_rad_s: c.limits.base_angular_speed_rad_s,
-            period_s: setup.period_ns() as f64 * 1e-9,
-        },
-    )
-}
-
-/// Loop options from the configuration.
-pub fn options(setup: &Setup) -> BridgeOptions {
-    BridgeOptions {
-        period_ns: setup.period_ns(),
-        command_timeout_ns: (setup.config.bridge.command_timeout_ms * 1e6) as u64,
-        peer_timeout_ns: (setup.config.r#loop.peer_timeout_ms * 1e6) as u64,
-    }
-}
+pub use runner::{BridgeDaemon, RunArgs, RunError, Runner, Summary};
+pub use safety::{Safety, SafetyCounters, SafetyLimits};

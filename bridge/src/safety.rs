@@ -13,6 +13,7 @@
 //! when commands arrive.
 
 use nalgebra::Isometry3;
+use preshape_config::Setup;
 use preshape_interfaces::{Command, CommandMode, HANDS};
 use preshape_model::motion::{step_joints_toward, step_pose_toward};
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
@@ -57,7 +58,26 @@ pub struct Safety<B> {
     counters: SafetyCounters,
 }
 
+impl SafetyLimits {
+    /// The limits the configuration sets: its hand models' (narrowed) joint limits and speeds,
+    /// `[limits]`' base speeds, the loop's period.
+    pub fn from_setup(setup: &Setup) -> Self {
+        let c = &setup.config;
+        Self {
+            hands: setup.hands.clone(),
+            base_speed_m_s: c.limits.base_speed_m_s,
+            base_angular_speed_rad_s: c.limits.base_angular_speed_rad_s,
+            period_s: setup.period_ns() as f64 * 1e-9,
+        }
+    }
+}
+
 impl<B: Backend> Safety<B> {
+    /// `inner` behind the limits the configuration sets ([`SafetyLimits::from_setup`]).
+    pub fn from_setup(inner: B, setup: &Setup) -> Self {
+        Self::new(inner, SafetyLimits::from_setup(setup))
+    }
+
     pub fn new(inner: B, limits: SafetyLimits) -> Self {
         Self {
             inner,

@@ -2,7 +2,7 @@
 //! installed.
 //!
 //! - Joints follow their targets through a first-order lag (time constant
-//!   `sim.joint_time_constant_s`) within each joint's speed limit; hand bases (floating) likewise
+//!   `bridge.sim.joint_time_constant_s`) within each joint's speed limit; hand bases (floating) likewise
 //!   within the base speed limits.
 //! - The table and the box are parry cuboids; every link's collision box is checked against both,
 //!   and the two hands' links against each other.
@@ -22,9 +22,9 @@
 //!   press from opposing sides (it is squeezed); released above the table, it is set down on it.
 //!
 //! - The **opening area** (the middle third of the opening face, [`preshape_config::BoxConfig::
-//!   opening_area`]) is intact until the contact force pressing on it reaches `sim.crush_force_n`:
+//!   opening_area`]) is intact until the contact force pressing on it reaches `bridge.sim.crush_force_n`:
 //!   then it is crushed. A crushed area's flap follows the thumb tip that touched it; once the
-//!   tip has dragged it `sim.open_travel_m` from where it took hold, the flap is open.
+//!   tip has dragged it `bridge.sim.open_travel_m` from where it took hold, the flap is open.
 //! - A fixed **camera** (`[scene.camera]`) reports the opening area only while it sees it: the
 //!   area's centre inside the view cone and range, the face turned toward the camera, and no hand
 //!   link in the line of sight (as the paper's texture-based detector would).
@@ -35,10 +35,11 @@
 //! cross-hand pairs whose bounding spheres overlap.
 
 use nalgebra::Point3;
-use nalgebra::{Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, SMatrix, Vector3};
 use preshape_config::{OpeningArea, Setup};
 use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, JOINTS_PER_HAND, opening_state};
 use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, lowest_z, segment_blocked, to_pose};
+use preshape_model::motion::{lag_joints_toward, lag_pose_toward};
 use preshape_model::parry::shape::Cuboid;
 use preshape_model::wire::{iso_from_pose, pose_from_iso, twist};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
@@ -209,9 +210,9 @@ impl Sim {
             box_ang: Vector3::zeros(),
             held: None,
             on_table: true,
-            joint_tau: c.sim.joint_time_constant_s,
-            base_tau: c.sim.base_time_constant_s,
-            stiffness: c.sim.contact_stiffness_n_m,
+            joint_tau: c.bridge.sim.joint_time_constant_s,
+            base_tau: c.bridge.sim.base_time_constant_s,
+            stiffness: c.bridge.sim.contact_stiffness_n_m,
             base_speed: c.limits.base_speed_m_s,
             base_ang_speed: c.limits.base_angular_speed_rad_s,
             last_ns: None,
@@ -232,8 +233,8 @@ impl Sim {
             opening_face: c.scene.box_.opening_face.index(),
             opening: Opening::Intact,
             opening_force: 0.0,
-            crush_force: c.sim.crush_force_n,
-            open_travel: c.sim.open_travel_m,
+            crush_force: c.bridge.sim.crush_force_n,
+            open_travel: c.bridge.sim.open_travel_m,
             flap_grip: None,
         }
     }
@@ -325,26 +326,8 @@ impl Sim {
             CommandMode::Hold => (hand.q, hand.base),
             CommandMode::Position => (hand.q_cmd, hand.base_cmd),
         };
-        for &i in hand.model.actuated() {
-            let j = &hand.model.joints()[i];
-            let v = ((q_des[i] - hand.q[i]) / self.joint_tau).clamp(-j.max_speed_rad_s, j.max_speed_rad_s);
-            hand.q[i] = (hand.q[i] + v * dt).clamp(j.lower_rad, j.upper_rad);
-        }
-        hand.model.apply_coupling(&mut hand.q);
-        let e = base_des.translation.vector - hand.base.translation.vector;
-        let mut v = e / self.base_tau;
-        if v.norm() > self.base_speed {
-            v *= self.base_speed / v.norm();
-        }
-        let rv = (base_des.rotation * hand.base.rotation.inverse()).scaled_axis();
-        let mut w = rv / self.base_tau;
-        if w.norm() > self.base_ang_speed {
-            w *= self.base_ang_speed / w.norm();
-        }
-        hand.base = Isometry3::from_parts(
-            Translation3::from(hand.base.translation.vector + v * dt),
-            UnitQuaternion::from_scaled_axis(w * dt) * hand.base.rotation,
-        );
+        lag_joints_toward(&hand.model, &mut hand.q, &q_des, self.joint_tau, dt);
+        hand.base = lag_pose_toward(&hand.base, &base_des, self.base_tau, self.base_speed, self.base_ang_speed, dt).0;
         hand.model.forward(&hand.base, &hand.q, &mut hand.frames);
         hand.shapes.update(&hand.model, &hand.frames);
         let mut pen = self.table_penetration(h);
@@ -658,6 +641,7 @@ const _: () = assert!(JOINTS_PER_HAND == NQ);
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Translation3;
     use preshape_config::{DEFAULT_CONFIG, Setup};
     use preshape_interfaces::{LEFT, RIGHT};
 

@@ -45,7 +45,7 @@ impl DaemonArgs {
     /// core (the command line's, else `config_core`'s choice from the file) and sets SCHED_FIFO.
     pub fn start(&self, config_core: impl FnOnce(&Setup) -> Option<usize>) -> Result<Setup, StartError> {
         let mut setup = Setup::load(&self.config)?;
-        setup.apply(&Overrides { domain: self.domain.clone(), wake: self.wake, rate_hz: self.rate_hz })?;
+        setup.apply(&Overrides { domain: self.domain.clone(), wake: self.wake, rate_hz: self.rate_hz, ..Overrides::default() })?;
         if let Some(core) = self.core.or_else(|| config_core(&setup)) {
             pin_to_core(core)?;
         }

@@ -52,8 +52,10 @@ pub struct Config {
     pub limits: Limits,
     pub scene: Scene,
     pub bridge: Bridge,
-    #[serde(default)]
-    pub sim: Sim,
+    /// The embedded simulator's settings before they moved to `[bridge.sim]`: only read to say
+    /// where they went.
+    #[serde(default, rename = "sim")]
+    pub moved_sim: Option<toml::Value>,
     #[serde(default)]
     pub planner: Planner,
 }
@@ -369,24 +371,62 @@ impl Scene {
     }
 }
 
-/// Which backend the bridge drives.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+/// Which backend `preshape-bridge` drives (`[bridge] backend`, or `--backend`).
+///
+/// A bridge binary of your own picks its backend in code and reads its settings from
+/// `[bridge.custom.<name>]` ([`Setup::custom_backend_settings`]); this key is for the built-in
+/// ones.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum BackendKind {
-    /// The embedded kinematic simulator (needs nothing installed).
+    /// The embedded kinematic simulator (needs nothing installed): `[bridge.sim]`.
     Sim,
+    /// Commanded joints become measured joints after a lag, no physics, no box (bring-up, and
+    /// testing a planner against nothing): `[bridge.mirror]`.
+    Mirror,
 }
 
-/// `[bridge]`
+impl BackendKind {
+    /// Every built-in backend, as `[bridge] backend` spells it.
+    pub const ALL: [BackendKind; 2] = [BackendKind::Sim, BackendKind::Mirror];
+
+    /// The name in the configuration (and the key of its settings table under `[bridge]`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            BackendKind::Sim => "sim",
+            BackendKind::Mirror => "mirror",
+        }
+    }
+}
+
+impl std::fmt::Display for BackendKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// `[bridge]`: what every bridge does (the backend, the command watchdog), and each backend's own
+/// table.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Bridge {
     pub backend: BackendKind,
-    /// With no fresh command for this long the bridge holds the current state, ms.
+    /// With no fresh command for this long the bridge holds the current state, ms (counted from
+    /// the command's arrival at the bridge, not from its `stamp_ns`).
     pub command_timeout_ms: f64,
+    /// `[bridge.sim]`: the embedded simulator.
+    #[serde(default)]
+    pub sim: Sim,
+    /// `[bridge.mirror]`: the mirror backend.
+    #[serde(default)]
+    pub mirror: Mirror,
+    /// `[bridge.custom.<name>]`: settings of backends outside this repository, one table each,
+    /// read by their bridge with [`Setup::custom_backend_settings`].
+    #[serde(default)]
+    pub custom: std::collections::BTreeMap<String, toml::Table>,
 }
 
-/// `[sim]`: the embedded simulator.
+/// `[bridge.sim]`: the embedded simulator.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Sim {
@@ -435,6 +475,36 @@ impl Default for Sim {
             crush_force_n: Self::default_crush_force(),
             open_travel_m: Self::default_open_travel(),
         }
+    }
+}
+
+/// `[bridge.mirror]`: commanded joints and bases become measured ones through a first-order lag
+/// within the speed limits.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mirror {
+    /// Time constant of the lag by which joints follow their targets, s (0: at once, within the
+    /// speed limits).
+    #[serde(default = "Mirror::default_joint_tau")]
+    pub joint_time_constant_s: f64,
+    /// Time constant of the lag by which hand bases follow their targets, s (0: at once, within
+    /// the speed limits).
+    #[serde(default = "Mirror::default_base_tau")]
+    pub base_time_constant_s: f64,
+}
+
+impl Mirror {
+    fn default_joint_tau() -> f64 {
+        0.02
+    }
+    fn default_base_tau() -> f64 {
+        0.03
+    }
+}
+
+impl Default for Mirror {
+    fn default() -> Self {
+        Self { joint_time_constant_s: Self::default_joint_tau(), base_time_constant_s: Self::default_base_tau() }
     }
 }
 
@@ -560,6 +630,33 @@ impl Setup {
     pub fn period_ns(&self) -> u64 {
         (1e9 / self.config.r#loop.rate_hz).round() as u64
     }
+
+    /// The settings of a backend of your own, from its table `[bridge.custom.<name>]` (an empty
+    /// table when the file has none, so `#[serde(default)]` fields take their defaults). Errors
+    /// name the file and the key path.
+    ///
+    /// ```
+    /// #[derive(serde::Deserialize)]
+    /// #[serde(deny_unknown_fields)]
+    /// struct Delayed { #[serde(default)] delay_ms: f64 }
+    /// let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).unwrap();
+    /// let d: Delayed = setup.custom_backend_settings("delayed").unwrap();
+    /// assert_eq!(d.delay_ms, 0.0);
+    /// ```
+    pub fn custom_backend_settings<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<T, ConfigError> {
+        let table = self.config.bridge.custom.get(name).cloned().unwrap_or_default();
+        toml::Value::Table(table).try_into::<T>().map_err(|e| ConfigError::Invalid {
+            file: self.file.clone(),
+            key: format!("bridge.custom.{name}"),
+            value: self
+                .config
+                .bridge
+                .custom
+                .get(name)
+                .map_or_else(|| "(none)".to_owned(), |t| format!("{{ {} }}", t.to_string().trim().replace('\n', ", "))),
+            reason: e.to_string().trim().to_owned(),
+        })
+    }
 }
 
 impl Config {
@@ -605,6 +702,7 @@ pub struct Overrides {
     pub domain: Option<String>,
     pub wake: Option<Wake>,
     pub rate_hz: Option<f64>,
+    pub backend: Option<BackendKind>,
 }
 
 impl Setup {
@@ -619,6 +717,9 @@ impl Setup {
         }
         if let Some(r) = o.rate_hz {
             c.r#loop.rate_hz = r;
+        }
+        if let Some(b) = o.backend {
+            c.bridge.backend = b;
         }
         c.validate(&self.file)
     }

@@ -138,12 +138,23 @@ impl Config {
                 ));
             }
         }
+        if let Some(old) = &self.moved_sim {
+            return Err(c.fail(
+                "sim",
+                old.to_string().trim().replace('\n', ", "),
+                "the embedded simulator's settings moved to [bridge.sim] (each backend has its table under [bridge]): rename the table",
+            ));
+        }
         c.positive("bridge.command_timeout_ms", self.bridge.command_timeout_ms)?;
-        c.positive("sim.joint_time_constant_s", self.sim.joint_time_constant_s)?;
-        c.positive("sim.base_time_constant_s", self.sim.base_time_constant_s)?;
-        c.positive("sim.contact_stiffness_n_m", self.sim.contact_stiffness_n_m)?;
-        c.positive("sim.crush_force_n", self.sim.crush_force_n)?;
-        c.positive("sim.open_travel_m", self.sim.open_travel_m)?;
+        let sim = &self.bridge.sim;
+        c.positive("bridge.sim.joint_time_constant_s", sim.joint_time_constant_s)?;
+        c.positive("bridge.sim.base_time_constant_s", sim.base_time_constant_s)?;
+        c.positive("bridge.sim.contact_stiffness_n_m", sim.contact_stiffness_n_m)?;
+        c.positive("bridge.sim.crush_force_n", sim.crush_force_n)?;
+        c.positive("bridge.sim.open_travel_m", sim.open_travel_m)?;
+        let mirror = &self.bridge.mirror;
+        c.in_range("bridge.mirror.joint_time_constant_s", mirror.joint_time_constant_s, 0.0, 10.0)?;
+        c.in_range("bridge.mirror.base_time_constant_s", mirror.base_time_constant_s, 0.0, 10.0)?;
         let cam = &self.scene.camera;
         c.finite3("scene.camera.position_m", &cam.position_m)?;
         c.finite3("scene.camera.look_at_m", &cam.look_at_m)?;

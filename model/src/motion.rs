@@ -4,7 +4,7 @@
 //! # Real-time
 //! Neither function allocates.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::{HandModel, NQ};
 
@@ -39,4 +39,48 @@ pub fn step_pose_toward(from: &Isometry3<f64>, goal: &Isometry3<f64>, max_m: f64
         (goal.rotation, false)
     };
     (Isometry3::from_parts(Translation3::from(p), r), lp || lr)
+}
+
+/// One step of a first-order lag of the actuated joints of `q` toward `goal` with time constant
+/// `tau_s` (0: at once), each joint's speed capped at its limit and its angle kept within its
+/// range; then the coupled joints follow their masters. What a position-controlled joint does in
+/// the embedded simulator and the mirror backend.
+pub fn lag_joints_toward(model: &HandModel, q: &mut [f64; NQ], goal: &[f64; NQ], tau_s: f64, dt: f64) {
+    for &i in model.actuated() {
+        let j = &model.joints()[i];
+        let d = goal[i] - q[i];
+        let v = if tau_s > 0.0 { d / tau_s } else { d / dt.max(1e-12) };
+        let v = v.clamp(-j.max_speed_rad_s, j.max_speed_rad_s);
+        let next = q[i] + v * dt;
+        // A lag never overshoots its goal.
+        let next = if (goal[i] - next) * d < 0.0 { goal[i] } else { next };
+        q[i] = next.clamp(j.lower_rad, j.upper_rad);
+    }
+    model.apply_coupling(q);
+}
+
+/// One step of a first-order lag of the pose `from` toward `goal` with time constant `tau_s` (0:
+/// at once), its linear speed capped at `max_m_s` and its angular speed at `max_rad_s`. Returns
+/// the new pose and the linear and angular velocity of the step (world frame).
+pub fn lag_pose_toward(
+    from: &Isometry3<f64>,
+    goal: &Isometry3<f64>,
+    tau_s: f64,
+    max_m_s: f64,
+    max_rad_s: f64,
+    dt: f64,
+) -> (Isometry3<f64>, Vector3<f64>, Vector3<f64>) {
+    let rate = if tau_s > 0.0 { 1.0 / tau_s } else { 1.0 / dt.max(1e-12) };
+    let cap = |v: Vector3<f64>, max: f64| if v.norm() > max { v * (max / v.norm()) } else { v };
+    let e = goal.translation.vector - from.translation.vector;
+    let v = cap(e * rate, max_m_s);
+    let v = if v.norm() * dt > e.norm() { e / dt.max(1e-12) } else { v };
+    let rv = (goal.rotation * from.rotation.inverse()).scaled_axis();
+    let w = cap(rv * rate, max_rad_s);
+    let w = if w.norm() * dt > rv.norm() { rv / dt.max(1e-12) } else { w };
+    let pose = Isometry3::from_parts(
+        Translation3::from(from.translation.vector + v * dt),
+        UnitQuaternion::from_scaled_axis(w * dt) * from.rotation,
+    );
+    (pose, v, w)
 }

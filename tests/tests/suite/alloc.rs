@@ -4,65 +4,17 @@
 //! this thread, alternating as the two processes would, over a real iceoryx2 domain; only
 //! allocations made by this thread while counting is on are counted.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-use preshape_bridge::{BridgeLoop, options, simulated_backend};
+use preshape_bridge::conformance::{CountingAllocator, counted};
+use preshape_bridge::sim::Sim;
+use preshape_bridge::{BridgeLoop, BridgeOptions, Safety};
 use preshape_interfaces::transport::Endpoint;
 use preshape_planner::PlannerLoop;
 use preshape_tests::unique_domain;
 
-struct Counting;
-
-thread_local! {
-    static ON: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; the bookkeeping touches only const thread-locals.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ON.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-            trace();
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ON.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-/// With `PRESHAPE_ALLOC_TRACE=1`, prints where the first counted allocations come from.
-fn trace() {
-    if COUNT.with(Cell::get) <= 12 && TRACE.load(std::sync::atomic::Ordering::Relaxed) {
-        ON.with(|o| o.set(false));
-        eprintln!("allocation on the tick:\n{}", std::backtrace::Backtrace::force_capture());
-        ON.with(|o| o.set(true));
-    }
-}
-
-static TRACE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-
+// The conformance suite's counting allocator (`PRESHAPE_ALLOC_TRACE=1` prints where the first
+// counted allocations come from); the conformance tests count with it too.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn counted<R>(f: impl FnOnce() -> R) -> (R, u64) {
-    COUNT.with(|c| c.set(0));
-    ON.with(|o| o.set(true));
-    let r = f();
-    ON.with(|o| o.set(false));
-    (r, COUNT.with(Cell::get))
-}
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn no_allocation_per_tick_in_either_loop() {
@@ -82,12 +34,15 @@ fn no_allocation_per_tick_in_either_loop_in_task_mode() {
 }
 
 fn loops_do_not_allocate(mode: preshape_config::PlannerMode) {
-    TRACE.store(std::env::var_os("PRESHAPE_ALLOC_TRACE").is_some(), std::sync::atomic::Ordering::Relaxed);
     let mut setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
     setup.config.planner.mode = mode;
     let domain = unique_domain("alloc");
-    let mut bridge = BridgeLoop::new(Endpoint::new(&domain, "alloc-bridge").expect("endpoint"), simulated_backend(&setup), options(&setup))
-        .expect("bridge");
+    let mut bridge = BridgeLoop::new(
+        Endpoint::new(&domain, "alloc-bridge").expect("endpoint"),
+        Safety::from_setup(Sim::new(&setup), &setup),
+        BridgeOptions::from_setup(&setup),
+    )
+    .expect("bridge");
     let mut planner = PlannerLoop::new(Endpoint::new(&domain, "alloc-planner").expect("endpoint"), &setup).expect("planner");
     let period = setup.period_ns();
     let mut now = 1_000_000_000u64;
@@ -173,10 +128,9 @@ fn no_allocation_in_any_tick_of_the_whole_box_opening() {
     use preshape_bridge::Backend;
     use preshape_planner::sequencer::{Observed, Sequencer, SequencerOptions, Step};
 
-    TRACE.store(std::env::var_os("PRESHAPE_ALLOC_TRACE").is_some(), std::sync::atomic::Ordering::Relaxed);
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
     let mut seq = Sequencer::new(&setup, SequencerOptions::default()).expect("the paper's task is feasible");
-    let mut sim = preshape_bridge::sim::Sim::new(&setup);
+    let mut sim = Sim::new(&setup);
     let fixed = preshape_planner::distance::fixed_obstacles(&setup.config);
     let (mut frame, mut cmd) = (preshape_bridge::StateFrame::default(), preshape_interfaces::Command::default());
     let mut t = 1_000_000u64;
@@ -200,4 +154,61 @@ fn no_allocation_in_any_tick_of_the_whole_box_opening() {
     assert_eq!(sim_allocations, 0, "allocations in {ticks} steps of the simulator");
     assert_eq!(steps, [Step::Grasp, Step::Search, Step::Regrasp, Step::Release, Step::Crush, Step::Open, Step::Done]);
     assert_eq!(allocations, 0, "allocations in {ticks} ticks of the sequencer");
+}
+
+/// The bridge runner's cycles (deadline wait, command, backend, state, heartbeats, peer
+/// tracking) with the mirror and with the simulator, while the planner loop runs beside it in
+/// this thread as its peer: no allocation per cycle once both sides see each other.
+#[test]
+fn no_allocation_per_cycle_in_the_bridge_runner() {
+    runner_does_not_allocate("mirror", preshape_bridge::mirror::Mirror::new);
+    runner_does_not_allocate("sim", Sim::new);
+}
+
+fn runner_does_not_allocate<B: preshape_bridge::Backend>(name: &str, make: fn(&preshape_config::Setup) -> B) {
+    use preshape_bridge::Runner;
+    use preshape_interfaces::clock::Manual;
+    use preshape_interfaces::runtime::Shutdown;
+
+    assert!(CountingAllocator::installed());
+    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
+    let domain = unique_domain(&format!("alloc-runner-{name}"));
+    let bridge = BridgeLoop::new(
+        Endpoint::new(&domain, "alloc-bridge").expect("endpoint"),
+        Safety::from_setup(make(&setup), &setup),
+        BridgeOptions::from_setup(&setup),
+    )
+    .expect("bridge");
+    let mut planner = PlannerLoop::new(Endpoint::new(&domain, "alloc-planner").expect("endpoint"), &setup).expect("planner");
+    // The runner's own deadline grid on a manual clock: each cycle jumps to its deadline.
+    let mut runner = Runner::new(bridge, Manual::new(1_000_000_000), &setup, Some(6000), Shutdown::manual());
+    runner.start().expect("start");
+    planner.start().expect("start");
+    let started = std::time::Instant::now();
+    let mut warm = 0;
+    while warm < 300 || !(runner.bridge().stats().planner_alive && planner.stats().bridge_alive) {
+        assert!(started.elapsed().as_secs() < 10, "{name}: the loops did not connect");
+        assert!(runner.cycle().expect("cycle"));
+        planner.poll().expect("planner tick");
+        std::thread::sleep(std::time::Duration::from_micros(300));
+        warm += 1;
+    }
+    let cycles_before = runner.bridge().stats().cycles;
+    let (ran, allocations) = counted(|| {
+        let mut ran = 0;
+        while ran < 3000 && runner.cycle().expect("cycle") {
+            planner.poll().expect("planner tick");
+            ran += 1;
+        }
+        ran
+    });
+    assert_eq!(ran, 3000, "{name}: the runner ran its cycles");
+    assert_eq!(runner.bridge().stats().cycles - cycles_before, 3000);
+    assert!(runner.bridge().stats().commands >= 3000, "{name}: the planner's commands arrived");
+    assert_eq!(allocations, 0, "{name}: allocations in 3000 cycles of the runner");
+    // The cycle limit ends the run; stop holds and stops the backend.
+    while runner.cycle().expect("cycle") {}
+    assert_eq!(runner.bridge().stats().cycles, 6000);
+    runner.stop().expect("stop");
+    assert!(runner.summary(name).to_string().contains(&format!("backend={name} cycles=6000")));
 }

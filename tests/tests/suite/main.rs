@@ -3,6 +3,7 @@
 //! iceoryx2 users on the machine.
 
 mod alloc;
+mod conformance;
 mod field;
 mod fixtures;
 mod grasp;

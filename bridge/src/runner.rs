@@ -1,0 +1,282 @@
+//! The bridge daemon around any backend: what `preshape-bridge` does for its built-in backends,
+//! and what a bridge binary of your own calls.
+//!
+//! [`BridgeDaemon::start`] parses nothing itself: flatten [`RunArgs`] into your `clap` arguments,
+//! then `start` loads the configuration (with the command line's overrides), pins the loop thread
+//! and asks for SCHED_FIFO where told to, and installs the SIGTERM/SIGINT handlers.
+//! [`BridgeDaemon::run`] then owns everything around your backend: the safety wrappers
+//! ([`Safety::from_setup`]), the iceoryx2 services ([`BridgeLoop`]), the clock (real time, or a
+//! manual clock with `--fast`), the rate and the wake-up mode, clean shutdown (hold, then
+//! [`Backend::stop`]) on a signal, on `--cycles`, or on an error, the peer logging, and the
+//! summary.
+//!
+//! ```no_run
+//! use preshape_bridge::runner::{BridgeDaemon, RunArgs};
+//! # use preshape_bridge::{Backend, StateFrame};
+//! # #[derive(Debug)] struct MyHand;
+//! # impl Backend for MyHand {
+//! #     type Error = std::io::Error;
+//! #     fn read_state(&mut self, _: u64, _: &mut StateFrame) -> Result<(), Self::Error> { Ok(()) }
+//! #     fn write_command(&mut self, _: &preshape_interfaces::Command) -> Result<(), Self::Error> { Ok(()) }
+//! # }
+//! # use clap::Parser;
+//! #[derive(clap::Parser)]
+//! struct Args {
+//!     #[command(flatten)]
+//!     run: RunArgs,
+//! }
+//!
+//! fn main() -> std::process::ExitCode {
+//!     preshape_config::daemon::init_logging();
+//!     let args = Args::parse();
+//!     preshape_config::daemon::exit_code("my-bridge", (|| {
+//!         let daemon = BridgeDaemon::start(&args.run)?;
+//!         println!("{}", daemon.run("my-hand", MyHand)?);
+//!         Ok::<_, preshape_bridge::runner::RunError>(())
+//!     })())
+//! }
+//! ```
+//!
+//! # Real-time
+//! [`Runner::cycle`] (wait for the deadline, one [`BridgeLoop::tick`]) does not allocate, lock or
+//! log, except for one log line when the planner's heartbeat appears or is lost; the test suite
+//! counts the allocations of the runner's cycles. The built-in backends are chosen once, before
+//! the loop (each is its own monomorphized loop: no dynamic dispatch per cycle).
+
+use std::fmt;
+
+use preshape_config::Setup;
+use preshape_config::daemon::{DaemonArgs, StartError};
+use preshape_interfaces::clock::{Clock, Manual, Monotonic, Rate, WakeMode};
+use preshape_interfaces::runtime::Shutdown;
+use preshape_interfaces::transport::{Endpoint, TransportError};
+
+use crate::backend::Backend;
+use crate::daemon::{BridgeError, BridgeLoop, BridgeOptions, BridgeStats};
+use crate::safety::{Safety, SafetyCounters};
+
+/// Command-line options of a bridge daemon: flatten them into your binary's `clap` arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub daemon: DaemonArgs,
+    /// Stop after this many cycles (default: run until SIGTERM/SIGINT).
+    #[arg(long)]
+    pub cycles: Option<u64>,
+    /// Run faster than real time: a manual clock jumps to each deadline (simulators only; a
+    /// device runs in real time whatever the clock says).
+    #[arg(long)]
+    pub fast: bool,
+}
+
+/// Why a bridge daemon stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Start(#[from] StartError),
+    #[error("installing the SIGTERM/SIGINT handlers: {0}")]
+    Signals(std::io::Error),
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error("backend {backend:?}: {source}")]
+    Bridge { backend: String, source: BridgeError },
+}
+
+/// What a bridge daemon does, with its configuration loaded.
+#[derive(Debug)]
+pub struct BridgeDaemon {
+    setup: Setup,
+    cycles: Option<u64>,
+    fast: bool,
+    shutdown: Shutdown,
+}
+
+impl BridgeDaemon {
+    /// Loads the configuration with the command line's overrides, pins the calling thread (the
+    /// loop's) to its core (`--core`, else `[cores] bridge`), sets SCHED_FIFO if `--fifo` asks,
+    /// and installs the SIGTERM/SIGINT handlers.
+    pub fn start(args: &RunArgs) -> Result<Self, RunError> {
+        let setup = args.daemon.start(|s| s.config.cores.bridge)?;
+        let shutdown = Shutdown::install().map_err(RunError::Signals)?;
+        Ok(Self { setup, cycles: args.cycles, fast: args.fast, shutdown })
+    }
+
+    /// A daemon from a loaded configuration, stopped by `shutdown` or after `cycles` (tests,
+    /// embedding).
+    pub fn with_setup(setup: Setup, cycles: Option<u64>, fast: bool, shutdown: Shutdown) -> Self {
+        Self { setup, cycles, fast, shutdown }
+    }
+
+    /// The configuration, to build the backend from.
+    pub fn setup(&self) -> &Setup {
+        &self.setup
+    }
+
+    /// Overrides `[bridge] backend` (`preshape-bridge --backend`).
+    pub fn with_backend(mut self, backend: Option<preshape_config::BackendKind>) -> Self {
+        if let Some(b) = backend {
+            self.setup.config.bridge.backend = b;
+        }
+        self
+    }
+
+    /// Runs `backend` (called `name` in logs and the summary) behind the safety wrappers until a
+    /// signal, `--cycles` or an error; returns the summary to print. The backend is stopped (after
+    /// a hold) on every way out once it started.
+    pub fn run<B: Backend>(&self, name: &str, backend: B) -> Result<Summary, RunError> {
+        let setup = &self.setup;
+        let endpoint = Endpoint::new(&setup.config.transport.domain, "preshape-bridge")?;
+        let bridge = BridgeLoop::new(endpoint, Safety::from_setup(backend, setup), BridgeOptions::from_setup(setup))
+            .map_err(|source| RunError::Bridge { backend: name.to_owned(), source })?;
+        tracing::info!(
+            domain = %setup.config.transport.domain,
+            rate_hz = setup.config.r#loop.rate_hz,
+            wake = ?setup.config.r#loop.wake,
+            backend = name,
+            fast = self.fast,
+            "bridge running"
+        );
+        let fail = |source| RunError::Bridge { backend: name.to_owned(), source };
+        let summary = if self.fast {
+            self.drive(name, Runner::new(bridge, Manual::new(Monotonic.now_ns()), setup, self.cycles, self.shutdown.clone()))
+        } else {
+            self.drive(name, Runner::new(bridge, Monotonic, setup, self.cycles, self.shutdown.clone()))
+        }
+        .map_err(fail)?;
+        tracing::info!(cycles = summary.stats.cycles, backend = name, "bridge stopped");
+        Ok(summary)
+    }
+
+    fn drive<B: Backend, C: Clock>(&self, name: &str, mut runner: Runner<B, C>) -> Result<Summary, BridgeError> {
+        if let Err(e) = runner.start() {
+            tracing::error!(backend = name, "backend did not start: {e}");
+            return Err(e);
+        }
+        let result = loop {
+            match runner.cycle() {
+                Ok(true) => {}
+                Ok(false) => break Ok(()),
+                Err(e) => break Err(e),
+            }
+        };
+        if let Err(e) = &result {
+            tracing::error!(backend = name, "stopping after an error: {e}");
+        }
+        // Hold, then stop: on every way out.
+        let stopped = runner.stop();
+        result?;
+        stopped?;
+        Ok(runner.summary(name))
+    }
+}
+
+/// The bridge loop of one backend on one clock: [`Runner::start`], [`Runner::cycle`] until it
+/// returns `false`, [`Runner::stop`]. [`BridgeDaemon::run`] does exactly that; use the parts to
+/// embed a bridge in a program of your own or to test one.
+#[derive(Debug)]
+pub struct Runner<B: Backend, C: Clock> {
+    bridge: BridgeLoop<Safety<B>>,
+    clock: C,
+    rate: Rate,
+    wake: WakeMode,
+    cycles: Option<u64>,
+    shutdown: Shutdown,
+    planner_alive: bool,
+}
+
+impl<B: Backend, C: Clock> Runner<B, C> {
+    /// A runner at the configuration's rate and wake-up mode.
+    pub fn new(bridge: BridgeLoop<Safety<B>>, clock: C, setup: &Setup, cycles: Option<u64>, shutdown: Shutdown) -> Self {
+        let rate = Rate::new(setup.period_ns(), clock.now_ns());
+        Self { bridge, clock, rate, wake: setup.config.r#loop.wake.into(), cycles, shutdown, planner_alive: false }
+    }
+
+    /// Starts the backend and announces the bridge; the deadline grid starts now.
+    pub fn start(&mut self) -> Result<(), BridgeError> {
+        self.bridge.start(self.clock.now_ns())?;
+        self.rate = Rate::new(self.rate.period_ns(), self.clock.now_ns());
+        Ok(())
+    }
+
+    /// Waits for the next deadline and runs one cycle; `false` (without a cycle) once a signal
+    /// arrived or the cycle count is reached.
+    ///
+    /// # Real-time
+    /// No allocation, no lock; a log line only when the planner's heartbeat appears or is lost.
+    pub fn cycle(&mut self) -> Result<bool, BridgeError> {
+        if self.shutdown.requested() || self.cycles.is_some_and(|n| self.bridge.stats().cycles >= n) {
+            return Ok(false);
+        }
+        let w = self.rate.wait(&self.clock, self.wake);
+        self.bridge.tick(w.deadline_ns)?;
+        let alive = self.bridge.stats().planner_alive;
+        if alive != self.planner_alive {
+            // A state change, not a per-tick log.
+            if alive {
+                tracing::info!("planner connected");
+            } else {
+                tracing::warn!("planner heartbeat lost; holding when commands stop");
+            }
+            self.planner_alive = alive;
+        }
+        Ok(true)
+    }
+
+    /// Commands a hold, stops the backend and announces it.
+    pub fn stop(&mut self) -> Result<(), BridgeError> {
+        self.bridge.stop(self.clock.now_ns())
+    }
+
+    /// The bridge loop (its stats, the last frame, the backend).
+    pub fn bridge(&self) -> &BridgeLoop<Safety<B>> {
+        &self.bridge
+    }
+
+    /// The numbers of the run so far, for the summary line.
+    pub fn summary(&self, backend: &str) -> Summary {
+        Summary {
+            backend: backend.to_owned(),
+            stats: self.bridge.stats(),
+            safety: self.bridge.backend().counters(),
+            overruns: self.rate.overruns(),
+            skipped: self.rate.skipped(),
+            max_lateness_ns: self.rate.max_lateness_ns(),
+            box_held_by: self.bridge.frame().objects.held_by,
+        }
+    }
+}
+
+/// The numbers a bridge prints when it stops (one line, `key=value`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    pub backend: String,
+    pub stats: BridgeStats,
+    pub safety: SafetyCounters,
+    /// Cycles that woke a period or more late, and the deadlines they skipped.
+    pub overruns: u64,
+    pub skipped: u64,
+    pub max_lateness_ns: u64,
+    /// `held_by` of the last object message (a simulator's truth; -1 from backends without one).
+    pub box_held_by: i32,
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (s, c) = (&self.stats, &self.safety);
+        write!(
+            f,
+            "bridge summary: backend={} cycles={} overruns={} skipped={} max_lateness_us={:.1} commands={} missed_commands={} watchdog_holds={} rejected={} clamped={} box_held_by={}",
+            self.backend,
+            s.cycles,
+            self.overruns,
+            self.skipped,
+            self.max_lateness_ns as f64 / 1e3,
+            s.commands,
+            s.missed_commands,
+            s.watchdog_holds,
+            c.rejected_non_finite + c.rejected_mode,
+            c.clamped_joints,
+            self.box_held_by,
+        )
+    }
+}
