@@ -763,4 +763,53 @@ mod tests {
         assert_eq!((e.center, e.normal), ([0.0, -0.08, 0.0], [0.0, -1.0, 0.0]));
         assert!((e.half[0] - 0.03).abs() < 1e-12 && (e.half[2] - 0.05).abs() < 1e-12);
     }
+
+    fn default_text() -> String {
+        std::fs::read_to_string(DEFAULT_CONFIG).expect("default config")
+    }
+
+    #[test]
+    fn each_backend_has_its_table_and_an_old_or_unknown_key_says_what_to_write() {
+        let file = Path::new(DEFAULT_CONFIG);
+        let c = Config::parse(&default_text(), file).expect("parses");
+        c.validate(file).expect("valid");
+        assert_eq!((c.bridge.backend, c.bridge.sim.crush_force_n, c.bridge.mirror.joint_time_constant_s), (BackendKind::Sim, 6.0, 0.02));
+
+        let moved = Config::parse(&default_text().replace("[bridge.sim]", "[sim]"), file).expect("parses");
+        let e = moved.validate(file).expect_err("the old table").to_string();
+        assert!(e.contains("sim = ") && e.contains("moved to [bridge.sim]"), "{e}");
+
+        let unknown = Config::parse(&default_text().replace("backend = \"sim\"", "backend = \"gazebo\""), file).expect_err("unknown");
+        let e = unknown.to_string();
+        assert!(e.contains("gazebo") && e.contains("`sim`") && e.contains("`mirror`") && e.contains("preshape.toml:"), "{e}");
+
+        let typo = Config::parse(&default_text().replace("[bridge.mirror]", "[bridge.mirorr]"), file).expect_err("unknown table");
+        assert!(typo.to_string().contains("mirorr"), "{typo}");
+
+        let bad =
+            Config::parse(&default_text().replace("base_time_constant_s = 0.03", "base_time_constant_s = -1.0"), file).expect("parses");
+        let e = bad.validate(file).expect_err("negative lag").to_string();
+        assert!(e.contains("bridge.mirror.base_time_constant_s = -1"), "{e}");
+    }
+
+    #[test]
+    fn a_custom_backend_reads_its_own_table_with_errors_naming_the_key() {
+        #[derive(Debug, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Delayed {
+            delay_ms: f64,
+        }
+        let text =
+            default_text().replace("\"robots/", &format!("\"{}/robots/", Path::new(DEFAULT_CONFIG).parent().expect("dir").display()));
+        let with = format!("{text}\n[bridge.custom.delayed]\ndelay_ms = 35.0\n");
+        let setup = Setup::from_str(&with, Path::new("/tmp/x/preshape.toml")).expect("setup");
+        let d: Delayed = setup.custom_backend_settings("delayed").expect("settings");
+        assert_eq!(d.delay_ms, 35.0);
+        let e = setup.custom_backend_settings::<Delayed>("other").expect_err("missing key").to_string();
+        assert!(e.contains("/tmp/x/preshape.toml") && e.contains("bridge.custom.other") && e.contains("delay_ms"), "{e}");
+        let wrong = format!("{text}\n[bridge.custom.delayed]\ndelay_ms = \"soon\"\n");
+        let setup = Setup::from_str(&wrong, Path::new("/tmp/x/preshape.toml")).expect("setup");
+        let e = setup.custom_backend_settings::<Delayed>("delayed").expect_err("a string").to_string();
+        assert!(e.contains("bridge.custom.delayed") && e.contains("soon"), "{e}");
+    }
 }

@@ -8,9 +8,16 @@ use preshape_model::wire::iso_from_pose;
 use preshape_tests::{Daemon, Monitor, config_with, default_config, unique_domain, wait_until};
 
 fn start(domain: &str, wake: &str) -> (Daemon, Daemon) {
+    start_with("preshape-bridge", &[], domain, wake)
+}
+
+/// A bridge binary (with `extra` arguments) and the planner, both on the default configuration.
+fn start_with(bridge_bin: &str, extra: &[&str], domain: &str, wake: &str) -> (Daemon, Daemon) {
     let cfg = default_config();
     let cfg = cfg.to_str().expect("utf-8 path");
-    let bridge = Daemon::spawn("preshape-bridge", &["--config", cfg, "--domain", domain, "--wake", wake]);
+    let mut args = vec!["--config", cfg, "--domain", domain, "--wake", wake];
+    args.extend_from_slice(extra);
+    let bridge = Daemon::spawn(bridge_bin, &args);
     let planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", domain, "--wake", wake]);
     (bridge, planner)
 }
@@ -268,4 +275,62 @@ fn the_planner_opens_the_box_through_both_processes() {
     assert_eq!(m.objects.held_by, 1, "the left hand holds the box");
     assert!(planner.wait_timeout(Duration::from_secs(10)).is_some_and(|s| s.success()), "the planner exits 0 when done");
     assert!(bridge.terminate().success());
+}
+
+/// Any bridge through the one runner: the real planner in reach mode drives the hands to their
+/// targets, both stop cleanly on SIGTERM, and the bridge's summary names its backend.
+fn reach_through(bridge_bin: &str, extra: &[&str], backend: &str) -> Monitor {
+    let domain = unique_domain(&format!("reach-{backend}"));
+    let (mut bridge, mut planner) = start_with(bridge_bin, extra, &domain, "event");
+    let mut m = Monitor::new(&domain);
+    let reached = wait_until(Duration::from_secs(60), || {
+        m.poll();
+        m.status.flags & preshape_interfaces::status_flags::TARGET_REACHED != 0
+    });
+    assert!(reached, "{backend}: not reached, status flags {:#x}; bridge stderr:\n{}", m.status.flags, bridge.stderr());
+    assert_at_target(&m);
+    assert!(planner.terminate().success(), "planner stderr:\n{}", planner.stderr());
+    assert!(bridge.terminate().success(), "bridge stderr:\n{}", bridge.stderr());
+    assert_eq!(bridge.summary_value("backend").as_deref(), Some(backend));
+    assert_eq!(bridge.summary_u64("missed_commands"), 0);
+    assert!(bridge.stderr().contains(&format!("backend=\"{backend}\"")), "the log names the backend:\n{}", bridge.stderr());
+    m
+}
+
+#[test]
+fn the_planner_reaches_its_targets_through_the_mirror_backend() {
+    let m = reach_through("preshape-bridge", &["--backend", "mirror"], "mirror");
+    // No box: the camera sees none, nobody holds one.
+    assert_eq!((m.objects.camera.box_visible, m.objects.held_by, m.objects.camera.opening_face), (0, -1, -1));
+}
+
+/// `examples/custom-bridge`: a backend of its own, built only on the public API, in its own
+/// binary.
+#[test]
+fn the_planner_reaches_its_targets_through_the_example_custom_bridge() {
+    reach_through("custom-bridge", &[], "delayed");
+}
+
+#[test]
+fn an_unknown_backend_or_an_old_key_exits_non_zero_saying_what_to_write() {
+    let cfg = default_config();
+    let mut d = Daemon::spawn("preshape-bridge", &["--config", cfg.to_str().expect("utf-8"), "--backend", "gazebo"]);
+    assert_eq!(d.wait_timeout(Duration::from_secs(10)).and_then(|s| s.code()), Some(2), "clap's usage error");
+    let err = d.stderr();
+    assert!(err.contains("gazebo") && err.contains("sim") && err.contains("mirror"), "lists the known backends:\n{err}");
+
+    let (_dir, path) = config_with(&[("backend = \"sim\"", "backend = \"gazebo\"")]);
+    let p = path.to_str().expect("utf-8");
+    let mut d = Daemon::spawn("preshape-bridge", &["--config", p]);
+    assert_eq!(d.wait_timeout(Duration::from_secs(10)).and_then(|s| s.code()), Some(1));
+    let err = d.stderr();
+    assert!(err.contains(p) && err.contains("gazebo") && err.contains("`sim`") && err.contains("`mirror`"), "stderr:\n{err}");
+
+    let (_dir, path) = config_with(&[("[bridge.sim]", "[sim]")]);
+    let p = path.to_str().expect("utf-8");
+    let mut d = Daemon::spawn("preshape-bridge", &["--config", p]);
+    assert_eq!(d.wait_timeout(Duration::from_secs(10)).and_then(|s| s.code()), Some(1));
+    let err = d.stderr();
+    assert!(err.contains(p) && err.contains("[bridge.sim]") && err.contains("moved"), "says where the key went:\n{err}");
+    assert!(!err.contains("panicked"), "{err}");
 }

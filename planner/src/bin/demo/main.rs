@@ -1,4 +1,4 @@
-//! `preshape-demo`: starts the bridge (embedded simulator) and the planner as two processes in a
+//! `preshape-demo`: starts the bridge (embedded simulator, or `--backend mirror`) and the planner as two processes in a
 //! private iceoryx2 domain, watches the traffic between them and prints what happens; exits 0 when
 //! the planner reports the reach done with no message lost. With `--task`, the planner runs the
 //! whole box opening (paper Table I); the demo prints each step with its duration and exits 0
@@ -41,6 +41,10 @@ struct Args {
     /// Draw no pictures.
     #[arg(long)]
     no_plots: bool,
+    /// The bridge's backend, overriding `[bridge] backend`: "sim" (the embedded simulator) or
+    /// "mirror" (commanded joints become measured ones; no box).
+    #[arg(long, value_enum)]
+    backend: Option<preshape_config::BackendKind>,
 }
 
 fn sibling(name: &str) -> anyhow::Result<PathBuf> {
@@ -90,10 +94,17 @@ fn run() -> anyhow::Result<()> {
     let timeout_s = args.timeout_s.unwrap_or(if args.task { 180.0 } else { 30.0 });
     let setup = preshape_config::Setup::load(&args.config)?;
     let domain = format!("preshape-demo-{}", std::process::id());
-    println!("preshape demo: bridge (embedded simulator) and planner at {} Hz in iceoryx2 domain {domain}", setup.config.r#loop.rate_hz);
+    let backend = args.backend.unwrap_or(setup.config.bridge.backend);
+    let backend_text = match backend {
+        preshape_config::BackendKind::Sim => "embedded simulator",
+        preshape_config::BackendKind::Mirror => "mirror backend",
+    };
+    println!("preshape demo: bridge ({backend_text}) and planner at {} Hz in iceoryx2 domain {domain}", setup.config.r#loop.rate_hz);
     let common =
         vec!["--config".into(), args.config.display().to_string(), "--domain".into(), domain.clone(), "--wake".into(), args.wake.clone()];
-    let (mut bridge, bridge_out) = spawn(&sibling("preshape-bridge")?, "bridge", &common)?;
+    let mut bridge_args = common.clone();
+    bridge_args.extend(["--backend".into(), backend.name().into()]);
+    let (mut bridge, bridge_out) = spawn(&sibling("preshape-bridge")?, "bridge", &bridge_args)?;
     let mut planner_args = common.clone();
     planner_args.extend(["--exit-when-reached".into(), "--timeout-s".into(), format!("{timeout_s}")]);
     if args.task {
