@@ -1,18 +1,30 @@
 #!/usr/bin/env bash
-# Set-up of a fresh machine: the system tools the test suite uses, then a build of everything.
-# Safe to run again.
+# Set-up of a fresh machine: the system tools the test suite uses, the project's Python
+# environment, then a build of everything. Safe to run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # urdfdom's check_urdf (Debian's liburdfdom-tools) validates the shipped URDFs as ROS tools read them;
-# python3 regenerates them in a test; the latency harness draws its plot's text with DejaVu Sans.
+# python3 regenerates them in a test and runs the Python bridge; the latency harness draws its plot's
+# text with DejaVu Sans.
 font=/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf
-if ! command -v check_urdf >/dev/null 2>&1 || ! command -v python3 >/dev/null 2>&1 || [ ! -f "$font" ]; then
+if ! command -v check_urdf >/dev/null 2>&1 || ! command -v python3 >/dev/null 2>&1 || [ ! -f "$font" ] \
+    || ! python3 -c 'import venv, ensurepip' >/dev/null 2>&1; then
     SUDO=""
     [ "$(id -u)" -eq 0 ] || SUDO="sudo"
     $SUDO apt-get update -qq
-    $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq liburdfdom-tools python3 fonts-dejavu-core >/dev/null
+    $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq liburdfdom-tools python3 python3-venv fonts-dejavu-core >/dev/null
 fi
 command -v cargo-nextest >/dev/null 2>&1 || cargo install --locked cargo-nextest
+
+# The Python side of the wire: a project-local virtual environment (.venv) with iceoryx2's Python
+# bindings (the same 0.10 as the Rust crate) and python/preshape_wire (editable).
+if [ ! -x .venv/bin/python ]; then
+    python3 -m venv .venv
+fi
+if ! .venv/bin/python -c 'import iceoryx2, preshape_wire' >/dev/null 2>&1; then
+    .venv/bin/pip install --quiet --disable-pip-version-check 'iceoryx2==0.10.0'
+    .venv/bin/pip install --quiet --disable-pip-version-check -e python
+fi
 
 cargo build --workspace --bins

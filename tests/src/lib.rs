@@ -35,6 +35,24 @@ pub fn unique_domain(tag: &str) -> String {
     format!("pst-{tag}-{}-{n}-{nanos:x}", std::process::id())
 }
 
+/// The workspace's root folder.
+pub fn workspace_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
+}
+
+/// The Python of the project's virtual environment (`.venv`, made by `.ci/setup.sh` with
+/// iceoryx2's Python bindings and `python/preshape_wire`), or `PRESHAPE_PYTHON`; panics naming
+/// the set-up command when it is missing.
+pub fn python() -> PathBuf {
+    let p = std::env::var_os("PRESHAPE_PYTHON").map_or_else(|| workspace_dir().join(".venv/bin/python"), PathBuf::from);
+    assert!(
+        p.exists(),
+        "{} is missing: run `bash .ci/setup.sh` (it makes .venv with iceoryx2's Python bindings and python/preshape_wire)",
+        p.display()
+    );
+    p
+}
+
 /// The shipped default configuration file.
 pub fn default_config() -> PathBuf {
     PathBuf::from(preshape_config::DEFAULT_CONFIG)
@@ -67,7 +85,13 @@ pub struct Daemon {
 
 impl Daemon {
     pub fn spawn(binary: &str, args: &[&str]) -> Self {
-        let mut child = Command::new(bin(binary))
+        Self::spawn_program(binary, &bin(binary), args)
+    }
+
+    /// Any program (a Python bridge, a script), called `name` in messages.
+    pub fn spawn_program(name: &str, program: &Path, args: &[&str]) -> Self {
+        let binary = name;
+        let mut child = Command::new(program)
             .args(args)
             .env("RUST_LOG", "info")
             .stdout(Stdio::piped())

@@ -10,3 +10,4 @@ mod grasp;
 mod kinematics;
 mod latency;
 mod processes;
+mod python;
