@@ -14,11 +14,11 @@ pub struct StateFrame {
 }
 
 impl StateFrame {
-    /// The start state the configuration describes, as the built-in backends report it before
-    /// their first step: each hand valid, at its `[hands.<side>] base_pose` (a floating base, at
-    /// rest) with the fingers open (the lower end of each joint's range, or 0 where the range
-    /// holds it, the coupled joints following their masters: always within the limits); no
-    /// contacts, no torques; no box (`camera.box_visible = 0`, `held_by = -1`,
+    /// The start state the configuration describes, as the built-in backends report their hands
+    /// before their first step: each hand valid, at its `[hands.<side>] base_pose` (a floating
+    /// base, at rest) with the fingers open (each joint at the angle of its range nearest 0, the
+    /// coupled joints following their masters: always within the limits); no contacts, no
+    /// torques; no box (`camera.box_visible = 0`, `held_by = -1`,
     /// `camera.opening_face = -1`, an identity box pose of zero size). A backend that sees a box
     /// writes it over.
     pub fn at_start(setup: &Setup) -> Self {
