@@ -664,9 +664,17 @@ fn call_time<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
 /// A global allocator that counts the allocations of the calling thread while [`counted`] runs
 /// (forwarding everything to the system allocator). Install it in a test binary:
 ///
-/// ```ignore
+/// ```
+/// use preshape_bridge::conformance::{CountingAllocator, counted};
+///
 /// #[global_allocator]
-/// static GLOBAL: preshape_bridge::conformance::CountingAllocator = preshape_bridge::conformance::CountingAllocator;
+/// static GLOBAL: CountingAllocator = CountingAllocator;
+///
+/// # fn main() {
+/// assert!(CountingAllocator::installed());
+/// let (v, allocations) = counted(|| vec![1u8; 8]);
+/// assert_eq!((v.len(), allocations), (8, 1));
+/// # }
 /// ```
 ///
 /// With `PRESHAPE_ALLOC_TRACE=1` in the environment, the first counted allocations print their
