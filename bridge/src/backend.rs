@@ -73,3 +73,47 @@ pub trait Backend {
     /// Applies `cmd` until the next call.
     fn write_command(&mut self, cmd: &Command) -> Result<(), Self::Error>;
 }
+
+/// A simulated backend's own time: each `read_state` advances it to the cycle's `now_ns`, in steps
+/// of at most `max_step_s` (a longer gap, a stalled process, is integrated in pieces), so an
+/// injected clock runs the simulation faster than real time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepClock {
+    last_ns: Option<u64>,
+    max_step_s: f64,
+}
+
+/// `read_state` was called with a time before the previous one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("time went backwards: {now_ns} ns after {last_ns} ns")]
+pub struct TimeWentBack {
+    pub now_ns: u64,
+    pub last_ns: u64,
+}
+
+impl StepClock {
+    pub const fn new(max_step_s: f64) -> Self {
+        Self { last_ns: None, max_step_s }
+    }
+
+    /// Calls `step(dt_s)` until the simulation has reached `now_ns` (not at all on the first
+    /// call, which sets the start).
+    ///
+    /// # Real-time
+    /// No allocation.
+    pub fn advance_to(&mut self, now_ns: u64, mut step: impl FnMut(f64)) -> Result<(), TimeWentBack> {
+        if let Some(last_ns) = self.last_ns {
+            if now_ns < last_ns {
+                return Err(TimeWentBack { now_ns, last_ns });
+            }
+            let mut remaining = (now_ns - last_ns) as f64 * 1e-9;
+            while remaining > 1e-12 {
+                let dt = remaining.min(self.max_step_s);
+                step(dt);
+                remaining -= dt;
+            }
+        }
+        self.last_ns = Some(now_ns);
+        Ok(())
+    }
+}

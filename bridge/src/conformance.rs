@@ -138,9 +138,32 @@ impl fmt::Display for Report {
     }
 }
 
+/// Why a check did not pass.
+#[derive(Debug, Clone, PartialEq)]
+enum Failure {
+    /// The backend broke the contract (or returned an error).
+    Broken(String),
+    /// A measurement over its budget: a failure only with [`Options::strict_timing`].
+    OverBudget(String),
+}
+
+impl From<String> for Failure {
+    fn from(s: String) -> Self {
+        Failure::Broken(s)
+    }
+}
+
+impl From<&str> for Failure {
+    fn from(s: &str) -> Self {
+        Failure::Broken(s.to_owned())
+    }
+}
+
+type CheckResult = Result<String, Failure>;
+
 /// Runs every check on backends built by `make` (one fresh backend per check).
 pub fn run<B: Backend>(name: &str, setup: &Setup, options: &Options, mut make: impl FnMut(&Setup) -> B) -> Report {
-    type CheckFn<B> = fn(&mut Harness<B>) -> Result<String, String>;
+    type CheckFn<B> = fn(&mut Harness<B>) -> CheckResult;
     let checks: [(&'static str, CheckFn<B>); 10] = [
         ("start_stop", start_stop),
         ("complete_frame", complete_frame),
@@ -164,13 +187,14 @@ pub fn run<B: Backend>(name: &str, setup: &Setup, options: &Options, mut make: i
                 let _ = h.backend.stop();
                 r
             }
-            Err(e) => Err(format!("start failed: {e}")),
+            Err(e) => Err(Failure::Broken(format!("start failed: {e}"))),
         };
+        let measured = check == "call_time" && !options.strict_timing;
         let outcome = match result {
-            Ok(t) if check == "call_time" && !options.strict_timing => Outcome::Measured(t),
+            Ok(t) if measured => Outcome::Measured(t),
             Ok(t) => Outcome::Pass(t),
-            Err(t) if check == "call_time" && !options.strict_timing && !t.starts_with("error") => Outcome::Measured(t),
-            Err(t) => Outcome::Fail(t),
+            Err(Failure::OverBudget(t)) if measured => Outcome::Measured(t),
+            Err(Failure::OverBudget(t) | Failure::Broken(t)) => Outcome::Fail(t),
         };
         report.checks.push(Check { name: check, outcome });
     }
@@ -262,7 +286,7 @@ impl<'a, B: Backend> Harness<'a, B> {
     }
 }
 
-fn start_stop<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
+fn start_stop<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let hold = h.hold;
     for _ in 0..10 {
         h.cycle(&hold)?;
@@ -367,7 +391,7 @@ fn over_motion<B: Backend>(h: &mut Harness<B>, mut each: impl FnMut(&StateFrame,
     Ok(2 * n)
 }
 
-fn complete_frame<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
+fn complete_frame<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let n = over_motion(h, |f, k| {
         let mut missing = Vec::new();
         fields(f, |name, v| {
@@ -380,7 +404,7 @@ fn complete_frame<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
     Ok(format!("{n} cycles, every field written"))
 }
 
-fn finite_values<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
+fn finite_values<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let n = over_motion(h, |f, k| {
         let mut bad = Vec::new();
         fields(f, |name, v| {
@@ -421,7 +445,7 @@ fn finite_values<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
     Ok(format!("{n} cycles, every value finite and within its wire values"))
 }
 
-fn valid_hands<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
+fn valid_hands<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let present: Vec<usize> = h.present().collect();
     let n = over_motion(h, |f, k| match present.iter().find(|&&hnd| f.joints.hands[hnd].valid != 1) {
         Some(hnd) => Err(format!("cycle {k}: hand {hnd} is present but reported valid = {}", f.joints.hands[*hnd].valid)),
@@ -446,7 +470,7 @@ fn toward_target<B: Backend>(
     Ok(target)
 }
 
-fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
+fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let models = h.models();
     let dt = h.period_ns as f64 * 1e-9;
     let c = &h.setup.config.limits;
@@ -487,20 +511,20 @@ fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> Result<String, St
         let model = &models[hnd];
         let (q, goal) = (&h.frame.joints.hands[hnd].position_rad, &target.hands[hnd].joint_position_rad);
         if let Some(&i) = model.actuated().iter().find(|&&i| (q[i] - goal[i]).abs() > jt) {
-            return Err(format!(
+            return Err(Failure::Broken(format!(
                 "hand {hnd} joint {} at {:.4} rad after {} s, commanded {:.4}",
                 model.joints()[i].name,
                 q[i],
                 h.options.settle_s,
                 goal[i]
-            ));
+            )));
         }
         if moves_bases {
             let got = iso_from_pose(&h.frame.bases.poses[hnd]).ok_or("the base pose is not a valid pose")?;
             let want = iso_from_pose(&target.hands[hnd].base_target).ok_or("the target is not a valid pose")?;
             let e = (got.translation.vector - want.translation.vector).norm();
             if e > bt || (got.rotation * want.rotation.inverse()).angle() > 10.0 * jt {
-                return Err(format!("hand {hnd} base {e:.4} m from its target after {} s", h.options.settle_s));
+                return Err(Failure::Broken(format!("hand {hnd} base {e:.4} m from its target after {} s", h.options.settle_s)));
             }
         }
     }
@@ -511,7 +535,7 @@ fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> Result<String, St
     ))
 }
 
-fn coupled_joints<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
+fn coupled_joints<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let models = h.models();
     let present: Vec<usize> = h.present().collect();
     let mut checked = 0;
@@ -552,7 +576,7 @@ fn moved(a: &StateFrame, b: &StateFrame, hands: &[usize]) -> (f64, f64) {
     (joint, base)
 }
 
-fn hold_keeps_pose<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
+fn hold_keeps_pose<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let target = h.target(0.6)?;
     for _ in 0..h.cycles_for(0.2) {
         h.cycle(&target)?;
@@ -569,12 +593,12 @@ fn hold_keeps_pose<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
     let present: Vec<usize> = h.present().collect();
     let (joint, base) = moved(&rest, &h.frame, &present);
     if joint > 1e-3 || base > 1e-3 {
-        return Err(format!("in 0.5 s of hold the joints moved up to {joint:.5} rad and the bases {base:.5} m"));
+        return Err(Failure::Broken(format!("in 0.5 s of hold the joints moved up to {joint:.5} rad and the bases {base:.5} m")));
     }
     Ok(format!("held for 0.5 s in mid-motion: joints within {joint:.1e} rad, bases within {base:.1e} m"))
 }
 
-fn stop_holds<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
+fn stop_holds<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let target = h.target(0.6)?;
     for _ in 0..h.cycles_for(0.2) {
         h.cycle(&target)?;
@@ -596,14 +620,14 @@ fn stop_holds<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
     let joint_limit = present.iter().flat_map(|&p| h.models()[p].joints().iter().map(|j| j.max_speed_rad_s)).fold(0.0, f64::max) * 0.05;
     let base_limit = h.setup.config.limits.base_speed_m_s * 0.05;
     if joint > joint_limit.max(1e-3) || base > base_limit.max(1e-3) {
-        return Err(format!(
+        return Err(Failure::Broken(format!(
             "stopped in mid-motion, then 0.3 s later the joints had moved {joint:.4} rad and the bases {base:.4} m (allowed {joint_limit:.3}, {base_limit:.4})"
-        ));
+        )));
     }
     Ok(format!("stopped in mid-motion: 0.3 s later joints within {joint:.1e} rad, bases within {base:.1e} m"))
 }
 
-fn no_allocation<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
+fn no_allocation<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     if !CountingAllocator::installed() {
         return Err(
             "cannot count: install `preshape_bridge::conformance::CountingAllocator` as the test binary's #[global_allocator]".into()
@@ -624,12 +648,12 @@ fn no_allocation<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
     });
     result?;
     if count > 0 {
-        return Err(format!("{count} allocations in {n} cycles after start (PRESHAPE_ALLOC_TRACE=1 prints where)"));
+        return Err(Failure::Broken(format!("{count} allocations in {n} cycles after start (PRESHAPE_ALLOC_TRACE=1 prints where)")));
     }
     Ok(format!("0 allocations in {n} cycles"))
 }
 
-fn call_time<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
+fn call_time<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let target = h.target(0.5)?;
     let hold = h.hold;
     let n = 2000usize;
@@ -658,7 +682,7 @@ fn call_time<B: Backend>(h: &mut Harness<B>) -> Result<String, String> {
     let (p50, p99) = best.unwrap_or_default();
     let budget = h.options.call_budget_us;
     let text = format!("write_command + read_state p50 {p50:.1} us, p99 {p99:.1} us (best of 3 x {n}; budget {budget} us)");
-    if p99 <= budget { Ok(text) } else { Err(format!("over budget: {text}")) }
+    if p99 <= budget { Ok(text) } else { Err(Failure::OverBudget(format!("over budget: {text}"))) }
 }
 
 /// A global allocator that counts the allocations of the calling thread while [`counted`] runs

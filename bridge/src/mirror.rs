@@ -20,13 +20,13 @@ use preshape_model::motion::{lag_joints_toward, lag_pose_toward};
 use preshape_model::wire::{iso_from_pose, pose_from_iso, twist};
 use preshape_model::{HandModel, NQ};
 
-use crate::backend::{Backend, StateFrame};
+use crate::backend::{Backend, StateFrame, StepClock, TimeWentBack};
 
 /// Why the mirror refused a call.
 #[derive(Debug, thiserror::Error)]
 pub enum MirrorError {
-    #[error("mirror backend: time went backwards: {now_ns} ns after {last_ns} ns")]
-    TimeWentBack { now_ns: u64, last_ns: u64 },
+    #[error("mirror backend: {0}")]
+    TimeWentBack(#[from] TimeWentBack),
 }
 
 #[derive(Debug, Clone)]
@@ -50,7 +50,7 @@ pub struct Mirror {
     base_tau_s: f64,
     base_speed_m_s: f64,
     base_angular_speed_rad_s: f64,
-    last_ns: Option<u64>,
+    clock: StepClock,
 }
 
 /// Longest step integrated at once (s): a longer gap (a stalled process) is taken in pieces.
@@ -82,7 +82,7 @@ impl Mirror {
             base_tau_s: c.bridge.mirror.base_time_constant_s,
             base_speed_m_s: c.limits.base_speed_m_s,
             base_angular_speed_rad_s: c.limits.base_angular_speed_rad_s,
-            last_ns: None,
+            clock: StepClock::new(MAX_STEP_S),
         }
     }
 
@@ -109,18 +109,9 @@ impl Backend for Mirror {
     type Error = MirrorError;
 
     fn read_state(&mut self, now_ns: u64, out: &mut StateFrame) -> Result<(), MirrorError> {
-        if let Some(last) = self.last_ns {
-            if now_ns < last {
-                return Err(MirrorError::TimeWentBack { now_ns, last_ns: last });
-            }
-            let mut remaining = (now_ns - last) as f64 * 1e-9;
-            while remaining > 1e-12 {
-                let dt = remaining.min(MAX_STEP_S);
-                self.step(dt);
-                remaining -= dt;
-            }
-        }
-        self.last_ns = Some(now_ns);
+        let mut clock = self.clock;
+        clock.advance_to(now_ns, |dt| self.step(dt))?;
+        self.clock = clock;
         for (h, hand) in self.hands.iter().enumerate() {
             let js = &mut out.joints.hands[h];
             js.position_rad = hand.q;

@@ -125,9 +125,9 @@ impl BridgeDaemon {
     /// a hold) on every way out once it started.
     pub fn run<B: Backend>(&self, name: &str, backend: B) -> Result<Summary, RunError> {
         let setup = &self.setup;
+        let fail = |source| RunError::Bridge { backend: name.to_owned(), source };
         let endpoint = Endpoint::new(&setup.config.transport.domain, "preshape-bridge")?;
-        let bridge = BridgeLoop::new(endpoint, Safety::from_setup(backend, setup), BridgeOptions::from_setup(setup))
-            .map_err(|source| RunError::Bridge { backend: name.to_owned(), source })?;
+        let bridge = BridgeLoop::new(endpoint, Safety::from_setup(backend, setup), BridgeOptions::from_setup(setup)).map_err(fail)?;
         tracing::info!(
             domain = %setup.config.transport.domain,
             rate_hz = setup.config.r#loop.rate_hz,
@@ -136,7 +136,6 @@ impl BridgeDaemon {
             fast = self.fast,
             "bridge running"
         );
-        let fail = |source| RunError::Bridge { backend: name.to_owned(), source };
         let summary = if self.fast {
             self.drive(name, Runner::new(bridge, Manual::new(Monotonic.now_ns()), setup, self.cycles, self.shutdown.clone()))
         } else {

@@ -44,13 +44,13 @@ use preshape_model::parry::shape::Cuboid;
 use preshape_model::wire::{iso_from_pose, pose_from_iso, twist};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
 
-use crate::backend::{Backend, StateFrame};
+use crate::backend::{Backend, StateFrame, StepClock, TimeWentBack};
 
 /// The simulator never fails after construction; this type exists for the trait.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
-    #[error("simulator time went backwards: {now_ns} ns after {last_ns} ns")]
-    TimeWentBack { now_ns: u64, last_ns: u64 },
+    #[error("simulator: {0}")]
+    TimeWentBack(#[from] TimeWentBack),
 }
 
 /// Contacts closer than this count (m).
@@ -141,7 +141,7 @@ pub struct Sim {
     stiffness: f64,
     base_speed: f64,
     base_ang_speed: f64,
-    last_ns: Option<u64>,
+    clock: StepClock,
     jac_scratch: SMatrix<f64, 3, NX>,
     camera: SimCamera,
     opening_area: OpeningArea,
@@ -215,7 +215,7 @@ impl Sim {
             stiffness: c.bridge.sim.contact_stiffness_n_m,
             base_speed: c.limits.base_speed_m_s,
             base_ang_speed: c.limits.base_angular_speed_rad_s,
-            last_ns: None,
+            clock: StepClock::new(MAX_STEP_S),
             jac_scratch: SMatrix::zeros(),
             camera: {
                 let cam = &c.scene.camera;
@@ -601,18 +601,9 @@ impl Backend for Sim {
     type Error = SimError;
 
     fn read_state(&mut self, now_ns: u64, out: &mut StateFrame) -> Result<(), SimError> {
-        if let Some(last) = self.last_ns {
-            if now_ns < last {
-                return Err(SimError::TimeWentBack { now_ns, last_ns: last });
-            }
-            let mut remaining = (now_ns - last) as f64 * 1e-9;
-            while remaining > 1e-12 {
-                let dt = remaining.min(MAX_STEP_S);
-                self.step(dt);
-                remaining -= dt;
-            }
-        }
-        self.last_ns = Some(now_ns);
+        let mut clock = self.clock;
+        clock.advance_to(now_ns, |dt| self.step(dt))?;
+        self.clock = clock;
         self.fill(out);
         Ok(())
     }
