@@ -70,13 +70,18 @@ pub fn lag_pose_toward(
     max_rad_s: f64,
     dt: f64,
 ) -> (Isometry3<f64>, Vector3<f64>, Vector3<f64>) {
-    let rate = if tau_s > 0.0 { 1.0 / tau_s } else { 1.0 / dt.max(1e-12) };
-    let cap = |v: Vector3<f64>, max: f64| if v.norm() > max { v * (max / v.norm()) } else { v };
+    let tau = if tau_s > 0.0 { tau_s } else { dt.max(1e-12) };
+    let cap = |mut v: Vector3<f64>, max: f64| {
+        if v.norm() > max {
+            v *= max / v.norm();
+        }
+        v
+    };
     let e = goal.translation.vector - from.translation.vector;
-    let v = cap(e * rate, max_m_s);
+    let v = cap(e / tau, max_m_s);
     let v = if v.norm() * dt > e.norm() { e / dt.max(1e-12) } else { v };
     let rv = (goal.rotation * from.rotation.inverse()).scaled_axis();
-    let w = cap(rv * rate, max_rad_s);
+    let w = cap(rv / tau, max_rad_s);
     let w = if w.norm() * dt > rv.norm() { rv / dt.max(1e-12) } else { w };
     let pose = Isometry3::from_parts(
         Translation3::from(from.translation.vector + v * dt),

@@ -334,3 +334,17 @@ fn an_unknown_backend_or_an_old_key_exits_non_zero_saying_what_to_write() {
     assert!(err.contains(p) && err.contains("[bridge.sim]") && err.contains("moved"), "says where the key went:\n{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// `preshape-demo --backend NAME` (the reach demo: both daemons, watched) exits 0 with both hands
+/// at their targets, on the embedded simulator and on the mirror backend alike.
+#[test]
+fn the_reach_demo_runs_on_the_simulator_and_on_the_mirror() {
+    for backend in ["sim", "mirror"] {
+        let mut demo = Daemon::spawn("preshape-demo", &["--backend", backend, "--no-plots", "--timeout-s", "30"]);
+        let status = demo.wait_timeout(Duration::from_secs(60)).unwrap_or_else(|| panic!("the demo on {backend} did not finish"));
+        let out = demo.stdout();
+        assert!(status.success(), "demo on {backend}: {status}\n{out}\n{}", demo.stderr());
+        assert!(out.contains("demo done: both hands reached their targets"), "{out}");
+        assert!(out.contains(&format!("bridge summary: backend={backend} ")), "the bridge ran {backend}:\n{out}");
+    }
+}
