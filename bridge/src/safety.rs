@@ -189,3 +189,143 @@ impl<B: Backend> Backend for Safety<B> {
         self.inner.write_command(&self.out)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use preshape_config::{DEFAULT_CONFIG, Setup};
+    use preshape_interfaces::{LEFT, RIGHT};
+
+    /// Records what the wrapper passed on; reports the start state.
+    #[derive(Debug)]
+    struct Recorder {
+        got: Command,
+        start: StateFrame,
+    }
+
+    impl Backend for Recorder {
+        type Error = std::convert::Infallible;
+        fn read_state(&mut self, _now_ns: u64, out: &mut StateFrame) -> Result<(), Self::Error> {
+            *out = self.start;
+            Ok(())
+        }
+        fn write_command(&mut self, cmd: &Command) -> Result<(), Self::Error> {
+            self.got = *cmd;
+            Ok(())
+        }
+    }
+
+    fn wrapped() -> (Setup, Safety<Recorder>) {
+        let setup = Setup::load(DEFAULT_CONFIG).expect("default config");
+        let start = StateFrame::at_start(&setup);
+        let mut s = Safety::from_setup(Recorder { got: Command::default(), start }, &setup);
+        let mut f = StateFrame::default();
+        s.read_state(0, &mut f).expect("state");
+        (setup, s)
+    }
+
+    /// A position command for the right hand at the start pose with joints `q` (the left holds).
+    fn position(setup: &Setup, q: [f64; NQ]) -> Command {
+        let mut c = Command::default();
+        c.hands[RIGHT].mode = CommandMode::Position as u32;
+        c.hands[RIGHT].joint_position_rad = q;
+        c.hands[RIGHT].base_target = pose_from_iso(&setup.config.hands.right.base_pose.to_isometry());
+        c
+    }
+
+    #[test]
+    fn an_unknown_mode_or_a_bad_value_turns_that_hand_into_a_hold() {
+        let (setup, mut s) = wrapped();
+        let open = setup.hands[RIGHT].open();
+        let mut c = position(&setup, open);
+        c.hands[RIGHT].mode = 7;
+        s.write_command(&c).expect("write");
+        assert_eq!((s.inner().got.hands[RIGHT].mode, s.counters().rejected_mode), (CommandMode::Hold as u32, 1));
+
+        for bad in [
+            |c: &mut Command| c.hands[RIGHT].joint_position_rad[6] = f64::NAN,
+            |c: &mut Command| c.hands[RIGHT].joint_velocity_rad_s[0] = f64::INFINITY,
+            |c: &mut Command| c.hands[RIGHT].max_torque_nm = -1.0,
+            |c: &mut Command| c.hands[RIGHT].base_target.position_m[2] = f64::NAN,
+            |c: &mut Command| c.hands[RIGHT].base_target.orientation_xyzw = [0.0, 0.0, 0.0, 0.5],
+        ] {
+            let mut c = position(&setup, open);
+            bad(&mut c);
+            let before = s.counters().rejected_non_finite;
+            s.write_command(&c).expect("write");
+            assert_eq!(s.inner().got.hands[RIGHT].mode, CommandMode::Hold as u32, "{c:?}");
+            assert_eq!(s.counters().rejected_non_finite, before + 1);
+        }
+        // The other hand's good command is untouched by one hand's bad one.
+        let mut c = position(&setup, open);
+        c.hands[LEFT] = c.hands[RIGHT];
+        c.hands[LEFT].base_target = pose_from_iso(&setup.config.hands.left.base_pose.to_isometry());
+        c.hands[RIGHT].joint_position_rad[0] = f64::NAN;
+        s.write_command(&c).expect("write");
+        assert_eq!(
+            (s.inner().got.hands[RIGHT].mode, s.inner().got.hands[LEFT].mode),
+            (CommandMode::Hold as u32, CommandMode::Position as u32)
+        );
+    }
+
+    #[test]
+    fn targets_are_clamped_into_the_limits_coupled_and_rate_limited() {
+        let (setup, mut s) = wrapped();
+        let model = &setup.hands[RIGHT];
+        let dt = setup.period_ns() as f64 * 1e-9;
+        // Every actuated joint far past its upper limit, the coupled ones anywhere.
+        let mut q = [9.0; NQ];
+        q[8] = -3.0; // index dip: follows the pip whatever is asked
+        let c = position(&setup, q);
+        let mut prev = model.open();
+        for k in 0..3000 {
+            s.write_command(&c).expect("write");
+            let got = s.inner().got.hands[RIGHT].joint_position_rad;
+            assert_eq!(model.limit_violation(&got, 1e-12), None, "cycle {k}: within the limits");
+            let mut coupled = got;
+            model.apply_coupling(&mut coupled);
+            assert_eq!(coupled, got, "cycle {k}: coupled joints follow their masters");
+            for &i in model.actuated() {
+                assert!((got[i] - prev[i]).abs() <= model.joints()[i].max_speed_rad_s * dt + 1e-12, "cycle {k}: joint {i} too fast");
+            }
+            prev = got;
+        }
+        for &i in model.actuated() {
+            assert_eq!(prev[i], model.joints()[i].upper_rad, "joint {i} ends at its upper limit");
+        }
+        assert!(s.counters().clamped_joints >= 3000 && s.counters().rate_limited > 0);
+
+        // A base target 1 m away: at most the base speed a cycle.
+        let start = setup.config.hands.right.base_pose.to_isometry();
+        let far = Isometry3::from_parts((start.translation.vector + nalgebra::Vector3::new(1.0, 0.0, 0.0)).into(), start.rotation);
+        let mut c = position(&setup, prev);
+        c.hands[RIGHT].base_target = pose_from_iso(&far);
+        s.write_command(&c).expect("write");
+        let got = iso_from_pose(&s.inner().got.hands[RIGHT].base_target).expect("pose");
+        let moved = (got.translation.vector - start.translation.vector).norm();
+        assert!((moved - setup.config.limits.base_speed_m_s * dt).abs() < 1e-12, "moved {moved} m in one cycle");
+    }
+
+    #[test]
+    fn after_a_hold_the_rate_limit_starts_from_the_measured_state() {
+        let (setup, mut s) = wrapped();
+        let model = &setup.hands[RIGHT];
+        let dt = setup.period_ns() as f64 * 1e-9;
+        let mut q = model.open();
+        q[6] = 1.0;
+        for _ in 0..100 {
+            s.write_command(&position(&setup, q)).expect("write");
+        }
+        let mut hold = Command::default();
+        hold.hands[RIGHT].mode = CommandMode::Hold as u32;
+        s.write_command(&hold).expect("write");
+        // The measured state is the start (the recorder never moves): the next target steps from
+        // there, not from the last target.
+        let mut f = StateFrame::default();
+        s.read_state(1, &mut f).expect("state");
+        s.write_command(&position(&setup, q)).expect("write");
+        let got = s.inner().got.hands[RIGHT].joint_position_rad[6];
+        let step = model.joints()[6].max_speed_rad_s * dt;
+        assert!((got - (model.open()[6] + step)).abs() < 1e-12, "index flex at {got}, one step from the measured start");
+    }
+}

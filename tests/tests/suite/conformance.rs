@@ -72,3 +72,63 @@ fn a_backend_that_breaks_the_contract_fails_the_checks_it_breaks() {
     assert!(text.contains("joints.hands[1].torque_nm[0]"), "names the field left unwritten:\n{text}");
     assert!(!report.passed());
 }
+
+/// The command watchdog, seen from the wire: while commands arrive the mirror follows them; once
+/// they stop, after `bridge.command_timeout_ms` the bridge holds (the joints it publishes stop
+/// changing, mid-motion) and counts the held cycles; when commands come back, it follows again.
+#[test]
+fn the_bridge_holds_when_commands_stop_and_follows_when_they_return() {
+    use preshape_bridge::mirror::Mirror;
+    use preshape_bridge::{BridgeLoop, BridgeOptions, Safety};
+    use preshape_interfaces::transport::Endpoint;
+    use preshape_interfaces::{Command, CommandMode, JointStates, RIGHT, services};
+    use preshape_model::wire::pose_from_iso;
+
+    let setup = Setup::load(DEFAULT_CONFIG).expect("default config");
+    let domain = preshape_tests::unique_domain("watchdog");
+    let mut bridge = BridgeLoop::new(
+        Endpoint::new(&domain, "watchdog-bridge").expect("endpoint"),
+        Safety::from_setup(Mirror::new(&setup), &setup),
+        BridgeOptions::from_setup(&setup),
+    )
+    .expect("bridge");
+    let wire = Endpoint::new(&domain, "watchdog-planner").expect("endpoint");
+    let mut commands = wire.publisher::<Command>(services::COMMAND).expect("publisher");
+    let mut states = wire.subscriber::<JointStates>(services::JOINT_STATES, services::stale_after(setup.period_ns())).expect("subscriber");
+    let period = setup.period_ns();
+    let timeout_cycles = (setup.config.bridge.command_timeout_ms * 1e6 / period as f64) as u64;
+    let mut cmd = Command::default();
+    cmd.hands[RIGHT].mode = CommandMode::Position as u32;
+    cmd.hands[RIGHT].joint_position_rad = setup.hands[RIGHT].open();
+    cmd.hands[RIGHT].joint_position_rad[6] = 1.4; // index flex: a long way at the speed limit
+    cmd.hands[RIGHT].base_target = pose_from_iso(&setup.config.hands.right.base_pose.to_isometry());
+    let (mut now, mut js) = (1_000_000_000u64, JointStates::default());
+    bridge.start(now).expect("start");
+    let mut tick = |send: bool, bridge: &mut BridgeLoop<_>, js: &mut JointStates| {
+        if send {
+            commands.send(&cmd).expect("send");
+        }
+        now += period;
+        bridge.tick(now).expect("tick");
+        assert!(states.take_newest(js).expect("receive"), "a state every cycle");
+        js.hands[RIGHT].position_rad[6]
+    };
+    let flex0 = tick(true, &mut bridge, &mut js);
+    let flex = (0..100).map(|_| tick(true, &mut bridge, &mut js)).last().expect("ticks");
+    assert!(flex > flex0 + 0.05, "follows the commands: index flex {flex0} -> {flex}");
+    assert_eq!(bridge.stats().watchdog_holds, 0);
+
+    // Commands stop: the last one still counts for the timeout, then the hand holds mid-motion.
+    let during: Vec<f64> = (0..timeout_cycles + 100).map(|_| tick(false, &mut bridge, &mut js)).collect();
+    let held = &during[timeout_cycles as usize + 2..];
+    assert!(held[0] < 1.39, "stopped short of the target: {}", held[0]);
+    assert!(held.iter().all(|f| *f == held[0]), "the published joints stay put while holding");
+    assert!(during[timeout_cycles as usize / 2] > flex, "still following within the timeout");
+    let holds = bridge.stats().watchdog_holds;
+    assert!((97..=101).contains(&holds), "{holds} held cycles of {} without a fresh command", timeout_cycles + 100);
+
+    // They come back: it follows again.
+    let again = (0..50).map(|_| tick(true, &mut bridge, &mut js)).last().expect("ticks");
+    assert!(again > held[0] + 0.02, "follows again: {} -> {again}", held[0]);
+    assert_eq!(bridge.stats().watchdog_holds, holds);
+}

@@ -115,7 +115,9 @@ fn restart_after_sigkill_of_either_process() {
         m.commands() > 200
     }));
 
-    // Kill the planner: the bridge holds (watchdog), a new planner takes over.
+    // Kill the planner: the bridge holds (the watchdog, asserted from the wire by
+    // `conformance::the_bridge_holds_when_commands_stop_and_follows_when_they_return`), a new
+    // planner takes over.
     planner.kill();
     let before = m.commands();
     let mut planner = Daemon::spawn("preshape-planner", &args);
@@ -145,7 +147,9 @@ fn restart_after_sigkill_of_either_process() {
     assert!(
         wait_until(Duration::from_secs(20), || {
             m.poll();
-            m.statuses() > statuses + 500 && m.status.state_seq < old_seq + 100_000
+            // The planner answers the restarted bridge's states (numbered from 1 again), not the
+            // old ones.
+            m.statuses() > statuses + 500 && m.status.state_seq <= m.joints.header.seq && m.joints.header.seq - m.status.state_seq < 50
         }),
         "planner did not follow the restarted bridge; bridge stderr:\n{}",
         bridge.stderr()
@@ -153,6 +157,8 @@ fn restart_after_sigkill_of_either_process() {
     assert!(planner.terminate().success());
     assert!(bridge.terminate().success());
     assert_eq!(bridge.summary_u64("missed_commands"), 0);
+    // The restarted bridge started before the planner had seen it: it held for lack of commands.
+    assert!(bridge.summary_u64("watchdog_holds") > 0, "the bridge held while no command came");
 }
 
 #[test]
