@@ -11,9 +11,9 @@ use std::time::Duration;
 
 use anyhow::Result;
 use preshape_bridge::{Backend, StateFrame};
-use preshape_interfaces::clock::{WakeMode, monotonic_ns};
 use preshape_interfaces::transport::{Endpoint, Listener, Notifier, Publisher, Subscriber};
 use preshape_interfaces::{Command, HandBasePoses, Header, Heartbeat, JointStates, LifeState, ObjectPoses, PlannerStatus, Role, services};
+use preshape_runtime::clock::{WakeMode, monotonic_ns};
 
 /// One control round trip: total and the planner's compute, ns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

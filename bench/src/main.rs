@@ -30,9 +30,9 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use preshape_interfaces::clock::{Clock, Monotonic, Rate, WakeMode, monotonic_ns};
-use preshape_interfaces::runtime::{pin_to_core, set_fifo};
 use preshape_interfaces::transport::Endpoint;
+use preshape_runtime::clock::{Clock, Monotonic, Rate, WakeMode, monotonic_ns};
+use preshape_runtime::process::{pin_to_core, set_fifo};
 
 use crate::pingpong::{Client, Echo, Kind};
 use crate::report::{ControlResult, Report, RoundTrip, SoakResult};

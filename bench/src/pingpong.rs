@@ -15,9 +15,9 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use iceoryx2::port::{listener, notifier, publisher, subscriber};
 use iceoryx2::prelude::*;
-use preshape_interfaces::clock::{WakeMode, monotonic_ns};
 use preshape_interfaces::transport::{self, Endpoint, Ipc};
 use preshape_interfaces::{Command, JointStates, services};
+use preshape_runtime::clock::{WakeMode, monotonic_ns};
 
 /// Bytes of a ping and of a pong.
 pub const PING_BYTES: usize = size_of::<JointStates>();

@@ -3,7 +3,7 @@
 //! period is from the nominal one, and how many deadlines are missed (a wake-up a whole period or
 //! more late, after which the loop skips the deadlines it missed).
 
-use preshape_interfaces::clock::{Clock, Monotonic, Rate, WakeMode};
+use preshape_runtime::clock::{Clock, Monotonic, Rate, WakeMode};
 
 use crate::report::LoopResult;
 use crate::stats::Samples;

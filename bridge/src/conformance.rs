@@ -37,10 +37,10 @@ use std::fmt;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use preshape_config::Setup;
-use preshape_interfaces::clock::{Clock, Monotonic, WakeMode, monotonic_ns};
 use preshape_interfaces::{Command, CommandMode, HANDS, ObjectPoses, Pose, Twist};
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
 use preshape_model::{HandModel, NQ};
+use preshape_runtime::clock::{Clock, Monotonic, WakeMode, monotonic_ns};
 
 use crate::backend::{Backend, StateFrame};
 use crate::safety::Safety;

@@ -32,5 +32,6 @@ pub mod sim;
 
 pub use backend::{Backend, StateFrame};
 pub use daemon::{BridgeError, BridgeLoop, BridgeOptions, BridgeStats};
+pub use preshape_runtime::daemon::{exit_code, init_logging};
 pub use runner::{BridgeDaemon, RunArgs, RunError, Runner, Summary};
 pub use safety::{Safety, SafetyCounters, SafetyLimits};

@@ -7,9 +7,8 @@ use std::process::ExitCode;
 use clap::Parser;
 use preshape_bridge::mirror::Mirror;
 use preshape_bridge::sim::Sim;
-use preshape_bridge::{BridgeDaemon, RunArgs, RunError};
+use preshape_bridge::{BridgeDaemon, RunArgs, RunError, exit_code, init_logging};
 use preshape_config::BackendKind;
-use preshape_config::daemon::{exit_code, init_logging};
 
 /// The preshape hardware/simulator bridge.
 #[derive(Debug, Parser)]

@@ -27,9 +27,9 @@
 //! }
 //!
 //! fn main() -> std::process::ExitCode {
-//!     preshape_config::daemon::init_logging();
+//!     preshape_bridge::init_logging();
 //!     let args = Args::parse();
-//!     preshape_config::daemon::exit_code("my-bridge", (|| {
+//!     preshape_bridge::exit_code("my-bridge", (|| {
 //!         let daemon = BridgeDaemon::start(&args.run)?;
 //!         println!("{}", daemon.run("my-hand", MyHand)?);
 //!         Ok::<_, preshape_bridge::runner::RunError>(())
@@ -46,10 +46,10 @@
 use std::fmt;
 
 use preshape_config::Setup;
-use preshape_config::daemon::{DaemonArgs, StartError};
-use preshape_interfaces::clock::{Clock, Manual, Monotonic, Rate, WakeMode};
-use preshape_interfaces::runtime::Shutdown;
 use preshape_interfaces::transport::{Endpoint, TransportError};
+use preshape_runtime::clock::{Clock, Manual, Monotonic, Rate, WakeMode};
+use preshape_runtime::daemon::{DaemonArgs, StartError};
+use preshape_runtime::process::Shutdown;
 
 use crate::backend::Backend;
 use crate::daemon::{BridgeError, BridgeLoop, BridgeOptions, BridgeStats};

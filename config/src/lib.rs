@@ -15,7 +15,6 @@
 //! The shipped files live beside this crate: `preshape.toml` (the default configuration, the
 //! paper's scene) and `robots/` (the SAH right and left hand URDFs).
 
-pub mod daemon;
 mod validate;
 
 use std::path::{Path, PathBuf};
@@ -674,15 +673,6 @@ fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let line = before.matches('\n').count() + 1;
     let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
     (line, column)
-}
-
-impl From<Wake> for preshape_interfaces::clock::WakeMode {
-    fn from(w: Wake) -> Self {
-        match w {
-            Wake::Event => Self::Event,
-            Wake::Spin => Self::Spin,
-        }
-    }
 }
 
 impl std::str::FromStr for Wake {

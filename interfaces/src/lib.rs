@@ -3,7 +3,8 @@
 //! Everything the planner process and a bridge process exchange: fixed-size `#[repr(C)]` payloads
 //! ([`msg`]), the service names they travel on ([`services`]), and the iceoryx2 endpoints that open
 //! those services with one set of settings ([`transport`]), so that both sides (and a custom bridge
-//! written against this crate) always agree.
+//! written against this crate) always agree. The clock, signals and scheduling of the daemons
+//! around the wire live in `preshape-runtime`.
 //!
 //! The contract is also written down, for other languages, in the "wire contract" section of the
 //! repository's README.md; the layout test in `tests/layout.rs` keeps the two in step.
@@ -17,9 +18,7 @@
 //! ```
 #![deny(unsafe_code)]
 
-pub mod clock;
 pub mod msg;
-pub mod runtime;
 pub mod services;
 pub mod transport;
 

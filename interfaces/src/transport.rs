@@ -39,9 +39,17 @@ use std::rc::Rc;
 use iceoryx2::port::{listener, notifier, reader, writer};
 use iceoryx2::prelude::*;
 
-use crate::clock::monotonic_ns;
 use crate::msg::{Command, HandBasePoses, Header, Heartbeat, JointStates, LAYOUT_VERSION, ObjectPoses, PlannerStatus};
 use crate::services::{MAX_PUBLISHERS, MAX_SUBSCRIBERS, RING};
+
+/// Now on `CLOCK_MONOTONIC`, ns: when a subscriber last heard from its publisher.
+#[allow(unsafe_code)]
+fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
 
 /// The iceoryx2 service flavour used for all inter-process services.
 pub type Ipc = ipc::Service;

@@ -14,7 +14,6 @@ use core::time::Duration;
 
 use nalgebra::Vector3;
 use preshape_config::Setup;
-use preshape_interfaces::clock::{WakeMode, monotonic_ns};
 use preshape_interfaces::transport::{Endpoint, Listener, Notifier, Publisher, Subscriber, TransportError};
 use preshape_interfaces::{
     Command, HANDS, HandBasePoses, Header, Heartbeat, JointStates, LifeState, MotionStage, ObjectPoses, PlannerStatus, Role, services,
@@ -23,6 +22,7 @@ use preshape_interfaces::{
 use preshape_model::HandModel;
 use preshape_model::geometry::HandShapes;
 use preshape_model::wire::iso_from_pose;
+use preshape_runtime::clock::{WakeMode, monotonic_ns};
 
 use crate::distance::{GroupDistances, Obstacle};
 use crate::grasp_motion::{GraspGoal, GraspMotion, Phase};

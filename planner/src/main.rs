@@ -6,11 +6,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
-use preshape_config::daemon::{DaemonArgs, exit_code, init_logging};
-use preshape_interfaces::runtime::Shutdown;
 use preshape_interfaces::transport::Endpoint;
 use preshape_planner::PlannerLoop;
 use preshape_planner::sequencer::Step;
+use preshape_runtime::daemon::{DaemonArgs, exit_code, init_logging};
+use preshape_runtime::process::Shutdown;
 
 /// The preshape grasp and motion planner.
 #[derive(Debug, Parser)]

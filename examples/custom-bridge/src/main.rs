@@ -6,8 +6,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use custom_bridge::{DelayedHand, DelayedSettings};
-use preshape_bridge::{BridgeDaemon, RunArgs};
-use preshape_config::daemon::{exit_code, init_logging};
+use preshape_bridge::{BridgeDaemon, RunArgs, exit_code, init_logging};
 
 /// A preshape bridge whose hand does what it was commanded a moment ago.
 #[derive(Debug, Parser)]

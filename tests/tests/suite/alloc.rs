@@ -167,8 +167,8 @@ fn no_allocation_per_cycle_in_the_bridge_runner() {
 
 fn runner_does_not_allocate<B: preshape_bridge::Backend>(name: &str, make: fn(&preshape_config::Setup) -> B) {
     use preshape_bridge::Runner;
-    use preshape_interfaces::clock::Manual;
-    use preshape_interfaces::runtime::Shutdown;
+    use preshape_runtime::clock::Manual;
+    use preshape_runtime::process::Shutdown;
 
     assert!(CountingAllocator::installed());
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");

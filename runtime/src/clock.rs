@@ -7,6 +7,15 @@
 
 use core::cell::Cell;
 
+impl From<preshape_config::Wake> for WakeMode {
+    fn from(w: preshape_config::Wake) -> Self {
+        match w {
+            preshape_config::Wake::Event => Self::Event,
+            preshape_config::Wake::Spin => Self::Spin,
+        }
+    }
+}
+
 /// How a loop waits for a deadline or a peer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum WakeMode {

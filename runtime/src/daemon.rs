@@ -1,18 +1,18 @@
-//! What both daemons do before their loop: parse the common command-line options, set up logging,
+//! What every daemon does before its loop: parse the common command-line options, set up logging,
 //! load and override the configuration, pin the loop thread and ask for real-time scheduling.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use preshape_interfaces::runtime::{SchedError, pin_to_core, set_fifo};
+use preshape_config::{ConfigError, Overrides, Setup, Wake};
 
-use crate::{ConfigError, Overrides, Setup, Wake};
+use crate::process::{SchedError, pin_to_core, set_fifo};
 
 /// Command-line options common to both daemons (flatten into a binary's own `clap` arguments).
 #[derive(Debug, Clone, clap::Args)]
 pub struct DaemonArgs {
     /// Configuration file.
-    #[arg(long, default_value = crate::DEFAULT_CONFIG)]
+    #[arg(long, default_value = preshape_config::DEFAULT_CONFIG)]
     pub config: PathBuf,
     /// iceoryx2 domain, overriding `transport.domain`.
     #[arg(long)]
