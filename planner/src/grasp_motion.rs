@@ -104,8 +104,9 @@ pub struct GraspMotion {
     /// A preshape whose base is in place and whose joints have stopped within this of their goal
     /// (held off by the object's repulsion) counts as reached, rad.
     pub settled_joint_tolerance_rad: f64,
-    /// Ticks the joint error has not improved (see `settled_joint_tolerance_rad`), and the best.
-    settle_ticks: u32,
+    /// How long the joint error has not improved (see `settled_joint_tolerance_rad`), s, and the
+    /// best.
+    unimproved_s: f64,
     best_joint_error: f64,
     /// A preshape stalled within this base distance (and the settled joint tolerance) of its
     /// goal counts as reached, m.
@@ -123,12 +124,17 @@ pub struct GraspMotion {
     fitted: bool,
 }
 
+/// A motion that makes less than 5% progress over this window is stalled, s.
+const STALL_WINDOW_S: f64 = 0.3;
+/// A preshape whose joint error has not improved by 1% for this long has settled, s.
+const SETTLE_WINDOW_S: f64 = 0.2;
+
 impl GraspMotion {
     /// A motion of `model` from the commanded state (`base`, `q`) to `goal` (allocates; setup).
     pub fn new(model: &HandModel, options: FieldOptions, base: Isometry3<f64>, q: [f64; NQ], goal: GraspGoal) -> Self {
         Self {
             field: VectorField::new(options, model.collision_links().len()),
-            stall: StallDetector::new(300, 0.05, 3e-3),
+            stall: StallDetector::new(STALL_WINDOW_S, 0.05, 3e-3),
             goal,
             phase: Phase::Approach,
             escape: [None; 2],
@@ -142,7 +148,7 @@ impl GraspMotion {
             position_tolerance_m: 2e-3,
             joint_tolerance_rad: 0.01,
             settled_joint_tolerance_rad: 0.1,
-            settle_ticks: 0,
+            unimproved_s: 0.0,
             best_joint_error: f64::INFINITY,
             held_short_tolerance_m: 0.01,
             escape_height_m: 0.08,
@@ -162,7 +168,7 @@ impl GraspMotion {
         (self.escape, self.escapes) = ([None; 2], 0);
         (self.escape_way, self.escape_out) = (0, None);
         self.motion = Motion::default();
-        (self.settle_ticks, self.best_joint_error) = (0, f64::INFINITY);
+        (self.unimproved_s, self.best_joint_error) = (0.0, f64::INFINITY);
         self.max_torque_nm = 0.0;
         self.fitted = false;
         self.stall.reset();
@@ -303,22 +309,22 @@ impl GraspMotion {
             &mut self.motion,
         );
         if self.phase == Phase::Preshape && report.base_error_m < self.position_tolerance_m {
-            // Settled: no improvement of the joint error by 1% over 200 ticks.
+            // Settled: no improvement of the joint error by 1% for SETTLE_WINDOW_S.
             if report.joint_error_rad < 0.99 * self.best_joint_error {
                 self.best_joint_error = report.joint_error_rad;
-                self.settle_ticks = 0;
+                self.unimproved_s = 0.0;
             } else {
-                self.settle_ticks += 1;
+                self.unimproved_s += dt;
             }
-            let settled = self.settle_ticks >= 200 && report.joint_error_rad < self.settled_joint_tolerance_rad;
+            let settled = self.unimproved_s + 0.5 * dt >= SETTLE_WINDOW_S && report.joint_error_rad < self.settled_joint_tolerance_rad;
             if report.joint_error_rad < self.joint_tolerance_rad || settled {
                 self.phase = Phase::Done;
             }
         } else {
-            (self.settle_ticks, self.best_joint_error) = (0, f64::INFINITY);
+            (self.unimproved_s, self.best_joint_error) = (0.0, f64::INFINITY);
         }
         let stalled =
-            !matches!(self.phase, Phase::Done | Phase::Grasp) && self.stall.update(report.base_error_m + 0.02 * report.joint_error_rad);
+            !matches!(self.phase, Phase::Done | Phase::Grasp) && self.stall.update(report.base_error_m + 0.02 * report.joint_error_rad, dt);
         if stalled && self.phase == Phase::Approach && report.base_error_m < 3.0 * self.waypoint_tolerance_m {
             // Held a little short of the approach point (by the table's repulsion, say): it has
             // done its work; go on to the preshape rather than escape.

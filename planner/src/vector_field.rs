@@ -483,44 +483,51 @@ impl VectorField {
     }
 }
 
-/// Detects a stall: no progress toward the goal over a window, or an oscillation around a point.
+/// Detects a stall: no progress toward the goal over a window of time, or an oscillation around
+/// a point. The window is in seconds, so the detector behaves alike at every control rate.
 ///
 /// # Real-time
 /// [`StallDetector::update`] does not allocate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StallDetector {
-    /// Window length, ticks.
-    pub window: usize,
+    /// Window length, s.
+    pub window_s: f64,
     /// Progress below this fraction of the error over a window is a stall.
     pub min_progress: f64,
     /// Errors below this are "arrived", never a stall, m.
     pub floor_m: f64,
-    ticks: usize,
+    /// Time into the current window, s; `None` before its first tick.
+    elapsed_s: Option<f64>,
     start_error: f64,
 }
 
 impl StallDetector {
-    pub fn new(window: usize, min_progress: f64, floor_m: f64) -> Self {
-        Self { window, min_progress, floor_m, ticks: 0, start_error: f64::INFINITY }
+    pub fn new(window_s: f64, min_progress: f64, floor_m: f64) -> Self {
+        Self { window_s, min_progress, floor_m, elapsed_s: None, start_error: f64::INFINITY }
     }
 
-    /// Feeds the current error (m, joint errors weighted in); true when the window just closed
-    /// without progress.
-    pub fn update(&mut self, error: f64) -> bool {
-        if self.ticks == 0 {
-            self.start_error = error;
-        }
-        self.ticks += 1;
-        if self.ticks < self.window {
+    /// Feeds the current error (m, joint errors weighted in) after a tick of `dt` s; true when
+    /// the window just closed without progress.
+    pub fn update(&mut self, error: f64, dt: f64) -> bool {
+        let elapsed = match self.elapsed_s {
+            None => {
+                self.start_error = error;
+                dt
+            }
+            Some(e) => e + dt,
+        };
+        // The window closes on the tick that reaches it (half a tick early, against rounding).
+        if elapsed + 0.5 * dt < self.window_s {
+            self.elapsed_s = Some(elapsed);
             return false;
         }
-        self.ticks = 0;
+        self.elapsed_s = None;
         error > self.floor_m && error > self.start_error * (1.0 - self.min_progress)
     }
 
     /// Starts a new window (after an escape or a new goal).
     pub fn reset(&mut self) {
-        self.ticks = 0;
+        self.elapsed_s = None;
     }
 }
 

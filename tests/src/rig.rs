@@ -18,18 +18,26 @@ pub fn scene_obstacles(setup: &preshape_config::Setup, extra: &[Obstacle]) -> Ve
     v
 }
 
-/// The embedded simulator driven by position commands, one millisecond a step.
+/// The embedded simulator driven by position commands, one millisecond a step (or the period
+/// given to [`Rig::with_period`]).
 #[derive(Debug)]
 pub struct Rig {
     pub sim: Sim,
     pub frame: preshape_bridge::StateFrame,
     cmd: Command,
     t: u64,
+    period_ns: u64,
 }
 
 impl Rig {
     pub fn new(setup: &preshape_config::Setup) -> Self {
-        let mut rig = Self { sim: Sim::new(setup), frame: preshape_bridge::StateFrame::default(), cmd: Command::default(), t: 1_000_000 };
+        Self::with_period(setup, 1_000_000)
+    }
+
+    /// A rig stepping `period_ns` a step.
+    pub fn with_period(setup: &preshape_config::Setup, period_ns: u64) -> Self {
+        let mut rig =
+            Self { sim: Sim::new(setup), frame: preshape_bridge::StateFrame::default(), cmd: Command::default(), t: 1_000_000, period_ns };
         rig.sim.read_state(rig.t, &mut rig.frame).expect("state");
         rig
     }
@@ -51,7 +59,7 @@ impl Rig {
     /// Sends `cmd` (both hands) and steps 1 ms.
     pub fn cmd_step(&mut self, cmd: &Command) {
         self.sim.write_command(cmd).expect("command");
-        self.t += 1_000_000;
+        self.t += self.period_ns;
         self.sim.read_state(self.t, &mut self.frame).expect("state");
     }
 
@@ -93,6 +101,12 @@ pub fn run_sequence(setup: &preshape_config::Setup, max_s: f64) -> SequenceRun {
 /// sequencer and the simulator are doing: step, each hand's motion phase, errors, group distances,
 /// contacts, who holds the box and the opening area's state.
 pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_every_s: Option<f64>) -> SequenceRun {
+    run_sequence_at(setup, max_s, trace_every_s, 1e-3)
+}
+
+/// [`run_sequence_traced`] at a control period of `period_s` (the sequencer's tick and the
+/// simulator's step).
+pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s: Option<f64>, period_s: f64) -> SequenceRun {
     use preshape_planner::sequencer::{Observed, Sequencer, SequencerOptions, Step};
     let mut run = SequenceRun {
         steps: Vec::new(),
@@ -108,7 +122,7 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
             return run;
         }
     };
-    let mut rig = Rig::new(setup);
+    let mut rig = Rig::with_period(setup, (period_s * 1e9).round() as u64);
     let fixed = preshape_planner::distance::fixed_obstacles(&setup.config);
     let table = fixed[0];
     let mut cmd = Command::default();
@@ -122,10 +136,10 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
             run.violations.push(format!("{what} (first at {t:.3} s)"));
         }
     };
-    for tick in 0..(max_s * 1000.0) as usize {
-        let t = tick as f64 * 1e-3;
+    for tick in 0..(max_s / period_s) as usize {
+        let t = tick as f64 * period_s;
         let f = rig.frame;
-        let step = seq.tick(&Observed { joints: &f.joints, bases: &f.bases, objects: &f.objects }, &fixed, 1e-3, &mut cmd);
+        let step = seq.tick(&Observed { joints: &f.joints, bases: &f.bases, objects: &f.objects }, &fixed, period_s, &mut cmd);
         if run.steps.last().is_some_and(|(s, _)| *s != step) {
             run.steps.push((step, t));
         }
@@ -136,7 +150,7 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
             }
         }
         if let Some(every) = trace_every_s
-            && (tick % ((every * 1000.0).round() as usize).max(1) == 0 || run.steps.last().is_some_and(|(_, at)| *at == t))
+            && (tick % ((every / period_s).round() as usize).max(1) == 0 || run.steps.last().is_some_and(|(_, at)| *at == t))
         {
             let mut line = format!("t={t:7.3} {step:?} held_by={} opening={}", f.objects.held_by, f.objects.camera.opening_state);
             // Each hand's nearest distance to the box, the table and the other hand.
@@ -241,7 +255,7 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
             _ => {}
         }
         rig.cmd_step(&cmd);
-        if tick + 1 == (max_s * 1000.0) as usize {
+        if tick + 1 == (max_s / period_s) as usize {
             run.result = Err(format!("still at step {:?} after {max_s} s", seq.step()));
         }
     }

@@ -539,3 +539,16 @@ fn variants_of_the_scene_are_opened_or_reported_infeasible() {
     assert!(why.contains("infeasible") && why.contains("span"), "{why}");
     assert!(run.steps.is_empty(), "nothing moved: {:?}", run.steps);
 }
+
+/// The control rate is configuration (`loop.rate_hz`): the sequencer opens the paper's box at
+/// 500 Hz and at 2 kHz as it does at 1 kHz (every window of the motion is in seconds, not ticks).
+#[test]
+fn the_papers_box_is_opened_at_500_hz_and_at_2_khz() {
+    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+    for rate_hz in [500.0, 2000.0] {
+        let run = preshape_tests::rig::run_sequence_at(&setup, 120.0, None, 1.0 / rate_hz);
+        assert!(run.result.is_ok(), "at {rate_hz} Hz: {:?}; steps {:?}", run.result, run.steps);
+        assert!(run.violations.is_empty(), "at {rate_hz} Hz: {:#?}", run.violations);
+        assert_eq!(run.found_face, Some(0), "at {rate_hz} Hz the camera found the opening area on +x");
+    }
+}
