@@ -178,12 +178,205 @@ impl Default for SequencerOptions {
 /// Turns about the opening face's normal tried for the crush's and the opening's hand pose.
 const TURNS: usize = 12;
 
-/// Sub-phases of the crush and open steps.
+/// Where the right hand is in the crush or the opening (steps 5 and 6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Work {
+    /// Trying one turn of the hand's pose a tick ([`Sequencer::pose_at_turn`]).
+    Choosing,
+    /// Moving to the chosen pose through the field.
     Approach,
+    /// Along the face's normal: pressing (crush) or reaching for the flap (open).
     Press,
+    /// Back out: after the crush, or pulling the flap.
     Retreat,
+}
+
+/// What the right hand does to the opening area: step 5's crush or step 6's opening. Every way the
+/// two differ is one of these methods.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Tool {
+    Crush,
+    Open,
+}
+
+impl Tool {
+    fn step(self) -> Step {
+        match self {
+            Tool::Crush => Step::Crush,
+            Tool::Open => Step::Open,
+        }
+    }
+
+    /// The hand's joints at its pose: fingers slightly bent to press with the middle fingertip,
+    /// or curled out of the way of the thumb.
+    fn joints(self, model: &HandModel) -> [f64; NQ] {
+        const CRUSH: [(&str, f64); 3] = [("index_flex_joint", 0.2), ("middle_flex_joint", 0.2), ("ring_flex_joint", 0.2)];
+        const OPEN: [(&str, f64); 6] = [
+            ("index_flex_joint", 1.3),
+            ("middle_flex_joint", 1.3),
+            ("ring_flex_joint", 1.3),
+            ("index_pip_joint", 1.3),
+            ("middle_pip_joint", 1.3),
+            ("ring_pip_joint", 1.3),
+        ];
+        let mut q = model.open();
+        let flex: &[(&str, f64)] = match self {
+            Tool::Crush => &CRUSH,
+            Tool::Open => &OPEN,
+        };
+        for (name, v) in flex {
+            if let Some(i) = preshape_interfaces::JOINT_NAMES.iter().position(|j| j == name) {
+                q[i] = *v;
+            }
+        }
+        model.clamp_to_limits(&mut q);
+        q
+    }
+
+    /// The fingertip placed in front of the area, and how far in front, m.
+    fn finger(self) -> (Finger, f64) {
+        match self {
+            Tool::Crush => (Finger::Middle, 0.03),
+            Tool::Open => (Finger::Thumb, 0.02),
+        }
+    }
+
+    /// The fingers that close in the motion's grasp stage (thumb, index, middle, ring).
+    fn closing(self) -> [bool; 4] {
+        match self {
+            Tool::Crush => [false, true, true, false],
+            Tool::Open => [true, false, false, false],
+        }
+    }
+
+    /// The approach's desired collision: the crush's keeps the whole hand 2 cm clear of the box
+    /// (an ordinary obstacle: its pose stops 3 cm short); the opening's lets the thumb touch it.
+    fn contact(self) -> (Contact, Option<usize>) {
+        match self {
+            Tool::Crush => (Contact::None, None),
+            Tool::Open => (Contact::ThumbTouches, Some(0)),
+        }
+    }
+
+    fn torque_nm(self, o: &SequencerOptions) -> f64 {
+        match self {
+            Tool::Crush => o.crush_torque_nm,
+            Tool::Open => o.grasp_torque_nm,
+        }
+    }
+
+    /// Whether the press has done its work: the area crushed, or the thumb tip at the flap.
+    fn pressed(self, objects: &ObjectPoses, thumb_tip: &Point3<f64>, area: &(Point3<f64>, Vector3<f64>)) -> bool {
+        match self {
+            Tool::Crush => objects.camera.opening_state >= opening_state::CRUSHED,
+            Tool::Open => (thumb_tip - area.0).dot(&area.1) < 0.004,
+        }
+    }
+
+    fn retreat_speed_m_s(self, o: &SequencerOptions) -> f64 {
+        match self {
+            Tool::Crush => 0.1,
+            Tool::Open => o.press_speed_m_s,
+        }
+    }
+
+    fn what_the_press_does(self) -> &'static str {
+        match self {
+            Tool::Crush => "pressed",
+            Tool::Open => "reached for the flap",
+        }
+    }
+}
+
+/// The step under way, with what only it needs (paper Table I; the hand-over of task 3 split into
+/// regrasp and release).
+#[derive(Debug)]
+enum State {
+    /// Step 1: the right hand's motion to its planned grasp, closed once there.
+    Grasp,
+    /// Step 2: the camera search with the box in the right hand; then the regrasp plan asked of
+    /// the planning thread.
+    Search {
+        search: CameraSearch,
+        /// How many of the search's views have been raised clear of what lies below.
+        views_raised: usize,
+        /// A regrasp plan was asked for and has not come yet.
+        awaiting_plan: bool,
+    },
+    /// Step 3: the left hand's motion to its grasp, kept on the box as it moves.
+    Regrasp,
+    /// Step 4: the right hand opens, then backs off (from `from`, once it started to).
+    Release {
+        from: Option<Vector3<f64>>,
+    },
+    /// Steps 5 and 6.
+    Work {
+        tool: Tool,
+        work: Work,
+        /// How far the press or the retreat has gone, m.
+        pressed_m: f64,
+        /// Turns tried for the hand's pose, and the clearest so far: clearance, pose, approach.
+        turns_tried: usize,
+        best_turn: Option<(f64, Isometry3<f64>, Isometry3<f64>)>,
+    },
+    Done,
+    Failed,
+}
+
+impl State {
+    fn step(&self) -> Step {
+        match self {
+            State::Grasp => Step::Grasp,
+            State::Search { .. } => Step::Search,
+            State::Regrasp => Step::Regrasp,
+            State::Release { .. } => Step::Release,
+            State::Work { tool, .. } => tool.step(),
+            State::Done => Step::Done,
+            State::Failed => Step::Failed,
+        }
+    }
+
+    fn work(tool: Tool) -> Self {
+        State::Work { tool, work: Work::Choosing, pressed_m: 0.0, turns_tried: 0, best_turn: None }
+    }
+}
+
+/// This tick's world, from the bridge's report: what every step reads.
+#[derive(Debug, Clone, Copy)]
+struct World<'a> {
+    obs: &'a Observed<'a>,
+    box_pose: Isometry3<f64>,
+    box_size: Vector3<f64>,
+    /// The opening area on the face found (the configured one until then): world centre and
+    /// outward normal.
+    area: (Point3<f64>, Vector3<f64>),
+    /// What does not move: the table, then the scene's obstacles.
+    fixed: &'a [Obstacle],
+    dt: f64,
+}
+
+impl World<'_> {
+    fn contacts(&self, h: usize) -> u32 {
+        self.obs.joints.hands[h].contact_groups
+    }
+
+    fn thumb_and_fingers(&self, h: usize) -> bool {
+        self.contacts(h) & (1 << Group::Thumb.index()) != 0 && self.contacts(h) & (1 << Group::Fingers.index()) != 0
+    }
+
+    fn held_by(&self, h: usize) -> bool {
+        self.obs.objects.held_by == h as i32
+    }
+}
+
+/// A pose of the right hand to try for the crush or the opening: `finger`'s tip (joints `q`) at
+/// `tip`, pointing along `-normal`.
+#[derive(Debug, Clone, Copy)]
+struct TurnQuery<'a> {
+    q: &'a [f64; NQ],
+    finger: Finger,
+    tip: Point3<f64>,
+    normal: Vector3<f64>,
 }
 
 /// The sequencer.
@@ -192,10 +385,8 @@ pub struct Sequencer {
     models: [HandModel; HANDS],
     /// Makes the regrasp plan after the search, off the control thread.
     worker: PlanningWorker,
-    /// A regrasp plan was asked for and has not come yet.
-    awaiting_plan: bool,
     options: SequencerOptions,
-    step: Step,
+    state: State,
     step_s: f64,
     settled_s: f64,
     failure: Option<String>,
@@ -203,13 +394,8 @@ pub struct Sequencer {
     /// from the box), allocated once and retargeted; `active` says which drives its hand.
     motions: [GraspMotion; HANDS],
     active: [bool; HANDS],
-    search: Option<CameraSearch>,
-    /// How many of the search's views have been raised clear of what lies below.
-    views_raised: usize,
     /// The face the camera found.
     found: Option<Face>,
-    work: Work,
-    pressed_m: f64,
     /// Commanded state of each hand (what goes out when no motion drives it).
     base: [Isometry3<f64>; HANDS],
     q: [[f64; NQ]; HANDS],
@@ -225,17 +411,11 @@ pub struct Sequencer {
     /// Scratch kinematics and shapes of the right hand, for placing a fingertip.
     scratch: Frames,
     scratch_shapes: HandShapes,
-    /// The box pose the left hand's goal is placed relative to (during the regrasp).
+    /// The box pose the left hand's goal is placed relative to (from the search's plan request on).
     regrasp_box: Isometry3<f64>,
     /// The way the right hand came to its first grasp, reversed, in its base frame (unit): the
     /// way its fingers leave the box when it lets go.
     retreat_in_hand: Vector3<f64>,
-    /// Where the right hand's base was when it began to back off from the box.
-    release_from: Vector3<f64>,
-    /// Turns tried for the crush's or the opening's pose, and the clearest so far (see
-    /// [`Self::pose_at_turn`]).
-    turns_tried: usize,
-    best_turn: Option<(f64, Isometry3<f64>, Isometry3<f64>)>,
     /// The hands as the bridge reported them this tick.
     measured_base: [Isometry3<f64>; HANDS],
     measured_q: [[f64; NQ]; HANDS],
@@ -279,28 +459,20 @@ impl Sequencer {
             retreat_in_hand: (goal.base.rotation.inverse() * (goal.via.translation.vector - goal.base.translation.vector))
                 .try_normalize(1e-9)
                 .unwrap_or_else(Vector3::zeros),
-            release_from: Vector3::zeros(),
-            turns_tried: 0,
-            best_turn: None,
             measured_q: [[0.0; NQ]; HANDS],
             shapes: [HandShapes::new(&models[0]), HandShapes::new(&models[1])],
             base: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
             q: [models[0].open(), models[1].open()],
             models,
             worker: PlanningWorker::start(procedure, scene, planner).map_err(|e| format!("starting the planning thread: {e}"))?,
-            awaiting_plan: false,
             options,
-            step: Step::Grasp,
+            state: State::Grasp,
             step_s: 0.0,
             settled_s: 0.0,
             failure: None,
             motions: [right, left],
             active: [true, false],
-            search: None,
-            views_raised: 0,
             found: None,
-            work: Work::Approach,
-            pressed_m: 0.0,
             torque: [0.0; HANDS],
             started: false,
             obstacles: Vec::with_capacity(2 + c.scene.obstacles.len() + links),
@@ -311,7 +483,7 @@ impl Sequencer {
     }
 
     pub fn step(&self) -> Step {
-        self.step
+        self.state.step()
     }
 
     /// What hand `h`'s motion reported on its last tick (while one drives it).
@@ -334,18 +506,17 @@ impl Sequencer {
         self.step_s
     }
 
-    fn fail(&mut self, why: String) {
-        self.failure = Some(format!("step {} ({}): {why}", self.step.task(), self.step.name()));
-        self.step = Step::Failed;
+    /// Step `step` failed for `why`: the sequence stops (the failure's message allocates).
+    fn fail(&mut self, step: Step, why: String) -> State {
+        self.failure = Some(format!("step {} ({}): {why}", step.task(), step.name()));
+        State::Failed
     }
 
-    fn next(&mut self, step: Step) {
-        (self.turns_tried, self.best_turn) = (0, None);
-        self.step = step;
+    /// Enters `next`: its time and its settle time start from zero.
+    fn enter(&mut self, next: State) -> State {
         self.step_s = 0.0;
         self.settled_s = 0.0;
-        self.work = Work::Approach;
-        self.pressed_m = 0.0;
+        next
     }
 
     /// True once `cond` has held for the settle time.
@@ -355,10 +526,10 @@ impl Sequencer {
     }
 
     /// Box, table, the scene's obstacles and the other hand's links, from the measured state.
-    fn fill_obstacles(&mut self, hand: usize, box_pose: &Isometry3<f64>, box_size: &Vector3<f64>, fixed: &[Obstacle]) {
+    fn fill_obstacles(&mut self, hand: usize, w: &World<'_>) {
         self.obstacles.clear();
-        self.obstacles.push(Obstacle::new(box_size, box_pose));
-        for o in fixed {
+        self.obstacles.push(Obstacle::new(&w.box_size, &w.box_pose));
+        for o in w.fixed {
             if self.obstacles.len() < self.obstacles.capacity() {
                 self.obstacles.push(*o);
             }
@@ -376,8 +547,38 @@ impl Sequencer {
     /// `fixed` is what does not move: the table, then the scene's obstacles
     /// ([`crate::distance::fixed_obstacles`]).
     pub fn tick(&mut self, obs: &Observed<'_>, fixed: &[Obstacle], dt: f64, cmd: &mut Command) -> Step {
-        let Some(box_pose) = iso_from_pose(&obs.objects.box_pose) else { return self.step };
-        let box_size = Vector3::from(obs.objects.box_size_m);
+        let Some(box_pose) = iso_from_pose(&obs.objects.box_pose) else { return self.step() };
+        self.measure(obs);
+        let w = World { obs, box_pose, box_size: Vector3::from(obs.objects.box_size_m), area: self.opening_area(&box_pose), fixed, dt };
+        self.step_s += dt;
+        let step = self.step();
+        let state = std::mem::replace(&mut self.state, State::Failed);
+        let state = if self.step_s > step.timeout_s() {
+            let s = self.step_s;
+            self.fail(step, format!("timed out after {s:.1} s"))
+        } else {
+            match state {
+                State::Grasp => self.grasp(&w),
+                State::Search { search, views_raised, awaiting_plan } => self.search(search, views_raised, awaiting_plan, &w),
+                State::Regrasp => self.regrasp(&w),
+                State::Release { from } => self.release(from, &w),
+                work @ State::Work { .. } => self.work_on_opening(work, &w),
+                done @ (State::Done | State::Failed) => done,
+            }
+        };
+        self.state = self.watch(state, &w);
+        for h in 0..HANDS {
+            let hc = &mut cmd.hands[h];
+            hc.mode = if matches!(self.state, State::Failed) { CommandMode::Hold } else { CommandMode::Position } as u32;
+            hc.joint_position_rad = self.q[h];
+            hc.base_target = pose_from_iso(&self.base[h]);
+            hc.max_torque_nm = self.torque[h];
+        }
+        self.step()
+    }
+
+    /// Both hands as the bridge reports them; on the first tick, the commanded state too.
+    fn measure(&mut self, obs: &Observed<'_>) {
         let mut measured = [Isometry3::identity(); HANDS];
         for (h, at) in measured.iter_mut().enumerate() {
             if let Some(b) = iso_from_pose(&obs.bases.poses[h]) {
@@ -392,202 +593,189 @@ impl Sequencer {
         }
         if !self.started {
             self.base = measured;
-            for (q, js) in self.q.iter_mut().zip(&obs.joints.hands) {
-                *q = js.position_rad;
-            }
+            self.q = self.measured_q;
             self.motions[RIGHT].reset(measured[RIGHT], self.q[RIGHT]);
             self.started = true;
         }
-        self.step_s += dt;
-        if self.step_s > self.step.timeout_s() {
-            let s = self.step_s;
-            self.fail(format!("timed out after {s:.1} s"));
-        }
-        let contacts = |h: usize| obs.joints.hands[h].contact_groups;
-        let thumb_and_fingers =
-            |h: usize| contacts(h) & (1 << Group::Thumb.index()) != 0 && contacts(h) & (1 << Group::Fingers.index()) != 0;
-        let area = self.opening_area(&box_pose);
-        match self.step {
-            Step::Grasp => {
-                let phase = self.drive_grasp(RIGHT, &box_pose, &box_size, fixed, dt);
-                let held = obs.objects.held_by == RIGHT as i32;
-                if phase == Some(Phase::Grasp) && self.settled(held, dt) {
-                    let camera = Point3::from(self.camera);
-                    self.search = Some(CameraSearch::new(self.base[RIGHT], box_pose, &box_size, &camera, SearchOptions::default()));
-                    self.views_raised = 0;
-                    self.active[RIGHT] = false;
-                    self.next(Step::Search);
-                }
-            }
-            Step::Search => {
-                // The waiting left hand backs off 15 cm from the box (horizontally), out of the way
-                // of the box the right hand lifts and turns.
-                let mut away = self.base[LEFT].translation.vector - box_pose.translation.vector;
-                away.z = 0.0;
-                if self.step_s <= 1.0
-                    && let Some(u) = away.try_normalize(1e-9)
-                {
-                    self.base[LEFT].translation.vector += u * (0.15 * dt);
-                }
-                // First, one view a tick, the views are raised clear of what lies below; the box
-                // stays where it is meanwhile (a dozen ticks).
-                let raising = self.views_raised < crate::search::VIEWS;
-                if raising {
-                    if let Some(mut s) = self.search.take() {
-                        self.keep_view_above(&mut s, self.views_raised, &box_size, fixed);
-                        self.search = Some(s);
-                    }
-                    self.views_raised += 1;
-                }
-                let Some(s) = self.search.as_mut() else {
-                    self.fail("no search under way".to_owned());
-                    return self.step;
-                };
-                if self.awaiting_plan {
-                    // The right hand holds the box where the camera saw the area until the
-                    // planning thread answers.
-                    match self.worker.poll() {
-                        Some(Ok(goal)) => {
-                            self.awaiting_plan = false;
-                            // Planned on the box where it was when asked; placed on the box where
-                            // it is now (it may have settled in the hand since).
-                            let goal = goal.moved(&(box_pose * self.regrasp_box.inverse()));
-                            self.regrasp_box = box_pose;
-                            match self.left_clear_of_right(&goal) {
-                                Ok(()) => {
-                                    self.start_motion(LEFT, goal);
-                                    self.next(Step::Regrasp);
-                                }
-                                Err(why) => self.fail(why),
-                            }
-                        }
-                        Some(Err(why)) => {
-                            self.awaiting_plan = false;
-                            self.fail(why);
-                        }
-                        None => {}
-                    }
-                } else if !raising {
-                    match s.tick(&obs.objects.camera, dt) {
-                        SearchPhase::Found(f) => {
-                            self.base[RIGHT] = s.base;
-                            self.found = Some(Face(f as u8));
-                            self.worker.request(RegraspRequest { face: Face(f as u8), box_now: box_pose });
-                            self.regrasp_box = box_pose;
-                            self.awaiting_plan = true;
-                        }
-                        SearchPhase::NotFound => {
-                            self.fail("the camera did not see the opening area on any face it was shown".to_owned());
-                        }
-                        _ => self.base[RIGHT] = s.base,
-                    }
-                }
-                if obs.objects.held_by != RIGHT as i32 && self.step == Step::Search {
-                    self.fail("the box left the right hand".to_owned());
-                }
-            }
-            Step::Regrasp => {
-                // The left hand's goal keeps its place on the box, should the box move in the
-                // right hand.
-                let moved = box_pose * self.regrasp_box.inverse();
-                if moved.translation.vector.norm() > 1e-5 || moved.rotation.angle() > 1e-5 {
-                    self.motions[LEFT].follow(&moved);
-                    self.regrasp_box = box_pose;
-                }
-                let phase = self.drive_grasp(LEFT, &box_pose, &box_size, fixed, dt);
-                if phase == Some(Phase::Grasp) && self.settled(thumb_and_fingers(LEFT), dt) {
-                    self.next(Step::Release);
-                }
-            }
-            Step::Release => {
-                // Open the fingers where they are, then back off from the box the way the hand came
-                // to it, through the field (around the left hand).
-                if self.step_s <= 0.5 {
-                    let open = self.models[RIGHT].open();
-                    preshape_model::motion::step_joints_toward(&self.models[RIGHT], &mut self.q[RIGHT], &open, dt);
-                } else {
-                    if !self.active[RIGHT] {
-                        // Back along the first grasp's approach (the fingers leave the box the way they
-                        // came; the box's centre may lie off to one side of a grasp near its end),
-                        // and away from the left hand's palm.
-                        let palm_of =
-                            |sh: &HandShapes| sh.poses[sh.groups.iter().position(|g| *g == Group::Palm).unwrap_or(0)].translation.vector;
-                        let palm = palm_of(&self.shapes[RIGHT]);
-                        let unit = |v: Vector3<f64>| v.try_normalize(1e-9).unwrap_or_else(Vector3::zeros);
-                        let retreat = self.base[RIGHT].rotation * self.retreat_in_hand;
-                        let mut away = retreat + unit(palm - palm_of(&self.shapes[LEFT])) * 0.7;
-                        // And away from an obstacle nearby (within 30 cm, horizontally).
-                        for o in fixed.iter().skip(1) {
-                            let mut from = palm - o.center;
-                            from.z = 0.0;
-                            if from.norm() < 0.3 + o.radius {
-                                away += unit(from) * 0.7;
-                            }
-                        }
-                        // Never down toward the table (a hand that held the box from below).
-                        away.z = away.z.max(0.3);
-                        let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::z);
-                        let mut back = self.base[RIGHT];
-                        self.release_from = back.translation.vector;
-                        back.translation.vector += away * self.options.back_off_m;
-                        self.start_motion(RIGHT, GraspGoal { base: back, q: self.models[RIGHT].open(), via: back, fingers: [false; 4] });
-                    }
-                    self.fill_obstacles(RIGHT, &box_pose, &box_size, fixed);
-                    let m = &mut self.motions[RIGHT];
-                    let st = m.tick(&self.models[RIGHT], &self.obstacles, None, Contact::None, false, dt);
-                    self.status[RIGHT] = Some(st);
-                    (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
-                    // Clear: at its goal, or half way there with no link within the field's influence
-                    // of anything (an obstacle may keep it from the goal itself).
-                    let gone = (self.measured_base[RIGHT].translation.vector - self.release_from).norm() >= 0.5 * self.options.back_off_m
-                        && st.field.min_distance_m.iter().all(|d| d.is_infinite());
-                    let clear = obs.objects.held_by == LEFT as i32
-                        && contacts(RIGHT) == 0
-                        && (matches!(st.phase, Phase::Preshape | Phase::Done) || gone);
-                    if self.settled(clear, dt) && self.step_s > 1.5 {
-                        self.active[RIGHT] = false;
-                        self.next(Step::Crush);
-                    }
-                }
-            }
-            Step::Crush | Step::Open => self.work_on_opening(obs, &box_pose, &box_size, fixed, &area, dt),
-            Step::Done | Step::Failed => {}
+    }
+
+    /// What fails any step: a hand's motion stuck (too many escapes), the left hand losing the
+    /// box once it holds it alone.
+    fn watch(&mut self, state: State, w: &World<'_>) -> State {
+        let step = state.step();
+        if matches!(state, State::Failed) {
+            return state;
         }
         for (h, name) in [(RIGHT, "right"), (LEFT, "left")] {
-            if let Some(st) = self.status[h].filter(|st| self.active[h] && st.escapes > self.options.max_escapes)
-                && self.step != Step::Failed
-            {
-                self.fail(format!(
+            if let Some(st) = self.status[h].filter(|st| self.active[h] && st.escapes > self.options.max_escapes) {
+                let why = format!(
                     "the {name} hand's motion is stuck: {} escapes from stalls, still {:.0} mm from its goal",
                     st.escapes,
                     st.field.base_error_m * 1e3
-                ));
+                );
+                return self.fail(step, why);
             }
         }
-        if matches!(self.step, Step::Crush | Step::Open | Step::Done) && obs.objects.held_by != LEFT as i32 {
-            self.fail("the left hand lost the box".to_owned());
+        if matches!(step, Step::Crush | Step::Open | Step::Done) && !w.held_by(LEFT) {
+            return self.fail(step, "the left hand lost the box".to_owned());
         }
-        for h in 0..HANDS {
-            let hc = &mut cmd.hands[h];
-            hc.mode = if self.step == Step::Failed { CommandMode::Hold } else { CommandMode::Position } as u32;
-            hc.joint_position_rad = self.q[h];
-            hc.base_target = pose_from_iso(&self.base[h]);
-            hc.max_torque_nm = self.torque[h];
+        state
+    }
+
+    /// Step 1: to the planned grasp and closed; on to the search once the right hand holds the box.
+    fn grasp(&mut self, w: &World<'_>) -> State {
+        let phase = self.drive_grasp(RIGHT, w);
+        if phase == Some(Phase::Grasp) && self.settled(w.held_by(RIGHT), w.dt) {
+            let camera = Point3::from(self.camera);
+            let search = CameraSearch::new(self.base[RIGHT], w.box_pose, &w.box_size, &camera, SearchOptions::default());
+            self.active[RIGHT] = false;
+            return self.enter(State::Search { search, views_raised: 0, awaiting_plan: false });
         }
-        self.step
+        State::Grasp
+    }
+
+    /// Step 2: the views raised clear of what lies below (one a tick), the search, then the
+    /// regrasp plan from the planning thread; on to the regrasp once it comes.
+    fn search(&mut self, mut search: CameraSearch, mut views_raised: usize, mut awaiting_plan: bool, w: &World<'_>) -> State {
+        let dt = w.dt;
+        // The waiting left hand backs off 15 cm from the box (horizontally), out of the way of the
+        // box the right hand lifts and turns.
+        let mut away = self.base[LEFT].translation.vector - w.box_pose.translation.vector;
+        away.z = 0.0;
+        if self.step_s <= 1.0
+            && let Some(u) = away.try_normalize(1e-9)
+        {
+            self.base[LEFT].translation.vector += u * (0.15 * dt);
+        }
+        // First, one view a tick, the views are raised clear of what lies below; the box stays
+        // where it is meanwhile (a dozen ticks).
+        let raising = views_raised < crate::search::VIEWS;
+        if raising {
+            self.keep_view_above(&mut search, views_raised, &w.box_size, w.fixed);
+            views_raised += 1;
+        }
+        if awaiting_plan {
+            // The right hand holds the box where the camera saw the area until the planning
+            // thread answers.
+            match self.worker.poll() {
+                Some(Ok(goal)) => {
+                    // Planned on the box where it was when asked; placed on the box where it is
+                    // now (it may have settled in the hand since).
+                    let goal = goal.moved(&(w.box_pose * self.regrasp_box.inverse()));
+                    self.regrasp_box = w.box_pose;
+                    return match self.left_clear_of_right(&goal) {
+                        Ok(()) => {
+                            self.start_motion(LEFT, goal);
+                            self.enter(State::Regrasp)
+                        }
+                        Err(why) => self.fail(Step::Search, why),
+                    };
+                }
+                Some(Err(why)) => return self.fail(Step::Search, why),
+                None => {}
+            }
+        } else if !raising {
+            match search.tick(&w.obs.objects.camera, dt) {
+                SearchPhase::Found(f) => {
+                    self.base[RIGHT] = search.base;
+                    self.found = Some(Face(f as u8));
+                    self.worker.request(RegraspRequest { face: Face(f as u8), box_now: w.box_pose });
+                    self.regrasp_box = w.box_pose;
+                    awaiting_plan = true;
+                }
+                SearchPhase::NotFound => {
+                    return self.fail(Step::Search, "the camera did not see the opening area on any face it was shown".to_owned());
+                }
+                _ => self.base[RIGHT] = search.base,
+            }
+        }
+        if !w.held_by(RIGHT) {
+            return self.fail(Step::Search, "the box left the right hand".to_owned());
+        }
+        State::Search { search, views_raised, awaiting_plan }
+    }
+
+    /// Step 3: the left hand to its grasp, its goal kept on the box; on to the release once its
+    /// thumb and fingers are on the box.
+    fn regrasp(&mut self, w: &World<'_>) -> State {
+        // The left hand's goal keeps its place on the box, should the box move in the right hand.
+        let moved = w.box_pose * self.regrasp_box.inverse();
+        if moved.translation.vector.norm() > 1e-5 || moved.rotation.angle() > 1e-5 {
+            self.motions[LEFT].follow(&moved);
+            self.regrasp_box = w.box_pose;
+        }
+        let phase = self.drive_grasp(LEFT, w);
+        if phase == Some(Phase::Grasp) && self.settled(w.thumb_and_fingers(LEFT), w.dt) {
+            return self.enter(State::Release { from: None });
+        }
+        State::Regrasp
+    }
+
+    /// Step 4: open the fingers where they are, then back off from the box the way the hand came
+    /// to it, through the field (around the left hand); on to the crush once clear.
+    fn release(&mut self, mut from: Option<Vector3<f64>>, w: &World<'_>) -> State {
+        if self.step_s <= 0.5 {
+            let open = self.models[RIGHT].open();
+            preshape_model::motion::step_joints_toward(&self.models[RIGHT], &mut self.q[RIGHT], &open, w.dt);
+            return State::Release { from };
+        }
+        if !self.active[RIGHT] {
+            let back = self.back_off_pose(w.fixed);
+            from = Some(self.base[RIGHT].translation.vector);
+            self.start_motion(RIGHT, GraspGoal { base: back, q: self.models[RIGHT].open(), via: back, fingers: [false; 4] });
+        }
+        self.fill_obstacles(RIGHT, w);
+        let m = &mut self.motions[RIGHT];
+        let st = m.tick(&self.models[RIGHT], &self.obstacles, None, Contact::None, false, w.dt);
+        self.status[RIGHT] = Some(st);
+        (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
+        // Clear: at its goal, or half way there with no link within the field's influence of
+        // anything (an obstacle may keep it from the goal itself).
+        let start = from.unwrap_or(self.base[RIGHT].translation.vector);
+        let gone = (self.measured_base[RIGHT].translation.vector - start).norm() >= 0.5 * self.options.back_off_m
+            && st.field.min_distance_m.iter().all(|d| d.is_infinite());
+        let clear = w.held_by(LEFT) && w.contacts(RIGHT) == 0 && (matches!(st.phase, Phase::Preshape | Phase::Done) || gone);
+        if self.settled(clear, w.dt) && self.step_s > 1.5 {
+            self.active[RIGHT] = false;
+            return self.enter(State::work(Tool::Crush));
+        }
+        State::Release { from }
+    }
+
+    /// Where the right hand backs off to after the hand-over: back along its first grasp's
+    /// approach (the fingers leave the box the way they came; the box's centre may lie off to one
+    /// side of a grasp near its end), away from the left hand's palm and from any obstacle within
+    /// 30 cm, never down toward the table (a hand that held the box from below).
+    fn back_off_pose(&self, fixed: &[Obstacle]) -> Isometry3<f64> {
+        let palm_of = |sh: &HandShapes| sh.poses[sh.groups.iter().position(|g| *g == Group::Palm).unwrap_or(0)].translation.vector;
+        let palm = palm_of(&self.shapes[RIGHT]);
+        let unit = |v: Vector3<f64>| v.try_normalize(1e-9).unwrap_or_else(Vector3::zeros);
+        let retreat = self.base[RIGHT].rotation * self.retreat_in_hand;
+        let mut away = retreat + unit(palm - palm_of(&self.shapes[LEFT])) * 0.7;
+        for o in fixed.iter().skip(1) {
+            let mut from = palm - o.center;
+            from.z = 0.0;
+            if from.norm() < 0.3 + o.radius {
+                away += unit(from) * 0.7;
+            }
+        }
+        away.z = away.z.max(0.3);
+        let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::z);
+        let mut back = self.base[RIGHT];
+        back.translation.vector += away * self.options.back_off_m;
+        back
     }
 
     /// One tick of hand `h`'s grasp motion (avoiding the box, the table, the obstacles and the
-    /// other hand),
-    /// closing once at the preshape; its phase, `None` when no motion drives the hand.
-    fn drive_grasp(&mut self, h: usize, box_pose: &Isometry3<f64>, box_size: &Vector3<f64>, fixed: &[Obstacle], dt: f64) -> Option<Phase> {
+    /// other hand), closing once at the preshape; its phase, `None` when no motion drives the hand.
+    fn drive_grasp(&mut self, h: usize, w: &World<'_>) -> Option<Phase> {
         if !self.active[h] {
             return None;
         }
-        self.fill_obstacles(h, box_pose, box_size, fixed);
+        self.fill_obstacles(h, w);
         let m = &mut self.motions[h];
         m.limit_lead(&self.measured_base[h], &self.measured_q[h], self.options.max_lead_m, self.options.max_lead_rad);
-        let st = m.tick(&self.models[h], &self.obstacles, Some(0), Contact::None, false, dt);
+        let st = m.tick(&self.models[h], &self.obstacles, Some(0), Contact::None, false, w.dt);
         self.status[h] = Some(st);
         if st.phase == Phase::Done {
             m.close(self.options.grasp_torque_nm);
@@ -658,151 +846,117 @@ impl Sequencer {
         Ok(())
     }
 
-    /// Turn `k` of the twelve ([`TURNS`]) about `n` for the right hand's pose that puts
-    /// `finger`'s tip (joints `q`) at `tip`, pointing along `-n`, and its approach point 10 cm
-    /// out along `n`: how clear the hand keeps of the left hand, the table, the obstacles and the
-    /// box (at the pose and at the approach point; capped at 5 cm), the pose and the approach point.
-    /// The crush and the opening try one turn per tick and take the clearest, the smallest turn
-    /// from the hand's present orientation among equals. No allocation (scratch kinematics).
-    #[allow(clippy::too_many_arguments)]
-    fn pose_at_turn(
-        &mut self,
-        k: usize,
-        q: &[f64; NQ],
-        finger: Finger,
-        tip: &Point3<f64>,
-        n: &Vector3<f64>,
-        box_pose: &Isometry3<f64>,
-        box_size: &Vector3<f64>,
-        fixed: &[Obstacle],
-    ) -> (f64, Isometry3<f64>, Isometry3<f64>) {
+    /// Turn `k` of the twelve ([`TURNS`]) about the query's normal for the right hand's pose that
+    /// puts its finger's tip at the query's point, pointing against the normal, and its approach
+    /// point 10 cm out along the normal: how clear the hand keeps of the left hand, the table, the
+    /// obstacles and the box (at the pose and at the approach point; capped at 5 cm), the pose and
+    /// the approach point. The crush and the opening try one turn per tick and take the clearest,
+    /// the smallest turn from the hand's present orientation among equals. No allocation (scratch
+    /// kinematics).
+    fn pose_at_turn(&mut self, k: usize, t: &TurnQuery<'_>, w: &World<'_>) -> (f64, Isometry3<f64>, Isometry3<f64>) {
         // The box, then what does not move (the other hand is measured on its own).
         self.obstacles.clear();
-        self.obstacles.push(Obstacle::new(box_size, box_pose));
-        for o in fixed {
+        self.obstacles.push(Obstacle::new(&w.box_size, &w.box_pose));
+        for o in w.fixed {
             if self.obstacles.len() < self.obstacles.capacity() {
                 self.obstacles.push(*o);
             }
         }
         let obstacles = &self.obstacles;
         let model = &self.models[RIGHT];
-        let axis = nalgebra::Unit::new_normalize(*n);
-        {
-            // 0, +30, -30, +60, ... degrees: the smaller turns first.
-            let turn = k.div_ceil(2) as f64 * if k.is_multiple_of(2) { -1.0 } else { 1.0 } * core::f64::consts::PI / 6.0;
-            let from = nalgebra::UnitQuaternion::from_axis_angle(&axis, turn) * self.base[RIGHT].rotation;
-            let pre = model.place_fingertip(&mut self.scratch, &from, q, finger, tip, &-n);
-            let via = Isometry3::from_parts(Translation3::from(pre.translation.vector + n * 0.10), pre.rotation);
-            let mut clear = f64::INFINITY;
-            for pose in [&pre, &via] {
-                model.forward(pose, q, &mut self.scratch);
-                self.scratch_shapes.update(model, &self.scratch);
-                // The pressing fingertip is in front of the box by design; the box counts for the
-                // palm and the thumb only.
-                let d = crate::distance::GroupDistances::measure(&self.scratch_shapes, obstacles, Some(&self.shapes[LEFT])).0;
-                let to_box = d[Group::Palm.index()].min(d[Group::Thumb.index()]);
-                let others = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[1..], Some(&self.shapes[LEFT])).0;
-                clear = clear.min(to_box).min(others.iter().fold(f64::INFINITY, |a, &b| a.min(b)));
-            }
-            // Clearance beyond 5 cm buys nothing.
-            (clear.min(0.05), pre, via)
+        let n = t.normal;
+        let axis = nalgebra::Unit::new_normalize(n);
+        // 0, +30, -30, +60, ... degrees: the smaller turns first.
+        let turn = k.div_ceil(2) as f64 * if k.is_multiple_of(2) { -1.0 } else { 1.0 } * core::f64::consts::PI / 6.0;
+        let from = nalgebra::UnitQuaternion::from_axis_angle(&axis, turn) * self.base[RIGHT].rotation;
+        let pre = model.place_fingertip(&mut self.scratch, &from, t.q, t.finger, &t.tip, &-n);
+        let via = Isometry3::from_parts(Translation3::from(pre.translation.vector + n * 0.10), pre.rotation);
+        let mut clear = f64::INFINITY;
+        for pose in [&pre, &via] {
+            model.forward(pose, t.q, &mut self.scratch);
+            self.scratch_shapes.update(model, &self.scratch);
+            // The pressing fingertip is in front of the box by design; the box counts for the
+            // palm and the thumb only.
+            let d = crate::distance::GroupDistances::measure(&self.scratch_shapes, obstacles, Some(&self.shapes[LEFT])).0;
+            let to_box = d[Group::Palm.index()].min(d[Group::Thumb.index()]);
+            let others = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[1..], Some(&self.shapes[LEFT])).0;
+            clear = clear.min(to_box).min(others.iter().fold(f64::INFINITY, |a, &b| a.min(b)));
         }
+        // Clearance beyond 5 cm buys nothing.
+        (clear.min(0.05), pre, via)
     }
 
-    /// Steps 5 and 6: the right hand in front of the opening area, then pressing (crush) or
-    /// touching with the thumb and pulling (open).
-    fn work_on_opening(
-        &mut self,
-        obs: &Observed<'_>,
-        box_pose: &Isometry3<f64>,
-        box_size: &Vector3<f64>,
-        fixed: &[Obstacle],
-        area: &(Point3<f64>, Vector3<f64>),
-        dt: f64,
-    ) {
-        let (c, n) = *area;
-        let crush = self.step == Step::Crush;
-        if !self.active[RIGHT] {
-            let model = &self.models[RIGHT];
-            let mut q = model.open();
-            let flex: &[(&str, f64)] = if crush {
-                &[("index_flex_joint", 0.2), ("middle_flex_joint", 0.2), ("ring_flex_joint", 0.2)]
-            } else {
-                &[
-                    ("index_flex_joint", 1.3),
-                    ("middle_flex_joint", 1.3),
-                    ("ring_flex_joint", 1.3),
-                    ("index_pip_joint", 1.3),
-                    ("middle_pip_joint", 1.3),
-                    ("ring_pip_joint", 1.3),
-                ]
-            };
-            for (name, v) in flex {
-                if let Some(i) = preshape_interfaces::JOINT_NAMES.iter().position(|j| j == name) {
-                    q[i] = *v;
+    /// Steps 5 and 6: the right hand's pose in front of the opening area chosen (one turn a
+    /// tick), reached through the field, then pressing (crush) or touching with the thumb and
+    /// pulling (open).
+    fn work_on_opening(&mut self, state: State, w: &World<'_>) -> State {
+        let State::Work { tool, mut work, mut pressed_m, mut turns_tried, mut best_turn } = state else { return state };
+        let (c, n) = w.area;
+        let dt = w.dt;
+        match work {
+            Work::Choosing => {
+                let q = tool.joints(&self.models[RIGHT]);
+                let (finger, standoff) = tool.finger();
+                // One turn per tick (a few hundred microseconds each), the hand holding meanwhile.
+                let query = TurnQuery { q: &q, finger, tip: c + n * standoff, normal: n };
+                let candidate = self.pose_at_turn(turns_tried, &query, w);
+                if best_turn.is_none_or(|(b, _, _)| candidate.0 > b + 1e-4) {
+                    best_turn = Some(candidate);
+                }
+                turns_tried += 1;
+                if turns_tried >= TURNS {
+                    let (_, pre, via) = best_turn.take().unwrap_or((0.0, self.base[RIGHT], self.base[RIGHT]));
+                    turns_tried = 0;
+                    self.start_motion(RIGHT, GraspGoal { base: pre, q, via, fingers: tool.closing() });
+                    work = Work::Approach;
+                    // The approach starts in this same tick.
+                    return self.work_on_opening(State::Work { tool, work, pressed_m, turns_tried, best_turn }, w);
                 }
             }
-            model.clamp_to_limits(&mut q);
-            let (finger, standoff) = if crush { (Finger::Middle, 0.03) } else { (Finger::Thumb, 0.02) };
-            // One turn per tick (a few hundred microseconds each), the hand holding meanwhile.
-            let candidate = self.pose_at_turn(self.turns_tried, &q, finger, &(c + n * standoff), &n, box_pose, box_size, fixed);
-            if self.best_turn.is_none_or(|(b, _, _)| candidate.0 > b + 1e-4) {
-                self.best_turn = Some(candidate);
-            }
-            self.turns_tried += 1;
-            if self.turns_tried < TURNS {
-                return;
-            }
-            let (_, pre, via) = self.best_turn.take().unwrap_or((0.0, self.base[RIGHT], self.base[RIGHT]));
-            self.turns_tried = 0;
-            let goal = GraspGoal { base: pre, q, via, fingers: [!crush, crush, crush, false] };
-            self.start_motion(RIGHT, goal);
-            self.work = Work::Approach;
-        }
-        match self.work {
             Work::Approach => {
-                self.fill_obstacles(RIGHT, box_pose, box_size, fixed);
-                let thumb = obs.joints.hands[RIGHT].contact_groups & (1 << Group::Thumb.index()) != 0;
-                // The crush's approach keeps the whole hand 2 cm clear of the box (an ordinary
-                // obstacle: its pose stops 3 cm short); the opening's lets the thumb touch it.
-                let (contact, target) = if crush { (Contact::None, None) } else { (Contact::ThumbTouches, Some(0)) };
+                self.fill_obstacles(RIGHT, w);
+                let thumb = w.contacts(RIGHT) & (1 << Group::Thumb.index()) != 0;
+                let (contact, target) = tool.contact();
                 let m = &mut self.motions[RIGHT];
                 let st = m.tick(&self.models[RIGHT], &self.obstacles, target, contact, thumb, dt);
                 self.status[RIGHT] = Some(st);
                 (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
                 if st.phase == Phase::Done {
-                    self.work = Work::Press;
-                    self.pressed_m = 0.0;
+                    work = Work::Press;
+                    pressed_m = 0.0;
                 }
             }
             Work::Press => {
                 let step = self.options.press_speed_m_s * dt;
                 self.base[RIGHT].translation.vector -= n * step;
-                self.pressed_m += step;
-                self.torque[RIGHT] = if crush { self.options.crush_torque_nm } else { self.options.grasp_torque_nm };
+                pressed_m += step;
+                self.torque[RIGHT] = tool.torque_nm(&self.options);
                 let tip = self.models[RIGHT].fingertip(&self.frames[RIGHT], Finger::Thumb);
-                let done = if crush { obs.objects.camera.opening_state >= opening_state::CRUSHED } else { (tip - c).dot(&n) < 0.004 };
-                if done {
-                    self.work = Work::Retreat;
-                    self.pressed_m = 0.0;
-                } else if self.pressed_m > 0.03 + self.options.max_press_m {
-                    let what = if crush { "pressed" } else { "reached for the flap" };
-                    self.fail(format!("{what} {:.0} mm along the face's normal without effect", self.pressed_m * 1e3));
+                if tool.pressed(w.obs.objects, &tip, &w.area) {
+                    work = Work::Retreat;
+                    pressed_m = 0.0;
+                } else if pressed_m > 0.03 + self.options.max_press_m {
+                    let why = format!("{} {:.0} mm along the face's normal without effect", tool.what_the_press_does(), pressed_m * 1e3);
+                    return self.fail(tool.step(), why);
                 }
             }
             Work::Retreat => {
-                let step = if crush { 0.1 * dt } else { self.options.press_speed_m_s * dt };
+                let step = tool.retreat_speed_m_s(&self.options) * dt;
                 self.base[RIGHT].translation.vector += n * step;
-                self.pressed_m += step;
-                if crush && self.pressed_m >= 0.05 {
-                    self.active[RIGHT] = false;
-                    self.next(Step::Open);
-                } else if !crush && obs.objects.camera.opening_state == opening_state::OPEN {
-                    self.next(Step::Done);
-                } else if !crush && self.pressed_m >= self.options.pull_m {
-                    self.fail(format!("the flap did not open after a {:.0} mm pull", self.pressed_m * 1e3));
+                pressed_m += step;
+                match tool {
+                    Tool::Crush if pressed_m >= 0.05 => {
+                        self.active[RIGHT] = false;
+                        return self.enter(State::work(Tool::Open));
+                    }
+                    Tool::Open if w.obs.objects.camera.opening_state == opening_state::OPEN => return self.enter(State::Done),
+                    Tool::Open if pressed_m >= self.options.pull_m => {
+                        return self.fail(Step::Open, format!("the flap did not open after a {:.0} mm pull", pressed_m * 1e3));
+                    }
+                    _ => {}
                 }
             }
         }
+        State::Work { tool, work, pressed_m, turns_tried, best_turn }
     }
 }
