@@ -290,6 +290,9 @@ impl Tool {
 
 /// The step under way, with what only it needs (paper Table I; the hand-over of task 3 split into
 /// regrasp and release).
+// The search's variant is the large one; boxing it would allocate on the tick that enters it, and
+// there is only one state, in the sequencer.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 enum State {
     /// Step 1: the right hand's motion to its planned grasp, closed once there.
