@@ -30,6 +30,30 @@ use crate::reach::Reach;
 use crate::sequencer::{Observed, Sequencer, SequencerOptions, Step};
 use crate::vector_field::{Contact, FieldOptions};
 
+/// What the control loop does (`[planner] mode`), with what only that mode needs.
+// The sequencer's variant is the large one; there is only one mode, in the loop.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug)]
+enum Mode {
+    /// Drive the hands to `[planner.reach]`.
+    Reach,
+    /// The procedure's first grasp, reached and closed.
+    Grasp(GraspMode),
+    /// The whole box opening; `step` is the wire number of its last step before a failure.
+    Task { sequencer: Sequencer, step: u32 },
+    /// The configured grasp or task cannot be done: both hands hold.
+    Hold { reason: String },
+}
+
+/// What a mode's tick reports for the command and the status.
+#[derive(Debug, Clone, Copy, Default)]
+struct TickReport {
+    progress: crate::reach::ReachProgress,
+    stage: Option<MotionStage>,
+    /// Status flags the mode raises.
+    flags: u32,
+}
+
 /// The grasp mode: the first grasp of the plan and the motion to it.
 #[derive(Debug)]
 struct GraspMode {
@@ -44,6 +68,147 @@ struct GraspMode {
     grasped: bool,
     /// The box pose the goal was last placed for: the goal follows the observed box.
     box_pose: nalgebra::Isometry3<f64>,
+}
+
+/// The world as the planner measures it each tick: both hands' kinematics and collision boxes,
+/// the box, the table and the obstacles.
+#[derive(Debug)]
+struct WorldModel {
+    models: [HandModel; HANDS],
+    frames: [preshape_model::Frames; HANDS],
+    shapes: [HandShapes; HANDS],
+    /// The box (from the measured state), then what does not move: the table and the scene's
+    /// obstacles.
+    obstacles: Vec<Obstacle>,
+    /// What the vector field avoids: box, table, obstacles and the other hand's links (capacity
+    /// fixed at setup; refilled each tick without allocating).
+    field_obstacles: Vec<Obstacle>,
+}
+
+impl WorldModel {
+    /// From the measured state: the box where the bridge reports it, both hands' links.
+    fn update(&mut self, joints: &JointStates, bases: &HandBasePoses, objects: &ObjectPoses) {
+        if let Some(bp) = iso_from_pose(&objects.box_pose) {
+            self.obstacles[0] = Obstacle::new(&Vector3::from(objects.box_size_m), &bp);
+        }
+        for h in 0..HANDS {
+            if let Some(base) = iso_from_pose(&bases.poses[h]) {
+                self.models[h].forward(&base, &joints.hands[h].position_rad, &mut self.frames[h]);
+                self.shapes[h].update(&self.models[h], &self.frames[h]);
+            }
+        }
+    }
+
+    /// Each group's minimum distance of hand `h` to the box, the table, the obstacles and the
+    /// other hand.
+    fn distances(&self, h: usize) -> [f64; preshape_interfaces::GROUPS] {
+        GroupDistances::measure(&self.shapes[h], &self.obstacles, Some(&self.shapes[1 - h])).0
+    }
+}
+
+impl GraspMode {
+    /// Plans the procedure's first grasp (milliseconds; at setup, never on the tick); `None` when
+    /// the right hand has no feasible one.
+    fn plan(setup: &Setup) -> Result<Option<Self>, PlannerError> {
+        let c = &setup.config;
+        let procedure = crate::priority::Procedure::load(crate::priority::DEFAULT_PROCEDURE)
+            .map_err(|e| PlannerError::Plan { reason: e.to_string() })?;
+        let plan = crate::plan::plan(&procedure, &crate::plan::Scene::from_setup(setup), &crate::plan::GraspPlanner::new(setup));
+        tracing::info!(status = ?plan.status, ms = plan.total_ms, "grasp plan");
+        let first = plan.grasps.iter().zip(&plan.preshapes).find(|(g, c)| g.actor == crate::priority::Actor::Right && c.is_some());
+        let Some((_, Some((pb, pre)))) = first else { return Ok(None) };
+        let goal = GraspGoal::new(pre.base, pre.q, &(c.scene.box_pose() * pb.in_object), 0.15).with_fingers(&pre.fingers);
+        let model = &setup.hands[0];
+        let motion = GraspMotion::new(model, FieldOptions::default(), c.hands.right.base_pose.to_isometry(), model.open(), goal);
+        Ok(Some(Self {
+            motion,
+            started: false,
+            escapes: 0,
+            torque_nm: c.planner.grasp_torque_nm,
+            reached: false,
+            grasped: false,
+            box_pose: c.scene.box_pose(),
+        }))
+    }
+
+    /// One tick: the right hand's motion through the field (box, table, obstacles and the left
+    /// hand's links), closed at the preshape along the internal forces until the torque limit
+    /// holds; the left hand holds.
+    fn tick(
+        &mut self,
+        world: &mut WorldModel,
+        joints: &JointStates,
+        bases: &HandBasePoses,
+        objects: &ObjectPoses,
+        dt: f64,
+        cmd: &mut Command,
+    ) -> TickReport {
+        let js = &joints.hands[0];
+        if !self.started
+            && js.valid == 1
+            && let Some(b) = iso_from_pose(&bases.poses[0])
+        {
+            self.motion.reset(b, js.position_rad);
+            self.started = true;
+        }
+        if let Some(bp) = iso_from_pose(&objects.box_pose)
+            && objects.header.seq != 0
+        {
+            let delta = bp * self.box_pose.inverse();
+            self.motion.follow(&delta);
+            self.box_pose = bp;
+        }
+        if !self.started {
+            return TickReport::default();
+        }
+        let thumb = js.contact_groups & (1 << preshape_model::Group::Thumb.index()) != 0;
+        world.field_obstacles.clear();
+        world.field_obstacles.extend_from_slice(&world.obstacles);
+        let left = &world.shapes[1];
+        for k in 0..left.links.len() {
+            if world.field_obstacles.len() == world.field_obstacles.capacity() {
+                break;
+            }
+            world.field_obstacles.push(Obstacle::of_link(left, k));
+        }
+        let st = self.motion.tick(&world.models[0], &world.field_obstacles, Some(0), Contact::None, thumb, dt);
+        self.escapes = st.escapes;
+        // At the preshape: close along the internal forces until the torque limit holds.
+        if st.phase == Phase::Done {
+            self.motion.close(self.torque_nm);
+            self.reached = true;
+        }
+        let others = js.contact_groups & !(1 << preshape_model::Group::Thumb.index()) != 0;
+        self.grasped = st.phase == Phase::Grasp && thumb && others;
+        let hc = &mut cmd.hands[0];
+        hc.mode = preshape_interfaces::CommandMode::Position as u32;
+        hc.joint_position_rad = self.motion.q;
+        hc.base_target = preshape_model::wire::pose_from_iso(&self.motion.base);
+        hc.max_torque_nm = self.motion.max_torque_nm;
+        cmd.hands[1].mode = preshape_interfaces::CommandMode::Hold as u32;
+        let mut r = TickReport::default();
+        r.progress.base_error_m[0] = st.field.base_error_m;
+        r.progress.joint_error_rad[0] = st.field.joint_error_rad;
+        r.progress.reached = self.reached;
+        r.stage = Some(stage_of(Some(st.phase)));
+        if self.escapes > 0 {
+            r.flags |= status_flags::ESCAPED_STALL;
+        }
+        if self.grasped {
+            r.flags |= status_flags::GRASPED;
+        }
+        r
+    }
+}
+
+/// The wire's motion stage of a motion's phase (none: done).
+fn stage_of(phase: Option<Phase>) -> MotionStage {
+    match phase {
+        Some(Phase::Approach | Phase::Escape) => MotionStage::Approach,
+        Some(Phase::Preshape) => MotionStage::Preshape,
+        Some(Phase::Grasp) => MotionStage::Grasp,
+        Some(Phase::Done) | None => MotionStage::Done,
+    }
 }
 
 /// Why the planner stopped.
@@ -91,22 +256,8 @@ pub struct PlannerLoop {
     bridge_hb: Heartbeat,
     bridge_hb_ns: Option<u64>,
     reach: Reach,
-    grasp: Option<GraspMode>,
-    /// Task mode: the sequencer, and the wire number of its last step before a failure.
-    task: Option<Sequencer>,
-    task_step: u32,
-    infeasible: bool,
-    /// Why the task or grasp is infeasible (logged at start-up).
-    infeasible_reason: Option<String>,
-    models: [HandModel; HANDS],
-    frames: [preshape_model::Frames; HANDS],
-    shapes: [HandShapes; HANDS],
-    /// The box (from the measured state), then what does not move: the table and the scene's
-    /// obstacles.
-    obstacles: Vec<Obstacle>,
-    /// What the vector field avoids: box, table, obstacles and the other hand's links (capacity fixed at
-    /// setup; refilled each tick without allocating).
-    field_obstacles: Vec<Obstacle>,
+    mode: Mode,
+    world: WorldModel,
     period_ns: u64,
     peer_timeout_ns: u64,
     heartbeat_every: u64,
@@ -123,59 +274,27 @@ impl PlannerLoop {
         let frames = [models[0].new_frames(), models[1].new_frames()];
         let shapes = [HandShapes::new(&models[0]), HandShapes::new(&models[1])];
         let period_ns = setup.period_ns();
-        // Task mode: the sequencer plans at setup.
-        let (task, task_reason) = match c.planner.mode {
+        let mode = match c.planner.mode {
+            preshape_config::PlannerMode::Reach => Mode::Reach,
+            // Task mode: the sequencer plans at setup.
             preshape_config::PlannerMode::Task => {
                 let options = SequencerOptions { grasp_torque_nm: c.planner.grasp_torque_nm, ..SequencerOptions::default() };
                 match Sequencer::new(setup, options) {
-                    Ok(s) => (Some(s), None),
+                    Ok(sequencer) => Mode::Task { sequencer, step: 0 },
                     Err(why) => {
                         tracing::error!(%why, "the box opening cannot be done: holding");
-                        (None, Some(why))
+                        Mode::Hold { reason: why }
                     }
                 }
             }
-            _ => (None, None),
-        };
-        // Grasp mode: plan at setup (milliseconds; never on the tick).
-        let (grasp, infeasible) = match c.planner.mode {
-            preshape_config::PlannerMode::Reach => (None, false),
-            preshape_config::PlannerMode::Task => (None, task.is_none()),
-            preshape_config::PlannerMode::Grasp => {
-                let procedure = crate::priority::Procedure::load(crate::priority::DEFAULT_PROCEDURE)
-                    .map_err(|e| PlannerError::Plan { reason: e.to_string() })?;
-                let plan = crate::plan::plan(&procedure, &crate::plan::Scene::from_setup(setup), &crate::plan::GraspPlanner::new(setup));
-                tracing::info!(status = ?plan.status, ms = plan.total_ms, "grasp plan");
-                let first = plan.grasps.iter().zip(&plan.preshapes).find(|(g, c)| g.actor == crate::priority::Actor::Right && c.is_some());
-                match first {
-                    Some((_, Some((pb, pre)))) => {
-                        let goal = GraspGoal::new(pre.base, pre.q, &(c.scene.box_pose() * pb.in_object), 0.15).with_fingers(&pre.fingers);
-                        let m = GraspMotion::new(
-                            &models[0],
-                            FieldOptions::default(),
-                            c.hands.right.base_pose.to_isometry(),
-                            models[0].open(),
-                            goal,
-                        );
-                        (
-                            Some(GraspMode {
-                                motion: m,
-                                started: false,
-                                escapes: 0,
-                                torque_nm: c.planner.grasp_torque_nm,
-                                reached: false,
-                                grasped: false,
-                                box_pose: c.scene.box_pose(),
-                            }),
-                            false,
-                        )
-                    }
-                    _ => {
-                        tracing::warn!("no feasible grasp for the right hand: holding");
-                        (None, true)
-                    }
+            // Grasp mode: plan at setup (milliseconds; never on the tick).
+            preshape_config::PlannerMode::Grasp => match GraspMode::plan(setup)? {
+                Some(g) => Mode::Grasp(g),
+                None => {
+                    tracing::warn!("no feasible grasp for the right hand: holding");
+                    Mode::Hold { reason: "no feasible grasp for the right hand".to_owned() }
                 }
-            }
+            },
         };
         Ok(Self {
             joints_sub: endpoint.subscriber(services::JOINT_STATES, services::stale_after(period_ns))?,
@@ -195,18 +314,16 @@ impl PlannerLoop {
             bridge_hb: Heartbeat::default(),
             bridge_hb_ns: None,
             reach: Reach::new(setup),
-            grasp,
-            task,
-            task_step: 0,
-            infeasible,
-            infeasible_reason: task_reason,
-            models,
-            frames,
-            shapes,
-            obstacles: std::iter::once(Obstacle::new(&box_size, &setup.config.scene.box_pose()))
-                .chain(crate::distance::fixed_obstacles(c))
-                .collect(),
-            field_obstacles: Vec::with_capacity(2 + c.scene.obstacles.len() + setup.hands[1].collision_links().len()),
+            mode,
+            world: WorldModel {
+                models,
+                frames,
+                shapes,
+                obstacles: std::iter::once(Obstacle::new(&box_size, &setup.config.scene.box_pose()))
+                    .chain(crate::distance::fixed_obstacles(c))
+                    .collect(),
+                field_obstacles: Vec::with_capacity(2 + c.scene.obstacles.len() + setup.hands[1].collision_links().len()),
+            },
             period_ns,
             peer_timeout_ns: (c.r#loop.peer_timeout_ms * 1e6) as u64,
             heartbeat_every: (100_000_000 / period_ns.max(1)).max(1),
@@ -283,117 +400,53 @@ impl PlannerLoop {
     }
 
     fn tick(&mut self, start_ns: u64) -> Result<(), PlannerError> {
-        let mut progress = if self.grasp.is_some() || self.task.is_some() || self.infeasible {
-            crate::reach::ReachProgress::default()
-        } else {
-            self.reach.update(&self.joints, &self.bases, &mut self.cmd)
-        };
         // World model from the measured state: per-group distances to box, table and other hand.
-        if let Some(bp) = iso_from_pose(&self.objects.box_pose) {
-            self.obstacles[0] = Obstacle::new(&Vector3::from(self.objects.box_size_m), &bp);
-        }
+        self.world.update(&self.joints, &self.bases, &self.objects);
         for h in 0..HANDS {
-            if let Some(base) = iso_from_pose(&self.bases.poses[h]) {
-                self.models[h].forward(&base, &self.joints.hands[h].position_rad, &mut self.frames[h]);
-                self.shapes[h].update(&self.models[h], &self.frames[h]);
-            }
+            self.status.min_distance_m[h] = self.world.distances(h);
         }
-        for h in 0..HANDS {
-            let other = &self.shapes[1 - h];
-            self.status.min_distance_m[h] = GroupDistances::measure(&self.shapes[h], &self.obstacles, Some(other)).0;
-        }
-        let mut stage = if progress.reached { MotionStage::Done } else { MotionStage::Approach };
-        if self.infeasible {
-            for hc in &mut self.cmd.hands {
-                hc.mode = preshape_interfaces::CommandMode::Hold as u32;
+        let dt = self.period_ns as f64 * 1e-9;
+        let report = match &mut self.mode {
+            Mode::Reach => {
+                let progress = self.reach.update(&self.joints, &self.bases, &mut self.cmd);
+                let stage = if progress.reached { MotionStage::Done } else { MotionStage::Approach };
+                TickReport { progress, stage: Some(stage), flags: 0 }
             }
-            stage = MotionStage::Idle;
-        }
-        if let Some(g) = &mut self.grasp {
-            let js = &self.joints.hands[0];
-            if !g.started
-                && js.valid == 1
-                && let Some(b) = iso_from_pose(&self.bases.poses[0])
-            {
-                g.motion.reset(b, js.position_rad);
-                g.started = true;
+            Mode::Hold { .. } => {
+                for hc in &mut self.cmd.hands {
+                    hc.mode = preshape_interfaces::CommandMode::Hold as u32;
+                }
+                TickReport { stage: Some(MotionStage::Idle), flags: status_flags::INFEASIBLE, ..TickReport::default() }
             }
-            if let Some(bp) = iso_from_pose(&self.objects.box_pose)
-                && self.objects.header.seq != 0
-            {
-                let delta = bp * g.box_pose.inverse();
-                g.motion.follow(&delta);
-                g.box_pose = bp;
-            }
-            if g.started {
-                let thumb = js.contact_groups & (1 << preshape_model::Group::Thumb.index()) != 0;
-                let dt = self.period_ns as f64 * 1e-9;
-                // Box, table, and the left hand's links.
-                self.field_obstacles.clear();
-                self.field_obstacles.extend_from_slice(&self.obstacles);
-                let left = &self.shapes[1];
-                for k in 0..left.links.len() {
-                    if self.field_obstacles.len() == self.field_obstacles.capacity() {
-                        break;
+            Mode::Grasp(g) => g.tick(&mut self.world, &self.joints, &self.bases, &self.objects, dt, &mut self.cmd),
+            Mode::Task { sequencer, step: wire_step } => {
+                let obs = Observed { joints: &self.joints, bases: &self.bases, objects: &self.objects };
+                let step = sequencer.tick(&obs, &self.world.obstacles[1..], dt, &mut self.cmd);
+                let failed = step == Step::Failed;
+                if !failed {
+                    *wire_step = step.index();
+                }
+                let hand = if step == Step::Regrasp { 1 } else { 0 };
+                let stage =
+                    if step == Step::Done || failed { MotionStage::Done } else { stage_of(sequencer.motion_status(hand).map(|m| m.phase)) };
+                let mut progress = crate::reach::ReachProgress { reached: step == Step::Done, ..Default::default() };
+                for h in 0..HANDS {
+                    if let Some(m) = sequencer.motion_status(h) {
+                        progress.base_error_m[h] = m.field.base_error_m;
+                        progress.joint_error_rad[h] = m.field.joint_error_rad;
                     }
-                    self.field_obstacles.push(Obstacle::of_link(left, k));
                 }
-                let st = g.motion.tick(&self.models[0], &self.field_obstacles, Some(0), Contact::None, thumb, dt);
-                g.escapes = st.escapes;
-                // At the preshape: close along the internal forces until the torque limit holds.
-                if st.phase == Phase::Done {
-                    g.motion.close(g.torque_nm);
-                    g.reached = true;
-                }
-                let others = js.contact_groups & !(1 << preshape_model::Group::Thumb.index()) != 0;
-                g.grasped = st.phase == Phase::Grasp && thumb && others;
-                let hc = &mut self.cmd.hands[0];
-                hc.mode = preshape_interfaces::CommandMode::Position as u32;
-                hc.joint_position_rad = g.motion.q;
-                hc.base_target = preshape_model::wire::pose_from_iso(&g.motion.base);
-                hc.max_torque_nm = g.motion.max_torque_nm;
-                self.cmd.hands[1].mode = preshape_interfaces::CommandMode::Hold as u32;
-                progress.base_error_m[0] = st.field.base_error_m;
-                progress.joint_error_rad[0] = st.field.joint_error_rad;
-                progress.reached = g.reached;
-                stage = match st.phase {
-                    Phase::Approach | Phase::Escape => MotionStage::Approach,
-                    Phase::Preshape => MotionStage::Preshape,
-                    Phase::Done => MotionStage::Done,
-                    Phase::Grasp => MotionStage::Grasp,
-                };
+                TickReport { progress, stage: Some(stage), flags: if failed { status_flags::TASK_FAILED } else { 0 } }
             }
-        }
-
-        let mut task_failed = false;
-        if let Some(t) = &mut self.task {
-            let obs = Observed { joints: &self.joints, bases: &self.bases, objects: &self.objects };
-            let step = t.tick(&obs, &self.obstacles[1..], self.period_ns as f64 * 1e-9, &mut self.cmd);
-            task_failed = step == Step::Failed;
-            if !task_failed {
-                self.task_step = step.index();
-            }
-            let hand = if step == Step::Regrasp { 1 } else { 0 };
-            stage = match t.motion_status(hand).map(|m| m.phase) {
-                _ if step == Step::Done || task_failed => MotionStage::Done,
-                Some(Phase::Approach | Phase::Escape) => MotionStage::Approach,
-                Some(Phase::Preshape) => MotionStage::Preshape,
-                Some(Phase::Grasp) => MotionStage::Grasp,
-                Some(Phase::Done) | None => MotionStage::Done,
-            };
-            progress.reached = step == Step::Done;
-            for h in 0..HANDS {
-                if let Some(m) = t.motion_status(h) {
-                    progress.base_error_m[h] = m.field.base_error_m;
-                    progress.joint_error_rad[h] = m.field.joint_error_rad;
-                }
-            }
-        }
+        };
+        let progress = report.progress;
+        let stage = report.stage.unwrap_or(if progress.reached { MotionStage::Done } else { MotionStage::Approach });
+        let task_step = if let Mode::Task { step, .. } = &self.mode { *step } else { 0 };
 
         let seq = self.joints.header.seq;
         self.cmd.header = Header::new(0, monotonic_ns());
         self.cmd.state_seq = seq;
-        self.cmd.task_step = self.task_step;
+        self.cmd.task_step = task_step;
         self.cmd.motion_stage = stage as u32;
         self.command_pub.send(&self.cmd)?;
         self.command_ready.notify()?;
@@ -407,7 +460,12 @@ impl PlannerLoop {
             self.stats.overruns += 1;
         }
         self.stats.missed_states = self.joints_sub.missed();
-        self.stats.reached = progress.reached && (self.grasp.is_some() || self.task.is_some() || self.reach.has_targets());
+        self.stats.reached = progress.reached
+            && match self.mode {
+                Mode::Reach => self.reach.has_targets(),
+                Mode::Grasp(_) | Mode::Task { .. } => true,
+                Mode::Hold { .. } => false,
+            };
 
         if self.stats.ticks.is_multiple_of(self.heartbeat_every) {
             self.send_heartbeat(LifeState::Running)?;
@@ -425,26 +483,14 @@ impl PlannerLoop {
         s.overruns = self.stats.overruns;
         s.missed_states = self.stats.missed_states;
         s.compute_ns = compute;
-        s.task_step = self.task_step;
+        s.task_step = task_step;
         s.motion_stage = self.cmd.motion_stage;
-        let mut flags = status_flags::HAVE_STATE;
+        let mut flags = status_flags::HAVE_STATE | report.flags;
         if self.stats.reached {
             flags |= status_flags::TARGET_REACHED;
         }
         if !self.stats.bridge_alive {
             flags |= status_flags::PEER_LOST;
-        }
-        if self.infeasible {
-            flags |= status_flags::INFEASIBLE;
-        }
-        if self.grasp.as_ref().is_some_and(|g| g.escapes > 0) {
-            flags |= status_flags::ESCAPED_STALL;
-        }
-        if self.grasp.as_ref().is_some_and(|g| g.grasped) {
-            flags |= status_flags::GRASPED;
-        }
-        if task_failed {
-            flags |= status_flags::TASK_FAILED;
         }
         if end.saturating_sub(self.joints.header.stamp_ns) > 2 * self.period_ns && self.joints.header.stamp_ns != 0 {
             flags |= status_flags::STALE_STATE;
@@ -456,12 +502,18 @@ impl PlannerLoop {
 
     /// The task sequencer (task mode).
     pub fn task(&self) -> Option<&Sequencer> {
-        self.task.as_ref()
+        match &self.mode {
+            Mode::Task { sequencer, .. } => Some(sequencer),
+            _ => None,
+        }
     }
 
     /// Why the configured task or grasp cannot be done, when it cannot.
     pub fn infeasible_reason(&self) -> Option<&str> {
-        self.infeasible_reason.as_deref()
+        match &self.mode {
+            Mode::Hold { reason } => Some(reason),
+            _ => None,
+        }
     }
 
     pub fn stats(&self) -> PlannerStats {
