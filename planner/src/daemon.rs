@@ -399,14 +399,11 @@ impl PlannerLoop {
         Ok(true)
     }
 
-    fn tick(&mut self, start_ns: u64) -> Result<(), PlannerError> {
-        // World model from the measured state: per-group distances to box, table and other hand.
-        self.world.update(&self.joints, &self.bases, &self.objects);
-        for h in 0..HANDS {
-            self.status.min_distance_m[h] = self.world.distances(h);
-        }
+    /// This tick of the loop's mode: writes the command of both hands, reports progress, stage
+    /// and flags.
+    fn run_mode(&mut self) -> TickReport {
         let dt = self.period_ns as f64 * 1e-9;
-        let report = match &mut self.mode {
+        match &mut self.mode {
             Mode::Reach => {
                 let progress = self.reach.update(&self.joints, &self.bases, &mut self.cmd);
                 let stage = if progress.reached { MotionStage::Done } else { MotionStage::Approach };
@@ -438,7 +435,16 @@ impl PlannerLoop {
                 }
                 TickReport { progress, stage: Some(stage), flags: if failed { status_flags::TASK_FAILED } else { 0 } }
             }
-        };
+        }
+    }
+
+    fn tick(&mut self, start_ns: u64) -> Result<(), PlannerError> {
+        // World model from the measured state: per-group distances to box, table and other hand.
+        self.world.update(&self.joints, &self.bases, &self.objects);
+        for h in 0..HANDS {
+            self.status.min_distance_m[h] = self.world.distances(h);
+        }
+        let report = self.run_mode();
         let progress = report.progress;
         let stage = report.stage.unwrap_or(if progress.reached { MotionStage::Done } else { MotionStage::Approach });
         let task_step = if let Mode::Task { step, .. } = &self.mode { *step } else { 0 };

@@ -661,19 +661,7 @@ impl Sequencer {
             // The right hand holds the box where the camera saw the area until the planning
             // thread answers.
             match self.worker.poll() {
-                Some(Ok(goal)) => {
-                    // Planned on the box where it was when asked; placed on the box where it is
-                    // now (it may have settled in the hand since).
-                    let goal = goal.moved(&(w.box_pose * self.regrasp_box.inverse()));
-                    self.regrasp_box = w.box_pose;
-                    return match self.left_clear_of_right(&goal) {
-                        Ok(()) => {
-                            self.start_motion(LEFT, goal);
-                            self.enter(State::Regrasp)
-                        }
-                        Err(why) => self.fail(Step::Search, why),
-                    };
-                }
+                Some(Ok(goal)) => return self.regrasp_planned(goal, w),
                 Some(Err(why)) => return self.fail(Step::Search, why),
                 None => {}
             }
@@ -696,6 +684,20 @@ impl Sequencer {
             return self.fail(Step::Search, "the box left the right hand".to_owned());
         }
         State::Search { search, views_raised, awaiting_plan }
+    }
+
+    /// The regrasp plan came: planned on the box where it was when asked, placed on the box where
+    /// it is now (it may have settled in the hand since), checked beside the right hand, started.
+    fn regrasp_planned(&mut self, goal: GraspGoal, w: &World<'_>) -> State {
+        let goal = goal.moved(&(w.box_pose * self.regrasp_box.inverse()));
+        self.regrasp_box = w.box_pose;
+        match self.left_clear_of_right(&goal) {
+            Ok(()) => {
+                self.start_motion(LEFT, goal);
+                self.enter(State::Regrasp)
+            }
+            Err(why) => self.fail(Step::Search, why),
+        }
     }
 
     /// Step 3: the left hand to its grasp, its goal kept on the box; on to the release once its
@@ -947,19 +949,27 @@ impl Sequencer {
                 let step = tool.retreat_speed_m_s(&self.options) * dt;
                 self.base[RIGHT].translation.vector += n * step;
                 pressed_m += step;
-                match tool {
-                    Tool::Crush if pressed_m >= 0.05 => {
-                        self.active[RIGHT] = false;
-                        return self.enter(State::work(Tool::Open));
-                    }
-                    Tool::Open if w.obs.objects.camera.opening_state == opening_state::OPEN => return self.enter(State::Done),
-                    Tool::Open if pressed_m >= self.options.pull_m => {
-                        return self.fail(Step::Open, format!("the flap did not open after a {:.0} mm pull", pressed_m * 1e3));
-                    }
-                    _ => {}
+                if let Some(next) = self.retreated(tool, pressed_m, w) {
+                    return next;
                 }
             }
         }
         State::Work { tool, work, pressed_m, turns_tried, best_turn }
+    }
+
+    /// The retreat's end, `retreat_m` out: the crush is done once the hand is 5 cm back; the
+    /// opening once the flap is open, and has failed after a whole pull without it.
+    fn retreated(&mut self, tool: Tool, retreat_m: f64, w: &World<'_>) -> Option<State> {
+        match tool {
+            Tool::Crush if retreat_m >= 0.05 => {
+                self.active[RIGHT] = false;
+                Some(self.enter(State::work(Tool::Open)))
+            }
+            Tool::Open if w.obs.objects.camera.opening_state == opening_state::OPEN => Some(self.enter(State::Done)),
+            Tool::Open if retreat_m >= self.options.pull_m => {
+                Some(self.fail(Step::Open, format!("the flap did not open after a {:.0} mm pull", retreat_m * 1e3)))
+            }
+            _ => None,
+        }
     }
 }
