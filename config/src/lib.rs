@@ -15,6 +15,7 @@
 //! The shipped files live beside this crate: `preshape.toml` (the default configuration, the
 //! paper's scene) and `robots/` (the SAH right and left hand URDFs).
 
+pub mod tunables;
 mod validate;
 
 use std::path::{Path, PathBuf};
@@ -521,6 +522,25 @@ pub struct Planner {
     /// The plain reach: per hand, a target the planner drives the hand to.
     #[serde(default)]
     pub reach: ReachTargets,
+    /// The task procedure (paper Table I), relative to the configuration file.
+    #[serde(default = "default_procedure")]
+    pub procedure: PathBuf,
+    #[serde(default)]
+    pub field: tunables::FieldOptions,
+    #[serde(default)]
+    pub motion: tunables::MotionOptions,
+    #[serde(default)]
+    pub grasp: tunables::GraspOptions,
+    #[serde(default)]
+    pub preshape: tunables::PreshapeOptions,
+    #[serde(default)]
+    pub search: tunables::SearchOptions,
+    #[serde(default)]
+    pub sequencer: tunables::SequencerOptions,
+}
+
+fn default_procedure() -> PathBuf {
+    PathBuf::from("procedure.toml")
 }
 
 fn default_grasp_torque() -> f64 {
@@ -529,7 +549,18 @@ fn default_grasp_torque() -> f64 {
 
 impl Default for Planner {
     fn default() -> Self {
-        Self { mode: PlannerMode::default(), grasp_torque_nm: default_grasp_torque(), reach: ReachTargets::default() }
+        Self {
+            mode: PlannerMode::default(),
+            grasp_torque_nm: default_grasp_torque(),
+            reach: ReachTargets::default(),
+            procedure: default_procedure(),
+            field: Default::default(),
+            motion: Default::default(),
+            grasp: Default::default(),
+            preshape: Default::default(),
+            search: Default::default(),
+            sequencer: Default::default(),
+        }
     }
 }
 
@@ -623,6 +654,17 @@ impl Setup {
         let hands = [load("right", &config.hands.right)?, load("left", &config.hands.left)?];
         validate::check_reach(&config, file, &hands)?;
         Ok(Self { file: file.to_path_buf(), config, hands })
+    }
+
+    /// The task procedure's file (`planner.procedure`, relative to the configuration file).
+    pub fn procedure_file(&self) -> PathBuf {
+        self.file.parent().unwrap_or(Path::new(".")).join(&self.config.planner.procedure)
+    }
+
+    /// The sequencer's settings: `[planner.sequencer]` with the holding grasp's torque limit
+    /// `planner.grasp_torque_nm`.
+    pub fn sequencer_options(&self) -> tunables::SequencerOptions {
+        tunables::SequencerOptions { grasp_torque_nm: self.config.planner.grasp_torque_nm, ..self.config.planner.sequencer }
     }
 
     /// Period of the control loop, ns.
@@ -801,5 +843,55 @@ mod tests {
         let setup = Setup::from_str(&wrong, Path::new("/tmp/x/preshape.toml")).expect("setup");
         let e = setup.custom_backend_settings::<Delayed>("delayed").expect_err("a string").to_string();
         assert!(e.contains("bridge.custom.delayed") && e.contains("soon"), "{e}");
+    }
+
+    #[test]
+    fn the_shipped_file_writes_out_every_tunable_with_its_default() {
+        let file = Path::new(DEFAULT_CONFIG);
+        let c = Config::parse(&default_text(), file).expect("parses");
+        let p = &c.planner;
+        assert_eq!(p.field, tunables::FieldOptions::default());
+        assert_eq!(p.motion, tunables::MotionOptions::default());
+        assert_eq!(p.grasp, tunables::GraspOptions::default());
+        assert_eq!(p.preshape, tunables::PreshapeOptions::default());
+        assert_eq!(p.search, tunables::SearchOptions::default());
+        assert_eq!(p.sequencer, tunables::SequencerOptions { grasp_torque_nm: p.sequencer.grasp_torque_nm, ..Default::default() });
+        // Every table also reads as its defaults when it is left out.
+        let text = default_text();
+        let bare = text[..text.find("\n[planner.field]\n").expect("the tunables")].to_owned()
+            + &text[text.find("\n[planner.reach]\n").expect("reach")..];
+        let c2 = Config::parse(&bare, file).expect("parses without the tunables");
+        assert_eq!((c2.planner.field, c2.planner.motion, c2.planner.search), (p.field, p.motion, p.search));
+        assert_eq!(c2.planner.sequencer.timeouts, p.sequencer.timeouts);
+        assert_eq!(c2.planner.procedure, p.procedure);
+    }
+
+    #[test]
+    fn a_bad_tunable_names_its_key_and_value() {
+        let file = Path::new(DEFAULT_CONFIG);
+        for (from, to, key) in [
+            ("k_joint = 4.0", "k_joint = -4.0", "planner.field.k_joint = -4"),
+            ("stall_window_s = 0.3", "stall_window_s = nan", "planner.motion.stall_window_s = NaN"),
+            ("stall_min_progress = 0.05", "stall_min_progress = 2.0", "planner.motion.stall_min_progress = 2"),
+            ("max_iterations = 15", "max_iterations = 0", "planner.preshape.max_iterations = 0"),
+            ("crush_s = 20.0", "crush_s = 0.0", "planner.sequencer.timeouts.crush_s = 0"),
+            ("safety_m = 0.003", "safety_m = 0.05", "planner.field.safety_m = 0.05"),
+        ] {
+            let text = default_text().replacen(from, to, 1);
+            let e = Config::parse(&text, file).expect("parses").validate(file).expect_err(key).to_string();
+            assert!(e.contains(key), "{e}");
+        }
+        let typo = Config::parse(&default_text().replacen("look_s = 0.4", "look_for_s = 0.4", 1), file).expect_err("unknown key");
+        assert!(typo.to_string().contains("look_for_s"), "{typo}");
+        // The damper may be turned off.
+        let off = Config::parse(&default_text().replacen("damper_speed_m_s = 0.1", "damper_speed_m_s = inf", 1), file).expect("parses");
+        off.validate(file).expect("inf turns the damper off");
+    }
+
+    #[test]
+    fn the_procedure_is_read_beside_the_configuration() {
+        let setup = Setup::load(DEFAULT_CONFIG).expect("setup");
+        assert_eq!(setup.procedure_file(), Path::new(DEFAULT_CONFIG).parent().expect("dir").join("procedure.toml"));
+        assert!(setup.procedure_file().exists());
     }
 }

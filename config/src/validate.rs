@@ -54,6 +54,108 @@ impl Check<'_> {
     }
 }
 
+impl Check<'_> {
+    /// Every `[planner.*]` tunable: finite and positive where it is a gain, a speed, a length or a
+    /// time; fractions in (0, 1); counts at least 1.
+    fn tunables(&self, p: &crate::Planner) -> Result<(), ConfigError> {
+        let f = &p.field;
+        for (key, v) in [
+            ("k_position", f.k_position),
+            ("k_orientation", f.k_orientation),
+            ("k_joint", f.k_joint),
+            ("k_repulsion", f.k_repulsion),
+            ("max_repulsion_m_s", f.max_repulsion_m_s),
+            ("influence_m", f.influence_m),
+            ("target_influence_m", f.target_influence_m),
+            ("tie_eps_m", f.tie_eps_m),
+            ("max_base_speed_m_s", f.max_base_speed_m_s),
+            ("max_base_angular_speed_rad_s", f.max_base_angular_speed_rad_s),
+            ("max_joint_speed_rad_s", f.max_joint_speed_rad_s),
+            ("close_to_goal_m", f.close_to_goal_m),
+            ("closing_speed_m_s", f.closing_speed_m_s),
+            ("safety_m", f.safety_m),
+        ] {
+            self.positive(&format!("planner.field.{key}"), v)?;
+        }
+        // inf turns the damper off.
+        if f.damper_speed_m_s.is_nan() || f.damper_speed_m_s <= 0.0 {
+            return Err(self.fail("planner.field.damper_speed_m_s", f.damper_speed_m_s, "must be greater than 0 (inf: no damper)"));
+        }
+        if f.safety_m >= f.influence_m {
+            return Err(self.fail(
+                "planner.field.safety_m",
+                f.safety_m,
+                format!("must be less than planner.field.influence_m ({})", f.influence_m),
+            ));
+        }
+        let m = &p.motion;
+        for (key, v) in [
+            ("approach_back_off_m", m.approach_back_off_m),
+            ("waypoint_tolerance_m", m.waypoint_tolerance_m),
+            ("position_tolerance_m", m.position_tolerance_m),
+            ("joint_tolerance_rad", m.joint_tolerance_rad),
+            ("settled_joint_tolerance_rad", m.settled_joint_tolerance_rad),
+            ("settle_window_s", m.settle_window_s),
+            ("held_short_tolerance_m", m.held_short_tolerance_m),
+            ("stall_window_s", m.stall_window_s),
+            ("stall_floor_m", m.stall_floor_m),
+            ("escape_height_m", m.escape_height_m),
+        ] {
+            self.positive(&format!("planner.motion.{key}"), v)?;
+        }
+        self.in_range("planner.motion.stall_min_progress", m.stall_min_progress, 1e-6, 1.0)?;
+        let g = &p.grasp;
+        self.positive("planner.grasp.clearance_m", g.clearance_m)?;
+        self.positive("planner.grasp.approach_m", g.approach_m)?;
+        if g.max_candidates == 0 {
+            return Err(self.fail("planner.grasp.max_candidates", 0, "must be at least 1"));
+        }
+        let ps = &p.preshape;
+        if ps.max_iterations == 0 {
+            return Err(self.fail("planner.preshape.max_iterations", 0, "must be at least 1"));
+        }
+        for (key, v) in [
+            ("tolerance_m", ps.tolerance_m),
+            ("finger_spacing_m", ps.finger_spacing_m),
+            ("max_step_m", ps.max_step_m),
+            ("max_step_rad", ps.max_step_rad),
+        ] {
+            self.positive(&format!("planner.preshape.{key}"), v)?;
+        }
+        let se = &p.search;
+        for (key, v) in
+            [("lift_m", se.lift_m), ("speed_m_s", se.speed_m_s), ("angular_speed_rad_s", se.angular_speed_rad_s), ("look_s", se.look_s)]
+        {
+            self.positive(&format!("planner.search.{key}"), v)?;
+        }
+        let q = &p.sequencer;
+        for (key, v) in [
+            ("crush_torque_nm", q.crush_torque_nm),
+            ("press_speed_m_s", q.press_speed_m_s),
+            ("max_press_m", q.max_press_m),
+            ("pull_m", q.pull_m),
+            ("settle_s", q.settle_s),
+            ("back_off_m", q.back_off_m),
+            ("max_lead_m", q.max_lead_m),
+            ("max_lead_rad", q.max_lead_rad),
+        ] {
+            self.positive(&format!("planner.sequencer.{key}"), v)?;
+        }
+        let t = &q.timeouts;
+        for (key, v) in [
+            ("grasp_s", t.grasp_s),
+            ("search_s", t.search_s),
+            ("regrasp_s", t.regrasp_s),
+            ("release_s", t.release_s),
+            ("crush_s", t.crush_s),
+            ("open_s", t.open_s),
+        ] {
+            self.positive(&format!("planner.sequencer.timeouts.{key}"), v)?;
+        }
+        Ok(())
+    }
+}
+
 impl Config {
     /// Checks every value; the first bad one is returned with its key path.
     pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
@@ -166,6 +268,10 @@ impl Config {
         c.positive("scene.camera.range_m", cam.range_m)?;
         c.in_range("scene.camera.max_incidence_deg", cam.max_incidence_deg, 1.0, 90.0)?;
         c.positive("planner.grasp_torque_nm", self.planner.grasp_torque_nm)?;
+        if self.planner.procedure.as_os_str().is_empty() {
+            return Err(c.fail("planner.procedure", "\"\"", "must name the task procedure's file"));
+        }
+        c.tunables(&self.planner)?;
         let r = &self.planner.reach;
         c.positive("planner.reach.position_tolerance_m", r.position_tolerance_m)?;
         c.positive("planner.reach.joint_tolerance_rad", r.joint_tolerance_rad)?;

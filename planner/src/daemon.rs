@@ -27,8 +27,8 @@ use preshape_runtime::clock::{WakeMode, monotonic_ns};
 use crate::distance::{GroupDistances, Obstacle};
 use crate::grasp_motion::{GraspGoal, GraspMotion, Phase};
 use crate::reach::Reach;
-use crate::sequencer::{Observed, Sequencer, SequencerOptions, Step};
-use crate::vector_field::{Contact, FieldOptions};
+use crate::sequencer::{Observed, Sequencer, Step};
+use crate::vector_field::Contact;
 
 /// What the control loop does (`[planner] mode`), with what only that mode needs.
 // The sequencer's variant is the large one; there is only one mode, in the loop.
@@ -111,15 +111,17 @@ impl GraspMode {
     /// the right hand has no feasible one.
     fn plan(setup: &Setup) -> Result<Option<Self>, PlannerError> {
         let c = &setup.config;
-        let procedure = crate::priority::Procedure::load(crate::priority::DEFAULT_PROCEDURE)
-            .map_err(|e| PlannerError::Plan { reason: e.to_string() })?;
+        let procedure =
+            crate::priority::Procedure::load(setup.procedure_file()).map_err(|e| PlannerError::Plan { reason: e.to_string() })?;
         let plan = crate::plan::plan(&procedure, &crate::plan::Scene::from_setup(setup), &crate::plan::GraspPlanner::new(setup));
         tracing::info!(status = ?plan.status, ms = plan.total_ms, "grasp plan");
         let first = plan.grasps.iter().zip(&plan.preshapes).find(|(g, c)| g.actor == crate::priority::Actor::Right && c.is_some());
         let Some((_, Some((pb, pre)))) = first else { return Ok(None) };
-        let goal = GraspGoal::new(pre.base, pre.q, &(c.scene.box_pose() * pb.in_object), 0.15).with_fingers(&pre.fingers);
+        let back_off = c.planner.motion.approach_back_off_m;
+        let goal = GraspGoal::new(pre.base, pre.q, &(c.scene.box_pose() * pb.in_object), back_off).with_fingers(&pre.fingers);
         let model = &setup.hands[0];
-        let motion = GraspMotion::new(model, FieldOptions::default(), c.hands.right.base_pose.to_isometry(), model.open(), goal);
+        let motion = GraspMotion::new(model, c.planner.field, c.hands.right.base_pose.to_isometry(), model.open(), goal)
+            .with_options(&c.planner.motion);
         Ok(Some(Self {
             motion,
             started: false,
@@ -274,19 +276,26 @@ impl PlannerLoop {
         let frames = [models[0].new_frames(), models[1].new_frames()];
         let shapes = [HandShapes::new(&models[0]), HandShapes::new(&models[1])];
         let period_ns = setup.period_ns();
+        if c.planner.mode != preshape_config::PlannerMode::Reach && !setup.procedure_file().is_file() {
+            return Err(PlannerError::Plan {
+                reason: format!(
+                    "{}: planner.procedure = {:?}: no such file (looked for {})",
+                    setup.file.display(),
+                    c.planner.procedure,
+                    setup.procedure_file().display()
+                ),
+            });
+        }
         let mode = match c.planner.mode {
             preshape_config::PlannerMode::Reach => Mode::Reach,
             // Task mode: the sequencer plans at setup.
-            preshape_config::PlannerMode::Task => {
-                let options = SequencerOptions { grasp_torque_nm: c.planner.grasp_torque_nm, ..SequencerOptions::default() };
-                match Sequencer::new(setup, options) {
-                    Ok(sequencer) => Mode::Task { sequencer, step: 0 },
-                    Err(why) => {
-                        tracing::error!(%why, "the box opening cannot be done: holding");
-                        Mode::Hold { reason: why }
-                    }
+            preshape_config::PlannerMode::Task => match Sequencer::new(setup, setup.sequencer_options()) {
+                Ok(sequencer) => Mode::Task { sequencer, step: 0 },
+                Err(why) => {
+                    tracing::error!(%why, "the box opening cannot be done: holding");
+                    Mode::Hold { reason: why }
                 }
-            }
+            },
             // Grasp mode: plan at setup (milliseconds; never on the tick).
             preshape_config::PlannerMode::Grasp => match GraspMode::plan(setup)? {
                 Some(g) => Mode::Grasp(g),

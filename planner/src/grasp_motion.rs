@@ -104,6 +104,8 @@ pub struct GraspMotion {
     /// A preshape whose base is in place and whose joints have stopped within this of their goal
     /// (held off by the object's repulsion) counts as reached, rad.
     pub settled_joint_tolerance_rad: f64,
+    /// The joints have settled when their error has not improved by 1% for this long, s.
+    pub settle_window_s: f64,
     /// How long the joint error has not improved (see `settled_joint_tolerance_rad`), s, and the
     /// best.
     unimproved_s: f64,
@@ -124,17 +126,18 @@ pub struct GraspMotion {
     fitted: bool,
 }
 
-/// A motion that makes less than 5% progress over this window is stalled, s.
-const STALL_WINDOW_S: f64 = 0.3;
-/// A preshape whose joint error has not improved by 1% for this long has settled, s.
-const SETTLE_WINDOW_S: f64 = 0.2;
+/// The motion's tolerances and windows: `[planner.motion]` of the configuration.
+pub use preshape_config::tunables::MotionOptions;
 
 impl GraspMotion {
     /// A motion of `model` from the commanded state (`base`, `q`) to `goal` (allocates; setup).
+    /// Its tolerances and windows are [`MotionOptions::default`]'s; [`Self::with_options`] sets
+    /// the configured ones.
     pub fn new(model: &HandModel, options: FieldOptions, base: Isometry3<f64>, q: [f64; NQ], goal: GraspGoal) -> Self {
+        let d = MotionOptions::default();
         Self {
             field: VectorField::new(options, model.collision_links().len()),
-            stall: StallDetector::new(STALL_WINDOW_S, 0.05, 3e-3),
+            stall: StallDetector::new(d.stall_window_s, d.stall_min_progress, d.stall_floor_m),
             goal,
             phase: Phase::Approach,
             escape: [None; 2],
@@ -144,19 +147,33 @@ impl GraspMotion {
             frames: model.new_frames(),
             shapes: HandShapes::new(model),
             motion: Motion::default(),
-            waypoint_tolerance_m: 0.01,
-            position_tolerance_m: 2e-3,
-            joint_tolerance_rad: 0.01,
-            settled_joint_tolerance_rad: 0.1,
+            waypoint_tolerance_m: d.waypoint_tolerance_m,
+            position_tolerance_m: d.position_tolerance_m,
+            joint_tolerance_rad: d.joint_tolerance_rad,
+            settled_joint_tolerance_rad: d.settled_joint_tolerance_rad,
+            settle_window_s: d.settle_window_s,
             unimproved_s: 0.0,
             best_joint_error: f64::INFINITY,
-            held_short_tolerance_m: 0.01,
-            escape_height_m: 0.08,
+            held_short_tolerance_m: d.held_short_tolerance_m,
+            escape_height_m: d.escape_height_m,
             escape_way: 0,
             escape_out: None,
             max_torque_nm: 0.0,
             fitted: false,
         }
+    }
+
+    /// The motion with the tolerances and windows of `o` (`[planner.motion]`).
+    pub fn with_options(mut self, o: &MotionOptions) -> Self {
+        self.stall = StallDetector::new(o.stall_window_s, o.stall_min_progress, o.stall_floor_m);
+        self.waypoint_tolerance_m = o.waypoint_tolerance_m;
+        self.position_tolerance_m = o.position_tolerance_m;
+        self.joint_tolerance_rad = o.joint_tolerance_rad;
+        self.settled_joint_tolerance_rad = o.settled_joint_tolerance_rad;
+        self.settle_window_s = o.settle_window_s;
+        self.held_short_tolerance_m = o.held_short_tolerance_m;
+        self.escape_height_m = o.escape_height_m;
+        self
     }
 
     /// The same motion toward a new `goal` from the commanded state (`base`, `q`), as if new,
@@ -309,14 +326,14 @@ impl GraspMotion {
             &mut self.motion,
         );
         if self.phase == Phase::Preshape && report.base_error_m < self.position_tolerance_m {
-            // Settled: no improvement of the joint error by 1% for SETTLE_WINDOW_S.
+            // Settled: no improvement of the joint error by 1% for the settle window.
             if report.joint_error_rad < 0.99 * self.best_joint_error {
                 self.best_joint_error = report.joint_error_rad;
                 self.unimproved_s = 0.0;
             } else {
                 self.unimproved_s += dt;
             }
-            let settled = self.unimproved_s + 0.5 * dt >= SETTLE_WINDOW_S && report.joint_error_rad < self.settled_joint_tolerance_rad;
+            let settled = self.unimproved_s + 0.5 * dt >= self.settle_window_s && report.joint_error_rad < self.settled_joint_tolerance_rad;
             if report.joint_error_rad < self.joint_tolerance_rad || settled {
                 self.phase = Phase::Done;
             }

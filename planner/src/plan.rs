@@ -89,14 +89,16 @@ pub struct GraspPlanner {
 }
 
 impl GraspPlanner {
+    /// As `[planner.grasp]`, `[planner.preshape]` and `[planner.field]` say.
     pub fn new(setup: &preshape_config::Setup) -> Self {
+        let p = &setup.config.planner;
         Self {
             hands: [HandGeometry::measure(&setup.hands[0]), HandGeometry::measure(&setup.hands[1])],
-            clearance_m: 0.015,
-            preshape: PreshapeOptions::default(),
-            max_candidates: 6,
-            approach_m: 0.12,
-            hand_clearance_m: crate::vector_field::FieldOptions::default().influence_m,
+            clearance_m: p.grasp.clearance_m,
+            preshape: p.preshape,
+            max_candidates: p.grasp.max_candidates,
+            approach_m: p.grasp.approach_m,
+            hand_clearance_m: p.field.influence_m,
         }
     }
 }

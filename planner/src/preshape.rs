@@ -32,33 +32,8 @@ use serde::Serialize;
 
 use crate::preshaping_box::PreshapingBox;
 
-/// Settings of the preshape solve.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PreshapeOptions {
-    /// Linearizations at most (1 = the paper's single solve).
-    pub max_iterations: usize,
-    /// Stop when every fingertip is this close to its target, m.
-    pub tolerance_m: f64,
-    /// Fingertip spacing on the fingers' face, m (the SAH's finger pitch is about 40 mm).
-    pub finger_spacing_m: f64,
-    /// Longest base translation per linearization, m (longer QP steps are scaled down).
-    pub max_step_m: f64,
-    /// Largest rotation or joint change per linearization, rad.
-    pub max_step_rad: f64,
-}
-
-impl Default for PreshapeOptions {
-    fn default() -> Self {
-        Self { max_iterations: 15, tolerance_m: 1e-4, finger_spacing_m: 0.04, max_step_m: 0.05, max_step_rad: 0.35 }
-    }
-}
-
-impl PreshapeOptions {
-    /// The paper's solve: one linearization, its full step, accepted within 1 mm.
-    pub fn paper() -> Self {
-        Self { max_iterations: 1, tolerance_m: 1e-3, max_step_m: f64::INFINITY, max_step_rad: f64::INFINITY, ..Self::default() }
-    }
-}
+/// Settings of the preshape solve: `[planner.preshape]` of the configuration.
+pub use preshape_config::tunables::PreshapeOptions;
 
 /// The fingertip error below which [`HandGeometry::solve_clear`] adds the clearance rows, m.
 const CLEARANCE_FROM_RESIDUAL_M: f64 = 5e-3;

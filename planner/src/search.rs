@@ -45,23 +45,8 @@ pub enum SearchPhase {
     NotFound,
 }
 
-/// Settings of the search.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SearchOptions {
-    /// How far the box is lifted above where it was grasped, m.
-    pub lift_m: f64,
-    /// Speed limits of the commanded hand base.
-    pub speed_m_s: f64,
-    pub angular_speed_rad_s: f64,
-    /// How long to look at each view after the commanded base arrived, s (covers the hand's lag).
-    pub look_s: f64,
-}
-
-impl Default for SearchOptions {
-    fn default() -> Self {
-        Self { lift_m: 0.25, speed_m_s: 0.15, angular_speed_rad_s: 0.8, look_s: 0.4 }
-    }
-}
+/// Settings of the search: `[planner.search]` of the configuration.
+pub use preshape_config::tunables::SearchOptions;
 
 /// The search, tick by tick.
 #[derive(Debug, Clone)]

@@ -32,9 +32,9 @@ use crate::area::Face;
 use crate::distance::Obstacle;
 use crate::grasp_motion::{GraspGoal, GraspMotion, Phase};
 use crate::plan::{GraspPlanner, Scene, plan};
-use crate::priority::{Actor, DEFAULT_PROCEDURE, Procedure};
+use crate::priority::{Actor, Procedure};
 use crate::search::{CameraSearch, SearchOptions, SearchPhase};
-use crate::vector_field::{Contact, FieldOptions};
+use crate::vector_field::Contact;
 use crate::worker::{PlanningWorker, RegraspRequest};
 
 /// How far above the table (or a nearby obstacle's top) the hand and the box stay in every view
@@ -112,14 +112,14 @@ impl Step {
     }
 
     /// Longest time the step may take, s.
-    pub const fn timeout_s(self) -> f64 {
+    pub const fn timeout_s(self, t: &StepTimeouts) -> f64 {
         match self {
-            Step::Grasp => 30.0,
-            Step::Search => 60.0,
-            Step::Regrasp => 30.0,
-            Step::Release => 10.0,
-            Step::Crush => 20.0,
-            Step::Open => 20.0,
+            Step::Grasp => t.grasp_s,
+            Step::Search => t.search_s,
+            Step::Regrasp => t.regrasp_s,
+            Step::Release => t.release_s,
+            Step::Crush => t.crush_s,
+            Step::Open => t.open_s,
             Step::Done | Step::Failed => f64::INFINITY,
         }
     }
@@ -133,47 +133,8 @@ pub struct Observed<'a> {
     pub objects: &'a ObjectPoses,
 }
 
-/// Settings.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SequencerOptions {
-    /// Joint torque limit of a holding grasp, N m.
-    pub grasp_torque_nm: f64,
-    /// Joint torque limit of the crush, N m.
-    pub crush_torque_nm: f64,
-    /// Speed of the crush's press and of the opening's pull, m/s.
-    pub press_speed_m_s: f64,
-    /// Deepest the crush presses past the face before it gives up, m.
-    pub max_press_m: f64,
-    /// How far the thumb pulls the flap, m.
-    pub pull_m: f64,
-    /// How long a hold must last before it counts, s.
-    pub settle_s: f64,
-    /// How far the right hand backs off from the box after the hand-over, m.
-    pub back_off_m: f64,
-    /// Escapes from stalls a motion may make before its step fails as stuck.
-    pub max_escapes: u32,
-    /// How far a grasp motion's command may run ahead of the measured hand near the object
-    /// (see [`GraspMotion::limit_lead`]): base, m; base rotation and joints, rad.
-    pub max_lead_m: f64,
-    pub max_lead_rad: f64,
-}
-
-impl Default for SequencerOptions {
-    fn default() -> Self {
-        Self {
-            grasp_torque_nm: 0.4,
-            crush_torque_nm: 1.5,
-            press_speed_m_s: 0.02,
-            max_press_m: 0.03,
-            pull_m: 0.06,
-            settle_s: 0.2,
-            back_off_m: 0.12,
-            max_escapes: 10,
-            max_lead_m: 0.004,
-            max_lead_rad: 0.1,
-        }
-    }
-}
+/// Settings: `[planner.sequencer]` of the configuration ([`Setup::sequencer_options`]).
+pub use preshape_config::tunables::{SequencerOptions, StepTimeouts};
 
 /// Turns about the opening face's normal tried for the crush's and the opening's hand pose.
 const TURNS: usize = 12;
@@ -189,6 +150,27 @@ enum Work {
     Press,
     /// Back out: after the crush, or pulling the flap.
     Retreat,
+}
+
+/// The index of a joint in the wire order, at compile time (a name not on the wire does not
+/// compile).
+const fn wire_joint(name: &str) -> usize {
+    let names = preshape_interfaces::JOINT_NAMES;
+    let mut i = 0;
+    while i < names.len() {
+        let (a, b) = (names[i].as_bytes(), name.as_bytes());
+        if a.len() == b.len() {
+            let mut k = 0;
+            while k < a.len() && a[k] == b[k] {
+                k += 1;
+            }
+            if k == a.len() {
+                return i;
+            }
+        }
+        i += 1;
+    }
+    panic!("not a joint of the wire contract")
 }
 
 /// What the right hand does to the opening area: step 5's crush or step 6's opening. Every way the
@@ -210,24 +192,23 @@ impl Tool {
     /// The hand's joints at its pose: fingers slightly bent to press with the middle fingertip,
     /// or curled out of the way of the thumb.
     fn joints(self, model: &HandModel) -> [f64; NQ] {
-        const CRUSH: [(&str, f64); 3] = [("index_flex_joint", 0.2), ("middle_flex_joint", 0.2), ("ring_flex_joint", 0.2)];
-        const OPEN: [(&str, f64); 6] = [
-            ("index_flex_joint", 1.3),
-            ("middle_flex_joint", 1.3),
-            ("ring_flex_joint", 1.3),
-            ("index_pip_joint", 1.3),
-            ("middle_pip_joint", 1.3),
-            ("ring_pip_joint", 1.3),
+        const CRUSH: [(usize, f64); 3] =
+            [(wire_joint("index_flex_joint"), 0.2), (wire_joint("middle_flex_joint"), 0.2), (wire_joint("ring_flex_joint"), 0.2)];
+        const OPEN: [(usize, f64); 6] = [
+            (wire_joint("index_flex_joint"), 1.3),
+            (wire_joint("middle_flex_joint"), 1.3),
+            (wire_joint("ring_flex_joint"), 1.3),
+            (wire_joint("index_pip_joint"), 1.3),
+            (wire_joint("middle_pip_joint"), 1.3),
+            (wire_joint("ring_pip_joint"), 1.3),
         ];
         let mut q = model.open();
-        let flex: &[(&str, f64)] = match self {
+        let flex: &[(usize, f64)] = match self {
             Tool::Crush => &CRUSH,
             Tool::Open => &OPEN,
         };
-        for (name, v) in flex {
-            if let Some(i) = preshape_interfaces::JOINT_NAMES.iter().position(|j| j == name) {
-                q[i] = *v;
-            }
+        for &(i, v) in flex {
+            q[i] = v;
         }
         model.clamp_to_limits(&mut q);
         q
@@ -409,6 +390,7 @@ pub struct Sequencer {
     shapes: [HandShapes; HANDS],
     box_config: preshape_config::BoxConfig,
     camera: [f64; 3],
+    search_options: SearchOptions,
     /// What each hand's motion reported last.
     status: [Option<crate::grasp_motion::MotionStatus>; HANDS],
     /// Scratch kinematics and shapes of the right hand, for placing a fingertip.
@@ -430,7 +412,7 @@ impl Sequencer {
     /// Plans the scene of `setup` (allocates; setup). Fails with the planner's reasons when the
     /// task is infeasible.
     pub fn new(setup: &Setup, options: SequencerOptions) -> Result<Self, String> {
-        let procedure = Procedure::load(DEFAULT_PROCEDURE).map_err(|e| e.to_string())?;
+        let procedure = Procedure::load(setup.procedure_file()).map_err(|e| e.to_string())?;
         let planner = GraspPlanner::new(setup);
         let scene = Scene::from_setup(setup);
         let p = plan(&procedure, &scene, &planner);
@@ -444,13 +426,15 @@ impl Sequencer {
             .find_map(|(g, c)| (g.actor == Actor::Right).then_some(c.clone()).flatten())
             .ok_or("no grasp for the right hand")?;
         let c = &setup.config;
-        let goal = GraspGoal::new(pre.base, pre.q, &(scene.box_pose * pb.in_object), 0.15).with_fingers(&pre.fingers);
+        let tune = &c.planner;
+        let goal =
+            GraspGoal::new(pre.base, pre.q, &(scene.box_pose * pb.in_object), tune.motion.approach_back_off_m).with_fingers(&pre.fingers);
         let models = setup.hands.clone();
-        let right =
-            GraspMotion::new(&models[RIGHT], FieldOptions::default(), c.hands.right.base_pose.to_isometry(), models[RIGHT].open(), goal);
+        let right = GraspMotion::new(&models[RIGHT], tune.field, c.hands.right.base_pose.to_isometry(), models[RIGHT].open(), goal)
+            .with_options(&tune.motion);
         // The left hand's motion gets its goal after the search.
-        let left =
-            GraspMotion::new(&models[LEFT], FieldOptions::default(), c.hands.left.base_pose.to_isometry(), models[LEFT].open(), goal);
+        let left = GraspMotion::new(&models[LEFT], tune.field, c.hands.left.base_pose.to_isometry(), models[LEFT].open(), goal)
+            .with_options(&tune.motion);
         let links = models[0].collision_links().len() + models[1].collision_links().len();
         Ok(Self {
             frames: [models[0].new_frames(), models[1].new_frames()],
@@ -481,6 +465,7 @@ impl Sequencer {
             obstacles: Vec::with_capacity(2 + c.scene.obstacles.len() + links),
             box_config: c.scene.box_.clone(),
             camera: c.scene.camera.position_m,
+            search_options: c.planner.search,
             status: [None; HANDS],
         })
     }
@@ -556,7 +541,7 @@ impl Sequencer {
         self.step_s += dt;
         let step = self.step();
         let state = std::mem::replace(&mut self.state, State::Failed);
-        let state = if self.step_s > step.timeout_s() {
+        let state = if self.step_s > step.timeout_s(&self.options.timeouts) {
             let s = self.step_s;
             self.fail(step, format!("timed out after {s:.1} s"))
         } else {
@@ -630,7 +615,7 @@ impl Sequencer {
         let phase = self.drive_grasp(RIGHT, w);
         if phase == Some(Phase::Grasp) && self.settled(w.held_by(RIGHT), w.dt) {
             let camera = Point3::from(self.camera);
-            let search = CameraSearch::new(self.base[RIGHT], w.box_pose, &w.box_size, &camera, SearchOptions::default());
+            let search = CameraSearch::new(self.base[RIGHT], w.box_pose, &w.box_size, &camera, self.search_options);
             self.active[RIGHT] = false;
             return self.enter(State::Search { search, views_raised: 0, awaiting_plan: false });
         }

@@ -34,62 +34,8 @@ use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
 
 use crate::distance::Obstacle;
 
-/// Gains and limits of the field.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FieldOptions {
-    /// Attractive gains: base position, base orientation, joints (1/s).
-    pub k_position: f64,
-    pub k_orientation: f64,
-    pub k_joint: f64,
-    /// Repulsive gain (m^2/s): the push is `k (1/d - 1/d0)`, capped at `max_repulsion_m_s`.
-    pub k_repulsion: f64,
-    pub max_repulsion_m_s: f64,
-    /// Influence distance `d0` of an obstacle, m.
-    pub influence_m: f64,
-    /// Influence distance of the object to be grasped, m. Per link it is lowered below that
-    /// link's distance at the goal ([`VectorField::fit_influence`]), so the preshape itself
-    /// always lies outside it.
-    pub target_influence_m: f64,
-    /// Links within this of their group's minimum distance count as minima too, m.
-    pub tie_eps_m: f64,
-    /// Speed limits of the resulting motion.
-    pub max_base_speed_m_s: f64,
-    pub max_base_angular_speed_rad_s: f64,
-    pub max_joint_speed_rad_s: f64,
-    /// Below this base position error the preshape stage moves only the joints, m.
-    pub close_to_goal_m: f64,
-    /// Closing speed of the grasp stage along the internal-force directions, at the fingertip, m/s.
-    pub closing_speed_m_s: f64,
-    /// Velocity damper: inside an obstacle's influence distance `d0` a link may approach it at
-    /// most at `damper_speed_m_s (d - d_s) / (d0 - d_s)`, `d_s` = `safety_m` (and must move away
-    /// below `d_s`). This keeps the attraction (and a fast rotation of the hand) from pushing a link
-    /// through the repulsion, and damps the motion near obstacles so it does not chatter.
-    /// `f64::INFINITY` turns the damper off.
-    pub damper_speed_m_s: f64,
-    pub safety_m: f64,
-}
-
-impl Default for FieldOptions {
-    fn default() -> Self {
-        Self {
-            k_position: 2.0,
-            k_orientation: 2.0,
-            k_joint: 4.0,
-            k_repulsion: 2e-3,
-            max_repulsion_m_s: 1.0,
-            influence_m: 0.02,
-            target_influence_m: 0.01,
-            tie_eps_m: 2e-3,
-            max_base_speed_m_s: 0.2,
-            max_base_angular_speed_rad_s: 1.0,
-            max_joint_speed_rad_s: 2.0,
-            close_to_goal_m: 0.01,
-            closing_speed_m_s: 0.05,
-            damper_speed_m_s: 0.1,
-            safety_m: 3e-3,
-        }
-    }
-}
+/// Gains and limits of the field: `[planner.field]` of the configuration.
+pub use preshape_config::tunables::FieldOptions;
 
 /// Stage of a motion (paper section IV).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

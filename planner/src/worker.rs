@@ -120,7 +120,7 @@ pub fn regrasp(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner, r: 
             format!("with the opening area on face {} the left hand has no grasp: {why}", r.face.name())
         })?;
     let delta = r.box_now * scene.box_pose.inverse();
-    Ok(GraspGoal::new(pre.base, pre.q, &(scene.box_pose * pb.in_object), 0.12).with_fingers(&pre.fingers).moved(&delta))
+    Ok(GraspGoal::new(pre.base, pre.q, &(scene.box_pose * pb.in_object), planner.approach_m).with_fingers(&pre.fingers).moved(&delta))
 }
 
 #[cfg(test)]

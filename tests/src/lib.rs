@@ -59,12 +59,14 @@ pub fn default_config() -> PathBuf {
 }
 
 /// A copy of the default configuration, in a temporary folder, with `edits` applied as text
-/// replacements (each must match) and the URDF paths made absolute.
+/// replacements (each must match) and the URDF and procedure paths made absolute.
 pub fn config_with(edits: &[(&str, &str)]) -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().expect("temp dir");
     let robots = Path::new(preshape_config::DEFAULT_CONFIG).parent().expect("config dir").join("robots");
     let mut text = std::fs::read_to_string(preshape_config::DEFAULT_CONFIG).expect("default config");
     text = text.replace("\"robots/", &format!("\"{}/", robots.display()));
+    let procedure = robots.parent().expect("config dir").join("procedure.toml");
+    text = text.replace("procedure = \"procedure.toml\"", &format!("procedure = \"{}\"", procedure.display()));
     for (from, to) in edits {
         assert!(text.contains(from), "fixture edit {from:?} does not match the default configuration");
         text = text.replacen(from, to, 1);

@@ -107,7 +107,7 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
 /// [`run_sequence_traced`] at a control period of `period_s` (the sequencer's tick and the
 /// simulator's step).
 pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s: Option<f64>, period_s: f64) -> SequenceRun {
-    use preshape_planner::sequencer::{Observed, Sequencer, SequencerOptions, Step};
+    use preshape_planner::sequencer::{Observed, Sequencer, Step};
     let mut run = SequenceRun {
         steps: Vec::new(),
         result: Ok(()),
@@ -115,7 +115,7 @@ pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s
         found_face: None,
         closest_to_obstacles_m: [f64::INFINITY; 2],
     };
-    let mut seq = match Sequencer::new(setup, SequencerOptions::default()) {
+    let mut seq = match Sequencer::new(setup, setup.sequencer_options()) {
         Ok(s) => s,
         Err(e) => {
             run.result = Err(e);

@@ -126,10 +126,10 @@ fn no_allocation_per_tick_in_the_grasp_motion() {
 #[test]
 fn no_allocation_in_any_tick_of_the_whole_box_opening() {
     use preshape_bridge::Backend;
-    use preshape_planner::sequencer::{Observed, Sequencer, SequencerOptions, Step};
+    use preshape_planner::sequencer::{Observed, Sequencer, Step};
 
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
-    let mut seq = Sequencer::new(&setup, SequencerOptions::default()).expect("the paper's task is feasible");
+    let mut seq = Sequencer::new(&setup, setup.sequencer_options()).expect("the paper's task is feasible");
     let mut sim = Sim::new(&setup);
     let fixed = preshape_planner::distance::fixed_obstacles(&setup.config);
     let (mut frame, mut cmd) = (preshape_bridge::StateFrame::default(), preshape_interfaces::Command::default());
