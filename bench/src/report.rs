@@ -264,13 +264,6 @@ impl Report {
     }
 }
 
-/// A TrueType font for the plot's text (see [`preshape_config::plot_font`]).
-fn load_font() -> Result<()> {
-    let (path, bytes) = preshape_config::plot_font().map_err(|e| anyhow!(e))?;
-    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-    plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).map_err(|_| anyhow!("{path} is not a usable TrueType font"))
-}
-
 type Curve<'a> = (String, &'a [(f64, f64)]);
 
 fn panel(area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>, title: &str, curves: &[Curve<'_>]) -> Result<()> {
@@ -319,7 +312,7 @@ fn panel(area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>, title: &
 /// Draws the latency distributions (CDFs): round trips with busy-polling, with events, and the
 /// fixed-rate loop's wake-up lateness.
 pub fn plot(report: &Report, path: &Path) -> Result<()> {
-    load_font()?;
+    preshape_demo::font::register()?;
     let root = BitMapBackend::new(path, (1800, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
     let panels = root.split_evenly((1, 3));

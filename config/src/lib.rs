@@ -757,24 +757,6 @@ impl Setup {
     }
 }
 
-/// Where the usual TrueType fonts live (Debian's fonts-dejavu-core first), for the pictures the
-/// demo and the latency harness draw.
-pub const PLOT_FONTS: [&str; 4] = [
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/TTF/DejaVuSans.ttf",
-    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
-];
-
-/// The first of [`PLOT_FONTS`] on this machine, read; an error naming the places looked at.
-pub fn plot_font() -> Result<(&'static str, Vec<u8>), String> {
-    let path = PLOT_FONTS.iter().find(|p| Path::new(p).exists()).ok_or_else(|| {
-        format!("no TrueType font found for the pictures (looked for {PLOT_FONTS:?}; Debian: apt install fonts-dejavu-core)")
-    })?;
-    let bytes = std::fs::read(path).map_err(|e| format!("reading {path}: {e}"))?;
-    Ok((path, bytes))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

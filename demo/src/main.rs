@@ -5,8 +5,6 @@
 //! when the box is open, non-zero with the reason when not. It draws what it watched into
 //! `--plots` (see [`plots`]).
 
-mod plots;
-
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command as Process, ExitCode, Stdio};
@@ -120,7 +118,7 @@ fn run() -> anyhow::Result<()> {
     let mut bases = watch.subscriber::<HandBasePoses>(services::HAND_BASE_POSES, services::stale_after(1_000_000))?;
     let (mut js, mut ob, mut cmd, mut st) = (JointStates::default(), ObjectPoses::default(), Command::default(), PlannerStatus::default());
     let mut bp = HandBasePoses::default();
-    let mut samples: Vec<plots::Sample> = Vec::with_capacity(64 * 1024);
+    let mut samples: Vec<preshape_demo::plots::Sample> = Vec::with_capacity(64 * 1024);
     let start = Instant::now();
     let (mut last_t, mut last_states, mut last_cmds) = (0.0, 0u64, 0u64);
     let mut first_box = None;
@@ -138,7 +136,7 @@ fn run() -> anyhow::Result<()> {
             && states.received() > 0
             && status.received() > 0
         {
-            samples.push(plots::Sample {
+            samples.push(preshape_demo::plots::Sample {
                 t: start.elapsed().as_secs_f64(),
                 step: st.task_step,
                 q: [js.hands[0].position_rad, js.hands[1].position_rad],
@@ -219,7 +217,7 @@ fn run() -> anyhow::Result<()> {
         timeline.push((step, step_t, samples.last().map_or(step_t, |s| s.t)));
     }
     if !args.no_plots {
-        match plots::write_all(&args.plots, &setup, &samples, &timeline) {
+        match preshape_demo::plots::write_all(&args.plots, &setup, &samples, &timeline) {
             Ok(files) => println!("pictures: {}", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")),
             Err(e) => println!("no pictures: {e:#}"),
         }

@@ -53,12 +53,6 @@ fn pe<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow!("drawing: {e}")
 }
 
-fn load_font() -> Result<()> {
-    let (path, bytes) = preshape_config::plot_font().map_err(|e| anyhow!(e))?;
-    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-    plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).map_err(|_| anyhow!("{path} is not a usable TrueType font"))
-}
-
 /// Writes the pictures into `dir` (created), returns their paths: all four with a task's
 /// `timeline`, the distances and joints without one.
 pub fn write_all(dir: &Path, setup: &Setup, samples: &[Sample], timeline: &[Span]) -> Result<Vec<PathBuf>> {
@@ -66,7 +60,7 @@ pub fn write_all(dir: &Path, setup: &Setup, samples: &[Sample], timeline: &[Span
         return Err(anyhow!("too few observations to draw ({})", samples.len()));
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    load_font()?;
+    crate::font::register()?;
     let mut files = vec![dir.join("distances.png"), dir.join("joints.png")];
     distances(&files[0], samples, timeline)?;
     joints(&files[1], samples, timeline)?;
