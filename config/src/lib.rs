@@ -257,8 +257,10 @@ impl Table {
     }
 }
 
-/// A face of the box, in the box frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+/// A face of the box, in the box frame: wire index 0 +x, 1 -x, 2 +y, 3 -y, 4 +z, 5 -z (as on the
+/// wire's `CameraReport::opening_face`). One type for the configuration, the planner's grasping
+/// areas and the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Deserialize, serde::Serialize)]
 pub enum Face {
     #[serde(rename = "+x")]
     PosX,
@@ -275,24 +277,48 @@ pub enum Face {
 }
 
 impl Face {
+    /// The six faces in wire order.
+    pub const ALL: [Face; 6] = [Face::PosX, Face::NegX, Face::PosY, Face::NegY, Face::PosZ, Face::NegZ];
+
+    /// The face whose outward normal is `axis` (0 x, 1 y, 2 z), positive or negative.
+    pub const fn new(axis: usize, positive: bool) -> Self {
+        Self::from_index((axis * 2 + if positive { 0 } else { 1 }) as u8)
+    }
     /// Wire index (see `CameraReport::opening_face`).
     pub const fn index(self) -> i32 {
         self as i32
     }
+    /// Wire index, for tables indexed by face.
+    pub const fn number(self) -> usize {
+        self as usize
+    }
     /// The face of wire index `i` (0 +x, 1 -x, 2 +y, 3 -y, 4 +z, 5 -z; larger is -z).
     pub const fn from_index(i: u8) -> Self {
-        [Face::PosX, Face::NegX, Face::PosY, Face::NegY, Face::PosZ, Face::NegZ][if i > 5 { 5 } else { i as usize }]
+        Self::ALL[if i > 5 { 5 } else { i as usize }]
+    }
+    /// Axis (0 x, 1 y, 2 z) of the face normal.
+    pub const fn axis(self) -> usize {
+        self as usize / 2
+    }
+    /// Sign of the face normal along its axis.
+    pub const fn sign(self) -> f64 {
+        if (self as usize).is_multiple_of(2) { 1.0 } else { -1.0 }
     }
     /// Axis (0 x, 1 y, 2 z) and sign of the face normal.
     pub const fn axis_sign(self) -> (usize, f64) {
-        match self {
-            Face::PosX => (0, 1.0),
-            Face::NegX => (0, -1.0),
-            Face::PosY => (1, 1.0),
-            Face::NegY => (1, -1.0),
-            Face::PosZ => (2, 1.0),
-            Face::NegZ => (2, -1.0),
-        }
+        (self.axis(), self.sign())
+    }
+    /// The face across the box.
+    pub const fn opposite(self) -> Face {
+        Self::from_index(self as u8 ^ 1)
+    }
+    /// Outward unit normal in the box frame.
+    pub fn normal(self) -> nalgebra::Vector3<f64> {
+        nalgebra::Vector3::ith(self.axis(), self.sign())
+    }
+    /// The name the configuration uses: "+x", "-x", ...
+    pub const fn name(self) -> &'static str {
+        ["+x", "-x", "+y", "-y", "+z", "-z"][self as usize]
     }
 }
 

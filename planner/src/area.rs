@@ -12,36 +12,8 @@
 use nalgebra::Vector3;
 use serde::Serialize;
 
-/// A face of the box, in the box frame: index 0 +x, 1 -x, 2 +y, 3 -y, 4 +z, 5 -z (as on the
-/// wire's `CameraReport::opening_face`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
-pub struct Face(pub u8);
-
-impl Face {
-    pub const ALL: [Face; 6] = [Face(0), Face(1), Face(2), Face(3), Face(4), Face(5)];
-    pub const fn new(axis: usize, positive: bool) -> Self {
-        Face((axis * 2 + if positive { 0 } else { 1 }) as u8)
-    }
-    pub const fn axis(self) -> usize {
-        (self.0 / 2) as usize
-    }
-    pub const fn sign(self) -> f64 {
-        if self.0.is_multiple_of(2) { 1.0 } else { -1.0 }
-    }
-    pub const fn opposite(self) -> Face {
-        Face(self.0 ^ 1)
-    }
-    /// Outward normal in the box frame.
-    pub fn normal(self) -> Vector3<f64> {
-        Vector3::ith(self.axis(), self.sign())
-    }
-    pub fn name(self) -> &'static str {
-        ["+x", "-x", "+y", "-y", "+z", "-z"][self.0 as usize]
-    }
-    pub fn from_config(f: preshape_config::Face) -> Self {
-        Face(f.index() as u8)
-    }
-}
+/// A face of the box, in the box frame (the configuration's and the wire's type).
+pub use preshape_config::Face;
 
 /// The box as the planner sees it: edge lengths and which axis carries the longest edge.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -92,7 +64,7 @@ impl Area {
     pub const EMPTY: Area = Area(0);
 
     pub fn cell(f: Face, segment: usize) -> Area {
-        Area(1 << (3 * f.0 as u32 + segment as u32))
+        Area(1 << (3 * f.number() as u32 + segment as u32))
     }
 
     /// `G_o`: the whole surface of the box.
@@ -112,7 +84,7 @@ impl Area {
 
     /// Every cell of face `f`.
     pub fn face(b: &BoxShape, f: Face) -> Area {
-        Area::whole(b).intersection(Area(0b111 << (3 * f.0 as u32)))
+        Area::whole(b).intersection(Area(0b111 << (3 * f.number() as u32)))
     }
 
     pub fn union(self, o: Area) -> Area {

@@ -62,7 +62,7 @@ impl Scene {
         Self {
             box_shape: BoxShape::new(Vector3::from(c.scene.box_.size_m)),
             box_pose: c.scene.box_pose(),
-            opening_face: Face::from_config(c.scene.box_.opening_face),
+            opening_face: c.scene.box_.opening_face,
             hand_bases: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
             hand_q: [setup.hands[0].open(), setup.hands[1].open()],
             table: Some((Vector3::from(c.scene.table.size_m), c.scene.table.center_pose())),

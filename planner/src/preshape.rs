@@ -572,7 +572,13 @@ mod convergence {
         let g = HandGeometry::measure(&setup.hands[0]);
         let b = BoxShape::new(Vector3::new(0.06, 0.16, 0.10));
         let o = PreshapingBoxOptions { clearance_m: 0.015, span_m: g.span_m, reach_depth_m: g.reach_depth_m };
-        let pb = PreshapingBox::build(&b, Component { thumb: Face(0), palm: Face(4), segment: 0 }, Some(Face(5)), &o).expect("pb");
+        let pb = PreshapingBox::build(
+            &b,
+            Component { thumb: Face::from_index(0), palm: Face::from_index(4), segment: 0 },
+            Some(Face::from_index(5)),
+            &o,
+        )
+        .expect("pb");
         let world = setup.config.scene.box_pose() * pb.in_object;
         let mut errs = Vec::new();
         for n in [0, 1, 2, 4, 8, 30] {

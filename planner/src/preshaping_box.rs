@@ -127,8 +127,8 @@ mod tests {
     fn frame_expansion_and_shortening_follow_the_paper() {
         let b = BoxShape::new(Vector3::new(0.06, 0.16, 0.10));
         // Thumb on +x, fingers on -x, palm on +z (from above), first end segment along y.
-        let c = Component { thumb: Face(0), palm: Face(4), segment: 0 };
-        let pb = PreshapingBox::build(&b, c, Some(Face(5)), &OPTS).expect("available");
+        let c = Component { thumb: Face::from_index(0), palm: Face::from_index(4), segment: 0 };
+        let pb = PreshapingBox::build(&b, c, Some(Face::from_index(5)), &OPTS).expect("available");
         let r = pb.in_object.rotation;
         assert!((r * Vector3::x() - Vector3::x()).norm() < 1e-12, "x from the fingers' face to the thumb's");
         assert!((r * Vector3::z() + Vector3::z()).norm() < 1e-12, "z from the palm into the box");
@@ -143,9 +143,9 @@ mod tests {
     #[test]
     fn the_table_and_the_span_make_components_unavailable() {
         let b = BoxShape::new(Vector3::new(0.06, 0.16, 0.10));
-        let on_table = Component { thumb: Face(0), palm: Face(5), segment: 1 };
-        assert_eq!(PreshapingBox::build(&b, on_table, Some(Face(5)), &OPTS), Err(Unavailable::OnTable { face: "-z" }));
-        let wide = Component { thumb: Face(2), palm: Face(4), segment: 1 };
+        let on_table = Component { thumb: Face::from_index(0), palm: Face::from_index(5), segment: 1 };
+        assert_eq!(PreshapingBox::build(&b, on_table, Some(Face::from_index(5)), &OPTS), Err(Unavailable::OnTable { face: "-z" }));
+        let wide = Component { thumb: Face::from_index(2), palm: Face::from_index(4), segment: 1 };
         assert!(matches!(PreshapingBox::build(&b, wide, None, &OPTS), Err(Unavailable::TooWide { .. })));
     }
 }

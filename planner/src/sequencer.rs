@@ -654,8 +654,8 @@ impl Sequencer {
             match search.tick(&w.obs.objects.camera, dt) {
                 SearchPhase::Found(f) => {
                     self.base[RIGHT] = search.base;
-                    self.found = Some(Face(f as u8));
-                    self.worker.request(RegraspRequest { face: Face(f as u8), box_now: w.box_pose });
+                    self.found = Some(Face::from_index(f as u8));
+                    self.worker.request(RegraspRequest { face: Face::from_index(f as u8), box_now: w.box_pose });
                     self.regrasp_box = w.box_pose;
                     awaiting_plan = true;
                 }
@@ -779,7 +779,7 @@ impl Sequencer {
     fn opening_area(&self, box_pose: &Isometry3<f64>) -> (Point3<f64>, Vector3<f64>) {
         let mut b = self.box_config.clone();
         if let Some(f) = self.found {
-            b.opening_face = preshape_config::Face::from_index(f.0);
+            b.opening_face = f;
         }
         let a = b.opening_area();
         (box_pose * Point3::from(a.center), box_pose.rotation * Vector3::from(a.normal))

@@ -135,7 +135,7 @@ mod tests {
             (Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), Scene::from_setup(&setup), GraspPlanner::new(&setup));
         let worker = PlanningWorker::start(procedure.clone(), scene.clone(), planner.clone()).expect("thread");
         assert!(worker.poll().is_none(), "no answer before a request");
-        let r = RegraspRequest { face: Face(1), box_now: Isometry3::translation(0.0, 0.0, 0.25) * scene.box_pose };
+        let r = RegraspRequest { face: Face::from_index(1), box_now: Isometry3::translation(0.0, 0.0, 0.25) * scene.box_pose };
         worker.request(r);
         let start = std::time::Instant::now();
         let answer = loop {

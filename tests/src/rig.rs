@@ -209,7 +209,7 @@ pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s
         let box_pose = iso_from_pose(&f.objects.box_pose).expect("box pose");
         let mut b = setup.config.scene.box_.clone();
         if let Some(face) = seq.found_face() {
-            b.opening_face = preshape_config::Face::from_index(face.0);
+            b.opening_face = face;
         }
         let a = b.opening_area();
         let thin = Vector3::from(a.half) * 2.0 + Vector3::from(a.normal).abs() * 0.002;
@@ -259,6 +259,6 @@ pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s
             run.result = Err(format!("still at step {:?} after {max_s} s", seq.step()));
         }
     }
-    run.found_face = seq.found_face().map(|f| i32::from(f.0));
+    run.found_face = seq.found_face().map(|f| f.index());
     run
 }

@@ -86,14 +86,16 @@ fn the_bridge_holds_when_commands_stop_and_follows_when_they_return() {
 
     let setup = Setup::load(DEFAULT_CONFIG).expect("default config");
     let domain = preshape_tests::unique_domain("watchdog");
+    // The planner's side first, so the bridge's command reader finds its writer at once (it
+    // would otherwise look again only after 10 ms of real time, and these cycles take less).
+    let wire = Endpoint::new(&domain, "watchdog-planner").expect("endpoint");
+    let mut commands = wire.publisher::<Command>(services::COMMAND).expect("publisher");
     let mut bridge = BridgeLoop::new(
         Endpoint::new(&domain, "watchdog-bridge").expect("endpoint"),
         Safety::from_setup(Mirror::new(&setup), &setup),
         BridgeOptions::from_setup(&setup),
     )
     .expect("bridge");
-    let wire = Endpoint::new(&domain, "watchdog-planner").expect("endpoint");
-    let mut commands = wire.publisher::<Command>(services::COMMAND).expect("publisher");
     let mut states = wire.subscriber::<JointStates>(services::JOINT_STATES, services::stale_after(setup.period_ns())).expect("subscriber");
     let period = setup.period_ns();
     let timeout_cycles = (setup.config.bridge.command_timeout_ms * 1e6 / period as f64) as u64;

@@ -180,7 +180,7 @@ fn check(p: &Plan, s: &Scene) {
 }
 
 fn face(i: u8) -> Face {
-    Face(i)
+    Face::from_index(i)
 }
 
 proptest! {
@@ -223,7 +223,7 @@ fn the_papers_scene_is_feasible_and_gives_eq_3() {
 #[test]
 fn a_box_too_large_for_the_hand_is_infeasible_and_says_why() {
     let size = Vector3::new(0.40, 0.50, 0.35);
-    let s = scene(size, Face(5), 0.5, 0.0, 0.0, Face(0));
+    let s = scene(size, Face::from_index(5), 0.5, 0.0, 0.0, Face::from_index(0));
     let (_, planner, procedure) = fixture();
     let p = plan(procedure, &s, planner);
     check(&p, &s);
@@ -237,8 +237,8 @@ fn a_box_standing_on_its_opening_face_is_planned_around_the_table() {
     // The opening face (+x) rests on the table in task 1: no grasp of task 1 may use it; later the
     // box is in the hand and the opening area is worked on as usual.
     let size = Vector3::new(0.06, 0.16, 0.10);
-    let s = scene(size, Face(0), 0.5, 0.0, 0.3, Face(0));
-    assert_eq!(s.bottom_face(), Face(0));
+    let s = scene(size, Face::from_index(0), 0.5, 0.0, 0.3, Face::from_index(0));
+    assert_eq!(s.bottom_face(), Face::from_index(0));
     let (_, planner, procedure) = fixture();
     let p = plan(procedure, &s, planner);
     check(&p, &s);
@@ -264,7 +264,7 @@ fn an_unusable_area_is_remedied_by_a_priority_change_and_reported() {
     // opening face) only offers grasps across the box's height, wider than the hand spans. The
     // planner raises the left hand's area above the right hand's and plans again.
     let size = Vector3::new(0.06, 0.40, 0.27);
-    let s = scene(size, Face(5), 0.5, 0.0, 0.0, Face(0));
+    let s = scene(size, Face::from_index(5), 0.5, 0.0, 0.0, Face::from_index(0));
     let (_, planner, procedure) = fixture();
     let p = plan(procedure, &s, planner);
     check(&p, &s);
