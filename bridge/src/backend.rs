@@ -1,8 +1,10 @@
 //! The plug-in seam: what a hardware or simulator backend provides to the bridge loop.
 
+use nalgebra::Isometry3;
 use preshape_config::Setup;
-use preshape_interfaces::{BaseKind, Command, HANDS, HandBasePoses, JointStates, ObjectPoses};
-use preshape_model::wire::pose_from_iso;
+use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, HandBasePoses, HandCommand, JointStates, ObjectPoses};
+use preshape_model::wire::{iso_from_pose, pose_from_iso};
+use preshape_model::{HandModel, NQ};
 
 /// One cycle's worth of state, as the backend reports it. Headers (sequence numbers and stamps) are
 /// filled by the bridge loop; a backend fills the rest.
@@ -116,4 +118,17 @@ impl StepClock {
         self.last_ns = Some(now_ns);
         Ok(())
     }
+}
+
+/// What a position command asks of a hand: its base target and its joint targets clamped into
+/// `model`'s limits; `None` for a hold (or an unknown mode, or a base target that is no pose),
+/// which a backend carries out by keeping the hand where it is.
+pub fn position_target(model: &HandModel, hc: &HandCommand) -> Option<(Isometry3<f64>, [f64; NQ])> {
+    if CommandMode::from_wire(hc.mode) != Some(CommandMode::Position) {
+        return None;
+    }
+    let base = iso_from_pose(&hc.base_target)?;
+    let mut q = hc.joint_position_rad;
+    model.clamp_to_limits(&mut q);
+    Some((base, q))
 }

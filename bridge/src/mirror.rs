@@ -17,10 +17,10 @@ use nalgebra::{Isometry3, Vector3};
 use preshape_config::Setup;
 use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, ObjectPoses};
 use preshape_model::motion::{lag_joints_toward, lag_pose_toward};
-use preshape_model::wire::{iso_from_pose, pose_from_iso, twist};
+use preshape_model::wire::{pose_from_iso, twist};
 use preshape_model::{HandModel, NQ};
 
-use crate::backend::{Backend, StateFrame, StepClock, TimeWentBack};
+use crate::backend::{Backend, StateFrame, StepClock, TimeWentBack, position_target};
 
 /// Why the mirror refused a call.
 #[derive(Debug, thiserror::Error)]
@@ -132,17 +132,13 @@ impl Backend for Mirror {
 
     fn write_command(&mut self, cmd: &Command) -> Result<(), MirrorError> {
         for (hand, hc) in self.hands.iter_mut().zip(&cmd.hands) {
-            hand.mode = CommandMode::from_wire(hc.mode).unwrap_or(CommandMode::Hold);
-            if hand.mode == CommandMode::Position {
-                match iso_from_pose(&hc.base_target) {
-                    Some(b) => {
-                        hand.base_cmd = b;
-                        hand.q_cmd = hc.joint_position_rad;
-                        hand.model.clamp_to_limits(&mut hand.q_cmd);
-                    }
-                    None => hand.mode = CommandMode::Hold,
+            hand.mode = match position_target(&hand.model, hc) {
+                Some((base, q)) => {
+                    (hand.base_cmd, hand.q_cmd) = (base, q);
+                    CommandMode::Position
                 }
-            }
+                None => CommandMode::Hold,
+            };
         }
         Ok(())
     }
@@ -152,6 +148,7 @@ impl Backend for Mirror {
 mod tests {
     use super::*;
     use preshape_config::DEFAULT_CONFIG;
+    use preshape_model::wire::iso_from_pose;
 
     #[test]
     fn commanded_joints_become_measured_ones_and_coupled_joints_follow() {

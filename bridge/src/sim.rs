@@ -41,10 +41,10 @@ use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, JOINTS_PER_HAND
 use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, lowest_z, segment_blocked, to_pose};
 use preshape_model::motion::{lag_joints_toward, lag_pose_toward};
 use preshape_model::parry::shape::Cuboid;
-use preshape_model::wire::{iso_from_pose, pose_from_iso, twist};
+use preshape_model::wire::{pose_from_iso, twist};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
 
-use crate::backend::{Backend, StateFrame, StepClock, TimeWentBack};
+use crate::backend::{Backend, StateFrame, StepClock, TimeWentBack, position_target};
 
 /// The simulator never fails after construction; this type exists for the trait.
 #[derive(Debug, thiserror::Error)]
@@ -610,18 +610,14 @@ impl Backend for Sim {
 
     fn write_command(&mut self, cmd: &Command) -> Result<(), SimError> {
         for (hand, hc) in self.hands.iter_mut().zip(&cmd.hands) {
-            hand.mode = CommandMode::from_wire(hc.mode).unwrap_or(CommandMode::Hold);
-            if hand.mode == CommandMode::Position {
-                match iso_from_pose(&hc.base_target) {
-                    Some(b) => {
-                        hand.base_cmd = b;
-                        hand.q_cmd = hc.joint_position_rad;
-                        hand.model.clamp_to_limits(&mut hand.q_cmd);
-                        hand.max_torque_nm = hc.max_torque_nm;
-                    }
-                    None => hand.mode = CommandMode::Hold,
+            hand.mode = match position_target(&hand.model, hc) {
+                Some((base, q)) => {
+                    (hand.base_cmd, hand.q_cmd) = (base, q);
+                    hand.max_torque_nm = hc.max_torque_nm;
+                    CommandMode::Position
                 }
-            }
+                None => CommandMode::Hold,
+            };
         }
         Ok(())
     }
