@@ -152,7 +152,8 @@ def main():
     objects_w = ep.writer(services.OBJECT_POSES, msg.ObjectPoses)
     state_ready = ep.notifier(services.STATE_READY)
     commands = ep.reader(services.COMMAND, msg.Command, services.stale_after_ns(period_ns))
-    beats = Heartbeats(ep, services.HEARTBEAT_BRIDGE, services.HEARTBEAT_PLANNER, msg.ROLE_BRIDGE)
+    peer_timeout_ns = int(config["loop"].get("peer_timeout_ms", 500.0) * 1e6)
+    beats = Heartbeats(ep, services.HEARTBEAT_BRIDGE, services.HEARTBEAT_PLANNER, msg.ROLE_BRIDGE, peer_timeout_ns)
 
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))

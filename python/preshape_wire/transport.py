@@ -14,6 +14,7 @@ domain.
 """
 
 import ctypes
+import os
 import time
 
 import iceoryx2 as iox2
@@ -282,10 +283,11 @@ class Listener:
 class Heartbeats:
     """Sends this side's heartbeat every 100 ms and tracks the peer's."""
 
-    def __init__(self, endpoint, own_service, peer_service, role):
+    def __init__(self, endpoint, own_service, peer_service, role, peer_timeout_ns=500_000_000):
         self.writer = endpoint.writer(own_service, msg.Heartbeat)
         self.peer = endpoint.reader(peer_service, msg.Heartbeat, services.HEARTBEAT_STALE_AFTER_NS)
         self.role = role
+        self.peer_timeout_ns = peer_timeout_ns  # loop.peer_timeout_ms of the configuration
         self.last_sent_ns = 0
         self.peer_seen_ns = None
         self.cycles = 0
@@ -294,7 +296,7 @@ class Heartbeats:
         hb = msg.default(msg.Heartbeat)
         hb.header.stamp_ns = now_ns
         hb.role, hb.state = self.role, state
-        hb.pid = __import__("os").getpid()
+        hb.pid = os.getpid()
         hb.cycles, hb.overruns, hb.missed = self.cycles, overruns, missed
         self.writer.send(hb)
         self.last_sent_ns = now_ns
@@ -306,4 +308,4 @@ class Heartbeats:
             self.send(msg.RUNNING, now_ns, missed, overruns)
             if self.peer.take_newest() is not None:
                 self.peer_seen_ns = now_ns
-        return self.peer_seen_ns is not None and now_ns - self.peer_seen_ns <= 500_000_000
+        return self.peer_seen_ns is not None and now_ns - self.peer_seen_ns <= self.peer_timeout_ns
