@@ -28,7 +28,6 @@ use crate::distance::{GroupDistances, Obstacle};
 use crate::grasp_motion::{GraspGoal, GraspMotion, Phase};
 use crate::reach::Reach;
 use crate::sequencer::{Observed, Sequencer, Step};
-use crate::vector_field::Contact;
 
 /// What the control loop does (`[planner] mode`), with what only that mode needs.
 // The sequencer's variant is the large one; there is only one mode, in the loop.
@@ -173,13 +172,10 @@ impl GraspMode {
             }
             world.field_obstacles.push(Obstacle::of_link(left, k));
         }
-        let st = self.motion.tick(&world.models[0], &world.field_obstacles, Some(0), Contact::None, thumb, dt);
+        // At the preshape it closes along the internal forces until the torque limit holds.
+        let st = self.motion.drive_grasp(&world.models[0], &world.field_obstacles, None, thumb, self.torque_nm, dt);
         self.escapes = st.escapes;
-        // At the preshape: close along the internal forces until the torque limit holds.
-        if st.phase == Phase::Done {
-            self.motion.close(self.torque_nm);
-            self.reached = true;
-        }
+        self.reached |= st.phase == Phase::Done;
         let others = js.contact_groups & !(1 << preshape_model::Group::Thumb.index()) != 0;
         self.grasped = st.phase == Phase::Grasp && thumb && others;
         let hc = &mut cmd.hands[0];

@@ -126,6 +126,15 @@ pub struct GraspMotion {
     fitted: bool,
 }
 
+/// How far a grasp's command may run ahead of the measured hand (see [`GraspMotion::limit_lead`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Lead<'a> {
+    pub base: &'a Isometry3<f64>,
+    pub q: &'a [f64; NQ],
+    pub max_m: f64,
+    pub max_rad: f64,
+}
+
 /// The motion's tolerances and windows: `[planner.motion]` of the configuration.
 pub use preshape_config::tunables::MotionOptions;
 
@@ -161,6 +170,33 @@ impl GraspMotion {
             max_torque_nm: 0.0,
             fitted: false,
         }
+    }
+
+    /// One tick of the grasp: the motion to the preshape through the field (the object is
+    /// obstacle 0, its target), then, once there, closing along the internal forces with the joint
+    /// torque limit `torque_nm`. `lead` keeps the command at most that far ahead of the measured
+    /// hand (see [`Self::limit_lead`]); `thumb_touching` is the thumb's contact as sensed. The one
+    /// grasp driver of grasp mode and the sequencer.
+    ///
+    /// # Real-time
+    /// No allocation.
+    pub fn drive_grasp(
+        &mut self,
+        model: &HandModel,
+        obstacles: &[Obstacle],
+        lead: Option<Lead<'_>>,
+        thumb_touching: bool,
+        torque_nm: f64,
+        dt: f64,
+    ) -> MotionStatus {
+        if let Some(l) = lead {
+            self.limit_lead(l.base, l.q, l.max_m, l.max_rad);
+        }
+        let st = self.tick(model, obstacles, Some(0), Contact::None, thumb_touching, dt);
+        if st.phase == Phase::Done {
+            self.close(torque_nm);
+        }
+        st
     }
 
     /// The motion with the tolerances and windows of `o` (`[planner.motion]`).

@@ -30,7 +30,7 @@ use preshape_model::{Finger, Frames, Group, HandModel, NQ};
 
 use crate::area::Face;
 use crate::distance::Obstacle;
-use crate::grasp_motion::{GraspGoal, GraspMotion, Phase};
+use crate::grasp_motion::{GraspGoal, GraspMotion, Lead, Phase};
 use crate::plan::{GraspPlanner, Scene, plan};
 use crate::priority::{Actor, Procedure};
 use crate::search::{CameraSearch, SearchOptions, SearchPhase};
@@ -763,13 +763,15 @@ impl Sequencer {
             return None;
         }
         self.fill_obstacles(h, w);
+        let lead = Lead {
+            base: &self.measured_base[h],
+            q: &self.measured_q[h],
+            max_m: self.options.max_lead_m,
+            max_rad: self.options.max_lead_rad,
+        };
         let m = &mut self.motions[h];
-        m.limit_lead(&self.measured_base[h], &self.measured_q[h], self.options.max_lead_m, self.options.max_lead_rad);
-        let st = m.tick(&self.models[h], &self.obstacles, Some(0), Contact::None, false, w.dt);
+        let st = m.drive_grasp(&self.models[h], &self.obstacles, Some(lead), false, self.options.grasp_torque_nm, w.dt);
         self.status[h] = Some(st);
-        if st.phase == Phase::Done {
-            m.close(self.options.grasp_torque_nm);
-        }
         (self.base[h], self.q[h], self.torque[h]) = (m.base, m.q, m.max_torque_nm);
         Some(st.phase)
     }
