@@ -101,12 +101,6 @@ impl BridgeDaemon {
         Ok(Self { setup, cycles: args.cycles, fast: args.fast, shutdown })
     }
 
-    /// A daemon from a loaded configuration, stopped by `shutdown` or after `cycles` (tests,
-    /// embedding).
-    pub fn with_setup(setup: Setup, cycles: Option<u64>, fast: bool, shutdown: Shutdown) -> Self {
-        Self { setup, cycles, fast, shutdown }
-    }
-
     /// The configuration, to build the backend from.
     pub fn setup(&self) -> &Setup {
         &self.setup

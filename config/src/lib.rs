@@ -413,9 +413,6 @@ pub enum BackendKind {
 }
 
 impl BackendKind {
-    /// Every built-in backend, as `[bridge] backend` spells it.
-    pub const ALL: [BackendKind; 2] = [BackendKind::Sim, BackendKind::Mirror];
-
     /// The name in the configuration (and the key of its settings table under `[bridge]`).
     pub const fn name(self) -> &'static str {
         match self {

@@ -190,6 +190,18 @@ impl Drop for Daemon {
     }
 }
 
+/// A bridge binary (with `extra` arguments) and the planner, both on the default configuration in
+/// `domain` with wake-up mode `wake`.
+pub fn start_daemons(bridge_bin: &str, extra: &[&str], domain: &str, wake: &str) -> (Daemon, Daemon) {
+    let cfg = default_config();
+    let cfg = cfg.to_str().expect("utf-8 path");
+    let mut args = vec!["--config", cfg, "--domain", domain, "--wake", wake];
+    args.extend_from_slice(extra);
+    let bridge = Daemon::spawn(bridge_bin, &args);
+    let planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", domain, "--wake", wake]);
+    (bridge, planner)
+}
+
 /// Waits until `cond` holds, polling every 2 ms, for at most `timeout`; returns whether it held.
 pub fn wait_until(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
     let start = Instant::now();

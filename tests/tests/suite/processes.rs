@@ -5,21 +5,10 @@ use std::time::Duration;
 
 use preshape_config::Setup;
 use preshape_model::wire::iso_from_pose;
-use preshape_tests::{Daemon, Monitor, config_with, default_config, unique_domain, wait_until};
+use preshape_tests::{Daemon, Monitor, config_with, default_config, start_daemons, unique_domain, wait_until};
 
 fn start(domain: &str, wake: &str) -> (Daemon, Daemon) {
-    start_with("preshape-bridge", &[], domain, wake)
-}
-
-/// A bridge binary (with `extra` arguments) and the planner, both on the default configuration.
-fn start_with(bridge_bin: &str, extra: &[&str], domain: &str, wake: &str) -> (Daemon, Daemon) {
-    let cfg = default_config();
-    let cfg = cfg.to_str().expect("utf-8 path");
-    let mut args = vec!["--config", cfg, "--domain", domain, "--wake", wake];
-    args.extend_from_slice(extra);
-    let bridge = Daemon::spawn(bridge_bin, &args);
-    let planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", domain, "--wake", wake]);
-    (bridge, planner)
+    start_daemons("preshape-bridge", &[], domain, wake)
 }
 
 /// The hand state the monitor sees is at the configured reach target.
@@ -287,7 +276,7 @@ fn the_planner_opens_the_box_through_both_processes() {
 /// targets, both stop cleanly on SIGTERM, and the bridge's summary names its backend.
 fn reach_through(bridge_bin: &str, extra: &[&str], backend: &str) -> Monitor {
     let domain = unique_domain(&format!("reach-{backend}"));
-    let (mut bridge, mut planner) = start_with(bridge_bin, extra, &domain, "event");
+    let (mut bridge, mut planner) = start_daemons(bridge_bin, extra, &domain, "event");
     let mut m = Monitor::new(&domain);
     let reached = wait_until(Duration::from_secs(60), || {
         m.poll();

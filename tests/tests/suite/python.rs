@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use iceoryx2::prelude::ZeroCopySend;
 use preshape_interfaces::*;
-use preshape_tests::{Daemon, Monitor, default_config, python, unique_domain, wait_until, workspace_dir};
+use preshape_tests::{Daemon, Monitor, default_config, python, start_daemons, unique_domain, wait_until, workspace_dir};
 
 /// Size, alignment, field offsets and (for payloads) the iceoryx2 type name of a Rust type.
 struct Layout {
@@ -159,10 +159,7 @@ fn the_planner_reaches_its_targets_through_the_python_bridge_and_follows_its_res
 #[test]
 fn a_python_client_reads_the_status_of_the_rust_daemons() {
     let domain = unique_domain("py-status");
-    let cfg = default_config();
-    let cfg = cfg.to_str().expect("utf-8");
-    let mut bridge = Daemon::spawn("preshape-bridge", &["--config", cfg, "--domain", &domain]);
-    let mut planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", &domain]);
+    let (mut bridge, mut planner) = start_daemons("preshape-bridge", &[], &domain, "event");
     let mut m = Monitor::new(&domain);
     assert!(wait_until(Duration::from_secs(20), || {
         m.poll();
