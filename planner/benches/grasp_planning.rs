@@ -75,7 +75,7 @@ fn main() {
                     PlanStatus::Feasible => feasible += 1,
                     PlanStatus::Infeasible { reasons } => {
                         if reasons_seen.len() < 3 && !reasons.is_empty() {
-                            let r = &reasons[0];
+                            let r = reasons[0].to_string();
                             reasons_seen.push(format!("box {:?}: {}", s.box_shape.size.as_slice(), &r[..r.len().min(400)]));
                         }
                     }

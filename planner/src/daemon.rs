@@ -289,7 +289,7 @@ impl PlannerLoop {
                 Ok(sequencer) => Mode::Task { sequencer, step: 0 },
                 Err(why) => {
                     tracing::error!(%why, "the box opening cannot be done: holding");
-                    Mode::Hold { reason: why }
+                    Mode::Hold { reason: why.to_string() }
                 }
             },
             // Grasp mode: plan at setup (milliseconds; never on the tick).

@@ -27,7 +27,7 @@ use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, SMatrix, Translation3, Uni
 use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, to_pose};
 use preshape_model::parry::math::Pose;
 use preshape_model::parry::shape::Cuboid;
-use preshape_model::{Finger, HandModel, NQ, NX, displace_base};
+use preshape_model::{Finger, Frames, HandModel, NQ, NX, displace_base};
 use serde::Serialize;
 
 use crate::preshaping_box::PreshapingBox;
@@ -66,12 +66,46 @@ pub enum PreshapeStatus {
     SolverFailure,
 }
 
+/// Why a preshape solve ended without a preshape.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum PreshapeFailure {
+    /// The linearizations ran out, or stopped as not converging, with a fingertip `residual_m`
+    /// from its target.
+    NotConverged { linearizations: usize, residual_m: f64, diverging: bool },
+    /// Eq. (5) at linearization `linearization` (1-based) has no step within the joint limits (and,
+    /// when `keeping_clear`, the clearance rows).
+    Unreachable { linearization: usize, residual_m: f64, keeping_clear: bool },
+    /// The QP solver failed numerically.
+    Solver { what: String },
+}
+
+impl std::fmt::Display for PreshapeFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::NotConverged { linearizations, residual_m, diverging } => write!(
+                f,
+                "{linearizations} linearizations left a fingertip {:.2} mm from its target{}",
+                residual_m * 1e3,
+                if *diverging { " (not converging)" } else { "" }
+            ),
+            Self::Unreachable { linearization, residual_m, keeping_clear } => write!(
+                f,
+                "the fingertip targets cannot be reached within the joint limits{} (linearization {linearization}, fingertip error {:.1} mm)",
+                if *keeping_clear { " keeping the links clear of the box and the table" } else { "" },
+                residual_m * 1e3
+            ),
+            Self::Solver { what } => f.write_str(what),
+        }
+    }
+}
+
 /// The result of a preshape solve.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Preshape {
     pub status: PreshapeStatus,
     /// Why it is not `Solved`.
-    pub reason: Option<String>,
+    pub reason: Option<PreshapeFailure>,
     /// Hand base pose.
     pub base: Isometry3<f64>,
     /// Joint angles (wire order, coupled joints set).
@@ -301,40 +335,9 @@ impl HandGeometry {
         let model = &self.model;
         let fingers = self.fingers_for(pb, o);
         let targets = self.targets(pb, pb_world, &fingers, o);
-        // Nominal state: the grasping plane of a nominal preshape on the preshaping box; for a left
-        // hand the plane is turned half about x so the index lies on -y. Of the nominal openings,
-        // the one whose fingertips start nearest their targets.
-        let flip = if self.chirality > 0.0 { Isometry3::identity() } else { Isometry3::rotation(Vector3::x() * std::f64::consts::PI) };
-        let mut frames = model.new_frames();
-        let mut best: Option<(f64, [f64; NQ], Isometry3<f64>)> = None;
-        for (_, qn, plane) in self.nominals.iter().chain(std::iter::once(&(0.0, self.q_nominal, self.plane_in_hand))) {
-            // (The grasping plane here is that of all four fingers; the targets use `fingers`.)
-            let b = pb_world * flip * plane.inverse();
-            model.forward(&b, qn, &mut frames);
-            let err = fingers.iter().zip(&targets).map(|(&f, t)| (model.fingertip(&frames, f) - t).norm()).fold(0.0, f64::max);
-            if best.as_ref().is_none_or(|(e, _, _)| err < *e) {
-                best = Some((err, *qn, b));
-            }
-        }
-        let (_, mut q0, mut base) = best.expect("at least the middle nominal preshape");
-        // Fingers the grasp does not use stretch along the palm, out of the way of box and table
-        // (a curled finger would hang below the palm, where the object is).
-        for f in Finger::ALL {
-            if !fingers.contains(&f) {
-                for j in ["flex", "pip"] {
-                    let i = wire(&format!("{}_{j}_joint", f.name()));
-                    q0[i] = model.joints()[i].lower_rad;
-                }
-            }
-        }
-        model.clamp_to_limits(&mut q0);
-        let q0 = &q0;
-        let base0 = base;
-        let mut q = *q0;
-        let na = model.actuated().len();
-        let nx = 6 + na;
-        let (mut full, mut act) = (SMatrix::<f64, 3, NX>::zeros(), SMatrix::<f64, 3, NX>::zeros());
-        let mut shapes = HandShapes::new(model);
+        let (q0, base0) = self.nominal_start(pb_world, &fingers, &targets);
+        let (mut base, mut q) = (base0, q0);
+        let mut s = Scratch::new(model);
         let mut out = Preshape {
             status: PreshapeStatus::IterationLimit,
             reason: None,
@@ -349,140 +352,48 @@ impl HandGeometry {
             solve_time_s: 0.0,
         };
         for it in 0..=o.max_iterations {
-            model.forward(&base, &q, &mut frames);
-            let reached: Vec<Point3<f64>> = fingers.iter().map(|&f| model.fingertip(&frames, f)).collect();
+            model.forward(&base, &q, &mut s.frames);
+            let reached: Vec<Point3<f64>> = fingers.iter().map(|&f| model.fingertip(&s.frames, f)).collect();
             let residual = reached.iter().zip(&targets).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
-            out.base = base;
-            out.q = q;
-            out.reached = reached.clone();
-            out.residual_m = residual;
-            out.iterations = it;
+            (out.base, out.q, out.residual_m, out.iterations) = (base, q, residual, it);
+            out.reached = reached;
             if residual <= o.tolerance_m {
                 out.status = PreshapeStatus::Solved;
                 break;
             }
             // A solve that converges is within millimetres after a few linearizations; one that
             // is not is stopped early rather than run to the limit.
-            let hopeless = it >= 8 && residual > 2e-3;
-            if it == o.max_iterations || hopeless {
-                out.status = PreshapeStatus::IterationLimit;
-                out.reason = Some(format!(
-                    "{it} linearizations left a fingertip {:.2} mm from its target{}",
-                    residual * 1e3,
-                    if hopeless { " (not converging)" } else { "" }
-                ));
+            let diverging = it >= 8 && residual > 2e-3;
+            if it == o.max_iterations || diverging {
+                out.fail(
+                    PreshapeStatus::IterationLimit,
+                    PreshapeFailure::NotConverged { linearizations: it, residual_m: residual, diverging },
+                );
                 break;
             }
-            // A1 dx = b1: the linearized fingertip equations.
-            let (mut ri, mut ci, mut v) = (Vec::new(), Vec::new(), Vec::new());
-            let mut b = Vec::new();
-            for (k, &f) in fingers.iter().enumerate() {
-                let link = model.tip_link(f);
-                model.point_jacobian_actuated(&frames, link, &reached[k], &mut full, &mut act);
-                for r in 0..3 {
-                    for c in 0..nx {
-                        let a = act[(r, c)];
-                        if a != 0.0 {
-                            ri.push(3 * k + r);
-                            ci.push(c);
-                            v.push(a);
-                        }
-                    }
-                    b.push(targets[k][r] - reached[k][r]);
+            let mut qp = Linearized::new(6 + model.actuated().len());
+            qp.add_fingertip_rows(model, &mut s, &fingers, &out.reached, &targets);
+            qp.add_joint_limit_rows(model, &q);
+            // The clearance rows only once the fingertips are near their targets: far from them a
+            // linearization's step is long and the linearized clearance would be wrong.
+            if residual < CLEARANCE_FROM_RESIDUAL_M {
+                qp.add_clearance_rows(model, &mut s, keep_out, o.max_step_m.min(0.05));
+            }
+            let lin = qp.objective(model, (&base, &q), (&base0, &q0));
+            let dx = match qp.solve(&lin) {
+                Ok(dx) => dx,
+                Err(QpEnd::Infeasible) => {
+                    let failure =
+                        PreshapeFailure::Unreachable { linearization: it + 1, residual_m: residual, keeping_clear: !keep_out.is_empty() };
+                    out.fail(PreshapeStatus::Infeasible, failure);
+                    break;
                 }
-            }
-            let neq = b.len();
-            // A2 dx <= b2: joint limits of the actuated joints.
-            for (a, &w) in model.actuated().iter().enumerate() {
-                let j = &model.joints()[w];
-                ri.push(neq + 2 * a);
-                ci.push(6 + a);
-                v.push(1.0);
-                b.push(j.upper_rad - q[w]);
-                ri.push(neq + 2 * a + 1);
-                ci.push(6 + a);
-                v.push(-1.0);
-                b.push(q[w] - j.lower_rad);
-            }
-            // Clearance of the links from the keep-out bodies (only those within reach of a step),
-            // once the fingertips are near their targets: far from them a linearization's step
-            // is long and the linearized clearance would be wrong.
-            shapes.update(model, &frames);
-            let near_targets = residual < CLEARANCE_FROM_RESIDUAL_M;
-            for k in 0..if near_targets { shapes.links.len() } else { 0 } {
-                for body in keep_out {
-                    let range = body.clearance_m + o.max_step_m.min(0.05);
-                    let Some(c) = cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], &body.pose, &body.shape, range) else {
-                        continue;
-                    };
-                    let (point, n) = (from_point(c.point1), from_vector(c.normal1));
-                    model.point_jacobian_actuated(&frames, shapes.links[k], &point, &mut full, &mut act);
-                    let row = b.len();
-                    for col in 0..nx {
-                        let a = (0..3).map(|r| n[r] * act[(r, col)]).sum::<f64>();
-                        if a != 0.0 {
-                            ri.push(row);
-                            ci.push(col);
-                            v.push(a);
-                        }
-                    }
-                    b.push(c.dist - body.clearance_m);
-                }
-            }
-            let nineq = b.len() - neq;
-            let a_mat = CscMatrix::new_from_triplets(b.len(), nx, ri, ci, v);
-            let p_mat = CscMatrix::identity(nx);
-            let cones = [SupportedConeT::ZeroConeT(neq), SupportedConeT::NonnegativeConeT(nineq)];
-            let settings = DefaultSettingsBuilder::default().verbose(false).build().expect("valid settings");
-            // The objective stays eq. (5)'s at the first linearization; at later ones it is the
-            // distance of the new state to the nominal state x_0 (not to the last iterate), so the
-            // iterations converge to the solution nearest the nominal preshape instead of drifting.
-            let mut lin = vec![0.0; nx];
-            let dp = base.translation.vector - base0.translation.vector;
-            let dr = (base.rotation * base0.rotation.inverse()).scaled_axis();
-            lin[..3].copy_from_slice(dp.as_slice());
-            lin[3..6].copy_from_slice(dr.as_slice());
-            for (a, &w) in model.actuated().iter().enumerate() {
-                lin[6 + a] = q[w] - q0[w];
-            }
-            let mut solver = match DefaultSolver::new(&p_mat, &lin, &a_mat, &b, &cones, settings) {
-                Ok(s) => s,
-                Err(e) => {
-                    out.status = PreshapeStatus::SolverFailure;
-                    out.reason = Some(format!("Clarabel setup: {e}"));
+                Err(QpEnd::Failed(what)) => {
+                    out.fail(PreshapeStatus::SolverFailure, PreshapeFailure::Solver { what });
                     break;
                 }
             };
-            solver.solve();
-            match solver.solution.status {
-                SolverStatus::Solved | SolverStatus::AlmostSolved => {}
-                SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-                    out.status = PreshapeStatus::Infeasible;
-                    out.reason = Some(format!(
-                        "the fingertip targets cannot be reached within the joint limits{} (linearization {}, fingertip error {:.1} mm)",
-                        if keep_out.is_empty() { "" } else { " keeping the links clear of the box and the table" },
-                        it + 1,
-                        residual * 1e3
-                    ));
-                    break;
-                }
-                other => {
-                    out.status = PreshapeStatus::SolverFailure;
-                    out.reason = Some(format!("Clarabel: {other:?}"));
-                    break;
-                }
-            }
-            // Damped step: the linearization holds near x_n only, so a long step is shortened
-            // (the direction is the QP's; the limits stay satisfied since they are convex).
-            let dx = &solver.solution.x;
-            let longest = (dx[0..3].iter().map(|v| v * v).sum::<f64>().sqrt() / o.max_step_m)
-                .max(dx[3..].iter().fold(0.0f64, |m, v| m.max(v.abs())) / o.max_step_rad);
-            let alpha = if longest > 1.0 { 1.0 / longest } else { 1.0 };
-            base = displace_base(&base, &[alpha * dx[0], alpha * dx[1], alpha * dx[2], alpha * dx[3], alpha * dx[4], alpha * dx[5]]);
-            for (a, &w) in model.actuated().iter().enumerate() {
-                q[w] += alpha * dx[6 + a];
-            }
-            model.clamp_to_limits(&mut q);
+            (base, q) = damped_step(model, (&base, &q), &dx, o);
         }
         if out.reached.len() == fingers.len()
             && let Some(gp) = grasping_plane(&out.reached[0], &out.reached[1..])
@@ -492,6 +403,202 @@ impl HandGeometry {
         out.solve_time_s = start.elapsed().as_secs_f64();
         out
     }
+
+    /// The nominal state `x_0` of eq. (5): of the nominal openings, the one whose fingertips start
+    /// nearest their targets, with the hand base placed so that its grasping plane lies on the
+    /// preshaping box (for a left hand the plane is turned half about x so the index lies on -y).
+    /// Fingers the grasp does not use stretch along the palm, out of the way of box and table (a
+    /// curled finger would hang below the palm, where the object is). Returns `(q_0, base_0)`.
+    fn nominal_start(&self, pb_world: &Isometry3<f64>, fingers: &[Finger], targets: &[Point3<f64>]) -> ([f64; NQ], Isometry3<f64>) {
+        let model = &self.model;
+        let flip = if self.chirality > 0.0 { Isometry3::identity() } else { Isometry3::rotation(Vector3::x() * std::f64::consts::PI) };
+        let mut frames = model.new_frames();
+        let mut best: Option<(f64, [f64; NQ], Isometry3<f64>)> = None;
+        for (_, qn, plane) in self.nominals.iter().chain(std::iter::once(&(0.0, self.q_nominal, self.plane_in_hand))) {
+            // (The grasping plane here is that of all four fingers; the targets use `fingers`.)
+            let b = pb_world * flip * plane.inverse();
+            model.forward(&b, qn, &mut frames);
+            let err = fingers.iter().zip(targets).map(|(&f, t)| (model.fingertip(&frames, f) - t).norm()).fold(0.0, f64::max);
+            if best.as_ref().is_none_or(|(e, _, _)| err < *e) {
+                best = Some((err, *qn, b));
+            }
+        }
+        let (_, mut q0, base) = best.expect("at least the middle nominal preshape");
+        for f in Finger::ALL.into_iter().filter(|f| !fingers.contains(f)) {
+            for j in ["flex", "pip"] {
+                let i = wire(&format!("{}_{j}_joint", f.name()));
+                q0[i] = model.joints()[i].lower_rad;
+            }
+        }
+        model.clamp_to_limits(&mut q0);
+        (q0, base)
+    }
+}
+
+impl Preshape {
+    fn fail(&mut self, status: PreshapeStatus, why: PreshapeFailure) {
+        self.status = status;
+        self.reason = Some(why);
+    }
+}
+
+/// Kinematics scratch of one solve.
+struct Scratch {
+    frames: Frames,
+    shapes: HandShapes,
+    /// A point's Jacobian over all joints, and over the base and the actuated joints.
+    full: SMatrix<f64, 3, NX>,
+    act: SMatrix<f64, 3, NX>,
+}
+
+impl Scratch {
+    fn new(model: &HandModel) -> Self {
+        Self { frames: model.new_frames(), shapes: HandShapes::new(model), full: SMatrix::zeros(), act: SMatrix::zeros() }
+    }
+}
+
+/// How a QP of eq. (5) ended without a step.
+enum QpEnd {
+    /// Its constraints admit no step.
+    Infeasible,
+    /// Clarabel could not solve it.
+    Failed(String),
+}
+
+/// Eq. (5) at one linearization, in `dx = [dp_h; dphi_h; dq]` (`nx` columns): the equality rows
+/// first (`A1 dx = b1`), then the inequality rows (`A2 dx <= b2`), as the triplets of `[A1; A2]`.
+struct Linearized {
+    nx: usize,
+    rows: Vec<usize>,
+    cols: Vec<usize>,
+    vals: Vec<f64>,
+    b: Vec<f64>,
+    n_eq: usize,
+}
+
+impl Linearized {
+    fn new(nx: usize) -> Self {
+        Self { nx, rows: Vec::new(), cols: Vec::new(), vals: Vec::new(), b: Vec::new(), n_eq: 0 }
+    }
+
+    /// Adds the row `a^T dx (= or <=) rhs` (zero coefficients left out).
+    fn push_row(&mut self, a: impl Iterator<Item = (usize, f64)>, rhs: f64) {
+        let row = self.b.len();
+        for (col, v) in a.filter(|(_, v)| *v != 0.0) {
+            self.rows.push(row);
+            self.cols.push(col);
+            self.vals.push(v);
+        }
+        self.b.push(rhs);
+    }
+
+    /// `A1 dx = b1`: eq. (4) linearized at each fingertip, `J_i dx = p_fid - p_fi` (three rows a
+    /// finger). Must come first: these are the equality rows.
+    fn add_fingertip_rows(
+        &mut self,
+        model: &HandModel,
+        s: &mut Scratch,
+        fingers: &[Finger],
+        reached: &[Point3<f64>],
+        targets: &[Point3<f64>],
+    ) {
+        debug_assert_eq!(self.b.len(), self.n_eq, "the equality rows come first");
+        for (k, &f) in fingers.iter().enumerate() {
+            model.point_jacobian_actuated(&s.frames, model.tip_link(f), &reached[k], &mut s.full, &mut s.act);
+            for r in 0..3 {
+                let act = &s.act;
+                self.push_row((0..self.nx).map(|c| (c, act[(r, c)])), targets[k][r] - reached[k][r]);
+            }
+        }
+        self.n_eq = self.b.len();
+    }
+
+    /// `A2 dx <= b2`: the actuated joints stay within their limits, `q + dq <= q_max` and
+    /// `-(q + dq) <= -q_min`.
+    fn add_joint_limit_rows(&mut self, model: &HandModel, q: &[f64; NQ]) {
+        for (a, &w) in model.actuated().iter().enumerate() {
+            let j = &model.joints()[w];
+            self.push_row(std::iter::once((6 + a, 1.0)), j.upper_rad - q[w]);
+            self.push_row(std::iter::once((6 + a, -1.0)), q[w] - j.lower_rad);
+        }
+    }
+
+    /// The clearance rows, `n^T J dx <= d - clearance`, for every link within its body's
+    /// clearance plus `reach_m` (what one step can cover) of a body of `keep_out`.
+    fn add_clearance_rows(&mut self, model: &HandModel, s: &mut Scratch, keep_out: &[KeepOut], reach_m: f64) {
+        s.shapes.update(model, &s.frames);
+        for k in 0..s.shapes.links.len() {
+            for body in keep_out {
+                let range = body.clearance_m + reach_m;
+                let Some(c) = cuboid_contact(&s.shapes.parry_poses[k], &s.shapes.cuboids[k], &body.pose, &body.shape, range) else {
+                    continue;
+                };
+                let (point, n) = (from_point(c.point1), from_vector(c.normal1));
+                model.point_jacobian_actuated(&s.frames, s.shapes.links[k], &point, &mut s.full, &mut s.act);
+                let act = &s.act;
+                self.push_row((0..self.nx).map(|col| (col, (0..3).map(|r| n[r] * act[(r, col)]).sum::<f64>())), c.dist - body.clearance_m);
+            }
+        }
+    }
+
+    /// The linear term of the objective: eq. (5)'s `dx'dx` at the first linearization; at later
+    /// ones the distance of the new state to the nominal state `x_0` (not to the last iterate), so
+    /// the iterations converge to the solution nearest the nominal preshape instead of drifting.
+    fn objective(
+        &self,
+        model: &HandModel,
+        (base, q): (&Isometry3<f64>, &[f64; NQ]),
+        (base0, q0): (&Isometry3<f64>, &[f64; NQ]),
+    ) -> Vec<f64> {
+        let mut lin = vec![0.0; self.nx];
+        let dp = base.translation.vector - base0.translation.vector;
+        let dr = (base.rotation * base0.rotation.inverse()).scaled_axis();
+        lin[..3].copy_from_slice(dp.as_slice());
+        lin[3..6].copy_from_slice(dr.as_slice());
+        for (a, &w) in model.actuated().iter().enumerate() {
+            lin[6 + a] = q[w] - q0[w];
+        }
+        lin
+    }
+
+    /// Solves `min dx'dx / 2 + lin'dx` subject to the rows, with Clarabel.
+    fn solve(self, lin: &[f64]) -> Result<Vec<f64>, QpEnd> {
+        let n_ineq = self.b.len() - self.n_eq;
+        let a = CscMatrix::new_from_triplets(self.b.len(), self.nx, self.rows, self.cols, self.vals);
+        let p = CscMatrix::identity(self.nx);
+        let cones = [SupportedConeT::ZeroConeT(self.n_eq), SupportedConeT::NonnegativeConeT(n_ineq)];
+        let settings = DefaultSettingsBuilder::default().verbose(false).build().expect("valid settings");
+        let mut solver =
+            DefaultSolver::new(&p, lin, &a, &self.b, &cones, settings).map_err(|e| QpEnd::Failed(format!("Clarabel setup: {e}")))?;
+        solver.solve();
+        match solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(std::mem::take(&mut solver.solution.x)),
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Err(QpEnd::Infeasible),
+            other => Err(QpEnd::Failed(format!("Clarabel: {other:?}"))),
+        }
+    }
+}
+
+/// The damped step of a linearization: the linearization holds near `x_n` only, so a step longer
+/// than [`PreshapeOptions::max_step_m`] (base translation) or [`PreshapeOptions::max_step_rad`]
+/// (any angle) is shortened (the direction is the QP's; the limits stay satisfied since they are
+/// convex).
+fn damped_step(
+    model: &HandModel,
+    (base, q): (&Isometry3<f64>, &[f64; NQ]),
+    dx: &[f64],
+    o: &PreshapeOptions,
+) -> (Isometry3<f64>, [f64; NQ]) {
+    let longest = (dx[0..3].iter().map(|v| v * v).sum::<f64>().sqrt() / o.max_step_m)
+        .max(dx[3..].iter().fold(0.0f64, |m, v| m.max(v.abs())) / o.max_step_rad);
+    let alpha = if longest > 1.0 { 1.0 / longest } else { 1.0 };
+    let base = displace_base(base, &[alpha * dx[0], alpha * dx[1], alpha * dx[2], alpha * dx[3], alpha * dx[4], alpha * dx[5]]);
+    let mut q = *q;
+    for (a, &w) in model.actuated().iter().enumerate() {
+        q[w] += alpha * dx[6 + a];
+    }
+    model.clamp_to_limits(&mut q);
+    (base, q)
 }
 
 #[cfg(test)]

@@ -408,23 +408,37 @@ pub struct Sequencer {
     scratch_left: (Frames, HandShapes),
 }
 
+/// Why the box opening cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum TaskError {
+    #[error(transparent)]
+    Procedure(#[from] crate::priority::ProcedureError),
+    /// The plan says why, cause by cause.
+    #[error("the task is infeasible: {}", crate::plan::outcome::one_line(.0))]
+    Infeasible(Vec<crate::plan::Infeasibility>),
+    #[error("the plan has no grasp for the right hand")]
+    NoRightGrasp,
+    #[error("starting the planning thread: {0}")]
+    Worker(std::io::Error),
+}
+
 impl Sequencer {
     /// Plans the scene of `setup` (allocates; setup). Fails with the planner's reasons when the
     /// task is infeasible.
-    pub fn new(setup: &Setup, options: SequencerOptions) -> Result<Self, String> {
-        let procedure = Procedure::load(setup.procedure_file()).map_err(|e| e.to_string())?;
+    pub fn new(setup: &Setup, options: SequencerOptions) -> Result<Self, TaskError> {
+        let procedure = Procedure::load(setup.procedure_file())?;
         let planner = GraspPlanner::new(setup);
         let scene = Scene::from_setup(setup);
         let p = plan(&procedure, &scene, &planner);
-        if let crate::plan::PlanStatus::Infeasible { reasons } = &p.status {
-            return Err(format!("the task is infeasible: {}", reasons.join("; ")));
+        if let crate::plan::PlanStatus::Infeasible { reasons } = p.status {
+            return Err(TaskError::Infeasible(reasons));
         }
         let (pb, pre) = p
             .grasps
             .iter()
             .zip(&p.preshapes)
             .find_map(|(g, c)| (g.actor == Actor::Right).then_some(c.clone()).flatten())
-            .ok_or("no grasp for the right hand")?;
+            .ok_or(TaskError::NoRightGrasp)?;
         let c = &setup.config;
         let tune = &c.planner;
         let goal =
@@ -451,7 +465,7 @@ impl Sequencer {
             base: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
             q: [models[0].open(), models[1].open()],
             models,
-            worker: PlanningWorker::start(procedure, scene, planner).map_err(|e| format!("starting the planning thread: {e}"))?,
+            worker: PlanningWorker::start(procedure, scene, planner).map_err(TaskError::Worker)?,
             options,
             state: State::Grasp,
             step_s: 0.0,

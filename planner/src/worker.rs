@@ -114,7 +114,7 @@ pub fn regrasp(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner, r: 
     let (pb, pre) =
         p.grasps.iter().zip(&p.preshapes).find_map(|(g, c)| (g.actor == Actor::Left).then_some(c.clone()).flatten()).ok_or_else(|| {
             let why = match &p.status {
-                PlanStatus::Infeasible { reasons } => reasons.join("; "),
+                PlanStatus::Infeasible { .. } => p.status.reasons_text(),
                 PlanStatus::Feasible => "no grasp for the left hand".to_owned(),
             };
             format!("with the opening area on face {} the left hand has no grasp: {why}", r.face.name())

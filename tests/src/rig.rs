@@ -118,7 +118,7 @@ pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s
     let mut seq = match Sequencer::new(setup, setup.sequencer_options()) {
         Ok(s) => s,
         Err(e) => {
-            run.result = Err(e);
+            run.result = Err(e.to_string());
             return run;
         }
     };

@@ -6,9 +6,10 @@ use std::sync::OnceLock;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use preshape_planner::area::{Area, BoxShape, Face, opening_cell};
-use preshape_planner::plan::{GraspPlanner, Plan, PlanStatus, Scene, plan};
+use preshape_planner::plan::{Change, GraspFailure, GraspPlanner, Infeasibility, Plan, PlanStatus, Rejected, Rejection, Scene, plan};
 use preshape_planner::preshape::PreshapeStatus;
-use preshape_planner::priority::{DEFAULT_PROCEDURE, HandRole, Procedure};
+use preshape_planner::preshaping_box::Unavailable;
+use preshape_planner::priority::{Actor, DEFAULT_PROCEDURE, HandRole, Procedure};
 use proptest::prelude::*;
 
 fn fixture() -> &'static (preshape_config::Setup, GraspPlanner, Procedure) {
@@ -61,7 +62,7 @@ fn check(p: &Plan, s: &Scene) {
     }
     for (g, chosen) in p.grasps.iter().zip(&p.preshapes) {
         let Some((pb, pre)) = chosen else {
-            assert!(g.failure.as_deref().is_some_and(|f| !f.is_empty()), "a grasp without a preshape says why");
+            assert!(g.failure.as_ref().is_some_and(|f| !f.to_string().is_empty()), "a grasp without a preshape says why");
             continue;
         };
         let hand = g.actor.index();
@@ -228,8 +229,15 @@ fn a_box_too_large_for_the_hand_is_infeasible_and_says_why() {
     let p = plan(procedure, &s, planner);
     check(&p, &s);
     let PlanStatus::Infeasible { reasons } = &p.status else { panic!("a 0.35 m box cannot be grasped: {}", p.to_text()) };
-    assert!(reasons.iter().any(|r| r.contains("available")), "{reasons:?}");
-    assert!(p.grasps.iter().any(|g| g.rejected.iter().any(|r| r.contains("wider than the hand's span"))));
+    assert!(reasons.iter().any(|r| matches!(r, Infeasibility::Grasp { failure: GraspFailure::NoneAvailable { .. }, .. })), "{reasons:?}");
+    let too_wide = |r: &Rejected| matches!(r.reason, Rejection::Unavailable { why: Unavailable::TooWide { .. } });
+    assert!(p.grasps.iter().any(|g| g.rejected.iter().any(too_wide)));
+    // Identical reasons are one line with their count, not one sentence per component.
+    let text = p.to_text();
+    let lines = text.lines().filter(|l| l.trim_start().starts_with("rejected")).count();
+    let rejected: usize = p.grasps.iter().map(|g| g.rejected.len()).sum();
+    assert!(lines * 4 < rejected, "{lines} lines for {rejected} rejections:\n{text}");
+    assert!(text.contains("components: faces 0.400 m apart, wider than the hand's span"), "{text}");
 }
 
 #[test]
@@ -244,7 +252,11 @@ fn a_box_standing_on_its_opening_face_is_planned_around_the_table() {
     check(&p, &s);
     assert_eq!(p.status, PlanStatus::Feasible, "{}", p.to_text());
     let first = p.grasps.iter().find(|g| g.tasks.contains(&1)).expect("a task-1 grasp");
-    assert!(first.rejected.iter().any(|r| r.contains("+x rests on the table")), "{:?}", first.rejected);
+    assert!(
+        first.rejected.iter().any(|r| r.reason == Rejection::Unavailable { why: Unavailable::OnTable { face: "+x" } }),
+        "{:?}",
+        first.rejected
+    );
 }
 
 #[test]
@@ -255,7 +267,8 @@ fn an_impossible_priority_is_an_infeasible_plan_naming_the_task() {
     let (setup, planner, _) = fixture();
     let p = plan(&procedure, &Scene::from_setup(setup), planner);
     let PlanStatus::Infeasible { reasons } = &p.status else { panic!("must be infeasible") };
-    assert!(reasons[0].contains("task 2") && reasons[0].contains("priorities"), "{reasons:?}");
+    let Infeasibility::PrioritiesConflict { after_regrasp: false, conflict } = &reasons[0] else { panic!("{reasons:?}") };
+    assert!(conflict.starts_with("task 2"), "{conflict}");
 }
 
 #[test]
@@ -270,7 +283,7 @@ fn an_unusable_area_is_remedied_by_a_priority_change_and_reported() {
     check(&p, &s);
     assert_eq!(p.status, PlanStatus::Feasible, "{}", p.to_text());
     assert_eq!(p.changes.len(), 1, "{:?}", p.changes);
-    assert!(p.changes[0].contains("raised the priority of the left hand's grasping area"), "{}", p.changes[0]);
+    assert!(matches!(p.changes[0], Change::RaisedPriority { actor: Actor::Left, .. }), "{}", p.changes[0]);
     let left = p.tasks[2].priorities[1].expect("left used in task 3");
     let right = p.tasks[2].priorities[0].expect("right used in task 3");
     assert!(left < right, "left now above right in task 3");

@@ -1,0 +1,266 @@
+//! Why a plan, a grasp or a candidate did not work out, as data: each reason is an enum with
+//! `Display`, so that the report groups identical reasons (one line with a count instead of one
+//! sentence per candidate) and callers match on the kind of a reason instead of parsing sentences.
+
+use std::fmt;
+
+use serde::Serialize;
+
+use crate::preshape::{PreshapeFailure, PreshapeStatus};
+use crate::preshaping_box::Unavailable;
+use crate::priority::{Actor, PriorityConflict};
+
+/// Why a task procedure cannot be done for a scene (one entry per cause).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Infeasibility {
+    /// The procedure's priorities cannot be derived (eq. 3), as given or after the planner inserted
+    /// a regrasp task.
+    PrioritiesConflict { after_regrasp: bool, conflict: String },
+    /// The hand `actor` has no usable grasp for the chain of `tasks` (1-based).
+    Grasp { actor: Actor, tasks: Vec<usize>, failure: GraspFailure },
+}
+
+/// `reasons` in one line, `; ` between them.
+pub fn one_line(reasons: &[Infeasibility]) -> String {
+    Joined(reasons).to_string()
+}
+
+impl Infeasibility {
+    pub(crate) fn priorities(after_regrasp: bool, conflict: &PriorityConflict) -> Self {
+        Self::PrioritiesConflict { after_regrasp, conflict: conflict.to_string() }
+    }
+}
+
+impl fmt::Display for Infeasibility {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::PrioritiesConflict { after_regrasp: false, conflict } => write!(f, "the procedure's priorities conflict: {conflict}"),
+            Self::PrioritiesConflict { after_regrasp: true, conflict } => {
+                write!(f, "after inserting a regrasp the priorities conflict: {conflict}")
+            }
+            Self::Grasp { actor, tasks, failure } => write!(f, "{} hand, tasks {tasks:?}: {failure}", actor.name()),
+        }
+    }
+}
+
+/// Why a grasp chain has no preshape.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum GraspFailure {
+    /// Higher-priority chains (and the opening area) leave no cell.
+    EmptyArea,
+    /// No component (thumb face, its antipodal face and a palm face) lies inside the area.
+    NoComponentInside { area: Vec<String> },
+    /// Every component inside the area is unavailable; `why` groups their reasons.
+    NoneAvailable { components: usize, why: Vec<Counted> },
+    /// The preshapes of the `tried` nearest of the `available` components failed; `why` groups
+    /// their reasons.
+    NoPreshape { tried: usize, available: usize, why: Vec<Counted> },
+}
+
+impl fmt::Display for GraspFailure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::EmptyArea => f.write_str("the grasping area is empty"),
+            Self::NoComponentInside { area } => {
+                write!(f, "no component (thumb face, its antipodal face and a palm face) lies inside the area {area:?}")
+            }
+            Self::NoneAvailable { components, why } => {
+                write!(f, "none of the {components} components inside the area is available: {}", Joined(why))
+            }
+            Self::NoPreshape { tried, available, why } => {
+                write!(f, "no preshape solves for the {tried} nearest of the {available} available components: {}", Joined(why))
+            }
+        }
+    }
+}
+
+/// Why a component of the grasping area was not taken.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Rejection {
+    /// It has no preshaping box.
+    Unavailable { why: Unavailable },
+    /// Left out so that the `other` hand's grasp fits (`because`: what that grasp failed with).
+    LeftOut { other: Actor, because: Box<GraspFailure> },
+    /// Its preshape solved but puts a link where it must not be.
+    Clash { clash: Clash },
+    /// Its preshape did not solve.
+    Preshape { status: PreshapeStatus, failure: Option<PreshapeFailure> },
+}
+
+impl fmt::Display for Rejection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Unavailable { why } => write!(f, "{why}"),
+            Self::LeftOut { other, because } => write!(f, "left out so that the {} hand's grasp fits ({because})", other.name()),
+            Self::Clash { clash } => write!(f, "the preshape would put link {clash}"),
+            Self::Preshape { status, failure: Some(why) } => write!(f, "preshape {status:?}: {why}"),
+            Self::Preshape { status, failure: None } => write!(f, "preshape {status:?}"),
+        }
+    }
+}
+
+/// A component and why it was not taken.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Rejected {
+    pub component: String,
+    pub reason: Rejection,
+}
+
+/// One reason shared by several components (the same sentence for each).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Counted {
+    pub reason: Rejection,
+    pub components: Vec<String>,
+}
+
+impl Counted {
+    /// Groups `rejected` by the sentence their reasons print, in order of first appearance.
+    pub fn group<'a>(rejected: impl IntoIterator<Item = &'a Rejected>) -> Vec<Counted> {
+        let mut groups: Vec<(String, Counted)> = Vec::new();
+        for r in rejected {
+            let text = r.reason.to_string();
+            match groups.iter_mut().find(|(t, _)| *t == text) {
+                Some((_, g)) => g.components.push(r.component.clone()),
+                None => groups.push((text, Counted { reason: r.reason.clone(), components: vec![r.component.clone()] })),
+            }
+        }
+        groups.into_iter().map(|(_, g)| g).collect()
+    }
+}
+
+impl fmt::Display for Counted {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.components.as_slice() {
+            [one] => write!(f, "{one}: {}", self.reason),
+            many => write!(f, "{} components: {}", many.len(), self.reason),
+        }
+    }
+}
+
+/// Items printed one after the other, separated by `; `.
+struct Joined<'a, T>(&'a [T]);
+
+impl<T: fmt::Display> fmt::Display for Joined<'_, T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, x) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str("; ")?;
+            }
+            write!(f, "{x}")?;
+        }
+        Ok(())
+    }
+}
+
+/// Where on the hand's way in a link was checked: `back_m` behind the preshape along the approach.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Along {
+    pub back_m: f64,
+}
+
+impl fmt::Display for Along {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.back_m == 0.0 { f.write_str("at the preshape") } else { write!(f, "{:.0} mm along the approach", self.back_m * 1e3) }
+    }
+}
+
+/// A link of a solved preshape, or of the hand on its way in, nearer to something than the plan
+/// allows. `dist_m` is the distance (negative: that deep inside); `keep_m` the clearance kept.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Clash {
+    /// The box, before the grasp closes.
+    Box { link: String, dist_m: f64, keep_m: f64 },
+    /// The table the box stands on.
+    Table { link: String, dist_m: f64, keep_m: f64 },
+    /// One of the scene's obstacles (by index).
+    Obstacle { link: String, obstacle: usize, dist_m: f64, at: Along },
+    /// The space in front of the opening area, which must stay uncovered.
+    Opening { link: String, dist_m: f64 },
+    /// A link (`theirs`) of the other hand's grasp in a task both hands share.
+    OtherHand { link: String, theirs: String, dist_m: f64, at: Along },
+}
+
+impl fmt::Display for Clash {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let mm = |d: &f64| d * 1e3;
+        match self {
+            Self::Box { link, dist_m, .. } if *dist_m < 0.0 => write!(f, "{link} into the box ({:.1} mm deep)", -mm(dist_m)),
+            Self::Box { link, dist_m, keep_m } => {
+                write!(f, "{link} {:.1} mm from the box before the grasp closes (a preshape keeps {:.0} mm)", mm(dist_m), mm(keep_m))
+            }
+            Self::Table { link, dist_m, .. } if *dist_m < 0.0 => write!(f, "{link} into the table ({:.1} mm deep)", -mm(dist_m)),
+            Self::Table { link, dist_m, keep_m } => {
+                write!(f, "{link} {:.1} mm above the table (a preshape keeps {:.0} mm)", mm(dist_m), mm(keep_m))
+            }
+            Self::Obstacle { link, obstacle, dist_m, at } => write!(f, "{link} {:.1} mm from obstacle {obstacle} {at}", mm(dist_m)),
+            Self::Opening { link, dist_m } => {
+                write!(f, "{link} {:.1} mm from the space in front of the opening area (it must stay uncovered)", mm(dist_m))
+            }
+            Self::OtherHand { link, theirs, dist_m, at } => {
+                write!(f, "{link} within {:.1} mm of the other hand's {theirs} {at}", mm(dist_m))
+            }
+        }
+    }
+}
+
+/// What the planner changed in the procedure or its priorities, and why.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Change {
+    /// The `actor` hand's grasping area for `tasks` (1-based) was raised from priority `from` to
+    /// `to`, above the `above` hand's (which took `from`).
+    RaisedPriority { actor: Actor, tasks: Vec<usize>, from: u32, to: u32, above: Actor, because: GraspFailure },
+    /// Task `task` (1-based) was inserted: the hand puts the box down and grasps anew.
+    InsertedRegrasp { task: usize, name: String, because: GraspFailure },
+}
+
+impl fmt::Display for Change {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::RaisedPriority { actor, tasks, from, to, above, because } => write!(
+                f,
+                "raised the priority of the {} hand's grasping area (tasks {tasks:?}) from {from} to {to}, above the {} hand's (now {from}), because: {because}",
+                actor.name(),
+                above.name(),
+            ),
+            Self::InsertedRegrasp { task, name, because } => write!(f, "inserted task {task} \"{name}\" because: {because}"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn too_wide(component: &str, width_m: f64) -> Rejected {
+        Rejected { component: component.into(), reason: Rejection::Unavailable { why: Unavailable::TooWide { width_m, span_m: 0.248 } } }
+    }
+
+    #[test]
+    fn identical_reasons_are_one_line_with_their_count() {
+        let rejected = [too_wide("a", 0.4), too_wide("b", 0.4), too_wide("c", 0.5), too_wide("d", 0.4)];
+        let groups = Counted::group(&rejected);
+        assert_eq!(groups.len(), 2);
+        assert_eq!(groups[0].components, ["a", "b", "d"]);
+        let failure = GraspFailure::NoneAvailable { components: 4, why: groups };
+        assert_eq!(
+            failure.to_string(),
+            "none of the 4 components inside the area is available: 3 components: faces 0.400 m apart, wider than the hand's span 0.248 m; \
+             c: faces 0.500 m apart, wider than the hand's span 0.248 m"
+        );
+    }
+
+    #[test]
+    fn reasons_serialize_with_their_kind() {
+        let r = Rejection::Clash { clash: Clash::Opening { link: "thumb_distal".into(), dist_m: 0.002 } };
+        let json = serde_json::to_value(&r).expect("serializes");
+        assert_eq!(json["kind"], "clash");
+        assert_eq!(json["clash"]["kind"], "opening");
+        let u = serde_json::to_value(Rejection::Unavailable { why: Unavailable::OnTable { face: "-z" } }).expect("serializes");
+        assert_eq!(u["why"]["OnTable"]["face"], "-z");
+    }
+}
