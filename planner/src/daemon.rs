@@ -287,18 +287,12 @@ impl PlannerLoop {
             // Task mode: the sequencer plans at setup.
             preshape_config::PlannerMode::Task => match Sequencer::new(setup, setup.sequencer_options()) {
                 Ok(sequencer) => Mode::Task { sequencer, step: 0 },
-                Err(why) => {
-                    tracing::error!(%why, "the box opening cannot be done: holding");
-                    Mode::Hold { reason: why.to_string() }
-                }
+                Err(why) => Mode::Hold { reason: why.to_string() },
             },
             // Grasp mode: plan at setup (milliseconds; never on the tick).
             preshape_config::PlannerMode::Grasp => match GraspMode::plan(setup)? {
                 Some(g) => Mode::Grasp(g),
-                None => {
-                    tracing::warn!("no feasible grasp for the right hand: holding");
-                    Mode::Hold { reason: "no feasible grasp for the right hand".to_owned() }
-                }
+                None => Mode::Hold { reason: "no feasible grasp for the right hand".to_owned() },
             },
         };
         Ok(Self {
@@ -519,7 +513,8 @@ impl PlannerLoop {
         }
     }
 
-    /// Why the configured task or grasp cannot be done, when it cannot.
+    /// Why the configured task or grasp cannot be done, when it cannot (the loop then holds the
+    /// hands where they are; the caller says so, once).
     pub fn infeasible_reason(&self) -> Option<&str> {
         match &self.mode {
             Mode::Hold { reason } => Some(reason),

@@ -12,7 +12,8 @@
 //! - [`preshape`]: the grasping plane, the desired fingertip positions and the linearized convex QP
 //!   of eqs. (4)-(5) with joint limits and clearance rows (Clarabel).
 //! - [`plan`]: the whole plan: areas in priority order, remedies (a priority change, an inserted
-//!   regrasp), a preshape per grasp, and the report of why a task is infeasible.
+//!   regrasp), a preshape per grasp and the checks it passes, and the report; [`plan::outcome`]:
+//!   why a task is infeasible, as typed reasons.
 //! - [`worker`]: the planning thread the sequencer hands replans to, off the control tick.
 //!
 //! Section IV, motion (every tick, allocation-free):

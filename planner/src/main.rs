@@ -51,10 +51,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
         wake = ?setup.config.r#loop.wake,
         "planner running"
     );
-    if let Some(why) = planner.infeasible_reason()
-        && args.exit_when_reached
-    {
-        anyhow::bail!("{why}");
+    if let Some(why) = planner.infeasible_reason() {
+        if args.exit_when_reached {
+            anyhow::bail!("{why}");
+        }
+        tracing::error!(%why, "the configured task cannot be done: holding the hands");
     }
     planner.start()?;
     let timeout = Duration::from_nanos(2 * setup.period_ns());

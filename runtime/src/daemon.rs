@@ -65,13 +65,13 @@ pub fn init_logging() {
         .init();
 }
 
-/// The body of a daemon's `main`: runs `body`, and on an error logs it, prints it prefixed with the
-/// program name and exits with status 1.
+/// The end of a daemon's `main`: on an error prints it once, prefixed with the program name, and
+/// exits with status 1.
 pub fn exit_code<E: std::fmt::Display>(program: &str, result: Result<(), E>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            tracing::error!("{e:#}");
+            // One line on stderr (the journal's too, under systemd), not a log event as well.
             eprintln!("{program}: {e:#}");
             ExitCode::FAILURE
         }

@@ -11,6 +11,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+use preshape_planner::plan::Infeasibility;
 use preshape_planner::sequencer::Step;
 use preshape_tests::rig::run_sequence_traced;
 use proptest::test_runner::{RngAlgorithm, TestRng};
@@ -95,11 +96,10 @@ fn main() {
         );
         let run = run_sequence_traced(&setup, 180.0, only.map(|_| 0.25));
         if run.steps.is_empty() {
-            let why = run.result.err().unwrap_or_default();
             if only.is_some() {
-                println!("scene {i} ({scene}): {why}");
+                println!("scene {i} ({scene}): {}", run.result.err().unwrap_or_default());
             }
-            infeasible.push((scene, why));
+            infeasible.push((scene, run.infeasible));
             continue;
         }
         feasible += 1;
@@ -128,26 +128,14 @@ fn main() {
     println!("\n{n} seeded scenes, {:.0} s wall, {sim_s:.0} s simulated", started.elapsed().as_secs_f64());
     println!("reported infeasible before moving: {} of {n}", infeasible.len());
     // By the hand whose grasp failed first and what stopped its candidates.
-    const KINDS: [(&str, &str); 12] = [
-        ("into the table", "a link into the table"),
-        ("above the table", "a link too near the table"),
-        ("into the box", "a link into the box"),
-        ("from the box before", "a link too near the box"),
-        ("within the joint limits", "targets out of reach within the joint limits"),
-        ("of the other hand's", "too near the other hand's grasp"),
-        ("in front of the opening area", "covering the opening area"),
-        ("from obstacle", "too near an obstacle"),
-        ("span", "wider than the hand's span"),
-        ("linearizations left", "the preshape iterations did not converge"),
-        ("grasping area is empty", "an empty grasping area"),
-        ("is available", "no component available in the area"),
-    ];
     let mut kinds: BTreeMap<String, usize> = BTreeMap::new();
-    for (_, why) in &infeasible {
-        let hand =
-            if why.find("left hand").unwrap_or(usize::MAX) < why.find("right hand").unwrap_or(usize::MAX) { "left" } else { "right" };
-        let what: Vec<&str> = KINDS.iter().filter(|(needle, _)| why.contains(needle)).map(|(_, name)| *name).collect();
-        *kinds.entry(format!("{hand} hand: {}", if what.is_empty() { "other".to_owned() } else { what.join(", ") })).or_default() += 1;
+    for (_, reasons) in &infeasible {
+        let key = match reasons.first() {
+            Some(Infeasibility::Grasp { actor, failure, .. }) => format!("{} hand: {}", actor.name(), failure.kinds().join(", ")),
+            Some(other) => other.to_string(),
+            None => "other".to_owned(),
+        };
+        *kinds.entry(key).or_default() += 1;
     }
     for (k, c) in &kinds {
         println!("  {c:4}  {k}");

@@ -81,6 +81,9 @@ pub struct SequenceRun {
     /// Steps with the simulated time they started at, s.
     pub steps: Vec<(preshape_planner::sequencer::Step, f64)>,
     pub result: Result<(), String>,
+    /// Why the plan made before anything moved says the task cannot be done (then `steps` is
+    /// empty and `result` says it in words).
+    pub infeasible: Vec<preshape_planner::plan::Infeasibility>,
     /// Broken invariants, each once with the time it was first seen.
     pub violations: Vec<String>,
     pub found_face: Option<i32>,
@@ -111,6 +114,7 @@ pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s
     let mut run = SequenceRun {
         steps: Vec::new(),
         result: Ok(()),
+        infeasible: Vec::new(),
         violations: Vec::new(),
         found_face: None,
         closest_to_obstacles_m: [f64::INFINITY; 2],
@@ -119,6 +123,9 @@ pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s
         Ok(s) => s,
         Err(e) => {
             run.result = Err(e.to_string());
+            if let preshape_planner::sequencer::TaskError::Infeasible(reasons) = e {
+                run.infeasible = reasons;
+            }
             return run;
         }
     };

@@ -76,6 +76,25 @@ impl fmt::Display for GraspFailure {
     }
 }
 
+impl GraspFailure {
+    /// What stopped the candidates, in a few words per kind (each kind once, in order of first
+    /// appearance): for summaries over many plans.
+    pub fn kinds(&self) -> Vec<&'static str> {
+        let mut out = Vec::new();
+        let mut add = |k: &'static str| {
+            if !out.contains(&k) {
+                out.push(k);
+            }
+        };
+        match self {
+            Self::EmptyArea => add("an empty grasping area"),
+            Self::NoComponentInside { .. } => add("no component inside the area"),
+            Self::NoneAvailable { why, .. } | Self::NoPreshape { why, .. } => why.iter().for_each(|c| add(c.reason.kind())),
+        }
+        out
+    }
+}
+
 /// Why a component of the grasping area was not taken.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -88,6 +107,21 @@ pub enum Rejection {
     Clash { clash: Clash },
     /// Its preshape did not solve.
     Preshape { status: PreshapeStatus, failure: Option<PreshapeFailure> },
+}
+
+impl Rejection {
+    /// The kind of the reason, in a few words.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Unavailable { why: Unavailable::OnTable { .. } } => "a face on the table",
+            Self::Unavailable { why: Unavailable::TooWide { .. } } => "wider than the hand's span",
+            Self::LeftOut { .. } => "left out for the other hand's grasp",
+            Self::Clash { clash } => clash.kind(),
+            Self::Preshape { status: PreshapeStatus::Infeasible, .. } => "targets out of reach within the joint limits",
+            Self::Preshape { status: PreshapeStatus::IterationLimit, .. } => "the preshape iterations did not converge",
+            Self::Preshape { .. } => "the QP solver failed",
+        }
+    }
 }
 
 impl fmt::Display for Rejection {
@@ -182,6 +216,21 @@ pub enum Clash {
     Opening { link: String, dist_m: f64 },
     /// A link (`theirs`) of the other hand's grasp in a task both hands share.
     OtherHand { link: String, theirs: String, dist_m: f64, at: Along },
+}
+
+impl Clash {
+    /// The kind of the clash, in a few words.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Box { dist_m, .. } if *dist_m < 0.0 => "a link into the box",
+            Self::Box { .. } => "a link too near the box",
+            Self::Table { dist_m, .. } if *dist_m < 0.0 => "a link into the table",
+            Self::Table { .. } => "a link too near the table",
+            Self::Obstacle { .. } => "too near an obstacle",
+            Self::Opening { .. } => "covering the opening area",
+            Self::OtherHand { .. } => "too near the other hand's grasp",
+        }
+    }
 }
 
 impl fmt::Display for Clash {
