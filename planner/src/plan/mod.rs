@@ -486,6 +486,10 @@ impl Planning<'_> {
                 return Some(trial);
             }
             // Still clashing (or the holder failed): try the holder's next candidate.
+            // (Known: the next round leaves out `attempt`'s choice again, not `trial`'s, so the
+            // holder never gets past its second candidate; leaving out `trial`'s makes 445 of the
+            // grasp benchmark's 600 plans feasible instead of 425, but one of the scenes it wins
+            // then stalls in step 1, so that change waits for its own fix.)
             trial.chosen_component(holder)?;
             holder = trial.clashed_with(f).unwrap_or(holder);
         }
