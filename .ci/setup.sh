@@ -27,4 +27,14 @@ if ! .venv/bin/python -c 'import iceoryx2, preshape_wire' >/dev/null 2>&1; then
     .venv/bin/pip install --quiet --disable-pip-version-check -e python
 fi
 
+# MuJoCo for the bridge's `mujoco` feature: the 3.17.0 library (the one mujoco-rs 7.0.0 is made for)
+# from its PyPI wheel, unpacked into .mujoco/ (no Python needed to use it), with the libmujoco.so that
+# .cargo/config.toml's MUJOCO_DYNAMIC_LINK_DIR points the build at.
+if [ ! -e .mujoco/lib/libmujoco.so ]; then
+    .venv/bin/pip install --quiet --disable-pip-version-check --no-deps --target .mujoco/wheel 'mujoco==3.17.0'
+    mkdir -p .mujoco/lib
+    ln -sf ../wheel/mujoco/libmujoco.so.3.17.0 .mujoco/lib/libmujoco.so
+    ln -sf ../wheel/mujoco/libmujoco.so.3.17.0 .mujoco/lib/libmujoco.so.3.17.0
+fi
+
 cargo build --workspace --bins

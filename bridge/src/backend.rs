@@ -1,6 +1,6 @@
 //! The plug-in seam: what a hardware or simulator backend provides to the bridge loop.
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Point3, Vector3};
 use preshape_config::Setup;
 use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, HandBasePoses, HandCommand, JointStates, ObjectPoses};
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
@@ -131,4 +131,39 @@ pub fn position_target(model: &HandModel, hc: &HandCommand) -> Option<(Isometry3
     let mut q = hc.joint_position_rad;
     model.clamp_to_limits(&mut q);
     Some((base, q))
+}
+
+/// The scene's fixed camera (`[scene.camera]`) as every simulated backend sees with it: a point
+/// is in view when it lies inside the view cone and range and its surface faces the camera within
+/// the largest incidence. Whether something stands in the way is each backend's own question.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraView {
+    pub position: Point3<f64>,
+    /// Unit optical axis.
+    pub axis: Vector3<f64>,
+    cos_half_fov: f64,
+    range: f64,
+    cos_max_incidence: f64,
+}
+
+impl CameraView {
+    pub fn of(setup: &Setup) -> Self {
+        let cam = &setup.config.scene.camera;
+        let position = Point3::from(cam.position_m);
+        Self {
+            position,
+            axis: (Point3::from(cam.look_at_m) - position).normalize(),
+            cos_half_fov: (0.5 * cam.fov_deg).to_radians().cos(),
+            range: cam.range_m,
+            cos_max_incidence: cam.max_incidence_deg.to_radians().cos(),
+        }
+    }
+
+    /// Whether a surface at `point` with the unit outward `normal` is in view (nothing in the way
+    /// assumed).
+    pub fn in_view(&self, point: &Point3<f64>, normal: &Vector3<f64>) -> bool {
+        let to_cam = self.position - point;
+        let d = to_cam.norm();
+        d <= self.range && d > 1e-9 && normal.dot(&to_cam) >= self.cos_max_incidence * d && self.axis.dot(&-to_cam) >= self.cos_half_fov * d
+    }
 }

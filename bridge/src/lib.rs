@@ -26,6 +26,9 @@ pub mod backend;
 pub mod conformance;
 pub mod daemon;
 pub mod mirror;
+pub mod mjcf;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod runner;
 pub mod safety;
 pub mod sim;

@@ -19,6 +19,10 @@ struct Args {
     /// The backend to drive, overriding `[bridge] backend`.
     #[arg(long, value_enum)]
     backend: Option<BackendKind>,
+    /// Write the MuJoCo scene of the configuration (MJCF, for MuJoCo's own viewer) to FILE and
+    /// exit; needs no MuJoCo.
+    #[arg(long, value_name = "FILE")]
+    write_mjcf: Option<std::path::PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -28,6 +32,13 @@ fn main() -> ExitCode {
 }
 
 fn run(args: &Args) -> Result<(), RunError> {
+    if let Some(file) = &args.write_mjcf {
+        let setup = preshape_config::Setup::load(&args.run.daemon.config).map_err(preshape_runtime::daemon::StartError::from)?;
+        let xml = preshape_bridge::mjcf::scene(&setup);
+        std::fs::write(file, xml).map_err(|source| RunError::Write { file: file.display().to_string(), source })?;
+        println!("wrote the MuJoCo scene of {} to {}", setup.file.display(), file.display());
+        return Ok(());
+    }
     let daemon = BridgeDaemon::start(&args.run)?.with_backend(args.backend);
     let setup = daemon.setup();
     // One choice at the edge: each backend runs its own monomorphized loop.
@@ -35,6 +46,19 @@ fn run(args: &Args) -> Result<(), RunError> {
     let summary = match kind {
         BackendKind::Sim => daemon.run(kind.name(), Sim::new(setup))?,
         BackendKind::Mirror => daemon.run(kind.name(), Mirror::new(setup))?,
+        #[cfg(feature = "mujoco")]
+        BackendKind::Mujoco => {
+            let backend = preshape_bridge::mujoco::Mujoco::new(setup)
+                .map_err(|e| RunError::Backend { backend: kind.name().into(), reason: e.to_string() })?;
+            daemon.run(kind.name(), backend)?
+        }
+        #[cfg(not(feature = "mujoco"))]
+        BackendKind::Mujoco => {
+            return Err(RunError::Backend {
+                backend: kind.name().into(),
+                reason: "this preshape-bridge was built without MuJoCo: build it with `cargo build --release -p preshape-bridge --features mujoco` (after .ci/setup.sh installed the library)".into(),
+            });
+        }
     };
     println!("{summary}");
     Ok(())

@@ -80,6 +80,11 @@ pub enum RunError {
     Transport(#[from] TransportError),
     #[error("backend {backend:?}: {source}")]
     Bridge { backend: String, source: BridgeError },
+    /// A backend could not be made (its model, its device, its settings).
+    #[error("backend {backend:?}: {reason}")]
+    Backend { backend: String, reason: String },
+    #[error("writing {file}: {source}")]
+    Write { file: String, source: std::io::Error },
 }
 
 /// What a bridge daemon does, with its configuration loaded.

@@ -44,7 +44,7 @@ use preshape_model::parry::shape::Cuboid;
 use preshape_model::wire::{pose_from_iso, twist};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
 
-use crate::backend::{Backend, StateFrame, StepClock, TimeWentBack, position_target};
+use crate::backend::{Backend, CameraView, StateFrame, StepClock, TimeWentBack, position_target};
 
 /// The simulator never fails after construction; this type exists for the trait.
 #[derive(Debug, thiserror::Error)]
@@ -107,17 +107,6 @@ impl Opening {
     }
 }
 
-/// The fixed camera, in world terms.
-#[derive(Debug, Clone, Copy)]
-struct SimCamera {
-    position: Point3<f64>,
-    /// Unit optical axis.
-    axis: Vector3<f64>,
-    cos_half_fov: f64,
-    range: f64,
-    cos_max_incidence: f64,
-}
-
 /// A thumb tip closer than this to the crushed opening area takes hold of its flap, m.
 const FLAP_GRIP: f64 = 5e-3;
 
@@ -143,7 +132,7 @@ pub struct Sim {
     base_ang_speed: f64,
     clock: StepClock,
     jac_scratch: SMatrix<f64, 3, NX>,
-    camera: SimCamera,
+    camera: CameraView,
     opening_area: OpeningArea,
     opening_face: i32,
     opening: Opening,
@@ -217,18 +206,7 @@ impl Sim {
             base_ang_speed: c.limits.base_angular_speed_rad_s,
             clock: StepClock::new(MAX_STEP_S),
             jac_scratch: SMatrix::zeros(),
-            camera: {
-                let cam = &c.scene.camera;
-                let position = Point3::from(cam.position_m);
-                let axis = (Point3::from(cam.look_at_m) - position).normalize();
-                SimCamera {
-                    position,
-                    axis,
-                    cos_half_fov: (0.5 * cam.fov_deg).to_radians().cos(),
-                    range: cam.range_m,
-                    cos_max_incidence: cam.max_incidence_deg.to_radians().cos(),
-                }
-            },
+            camera: CameraView::of(setup),
             opening_area: c.scene.box_.opening_area(),
             opening_face: c.scene.box_.opening_face.index(),
             opening: Opening::Intact,
@@ -249,14 +227,7 @@ impl Sim {
         let a = &self.opening_area;
         let c = self.box_pose * Point3::from(a.center);
         let n = self.box_pose.rotation * Vector3::from(a.normal);
-        let cam = &self.camera;
-        let to_cam = cam.position - c;
-        let d = to_cam.norm();
-        d <= cam.range
-            && d > 1e-9
-            && n.dot(&to_cam) >= cam.cos_max_incidence * d
-            && cam.axis.dot(&-to_cam) >= cam.cos_half_fov * d
-            && !segment_blocked(&[&self.hands[0].shapes, &self.hands[1].shapes], &cam.position, &c)
+        self.camera.in_view(&c, &n) && !segment_blocked(&[&self.hands[0].shapes, &self.hands[1].shapes], &self.camera.position, &c)
     }
 
     /// Advances the opening area: crushed by enough force, opened by the thumb dragging its flap.

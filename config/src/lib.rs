@@ -410,6 +410,9 @@ pub enum BackendKind {
     /// Commanded joints become measured joints after a lag, no physics, no box (bring-up, and
     /// testing a planner against nothing): `[bridge.mirror]`.
     Mirror,
+    /// MuJoCo with real contact physics (the bridge built with its `mujoco` feature):
+    /// `[bridge.mujoco]`.
+    Mujoco,
 }
 
 impl BackendKind {
@@ -418,6 +421,7 @@ impl BackendKind {
         match self {
             BackendKind::Sim => "sim",
             BackendKind::Mirror => "mirror",
+            BackendKind::Mujoco => "mujoco",
         }
     }
 }
@@ -443,6 +447,9 @@ pub struct Bridge {
     /// `[bridge.mirror]`: the mirror backend.
     #[serde(default)]
     pub mirror: Mirror,
+    /// `[bridge.mujoco]`: the MuJoCo backend.
+    #[serde(default)]
+    pub mujoco: Mujoco,
     /// `[bridge.custom.<name>]`: settings of backends outside this repository, one table each,
     /// read by their bridge with [`Setup::custom_backend_settings`].
     #[serde(default)]
@@ -522,6 +529,77 @@ impl Mirror {
     }
     fn default_base_tau() -> f64 {
         0.03
+    }
+}
+
+/// `[bridge.mujoco]`: the MuJoCo backend. The scene is generated from the rest of the
+/// configuration and the hands' URDFs; these are the physics that neither says.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Mujoco {
+    /// MuJoCo's time step, s: each cycle advances the simulation in steps of this length.
+    pub timestep_s: f64,
+    /// Joint position servo: torque `kp (q_target - q) - kv qdot`, clamped to the URDF's effort and
+    /// to the command's `max_torque_nm`; N m/rad and N m s/rad.
+    pub joint_kp_nm_rad: f64,
+    pub joint_kv_nm_s_rad: f64,
+    /// The servo's reference accelerates at most this, rad/s^2 (its speed stays at 80% of the
+    /// joint's limit).
+    pub joint_accel_rad_s2: f64,
+    /// Reflected motor inertia of each joint, kg m^2 (the SAH's joints are geared).
+    pub joint_armature_kg_m2: f64,
+    /// Viscous friction of each joint, N m s/rad.
+    pub joint_damping_nm_s_rad: f64,
+    /// The arm holding each hand base, as a spring-damper toward the commanded base pose with a
+    /// bounded force and torque: N/m, N s/m, N; N m/rad, N m s/rad, N m. The hands carry their
+    /// own weight (the arm compensates gravity).
+    pub base_kp_n_m: f64,
+    pub base_kv_n_s_m: f64,
+    pub base_max_force_n: f64,
+    pub base_kp_nm_rad: f64,
+    pub base_kv_nm_s_rad: f64,
+    pub base_max_torque_nm: f64,
+    /// The arm's reference accelerates at most this, m/s^2 and rad/s^2 (its speeds stay at 80% of
+    /// `[limits]`).
+    pub base_accel_m_s2: f64,
+    pub base_angular_accel_rad_s2: f64,
+    /// The box: mass (a paper tea box), kg.
+    pub box_mass_kg: f64,
+    /// Sliding friction coefficient of every contact (fingertip pads on cardboard).
+    pub friction: f64,
+    /// Total normal contact force on the opening area's flap that breaks its perforation, N.
+    pub crush_force_n: f64,
+    /// The flap counts as open beyond this hinge angle, rad.
+    pub open_angle_rad: f64,
+    /// The flap's mass, kg, and its hinge's friction once crushed, N m s/rad.
+    pub flap_mass_kg: f64,
+    pub flap_damping_nm_s_rad: f64,
+}
+
+impl Default for Mujoco {
+    fn default() -> Self {
+        Self {
+            timestep_s: 0.001,
+            joint_kp_nm_rad: 45.0,
+            joint_kv_nm_s_rad: 0.6,
+            joint_accel_rad_s2: 60.0,
+            joint_armature_kg_m2: 0.002,
+            joint_damping_nm_s_rad: 0.02,
+            base_kp_n_m: 40000.0,
+            base_kv_n_s_m: 540.0,
+            base_max_force_n: 80.0,
+            base_kp_nm_rad: 300.0,
+            base_kv_nm_s_rad: 4.0,
+            base_max_torque_nm: 10.0,
+            base_accel_m_s2: 3.0,
+            base_angular_accel_rad_s2: 12.0,
+            box_mass_kg: 0.15,
+            friction: 1.0,
+            crush_force_n: 6.0,
+            open_angle_rad: 0.5,
+            flap_mass_kg: 0.005,
+            flap_damping_nm_s_rad: 0.002,
+        }
     }
 }
 

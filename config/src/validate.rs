@@ -257,6 +257,35 @@ impl Config {
         let mirror = &self.bridge.mirror;
         c.in_range("bridge.mirror.joint_time_constant_s", mirror.joint_time_constant_s, 0.0, 10.0)?;
         c.in_range("bridge.mirror.base_time_constant_s", mirror.base_time_constant_s, 0.0, 10.0)?;
+        let mj = &self.bridge.mujoco;
+        c.in_range("bridge.mujoco.timestep_s", mj.timestep_s, 1e-5, 0.01)?;
+        for (key, v) in [
+            ("bridge.mujoco.joint_kp_nm_rad", mj.joint_kp_nm_rad),
+            ("bridge.mujoco.joint_armature_kg_m2", mj.joint_armature_kg_m2),
+            ("bridge.mujoco.joint_accel_rad_s2", mj.joint_accel_rad_s2),
+            ("bridge.mujoco.base_accel_m_s2", mj.base_accel_m_s2),
+            ("bridge.mujoco.base_angular_accel_rad_s2", mj.base_angular_accel_rad_s2),
+            ("bridge.mujoco.base_kp_n_m", mj.base_kp_n_m),
+            ("bridge.mujoco.base_kv_n_s_m", mj.base_kv_n_s_m),
+            ("bridge.mujoco.base_max_force_n", mj.base_max_force_n),
+            ("bridge.mujoco.base_kp_nm_rad", mj.base_kp_nm_rad),
+            ("bridge.mujoco.base_kv_nm_s_rad", mj.base_kv_nm_s_rad),
+            ("bridge.mujoco.base_max_torque_nm", mj.base_max_torque_nm),
+            ("bridge.mujoco.box_mass_kg", mj.box_mass_kg),
+            ("bridge.mujoco.friction", mj.friction),
+            ("bridge.mujoco.crush_force_n", mj.crush_force_n),
+            ("bridge.mujoco.flap_mass_kg", mj.flap_mass_kg),
+        ] {
+            c.positive(key, v)?;
+        }
+        for (key, v) in [
+            ("bridge.mujoco.joint_kv_nm_s_rad", mj.joint_kv_nm_s_rad),
+            ("bridge.mujoco.joint_damping_nm_s_rad", mj.joint_damping_nm_s_rad),
+            ("bridge.mujoco.flap_damping_nm_s_rad", mj.flap_damping_nm_s_rad),
+        ] {
+            c.in_range(key, v, 0.0, 1e3)?;
+        }
+        c.in_range("bridge.mujoco.open_angle_rad", mj.open_angle_rad, 0.05, 2.5)?;
         let cam = &self.scene.camera;
         c.finite3("scene.camera.position_m", &cam.position_m)?;
         c.finite3("scene.camera.look_at_m", &cam.look_at_m)?;

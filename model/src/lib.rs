@@ -75,6 +75,16 @@ pub struct CollisionBox {
     pub half_extents: Vector3<f64>,
 }
 
+/// A link's mass properties, as its URDF `<inertial>` gives them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Inertial {
+    /// Pose of the centre of mass (and of the inertia's frame) in the link frame.
+    pub origin: Isometry3<f64>,
+    pub mass_kg: f64,
+    /// Inertia about the centre of mass in `origin`'s frame, kg m^2.
+    pub inertia: nalgebra::Matrix3<f64>,
+}
+
 /// How a link hangs from its parent.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum LinkJoint {
@@ -98,6 +108,8 @@ pub struct Link {
     /// The collision box; `None` only for frames (fingertips).
     pub collision: Option<CollisionBox>,
     pub group: Group,
+    /// Mass properties; `None` for massless frames (fingertips).
+    pub inertial: Option<Inertial>,
 }
 
 /// One joint in wire order.

@@ -23,6 +23,8 @@ pub enum ModelError {
     CollisionNotBox { file: String, link: String, geometry: &'static str },
     #[error("{file}: link {link:?}: box size {size:?} must be finite and positive")]
     BadBox { file: String, link: String, size: [f64; 3] },
+    #[error("{file}: link {link:?}: inertial mass {mass_kg} kg (and its inertia) must be finite and positive")]
+    BadInertial { file: String, link: String, mass_kg: f64 },
     #[error("{file}: joint {joint:?} names parent link {parent:?}, which does not exist")]
     MissingParent { file: String, joint: String, parent: String },
     #[error("{file}: joint {joint:?} names child link {child:?}, which does not exist")]
@@ -233,7 +235,19 @@ fn build(robot: &urdf_rs::Robot, prefix: &str, file: &str) -> Result<HandModel, 
             }
             n => return Err(ModelError::MultipleCollisions { file: f(), link: ul.name.clone(), count: n }),
         };
-        links.push(Link { name: ul.name.clone(), parent, origin, joint, collision, group });
+        let inertial = match &ul.inertial {
+            i if i.mass.value == 0.0 => None,
+            i => {
+                let m = i.mass.value;
+                let t = &i.inertia;
+                let inertia = nalgebra::Matrix3::new(t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz);
+                if !(m.is_finite() && m > 0.0 && inertia.iter().all(|v| v.is_finite())) {
+                    return Err(ModelError::BadInertial { file: f(), link: ul.name.clone(), mass_kg: m });
+                }
+                Some(crate::Inertial { origin: iso(file, &ul.name, &i.origin)?, mass_kg: m, inertia })
+            }
+        };
+        links.push(Link { name: ul.name.clone(), parent, origin, joint, collision, group, inertial });
     }
 
     let mut joints: Vec<JointInfo> = joints.into_iter().map(|j| j.expect("every wire joint was found above")).collect();
