@@ -76,6 +76,28 @@ pub trait Backend {
     fn write_command(&mut self, cmd: &Command) -> Result<(), Self::Error>;
 }
 
+/// A backend lent out: whoever drives it (a runner, a test loop) works through the borrow and
+/// the owner keeps it, with what it recorded, afterwards.
+impl<B: Backend + ?Sized> Backend for &mut B {
+    type Error = B::Error;
+
+    fn start(&mut self) -> Result<(), Self::Error> {
+        (**self).start()
+    }
+
+    fn stop(&mut self) -> Result<(), Self::Error> {
+        (**self).stop()
+    }
+
+    fn read_state(&mut self, now_ns: u64, out: &mut StateFrame) -> Result<(), Self::Error> {
+        (**self).read_state(now_ns, out)
+    }
+
+    fn write_command(&mut self, cmd: &Command) -> Result<(), Self::Error> {
+        (**self).write_command(cmd)
+    }
+}
+
 /// A simulated backend's own time: each `read_state` advances it to the cycle's `now_ns`, in steps
 /// of at most `max_step_s` (a longer gap, a stalled process, is integrated in pieces), so an
 /// injected clock runs the simulation faster than real time.

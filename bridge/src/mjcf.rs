@@ -57,7 +57,13 @@ pub fn scene(setup: &Setup) -> String {
     let _ = writeln!(s, "  <compiler angle=\"radian\" autolimits=\"true\"/>");
     let _ = writeln!(s, "  <option timestep=\"{}\" integrator=\"implicitfast\" cone=\"pyramidal\" impratio=\"5\"/>", mj.timestep_s);
     let _ = writeln!(s, "  <visual><global offwidth=\"640\" offheight=\"480\"/></visual>");
-    let _ = writeln!(s, "  <default><geom friction=\"{} 0.005 0.0001\" solref=\"0.004 1\"/></default>", mj.friction);
+    // condim 4: torsional friction too, as soft fingertip pads have over their contact patch
+    // (a point contact would let a pinched box swing about the line between the fingertips).
+    let _ = writeln!(
+        s,
+        "  <default><geom condim=\"4\" friction=\"{} {} 0.0001\" solref=\"0.004 1\"/></default>",
+        mj.friction, mj.torsional_friction_m
+    );
     let _ = writeln!(s, "  <worldbody>");
     let _ = writeln!(s, "    <light pos=\"0.5 0 1.5\" dir=\"0 0 -1\" directional=\"true\"/>");
     world_statics(&mut s, setup);
@@ -138,7 +144,13 @@ fn box_with_flap(s: &mut String, setup: &Setup) {
     let half = Vector3::from(b.size_m) * 0.5;
     let _ = writeln!(s, "    <body name=\"{}\" {}>", names::BOX, pose_attrs(&c.scene.box_pose()));
     let _ = writeln!(s, "      <freejoint name=\"{}\"/>", names::BOX);
-    let _ = writeln!(s, "      <geom name=\"{}\" type=\"box\" size=\"{}\" mass=\"{}\" rgba=\"0.8 0.6 0.3 1\"/>", names::BOX, pos(&half), mj.box_mass_kg);
+    let _ = writeln!(
+        s,
+        "      <geom name=\"{}\" type=\"box\" size=\"{}\" mass=\"{}\" rgba=\"0.8 0.6 0.3 1\"/>",
+        names::BOX,
+        pos(&half),
+        mj.box_mass_kg
+    );
     let flap = Flap::of(setup);
     let _ = writeln!(s, "      <body name=\"{}\" pos=\"{}\">", names::FLAP, pos(&flap.hinge));
     let _ = writeln!(

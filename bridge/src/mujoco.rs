@@ -110,11 +110,11 @@ pub struct Mujoco {
     box_size: [f64; 3],
     flap_qpos: usize,
     flap_lock: usize,
-    flap_geom: usize,
     opening: Opening,
     /// The opening area in the box frame: centre, outward normal; the configured face's index.
     opening_center: Point3<f64>,
     opening_normal: Vector3<f64>,
+    opening_area: preshape_config::OpeningArea,
     opening_face: i32,
     camera: CameraView,
     /// `[limits]` base speed and angular speed.
@@ -211,10 +211,10 @@ impl Mujoco {
             box_size: setup.config.scene.box_.size_m,
             flap_qpos,
             flap_lock,
-            flap_geom,
             opening: Opening::Intact,
             opening_center: Point3::from(area.center),
             opening_normal: Vector3::from(area.normal),
+            opening_area: area,
             opening_face: setup.config.scene.box_.opening_face.index(),
             camera: CameraView::of(setup),
             speed_limits: (setup.config.limits.base_speed_m_s, setup.config.limits.base_angular_speed_rad_s),
@@ -336,9 +336,9 @@ impl Mujoco {
         }
         hand.torque = ctrl;
         let c = self.data.ctrl_mut();
-        for w in 0..NQ {
-            if let Some(a) = hand.motor[w] {
-                c[a] = ctrl[w];
+        for (motor, tau) in hand.motor.iter().zip(ctrl) {
+            if let Some(a) = motor {
+                c[*a] = tau;
             }
         }
     }
@@ -371,13 +371,18 @@ impl Mujoco {
     fn step_opening(&mut self) {
         match self.opening {
             Opening::Intact => {
+                let to_box = self.box_pose().inverse();
                 let mut pressed = 0.0;
                 for i in 0..self.data.ncon() as usize {
                     let c = &self.data.contact()[i];
                     let (a, b) = (c.geom[0] as usize, c.geom[1] as usize);
-                    let flap_and_hand = (a == self.flap_geom && matches!(self.owners[b], Owner::Hand(..)))
-                        || (b == self.flap_geom && matches!(self.owners[a], Owner::Hand(..)));
-                    if flap_and_hand {
+                    let (oa, ob) = (self.owners[a], self.owners[b]);
+                    let on = |o: Owner| matches!(o, Owner::Flap | Owner::Box);
+                    let hand_on_box = (on(oa) && matches!(ob, Owner::Hand(..))) || (on(ob) && matches!(oa, Owner::Hand(..)));
+                    // A hand's push on the flap, or on the box within the opening area (the
+                    // perforation gives where it is pressed, as in the embedded simulator).
+                    let at = to_box * Point3::new(c.pos[0], c.pos[1], c.pos[2]);
+                    if hand_on_box && (oa == Owner::Flap || ob == Owner::Flap || self.opening_area.contains(&at.coords.into(), 3e-3)) {
                         pressed += self.data.contact_force(i)[0].abs();
                     }
                 }

@@ -567,6 +567,9 @@ pub struct Mujoco {
     pub box_mass_kg: f64,
     /// Sliding friction coefficient of every contact (fingertip pads on cardboard).
     pub friction: f64,
+    /// Torsional friction of every contact, m (the torque a contact resists per newton of normal
+    /// force: a soft pad's contact patch).
+    pub torsional_friction_m: f64,
     /// Total normal contact force on the opening area's flap that breaks its perforation, N.
     pub crush_force_n: f64,
     /// The flap counts as open beyond this hinge angle, rad.
@@ -595,6 +598,7 @@ impl Default for Mujoco {
             base_angular_accel_rad_s2: 12.0,
             box_mass_kg: 0.15,
             friction: 1.0,
+            torsional_friction_m: 0.01,
             crush_force_n: 6.0,
             open_angle_rad: 0.5,
             flap_mass_kg: 0.005,
@@ -645,7 +649,7 @@ fn default_procedure() -> PathBuf {
 }
 
 fn default_grasp_torque() -> f64 {
-    0.4
+    1.2
 }
 
 impl Default for Planner {

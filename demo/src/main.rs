@@ -96,6 +96,7 @@ fn run() -> anyhow::Result<()> {
     let backend_text = match backend {
         preshape_config::BackendKind::Sim => "embedded simulator",
         preshape_config::BackendKind::Mirror => "mirror backend",
+        preshape_config::BackendKind::Mujoco => "MuJoCo",
     };
     println!("preshape demo: bridge ({backend_text}) and planner at {} Hz in iceoryx2 domain {domain}", setup.config.r#loop.rate_hz);
     let common =

@@ -4,7 +4,8 @@
 //! one process and faster than real time. Prints how far each scene got, the success rate per
 //! step and end to end on the feasible scenes, the failure reasons, and the scenes reported
 //! infeasible before anything moved (with their reasons). Run:
-//! `cargo bench -p preshape-tests --bench scenarios` (`-- 50` for another number of scenes;
+//! `cargo bench -p preshape-tests --bench scenarios` (`-- 50` for another number of scenes; `--
+//! --backend mujoco` with `--features mujoco` runs them on MuJoCo;
 //! `-- --scene 6` runs scene 6 alone and traces it every 0.25 s of simulated time; `-- --config
 //! FILE` runs and traces the scene of a configuration file).
 
@@ -13,17 +14,35 @@ use std::time::Instant;
 
 use preshape_planner::plan::Infeasibility;
 use preshape_planner::sequencer::Step;
-use preshape_tests::rig::run_sequence_traced;
+use preshape_tests::rig::{SequenceRun, run_sequence_on};
 use proptest::test_runner::{RngAlgorithm, TestRng};
 use rand::RngExt;
 
 const FACES: [&str; 4] = ["+x", "-x", "+z", "-z"];
 
+/// The scene of `setup` run on the chosen backend.
+fn run(setup: &preshape_config::Setup, backend: &str, trace_every_s: Option<f64>) -> SequenceRun {
+    match backend {
+        "sim" => run_sequence_on(setup, 180.0, trace_every_s, 1e-3, preshape_bridge::sim::Sim::new(setup)),
+        #[cfg(feature = "mujoco")]
+        "mujoco" => match preshape_bridge::mujoco::Mujoco::new(setup) {
+            Ok(mj) => run_sequence_on(setup, 180.0, trace_every_s, 1e-3, mj),
+            Err(e) => panic!("the MuJoCo scene: {e}"),
+        },
+        other => panic!(
+            "--backend {other}: this benchmark knows sim{}",
+            if cfg!(feature = "mujoco") { " and mujoco" } else { " (mujoco: build with --features mujoco)" }
+        ),
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    let backend = args.iter().position(|a| a == "--backend").and_then(|i| args.get(i + 1)).map_or("sim", String::as_str);
+    println!("backend: {backend}");
     if let Some(file) = args.iter().position(|a| a == "--config").and_then(|i| args.get(i + 1)) {
         let setup = preshape_config::Setup::load(file).unwrap_or_else(|e| panic!("{e}"));
-        let run = run_sequence_traced(&setup, 180.0, Some(0.25));
+        let run = run(&setup, backend, Some(0.25));
         println!("{file}: {:?}; broken invariants: {:?}; steps {:?}", run.result, run.violations, run.steps);
         return;
     }
@@ -94,7 +113,7 @@ fn main() {
                 s[0], s[1], s[2], xy[0], xy[1]
             ))
         );
-        let run = run_sequence_traced(&setup, 180.0, only.map(|_| 0.25));
+        let run = run(&setup, backend, only.map(|_| 0.25));
         if run.steps.is_empty() {
             if only.is_some() {
                 println!("scene {i} ({scene}): {}", run.result.err().unwrap_or_default());

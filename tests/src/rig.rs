@@ -110,6 +110,18 @@ pub fn run_sequence_traced(setup: &preshape_config::Setup, max_s: f64, trace_eve
 /// [`run_sequence_traced`] at a control period of `period_s` (the sequencer's tick and the
 /// simulator's step).
 pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s: Option<f64>, period_s: f64) -> SequenceRun {
+    run_sequence_on(setup, max_s, trace_every_s, period_s, Sim::new(setup))
+}
+
+/// [`run_sequence_at`] against any backend (the embedded simulator, MuJoCo): the sequencer sees
+/// only what the backend reports; the checks read the same reports.
+pub fn run_sequence_on<B: Backend>(
+    setup: &preshape_config::Setup,
+    max_s: f64,
+    trace_every_s: Option<f64>,
+    period_s: f64,
+    mut backend: B,
+) -> SequenceRun {
     use preshape_planner::sequencer::{Observed, Sequencer, Step};
     let mut run = SequenceRun {
         steps: Vec::new(),
@@ -129,7 +141,15 @@ pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s
             return run;
         }
     };
-    let mut rig = Rig::with_period(setup, (period_s * 1e9).round() as u64);
+    let period_ns = (period_s * 1e9).round() as u64;
+    let mut frame = preshape_bridge::StateFrame::default();
+    let mut t_ns = 1_000_000;
+    if let Err(e) =
+        backend.start().map_err(|e| e.to_string()).and_then(|()| backend.read_state(t_ns, &mut frame).map_err(|e| e.to_string()))
+    {
+        run.result = Err(format!("the backend did not start: {e}"));
+        return run;
+    }
     let fixed = preshape_planner::distance::fixed_obstacles(&setup.config);
     let table = fixed[0];
     let mut cmd = Command::default();
@@ -145,7 +165,7 @@ pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s
     };
     for tick in 0..(max_s / period_s) as usize {
         let t = tick as f64 * period_s;
-        let f = rig.frame;
+        let f = frame;
         let step = seq.tick(&Observed { joints: &f.joints, bases: &f.bases, objects: &f.objects }, &fixed, period_s, &mut cmd);
         if run.steps.last().is_some_and(|(s, _)| *s != step) {
             run.steps.push((step, t));
@@ -261,11 +281,20 @@ pub fn run_sequence_at(setup: &preshape_config::Setup, max_s: f64, trace_every_s
             }
             _ => {}
         }
-        rig.cmd_step(&cmd);
+        t_ns += period_ns;
+        if let Err(e) = backend
+            .write_command(&cmd)
+            .map_err(|e| e.to_string())
+            .and_then(|()| backend.read_state(t_ns, &mut frame).map_err(|e| e.to_string()))
+        {
+            run.result = Err(format!("the backend failed at {t:.3} s: {e}"));
+            break;
+        }
         if tick + 1 == (max_s / period_s) as usize {
             run.result = Err(format!("still at step {:?} after {max_s} s", seq.step()));
         }
     }
     run.found_face = seq.found_face().map(|f| f.index());
+    let _ = backend.stop();
     run
 }

@@ -192,9 +192,29 @@ fn bad_urdf_exits_non_zero_naming_the_element() {
 /// torque limit holds the box, through the two processes.
 #[test]
 fn the_planner_moves_the_hand_to_its_planned_preshape_and_grasps_the_box() {
+    grasp_through("sim", 1e-9);
+}
+
+/// The same grasp against MuJoCo's contact physics: nothing but the fingers' contacts and their
+/// friction hold the box (the box settles on the table by micrometres first).
+#[cfg(feature = "mujoco")]
+#[test]
+fn the_planner_grasps_the_box_in_mujoco_through_both_processes() {
+    grasp_through("mujoco", 1e-4);
+}
+
+#[cfg(feature = "mujoco")]
+#[test]
+fn the_planner_reaches_its_targets_through_the_mujoco_backend() {
+    let m = reach_through("preshape-bridge", &["--backend", "mujoco"], "mujoco");
+    assert_eq!((m.objects.camera.box_visible, m.objects.held_by, m.objects.on_table), (1, -1, 1));
+}
+
+fn grasp_through(backend: &str, box_settles_m: f64) {
     use preshape_interfaces::status_flags::{GRASPED, HAVE_STATE, TARGET_REACHED};
-    let domain = unique_domain("grasp");
-    let (_dir, path) = config_with(&[("mode = \"reach\"", "mode = \"grasp\"")]);
+    let domain = unique_domain(&format!("grasp-{backend}"));
+    let backend_line = format!("backend = \"{backend}\"");
+    let (_dir, path) = config_with(&[("mode = \"reach\"", "mode = \"grasp\""), ("backend = \"sim\"", &backend_line)]);
     let cfg = path.to_str().expect("utf-8");
     let mut bridge = Daemon::spawn("preshape-bridge", &["--config", cfg, "--domain", &domain]);
     let mut planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", &domain]);
@@ -219,7 +239,7 @@ fn the_planner_moves_the_hand_to_its_planned_preshape_and_grasps_the_box() {
         planner.stderr()
     );
     assert_eq!(touched, 0, "the hand touched something on its way: groups {touched:#b}");
-    assert!(m.box_moved_m() < 1e-9, "the box moved before the grasp");
+    assert!(m.box_moved_m() < box_settles_m, "the box moved {} m before the grasp", m.box_moved_m());
     assert!(closest.iter().all(|d| *d > 2e-3), "closest per group on the way: {closest:?} m");
     let grasped = wait_until(Duration::from_secs(20), || {
         m.poll();
@@ -235,7 +255,8 @@ fn the_planner_moves_the_hand_to_its_planned_preshape_and_grasps_the_box() {
     assert_ne!(m.status.flags & GRASPED, 0, "the grasp still holds");
     let setup = preshape_config::Setup::load(&path).expect("config");
     let tau = preshape_tests::motor_torque(&setup.hands[0], &m.joints.hands[0].torque_nm);
-    assert!(tau > 0.5 * 0.4, "largest joint torque {tau} N m (closing limit 0.4)");
+    let limit = setup.config.planner.grasp_torque_nm;
+    assert!(tau > 0.5 * limit, "largest joint torque {tau} N m (closing limit {limit})");
     assert!(planner.terminate().success());
     assert!(bridge.terminate().success());
     assert_eq!(planner.summary_u64("missed_states"), 0);
