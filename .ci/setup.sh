@@ -37,4 +37,4 @@ if [ ! -e .mujoco/lib/libmujoco.so ]; then
     ln -sf ../wheel/mujoco/libmujoco.so.3.17.0 .mujoco/lib/libmujoco.so.3.17.0
 fi
 
-cargo build --workspace --bins
+cargo build --workspace --bins --features preshape-bridge/mujoco,preshape-tests/mujoco
