@@ -190,6 +190,9 @@ pub struct SequencerOptions {
     pub grasp_torque_nm: f64,
     /// Joint torque limit of the crush, N m.
     pub crush_torque_nm: f64,
+    /// Joint torque limit of the holding hand while the other crushes or opens the box, N m: it
+    /// braces against the push (at most the URDF's effort).
+    pub brace_torque_nm: f64,
     /// Speed of the crush's press and of the opening's pull, m/s.
     pub press_speed_m_s: f64,
     /// Deepest the crush presses past the face before it gives up, m.
@@ -213,8 +216,9 @@ pub struct SequencerOptions {
 impl Default for SequencerOptions {
     fn default() -> Self {
         Self {
-            grasp_torque_nm: 0.4,
+            grasp_torque_nm: 1.2,
             crush_torque_nm: 1.5,
+            brace_torque_nm: 2.4,
             press_speed_m_s: 0.02,
             max_press_m: 0.03,
             pull_m: 0.06,

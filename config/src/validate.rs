@@ -131,6 +131,7 @@ impl Check<'_> {
         let q = &p.sequencer;
         for (key, v) in [
             ("crush_torque_nm", q.crush_torque_nm),
+            ("brace_torque_nm", q.brace_torque_nm),
             ("press_speed_m_s", q.press_speed_m_s),
             ("max_press_m", q.max_press_m),
             ("pull_m", q.pull_m),

@@ -574,7 +574,9 @@ impl Sequencer {
             hc.mode = if matches!(self.state, State::Failed) { CommandMode::Hold } else { CommandMode::Position } as u32;
             hc.joint_position_rad = self.q[h];
             hc.base_target = pose_from_iso(&self.base[h]);
-            hc.max_torque_nm = self.torque[h];
+            // The holding hand braces while the other presses on the box.
+            let brace = h == LEFT && matches!(self.state, State::Work { .. }) && self.torque[h] > 0.0;
+            hc.max_torque_nm = if brace { self.torque[h].max(self.options.brace_torque_nm) } else { self.torque[h] };
         }
         self.step()
     }
