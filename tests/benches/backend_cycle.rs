@@ -59,7 +59,11 @@ fn measure<B: Backend>(setup: &preshape_config::Setup, name: &str, backend: B) -
     let steps: Vec<String> = run.steps.iter().map(|(s, at)| format!("{}@{at:.1}s", s.name())).collect();
     let n = timed.cycles_ns.len();
     let (p50, p99, max) = percentiles(timed.cycles_ns);
-    println!("{name:>6}: {n} cycles in {wall:.1} s wall: p50 {p50:.1} us  p99 {p99:.1} us  max {max:.1} us  ({:?}; {})", run.result, steps.join(" "));
+    println!(
+        "{name:>6}: {n} cycles in {wall:.1} s wall: p50 {p50:.1} us  p99 {p99:.1} us  max {max:.1} us  ({:?}; {})",
+        run.result,
+        steps.join(" ")
+    );
     (p50, p99)
 }
 
@@ -69,5 +73,10 @@ fn main() {
     let (s50, s99) = measure(&setup, "sim", preshape_bridge::sim::Sim::new(&setup));
     let mujoco = preshape_bridge::mujoco::Mujoco::new(&setup).expect("the MuJoCo scene");
     let (m50, m99) = measure(&setup, "mujoco", mujoco);
-    println!("mujoco / sim: p50 {:.1}x  p99 {:.1}x; mujoco p99 {m99:.1} us against the 500 us target: {:.1}x margin", m50 / s50, m99 / s99, 500.0 / m99);
+    println!(
+        "mujoco / sim: p50 {:.1}x  p99 {:.1}x; mujoco p99 {m99:.1} us against the 500 us target: {:.1}x margin",
+        m50 / s50,
+        m99 / s99,
+        500.0 / m99
+    );
 }
