@@ -1,5 +1,5 @@
-//! With the `mujoco` feature, the bridge's binaries, tests and benches find libmujoco at run time
-//! where the build found it (`MUJOCO_DYNAMIC_LINK_DIR`, set by .cargo/config.toml): an rpath.
+//! The suite's binaries link the bridge with MuJoCo when the `mujoco` feature is on: like the
+//! bridge's own (bridge/build.rs), they get an rpath to where the build found libmujoco.
 fn main() {
     println!("cargo::rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
     if std::env::var_os("CARGO_FEATURE_MUJOCO").is_some()
