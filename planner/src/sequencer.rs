@@ -373,6 +373,8 @@ pub struct Sequencer {
     state: State,
     step_s: f64,
     settled_s: f64,
+    /// How long the left hand has not held the box since it must, s.
+    left_lost_s: f64,
     failure: Option<String>,
     /// Motions of the right and left hand (to their grasps, to the crush and open poses, away
     /// from the box), allocated once and retargeted; `active` says which drives its hand.
@@ -470,6 +472,7 @@ impl Sequencer {
             state: State::Grasp,
             step_s: 0.0,
             settled_s: 0.0,
+            left_lost_s: 0.0,
             failure: None,
             motions: [right, left],
             active: [true, false],
@@ -620,7 +623,10 @@ impl Sequencer {
                 return self.fail(step, why);
             }
         }
-        if matches!(step, Step::Crush | Step::Open | Step::Done) && !w.held_by(LEFT) {
+        // Lost for a settle window, not for one report (contacts come and go for a step or two).
+        let lost = matches!(step, Step::Crush | Step::Open | Step::Done) && !w.held_by(LEFT);
+        self.left_lost_s = if lost { self.left_lost_s + w.dt } else { 0.0 };
+        if self.left_lost_s >= self.options.settle_s {
             return self.fail(step, "the left hand lost the box".to_owned());
         }
         state
@@ -681,7 +687,8 @@ impl Sequencer {
                 _ => self.base[RIGHT] = search.base,
             }
         }
-        if !w.held_by(RIGHT) {
+        // Lost for a settle window, not for one report: contacts come and go for a step or two.
+        if self.settled(!w.held_by(RIGHT), dt) {
             return self.fail(Step::Search, "the box left the right hand".to_owned());
         }
         State::Search { search, views_raised, awaiting_plan }
