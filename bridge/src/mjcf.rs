@@ -7,8 +7,9 @@
 //! - the table and the obstacles, static;
 //! - the box, a free body with its mass and friction from `[bridge.mujoco]` (nothing but contacts
 //!   and friction ever holds it), and on its opening area a thin **flap** on a hinge along one
-//!   edge, locked by a joint equality (`flap_lock`) that the backend releases once the crushing
-//!   force has been reached;
+//!   edge ([`preshape_config::OpeningArea::flap`]), locked by a joint equality (`flap_lock`) that
+//!   the backend releases once the crushing force has been reached; a weak spring then stands it
+//!   `scene.box.crushed_flap_rad` out of the face (the torn card springing back);
 //! - each hand as a tree of bodies from its URDF (joint origins, axes and limits, inertials,
 //!   collision boxes, a site at each fingertip frame), its root on a free joint that the backend
 //!   drives toward the commanded base pose with bounded force (the arm; gravity compensated), a
@@ -155,10 +156,12 @@ fn box_with_flap(s: &mut String, setup: &Setup) {
     let _ = writeln!(s, "      <body name=\"{}\" pos=\"{}\">", names::FLAP, pos(&flap.hinge));
     let _ = writeln!(
         s,
-        "        <joint name=\"{}\" type=\"hinge\" axis=\"{}\" range=\"0 2.5\" damping=\"{}\"/>",
+        "        <joint name=\"{}\" type=\"hinge\" axis=\"{}\" range=\"0 2.5\" damping=\"{}\" stiffness=\"{}\" springref=\"{}\"/>",
         names::FLAP_HINGE,
         pos(&flap.axis),
-        mj.flap_damping_nm_s_rad
+        mj.flap_damping_nm_s_rad,
+        mj.flap_stiffness_nm_rad,
+        b.crushed_flap_rad
     );
     let _ = writeln!(
         s,
@@ -173,8 +176,8 @@ fn box_with_flap(s: &mut String, setup: &Setup) {
 }
 
 /// Where the flap lies on the box (box frame): a slab over the opening area, standing
-/// [`FLAP_THICKNESS_M`] out of the face, hinged along its edge at the low end of its first
-/// in-plane axis, so that a positive hinge angle lifts it out of the face.
+/// [`FLAP_THICKNESS_M`] out of the face, on the hinge of [`preshape_config::OpeningArea::flap`],
+/// so that a positive hinge angle lifts it out of the face.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Flap {
     /// A point on the hinge's axis, and the axis.
@@ -188,15 +191,14 @@ pub struct Flap {
 impl Flap {
     pub fn of(setup: &Setup) -> Self {
         let area = setup.config.scene.box_.opening_area();
+        let edge = area.flap();
         let normal = Vector3::from(area.normal);
         let mut half = Vector3::from(area.half);
-        let along = (0..3).find(|&i| area.normal[i] == 0.0).unwrap_or(0);
         let n_axis = (0..3).find(|&i| area.normal[i] != 0.0).unwrap_or(2);
         half[n_axis] = 0.5 * FLAP_THICKNESS_M;
-        let b = Vector3::ith(along, 1.0);
+        let hinge = Vector3::from(edge.hinge);
         let center = Vector3::from(area.center) + normal * (0.5 * FLAP_THICKNESS_M);
-        let hinge = center - b * half[along];
-        Self { hinge, axis: b.cross(&normal), half, center_from_hinge: center - hinge }
+        Self { hinge, axis: Vector3::from(edge.axis), half, center_from_hinge: center - hinge }
     }
 }
 

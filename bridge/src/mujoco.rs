@@ -11,8 +11,9 @@
 //!   force and torque bounded by `base_max_force_n` and `base_max_torque_nm`, applied to the hand's
 //!   root body (the hands' weight is compensated, as an arm's controller does);
 //! - the **opening area**: the flap's lock (an equality) holds until the hands' normal force on the
-//!   flap reaches `crush_force_n`; then the flap turns freely on its hinge, and is open beyond
-//!   `open_angle_rad`.
+//!   flap reaches `crush_force_n`; then the flap turns on its hinge, its torn card springing
+//!   back toward `scene.box.crushed_flap_rad` (weakly: a thumb under it lifts it further), and is
+//!   open beyond `open_angle_rad`.
 //!
 //! On a hold (or an unknown mode) a hand keeps the joint angles and base pose it had when the hold
 //! began. Nothing but contacts and friction holds the box.

@@ -23,8 +23,9 @@
 //!
 //! - The **opening area** (the middle third of the opening face, [`preshape_config::BoxConfig::
 //!   opening_area`]) is intact until the contact force pressing on it reaches `bridge.sim.crush_force_n`:
-//!   then it is crushed. A crushed area's flap follows the thumb tip that touched it; once the
-//!   tip has dragged it `bridge.sim.open_travel_m` from where it took hold, the flap is open.
+//!   then it is crushed, and its flap stands `scene.box.crushed_flap_rad` out of the face
+//!   ([`preshape_config::OpeningArea::flap`]). The flap is lifted by a thumb tip under it (to
+//!   the tip's angle about the hinge), and is open beyond `bridge.sim.open_angle_rad`.
 //! - A fixed **camera** (`[scene.camera]`) reports the opening area only while it sees it: the
 //!   area's centre inside the view cone and range, the face turned toward the camera, and no hand
 //!   link in the line of sight (as the paper's texture-based detector would).
@@ -36,7 +37,7 @@
 
 use nalgebra::Point3;
 use nalgebra::{Isometry3, SMatrix, Vector3};
-use preshape_config::{OpeningArea, Setup};
+use preshape_config::{FlapEdge, OpeningArea, Setup};
 use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, JOINTS_PER_HAND, opening_state};
 use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, lowest_z, segment_blocked, to_pose};
 use preshape_model::motion::{lag_joints_toward, lag_pose_toward};
@@ -107,7 +108,8 @@ impl Opening {
     }
 }
 
-/// A thumb tip closer than this to the crushed opening area takes hold of its flap, m.
+/// A thumb tip closer than this to the space under the crushed opening area's flap (between the
+/// face and the flap standing `scene.box.crushed_flap_rad` out of it) takes hold of the flap, m.
 const FLAP_GRIP: f64 = 5e-3;
 
 /// The simulated world.
@@ -134,14 +136,16 @@ pub struct Sim {
     jac_scratch: SMatrix<f64, 3, NX>,
     camera: CameraView,
     opening_area: OpeningArea,
+    flap: FlapEdge,
     opening_face: i32,
     opening: Opening,
     /// Contact force on the opening area in the last step, N.
     opening_force: f64,
     crush_force: f64,
-    open_travel: f64,
+    open_angle: f64,
     /// The hand whose thumb holds the crushed flap, and where (box frame) it took hold.
-    flap_grip: Option<(usize, Vector3<f64>)>,
+    /// How far the crushed flap stands out of its face, rad.
+    flap_angle: f64,
 }
 
 impl Sim {
@@ -208,12 +212,13 @@ impl Sim {
             jac_scratch: SMatrix::zeros(),
             camera: CameraView::of(setup),
             opening_area: c.scene.box_.opening_area(),
+            flap: c.scene.box_.opening_area().flap(),
             opening_face: c.scene.box_.opening_face.index(),
             opening: Opening::Intact,
             opening_force: 0.0,
             crush_force: c.bridge.sim.crush_force_n,
-            open_travel: c.bridge.sim.open_travel_m,
-            flap_grip: None,
+            open_angle: c.bridge.sim.open_angle_rad,
+            flap_angle: c.scene.box_.crushed_flap_rad,
         }
     }
 
@@ -236,13 +241,15 @@ impl Sim {
             Opening::Intact if self.opening_force >= self.crush_force => self.opening = Opening::Crushed,
             Opening::Crushed => {
                 let to_box = self.box_pose.inverse();
-                for (h, hand) in self.hands.iter().enumerate() {
+                for hand in &self.hands {
                     let tip = (to_box * hand.model.fingertip(&hand.frames, Finger::Thumb)).coords;
-                    match self.flap_grip {
-                        None if self.opening_area.contains(&[tip.x, tip.y, tip.z], FLAP_GRIP) => self.flap_grip = Some((h, tip)),
-                        Some((g, at)) if g == h && (tip - at).norm() >= self.open_travel => self.opening = Opening::Open,
-                        _ => {}
+                    let tip = [tip.x, tip.y, tip.z];
+                    if self.flap.under(&self.opening_area, &tip, self.flap_angle, FLAP_GRIP) {
+                        self.flap_angle = self.flap_angle.max(self.flap.angle_of(&self.opening_area, &tip));
                     }
+                }
+                if self.flap_angle >= self.open_angle {
+                    self.opening = Opening::Open;
                 }
             }
             _ => {}
@@ -887,23 +894,40 @@ mod tests {
         let f = run(&mut sim, &command(RIGHT, &open, &press), &mut t, 1500);
         assert_eq!(sim.opening(), Opening::Crushed);
         assert_eq!(f.objects.camera.opening_state, opening_state::CRUSHED);
-        // Back off; put the thumb tip onto the crushed area (placed there: how a hand gets there is
-        // the planner's business), then drag it 4 cm away along the face's normal: open.
+        // Back off; lay the thumb tip along the face under the crushed flap (placed there: how a
+        // hand gets there is the planner's business): not open yet. Then turn the hand about the
+        // flap's hinge: the tip lifts the flap, open.
         run(&mut sim, &command(RIGHT, &open, &away), &mut t, 1500);
-        let n_now = sim.box_pose().rotation * n;
-        let on_area = sim.box_pose() * Point3::from(a.center) + n_now * 0.002;
-        let touch = place_tip(&setup, &open, Finger::Thumb, &on_area, &-n_now);
-        let pull = Isometry3::translation(n_now.x * 0.04, n_now.y * 0.04, n_now.z * 0.04) * touch;
+        let flap = a.flap();
+        let box_pose = sim.box_pose();
+        let (b, hinge) = (box_pose.rotation * Vector3::from(flap.along), box_pose * Point3::from(flap.hinge));
+        let n_now = box_pose.rotation * n;
+        let under = hinge + b * (flap.width_m - 0.025) + n_now * 0.011;
+        let mut frames = model.new_frames();
+        let hook = model.align_fingertip(
+            &mut frames,
+            &setup.config.hands.right.base_pose.to_isometry().rotation,
+            &open,
+            Finger::Thumb,
+            &under,
+            &-b,
+        );
         {
             let hand = &mut sim.hands[RIGHT];
-            (hand.base, hand.base_cmd, hand.q, hand.q_cmd) = (touch, touch, open, open);
+            (hand.base, hand.base_cmd, hand.q, hand.q_cmd) = (hook, hook, open, open);
             hand.model.forward(&hand.base, &hand.q, &mut hand.frames);
             hand.shapes.update(&hand.model, &hand.frames);
         }
-        run(&mut sim, &command(RIGHT, &open, &touch), &mut t, 5);
-        assert_eq!(sim.opening(), Opening::Crushed, "touching alone does not open it");
-        assert!(sim.flap_grip.is_some(), "the thumb took hold of the flap");
-        let f = run(&mut sim, &command(RIGHT, &open, &pull), &mut t, 1500);
+        run(&mut sim, &command(RIGHT, &open, &hook), &mut t, 5);
+        assert_eq!(sim.opening(), Opening::Crushed, "a thumb under the flap alone does not open it");
+        let axis = nalgebra::Unit::new_normalize(box_pose.rotation * Vector3::from(flap.axis));
+        let mut f = StateFrame::default();
+        for k in 1..=40 {
+            // The tip on its circle about the hinge, the hand moved with it (not turned).
+            let turn = nalgebra::UnitQuaternion::from_axis_angle(&axis, 0.03 * f64::from(k));
+            let tip = hinge + turn * (under - hinge);
+            f = run(&mut sim, &command(RIGHT, &open, &(Translation3::from(tip - under) * hook)), &mut t, 60);
+        }
         assert_eq!(sim.opening(), Opening::Open);
         assert_eq!(f.objects.camera.opening_state, opening_state::OPEN);
     }

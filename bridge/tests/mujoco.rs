@@ -41,3 +41,82 @@ fn left_alone_the_box_rests_on_the_table_and_the_hands_stay_up() {
     assert!(mj.flap_angle_rad().abs() < 1e-3, "the locked flap moved: {}", mj.flap_angle_rad());
     assert!((mj.time_s() - 2.0).abs() < 1e-6, "simulated {} s for 2 s of wire time", mj.time_s());
 }
+
+/// The opening area as physics: the middle fingertip pressing on it breaks the flap's lock; the
+/// torn flap then stands `scene.box.crushed_flap_rad` out of its face; a thumb slid in under it
+/// and carried out along its circle about the hinge lifts it open. A wall behind the box keeps the
+/// press from sliding it away.
+#[test]
+fn the_flap_is_crushed_by_force_and_lifted_open_by_a_thumb_under_it() {
+    use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+    use preshape_bridge::sim::Opening;
+    use preshape_interfaces::{Command, CommandMode, HANDS};
+    use preshape_model::Finger;
+    use preshape_model::wire::pose_from_iso;
+
+    let text = std::fs::read_to_string(DEFAULT_CONFIG).expect("default config").replacen(
+        "[bridge]",
+        "[[scene.obstacles]]\nsize_m = [0.02, 0.30, 0.15]\nposition_xy_m = [0.455, 0.0]\n\n[bridge]",
+        1,
+    );
+    let setup = Setup::from_str(&text, std::path::Path::new(DEFAULT_CONFIG)).expect("scene with a wall");
+    let mut mj = Mujoco::new(&setup).expect("the scene compiles");
+    mj.start().expect("start");
+    let model = &setup.hands[0];
+    let r0 = setup.config.hands.right.base_pose.to_isometry().rotation;
+    let mut frames = model.new_frames();
+    let (mut t, mut f) = (0u64, StateFrame::default());
+    let mut go = |mj: &mut Mujoco, q: &[f64; 17], base: &Isometry3<f64>, ms: u64| {
+        let mut c = Command::default();
+        for h in 0..HANDS {
+            c.hands[h].mode = CommandMode::Hold as u32;
+        }
+        c.hands[0].mode = CommandMode::Position as u32;
+        c.hands[0].joint_position_rad = *q;
+        c.hands[0].base_target = pose_from_iso(base);
+        for _ in 0..ms {
+            t += 1_000_000;
+            mj.write_command(&c).expect("command");
+            mj.read_state(t, &mut f).expect("state");
+        }
+    };
+    let area = setup.config.scene.box_.opening_area();
+    let box_pose = setup.config.scene.box_pose();
+    let n = box_pose.rotation * Vector3::from(area.normal);
+    let centre = box_pose * Point3::from(area.center);
+    let open = model.open();
+    let above = |p: &Isometry3<f64>| Translation3::new(0.0, 0.0, 0.3) * p;
+    // The crush.
+    let away = model.place_fingertip(&mut frames, &r0, &open, Finger::Middle, &(centre + n * 0.05), &-n);
+    let press = model.place_fingertip(&mut frames, &r0, &open, Finger::Middle, &(centre - n * 0.008), &-n);
+    go(&mut mj, &open, &above(&away), 4000);
+    go(&mut mj, &open, &away, 2000);
+    assert_eq!(mj.opening(), Opening::Intact, "not touched yet");
+    go(&mut mj, &open, &press, 1500);
+    assert_eq!(mj.opening(), Opening::Crushed, "pressed on the area");
+    go(&mut mj, &open, &away, 1500);
+    go(&mut mj, &open, &above(&away), 2000);
+    let stand = setup.config.scene.box_.crushed_flap_rad;
+    assert!((mj.flap_angle_rad() - stand).abs() < 0.1, "the torn flap stands {} rad out, not {stand}", mj.flap_angle_rad());
+    // The thumb laid along the face under the flap, 2.5 cm in from its free edge, pointing at the
+    // hinge; slid in from beyond the free edge.
+    let box_pose = mj.box_pose();
+    let flap = area.flap();
+    let (b, hinge) = (box_pose.rotation * Vector3::from(flap.along), box_pose * Point3::from(flap.hinge));
+    let n = box_pose.rotation * Vector3::from(area.normal);
+    let under = hinge + b * (flap.width_m - 0.025) + n * 0.0115;
+    let hook = model.align_fingertip(&mut frames, &r0, &open, Finger::Thumb, &under, &-b);
+    let via = Translation3::from(b * 0.065 + n * 0.01) * hook;
+    go(&mut mj, &open, &above(&via), 3000);
+    go(&mut mj, &open, &via, 2000);
+    go(&mut mj, &open, &hook, 2000);
+    assert_eq!(mj.opening(), Opening::Crushed, "a thumb under the flap alone does not open it");
+    let axis = nalgebra::Unit::new_normalize(box_pose.rotation * Vector3::from(flap.axis));
+    for k in 1..=50 {
+        let turn = UnitQuaternion::from_axis_angle(&axis, 0.03 * f64::from(k));
+        let tip = hinge + turn * (under - hinge);
+        go(&mut mj, &open, &(Translation3::from(tip - under) * hook), 60);
+    }
+    assert_eq!(mj.opening(), Opening::Open, "lifted to {} rad", mj.flap_angle_rad());
+    assert_eq!(f.objects.camera.opening_state, preshape_interfaces::opening_state::OPEN);
+}

@@ -338,11 +338,19 @@ pub struct BoxConfig {
     /// The face the box stands on (default `-z`: its z axis points up).
     #[serde(default = "BoxConfig::default_rests_on")]
     pub rests_on: Face,
+    /// How far the opening area's flap stands out of its face about its hinge once crushed, rad:
+    /// the crush tears the perforation on three sides and the folded card springs back, leaving
+    /// an edge to take hold of (see [`OpeningArea::flap`]).
+    #[serde(default = "BoxConfig::default_crushed_flap")]
+    pub crushed_flap_rad: f64,
 }
 
 impl BoxConfig {
     fn default_rests_on() -> Face {
         Face::NegZ
+    }
+    fn default_crushed_flap() -> f64 {
+        0.35
     }
 
     /// The opening area in the box frame: the middle third, along the box's longest edge, of the
@@ -374,7 +382,67 @@ pub struct OpeningArea {
     pub half: [f64; 3],
 }
 
+/// The opening area's flap (box frame): the area's tab, which the crush tears free on three
+/// sides and which stays hinged along the fourth, the high edge of the area's longer in-plane
+/// extent (the first such axis on a tie). A positive turn about `axis` lifts it out of the face.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlapEdge {
+    /// The middle of the hinge, on the face.
+    pub hinge: [f64; 3],
+    /// The hinge's unit axis.
+    pub axis: [f64; 3],
+    /// Unit direction in the face from the hinge toward the free edge.
+    pub along: [f64; 3],
+    /// From the hinge to the free edge, m.
+    pub width_m: f64,
+    /// Half the free edge's length, m.
+    pub half_length_m: f64,
+}
+
+impl FlapEdge {
+    /// Whether the box-frame point `p` lies between the face and the flap standing
+    /// `stand_rad` out of it (within `tol_m`): where a fingertip takes hold of a crushed flap.
+    pub fn under(&self, area: &OpeningArea, p: &[f64; 3], stand_rad: f64, tol_m: f64) -> bool {
+        let d = |u: &[f64; 3]| (0..3).map(|i| (p[i] - self.hinge[i]) * u[i]).sum::<f64>();
+        let (s, t, h) = (d(&self.along), d(&self.axis), d(&area.normal));
+        (-tol_m..=self.width_m + tol_m).contains(&s)
+            && t.abs() <= self.half_length_m + tol_m
+            && (-tol_m..=s.max(0.0) * stand_rad.tan() + tol_m).contains(&h)
+    }
+
+    /// The angle about the hinge of the box-frame point `p` seen from the face, rad (0 on the
+    /// face, on the free edge's side).
+    pub fn angle_of(&self, area: &OpeningArea, p: &[f64; 3]) -> f64 {
+        let d = |u: &[f64; 3]| (0..3).map(|i| (p[i] - self.hinge[i]) * u[i]).sum::<f64>();
+        d(&area.normal).atan2(d(&self.along))
+    }
+}
+
 impl OpeningArea {
+    /// The area's flap, see [`FlapEdge`].
+    pub fn flap(&self) -> FlapEdge {
+        let (mut along, mut n_axis) = (3, 0);
+        for i in 0..3 {
+            if self.normal[i] != 0.0 {
+                n_axis = i;
+            } else if along == 3 || self.half[i] > self.half[along] {
+                along = i;
+            }
+        }
+        let b = nalgebra::Vector3::ith(along, -1.0);
+        let n = nalgebra::Vector3::from(self.normal);
+        let hinge = nalgebra::Vector3::from(self.center) - b * self.half[along];
+        let axis = b.cross(&n);
+        let across = 3 - along - n_axis;
+        FlapEdge {
+            hinge: hinge.into(),
+            axis: axis.into(),
+            along: b.into(),
+            width_m: 2.0 * self.half[along],
+            half_length_m: self.half[across],
+        }
+    }
+
     /// Whether the box-frame point `p` lies on the area (within `tol_m` of its face).
     pub fn contains(&self, p: &[f64; 3], tol_m: f64) -> bool {
         (0..3).all(|i| {
@@ -472,10 +540,10 @@ pub struct Sim {
     /// Total contact force on the opening area that crushes it (its perforation gives), N.
     #[serde(default = "Sim::default_crush_force")]
     pub crush_force_n: f64,
-    /// How far the thumb must drag the crushed opening area's flap (away from the face or along
-    /// it) while touching it until the flap is open, m.
-    #[serde(default = "Sim::default_open_travel")]
-    pub open_travel_m: f64,
+    /// The crushed flap follows a thumb tip under it (it stands `scene.box.crushed_flap_rad` out
+    /// of the face, or as far as the tip has lifted it): open beyond this angle on its hinge, rad.
+    #[serde(default = "Sim::default_open_angle")]
+    pub open_angle_rad: f64,
 }
 
 impl Sim {
@@ -491,8 +559,8 @@ impl Sim {
     fn default_crush_force() -> f64 {
         6.0
     }
-    fn default_open_travel() -> f64 {
-        0.03
+    fn default_open_angle() -> f64 {
+        1.2
     }
 }
 
@@ -503,7 +571,7 @@ impl Default for Sim {
             base_time_constant_s: Self::default_base_tau(),
             contact_stiffness_n_m: Self::default_contact_stiffness(),
             crush_force_n: Self::default_crush_force(),
-            open_travel_m: Self::default_open_travel(),
+            open_angle_rad: Self::default_open_angle(),
         }
     }
 }
@@ -577,6 +645,8 @@ pub struct Mujoco {
     /// The flap's mass, kg, and its hinge's friction once crushed, N m s/rad.
     pub flap_mass_kg: f64,
     pub flap_damping_nm_s_rad: f64,
+    /// The torn card's spring toward `scene.box.crushed_flap_rad` once crushed, N m/rad.
+    pub flap_stiffness_nm_rad: f64,
 }
 
 impl Default for Mujoco {
@@ -600,9 +670,10 @@ impl Default for Mujoco {
             friction: 1.0,
             torsional_friction_m: 0.01,
             crush_force_n: 6.0,
-            open_angle_rad: 0.5,
+            open_angle_rad: 1.2,
             flap_mass_kg: 0.005,
             flap_damping_nm_s_rad: 0.002,
+            flap_stiffness_nm_rad: 0.02,
         }
     }
 }
@@ -867,7 +938,14 @@ mod tests {
     use super::*;
 
     fn tea_box(face: Face) -> BoxConfig {
-        BoxConfig { size_m: [0.06, 0.16, 0.10], position_xy_m: [0.5, 0.0], yaw_rad: 0.0, opening_face: face, rests_on: Face::NegZ }
+        BoxConfig {
+            size_m: [0.06, 0.16, 0.10],
+            position_xy_m: [0.5, 0.0],
+            yaw_rad: 0.0,
+            opening_face: face,
+            rests_on: Face::NegZ,
+            crushed_flap_rad: 0.35,
+        }
     }
 
     #[test]
@@ -881,6 +959,27 @@ mod tests {
         let e = tea_box(Face::NegY).opening_area();
         assert_eq!((e.center, e.normal), ([0.0, -0.08, 0.0], [0.0, -1.0, 0.0]));
         assert!((e.half[0] - 0.03).abs() < 1e-12 && (e.half[2] - 0.05).abs() < 1e-12);
+    }
+
+    /// The flap hinges on the high edge of the area's longer side and lifts out of the face; a
+    /// point is under it between the face and the standing flap only.
+    #[test]
+    fn the_flap_hinges_on_the_areas_longer_side_and_lifts_out_of_the_face() {
+        let a = tea_box(Face::PosX).opening_area();
+        let f = a.flap();
+        // The +x face's area is 5.3 cm wide (y) and 10 cm tall (z): hinged along its top edge.
+        assert_eq!((f.hinge, f.along), ([0.03, 0.0, 0.05], [0.0, 0.0, -1.0]));
+        assert!((f.width_m - 0.10).abs() < 1e-12 && (f.half_length_m - 0.16 / 6.0).abs() < 1e-12);
+        let free_edge = nalgebra::Vector3::from(f.along) * f.width_m;
+        let turn = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(nalgebra::Vector3::from(f.axis)), 0.1);
+        assert!((turn * free_edge - free_edge).x > 0.0, "a positive turn lifts the free edge out of the face");
+        let stand = 0.35;
+        // 7.5 cm from the hinge, the standing flap is 2.7 cm off the face.
+        assert!(f.under(&a, &[0.04, 0.0, -0.025], stand, 0.0));
+        assert!(!f.under(&a, &[0.06, 0.0, -0.025], stand, 0.0), "over the flap");
+        assert!(!f.under(&a, &[0.04, 0.0, -0.06], stand, 0.0), "beyond the free edge");
+        assert!(!f.under(&a, &[0.04, 0.03, -0.025], stand, 0.0), "beside the flap");
+        assert!((f.angle_of(&a, &[0.04, 0.0, -0.05]) - 0.1f64.atan2(1.0)).abs() < 1e-12);
     }
 
     fn default_text() -> String {

@@ -204,6 +204,7 @@ impl Config {
         }
         c.finite3("scene.box.position_xy_m", &b.position_xy_m)?;
         c.finite("scene.box.yaw_rad", b.yaw_rad)?;
+        c.in_range("scene.box.crushed_flap_rad", b.crushed_flap_rad, 0.1, 1.2)?;
         for k in 0..2 {
             let off = (b.position_xy_m[k] - t.top_center_m[k]).abs();
             if off > 0.5 * t.size_m[k] {
@@ -254,7 +255,17 @@ impl Config {
         c.positive("bridge.sim.base_time_constant_s", sim.base_time_constant_s)?;
         c.positive("bridge.sim.contact_stiffness_n_m", sim.contact_stiffness_n_m)?;
         c.positive("bridge.sim.crush_force_n", sim.crush_force_n)?;
-        c.positive("bridge.sim.open_travel_m", sim.open_travel_m)?;
+        c.in_range("bridge.sim.open_angle_rad", sim.open_angle_rad, 0.05, 2.5)?;
+        if sim.open_angle_rad <= self.scene.box_.crushed_flap_rad {
+            return Err(c.fail(
+                "bridge.sim.open_angle_rad",
+                sim.open_angle_rad,
+                format!(
+                    "must exceed scene.box.crushed_flap_rad ({}): a crushed flap stands that far out",
+                    self.scene.box_.crushed_flap_rad
+                ),
+            ));
+        }
         let mirror = &self.bridge.mirror;
         c.in_range("bridge.mirror.joint_time_constant_s", mirror.joint_time_constant_s, 0.0, 10.0)?;
         c.in_range("bridge.mirror.base_time_constant_s", mirror.base_time_constant_s, 0.0, 10.0)?;
@@ -284,10 +295,21 @@ impl Config {
             ("bridge.mujoco.joint_kv_nm_s_rad", mj.joint_kv_nm_s_rad),
             ("bridge.mujoco.joint_damping_nm_s_rad", mj.joint_damping_nm_s_rad),
             ("bridge.mujoco.flap_damping_nm_s_rad", mj.flap_damping_nm_s_rad),
+            ("bridge.mujoco.flap_stiffness_nm_rad", mj.flap_stiffness_nm_rad),
         ] {
             c.in_range(key, v, 0.0, 1e3)?;
         }
         c.in_range("bridge.mujoco.open_angle_rad", mj.open_angle_rad, 0.05, 2.5)?;
+        if mj.open_angle_rad <= self.scene.box_.crushed_flap_rad {
+            return Err(c.fail(
+                "bridge.mujoco.open_angle_rad",
+                mj.open_angle_rad,
+                format!(
+                    "must exceed scene.box.crushed_flap_rad ({}): a crushed flap stands that far out",
+                    self.scene.box_.crushed_flap_rad
+                ),
+            ));
+        }
         let cam = &self.scene.camera;
         c.finite3("scene.camera.position_m", &cam.position_m)?;
         c.finite3("scene.camera.look_at_m", &cam.look_at_m)?;

@@ -98,11 +98,28 @@ impl HandModel {
     ) -> Isometry3<f64> {
         self.forward(&Isometry3::from_parts(Translation3::identity(), *current), q, frames);
         let tip = self.fingertip(frames, finger).coords;
-        let turn = UnitQuaternion::rotation_between(&tip, dir).unwrap_or_else(|| {
-            let perp = if tip.x.abs() < 0.9 * tip.norm() { tip.cross(&Vector3::x()) } else { tip.cross(&Vector3::y()) };
-            UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(perp), core::f64::consts::PI)
-        });
+        let turn = turn_onto(&tip, dir);
         Isometry3::from_parts(Translation3::from(target.coords - turn * tip), turn * current)
+    }
+
+    /// Like [`Self::place_fingertip`], but the fingertip's last link (its frame's z axis, out of
+    /// the finger) points along `dir`: for laying a fingertip along a surface.
+    ///
+    /// # Real-time
+    /// No allocation (`frames` is scratch).
+    pub fn align_fingertip(
+        &self,
+        frames: &mut Frames,
+        current: &UnitQuaternion<f64>,
+        q: &[f64; JOINTS_PER_HAND],
+        finger: Finger,
+        target: &Point3<f64>,
+        dir: &Vector3<f64>,
+    ) -> Isometry3<f64> {
+        self.forward(&Isometry3::from_parts(Translation3::identity(), *current), q, frames);
+        let link = frames.links[self.tip_link(finger)];
+        let turn = turn_onto(&(link.rotation * Vector3::z()), dir);
+        Isometry3::from_parts(Translation3::from(target.coords - turn * link.translation.vector), turn * current)
     }
 
     /// Like [`Self::point_jacobian`], with the coupling folded in: columns `6..6 + n` are the
@@ -138,4 +155,13 @@ impl HandModel {
 pub fn displace_base(base: &Isometry3<f64>, d: &[f64; 6]) -> Isometry3<f64> {
     let rot = UnitQuaternion::from_scaled_axis(Vector3::new(d[3], d[4], d[5]));
     Isometry3::from_parts(Translation3::from(base.translation.vector + Vector3::new(d[0], d[1], d[2])), rot * base.rotation)
+}
+
+/// The smallest rotation taking direction `from` onto `to` (half a turn about a perpendicular
+/// axis when they are opposite).
+fn turn_onto(from: &Vector3<f64>, to: &Vector3<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::rotation_between(from, to).unwrap_or_else(|| {
+        let perp = if from.x.abs() < 0.9 * from.norm() { from.cross(&Vector3::x()) } else { from.cross(&Vector3::y()) };
+        UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(perp), core::f64::consts::PI)
+    })
 }

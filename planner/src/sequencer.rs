@@ -8,7 +8,7 @@
 //! | 3 regrasp | replanned with the face found (by the planning thread, [`crate::worker`]): the left hand's grasp away from the opening area, placed on the box where it is when the plan arrives and kept there, reached while the right hand holds the box with the opening face toward the camera, closed | the left hand's thumb and fingers are on the box | no grasp, the grasp beside the right hand, not reached or not holding in time |
 //! | 4 release | the right hand opens, then backs off through the field (away from the box and the left hand, never down) | the left hand holds the box alone | the box is dropped |
 //! | 5 crush | the right hand's middle fingertip in front of the opening area (of twelve turns about the face's normal, the pose clearest of the left hand, the table and the obstacles), then pressing along its normal with the crush torque limit | the area is crushed | pressed too deep without effect |
-//! | 6 open | the thumb brought to the crushed area (desired collision: the thumb touches, the rest keep clear), then drawn away | the flap is open | not open after the pull |
+//! | 6 open | the thumb laid along the face under the crushed flap, slid in from beyond its free edge (of twelve turns about its length, the pose clearest of the left hand, the table and the obstacles; desired collision: the thumb touches, the rest keep clear), then carried out along its circle about the flap's hinge, lifting the flap (the paper's "rotating the right hand pinching the opened area") | the flap is open | not open after the lift (`pull_m`) |
 //!
 //! (The paper's five tasks; the hand-over of task 3 is split into regrasp and release.) Each step has a
 //! timeout; a motion that keeps stalling (more than [`SequencerOptions::max_escapes`] escapes) fails
@@ -146,10 +146,13 @@ enum Work {
     Choosing,
     /// Moving to the chosen pose through the field.
     Approach,
-    /// Along the face's normal: pressing (crush) or reaching for the flap (open).
+    /// Along the face's normal, pressing (crush).
     Press,
-    /// Back out: after the crush, or pulling the flap.
+    /// Back out after the crush.
     Retreat,
+    /// The thumb under the crushed flap, the hand turning about the flap's hinge so that the
+    /// thumb lifts it open (open: the paper's "rotating the right hand pinching the opened area").
+    Lift,
 }
 
 /// The index of a joint in the wire order, at compile time (a name not on the wire does not
@@ -214,11 +217,19 @@ impl Tool {
         q
     }
 
-    /// The fingertip placed in front of the area, and how far in front, m.
-    fn finger(self) -> (Finger, f64) {
+    /// The fingertip that does the work.
+    fn finger(self) -> Finger {
         match self {
-            Tool::Crush => (Finger::Middle, 0.03),
-            Tool::Open => (Finger::Thumb, 0.02),
+            Tool::Crush => Finger::Middle,
+            Tool::Open => Finger::Thumb,
+        }
+    }
+
+    /// The groups that must keep clear of the box at the pose: all but the working fingertip's.
+    fn clear_of_box(self, d: &[f64; 3]) -> f64 {
+        match self {
+            Tool::Crush => d[Group::Palm.index()].min(d[Group::Thumb.index()]),
+            Tool::Open => d[Group::Palm.index()].min(d[Group::Fingers.index()]),
         }
     }
 
@@ -243,28 +254,6 @@ impl Tool {
         match self {
             Tool::Crush => o.crush_torque_nm,
             Tool::Open => o.grasp_torque_nm,
-        }
-    }
-
-    /// Whether the press has done its work: the area crushed, or the thumb tip at the flap.
-    fn pressed(self, objects: &ObjectPoses, thumb_tip: &Point3<f64>, area: &(Point3<f64>, Vector3<f64>)) -> bool {
-        match self {
-            Tool::Crush => objects.camera.opening_state >= opening_state::CRUSHED,
-            Tool::Open => (thumb_tip - area.0).dot(&area.1) < 0.004,
-        }
-    }
-
-    fn retreat_speed_m_s(self, o: &SequencerOptions) -> f64 {
-        match self {
-            Tool::Crush => 0.1,
-            Tool::Open => o.press_speed_m_s,
-        }
-    }
-
-    fn what_the_press_does(self) -> &'static str {
-        match self {
-            Tool::Crush => "pressed",
-            Tool::Open => "reached for the flap",
         }
     }
 }
@@ -353,14 +342,28 @@ impl World<'_> {
     }
 }
 
-/// A pose of the right hand to try for the crush or the opening: `finger`'s tip (joints `q`) at
-/// `tip`, pointing along `-normal`.
+/// A pose of the right hand to try for the crush or the opening: `tool`'s fingertip (joints
+/// `q`) at `tip`, pointing along `pointing` (its direction from the base for the crush, its last
+/// link's for the opening), turned about `about`; the approach starts at the pose moved by `via`.
 #[derive(Debug, Clone, Copy)]
 struct TurnQuery<'a> {
+    tool: Tool,
     q: &'a [f64; NQ],
-    finger: Finger,
     tip: Point3<f64>,
+    pointing: Vector3<f64>,
+    about: Vector3<f64>,
+    via: Vector3<f64>,
+}
+
+/// The opening area's flap in the world ([`preshape_config::OpeningArea::flap`]).
+#[derive(Debug, Clone, Copy)]
+struct WorldFlap {
+    hinge: Point3<f64>,
+    axis: nalgebra::Unit<Vector3<f64>>,
+    /// In the face, from the hinge toward the free edge.
+    along: Vector3<f64>,
     normal: Vector3<f64>,
+    width_m: f64,
 }
 
 /// The sequencer.
@@ -408,6 +411,9 @@ pub struct Sequencer {
     measured_q: [[f64; NQ]; HANDS],
     /// Scratch kinematics and shapes of the left hand.
     scratch_left: (Frames, HandShapes),
+    /// Half the right thumb's last link's thickness, m: how far the thumb tip laid along a face
+    /// stands off it.
+    thumb_half_thickness_m: f64,
 }
 
 /// Why the box opening cannot start.
@@ -452,7 +458,9 @@ impl Sequencer {
         let left = GraspMotion::new(&models[LEFT], tune.field, c.hands.left.base_pose.to_isometry(), models[LEFT].open(), goal)
             .with_options(&tune.motion);
         let links = models[0].collision_links().len() + models[1].collision_links().len();
+        let thumb_half_thickness_m = thumb_half_thickness(&models[RIGHT]);
         Ok(Self {
+            thumb_half_thickness_m,
             frames: [models[0].new_frames(), models[1].new_frames()],
             scratch: models[RIGHT].new_frames(),
             scratch_shapes: HandShapes::new(&models[RIGHT]),
@@ -799,15 +807,58 @@ impl Sequencer {
         Some(st.phase)
     }
 
-    /// The opening area on the face found (the configured one until then): world centre and
-    /// outward normal.
-    fn opening_area(&self, box_pose: &Isometry3<f64>) -> (Point3<f64>, Vector3<f64>) {
+    /// The opening area on the face found (the configured one until then), box frame.
+    fn area_in_box(&self) -> preshape_config::OpeningArea {
         let mut b = self.box_config.clone();
         if let Some(f) = self.found {
             b.opening_face = f;
         }
-        let a = b.opening_area();
+        b.opening_area()
+    }
+
+    /// The opening area on the face found (the configured one until then): world centre and
+    /// outward normal.
+    fn opening_area(&self, box_pose: &Isometry3<f64>) -> (Point3<f64>, Vector3<f64>) {
+        let a = self.area_in_box();
         (box_pose * Point3::from(a.center), box_pose.rotation * Vector3::from(a.normal))
+    }
+
+    /// The opening area's flap with the box at `box_pose`.
+    fn flap(&self, box_pose: &Isometry3<f64>) -> WorldFlap {
+        let a = self.area_in_box();
+        let f = a.flap();
+        WorldFlap {
+            hinge: box_pose * Point3::from(f.hinge),
+            axis: nalgebra::Unit::new_normalize(box_pose.rotation * Vector3::from(f.axis)),
+            along: box_pose.rotation * Vector3::from(f.along),
+            normal: box_pose.rotation * Vector3::from(a.normal),
+            width_m: f.width_m,
+        }
+    }
+
+    /// What the work of `tool` tries: the crush's middle fingertip 3 cm in front of the area's
+    /// centre, pointing at it, the approach from 10 cm out; the opening's thumb tip laid along
+    /// the face under the crushed flap, [`HOOK_DEPTH_M`] in from its free edge (half way on a narrow
+    /// flap) and pointing at the hinge, the approach from 4 cm further out along the face and 3 cm
+    /// higher, so that the thumb comes in under the free edge (a flap too narrow to stand clear of
+    /// the thumb is pushed up by it, or closed: a known failure in MuJoCo).
+    fn turn_query<'q>(&self, tool: Tool, q: &'q [f64; NQ], w: &World<'_>) -> TurnQuery<'q> {
+        let (c, n) = w.area;
+        match tool {
+            Tool::Crush => TurnQuery { tool, q, tip: c + n * 0.03, pointing: -n, about: n, via: n * 0.10 },
+            Tool::Open => {
+                let f = self.flap(&w.box_pose);
+                let depth = f.width_m - HOOK_DEPTH_M.min(0.5 * f.width_m);
+                TurnQuery {
+                    tool,
+                    q,
+                    tip: f.hinge + f.along * depth + f.normal * (self.thumb_half_thickness_m + 0.0025),
+                    pointing: -f.along,
+                    about: f.along,
+                    via: f.along * 0.04 + f.normal * 0.03,
+                }
+            }
+        }
     }
 
     /// Raises the search's view `n` when the hand or the box would come within
@@ -861,9 +912,9 @@ impl Sequencer {
         Ok(())
     }
 
-    /// Turn `k` of the twelve ([`TURNS`]) about the query's normal for the right hand's pose that
-    /// puts its finger's tip at the query's point, pointing against the normal, and its approach
-    /// point 10 cm out along the normal: how clear the hand keeps of the left hand, the table, the
+    /// Turn `k` of the twelve ([`TURNS`]) about the query's axis for the right hand's pose that
+    /// puts its tool's fingertip at the query's point, pointing as the query says, and its
+    /// approach point: how clear the hand keeps of the left hand, the table, the
     /// obstacles and the box (at the pose and at the approach point; capped at 5 cm), the pose and
     /// the approach point. The crush and the opening try one turn per tick and take the clearest,
     /// the smallest turn from the hand's present orientation among equals. No allocation (scratch
@@ -879,21 +930,23 @@ impl Sequencer {
         }
         let obstacles = &self.obstacles;
         let model = &self.models[RIGHT];
-        let n = t.normal;
-        let axis = nalgebra::Unit::new_normalize(n);
+        let axis = nalgebra::Unit::new_normalize(t.about);
         // 0, +30, -30, +60, ... degrees: the smaller turns first.
         let turn = k.div_ceil(2) as f64 * if k.is_multiple_of(2) { -1.0 } else { 1.0 } * core::f64::consts::PI / 6.0;
         let from = nalgebra::UnitQuaternion::from_axis_angle(&axis, turn) * self.base[RIGHT].rotation;
-        let pre = model.place_fingertip(&mut self.scratch, &from, t.q, t.finger, &t.tip, &-n);
-        let via = Isometry3::from_parts(Translation3::from(pre.translation.vector + n * 0.10), pre.rotation);
+        let finger = t.tool.finger();
+        let pre = match t.tool {
+            Tool::Crush => model.place_fingertip(&mut self.scratch, &from, t.q, finger, &t.tip, &t.pointing),
+            Tool::Open => model.align_fingertip(&mut self.scratch, &from, t.q, finger, &t.tip, &t.pointing),
+        };
+        let via = Isometry3::from_parts(Translation3::from(pre.translation.vector + t.via), pre.rotation);
         let mut clear = f64::INFINITY;
         for pose in [&pre, &via] {
             model.forward(pose, t.q, &mut self.scratch);
             self.scratch_shapes.update(model, &self.scratch);
-            // The pressing fingertip is in front of the box by design; the box counts for the
-            // palm and the thumb only.
+            // The working fingertip is at the box by design; the box counts for the others.
             let d = crate::distance::GroupDistances::measure(&self.scratch_shapes, obstacles, Some(&self.shapes[LEFT])).0;
-            let to_box = d[Group::Palm.index()].min(d[Group::Thumb.index()]);
+            let to_box = t.tool.clear_of_box(&d);
             let others = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[1..], Some(&self.shapes[LEFT])).0;
             clear = clear.min(to_box).min(others.iter().fold(f64::INFINITY, |a, &b| a.min(b)));
         }
@@ -901,19 +954,18 @@ impl Sequencer {
         (clear.min(0.05), pre, via)
     }
 
-    /// Steps 5 and 6: the right hand's pose in front of the opening area chosen (one turn a
-    /// tick), reached through the field, then pressing (crush) or touching with the thumb and
-    /// pulling (open).
+    /// Steps 5 and 6: the right hand's pose at the opening area chosen (one turn a tick),
+    /// reached through the field, then pressing and backing out (crush) or lifting the flap with
+    /// the thumb (open).
     fn work_on_opening(&mut self, state: State, w: &World<'_>) -> State {
         let State::Work { tool, mut work, mut pressed_m, mut turns_tried, mut best_turn } = state else { return state };
-        let (c, n) = w.area;
+        let (_, n) = w.area;
         let dt = w.dt;
         match work {
             Work::Choosing => {
                 let q = tool.joints(&self.models[RIGHT]);
-                let (finger, standoff) = tool.finger();
                 // One turn per tick (a few hundred microseconds each), the hand holding meanwhile.
-                let query = TurnQuery { q: &q, finger, tip: c + n * standoff, normal: n };
+                let query = self.turn_query(tool, &q, w);
                 let candidate = self.pose_at_turn(turns_tried, &query, w);
                 if best_turn.is_none_or(|(b, _, _)| candidate.0 > b + 1e-4) {
                     best_turn = Some(candidate);
@@ -937,7 +989,7 @@ impl Sequencer {
                 self.status[RIGHT] = Some(st);
                 (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
                 if st.phase == Phase::Done {
-                    work = Work::Press;
+                    work = if tool == Tool::Crush { Work::Press } else { Work::Lift };
                     pressed_m = 0.0;
                 }
             }
@@ -946,40 +998,65 @@ impl Sequencer {
                 self.base[RIGHT].translation.vector -= n * step;
                 pressed_m += step;
                 self.torque[RIGHT] = tool.torque_nm(&self.options);
-                let tip = self.models[RIGHT].fingertip(&self.frames[RIGHT], Finger::Thumb);
-                if tool.pressed(w.obs.objects, &tip, &w.area) {
+                if w.obs.objects.camera.opening_state >= opening_state::CRUSHED {
                     work = Work::Retreat;
                     pressed_m = 0.0;
                 } else if pressed_m > 0.03 + self.options.max_press_m {
-                    let why = format!("{} {:.0} mm along the face's normal without effect", tool.what_the_press_does(), pressed_m * 1e3);
-                    return self.fail(tool.step(), why);
+                    return self.fail(tool.step(), format!("pressed {:.0} mm along the face's normal without effect", pressed_m * 1e3));
                 }
             }
             Work::Retreat => {
-                let step = tool.retreat_speed_m_s(&self.options) * dt;
-                self.base[RIGHT].translation.vector += n * step;
-                pressed_m += step;
-                if let Some(next) = self.retreated(tool, pressed_m, w) {
-                    return next;
+                self.base[RIGHT].translation.vector += n * (0.1 * dt);
+                pressed_m += 0.1 * dt;
+                if pressed_m >= 0.05 {
+                    self.active[RIGHT] = false;
+                    return self.enter(State::work(Tool::Open));
                 }
+            }
+            Work::Lift => {
+                if w.obs.objects.camera.opening_state == opening_state::OPEN {
+                    return self.enter(State::Done);
+                }
+                if pressed_m >= self.options.pull_m {
+                    let why = format!("the flap did not open after the thumb lifted it {:.0} mm about its hinge", pressed_m * 1e3);
+                    return self.fail(Step::Open, why);
+                }
+                pressed_m += self.lift_flap(w);
             }
         }
         State::Work { tool, work, pressed_m, turns_tried, best_turn }
     }
 
-    /// The retreat's end, `retreat_m` out: the crush is done once the hand is 5 cm back; the
-    /// opening once the flap is open, and has failed after a whole pull without it.
-    fn retreated(&mut self, tool: Tool, retreat_m: f64, w: &World<'_>) -> Option<State> {
-        match tool {
-            Tool::Crush if retreat_m >= 0.05 => {
-                self.active[RIGHT] = false;
-                Some(self.enter(State::work(Tool::Open)))
-            }
-            Tool::Open if w.obs.objects.camera.opening_state == opening_state::OPEN => Some(self.enter(State::Done)),
-            Tool::Open if retreat_m >= self.options.pull_m => {
-                Some(self.fail(Step::Open, format!("the flap did not open after a {:.0} mm pull", retreat_m * 1e3)))
-            }
-            _ => None,
-        }
+    /// One tick of the opening's lift: the commanded hand moved (not turned, so that it swings
+    /// into nothing) so that its thumb tip goes out along its circle about the flap's hinge at the
+    /// pull's speed; returns how far it went, m.
+    fn lift_flap(&mut self, w: &World<'_>) -> f64 {
+        let f = self.flap(&w.box_pose);
+        let model = &self.models[RIGHT];
+        model.forward(&self.base[RIGHT], &self.q[RIGHT], &mut self.scratch);
+        let tip = model.fingertip(&self.scratch, Finger::Thumb) - f.hinge;
+        let radius = (tip - f.axis.into_inner() * tip.dot(&f.axis)).norm().max(0.01);
+        let step = self.options.press_speed_m_s * w.dt;
+        let turn = nalgebra::UnitQuaternion::from_axis_angle(&f.axis, step / radius);
+        self.base[RIGHT].translation.vector += turn * tip - tip;
+        self.torque[RIGHT] = self.options.grasp_torque_nm;
+        step
     }
+}
+
+/// How far in from the crushed flap's free edge the thumb tip goes under it, m.
+const HOOK_DEPTH_M: f64 = 0.025;
+
+/// Half the thickness of the thumb's last link (its collision box across the finger; 9 mm on the
+/// SAH), m.
+fn thumb_half_thickness(model: &HandModel) -> f64 {
+    let links = model.links();
+    let mut k = Some(model.tip_link(Finger::Thumb));
+    while let Some(i) = k {
+        if let Some(c) = &links[i].collision {
+            return c.half_extents.x.min(c.half_extents.y);
+        }
+        k = links[i].parent;
+    }
+    0.009
 }
