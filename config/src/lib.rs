@@ -1008,6 +1008,11 @@ mod tests {
             Config::parse(&default_text().replace("base_time_constant_s = 0.03", "base_time_constant_s = -1.0"), file).expect("parses");
         let e = bad.validate(file).expect_err("negative lag").to_string();
         assert!(e.contains("bridge.mirror.base_time_constant_s = -1"), "{e}");
+
+        // A flap that would count as open where the crush already leaves it.
+        let early = Config::parse(&default_text().replace("crushed_flap_rad = 0.35", "crushed_flap_rad = 1.2"), file).expect("parses");
+        let e = early.validate(file).expect_err("open before lifted").to_string();
+        assert!(e.contains("bridge.sim.open_angle_rad = 1.2") && e.contains("scene.box.crushed_flap_rad (1.2)"), "{e}");
     }
 
     #[test]

@@ -198,8 +198,8 @@ pub struct SequencerOptions {
     /// Deepest the crush presses past the face before it gives up, m.
     pub max_press_m: f64,
     /// How far the thumb tip lifts the crushed flap along its circle about the hinge before the
-    /// opening gives up, m.
-    pub pull_m: f64,
+    /// opening gives up, rad (the tip starts a little off the face).
+    pub max_lift_rad: f64,
     /// How long a hold must last before it counts, s.
     pub settle_s: f64,
     /// How far the right hand backs off from the box after the hand-over, m.
@@ -222,7 +222,7 @@ impl Default for SequencerOptions {
             brace_torque_nm: 2.4,
             press_speed_m_s: 0.02,
             max_press_m: 0.03,
-            pull_m: 0.12,
+            max_lift_rad: 1.8,
             settle_s: 0.2,
             back_off_m: 0.12,
             max_escapes: 10,

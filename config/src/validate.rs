@@ -24,6 +24,17 @@ impl Check<'_> {
         if v.is_finite() && v > 0.0 { Ok(v) } else { Err(self.fail(key, v, "must be a finite number greater than 0")) }
     }
 
+    /// A flap's opening angle: within a turn, and beyond `crushed_rad`, where a crushed flap
+    /// already stands.
+    fn open_angle(&self, key: &str, v: f64, crushed_rad: f64) -> Result<f64, ConfigError> {
+        self.in_range(key, v, 0.05, 2.5)?;
+        if v <= crushed_rad {
+            let why = format!("must exceed scene.box.crushed_flap_rad ({crushed_rad}): a crushed flap stands that far out");
+            return Err(self.fail(key, v, why));
+        }
+        Ok(v)
+    }
+
     fn in_range(&self, key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
         if v.is_finite() && v >= lo && v <= hi { Ok(v) } else { Err(self.fail(key, v, format!("must lie in [{lo}, {hi}]"))) }
     }
@@ -134,7 +145,7 @@ impl Check<'_> {
             ("brace_torque_nm", q.brace_torque_nm),
             ("press_speed_m_s", q.press_speed_m_s),
             ("max_press_m", q.max_press_m),
-            ("pull_m", q.pull_m),
+            ("max_lift_rad", q.max_lift_rad),
             ("settle_s", q.settle_s),
             ("back_off_m", q.back_off_m),
             ("max_lead_m", q.max_lead_m),
@@ -255,17 +266,7 @@ impl Config {
         c.positive("bridge.sim.base_time_constant_s", sim.base_time_constant_s)?;
         c.positive("bridge.sim.contact_stiffness_n_m", sim.contact_stiffness_n_m)?;
         c.positive("bridge.sim.crush_force_n", sim.crush_force_n)?;
-        c.in_range("bridge.sim.open_angle_rad", sim.open_angle_rad, 0.05, 2.5)?;
-        if sim.open_angle_rad <= self.scene.box_.crushed_flap_rad {
-            return Err(c.fail(
-                "bridge.sim.open_angle_rad",
-                sim.open_angle_rad,
-                format!(
-                    "must exceed scene.box.crushed_flap_rad ({}): a crushed flap stands that far out",
-                    self.scene.box_.crushed_flap_rad
-                ),
-            ));
-        }
+        c.open_angle("bridge.sim.open_angle_rad", sim.open_angle_rad, self.scene.box_.crushed_flap_rad)?;
         let mirror = &self.bridge.mirror;
         c.in_range("bridge.mirror.joint_time_constant_s", mirror.joint_time_constant_s, 0.0, 10.0)?;
         c.in_range("bridge.mirror.base_time_constant_s", mirror.base_time_constant_s, 0.0, 10.0)?;
@@ -299,17 +300,7 @@ impl Config {
         ] {
             c.in_range(key, v, 0.0, 1e3)?;
         }
-        c.in_range("bridge.mujoco.open_angle_rad", mj.open_angle_rad, 0.05, 2.5)?;
-        if mj.open_angle_rad <= self.scene.box_.crushed_flap_rad {
-            return Err(c.fail(
-                "bridge.mujoco.open_angle_rad",
-                mj.open_angle_rad,
-                format!(
-                    "must exceed scene.box.crushed_flap_rad ({}): a crushed flap stands that far out",
-                    self.scene.box_.crushed_flap_rad
-                ),
-            ));
-        }
+        c.open_angle("bridge.mujoco.open_angle_rad", mj.open_angle_rad, self.scene.box_.crushed_flap_rad)?;
         let cam = &self.scene.camera;
         c.finite3("scene.camera.position_m", &cam.position_m)?;
         c.finite3("scene.camera.look_at_m", &cam.look_at_m)?;

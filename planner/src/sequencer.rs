@@ -8,7 +8,7 @@
 //! | 3 regrasp | replanned with the face found (by the planning thread, [`crate::worker`]): the left hand's grasp away from the opening area, placed on the box where it is when the plan arrives and kept there, reached while the right hand holds the box with the opening face toward the camera, closed | the left hand's thumb and fingers are on the box | no grasp, the grasp beside the right hand, not reached or not holding in time |
 //! | 4 release | the right hand opens, then backs off through the field (away from the box and the left hand, never down) | the left hand holds the box alone | the box is dropped |
 //! | 5 crush | the right hand's middle fingertip in front of the opening area (of twelve turns about the face's normal, the pose clearest of the left hand, the table and the obstacles), then pressing along its normal with the crush torque limit | the area is crushed | pressed too deep without effect |
-//! | 6 open | the thumb laid along the face under the crushed flap, slid in from beyond its free edge (of twelve turns about its length, the pose clearest of the left hand, the table and the obstacles; desired collision: the thumb touches, the rest keep clear), then carried out along its circle about the flap's hinge, lifting the flap (the paper's "rotating the right hand pinching the opened area") | the flap is open | not open after the lift (`pull_m`) |
+//! | 6 open | the thumb laid along the face under the crushed flap, slid in from beyond its free edge (of twelve turns about its length, the pose clearest of the left hand, the table and the obstacles; desired collision: the thumb touches, the rest keep clear), then carried out along its circle about the flap's hinge, lifting the flap (the paper's "rotating the right hand pinching the opened area") | the flap is open | not open after the lift (`max_lift_rad`) |
 //!
 //! (The paper's five tasks; the hand-over of task 3 is split into regrasp and release.) Each step has a
 //! timeout; a motion that keeps stalling (more than [`SequencerOptions::max_escapes`] escapes) fails
@@ -286,8 +286,9 @@ enum State {
     Work {
         tool: Tool,
         work: Work,
-        /// How far the press or the retreat has gone, m.
-        pressed_m: f64,
+        /// How far the press or the retreat has gone, m, or the lift has turned about the flap's
+        /// hinge, rad.
+        progress: f64,
         /// Turns tried for the hand's pose, and the clearest so far: clearance, pose, approach.
         turns_tried: usize,
         best_turn: Option<(f64, Isometry3<f64>, Isometry3<f64>)>,
@@ -310,7 +311,7 @@ impl State {
     }
 
     fn work(tool: Tool) -> Self {
-        State::Work { tool, work: Work::Choosing, pressed_m: 0.0, turns_tried: 0, best_turn: None }
+        State::Work { tool, work: Work::Choosing, progress: 0.0, turns_tried: 0, best_turn: None }
     }
 }
 
@@ -958,7 +959,7 @@ impl Sequencer {
     /// reached through the field, then pressing and backing out (crush) or lifting the flap with
     /// the thumb (open).
     fn work_on_opening(&mut self, state: State, w: &World<'_>) -> State {
-        let State::Work { tool, mut work, mut pressed_m, mut turns_tried, mut best_turn } = state else { return state };
+        let State::Work { tool, mut work, mut progress, mut turns_tried, mut best_turn } = state else { return state };
         let (_, n) = w.area;
         let dt = w.dt;
         match work {
@@ -977,7 +978,7 @@ impl Sequencer {
                     self.start_motion(RIGHT, GraspGoal { base: pre, q, via, fingers: tool.closing() });
                     work = Work::Approach;
                     // The approach starts in this same tick.
-                    return self.work_on_opening(State::Work { tool, work, pressed_m, turns_tried, best_turn }, w);
+                    return self.work_on_opening(State::Work { tool, work, progress, turns_tried, best_turn }, w);
                 }
             }
             Work::Approach => {
@@ -990,25 +991,25 @@ impl Sequencer {
                 (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
                 if st.phase == Phase::Done {
                     work = if tool == Tool::Crush { Work::Press } else { Work::Lift };
-                    pressed_m = 0.0;
+                    progress = 0.0;
                 }
             }
             Work::Press => {
                 let step = self.options.press_speed_m_s * dt;
                 self.base[RIGHT].translation.vector -= n * step;
-                pressed_m += step;
+                progress += step;
                 self.torque[RIGHT] = tool.torque_nm(&self.options);
                 if w.obs.objects.camera.opening_state >= opening_state::CRUSHED {
                     work = Work::Retreat;
-                    pressed_m = 0.0;
-                } else if pressed_m > 0.03 + self.options.max_press_m {
-                    return self.fail(tool.step(), format!("pressed {:.0} mm along the face's normal without effect", pressed_m * 1e3));
+                    progress = 0.0;
+                } else if progress > 0.03 + self.options.max_press_m {
+                    return self.fail(tool.step(), format!("pressed {:.0} mm along the face's normal without effect", progress * 1e3));
                 }
             }
             Work::Retreat => {
                 self.base[RIGHT].translation.vector += n * (0.1 * dt);
-                pressed_m += 0.1 * dt;
-                if pressed_m >= 0.05 {
+                progress += 0.1 * dt;
+                if progress >= 0.05 {
                     self.active[RIGHT] = false;
                     return self.enter(State::work(Tool::Open));
                 }
@@ -1017,19 +1018,20 @@ impl Sequencer {
                 if w.obs.objects.camera.opening_state == opening_state::OPEN {
                     return self.enter(State::Done);
                 }
-                if pressed_m >= self.options.pull_m {
-                    let why = format!("the flap did not open after the thumb lifted it {:.0} mm about its hinge", pressed_m * 1e3);
+                if progress >= self.options.max_lift_rad {
+                    let why =
+                        format!("the flap did not open after the thumb lifted it {:.0} degrees about its hinge", progress.to_degrees());
                     return self.fail(Step::Open, why);
                 }
-                pressed_m += self.lift_flap(w);
+                progress += self.lift_flap(w);
             }
         }
-        State::Work { tool, work, pressed_m, turns_tried, best_turn }
+        State::Work { tool, work, progress, turns_tried, best_turn }
     }
 
     /// One tick of the opening's lift: the commanded hand moved (not turned, so that it swings
     /// into nothing) so that its thumb tip goes out along its circle about the flap's hinge at the
-    /// pull's speed; returns how far it went, m.
+    /// pull's speed; returns the turn about the hinge, rad.
     fn lift_flap(&mut self, w: &World<'_>) -> f64 {
         let f = self.flap(&w.box_pose);
         let model = &self.models[RIGHT];
@@ -1040,7 +1042,7 @@ impl Sequencer {
         let turn = nalgebra::UnitQuaternion::from_axis_angle(&f.axis, step / radius);
         self.base[RIGHT].translation.vector += turn * tip - tip;
         self.torque[RIGHT] = self.options.grasp_torque_nm;
-        step
+        step / radius
     }
 }
 
