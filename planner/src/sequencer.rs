@@ -150,8 +150,9 @@ enum Work {
     Press,
     /// Back out after the crush.
     Retreat,
-    /// The thumb under the crushed flap, the hand turning about the flap's hinge so that the
-    /// thumb lifts it open (open: the paper's "rotating the right hand pinching the opened area").
+    /// The thumb under the crushed flap, the hand carried so that the thumb tip goes out along
+    /// its circle about the flap's hinge and lifts the flap open (open: the paper's "rotating the
+    /// right hand pinching the opened area").
     Lift,
 }
 
