@@ -74,7 +74,14 @@ pub fn scene(setup: &Setup) -> String {
     }
     let _ = writeln!(s, "  </worldbody>");
     let _ = writeln!(s, "  <equality>");
-    let _ = writeln!(s, "    <joint name=\"{}\" joint1=\"{}\" polycoef=\"0 0 0 0 0\"/>", names::FLAP_LOCK, names::FLAP_HINGE);
+    // The lock as stiff as the time step allows (twice it): the torn card's spring pushes on it.
+    let _ = writeln!(
+        s,
+        "    <joint name=\"{}\" joint1=\"{}\" polycoef=\"0 0 0 0 0\" solref=\"{} 1\"/>",
+        names::FLAP_LOCK,
+        names::FLAP_HINGE,
+        2.0 * mj.timestep_s
+    );
     for model in &setup.hands {
         for j in model.joints() {
             if let Some((master, k, offset)) = j.mimic {

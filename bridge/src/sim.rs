@@ -863,7 +863,8 @@ mod tests {
     /// the crushed area's flap open.
     #[test]
     fn the_opening_area_is_crushed_by_force_and_opened_by_the_thumb() {
-        let setup = scene_with(&[]);
+        // On the top face, so that the hand works on it from above.
+        let setup = scene_with(&[("opening_face = \"+x\"", "opening_face = \"+z\"")]);
         let a = setup.config.scene.box_.opening_area();
         let n = Vector3::from(a.normal);
         let world = |p: Vector3<f64>| setup.config.scene.box_pose() * Point3::from(p);

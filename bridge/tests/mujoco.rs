@@ -54,11 +54,12 @@ fn the_flap_is_crushed_by_force_and_lifted_open_by_a_thumb_under_it() {
     use preshape_model::Finger;
     use preshape_model::wire::pose_from_iso;
 
-    let text = std::fs::read_to_string(DEFAULT_CONFIG).expect("default config").replacen(
-        "[bridge]",
-        "[[scene.obstacles]]\nsize_m = [0.02, 0.30, 0.15]\nposition_xy_m = [0.455, 0.0]\n\n[bridge]",
-        1,
-    );
+    // The box upside down, so that the flap's free edge is up and its hinge at the table, and a
+    // wall behind it that keeps the press from sliding it away.
+    let text = std::fs::read_to_string(DEFAULT_CONFIG)
+        .expect("default config")
+        .replacen("rests_on = \"-z\"", "rests_on = \"+z\"", 1)
+        .replacen("[bridge]", "[[scene.obstacles]]\nsize_m = [0.02, 0.30, 0.15]\nposition_xy_m = [0.455, 0.0]\n\n[bridge]", 1);
     let setup = Setup::from_str(&text, std::path::Path::new(DEFAULT_CONFIG)).expect("scene with a wall");
     let mut mj = Mujoco::new(&setup).expect("the scene compiles");
     mj.start().expect("start");
