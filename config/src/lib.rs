@@ -403,8 +403,7 @@ impl FlapEdge {
     /// Whether the box-frame point `p` lies between the face and the flap standing
     /// `stand_rad` out of it (within `tol_m`): where a fingertip takes hold of a crushed flap.
     pub fn under(&self, area: &OpeningArea, p: &[f64; 3], stand_rad: f64, tol_m: f64) -> bool {
-        let d = |u: &[f64; 3]| (0..3).map(|i| (p[i] - self.hinge[i]) * u[i]).sum::<f64>();
-        let (s, t, h) = (d(&self.along), d(&self.axis), d(&area.normal));
+        let (s, t, h) = self.coordinates(area, p);
         (-tol_m..=self.width_m + tol_m).contains(&s)
             && t.abs() <= self.half_length_m + tol_m
             && (-tol_m..=s.max(0.0) * stand_rad.tan() + tol_m).contains(&h)
@@ -413,8 +412,15 @@ impl FlapEdge {
     /// The angle about the hinge of the box-frame point `p` seen from the face, rad (0 on the
     /// face, on the free edge's side).
     pub fn angle_of(&self, area: &OpeningArea, p: &[f64; 3]) -> f64 {
+        let (s, _, h) = self.coordinates(area, p);
+        h.atan2(s)
+    }
+
+    /// The box-frame point `p` seen from the hinge: toward the free edge, along the hinge, and
+    /// off the face, m.
+    fn coordinates(&self, area: &OpeningArea, p: &[f64; 3]) -> (f64, f64, f64) {
         let d = |u: &[f64; 3]| (0..3).map(|i| (p[i] - self.hinge[i]) * u[i]).sum::<f64>();
-        d(&area.normal).atan2(d(&self.along))
+        (d(&self.along), d(&self.axis), d(&area.normal))
     }
 }
 
