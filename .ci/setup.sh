@@ -5,15 +5,19 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # urdfdom's check_urdf (Debian's liburdfdom-tools) validates the shipped URDFs as ROS tools read them;
-# python3 regenerates them in a test and runs the Python bridge; the latency harness draws its plot's
-# text with DejaVu Sans.
-font=/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf
-if ! command -v check_urdf >/dev/null 2>&1 || ! command -v python3 >/dev/null 2>&1 || [ ! -f "$font" ] \
-    || ! python3 -c 'import venv, ensurepip' >/dev/null 2>&1; then
+# python3 regenerates them in a test and runs the Python bridge; the latency harness and the demo draw
+# their text with DejaVu Sans; the demo's frame strip renders offscreen with EGL on Mesa's software
+# renderer (libegl1, libegl-mesa0, libgl1-mesa-dri; no GPU needed).
+missing=""
+for pkg in liburdfdom-tools python3 python3-venv fonts-dejavu-core libegl1 libegl-mesa0 libgl1-mesa-dri; do
+    dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing="$missing $pkg"
+done
+if [ -n "$missing" ] || ! python3 -c 'import venv, ensurepip' >/dev/null 2>&1; then
     SUDO=""
     [ "$(id -u)" -eq 0 ] || SUDO="sudo"
     $SUDO apt-get update -qq
-    $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq liburdfdom-tools python3 python3-venv fonts-dejavu-core >/dev/null
+    $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq liburdfdom-tools python3 python3-venv fonts-dejavu-core \
+        libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null
 fi
 command -v cargo-nextest >/dev/null 2>&1 || cargo install --locked cargo-nextest
 
@@ -37,4 +41,4 @@ if [ ! -e .mujoco/lib/libmujoco.so ]; then
     ln -sf ../wheel/mujoco/libmujoco.so.3.17.0 .mujoco/lib/libmujoco.so.3.17.0
 fi
 
-cargo build --workspace --bins --features preshape-bridge/mujoco,preshape-tests/mujoco
+cargo build --workspace --bins --features preshape-demo/mujoco,preshape-tests/mujoco

@@ -1,10 +1,2 @@
-//! With the `mujoco` feature, the bridge's binaries, tests and benches find libmujoco at run time
-//! where the build found it (`MUJOCO_DYNAMIC_LINK_DIR`, set by .cargo/config.toml): an rpath.
-fn main() {
-    println!("cargo::rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
-    if std::env::var_os("CARGO_FEATURE_MUJOCO").is_some()
-        && let Ok(dir) = std::env::var("MUJOCO_DYNAMIC_LINK_DIR")
-    {
-        println!("cargo::rustc-link-arg=-Wl,-rpath,{dir}");
-    }
-}
+//! The bridge's binaries, tests and benches find libmujoco at run time (feature `mujoco`).
+include!("mujoco_rpath.rs");

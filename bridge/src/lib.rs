@@ -5,6 +5,8 @@
 //! planner through the [`safety`] wrappers. Backends:
 //! - [`sim::Sim`], the embedded simulator (the default; needs nothing installed);
 //! - [`mirror::Mirror`], commanded joints become measured ones (bring-up, testing against nothing);
+//! - `mujoco::Mujoco` (feature `mujoco`), the hands and the box in MuJoCo with contact physics
+//!   (feature `render` adds `picture`: the scene posed from the wire's states, drawn offscreen);
 //! - your own: implement [`Backend`] (read state into a buffer, write a command, start/stop) and
 //!   hand it to the [`runner`] ([`runner::BridgeDaemon::run`]), which does everything else. The
 //!   [`conformance`] suite (feature `conformance`) checks a backend against the contract.
@@ -29,6 +31,8 @@ pub mod mirror;
 pub mod mjcf;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
+#[cfg(feature = "render")]
+pub mod picture;
 pub mod runner;
 pub mod safety;
 pub mod sim;

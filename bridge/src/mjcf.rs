@@ -46,6 +46,9 @@ pub mod names {
 /// pair collides when one's type meets the other's affinity, so neither hand collides with itself.
 const HAND_BITS: [(u32, u32); 2] = [(2, 1), (4, 1 | 2)];
 
+/// The colours of a hand's groups in pictures: palm, thumb, other fingers.
+const GROUP_RGBA: [&str; 3] = ["0.55 0.55 0.6 1", "0.35 0.5 0.8 1", "0.72 0.72 0.76 1"];
+
 /// How thick the flap is, m (it stands this far out of the box face).
 pub const FLAP_THICKNESS_M: f64 = 2e-3;
 
@@ -57,7 +60,12 @@ pub fn scene(setup: &Setup) -> String {
     let _ = writeln!(s, "<mujoco model=\"preshape\">");
     let _ = writeln!(s, "  <compiler angle=\"radian\" autolimits=\"true\"/>");
     let _ = writeln!(s, "  <option timestep=\"{}\" integrator=\"implicitfast\" cone=\"pyramidal\" impratio=\"5\"/>", mj.timestep_s);
-    let _ = writeln!(s, "  <visual><global offwidth=\"640\" offheight=\"480\"/></visual>");
+    // For pictures only (`picture`): the offscreen buffer, a sky and a lit table.
+    let _ = writeln!(s, "  <visual><global offwidth=\"1280\" offheight=\"960\"/><headlight ambient=\"0.3 0.3 0.3\"/></visual>");
+    let _ = writeln!(
+        s,
+        "  <asset><texture name=\"sky\" type=\"skybox\" builtin=\"gradient\" rgb1=\"0.93 0.95 1\" rgb2=\"0.62 0.68 0.76\" width=\"64\" height=\"64\"/></asset>"
+    );
     // condim 4: torsional friction too, as soft fingertip pads have over their contact patch
     // (a point contact would let a pinched box swing about the line between the fingertips).
     let _ = writeln!(
@@ -121,7 +129,13 @@ fn world_statics(s: &mut String, setup: &Setup) {
     let c = &setup.config;
     let t = &c.scene.table;
     let half = Vector3::from(t.size_m) * 0.5;
-    let _ = writeln!(s, "    <geom name=\"{}\" type=\"box\" size=\"{}\" {}/>", names::TABLE, pos(&half), pose_attrs(&t.center_pose()));
+    let _ = writeln!(
+        s,
+        "    <geom name=\"{}\" type=\"box\" size=\"{}\" {} rgba=\"0.78 0.72 0.62 1\"/>",
+        names::TABLE,
+        pos(&half),
+        pose_attrs(&t.center_pose())
+    );
     for (i, o) in c.scene.obstacles.iter().enumerate() {
         let half = Vector3::from(o.size_m) * 0.5;
         let _ = writeln!(s, "    <geom name=\"{}\" type=\"box\" size=\"{}\" {}/>", names::obstacle(i), pos(&half), pose_attrs(&o.pose(t)));
@@ -266,12 +280,13 @@ fn hand_bodies(s: &mut String, model: &HandModel, base: &Isometry3<f64>, (contyp
         if let Some(b) = &l.collision {
             let _ = writeln!(
                 s,
-                "{pad}  <geom name=\"{}\" type=\"box\" size=\"{}\" {} contype=\"{}\" conaffinity=\"{}\" rgba=\"0.6 0.6 0.65 1\"/>",
+                "{pad}  <geom name=\"{}\" type=\"box\" size=\"{}\" {} contype=\"{}\" conaffinity=\"{}\" rgba=\"{}\"/>",
                 l.name,
                 pos(&b.half_extents),
                 pose_attrs(&b.origin),
                 bits.0,
-                bits.1
+                bits.1,
+                GROUP_RGBA[l.group.index()]
             );
         } else {
             let _ = writeln!(s, "{pad}  <site name=\"{}\"/>", l.name);

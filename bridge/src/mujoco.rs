@@ -133,8 +133,69 @@ impl std::fmt::Debug for Mujoco {
     }
 }
 
-fn id(model: &MjModel, kind: MjtObjBase, what: &'static str, name: &str) -> Result<usize, MujocoError> {
+pub(crate) fn id(model: &MjModel, kind: MjtObjBase, what: &'static str, name: &str) -> Result<usize, MujocoError> {
     model.name_to_id(kind, name).ok_or_else(|| MujocoError::Missing { kind: what, name: name.to_owned() })
+}
+
+/// Where a hand lives in the compiled scene: its root body and free joint, and per wire joint its
+/// qpos, its dof and (actuated joints) its motor.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct HandSlots {
+    pub root_body: usize,
+    pub base_qpos: usize,
+    pub base_dof: usize,
+    pub qpos: [usize; NQ],
+    pub dof: [usize; NQ],
+    pub motor: [Option<usize>; NQ],
+}
+
+impl HandSlots {
+    /// Looks `model`'s links and joints up by name in the scene generated for it.
+    pub(crate) fn find(m: &MjModel, model: &HandModel) -> Result<Self, MujocoError> {
+        let jnt = |name: &str| id(m, MjtObjBase::mjOBJ_JOINT, "joint", name);
+        let (qposadr, dofadr) = (m.jnt_qposadr(), m.jnt_dofadr());
+        let links = model.links();
+        let root = links.iter().position(|l| matches!(l.joint, LinkJoint::Root)).unwrap_or(0);
+        let free = jnt(&links[root].name)?;
+        let (mut qpos, mut dof, mut motor) = ([0; NQ], [0; NQ], [None; NQ]);
+        for (w, j) in model.joints().iter().enumerate() {
+            let k = jnt(&j.name)?;
+            (qpos[w], dof[w]) = (qposadr[k] as usize, dofadr[k] as usize);
+            if j.mimic.is_none() {
+                motor[w] = Some(id(m, MjtObjBase::mjOBJ_ACTUATOR, "actuator", &j.name)?);
+            }
+        }
+        Ok(Self {
+            root_body: id(m, MjtObjBase::mjOBJ_BODY, "body", &links[root].name)?,
+            base_qpos: qposadr[free] as usize,
+            base_dof: dofadr[free] as usize,
+            qpos,
+            dof,
+            motor,
+        })
+    }
+}
+
+/// Where the box and its flap live in the compiled scene.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BoxSlots {
+    pub box_qpos: usize,
+    pub box_dof: usize,
+    pub flap_qpos: usize,
+    pub flap_lock: usize,
+}
+
+impl BoxSlots {
+    pub(crate) fn find(m: &MjModel) -> Result<Self, MujocoError> {
+        let jnt = |name: &str| id(m, MjtObjBase::mjOBJ_JOINT, "joint", name);
+        let (box_joint, flap_joint) = (jnt(names::BOX)?, jnt(names::FLAP_HINGE)?);
+        Ok(Self {
+            box_qpos: m.jnt_qposadr()[box_joint] as usize,
+            box_dof: m.jnt_dofadr()[box_joint] as usize,
+            flap_qpos: m.jnt_qposadr()[flap_joint] as usize,
+            flap_lock: id(m, MjtObjBase::mjOBJ_EQUALITY, "equality", names::FLAP_LOCK)?,
+        })
+    }
 }
 
 impl Mujoco {
@@ -149,36 +210,24 @@ impl Mujoco {
         let flap_geom = id(m, MjtObjBase::mjOBJ_GEOM, "geom", names::FLAP)?;
         owners[box_geom] = Owner::Box;
         owners[flap_geom] = Owner::Flap;
-        let jnt = |name: &str| id(m, MjtObjBase::mjOBJ_JOINT, "joint", name);
-        let (qposadr, dofadr) = (m.jnt_qposadr(), m.jnt_dofadr());
         let hand = |h: usize, owners: &mut Vec<Owner>| -> Result<MjHand, MujocoError> {
             let model = setup.hands[h].clone();
+            let slots = HandSlots::find(m, &model)?;
             let links = model.links();
-            let root = links.iter().position(|l| matches!(l.joint, LinkJoint::Root)).unwrap_or(0);
-            let root_body = id(m, MjtObjBase::mjOBJ_BODY, "body", &links[root].name)?;
-            let free = jnt(&links[root].name)?;
-            let (mut qpos, mut dof, mut motor) = ([0; NQ], [0; NQ], [None; NQ]);
-            for (w, j) in model.joints().iter().enumerate() {
-                let k = jnt(&j.name)?;
-                (qpos[w], dof[w]) = (qposadr[k] as usize, dofadr[k] as usize);
-                if j.mimic.is_none() {
-                    motor[w] = Some(id(m, MjtObjBase::mjOBJ_ACTUATOR, "actuator", &j.name)?);
-                }
-            }
             for &k in model.collision_links() {
                 owners[id(m, MjtObjBase::mjOBJ_GEOM, "geom", &links[k].name)?] = Owner::Hand(h, links[k].group);
             }
             let base = setup.config.hands.iter()[h].1.base_pose.to_isometry();
             let q = model.open();
-            let com = m.body_ipos()[root_body];
+            let com = m.body_ipos()[slots.root_body];
             Ok(MjHand {
                 com_local: Vector3::new(com[0], com[1], com[2]),
-                root_body,
-                base_qpos: qposadr[free] as usize,
-                base_dof: dofadr[free] as usize,
-                qpos,
-                dof,
-                motor,
+                root_body: slots.root_body,
+                base_qpos: slots.base_qpos,
+                base_dof: slots.base_dof,
+                qpos: slots.qpos,
+                dof: slots.dof,
+                motor: slots.motor,
                 q_target: q,
                 qd_target: [0.0; NQ],
                 base_target: base,
@@ -196,10 +245,7 @@ impl Mujoco {
             })
         };
         let hands = [hand(0, &mut owners)?, hand(1, &mut owners)?];
-        let box_joint = jnt(names::BOX)?;
-        let flap_joint = jnt(names::FLAP_HINGE)?;
-        let flap_lock = id(m, MjtObjBase::mjOBJ_EQUALITY, "equality", names::FLAP_LOCK)?;
-        let (box_qpos, box_dof, flap_qpos) = (qposadr[box_joint] as usize, dofadr[box_joint] as usize, qposadr[flap_joint] as usize);
+        let BoxSlots { box_qpos, box_dof, flap_qpos, flap_lock } = BoxSlots::find(m)?;
         let area = setup.config.scene.box_.opening_area();
         let data = MjData::new(Box::new(model));
         let mut me = Self {
@@ -496,7 +542,7 @@ impl Mujoco {
 }
 
 /// The pose a free joint's qpos (position, then quaternion w x y z) at `adr` holds.
-fn pose_at(qpos: &[f64], adr: usize) -> Isometry3<f64> {
+pub(crate) fn pose_at(qpos: &[f64], adr: usize) -> Isometry3<f64> {
     let p = &qpos[adr..adr + 7];
     Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])))
 }

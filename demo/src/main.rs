@@ -1,9 +1,10 @@
-//! `preshape-demo`: starts the bridge (embedded simulator, or `--backend mirror`) and the planner as two processes in a
+//! `preshape-demo`: starts the bridge (embedded simulator, `--backend mirror` or `--backend mujoco`) and the planner as two processes in a
 //! private iceoryx2 domain, watches the traffic between them and prints what happens; exits 0 when
 //! the planner reports the reach done with no message lost. With `--task`, the planner runs the
 //! whole box opening (paper Table I); the demo prints each step with its duration and exits 0
 //! when the box is open, non-zero with the reason when not. It draws what it watched into
-//! `--plots` (see [`plots`]).
+//! `--plots` (see [`plots`]); built with the feature `mujoco`, a task's run is also drawn by
+//! MuJoCo, one frame at the end of each step (`strip.png`, see `preshape_demo::frames`).
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -39,8 +40,9 @@ struct Args {
     /// Draw no pictures.
     #[arg(long)]
     no_plots: bool,
-    /// The bridge's backend, overriding `[bridge] backend`: "sim" (the embedded simulator) or
-    /// "mirror" (commanded joints become measured ones; no box).
+    /// The bridge's backend, overriding `[bridge] backend`: "sim" (the embedded simulator),
+    /// "mirror" (commanded joints become measured ones; no box) or "mujoco" (contact physics; a
+    /// bridge built with the feature `preshape-bridge/mujoco`).
     #[arg(long, value_enum)]
     backend: Option<preshape_config::BackendKind>,
 }
@@ -76,6 +78,22 @@ fn terminate(child: &Child) {
     // SAFETY: plain kill(2) on our own child's pid.
     unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
 }
+
+/// The frame strip of a task (feature `mujoco`): one MuJoCo frame at the end of each step.
+#[cfg(feature = "mujoco")]
+fn frames(dir: &Path, setup: &preshape_config::Setup, samples: &[preshape_demo::plots::Sample], timeline: &[preshape_demo::plots::Span]) {
+    if timeline.is_empty() {
+        return;
+    }
+    match preshape_demo::frames::write_strip(dir, setup, samples, timeline) {
+        Ok(files) => println!("frames: {}", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")),
+        Err(e) => println!("no frames: {e:#}"),
+    }
+}
+
+/// Without the feature `mujoco` there is no renderer: the plots are the pictures.
+#[cfg(not(feature = "mujoco"))]
+fn frames(_: &Path, _: &preshape_config::Setup, _: &[preshape_demo::plots::Sample], _: &[preshape_demo::plots::Span]) {}
 
 fn main() -> ExitCode {
     match run() {
@@ -222,6 +240,7 @@ fn run() -> anyhow::Result<()> {
             Ok(files) => println!("pictures: {}", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")),
             Err(e) => println!("no pictures: {e:#}"),
         }
+        frames(&args.plots, &setup, &samples, &timeline);
     }
     if !planner_exit.success() {
         if args.task {

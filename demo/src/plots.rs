@@ -259,13 +259,19 @@ fn bodies(setup: &Setup, s: &Sample, shapes: &mut [HandShapes; HANDS], ax: (usiz
     out
 }
 
-fn scenes(path: &Path, setup: &Setup, samples: &[Sample], timeline: &[Span]) -> Result<()> {
-    // The last observation of each step.
+/// The last observation of each step of `timeline`, with the step's number; an error when no step
+/// was observed.
+pub fn step_ends<'a>(samples: &'a [Sample], timeline: &[Span]) -> Result<Vec<(u32, &'a Sample)>> {
     let shots: Vec<(u32, &Sample)> =
         timeline.iter().filter_map(|&(n, _, b)| samples.iter().rev().find(|s| s.t <= b && s.step == n).map(|s| (n, s))).collect();
     if shots.is_empty() {
         return Err(anyhow!("no step was observed to draw"));
     }
+    Ok(shots)
+}
+
+fn scenes(path: &Path, setup: &Setup, samples: &[Sample], timeline: &[Span]) -> Result<()> {
+    let shots = step_ends(samples, timeline)?;
     let (w, hgt) = (560u32, 380u32);
     let root = BitMapBackend::new(path, (2 * w, hgt * shots.len() as u32)).into_drawing_area();
     root.fill(&WHITE).map_err(pe)?;
