@@ -53,7 +53,7 @@ fn kernels(c: &mut Criterion) {
                 Stage::Preshape,
                 Contact::None,
                 &obstacles,
-                Some(0),
+                0..1,
                 false,
                 &mut out,
             ))
@@ -73,7 +73,7 @@ fn kernels(c: &mut Criterion) {
             if motion.base.translation.vector.metric_distance(&goal.via.translation.vector) < 0.05 {
                 motion.reset(start, right.open());
             }
-            black_box(motion.tick(right, &obstacles, Some(0), Contact::None, false, 1e-3))
+            black_box(motion.tick(right, &obstacles, 0..1, Contact::None, false, 1e-3))
         })
     });
 

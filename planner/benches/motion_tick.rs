@@ -44,7 +44,7 @@ fn main() {
         let t = Instant::now();
         let mut q = 0;
         for (h, m) in &mut motions {
-            q += m.tick(&setup.hands[*h], &obstacles, Some(0), Contact::None, false, 1e-3).field.queries;
+            q += m.tick(&setup.hands[*h], &obstacles, 0..1, Contact::None, false, 1e-3).field.queries;
         }
         us.push(t.elapsed().as_secs_f64() * 1e6);
         queries.push(q as f64);

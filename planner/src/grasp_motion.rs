@@ -16,6 +16,8 @@
 //! # Real-time
 //! [`GraspMotion::tick`] does not allocate.
 
+use core::ops::Range;
+
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use preshape_model::geometry::HandShapes;
 use preshape_model::{Frames, HandModel, NQ};
@@ -133,6 +135,9 @@ pub struct Lead<'a> {
     pub q: &'a [f64; NQ],
     pub max_m: f64,
     pub max_rad: f64,
+    /// Bounded in the approach too, not only in the preshape: for motions whose approach passes
+    /// close by what the hand must not touch (a grasp's, the opening's past the standing flap).
+    pub approach: bool,
 }
 
 /// The motion's tolerances and windows: `[planner.motion]` of the configuration.
@@ -190,9 +195,9 @@ impl GraspMotion {
         dt: f64,
     ) -> MotionStatus {
         if let Some(l) = lead {
-            self.limit_lead(l.base, l.q, l.max_m, l.max_rad);
+            self.limit_lead(&l);
         }
-        let st = self.tick(model, obstacles, Some(0), Contact::None, thumb_touching, dt);
+        let st = self.tick(model, obstacles, 0..1, Contact::None, thumb_touching, dt);
         if st.phase == Phase::Done {
             self.close(torque_nm);
         }
@@ -249,6 +254,11 @@ impl GraspMotion {
         &self.motion
     }
 
+    /// Where the motion is.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
     pub fn goal(&self) -> &GraspGoal {
         &self.goal
     }
@@ -267,18 +277,24 @@ impl GraspMotion {
         }
     }
 
-    /// Keeps the commanded state near the measured one while the hand closes in on the object
-    /// (the preshape stage): the base at most `max_lead_m` and `max_lead_rad` ahead, each joint
-    /// at most `max_lead_rad` ahead. The field measures distances on the commanded state; with
-    /// the lead bounded they are the hand's to within it, however the hand lags its command.
-    pub fn limit_lead(&mut self, measured_base: &Isometry3<f64>, measured_q: &[f64; NQ], max_lead_m: f64, max_lead_rad: f64) {
-        if self.phase != Phase::Preshape {
+    /// Keeps the commanded state near the measured one (`lead`) while the hand closes in on the
+    /// object (the preshape stage, and with `lead.approach` the approach too): the base at most
+    /// `max_m` and `max_rad` ahead, each joint at most `max_rad` ahead. The field measures
+    /// distances on the commanded state; with the lead bounded they are the hand's to within it,
+    /// however the hand lags its command (in MuJoCo an arm lags by a centimetre at full speed).
+    pub fn limit_lead(&mut self, lead: &Lead<'_>) {
+        let bounded = match self.phase {
+            Phase::Preshape => true,
+            Phase::Approach => lead.approach,
+            Phase::Escape | Phase::Grasp | Phase::Done => false,
+        };
+        if !bounded {
             return;
         }
         // The measured base stepped toward the command by at most the lead.
-        self.base = preshape_model::motion::step_pose_toward(measured_base, &self.base, max_lead_m, max_lead_rad).0;
-        for (q, m) in self.q.iter_mut().zip(measured_q) {
-            *q = q.clamp(m - max_lead_rad, m + max_lead_rad);
+        self.base = preshape_model::motion::step_pose_toward(lead.base, &self.base, lead.max_m, lead.max_rad).0;
+        for (q, m) in self.q.iter_mut().zip(lead.q) {
+            *q = q.clamp(m - lead.max_rad, m + lead.max_rad);
         }
     }
 
@@ -305,7 +321,7 @@ impl GraspMotion {
         &mut self,
         model: &HandModel,
         obstacles: &[Obstacle],
-        target: Option<usize>,
+        targets: Range<usize>,
         contact: Contact,
         thumb_touching: bool,
         dt: f64,
@@ -313,7 +329,7 @@ impl GraspMotion {
         if !self.fitted {
             model.forward(&self.goal.base, &self.goal.q, &mut self.frames);
             self.shapes.update(model, &self.frames);
-            self.field.fit_influence(&self.shapes, obstacles, target);
+            self.field.fit_influence(&self.shapes, obstacles, targets.clone());
             self.fitted = true;
         }
         model.forward(&self.base, &self.q, &mut self.frames);
@@ -357,7 +373,7 @@ impl GraspMotion {
             stage,
             contact,
             obstacles,
-            target,
+            targets,
             thumb_touching,
             &mut self.motion,
         );

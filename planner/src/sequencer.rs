@@ -244,10 +244,10 @@ impl Tool {
 
     /// The approach's desired collision: the crush's keeps the whole hand 2 cm clear of the box
     /// (an ordinary obstacle: its pose stops 3 cm short); the opening's lets the thumb touch it.
-    fn contact(self) -> (Contact, Option<usize>) {
+    fn contact(self) -> Contact {
         match self {
-            Tool::Crush => (Contact::None, None),
-            Tool::Open => (Contact::ThumbTouches, Some(0)),
+            Tool::Crush => Contact::None,
+            Tool::Open => Contact::ThumbTouches,
         }
     }
 
@@ -366,6 +366,41 @@ struct WorldFlap {
     along: Vector3<f64>,
     normal: Vector3<f64>,
     width_m: f64,
+    half_length_m: f64,
+}
+
+impl WorldFlap {
+    /// The flap of opening area `a` (box frame) with the box at `box_pose`.
+    fn of(a: &preshape_config::OpeningArea, box_pose: &Isometry3<f64>) -> Self {
+        let f = a.flap();
+        Self {
+            hinge: box_pose * Point3::from(f.hinge),
+            axis: nalgebra::Unit::new_normalize(box_pose.rotation * Vector3::from(f.axis)),
+            along: box_pose.rotation * Vector3::from(f.along),
+            normal: box_pose.rotation * Vector3::from(a.normal),
+            width_m: f.width_m,
+            half_length_m: f.half_length_m,
+        }
+    }
+
+    /// The flap turned `angle_rad` out of its face about its hinge, as an obstacle: a slab of
+    /// `thickness_m` lying on its inner side.
+    fn standing(&self, angle_rad: f64, thickness_m: f64) -> Obstacle {
+        let (pose, size) = self.slab(angle_rad, thickness_m);
+        Obstacle::new(&size, &pose)
+    }
+
+    /// The pose (centre; x toward the free edge, y along the hinge, z out of the flap) and the
+    /// size of [`WorldFlap::standing`]'s slab.
+    fn slab(&self, angle_rad: f64, thickness_m: f64) -> (Isometry3<f64>, Vector3<f64>) {
+        let turn = nalgebra::UnitQuaternion::from_axis_angle(&self.axis, angle_rad);
+        let (along, normal) = (turn * self.along, turn * self.normal);
+        let center = self.hinge + along * (0.5 * self.width_m) + normal * (0.5 * thickness_m);
+        // Right-handed: the hinge's axis is along x normal, so y is its opposite.
+        let frame = nalgebra::Rotation3::from_basis_unchecked(&[along, normal.cross(&along), normal]);
+        let pose = Isometry3::from_parts(Translation3::from(center.coords), nalgebra::UnitQuaternion::from_rotation_matrix(&frame));
+        (pose, Vector3::new(self.width_m, 2.0 * self.half_length_m, thickness_m))
+    }
 }
 
 /// The sequencer.
@@ -542,8 +577,14 @@ impl Sequencer {
 
     /// Box, table, the scene's obstacles and the other hand's links, from the measured state.
     fn fill_obstacles(&mut self, hand: usize, w: &World<'_>) {
+        self.fill_obstacles_with(hand, w, None);
+    }
+
+    /// [`Sequencer::fill_obstacles`] with `flap` (the crushed flap) right after the box.
+    fn fill_obstacles_with(&mut self, hand: usize, w: &World<'_>, flap: Option<Obstacle>) {
         self.obstacles.clear();
         self.obstacles.push(Obstacle::new(&w.box_size, &w.box_pose));
+        self.obstacles.extend(flap);
         for o in w.fixed {
             if self.obstacles.len() < self.obstacles.capacity() {
                 self.obstacles.push(*o);
@@ -582,6 +623,7 @@ impl Sequencer {
             }
         };
         self.state = self.watch(state, &w);
+        self.keep_squeezing(&w);
         for h in 0..HANDS {
             let hc = &mut cmd.hands[h];
             hc.mode = if matches!(self.state, State::Failed) { CommandMode::Hold } else { CommandMode::Position } as u32;
@@ -734,6 +776,24 @@ impl Sequencer {
         State::Regrasp
     }
 
+    /// While the right hand lets go, crushes and opens, the left hand that holds the box alone
+    /// keeps closing on it along the internal forces (its command at most `max_lead_rad` ahead of
+    /// the measured joints): a torque-limited grip whose fingers follow the box when the other
+    /// hand pushes it, instead of stopping where the regrasp's closing ended.
+    fn keep_squeezing(&mut self, w: &World<'_>) {
+        let holding = matches!(self.state, State::Release { .. } | State::Work { .. });
+        let m = &mut self.motions[LEFT];
+        if !holding || m.phase() != Phase::Grasp {
+            return;
+        }
+        m.tick(&self.models[LEFT], &[], 0..0, Contact::None, false, w.dt);
+        let lead = self.options.max_lead_rad;
+        for (q, measured) in m.q.iter_mut().zip(&self.measured_q[LEFT]) {
+            *q = q.clamp(measured - lead, measured + lead);
+        }
+        self.q[LEFT] = m.q;
+    }
+
     /// Step 4: open the fingers where they are, then back off from the box the way the hand came
     /// to it, through the field (around the left hand); on to the crush once clear.
     fn release(&mut self, mut from: Option<Vector3<f64>>, w: &World<'_>) -> State {
@@ -749,7 +809,7 @@ impl Sequencer {
         }
         self.fill_obstacles(RIGHT, w);
         let m = &mut self.motions[RIGHT];
-        let st = m.tick(&self.models[RIGHT], &self.obstacles, None, Contact::None, false, w.dt);
+        let st = m.tick(&self.models[RIGHT], &self.obstacles, 0..0, Contact::None, false, w.dt);
         self.status[RIGHT] = Some(st);
         (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
         // Clear: at its goal, or half way there with no link within the field's influence of
@@ -801,6 +861,7 @@ impl Sequencer {
             q: &self.measured_q[h],
             max_m: self.options.max_lead_m,
             max_rad: self.options.max_lead_rad,
+            approach: true,
         };
         let m = &mut self.motions[h];
         let st = m.drive_grasp(&self.models[h], &self.obstacles, Some(lead), false, self.options.grasp_torque_nm, w.dt);
@@ -825,25 +886,26 @@ impl Sequencer {
         (box_pose * Point3::from(a.center), box_pose.rotation * Vector3::from(a.normal))
     }
 
+    /// The crushed flap where the opening expects it, once the camera has reported the area
+    /// crushed: turned `scene.box.crushed_flap_rad` out of its face (what the crush leaves; a thin
+    /// slab, [`FLAP_SLAB_M`]). The fingers that curl out of the thumb's way keep clear of it.
+    fn standing_flap(&self, tool: Tool, w: &World<'_>) -> Option<Obstacle> {
+        (tool == Tool::Open && w.obs.objects.camera.opening_state == opening_state::CRUSHED)
+            .then(|| self.flap(&w.box_pose).standing(self.box_config.crushed_flap_rad, FLAP_SLAB_M))
+    }
+
     /// The opening area's flap with the box at `box_pose`.
     fn flap(&self, box_pose: &Isometry3<f64>) -> WorldFlap {
-        let a = self.area_in_box();
-        let f = a.flap();
-        WorldFlap {
-            hinge: box_pose * Point3::from(f.hinge),
-            axis: nalgebra::Unit::new_normalize(box_pose.rotation * Vector3::from(f.axis)),
-            along: box_pose.rotation * Vector3::from(f.along),
-            normal: box_pose.rotation * Vector3::from(a.normal),
-            width_m: f.width_m,
-        }
+        WorldFlap::of(&self.area_in_box(), box_pose)
     }
 
     /// What the work of `tool` tries: the crush's middle fingertip 3 cm in front of the area's
     /// centre, pointing at it, the approach from 10 cm out; the opening's thumb tip laid along
     /// the face under the crushed flap, [`HOOK_DEPTH_M`] in from its free edge (half way on a narrow
-    /// flap) and pointing at the hinge, the approach from 4 cm further out along the face and 3 cm
-    /// higher, so that the thumb comes in under the free edge (a flap too narrow to stand clear of
-    /// the thumb is pushed up by it, or closed: a known failure in MuJoCo).
+    /// flap) and pointing at the hinge, the approach from 5 cm further out along the face and
+    /// 4 mm higher, so that the thumb slides in along the face under the free edge (coming down
+    /// from higher up, it met the flap's outside and pushed it shut; a flap too narrow to stand
+    /// clear of the 18 mm thumb is still pushed shut: a known failure in MuJoCo).
     fn turn_query<'q>(&self, tool: Tool, q: &'q [f64; NQ], w: &World<'_>) -> TurnQuery<'q> {
         let (c, n) = w.area;
         match tool {
@@ -857,7 +919,7 @@ impl Sequencer {
                     tip: f.hinge + f.along * depth + f.normal * (self.thumb_half_thickness_m + 0.0025),
                     pointing: -f.along,
                     about: f.along,
-                    via: f.along * 0.04 + f.normal * 0.03,
+                    via: f.along * 0.05 + f.normal * 0.004,
                 }
             }
         }
@@ -922,9 +984,13 @@ impl Sequencer {
     /// the smallest turn from the hand's present orientation among equals. No allocation (scratch
     /// kinematics).
     fn pose_at_turn(&mut self, k: usize, t: &TurnQuery<'_>, w: &World<'_>) -> (f64, Isometry3<f64>, Isometry3<f64>) {
-        // The box, then what does not move (the other hand is measured on its own).
+        // The box (and the standing flap), then what does not move (the other hand is measured
+        // on its own).
+        let flap = self.standing_flap(t.tool, w);
+        let object = 1 + usize::from(flap.is_some());
         self.obstacles.clear();
         self.obstacles.push(Obstacle::new(&w.box_size, &w.box_pose));
+        self.obstacles.extend(flap);
         for o in w.fixed {
             if self.obstacles.len() < self.obstacles.capacity() {
                 self.obstacles.push(*o);
@@ -949,7 +1015,7 @@ impl Sequencer {
             // The working fingertip is at the box by design; the box counts for the others.
             let d = crate::distance::GroupDistances::measure(&self.scratch_shapes, obstacles, Some(&self.shapes[LEFT])).0;
             let to_box = t.tool.clear_of_box(&d);
-            let others = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[1..], Some(&self.shapes[LEFT])).0;
+            let others = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[object..], Some(&self.shapes[LEFT])).0;
             clear = clear.min(to_box).min(others.iter().fold(f64::INFINITY, |a, &b| a.min(b)));
         }
         // Clearance beyond 5 cm buys nothing.
@@ -983,11 +1049,24 @@ impl Sequencer {
                 }
             }
             Work::Approach => {
-                self.fill_obstacles(RIGHT, w);
+                let flap = self.standing_flap(tool, w);
+                // The crush keeps clear of the whole box; the opening's object is the box and the
+                // flap standing out of it, which its thumb may touch.
+                let targets = match tool {
+                    Tool::Crush => 0..0,
+                    Tool::Open => 0..1 + usize::from(flap.is_some()),
+                };
+                self.fill_obstacles_with(RIGHT, w, flap);
                 let thumb = w.contacts(RIGHT) & (1 << Group::Thumb.index()) != 0;
-                let (contact, target) = tool.contact();
                 let m = &mut self.motions[RIGHT];
-                let st = m.tick(&self.models[RIGHT], &self.obstacles, target, contact, thumb, dt);
+                m.limit_lead(&Lead {
+                    base: &self.measured_base[RIGHT],
+                    q: &self.measured_q[RIGHT],
+                    max_m: self.options.max_lead_m,
+                    max_rad: self.options.max_lead_rad,
+                    approach: tool == Tool::Open,
+                });
+                let st = m.tick(&self.models[RIGHT], &self.obstacles, targets, tool.contact(), thumb, dt);
                 self.status[RIGHT] = Some(st);
                 (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
                 if st.phase == Phase::Done {
@@ -1047,6 +1126,9 @@ impl Sequencer {
     }
 }
 
+/// The thickness of the planner's crushed flap, m (the card's, with a margin).
+const FLAP_SLAB_M: f64 = 0.004;
+
 /// How far in from the crushed flap's free edge the thumb tip goes under it, m.
 const HOOK_DEPTH_M: f64 = 0.025;
 
@@ -1062,4 +1144,56 @@ fn thumb_half_thickness(model: &HandModel) -> f64 {
         k = links[i].parent;
     }
     0.009
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The planner's standing flap is the configuration's flap (`FlapEdge`) turned out of the
+    /// face: its inner side lies at the crushed angle about the hinge, it spans the area, and the
+    /// thumb's place under it (the face, a few millimetres up) is outside it.
+    #[test]
+    fn the_standing_flap_lies_on_the_hinge_at_the_crushed_angle() {
+        let setup = Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
+        let mut b = setup.config.scene.box_.clone();
+        for face in [preshape_config::Face::PosX, preshape_config::Face::NegZ, preshape_config::Face::PosY] {
+            b.opening_face = face;
+            let area = b.opening_area();
+            let edge = area.flap();
+            let box_pose = Isometry3::new(Vector3::new(0.5, -0.1, 0.2), Vector3::new(0.3, -0.2, 0.9));
+            let flap = WorldFlap::of(&area, &box_pose);
+            let angle = 0.35;
+            let (pose, size) = flap.slab(angle, FLAP_SLAB_M);
+            let inside = |p: &Point3<f64>| {
+                let local = pose.inverse_transform_point(p);
+                let h = size * 0.5;
+                local.x.abs() <= h.x + 1e-9 && local.y.abs() <= h.y + 1e-9 && local.z.abs() <= h.z + 1e-9
+            };
+            let to_box = box_pose.inverse();
+            for (s, t) in [(0.1, 0.0), (0.5, 0.5), (0.95, -0.9)] {
+                // A point just inside the slab's inner side: at the crushed angle about the hinge.
+                let turn = nalgebra::UnitQuaternion::from_axis_angle(&flap.axis, angle);
+                let p = flap.hinge
+                    + turn * flap.along * (s * flap.width_m)
+                    + flap.axis.into_inner() * (t * flap.half_length_m)
+                    + turn * flap.normal * 1e-6;
+                assert!(inside(&p), "{face:?}: ({s}, {t}) of the flap is not in the slab");
+                let a = edge.angle_of(&area, &(to_box * p).coords.into());
+                assert!((a - angle).abs() < 0.01, "{face:?}: the slab stands at {a} rad, not {angle}");
+                // Half way up between the face and the flap, where the thumb goes: free.
+                let under = flap.hinge + flap.along * (s * flap.width_m) + flap.normal * (0.5 * s * flap.width_m * angle.tan());
+                assert!(!inside(&under), "{face:?}: the face under the flap is in the slab");
+            }
+            // Beyond the free edge and beyond the ends of the hinge: free.
+            let beyond = flap.hinge + turn_out(&flap, angle) * (flap.width_m + 0.003);
+            assert!(!inside(&beyond), "{face:?}: the slab reaches past the free edge");
+            let side = flap.hinge + flap.axis.into_inner() * (flap.half_length_m + 0.003);
+            assert!(!inside(&side), "{face:?}: the slab reaches past the hinge's end");
+        }
+    }
+
+    fn turn_out(flap: &WorldFlap, angle: f64) -> Vector3<f64> {
+        nalgebra::UnitQuaternion::from_axis_angle(&flap.axis, angle) * flap.along
+    }
 }

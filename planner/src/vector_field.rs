@@ -26,6 +26,8 @@
 //! box-box queries (pairs beyond the influence distance are culled by bounding spheres first) and
 //! at most 2 x 18 point Jacobians (reciprocal forces and the damper).
 
+use core::ops::Range;
+
 use nalgebra::{Isometry3, Point3, SMatrix, SVector, Vector3};
 use preshape_interfaces::GROUPS;
 use preshape_model::geometry::{HandShapes, cuboid_contact, from_point, from_vector};
@@ -128,20 +130,20 @@ impl VectorField {
 
     /// Fits the influence distances to the goal (`goal_shapes`, the hand's collision boxes at the
     /// goal state) so that the goal itself is never repelled: per link, the target's influence
-    /// becomes at most 80% of that link's distance from `obstacles[target]` at the goal, and every
+    /// becomes at most 80% of that link's distance from `obstacles[targets]` at the goal, and every
     /// other obstacle's at most 80% of its distance from the nearest other obstacle there (a side
     /// grasp of a low box ends close to the table), but not below 1 mm. Call when the goal
     /// changes relative to the obstacles.
     ///
     /// # Real-time
     /// No allocation (18 x obstacles box-box queries).
-    pub fn fit_influence(&mut self, goal_shapes: &HandShapes, obstacles: &[Obstacle], target: Option<usize>) {
+    pub fn fit_influence(&mut self, goal_shapes: &HandShapes, obstacles: &[Obstacle], targets: Range<usize>) {
         let (dt, d0) = (self.options.target_influence_m, self.options.influence_m);
         for k in 0..goal_shapes.links.len().min(self.target_d0.len()) {
             let (mut to_target, mut to_other) = (dt, d0);
             let (c, r) = (goal_shapes.poses[k].translation.vector, goal_shapes.cuboids[k].half_extents.length());
             for (oi, ob) in obstacles.iter().enumerate() {
-                let range = if Some(oi) == target { dt } else { d0 };
+                let range = if targets.contains(&oi) { dt } else { d0 };
                 if (c - ob.center).norm() - r - ob.radius > range {
                     continue;
                 }
@@ -150,7 +152,7 @@ impl VectorField {
                 let Ok(d) = query::distance(&goal_shapes.parry_poses[k], &goal_shapes.cuboids[k], &ob.pose, &ob.shape) else {
                     continue;
                 };
-                if Some(oi) == target {
+                if targets.contains(&oi) {
                     to_target = to_target.min(d.distance);
                 } else {
                     to_other = to_other.min(d.distance);
@@ -174,8 +176,9 @@ impl VectorField {
     }
 
     /// One step for one hand at (`frames`, `shapes`, `q`): the velocity toward `goal_base`,
-    /// `goal_q`, avoiding `obstacles`. `target` is the index in `obstacles` of the object to be
-    /// grasped; `thumb_touching` whether the thumb already touches it.
+    /// `goal_q`, avoiding `obstacles`. `targets` are the indices in `obstacles` of the object to
+    /// be grasped (the box; for the opening, the box and its standing flap); `thumb_touching`
+    /// whether the thumb already touches it.
     ///
     /// # Real-time
     /// No allocation.
@@ -191,7 +194,7 @@ impl VectorField {
         stage: Stage,
         contact: Contact,
         obstacles: &[Obstacle],
-        target: Option<usize>,
+        targets: Range<usize>,
         thumb_touching: bool,
         out: &mut Motion,
     ) -> FieldReport {
@@ -227,7 +230,7 @@ impl VectorField {
             let c = shapes.poses[k].translation.vector;
             let r = shapes.cuboids[k].half_extents.length();
             for (oi, ob) in obstacles.iter().enumerate() {
-                let is_target = Some(oi) == target;
+                let is_target = targets.contains(&oi);
                 if is_target && contact == Contact::ThumbTouches && g == Group::Thumb {
                     continue;
                 }
@@ -528,7 +531,7 @@ mod tests {
         let mut field = VectorField::new(options, shapes.links.len());
         let mut m = Motion::default();
         let r =
-            field.step(model, &frames, &shapes, &pre.q, &pre.base, &pre.q, Stage::Approach, Contact::None, &obstacles, None, false, &mut m);
+            field.step(model, &frames, &shapes, &pre.q, &pre.base, &pre.q, Stage::Approach, Contact::None, &obstacles, 0..0, false, &mut m);
         assert!((r.min_distance_m[1] - 0.006).abs() < 5e-4 && (r.min_distance_m[2] - 0.006).abs() < 5e-4, "{:?}", r.min_distance_m);
         let push = |g| {
             let f = field.group_force(g);
@@ -570,7 +573,7 @@ mod tests {
                 model.forward(&base, &q, &mut frames);
                 shapes.update(model, &frames);
                 let rep =
-                    field.step(model, &frames, &shapes, &q, &goal, &goal_q, Stage::Preshape, Contact::None, &[plate], None, false, &mut m);
+                    field.step(model, &frames, &shapes, &q, &goal, &goal_q, Stage::Preshape, Contact::None, &[plate], 0..0, false, &mut m);
                 closest = rep.min_distance_m.iter().fold(closest, |a, &b| a.min(b));
                 let v = m.base_linear.dot(&dir);
                 if tick >= 3000 {

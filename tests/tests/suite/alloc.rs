@@ -106,12 +106,12 @@ fn no_allocation_per_tick_in_the_grasp_motion() {
     ];
     let mut motion = GraspMotion::new(model, FieldOptions::default(), setup.config.hands.right.base_pose.to_isometry(), model.open(), goal);
     for _ in 0..100 {
-        motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        motion.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3);
     }
     let (queries, allocations) = counted(|| {
         let mut q = 0;
         for _ in 0..3000 {
-            q += motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3).field.queries;
+            q += motion.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3).field.queries;
         }
         q
     });

@@ -27,14 +27,14 @@ fn grasp_and_close(setup: &preshape_config::Setup, rig: &mut Rig, obstacles: &[O
     let start = setup.config.hands.right.base_pose.to_isometry();
     let mut m = GraspMotion::new(model, FieldOptions::default(), start, rig.frame.joints.hands[RIGHT].position_rad, preshape_goal(setup));
     for _ in 0..20_000 {
-        if m.tick(model, obstacles, Some(0), Contact::None, false, 1e-3).phase == Phase::Done {
+        if m.tick(model, obstacles, 0..1, Contact::None, false, 1e-3).phase == Phase::Done {
             break;
         }
         rig.send(&m, limit_nm, 0.0);
     }
     m.close(limit_nm);
     for _ in 0..1500 {
-        m.tick(model, obstacles, Some(0), Contact::None, false, 1e-3);
+        m.tick(model, obstacles, 0..1, Contact::None, false, 1e-3);
         rig.send(&m, limit_nm, 0.0);
     }
     m
@@ -62,7 +62,7 @@ fn drive(setup: &preshape_config::Setup, goal: GraspGoal, extra: &[Obstacle], ma
     let mut run = Run { reached: false, ticks: 0, closest_m: f64::INFINITY, max_queries: 0, escapes: 0, reversals: 0 };
     let mut last_v: Option<Vector3<f64>> = None;
     for tick in 0..max_ticks {
-        let st = motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        let st = motion.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3);
         run.max_queries = run.max_queries.max(st.field.queries);
         let v = motion.motion().base_linear;
         if let Some(lv) = last_v
@@ -204,7 +204,7 @@ fn a_box_moved_along_a_path_is_reached() {
         pose = next;
         obstacles[0] = Obstacle::new(&size, &pose);
         motion.follow(&delta);
-        let st = motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        let st = motion.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3);
         model.forward(&motion.base, &motion.q, &mut frames);
         shapes.update(model, &frames);
         for k in 0..shapes.links.len() {
@@ -237,7 +237,7 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
     let limit = 0.4;
     let mut reached = false;
     for _ in 0..20_000 {
-        let st = motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        let st = motion.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3);
         rig.send(&motion, limit, 0.0);
         if st.phase == Phase::Done {
             reached = true;
@@ -247,7 +247,7 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
     assert!(reached, "no preshape");
     motion.close(limit);
     for _ in 0..3000 {
-        motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        motion.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3);
         rig.send(&motion, motion.max_torque_nm, 0.0);
     }
     let frame = &rig.frame;
@@ -260,7 +260,7 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
     assert!(tau > 0.5 * limit, "pressing: largest joint torque {tau} N m");
     let z0 = frame.objects.box_pose.position_m[2];
     for k in 0..1500 {
-        motion.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        motion.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3);
         rig.send(&motion, motion.max_torque_nm, 0.05 * (k as f64 / 1500.0));
     }
     assert!(rig.frame.objects.box_pose.position_m[2] - z0 > 0.03, "the box lifts with the hand");
@@ -269,14 +269,14 @@ fn closing_along_the_internal_forces_holds_the_box_without_crushing_it() {
     let mut crush = GraspMotion::new(model, FieldOptions::default(), start, model.open(), preshape_goal(&setup));
     let mut rig2 = Rig::new(&setup);
     for _ in 0..20_000 {
-        if crush.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3).phase == Phase::Done {
+        if crush.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3).phase == Phase::Done {
             break;
         }
         rig2.send(&crush, 0.0, 0.0);
     }
     crush.close(4.0 * limit);
     for _ in 0..3000 {
-        crush.tick(model, &obstacles, Some(0), Contact::None, false, 1e-3);
+        crush.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3);
         rig2.send(&crush, crush.max_torque_nm, 0.0);
     }
     let crush_tau = preshape_tests::motor_torque(model, &rig2.frame.joints.hands[RIGHT].torque_nm);
@@ -301,7 +301,7 @@ fn the_thumb_touches_the_box_while_palm_and_fingers_keep_clear() {
     let (mut touched, mut thumb_touched) = (0u32, false);
     for _ in 0..20_000 {
         let thumb = rig.contacts() & 0b010 != 0;
-        motion.tick(model, &obstacles, Some(0), Contact::ThumbTouches, thumb, 1e-3);
+        motion.tick(model, &obstacles, 0..1, Contact::ThumbTouches, thumb, 1e-3);
         rig.send(&motion, 0.3, 0.0);
         touched |= rig.contacts();
         thumb_touched |= rig.contacts() & 0b010 != 0;
@@ -384,7 +384,7 @@ fn a_box_carried_by_the_other_hand_is_grasped_while_it_moves() {
                 radius: rs.cuboids[k].half_extents.length(),
             });
         }
-        let st = left.tick(lm, &obs, Some(0), Contact::None, false, 1e-3);
+        let st = left.tick(lm, &obs, 0..1, Contact::None, false, 1e-3);
         if st.phase == Phase::Done && closed_at.is_none() {
             assert!(t > 2.0, "the left hand was at its preshape before the box moved sideways ({t} s)");
             left.close(limit);
