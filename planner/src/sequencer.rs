@@ -580,22 +580,32 @@ impl Sequencer {
         self.fill_obstacles_with(hand, w, None);
     }
 
-    /// [`Sequencer::fill_obstacles`] with `flap` (the crushed flap) right after the box.
-    fn fill_obstacles_with(&mut self, hand: usize, w: &World<'_>, flap: Option<Obstacle>) {
-        self.obstacles.clear();
-        self.obstacles.push(Obstacle::new(&w.box_size, &w.box_pose));
-        self.obstacles.extend(flap);
-        for o in w.fixed {
-            if self.obstacles.len() < self.obstacles.capacity() {
-                self.obstacles.push(*o);
-            }
-        }
+    /// [`Sequencer::fill_obstacles`] with `flap` (the crushed flap) right after the box; returns
+    /// how many obstacles the object is (the box, and the flap).
+    fn fill_obstacles_with(&mut self, hand: usize, w: &World<'_>, flap: Option<Obstacle>) -> usize {
+        let object = self.fill_object_and_fixed(w, flap);
         let other = &self.shapes[1 - hand];
         for k in 0..other.links.len() {
             if self.obstacles.len() < self.obstacles.capacity() {
                 self.obstacles.push(Obstacle::of_link(other, k));
             }
         }
+        object
+    }
+
+    /// The box and `flap` (the crushed flap) right after it, then what does not move: the table
+    /// and the scene's obstacles. Returns how many obstacles the object is.
+    fn fill_object_and_fixed(&mut self, w: &World<'_>, flap: Option<Obstacle>) -> usize {
+        self.obstacles.clear();
+        self.obstacles.push(Obstacle::new(&w.box_size, &w.box_pose));
+        self.obstacles.extend(flap);
+        let object = self.obstacles.len();
+        for o in w.fixed {
+            if self.obstacles.len() < self.obstacles.capacity() {
+                self.obstacles.push(*o);
+            }
+        }
+        object
     }
 
     /// One control tick of `dt` s: reads `obs`, writes both hands' commands into `cmd`.
@@ -986,16 +996,7 @@ impl Sequencer {
     fn pose_at_turn(&mut self, k: usize, t: &TurnQuery<'_>, w: &World<'_>) -> (f64, Isometry3<f64>, Isometry3<f64>) {
         // The box (and the standing flap), then what does not move (the other hand is measured
         // on its own).
-        let flap = self.standing_flap(t.tool, w);
-        let object = 1 + usize::from(flap.is_some());
-        self.obstacles.clear();
-        self.obstacles.push(Obstacle::new(&w.box_size, &w.box_pose));
-        self.obstacles.extend(flap);
-        for o in w.fixed {
-            if self.obstacles.len() < self.obstacles.capacity() {
-                self.obstacles.push(*o);
-            }
-        }
+        let object = self.fill_object_and_fixed(w, self.standing_flap(t.tool, w));
         let obstacles = &self.obstacles;
         let model = &self.models[RIGHT];
         let axis = nalgebra::Unit::new_normalize(t.about);
@@ -1049,14 +1050,13 @@ impl Sequencer {
                 }
             }
             Work::Approach => {
-                let flap = self.standing_flap(tool, w);
+                let object = self.fill_obstacles_with(RIGHT, w, self.standing_flap(tool, w));
                 // The crush keeps clear of the whole box; the opening's object is the box and the
                 // flap standing out of it, which its thumb may touch.
                 let targets = match tool {
                     Tool::Crush => 0..0,
-                    Tool::Open => 0..1 + usize::from(flap.is_some()),
+                    Tool::Open => 0..object,
                 };
-                self.fill_obstacles_with(RIGHT, w, flap);
                 let thumb = w.contacts(RIGHT) & (1 << Group::Thumb.index()) != 0;
                 let m = &mut self.motions[RIGHT];
                 m.limit_lead(&Lead {
