@@ -69,14 +69,8 @@ enum Owner {
 #[derive(Debug)]
 struct MjHand {
     model: HandModel,
-    root_body: usize,
-    /// The root's free joint: its first qpos and dof.
-    base_qpos: usize,
-    base_dof: usize,
-    /// Per wire joint: its qpos and dof; its motor for an actuated joint.
-    qpos: [usize; NQ],
-    dof: [usize; NQ],
-    motor: [Option<usize>; NQ],
+    /// Its root body, free joint, and per wire joint its qpos, dof and motor.
+    slots: HandSlots,
     /// What the hand is driven toward: joint angles and speeds, base pose and twist (world), the
     /// torque limit (0: the URDF's efforts).
     q_target: [f64; NQ],
@@ -133,7 +127,7 @@ impl std::fmt::Debug for Mujoco {
     }
 }
 
-pub(crate) fn id(model: &MjModel, kind: MjtObjBase, what: &'static str, name: &str) -> Result<usize, MujocoError> {
+fn id(model: &MjModel, kind: MjtObjBase, what: &'static str, name: &str) -> Result<usize, MujocoError> {
     model.name_to_id(kind, name).ok_or_else(|| MujocoError::Missing { kind: what, name: name.to_owned() })
 }
 
@@ -222,12 +216,7 @@ impl Mujoco {
             let com = m.body_ipos()[slots.root_body];
             Ok(MjHand {
                 com_local: Vector3::new(com[0], com[1], com[2]),
-                root_body: slots.root_body,
-                base_qpos: slots.base_qpos,
-                base_dof: slots.base_dof,
-                qpos: slots.qpos,
-                dof: slots.dof,
-                motor: slots.motor,
+                slots,
                 q_target: q,
                 qd_target: [0.0; NQ],
                 base_target: base,
@@ -282,7 +271,7 @@ impl Mujoco {
             let q = hand.model.open();
             let qpos = self.data.qpos_mut();
             for w in 0..NQ {
-                qpos[hand.qpos[w]] = q[w];
+                qpos[hand.slots.qpos[w]] = q[w];
             }
             (hand.q_target, hand.qd_target, hand.base_twist, hand.holding) = (q, [0.0; NQ], [0.0; 6], true);
             (hand.q_ref, hand.qd_ref, hand.base_ref_twist) = (q, [0.0; NQ], [0.0; 6]);
@@ -315,7 +304,7 @@ impl Mujoco {
 
     /// A hand's base pose (world).
     pub fn base_pose(&self, h: usize) -> Isometry3<f64> {
-        pose_at(self.data.qpos(), self.hands[h].base_qpos)
+        pose_at(self.data.qpos(), self.hands[h].slots.base_qpos)
     }
 
     /// One MuJoCo step: the servos and the arms, then the step, then the opening area.
@@ -375,15 +364,16 @@ impl Mujoco {
         let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
         let mut ctrl = [0.0; NQ];
         for w in 0..NQ {
-            let Some(_) = hand.motor[w] else { continue };
+            let Some(_) = hand.slots.motor[w] else { continue };
             let j = &hand.model.joints()[w];
             let limit = if hand.max_torque_nm > 0.0 { hand.max_torque_nm.min(j.max_effort_nm) } else { j.max_effort_nm };
-            let tau = s.joint_kp_nm_rad * (hand.q_ref[w] - qpos[hand.qpos[w]]) + s.joint_kv_nm_s_rad * (hand.qd_ref[w] - qvel[hand.dof[w]]);
+            let tau = s.joint_kp_nm_rad * (hand.q_ref[w] - qpos[hand.slots.qpos[w]])
+                + s.joint_kv_nm_s_rad * (hand.qd_ref[w] - qvel[hand.slots.dof[w]]);
             ctrl[w] = tau.clamp(-limit, limit);
         }
         hand.torque = ctrl;
         let c = self.data.ctrl_mut();
-        for (motor, tau) in hand.motor.iter().zip(ctrl) {
+        for (motor, tau) in hand.slots.motor.iter().zip(ctrl) {
             if let Some(a) = motor {
                 c[*a] = tau;
             }
@@ -394,8 +384,8 @@ impl Mujoco {
     fn arm(&mut self, h: usize) {
         let s = self.settings;
         let hand = &self.hands[h];
-        let pose = pose_at(self.data.qpos(), hand.base_qpos);
-        let v = &self.data.qvel()[hand.base_dof..hand.base_dof + 6];
+        let pose = pose_at(self.data.qpos(), hand.slots.base_qpos);
+        let v = &self.data.qvel()[hand.slots.base_dof..hand.slots.base_dof + 6];
         // A free joint's angular velocity is in the body frame.
         let omega = pose.rotation * Vector3::new(v[3], v[4], v[5]);
         let lin = Vector3::new(v[0], v[1], v[2]);
@@ -409,7 +399,7 @@ impl Mujoco {
         let force = clamp_norm(e * s.base_kp_n_m + v_err * s.base_kv_n_s_m, s.base_max_force_n);
         let er = (hand.base_ref.rotation * pose.rotation.inverse()).scaled_axis();
         let torque = clamp_norm(er * s.base_kp_nm_rad + (omega_ref - omega) * s.base_kv_nm_s_rad, s.base_max_torque_nm);
-        let body = hand.root_body;
+        let body = hand.slots.root_body;
         self.data.xfrc_applied_mut()[body] = [force.x, force.y, force.z, torque.x, torque.y, torque.z];
     }
 
@@ -505,8 +495,8 @@ impl Mujoco {
         for (h, hand) in self.hands.iter().enumerate() {
             let js = &mut out.joints.hands[h];
             for w in 0..NQ {
-                js.position_rad[w] = qpos[hand.qpos[w]];
-                js.velocity_rad_s[w] = qvel[hand.dof[w]];
+                js.position_rad[w] = qpos[hand.slots.qpos[w]];
+                js.velocity_rad_s[w] = qvel[hand.slots.dof[w]];
             }
             // The SAH measures its actuated joints; the coupled ones follow (as its API reports).
             hand.model.apply_coupling(&mut js.position_rad);
@@ -518,8 +508,8 @@ impl Mujoco {
             js.torque_nm = hand.torque;
             js.contact_groups = hand.contact_groups;
             js.valid = 1;
-            let pose = pose_at(qpos, hand.base_qpos);
-            let v = &qvel[hand.base_dof..hand.base_dof + 6];
+            let pose = pose_at(qpos, hand.slots.base_qpos);
+            let v = &qvel[hand.slots.base_dof..hand.slots.base_dof + 6];
             let omega = pose.rotation * Vector3::new(v[3], v[4], v[5]);
             out.bases.poses[h] = pose_from_iso(&pose);
             out.bases.twists[h] = twist(&Vector3::new(v[0], v[1], v[2]), &omega);
@@ -542,7 +532,7 @@ impl Mujoco {
 }
 
 /// The pose a free joint's qpos (position, then quaternion w x y z) at `adr` holds.
-pub(crate) fn pose_at(qpos: &[f64], adr: usize) -> Isometry3<f64> {
+fn pose_at(qpos: &[f64], adr: usize) -> Isometry3<f64> {
     let p = &qpos[adr..adr + 7];
     Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])))
 }
@@ -617,9 +607,9 @@ impl Backend for Mujoco {
                     // Hold where the hand is now.
                     let qpos = self.data.qpos();
                     for w in 0..NQ {
-                        hand.q_target[w] = qpos[hand.qpos[w]];
+                        hand.q_target[w] = qpos[hand.slots.qpos[w]];
                     }
-                    hand.base_target = pose_at(qpos, hand.base_qpos);
+                    hand.base_target = pose_at(qpos, hand.slots.base_qpos);
                     (hand.qd_target, hand.base_twist, hand.holding) = ([0.0; NQ], [0.0; 6], true);
                     (hand.q_ref, hand.base_ref) = (hand.q_target, hand.base_target);
                     (hand.qd_ref, hand.base_ref_twist) = ([0.0; NQ], [0.0; 6]);
