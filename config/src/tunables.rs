@@ -204,6 +204,11 @@ pub struct SequencerOptions {
     pub settle_s: f64,
     /// How far the right hand backs off from the box after the hand-over, m.
     pub back_off_m: f64,
+    /// After the hand-over the left hand turns the box until the opening area's normal is within
+    /// this angle of the way to the camera, rad (the box turns in a fingertip grasp as it is
+    /// handed over), at most at `present_speed_rad_s`.
+    pub present_within_rad: f64,
+    pub present_speed_rad_s: f64,
     /// Escapes from stalls a motion may make before its step fails as stuck.
     pub max_escapes: u32,
     /// How far a grasp motion's command may run ahead of the measured hand near the object: base,
@@ -225,6 +230,8 @@ impl Default for SequencerOptions {
             max_lift_rad: 1.8,
             settle_s: 0.2,
             back_off_m: 0.12,
+            present_within_rad: 0.35,
+            present_speed_rad_s: 0.4,
             max_escapes: 10,
             max_lead_m: 0.004,
             max_lead_rad: 0.1,

@@ -148,6 +148,8 @@ impl Check<'_> {
             ("max_lift_rad", q.max_lift_rad),
             ("settle_s", q.settle_s),
             ("back_off_m", q.back_off_m),
+            ("present_within_rad", q.present_within_rad),
+            ("present_speed_rad_s", q.present_speed_rad_s),
             ("max_lead_m", q.max_lead_m),
             ("max_lead_rad", q.max_lead_rad),
         ] {

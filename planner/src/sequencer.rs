@@ -438,8 +438,10 @@ pub struct Sequencer {
     /// Scratch kinematics and shapes of the right hand, for placing a fingertip.
     scratch: Frames,
     scratch_shapes: HandShapes,
-    /// The box pose the left hand's goal is placed relative to (from the search's plan request on).
-    regrasp_box: Isometry3<f64>,
+    /// The box pose the moving hand's goal is placed relative to: the left hand's from the
+    /// search's plan request on, the right hand's in the crush's and the opening's approach and
+    /// the lift. The goal moves with the box (a box held by fingertips creeps and turns in them).
+    goal_box: Isometry3<f64>,
     /// The way the right hand came to its first grasp, reversed, in its base frame (unit): the
     /// way its fingers leave the box when it lets go.
     retreat_in_hand: Vector3<f64>,
@@ -503,7 +505,7 @@ impl Sequencer {
             scratch_shapes: HandShapes::new(&models[RIGHT]),
             scratch_left: (models[LEFT].new_frames(), HandShapes::new(&models[LEFT])),
             measured_base: [Isometry3::identity(); HANDS],
-            regrasp_box: Isometry3::identity(),
+            goal_box: Isometry3::identity(),
             retreat_in_hand: (goal.base.rotation.inverse() * (goal.via.translation.vector - goal.base.translation.vector))
                 .try_normalize(1e-9)
                 .unwrap_or_else(Vector3::zeros),
@@ -740,7 +742,7 @@ impl Sequencer {
                     self.base[RIGHT] = search.base;
                     self.found = Some(Face::from_index(f as u8));
                     self.worker.request(RegraspRequest { face: Face::from_index(f as u8), box_now: w.box_pose });
-                    self.regrasp_box = w.box_pose;
+                    self.goal_box = w.box_pose;
                     awaiting_plan = true;
                 }
                 SearchPhase::NotFound => {
@@ -759,8 +761,8 @@ impl Sequencer {
     /// The regrasp plan came: planned on the box where it was when asked, placed on the box where
     /// it is now (it may have settled in the hand since), checked beside the right hand, started.
     fn regrasp_planned(&mut self, goal: GraspGoal, w: &World<'_>) -> State {
-        let goal = goal.moved(&(w.box_pose * self.regrasp_box.inverse()));
-        self.regrasp_box = w.box_pose;
+        let goal = goal.moved(&(w.box_pose * self.goal_box.inverse()));
+        self.goal_box = w.box_pose;
         match self.left_clear_of_right(&goal) {
             Ok(()) => {
                 self.start_motion(LEFT, goal);
@@ -774,10 +776,10 @@ impl Sequencer {
     /// thumb and fingers are on the box.
     fn regrasp(&mut self, w: &World<'_>) -> State {
         // The left hand's goal keeps its place on the box, should the box move in the right hand.
-        let moved = w.box_pose * self.regrasp_box.inverse();
+        let moved = w.box_pose * self.goal_box.inverse();
         if moved.translation.vector.norm() > 1e-5 || moved.rotation.angle() > 1e-5 {
             self.motions[LEFT].follow(&moved);
-            self.regrasp_box = w.box_pose;
+            self.goal_box = w.box_pose;
         }
         let phase = self.drive_grasp(LEFT, w);
         if phase == Some(Phase::Grasp) && self.settled(w.thumb_and_fingers(LEFT), w.dt) {
@@ -827,12 +829,50 @@ impl Sequencer {
         let start = from.unwrap_or(self.base[RIGHT].translation.vector);
         let gone = (self.measured_base[RIGHT].translation.vector - start).norm() >= 0.5 * self.options.back_off_m
             && st.field.min_distance_m.iter().all(|d| d.is_infinite());
-        let clear = w.held_by(LEFT) && w.contacts(RIGHT) == 0 && (matches!(st.phase, Phase::Preshape | Phase::Done) || gone);
+        let right_off = w.contacts(RIGHT) == 0;
+        // Once the right hand has let go, the left hand turns the opening area back to the camera.
+        let presented = right_off && self.present_face(w);
+        let clear = w.held_by(LEFT) && right_off && presented && (matches!(st.phase, Phase::Preshape | Phase::Done) || gone);
         if self.settled(clear, w.dt) && self.step_s > 1.5 {
             self.active[RIGHT] = false;
             return self.enter(State::work(Tool::Crush));
         }
         State::Release { from }
+    }
+
+    /// One tick of the left hand turning the box it holds alone about the box's centre, at most
+    /// at `present_speed_rad_s`, until the opening area's normal is within `present_within_rad` of
+    /// the way to the camera (a box turns in a fingertip grasp as it is handed over, and the crush
+    /// and the opening are judged by what the camera sees). True once it is, or when turning
+    /// further would bring the left hand within 1 cm of the table, an obstacle or the right hand,
+    /// or the box within 2 cm of the table: then it is as presented as it can be. No allocation
+    /// (scratch kinematics).
+    fn present_face(&mut self, w: &World<'_>) -> bool {
+        let (c, n) = w.area;
+        let Some(to_cam) = (Point3::from(self.camera) - c).try_normalize(1e-9) else { return true };
+        let excess = n.dot(&to_cam).clamp(-1.0, 1.0).acos() - self.options.present_within_rad;
+        if excess <= 0.0 {
+            return true;
+        }
+        let Some(axis) = nalgebra::Unit::try_new(n.cross(&to_cam), 1e-9).or_else(|| nalgebra::Unit::try_new(n.cross(&Vector3::z()), 1e-9))
+        else {
+            return true;
+        };
+        let turn = nalgebra::UnitQuaternion::from_axis_angle(&axis, excess.min(self.options.present_speed_rad_s * w.dt));
+        let centre = w.box_pose.translation.vector;
+        let delta = Isometry3::from_parts(Translation3::from(centre - turn * centre), turn);
+        let left = &self.models[LEFT];
+        left.forward(&(delta * self.base[LEFT]), &self.q[LEFT], &mut self.scratch_left.0);
+        self.scratch_left.1.update(left, &self.scratch_left.0);
+        let d = crate::distance::GroupDistances::measure(&self.scratch_left.1, w.fixed, Some(&self.shapes[RIGHT]));
+        let table_top = w.fixed.first().map_or(f64::NEG_INFINITY, |t| t.center.z + t.shape.half_extents.z);
+        let box_low = lowest_z(&(delta * w.box_pose), &(w.box_size * 0.5));
+        if d.0.iter().any(|&x| x < 0.01) || box_low < table_top + 0.02 {
+            return true;
+        }
+        self.motions[LEFT].follow(&delta);
+        self.base[LEFT] = delta * self.base[LEFT];
+        false
     }
 
     /// Where the right hand backs off to after the hand-over: back along its first grasp's
@@ -1030,6 +1070,16 @@ impl Sequencer {
         let State::Work { tool, mut work, mut progress, mut turns_tried, mut best_turn } = state else { return state };
         let (_, n) = w.area;
         let dt = w.dt;
+        // The approach's goal, and the lifting hand, keep their place on the box as it moves in
+        // the left hand (the press does not: it pushes the box, and its depth is the command's).
+        let moved = w.box_pose * self.goal_box.inverse();
+        if matches!(work, Work::Approach | Work::Lift) && (moved.translation.vector.norm() > 1e-5 || moved.rotation.angle() > 1e-5) {
+            self.motions[RIGHT].follow(&moved);
+            if work == Work::Lift {
+                self.base[RIGHT] = moved * self.base[RIGHT];
+            }
+        }
+        self.goal_box = w.box_pose;
         match work {
             Work::Choosing => {
                 let q = tool.joints(&self.models[RIGHT]);

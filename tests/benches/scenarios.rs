@@ -6,7 +6,7 @@
 //! infeasible before anything moved (with their reasons). Run:
 //! `cargo bench -p preshape-tests --bench scenarios` (`-- 50` for another number of scenes; `--
 //! --backend mujoco` with `--features mujoco` runs them on MuJoCo;
-//! `-- --scene 6` runs scene 6 alone and traces it every 0.25 s of simulated time; `-- --config
+//! `-- --scene 6` runs scene 6 alone and traces it every 0.25 s of simulated time (`--every 0.02` for another interval); `-- --config
 //! FILE` runs and traces the scene of a configuration file).
 
 use std::collections::BTreeMap;
@@ -113,7 +113,8 @@ fn main() {
                 s[0], s[1], s[2], xy[0], xy[1]
             ))
         );
-        let run = run(&setup, backend, only.map(|_| 0.25));
+        let every = args.iter().position(|a| a == "--every").and_then(|i| args.get(i + 1)).and_then(|a| a.parse().ok());
+        let run = run(&setup, backend, only.map(|_| every.unwrap_or(0.25)));
         if run.steps.is_empty() {
             if only.is_some() {
                 println!("scene {i} ({scene}): {}", run.result.err().unwrap_or_default());

@@ -204,6 +204,24 @@ pub fn run_sequence_on<B: Backend>(
                 .filter_map(|o| cuboid_contact(&bx.pose, &bx.shape, &o.pose, &o.shape, 1.0).map(|c| c.dist))
                 .fold(f64::INFINITY, f64::min);
             line += &format!(" lag R {:.3} L {:.3} box-obstacles {box_to_obstacles:.3}", lag(RIGHT), lag(LEFT));
+            // Where the box sits in the left hand's base frame (mm, and its turn, degrees): a box
+            // slipping out of the holding hand shows here before the hand loses it.
+            if let (Some(b), Some(l)) = (iso_from_pose(&f.objects.box_pose), iso_from_pose(&f.bases.poses[LEFT])) {
+                let rel = l.inverse() * b;
+                let p = rel.translation.vector * 1e3;
+                line += &format!(" box-in-L [{:.1} {:.1} {:.1}] {:.1} deg", p.x, p.y, p.z, rel.rotation.angle().to_degrees());
+            }
+            // Each hand's links within a millimetre of the box, with their distance (mm).
+            for h in [RIGHT, LEFT] {
+                let sh = &now[h];
+                line += &format!(" touching{h} [");
+                for k in 0..sh.links.len() {
+                    if let Some(c) = cuboid_contact(&sh.parry_poses[k], &sh.cuboids[k], &bx.pose, &bx.shape, 0.001) {
+                        line += &format!(" {}:{:.1}", setup.hands[h].links()[sh.links[k]].name, c.dist * 1e3);
+                    }
+                }
+                line += " ]";
+            }
             for h in [RIGHT, LEFT] {
                 let c = f.joints.hands[h].contact_groups;
                 match seq.motion_status(h) {
