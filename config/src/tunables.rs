@@ -57,7 +57,7 @@ impl Default for FieldOptions {
             target_influence_m: 0.01,
             tie_eps_m: 2e-3,
             max_base_speed_m_s: 0.2,
-            max_base_angular_speed_rad_s: 1.0,
+            max_base_angular_speed_rad_s: 0.75,
             max_joint_speed_rad_s: 2.0,
             close_to_goal_m: 0.01,
             closing_speed_m_s: 0.05,
@@ -76,6 +76,10 @@ pub struct MotionOptions {
     pub approach_back_off_m: f64,
     /// A waypoint (the approach point, an escape's) counts as passed this close, m.
     pub waypoint_tolerance_m: f64,
+    /// ... and turned to within this of the approach point's orientation, rad: the preshape's
+    /// slide onto the object starts only with the hand turned as planned (a hand still turning
+    /// swings its fingertips by centimetres).
+    pub waypoint_tolerance_rad: f64,
     /// "At the preshape": base within this, m, and joints within `joint_tolerance_rad`.
     pub position_tolerance_m: f64,
     pub joint_tolerance_rad: f64,
@@ -101,6 +105,7 @@ impl Default for MotionOptions {
         Self {
             approach_back_off_m: 0.15,
             waypoint_tolerance_m: 0.01,
+            waypoint_tolerance_rad: 0.05,
             position_tolerance_m: 2e-3,
             joint_tolerance_rad: 0.01,
             settled_joint_tolerance_rad: 0.1,

@@ -103,6 +103,7 @@ impl Check<'_> {
         for (key, v) in [
             ("approach_back_off_m", m.approach_back_off_m),
             ("waypoint_tolerance_m", m.waypoint_tolerance_m),
+            ("waypoint_tolerance_rad", m.waypoint_tolerance_rad),
             ("position_tolerance_m", m.position_tolerance_m),
             ("joint_tolerance_rad", m.joint_tolerance_rad),
             ("settled_joint_tolerance_rad", m.settled_joint_tolerance_rad),

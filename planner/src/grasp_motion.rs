@@ -100,6 +100,8 @@ pub struct GraspMotion {
     motion: Motion,
     /// Distance at which a waypoint counts as reached, m.
     pub waypoint_tolerance_m: f64,
+    /// The approach point is reached only with the base turned to within this of it, rad.
+    pub waypoint_tolerance_rad: f64,
     /// Tolerances of "at the preshape".
     pub position_tolerance_m: f64,
     pub joint_tolerance_rad: f64,
@@ -162,6 +164,7 @@ impl GraspMotion {
             shapes: HandShapes::new(model),
             motion: Motion::default(),
             waypoint_tolerance_m: d.waypoint_tolerance_m,
+            waypoint_tolerance_rad: d.waypoint_tolerance_rad,
             position_tolerance_m: d.position_tolerance_m,
             joint_tolerance_rad: d.joint_tolerance_rad,
             settled_joint_tolerance_rad: d.settled_joint_tolerance_rad,
@@ -208,6 +211,7 @@ impl GraspMotion {
     pub fn with_options(mut self, o: &MotionOptions) -> Self {
         self.stall = StallDetector::new(o.stall_window_s, o.stall_min_progress, o.stall_floor_m);
         self.waypoint_tolerance_m = o.waypoint_tolerance_m;
+        self.waypoint_tolerance_rad = o.waypoint_tolerance_rad;
         self.position_tolerance_m = o.position_tolerance_m;
         self.joint_tolerance_rad = o.joint_tolerance_rad;
         self.settled_joint_tolerance_rad = o.settled_joint_tolerance_rad;
@@ -337,7 +341,10 @@ impl GraspMotion {
         let here = self.base.translation.vector;
         // Waypoints reached.
         match self.phase {
-            Phase::Approach if (self.goal.via.translation.vector - here).norm() < self.waypoint_tolerance_m => {
+            Phase::Approach
+                if (self.goal.via.translation.vector - here).norm() < self.waypoint_tolerance_m
+                    && self.goal.via.rotation.angle_to(&self.base.rotation) < self.waypoint_tolerance_rad =>
+            {
                 self.phase = Phase::Preshape;
                 self.stall.reset();
             }

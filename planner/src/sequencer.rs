@@ -6,9 +6,12 @@
 //! | 1 grasp | the right hand's first grasp (section III), reached with the vector field and closed along the internal forces | the right hand holds the box | no preshape reached, not held in time |
 //! | 2 search | the camera search ([`crate::search`]) while the right hand turns the box | the camera reports the opening area | no view shows it |
 //! | 3 regrasp | replanned with the face found (by the planning thread, [`crate::worker`]): the left hand's grasp away from the opening area, placed on the box where it is when the plan arrives and kept there, reached while the right hand holds the box with the opening face toward the camera, closed | the left hand's thumb and fingers are on the box | no grasp, the grasp beside the right hand, not reached or not holding in time |
-//! | 4 release | the right hand opens, then backs off through the field (away from the box and the left hand, never down) | the left hand holds the box alone | the box is dropped |
+//! | 4 release | the right hand opens, then backs off through the field (away from the box and the left hand, never down); once it has let go, the left hand turns the box until the opening area faces the camera again (a box turns in fingertips as it is handed over) | the left hand holds the box alone, the area facing the camera | the box is dropped |
 //! | 5 crush | the right hand's middle fingertip in front of the opening area (of twelve turns about the face's normal, the pose clearest of the left hand, the table and the obstacles), then pressing along its normal with the crush torque limit | the area is crushed | pressed too deep without effect |
 //! | 6 open | the thumb laid along the face under the crushed flap, slid in from beyond its free edge (of twelve turns about its length, the pose clearest of the left hand, the table and the obstacles; desired collision: the thumb touches, the rest keep clear), then carried out along its circle about the flap's hinge, lifting the flap (the paper's "rotating the right hand pinching the opened area") | the flap is open | not open after the lift (`max_lift_rad`) |
+//!
+//! The crush's and the opening's goals keep their place on the box as it moves in the left hand
+//! (the box creeps and turns in a fingertip grasp under its weight and the right hand's touch).
 //!
 //! (The paper's five tasks; the hand-over of task 3 is split into regrasp and release.) Each step has a
 //! timeout; a motion that keeps stalling (more than [`SequencerOptions::max_escapes`] escapes) fails
@@ -355,6 +358,11 @@ struct TurnQuery<'a> {
     pointing: Vector3<f64>,
     about: Vector3<f64>,
     via: Vector3<f64>,
+    /// The working finger laid along a face (the opening's thumb): the face's outward normal.
+    /// At each turn the pose is moved along it until the finger's lowest link stands
+    /// [`THUMB_GAP_M`] off the box: a link's cross-section is not round, so how far it reaches
+    /// below the fingertip's axis depends on the turn.
+    stand_off: Option<Vector3<f64>>,
 }
 
 /// The opening area's flap in the world ([`preshape_config::OpeningArea::flap`]).
@@ -641,8 +649,9 @@ impl Sequencer {
             hc.mode = if matches!(self.state, State::Failed) { CommandMode::Hold } else { CommandMode::Position } as u32;
             hc.joint_position_rad = self.q[h];
             hc.base_target = pose_from_iso(&self.base[h]);
-            // The holding hand braces while the other presses on the box.
-            let brace = h == LEFT && matches!(self.state, State::Work { .. }) && self.torque[h] > 0.0;
+            // The holding hand braces from the moment it holds the box alone: the other lets go
+            // (the box's weight comes onto it), then presses on the box.
+            let brace = h == LEFT && matches!(self.state, State::Release { .. } | State::Work { .. }) && self.torque[h] > 0.0;
             hc.max_torque_nm = if brace { self.torque[h].max(self.options.brace_torque_nm) } else { self.torque[h] };
         }
         self.step()
@@ -959,17 +968,18 @@ impl Sequencer {
     fn turn_query<'q>(&self, tool: Tool, q: &'q [f64; NQ], w: &World<'_>) -> TurnQuery<'q> {
         let (c, n) = w.area;
         match tool {
-            Tool::Crush => TurnQuery { tool, q, tip: c + n * 0.03, pointing: -n, about: n, via: n * 0.10 },
+            Tool::Crush => TurnQuery { tool, q, tip: c + n * 0.03, pointing: -n, about: n, via: n * 0.10, stand_off: None },
             Tool::Open => {
                 let f = self.flap(&w.box_pose);
                 let depth = f.width_m - HOOK_DEPTH_M.min(0.5 * f.width_m);
                 TurnQuery {
                     tool,
                     q,
-                    tip: f.hinge + f.along * depth + f.normal * (self.thumb_half_thickness_m + 0.0025),
+                    tip: f.hinge + f.along * depth + f.normal * (self.thumb_half_thickness_m + THUMB_GAP_M),
                     pointing: -f.along,
                     about: f.along,
                     via: f.along * 0.05 + f.normal * 0.004,
+                    stand_off: Some(f.normal),
                 }
             }
         }
@@ -1044,10 +1054,18 @@ impl Sequencer {
         let turn = k.div_ceil(2) as f64 * if k.is_multiple_of(2) { -1.0 } else { 1.0 } * core::f64::consts::PI / 6.0;
         let from = nalgebra::UnitQuaternion::from_axis_angle(&axis, turn) * self.base[RIGHT].rotation;
         let finger = t.tool.finger();
-        let pre = match t.tool {
+        let mut pre = match t.tool {
             Tool::Crush => model.place_fingertip(&mut self.scratch, &from, t.q, finger, &t.tip, &t.pointing),
             Tool::Open => model.align_fingertip(&mut self.scratch, &from, t.q, finger, &t.tip, &t.pointing),
         };
+        if let Some(n) = t.stand_off {
+            model.forward(&pre, t.q, &mut self.scratch);
+            self.scratch_shapes.update(model, &self.scratch);
+            let gap = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[..1], None).0[Group::Thumb.index()];
+            if gap.is_finite() {
+                pre.translation.vector += n * (THUMB_GAP_M - gap);
+            }
+        }
         let via = Isometry3::from_parts(Translation3::from(pre.translation.vector + t.via), pre.rotation);
         let mut clear = f64::INFINITY;
         for pose in [&pre, &via] {
@@ -1178,6 +1196,9 @@ impl Sequencer {
 
 /// The thickness of the planner's crushed flap, m (the card's, with a margin).
 const FLAP_SLAB_M: f64 = 0.004;
+
+/// How far the opening's thumb, laid along the face, stands off it, m.
+const THUMB_GAP_M: f64 = 0.0025;
 
 /// How far in from the crushed flap's free edge the thumb tip goes under it, m.
 const HOOK_DEPTH_M: f64 = 0.025;

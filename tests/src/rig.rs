@@ -203,7 +203,17 @@ pub fn run_sequence_on<B: Backend>(
                 .iter()
                 .filter_map(|o| cuboid_contact(&bx.pose, &bx.shape, &o.pose, &o.shape, 1.0).map(|c| c.dist))
                 .fold(f64::INFINITY, f64::min);
-            line += &format!(" lag R {:.3} L {:.3} box-obstacles {box_to_obstacles:.3}", lag(RIGHT), lag(LEFT));
+            let turn_lag = |h: usize| match (iso_from_pose(&cmd.hands[h].base_target), iso_from_pose(&f.bases.poses[h])) {
+                (Some(a), Some(b)) => a.rotation.angle_to(&b.rotation).to_degrees(),
+                _ => f64::NAN,
+            };
+            line += &format!(
+                " lag R {:.3} {:.1} deg L {:.3} {:.1} deg box-obstacles {box_to_obstacles:.3}",
+                lag(RIGHT),
+                turn_lag(RIGHT),
+                lag(LEFT),
+                turn_lag(LEFT)
+            );
             // Where the box sits in the left hand's base frame (mm, and its turn, degrees): a box
             // slipping out of the holding hand shows here before the hand loses it.
             if let (Some(b), Some(l)) = (iso_from_pose(&f.objects.box_pose), iso_from_pose(&f.bases.poses[LEFT])) {
@@ -211,16 +221,27 @@ pub fn run_sequence_on<B: Backend>(
                 let p = rel.translation.vector * 1e3;
                 line += &format!(" box-in-L [{:.1} {:.1} {:.1}] {:.1} deg", p.x, p.y, p.z, rel.rotation.angle().to_degrees());
             }
-            // Each hand's links within a millimetre of the box, with their distance (mm).
-            for h in [RIGHT, LEFT] {
-                let sh = &now[h];
-                line += &format!(" touching{h} [");
+            // Links within a centimetre of the box, with their distance (mm): each hand as
+            // measured, and the right hand as commanded (a command that runs into the box shows
+            // here before the hand touches it).
+            let near_box = |h: usize, sh: &HandShapes| {
+                let mut s = String::new();
                 for k in 0..sh.links.len() {
-                    if let Some(c) = cuboid_contact(&sh.parry_poses[k], &sh.cuboids[k], &bx.pose, &bx.shape, 0.001) {
-                        line += &format!(" {}:{:.1}", setup.hands[h].links()[sh.links[k]].name, c.dist * 1e3);
+                    if let Some(c) = cuboid_contact(&sh.parry_poses[k], &sh.cuboids[k], &bx.pose, &bx.shape, 0.01) {
+                        s += &format!(" {}:{:.1}", setup.hands[h].links()[sh.links[k]].name, c.dist * 1e3);
                     }
                 }
-                line += " ]";
+                s
+            };
+            for h in [RIGHT, LEFT] {
+                line += &format!(" touching{h} [{} ]", near_box(h, &now[h]));
+            }
+            if let Some(b) = iso_from_pose(&cmd.hands[RIGHT].base_target) {
+                let mut fr = setup.hands[RIGHT].new_frames();
+                setup.hands[RIGHT].forward(&b, &cmd.hands[RIGHT].joint_position_rad, &mut fr);
+                let mut sh = HandShapes::new(&setup.hands[RIGHT]);
+                sh.update(&setup.hands[RIGHT], &fr);
+                line += &format!(" commanded0 [{} ]", near_box(RIGHT, &sh));
             }
             for h in [RIGHT, LEFT] {
                 let c = f.joints.hands[h].contact_groups;
