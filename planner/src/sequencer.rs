@@ -697,7 +697,14 @@ impl Sequencer {
             }
         }
         // Lost for a settle window, not for one report (contacts come and go for a step or two).
-        let lost = matches!(step, Step::Crush | Step::Open | Step::Done) && !w.held_by(LEFT);
+        // (In the release, once the right hand has let go: until then the box is reported held by
+        // the right hand.)
+        let alone = match step {
+            Step::Release => w.contacts(RIGHT) == 0,
+            Step::Crush | Step::Open | Step::Done => true,
+            _ => false,
+        };
+        let lost = alone && !w.held_by(LEFT);
         self.left_lost_s = if lost { self.left_lost_s + w.dt } else { 0.0 };
         if self.left_lost_s >= self.options.settle_s {
             return self.fail(step, "the left hand lost the box".to_owned());
@@ -855,7 +862,7 @@ impl Sequencer {
     /// and the opening are judged by what the camera sees). True once it is, or when turning
     /// further would bring the left hand within 1 cm of the table, an obstacle or the right hand,
     /// or the box within 2 cm of the table: then it is as presented as it can be. No allocation
-    /// (scratch kinematics).
+    /// (scratch kinematics). It waits while the right hand is within 2 cm of the box.
     fn present_face(&mut self, w: &World<'_>) -> bool {
         let (c, n) = w.area;
         let Some(to_cam) = (Point3::from(self.camera) - c).try_normalize(1e-9) else { return true };
@@ -870,6 +877,12 @@ impl Sequencer {
         let turn = nalgebra::UnitQuaternion::from_axis_angle(&axis, excess.min(self.options.present_speed_rad_s * w.dt));
         let centre = w.box_pose.translation.vector;
         let delta = Isometry3::from_parts(Translation3::from(centre - turn * centre), turn);
+        // Not into the right hand that is backing off: wait until it is 2 cm clear of the box.
+        let turned = [Obstacle::new(&w.box_size, &(delta * w.box_pose))];
+        let right = crate::distance::GroupDistances::measure(&self.shapes[RIGHT], &turned, None);
+        if right.0.iter().any(|&x| x < 0.02) {
+            return false;
+        }
         let left = &self.models[LEFT];
         left.forward(&(delta * self.base[LEFT]), &self.q[LEFT], &mut self.scratch_left.0);
         self.scratch_left.1.update(left, &self.scratch_left.0);
