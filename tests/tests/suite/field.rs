@@ -139,6 +139,36 @@ fn place_on_the_way(setup: &preshape_config::Setup, goal: &GraspGoal, place: imp
     ob
 }
 
+/// The preshape's slide onto the object starts only once the hand is turned as its approach point
+/// says (`waypoint_tolerance_rad`): a hand that arrives at the approach point still turning would
+/// swing its fingertips by centimetres on the way in. Started at the approach point turned 0.6 rad
+/// away, the motion stays in its approach until the commanded base has turned to within the
+/// tolerance, then goes on.
+#[test]
+fn the_preshape_starts_only_once_the_hand_is_turned_as_planned() {
+    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+    let model = &setup.hands[RIGHT];
+    let goal = preshape_goal(&setup);
+    let tolerance = setup.config.planner.motion.waypoint_tolerance_rad;
+    let start = Isometry3::from_parts(goal.via.translation, UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.6) * goal.via.rotation);
+    let mut m = GraspMotion::new(model, FieldOptions::default(), start, goal.q, goal).with_options(&setup.config.planner.motion);
+    let obstacles = scene_obstacles(&setup, &[]);
+    let mut approach_ticks = 0;
+    for _ in 0..5_000 {
+        let turned = m.base.rotation.angle_to(&goal.via.rotation);
+        let st = m.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3);
+        if st.phase != Phase::Approach {
+            assert!(turned < tolerance, "went on to {:?} still {turned:.3} rad from the approach point's turn", st.phase);
+            break;
+        }
+        approach_ticks += 1;
+    }
+    assert_ne!(m.phase(), Phase::Approach, "never left the approach point");
+    // At the field's turning speed, 0.6 rad take most of a second.
+    let min_s = (0.6 - tolerance) / FieldOptions::default().max_base_angular_speed_rad_s;
+    assert!(approach_ticks as f64 * 1e-3 >= 0.9 * min_s, "left the approach after {approach_ticks} ticks, before it could have turned");
+}
+
 #[test]
 fn the_hand_goes_around_a_second_box_beside_the_target() {
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
