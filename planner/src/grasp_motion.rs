@@ -125,10 +125,18 @@ pub struct GraspMotion {
     escape_out: Option<Vector3<f64>>,
     /// Joint torque limit of the grasp stage for the bridge, N m (0: the bridge's default).
     pub max_torque_nm: f64,
-    /// Whether the influences are fitted to the goal (on the first tick; the goal then keeps its
-    /// pose relative to the object).
+    /// Whether the influences are fitted to the goal (on the first tick, and again once the goal
+    /// has followed its object by [`REFIT_AFTER_M`]: the object moved, what lies around the goal
+    /// did not).
     fitted: bool,
+    /// How far the goal has followed its object since the influences were fitted, m.
+    followed_m: f64,
 }
+
+/// The goal refits its influences after following its object this far, m: a box that creeps in the
+/// other hand carries the goal toward that hand, and an influence fitted where the hand was would
+/// hold the hand short of its goal.
+const REFIT_AFTER_M: f64 = 0.002;
 
 /// How far a grasp's command may run ahead of the measured hand (see [`GraspMotion::limit_lead`]).
 #[derive(Debug, Clone, Copy)]
@@ -177,6 +185,7 @@ impl GraspMotion {
             escape_out: None,
             max_torque_nm: 0.0,
             fitted: false,
+            followed_m: 0.0,
         }
     }
 
@@ -273,6 +282,10 @@ impl GraspMotion {
     /// relative to the moving box and the field only corrects what is left.
     pub fn follow(&mut self, delta: &Isometry3<f64>) {
         self.goal = self.goal.moved(delta);
+        self.followed_m += delta.translation.vector.norm();
+        if self.followed_m > REFIT_AFTER_M {
+            self.fitted = false;
+        }
         for w in self.escape.iter_mut().flatten() {
             *w = delta * *w;
         }
@@ -335,6 +348,7 @@ impl GraspMotion {
             self.shapes.update(model, &self.frames);
             self.field.fit_influence(&self.shapes, obstacles, targets.clone());
             self.fitted = true;
+            self.followed_m = 0.0;
         }
         model.forward(&self.base, &self.q, &mut self.frames);
         self.shapes.update(model, &self.frames);
