@@ -358,8 +358,8 @@ struct TurnQuery<'a> {
     pointing: Vector3<f64>,
     about: Vector3<f64>,
     via: Vector3<f64>,
-    /// The working finger laid along a face (the opening's thumb): the face's outward normal.
-    /// At each turn the pose is moved along it until the finger's lowest link stands
+    /// The thumb laid along a face (the opening's): the face's outward normal. At each turn the
+    /// pose is moved along it until the thumb's lowest link stands
     /// [`THUMB_GAP_M`] off the box: a link's cross-section is not round, so how far it reaches
     /// below the fingertip's axis depends on the turn.
     stand_off: Option<Vector3<f64>>,
@@ -792,10 +792,8 @@ impl Sequencer {
     /// thumb and fingers are on the box.
     fn regrasp(&mut self, w: &World<'_>) -> State {
         // The left hand's goal keeps its place on the box, should the box move in the right hand.
-        let moved = w.box_pose * self.goal_box.inverse();
-        if moved.translation.vector.norm() > 1e-5 || moved.rotation.angle() > 1e-5 {
+        if let Some(moved) = self.box_moved(&w.box_pose) {
             self.motions[LEFT].follow(&moved);
-            self.goal_box = w.box_pose;
         }
         let phase = self.drive_grasp(LEFT, w);
         if phase == Some(Phase::Grasp) && self.settled(w.thumb_and_fingers(LEFT), w.dt) {
@@ -856,6 +854,27 @@ impl Sequencer {
         State::Release { from }
     }
 
+    /// How the box moved since [`Self::goal_box`], when it moved by more than 10 um or 10 urad
+    /// (then `goal_box` becomes `box_pose`; smaller motions add up until they do).
+    fn box_moved(&mut self, box_pose: &Isometry3<f64>) -> Option<Isometry3<f64>> {
+        let moved = box_pose * self.goal_box.inverse();
+        let at_all = moved.translation.vector.norm() > 1e-5 || moved.rotation.angle() > 1e-5;
+        if at_all {
+            self.goal_box = *box_pose;
+        }
+        at_all.then_some(moved)
+    }
+
+    /// How close the left hand at `base` (joints `q`) comes to `fixed` and the right hand as
+    /// measured, m. No allocation (scratch kinematics).
+    fn left_clearance(&mut self, base: &Isometry3<f64>, q: &[f64; NQ], fixed: &[Obstacle]) -> f64 {
+        let left = &self.models[LEFT];
+        left.forward(base, q, &mut self.scratch_left.0);
+        self.scratch_left.1.update(left, &self.scratch_left.0);
+        let d = crate::distance::GroupDistances::measure(&self.scratch_left.1, fixed, Some(&self.shapes[RIGHT]));
+        d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b))
+    }
+
     /// One tick of the left hand turning the box it holds alone about the box's centre, at most
     /// at `present_speed_rad_s`, until the opening area's normal is within `present_within_rad` of
     /// the way to the camera (a box turns in a fingertip grasp as it is handed over, and the crush
@@ -883,13 +902,11 @@ impl Sequencer {
         if right.0.iter().any(|&x| x < 0.02) {
             return false;
         }
-        let left = &self.models[LEFT];
-        left.forward(&(delta * self.base[LEFT]), &self.q[LEFT], &mut self.scratch_left.0);
-        self.scratch_left.1.update(left, &self.scratch_left.0);
-        let d = crate::distance::GroupDistances::measure(&self.scratch_left.1, w.fixed, Some(&self.shapes[RIGHT]));
+        let (at, q) = (delta * self.base[LEFT], self.q[LEFT]);
+        let clearance = self.left_clearance(&at, &q, w.fixed);
         let table_top = w.fixed.first().map_or(f64::NEG_INFINITY, |t| t.center.z + t.shape.half_extents.z);
         let box_low = lowest_z(&(delta * w.box_pose), &(w.box_size * 0.5));
-        if d.0.iter().any(|&x| x < 0.01) || box_low < table_top + 0.02 {
+        if clearance < 0.01 || box_low < table_top + 0.02 {
             return true;
         }
         self.motions[LEFT].follow(&delta);
@@ -1038,11 +1055,7 @@ impl Sequencer {
     /// The left hand's grasp was planned beside the right hand's planned grasp; checks it beside
     /// the right hand where it is. No allocation, except the failure's message.
     fn left_clear_of_right(&mut self, goal: &GraspGoal) -> Result<(), String> {
-        let left = &self.models[LEFT];
-        left.forward(&goal.base, &goal.q, &mut self.scratch_left.0);
-        self.scratch_left.1.update(left, &self.scratch_left.0);
-        let d = crate::distance::GroupDistances::measure(&self.scratch_left.1, &[], Some(&self.shapes[RIGHT]));
-        let closest = d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        let closest = self.left_clearance(&goal.base, &goal.q, &[]);
         if closest < 0.01 {
             return Err(format!("the left hand's grasp would come within {:.1} mm of the right hand", closest * 1e3));
         }
@@ -1103,8 +1116,9 @@ impl Sequencer {
         let dt = w.dt;
         // The approach's goal, and the lifting hand, keep their place on the box as it moves in
         // the left hand (the press does not: it pushes the box, and its depth is the command's).
-        let moved = w.box_pose * self.goal_box.inverse();
-        if matches!(work, Work::Approach | Work::Lift) && (moved.translation.vector.norm() > 1e-5 || moved.rotation.angle() > 1e-5) {
+        if let Some(moved) = self.box_moved(&w.box_pose)
+            && matches!(work, Work::Approach | Work::Lift)
+        {
             self.motions[RIGHT].follow(&moved);
             if work == Work::Lift {
                 self.base[RIGHT] = moved * self.base[RIGHT];
