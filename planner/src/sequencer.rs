@@ -1124,7 +1124,6 @@ impl Sequencer {
                 self.base[RIGHT] = moved * self.base[RIGHT];
             }
         }
-        self.goal_box = w.box_pose;
         match work {
             Work::Choosing => {
                 let q = tool.joints(&self.models[RIGHT]);
