@@ -194,26 +194,17 @@ pub fn run_sequence_on<B: Backend>(
                 min(D::measure(&shapes[1], &[table], None)),
                 min(D::measure(&shapes[1], &[], Some(&shapes[0]))),
             );
-            // How far each hand's base lags its command, and the box's nearest obstacle.
+            // How far each hand's base lags its command (m, and its turn in degrees), and the box's nearest obstacle.
             let lag = |h: usize| match (iso_from_pose(&cmd.hands[h].base_target), iso_from_pose(&f.bases.poses[h])) {
-                (Some(a), Some(b)) => (a.translation.vector - b.translation.vector).norm(),
-                _ => f64::NAN,
+                (Some(a), Some(b)) => ((a.translation.vector - b.translation.vector).norm(), a.rotation.angle_to(&b.rotation).to_degrees()),
+                _ => (f64::NAN, f64::NAN),
             };
             let box_to_obstacles = fixed[1..]
                 .iter()
                 .filter_map(|o| cuboid_contact(&bx.pose, &bx.shape, &o.pose, &o.shape, 1.0).map(|c| c.dist))
                 .fold(f64::INFINITY, f64::min);
-            let turn_lag = |h: usize| match (iso_from_pose(&cmd.hands[h].base_target), iso_from_pose(&f.bases.poses[h])) {
-                (Some(a), Some(b)) => a.rotation.angle_to(&b.rotation).to_degrees(),
-                _ => f64::NAN,
-            };
-            line += &format!(
-                " lag R {:.3} {:.1} deg L {:.3} {:.1} deg box-obstacles {box_to_obstacles:.3}",
-                lag(RIGHT),
-                turn_lag(RIGHT),
-                lag(LEFT),
-                turn_lag(LEFT)
-            );
+            let (r, l) = (lag(RIGHT), lag(LEFT));
+            line += &format!(" lag R {:.3} {:.1} deg L {:.3} {:.1} deg box-obstacles {box_to_obstacles:.3}", r.0, r.1, l.0, l.1);
             // Where the box sits in the left hand's base frame (mm, and its turn, degrees): a box
             // slipping out of the holding hand shows here before the hand loses it.
             if let (Some(b), Some(l)) = (iso_from_pose(&f.objects.box_pose), iso_from_pose(&f.bases.poses[LEFT])) {
