@@ -552,7 +552,9 @@ impl Sim {
             let js = &mut out.joints.hands[h];
             js.position_rad = hand.q;
             js.velocity_rad_s = hand.qd;
-            js.torque_nm = hand.torque;
+            // On the wire, what each joint exerts on its link (closing positive): against the
+            // contacts' load.
+            js.torque_nm = hand.torque.map(|t| -t);
             js.contact_groups = hand.contact_groups;
             js.valid = 1;
             out.bases.poses[h] = pose_from_iso(&hand.base);
@@ -679,6 +681,15 @@ mod tests {
         assert!(hand.position_rad[6] < 1.25, "index flexion {} went through the box", hand.position_rad[6]);
         let max_tau = hand.torque_nm.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         assert!(max_tau > 0.5 && max_tau < 12.0, "contact torque {max_tau}");
+        // The wire's sign: a joint that presses a finger closed onto the box exerts a positive torque.
+        let model = &setup.hands[RIGHT];
+        let strongest = *model
+            .actuated()
+            .iter()
+            .max_by(|&&a, &&b| model.coupled_torque(&hand.torque_nm, a).abs().total_cmp(&model.coupled_torque(&hand.torque_nm, b).abs()))
+            .expect("a hand has actuated joints");
+        let tau = model.coupled_torque(&hand.torque_nm, strongest);
+        assert!(tau > 0.0, "{} presses the box with {tau} N m: closing is positive", model.joints()[strongest].name);
         // Lift: the box follows the hand.
         let lifted = Isometry3::translation(0.0, 0.0, 0.08) * base;
         let f = run(&mut sim, &command(RIGHT, &hand.position_rad, &lifted), &mut t, 2000);

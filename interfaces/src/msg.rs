@@ -104,7 +104,9 @@ pub struct HandJointState {
     pub position_rad: [f64; JOINTS_PER_HAND],
     /// Joint speeds, rad/s.
     pub velocity_rad_s: [f64; JOINTS_PER_HAND],
-    /// Measured joint torques, N m (the SAH's strain gauges; the simulator reports contact torques).
+    /// Measured joint torques, N m: what each joint exerts on its link, positive in the joint's
+    /// positive direction (closing a finger). The SAH's strain gauges; the embedded simulator
+    /// reports what holds its contacts' load, MuJoCo its servos' torques.
     pub torque_nm: [f64; JOINTS_PER_HAND],
     /// Bit `i` set: a link of motion group `i` (0 palm, 1 thumb, 2 other fingers) touches something.
     pub contact_groups: u32,
