@@ -59,7 +59,13 @@ pub fn scene(setup: &Setup) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "<mujoco model=\"preshape\">");
     let _ = writeln!(s, "  <compiler angle=\"radian\" autolimits=\"true\"/>");
-    let _ = writeln!(s, "  <option timestep=\"{}\" integrator=\"implicitfast\" cone=\"pyramidal\" impratio=\"5\"/>", mj.timestep_s);
+    let _ = writeln!(
+        s,
+        "  <option timestep=\"{}\" integrator=\"implicitfast\" cone=\"{}\" impratio=\"{}\"/>",
+        mj.timestep_s,
+        mj.friction_cone.mjcf_name(),
+        mj.impratio
+    );
     // For pictures only (`picture`): the offscreen buffer, a sky and a lit table.
     let _ = writeln!(s, "  <visual><global offwidth=\"1280\" offheight=\"960\"/><headlight ambient=\"0.3 0.3 0.3\"/></visual>");
     let _ = writeln!(

@@ -644,6 +644,14 @@ pub struct Mujoco {
     /// Torsional friction of every contact, m (the torque a contact resists per newton of normal
     /// force: a soft pad's contact patch).
     pub torsional_friction_m: f64,
+    /// MuJoCo's friction cone: `elliptic` (Coulomb's cone) or `pyramidal` (its linear
+    /// approximation, cheaper per step).
+    pub friction_cone: FrictionCone,
+    /// Ratio of frictional to normal constraint impedance (MuJoCo's `impratio`): MuJoCo's contacts
+    /// are soft, and a contact inside its friction cone still slides, less the higher this is
+    /// (MuJoCo advises values above 1 with elliptic cones). The friction coefficient, the force
+    /// at which a contact does slide, is unchanged by it.
+    pub impratio: f64,
     /// Total normal contact force on the opening area's flap that breaks its perforation, N.
     pub crush_force_n: f64,
     /// The flap counts as open beyond this hinge angle, rad.
@@ -653,6 +661,24 @@ pub struct Mujoco {
     pub flap_damping_nm_s_rad: f64,
     /// The torn card's spring toward `scene.box.crushed_flap_rad` once crushed, N m/rad.
     pub flap_stiffness_nm_rad: f64,
+}
+
+/// `[bridge.mujoco] friction_cone`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FrictionCone {
+    Elliptic,
+    Pyramidal,
+}
+
+impl FrictionCone {
+    /// The name MuJoCo's `<option cone=...>` takes.
+    pub fn mjcf_name(self) -> &'static str {
+        match self {
+            Self::Elliptic => "elliptic",
+            Self::Pyramidal => "pyramidal",
+        }
+    }
 }
 
 impl Default for Mujoco {
@@ -675,6 +701,8 @@ impl Default for Mujoco {
             box_mass_kg: 0.15,
             friction: 1.0,
             torsional_friction_m: 0.01,
+            friction_cone: FrictionCone::Pyramidal,
+            impratio: 5.0,
             crush_force_n: 6.0,
             open_angle_rad: 1.2,
             flap_mass_kg: 0.005,

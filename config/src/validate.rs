@@ -290,6 +290,7 @@ impl Config {
             ("bridge.mujoco.box_mass_kg", mj.box_mass_kg),
             ("bridge.mujoco.friction", mj.friction),
             ("bridge.mujoco.torsional_friction_m", mj.torsional_friction_m),
+            ("bridge.mujoco.impratio", mj.impratio),
             ("bridge.mujoco.crush_force_n", mj.crush_force_n),
             ("bridge.mujoco.flap_mass_kg", mj.flap_mass_kg),
         ] {
