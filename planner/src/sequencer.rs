@@ -44,6 +44,10 @@ use crate::worker::{PlanningWorker, RegraspRequest};
 /// of the camera search, m.
 pub const SEARCH_FLOOR_CLEARANCE_M: f64 = 0.04;
 
+/// A releasing hand whose back-off ends with a link this near the box (the box turned onto it as
+/// it let go) backs off again, m.
+const RELEASE_CLEAR_M: f64 = 0.002;
+
 /// The steps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Step {
@@ -838,6 +842,11 @@ impl Sequencer {
         let st = m.tick(&self.models[RIGHT], &self.obstacles, 0..0, Contact::None, false, w.dt);
         self.status[RIGHT] = Some(st);
         (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
+        // At its goal but still on the box (the box turned onto the hand as it let go): back off
+        // again from where it is.
+        if st.phase == Phase::Done && st.field.min_distance_m.iter().any(|d| *d <= RELEASE_CLEAR_M) {
+            self.active[RIGHT] = false;
+        }
         // Clear: at its goal, or half way there with no link within the field's influence of
         // anything (an obstacle may keep it from the goal itself).
         let start = from.unwrap_or(self.base[RIGHT].translation.vector);
