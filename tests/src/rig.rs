@@ -234,6 +234,16 @@ pub fn run_sequence_on<B: Backend>(
                 sh.update(&setup.hands[RIGHT], &fr);
                 line += &format!(" commanded0 [{} ]", near_box(RIGHT, &sh));
             }
+            // The left hand's joints (deg) as measured and as commanded, and their torques (N m):
+            // a grasp that closes on and on, or one finger that yields, shows here.
+            let deg = |v: &[f64]| v.iter().map(|x| format!("{:.0}", x.to_degrees())).collect::<Vec<_>>().join(" ");
+            let lj = &f.joints.hands[LEFT];
+            line += &format!(
+                " qL [{}] cmdL [{}] tauL [{}]",
+                deg(&lj.position_rad),
+                deg(&cmd.hands[LEFT].joint_position_rad),
+                lj.torque_nm.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" ")
+            );
             for h in [RIGHT, LEFT] {
                 let c = f.joints.hands[h].contact_groups;
                 match seq.motion_status(h) {
