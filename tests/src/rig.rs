@@ -236,13 +236,14 @@ pub fn run_sequence_on<B: Backend>(
             }
             // The left hand's joints (deg) as measured and as commanded, and their torques (N m):
             // a grasp that closes on and on, or one finger that yields, shows here.
-            let deg = |v: &[f64]| v.iter().map(|x| format!("{:.0}", x.to_degrees())).collect::<Vec<_>>().join(" ");
-            let lj = &f.joints.hands[LEFT];
+            let list =
+                |v: &[f64], scale: f64, digits: usize| v.iter().map(|x| format!("{:.*}", digits, x * scale)).collect::<Vec<_>>().join(" ");
+            let (lj, deg) = (&f.joints.hands[LEFT], 180.0 / std::f64::consts::PI);
             line += &format!(
                 " qL [{}] cmdL [{}] tauL [{}]",
-                deg(&lj.position_rad),
-                deg(&cmd.hands[LEFT].joint_position_rad),
-                lj.torque_nm.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" ")
+                list(&lj.position_rad, deg, 0),
+                list(&cmd.hands[LEFT].joint_position_rad, deg, 0),
+                list(&lj.torque_nm, 1.0, 2)
             );
             for h in [RIGHT, LEFT] {
                 let c = f.joints.hands[h].contact_groups;
