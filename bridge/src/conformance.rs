@@ -308,6 +308,7 @@ fn poisoned() -> StateFrame {
         js.position_rad = [SENTINEL_F64; NQ];
         js.velocity_rad_s = [SENTINEL_F64; NQ];
         js.torque_nm = [SENTINEL_F64; NQ];
+        js.fingertip_force_n = [[SENTINEL_F64; 3]; preshape_interfaces::FINGERS];
         js.contact_groups = SENTINEL_U32;
         js.valid = SENTINEL_U32;
     }
@@ -349,6 +350,9 @@ fn fields(f: &StateFrame, mut each: impl FnMut(String, Value)) {
         floats(&format!("joints.hands[{h}].position_rad"), &js.position_rad, &mut each);
         floats(&format!("joints.hands[{h}].velocity_rad_s"), &js.velocity_rad_s, &mut each);
         floats(&format!("joints.hands[{h}].torque_nm"), &js.torque_nm, &mut each);
+        for (finger, force) in preshape_interfaces::FINGER_NAMES.iter().zip(&js.fingertip_force_n) {
+            floats(&format!("joints.hands[{h}].fingertip_force_n[{finger}]"), force, &mut each);
+        }
         each(format!("joints.hands[{h}].contact_groups"), Value::U32(js.contact_groups));
         each(format!("joints.hands[{h}].valid"), Value::U32(js.valid));
     }

@@ -35,6 +35,7 @@ pub mod mujoco;
 pub mod picture;
 pub mod runner;
 pub mod safety;
+pub mod sensing;
 pub mod sim;
 
 pub use backend::{Backend, StateFrame};

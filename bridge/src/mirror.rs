@@ -117,6 +117,7 @@ impl Backend for Mirror {
             js.position_rad = hand.q;
             js.velocity_rad_s = hand.qd;
             js.torque_nm = [0.0; NQ];
+            js.fingertip_force_n = [[0.0; 3]; preshape_interfaces::FINGERS];
             js.contact_groups = 0;
             js.valid = 1;
             out.bases.poses[h] = pose_from_iso(&hand.base);

@@ -19,7 +19,9 @@
 //! began. Nothing but contacts and friction holds the box.
 //!
 //! It reports joint angles and speeds, the servo's torque at each actuated joint (the coupled
-//! joints report 0: the SAH measures torque at its three actuated joints per finger), the bases'
+//! joints report 0: the SAH measures torque at its three actuated joints per finger), each
+//! fingertip sensor's force (the contact forces on the finger's distal link, in its fingertip
+//! site's frame), both with `[bridge.sensor_noise]` added ([`crate::sensing`]), the bases'
 //! poses and twists, the box's pose and twist, and, as a simulator's truth for tests: the contact
 //! groups of each hand's links in contact, which hand holds the box (its thumb and its other
 //! links push on the box from opposing sides), whether the box touches the table, and what the
@@ -30,9 +32,9 @@ use mujoco_rs::prelude::*;
 use mujoco_rs::wrappers::mj_data::MjData;
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use preshape_config::Setup;
-use preshape_interfaces::{BaseKind, Command, HANDS};
+use preshape_interfaces::{BaseKind, Command, FINGERS, HANDS};
 use preshape_model::wire::{pose_from_iso, twist};
-use preshape_model::{Group, HandModel, LinkJoint, NQ};
+use preshape_model::{Finger, Group, HandModel, LinkJoint, NQ};
 
 /// The references move at this fraction of the speed limits (the servo's tracking stays within
 /// them).
@@ -40,6 +42,7 @@ const REFERENCE_SPEED: f64 = 0.8;
 
 use crate::backend::{Backend, CameraView, StateFrame, position_target};
 use crate::mjcf::{self, names};
+use crate::sensing::SensorNoise;
 use crate::sim::Opening;
 
 /// What the MuJoCo backend can fail with.
@@ -92,6 +95,9 @@ struct MjHand {
     /// Last step's servo torques (wire order) and the groups in contact.
     torque: [f64; NQ],
     contact_groups: u32,
+    /// The site of each fingertip frame, and the contact force on each fingertip (world), N.
+    tip_site: [usize; FINGERS],
+    tip_force: [Vector3<f64>; FINGERS],
 }
 
 /// The MuJoCo world.
@@ -100,6 +106,8 @@ pub struct Mujoco {
     settings: preshape_config::Mujoco,
     hands: [MjHand; HANDS],
     owners: Vec<Owner>,
+    /// Per geom: the hand and finger whose fingertip sensor it carries (its distal link).
+    sensor_of: Vec<Option<(usize, usize)>>,
     box_qpos: usize,
     box_dof: usize,
     box_size: [f64; 3],
@@ -119,6 +127,7 @@ pub struct Mujoco {
     last_ns: u64,
     held_by: i32,
     on_table: bool,
+    noise: SensorNoise,
 }
 
 impl std::fmt::Debug for Mujoco {
@@ -204,12 +213,19 @@ impl Mujoco {
         let flap_geom = id(m, MjtObjBase::mjOBJ_GEOM, "geom", names::FLAP)?;
         owners[box_geom] = Owner::Box;
         owners[flap_geom] = Owner::Flap;
-        let hand = |h: usize, owners: &mut Vec<Owner>| -> Result<MjHand, MujocoError> {
+        let mut sensor_of = vec![None; m.ffi().ngeom as usize];
+        let hand = |h: usize, owners: &mut Vec<Owner>, sensor_of: &mut Vec<Option<(usize, usize)>>| -> Result<MjHand, MujocoError> {
             let model = setup.hands[h].clone();
             let slots = HandSlots::find(m, &model)?;
             let links = model.links();
             for &k in model.collision_links() {
-                owners[id(m, MjtObjBase::mjOBJ_GEOM, "geom", &links[k].name)?] = Owner::Hand(h, links[k].group);
+                let g = id(m, MjtObjBase::mjOBJ_GEOM, "geom", &links[k].name)?;
+                owners[g] = Owner::Hand(h, links[k].group);
+                sensor_of[g] = Finger::ALL.iter().position(|&f| links[model.tip_link(f)].parent == Some(k)).map(|f| (h, f));
+            }
+            let mut tip_site = [0; FINGERS];
+            for (f, site) in Finger::ALL.iter().zip(&mut tip_site) {
+                *site = id(m, MjtObjBase::mjOBJ_SITE, "site", &links[model.tip_link(*f)].name)?;
             }
             let base = setup.config.hands.iter()[h].1.base_pose.to_isometry();
             let q = model.open();
@@ -230,10 +246,12 @@ impl Mujoco {
                 holding: true,
                 torque: [0.0; NQ],
                 contact_groups: 0,
+                tip_site,
+                tip_force: [Vector3::zeros(); FINGERS],
                 model,
             })
         };
-        let hands = [hand(0, &mut owners)?, hand(1, &mut owners)?];
+        let hands = [hand(0, &mut owners, &mut sensor_of)?, hand(1, &mut owners, &mut sensor_of)?];
         let BoxSlots { box_qpos, box_dof, flap_qpos, flap_lock } = BoxSlots::find(m)?;
         let area = setup.config.scene.box_.opening_area();
         let data = MjData::new(Box::new(model));
@@ -242,6 +260,7 @@ impl Mujoco {
             settings: setup.config.bridge.mujoco,
             hands,
             owners,
+            sensor_of,
             box_qpos,
             box_dof,
             box_size: setup.config.scene.box_.size_m,
@@ -258,6 +277,7 @@ impl Mujoco {
             last_ns: 0,
             held_by: -1,
             on_table: true,
+            noise: SensorNoise::new(&setup.config.bridge.sensor_noise),
         };
         me.reset();
         Ok(me)
@@ -441,11 +461,24 @@ impl Mujoco {
         // contacts with the box or the flap.
         let mut push = [[Vector3::zeros(); 2]; HANDS];
         let mut on_table = false;
+        for hand in &mut self.hands {
+            hand.tip_force = [Vector3::zeros(); FINGERS];
+        }
         for i in 0..self.data.ncon() as usize {
             let c = &self.data.contact()[i];
             let (a, b) = (self.owners[c.geom[0] as usize], self.owners[c.geom[1] as usize]);
             let n = Vector3::new(c.frame[0], c.frame[1], c.frame[2]);
-            let force = self.data.contact_force(i)[0];
+            let f6 = self.data.contact_force(i);
+            let force = f6[0];
+            // The force geom 1 exerts on geom 2 (the normal points from 1 to 2), world.
+            let on_second = n * f6[0]
+                + Vector3::new(c.frame[3], c.frame[4], c.frame[5]) * f6[1]
+                + Vector3::new(c.frame[6], c.frame[7], c.frame[8]) * f6[2];
+            for (geom, sign) in [(c.geom[0] as usize, -1.0), (c.geom[1] as usize, 1.0)] {
+                if let Some((h, f)) = self.sensor_of[geom] {
+                    self.hands[h].tip_force[f] += on_second * sign;
+                }
+            }
             for (me, other, sign) in [(a, b, 1.0), (b, a, -1.0)] {
                 match (me, other) {
                     (Owner::Hand(h, g), other) => {
@@ -506,6 +539,12 @@ impl Mujoco {
                 }
             }
             js.torque_nm = hand.torque;
+            let sites = self.data.site_xmat();
+            for ((site, f), out) in hand.tip_site.iter().zip(&hand.tip_force).zip(&mut js.fingertip_force_n) {
+                // Row-major: world = R local.
+                let r = nalgebra::Matrix3::from_row_slice(&sites[*site]);
+                *out = (r.transpose() * f).into();
+            }
             js.contact_groups = hand.contact_groups;
             js.valid = 1;
             let pose = pose_at(qpos, hand.slots.base_qpos);
@@ -582,6 +621,7 @@ impl Backend for Mujoco {
             self.step()?;
         }
         self.fill(out);
+        self.noise.apply(&mut out.joints);
         Ok(())
     }
 

@@ -29,6 +29,11 @@
 //! - A fixed **camera** (`[scene.camera]`) reports the opening area only while it sees it: the
 //!   area's centre inside the view cone and range, the face turned toward the camera, and no hand
 //!   link in the line of sight (as the paper's texture-based detector would).
+//! - **Sensors**: each joint's torque is what holds its links' contact load (stiffness times
+//!   depth, through the link Jacobians), each fingertip sensor the contact force on its distal
+//!   link in the fingertip frame; both with `[bridge.sensor_noise]` added
+//!   ([`crate::sensing`]). The box is weightless here, as its motion is kinematic. `held_by`,
+//!   `on_table` and `contact_groups` are the simulator's truth, for tests.
 //!
 //! # Real-time
 //! After [`Sim::new`], [`Backend::read_state`] and [`Backend::write_command`] do not allocate.
@@ -38,7 +43,9 @@
 use nalgebra::Point3;
 use nalgebra::{Isometry3, SMatrix, Vector3};
 use preshape_config::{FlapEdge, OpeningArea, Setup};
-use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, JOINTS_PER_HAND, opening_state};
+use preshape_interfaces::{BaseKind, Command, CommandMode, FINGERS, HANDS, JOINTS_PER_HAND, opening_state};
+
+use crate::sensing::SensorNoise;
 use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, lowest_z, segment_blocked, to_pose};
 use preshape_model::motion::{lag_joints_toward, lag_pose_toward};
 use preshape_model::parry::shape::Cuboid;
@@ -88,6 +95,11 @@ struct SimHand {
     torque: [f64; NQ],
     contact_groups: u32,
     box_contacts: Vec<Option<LinkContact>>,
+    /// Per collision shape, the finger ([`Finger`] index) whose fingertip sensor it carries: the
+    /// distal link, parent of the fingertip frame.
+    sensor_of: Vec<Option<usize>>,
+    /// Contact force on each fingertip (world), N.
+    tip_force: [Vector3<f64>; FINGERS],
 }
 
 /// State of the opening area (the wire's [`preshape_interfaces::opening_state`]).
@@ -146,6 +158,8 @@ pub struct Sim {
     /// The hand whose thumb holds the crushed flap, and where (box frame) it took hold.
     /// How far the crushed flap stands out of its face, rad.
     flap_angle: f64,
+    /// What the sensors add to the reported torques and fingertip forces.
+    noise: SensorNoise,
 }
 
 impl Sim {
@@ -161,6 +175,11 @@ impl Sim {
             let mut shapes = HandShapes::new(&model);
             shapes.update(&model, &frames);
             let n = shapes.links.len();
+            let sensor_of = shapes
+                .links
+                .iter()
+                .map(|&l| Finger::ALL.iter().position(|&f| model.links()[model.tip_link(f)].parent == Some(l)))
+                .collect();
             SimHand {
                 frames,
                 shapes,
@@ -176,6 +195,8 @@ impl Sim {
                 torque: [0.0; NQ],
                 contact_groups: 0,
                 box_contacts: vec![None; n],
+                sensor_of,
+                tip_force: [Vector3::zeros(); FINGERS],
                 model,
             }
         };
@@ -219,6 +240,7 @@ impl Sim {
             crush_force: c.bridge.sim.crush_force_n,
             open_angle: c.bridge.sim.open_angle_rad,
             flap_angle: c.scene.box_.crushed_flap_rad,
+            noise: SensorNoise::new(&c.bridge.sensor_noise),
         }
     }
 
@@ -353,6 +375,7 @@ impl Sim {
         let opening_force = &mut self.opening_force;
         let hand = &mut self.hands[h];
         hand.torque = [0.0; NQ];
+        hand.tip_force = [Vector3::zeros(); FINGERS];
         hand.contact_groups = 0;
         for k in 0..hand.shapes.links.len() {
             let (pose, shape) = (&hand.shapes.parry_poses[k], &hand.shapes.cuboids[k]);
@@ -392,6 +415,9 @@ impl Sim {
                     }
                     // Force on the link: pushed back along -n.
                     let f = -n * (stiffness * depth);
+                    if let Some(finger) = hand.sensor_of[k] {
+                        hand.tip_force[finger] += f;
+                    }
                     hand.model.point_jacobian(&hand.frames, link, &p, jac);
                     for i in 0..NQ {
                         hand.torque[i] += jac.fixed_view::<3, 1>(0, 6 + i).dot(&f);
@@ -555,6 +581,11 @@ impl Sim {
             // On the wire, what each joint exerts on its link (closing positive): against the
             // contacts' load.
             js.torque_nm = hand.torque.map(|t| -t);
+            // What each fingertip sensor measures, in its fingertip frame.
+            for (f, out) in Finger::ALL.iter().zip(&mut js.fingertip_force_n) {
+                let to_tip = hand.frames.links[hand.model.tip_link(*f)].rotation.inverse();
+                *out = (to_tip * hand.tip_force[*f as usize]).into();
+            }
             js.contact_groups = hand.contact_groups;
             js.valid = 1;
             out.bases.poses[h] = pose_from_iso(&hand.base);
@@ -585,6 +616,7 @@ impl Backend for Sim {
         clock.advance_to(now_ns, |dt| self.step(dt))?;
         self.clock = clock;
         self.fill(out);
+        self.noise.apply(&mut out.joints);
         Ok(())
     }
 
@@ -611,6 +643,7 @@ mod tests {
     use nalgebra::Translation3;
     use preshape_config::{DEFAULT_CONFIG, Setup};
     use preshape_interfaces::{LEFT, RIGHT};
+    use preshape_model::wire::iso_from_pose;
 
     /// Edits of the default scene: a small box in front of the right hand, the hand placed to
     /// grasp it.
@@ -690,6 +723,15 @@ mod tests {
             .expect("a hand has actuated joints");
         let tau = model.coupled_torque(&hand.torque_nm, strongest);
         assert!(tau > 0.0, "{} presses the box with {tau} N m: closing is positive", model.joints()[strongest].name);
+        // The fingertip sensors feel the squeeze: the thumb's and at least one other finger's,
+        // in opposite directions (world).
+        let mut frames = model.new_frames();
+        model.forward(&iso_from_pose(&f.bases.poses[RIGHT]).expect("pose"), &hand.position_rad, &mut frames);
+        let world = |k: usize| frames.links[model.tip_link(Finger::ALL[k])].rotation * Vector3::from(hand.fingertip_force_n[k]);
+        let thumb = world(0);
+        assert!(thumb.norm() > 1.0, "the thumb's fingertip feels {:.2} N", thumb.norm());
+        let opposed = (1..FINGERS).map(world).filter(|f| f.norm() > 1.0).any(|f| f.dot(&thumb) < 0.0);
+        assert!(opposed, "no finger presses against the thumb: {:?}", hand.fingertip_force_n);
         // Lift: the box follows the hand.
         let lifted = Isometry3::translation(0.0, 0.0, 0.08) * base;
         let f = run(&mut sim, &command(RIGHT, &hand.position_rad, &lifted), &mut t, 2000);
@@ -707,6 +749,9 @@ mod tests {
         assert_eq!(sim.held_by(), None);
         assert_eq!(f.objects.on_table, 1);
         assert!((sim.box_pose().translation.vector.z - box0.translation.vector.z).abs() < 1e-9);
+        // Let go: the fingertips feel nothing but their sensors' noise.
+        let felt = f.joints.hands[RIGHT].fingertip_force_n.iter().map(|v| Vector3::from(*v).norm()).fold(0.0, f64::max);
+        assert!(felt < 0.5, "an open hand's fingertip feels {felt:.2} N");
     }
 
     #[test]

@@ -524,6 +524,10 @@ pub struct Bridge {
     /// `[bridge.mujoco]`: the MuJoCo backend.
     #[serde(default)]
     pub mujoco: Mujoco,
+    /// `[bridge.sensor_noise]`: what the simulating backends (sim, mujoco) add to the joint torques
+    /// and fingertip forces they report.
+    #[serde(default)]
+    pub sensor_noise: SensorNoise,
     /// `[bridge.custom.<name>]`: settings of backends outside this repository, one table each,
     /// read by their bridge with [`Setup::custom_backend_settings`].
     #[serde(default)]
@@ -663,6 +667,46 @@ pub struct Mujoco {
     pub flap_stiffness_nm_rad: f64,
 }
 
+/// `[bridge.sensor_noise]`: a simulated hand's sensors are not perfect. Each channel (a joint's
+/// torque, one axis of a fingertip force) reports the truth plus a constant bias, drawn once per
+/// channel uniformly within `±bias`, plus white Gaussian noise of the given standard deviation on
+/// every sample. Real hardware brings its own; the embedded simulator and MuJoCo add this.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorNoise {
+    /// Joint torques: standard deviation and bias bound, N m.
+    pub torque_sd_nm: f64,
+    pub torque_bias_nm: f64,
+    /// Fingertip forces, per axis: standard deviation and bias bound, N.
+    pub force_sd_n: f64,
+    pub force_bias_n: f64,
+    /// Seed of the noise (a run is repeatable).
+    pub seed: u64,
+}
+
+impl SensorNoise {
+    /// No noise at all.
+    pub const NONE: Self = Self { torque_sd_nm: 0.0, torque_bias_nm: 0.0, force_sd_n: 0.0, force_bias_n: 0.0, seed: 1 };
+
+    /// This noise with every amount scaled by `k`.
+    pub fn scaled(self, k: f64) -> Self {
+        Self {
+            torque_sd_nm: self.torque_sd_nm * k,
+            torque_bias_nm: self.torque_bias_nm * k,
+            force_sd_n: self.force_sd_n * k,
+            force_bias_n: self.force_bias_n * k,
+            seed: self.seed,
+        }
+    }
+}
+
+impl Default for SensorNoise {
+    /// About what the SAH's strain gauges and fingertip sensors show at rest.
+    fn default() -> Self {
+        Self { torque_sd_nm: 0.02, torque_bias_nm: 0.02, force_sd_n: 0.05, force_bias_n: 0.05, seed: 1 }
+    }
+}
+
 /// `[bridge.mujoco] friction_cone`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -747,6 +791,8 @@ pub struct Planner {
     pub search: tunables::SearchOptions,
     #[serde(default)]
     pub sequencer: tunables::SequencerOptions,
+    #[serde(default)]
+    pub sensing: tunables::SensingOptions,
 }
 
 fn default_procedure() -> PathBuf {
@@ -770,6 +816,7 @@ impl Default for Planner {
             preshape: Default::default(),
             search: Default::default(),
             sequencer: Default::default(),
+            sensing: Default::default(),
         }
     }
 }

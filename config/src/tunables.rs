@@ -186,6 +186,29 @@ impl Default for SearchOptions {
     }
 }
 
+/// `[planner.sensing]`: how the planner's estimator reads contact and holding from what a robot
+/// senses: joint angles and torques, fingertip forces, the camera's box pose.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensingOptions {
+    /// A motion group within this distance of a known body (the box where the camera sees it, the
+    /// table, an obstacle, the other hand), its links placed by the measured joints, touches it, m.
+    pub touch_m: f64,
+    /// Force and torque evidence counts for a group within this distance of a known body (the
+    /// camera's and the kinematics' error), m.
+    pub sense_radius_m: f64,
+    /// A fingertip presses when its sensor's force exceeds this, N.
+    pub press_force_n: f64,
+    /// A finger presses when its flexing joints exert more than this toward closing, N m.
+    pub press_torque_nm: f64,
+}
+
+impl Default for SensingOptions {
+    fn default() -> Self {
+        Self { touch_m: 1e-3, sense_radius_m: 0.01, press_force_n: 0.5, press_torque_nm: 0.3 }
+    }
+}
+
 /// `[planner.sequencer]`: the box opening's steps.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -202,6 +225,10 @@ pub struct SequencerOptions {
     pub press_speed_m_s: f64,
     /// Deepest the crush presses past the face before it gives up, m.
     pub max_press_m: f64,
+    /// The crush backs off to look once its fingertip feels this force, N: the hand hides the
+    /// area it presses from the camera, so the press stops on what it feels (more than the card's
+    /// perforation takes) and the camera judges the crush when the hand is out of its view.
+    pub crush_feel_n: f64,
     /// How far the thumb tip lifts the crushed flap along its circle about the hinge before the
     /// opening gives up, rad (the tip starts a little off the face).
     pub max_lift_rad: f64,
@@ -232,6 +259,7 @@ impl Default for SequencerOptions {
             brace_torque_nm: 2.4,
             press_speed_m_s: 0.02,
             max_press_m: 0.03,
+            crush_feel_n: 8.0,
             max_lift_rad: 1.8,
             settle_s: 0.2,
             back_off_m: 0.12,

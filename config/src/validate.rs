@@ -146,6 +146,7 @@ impl Check<'_> {
             ("brace_torque_nm", q.brace_torque_nm),
             ("press_speed_m_s", q.press_speed_m_s),
             ("max_press_m", q.max_press_m),
+            ("crush_feel_n", q.crush_feel_n),
             ("max_lift_rad", q.max_lift_rad),
             ("settle_s", q.settle_s),
             ("back_off_m", q.back_off_m),
@@ -155,6 +156,18 @@ impl Check<'_> {
             ("max_lead_rad", q.max_lead_rad),
         ] {
             self.positive(&format!("planner.sequencer.{key}"), v)?;
+        }
+        let sn = &p.sensing;
+        for (key, v) in [
+            ("touch_m", sn.touch_m),
+            ("sense_radius_m", sn.sense_radius_m),
+            ("press_force_n", sn.press_force_n),
+            ("press_torque_nm", sn.press_torque_nm),
+        ] {
+            self.positive(&format!("planner.sensing.{key}"), v)?;
+        }
+        if sn.sense_radius_m < sn.touch_m {
+            return Err(self.fail("planner.sensing.sense_radius_m", sn.sense_radius_m, "must be at least planner.sensing.touch_m"));
         }
         let t = &q.timeouts;
         for (key, v) in [
@@ -270,6 +283,15 @@ impl Config {
         c.positive("bridge.sim.contact_stiffness_n_m", sim.contact_stiffness_n_m)?;
         c.positive("bridge.sim.crush_force_n", sim.crush_force_n)?;
         c.open_angle("bridge.sim.open_angle_rad", sim.open_angle_rad, self.scene.box_.crushed_flap_rad)?;
+        let n = &self.bridge.sensor_noise;
+        for (key, v) in [
+            ("torque_sd_nm", n.torque_sd_nm),
+            ("torque_bias_nm", n.torque_bias_nm),
+            ("force_sd_n", n.force_sd_n),
+            ("force_bias_n", n.force_bias_n),
+        ] {
+            c.in_range(&format!("bridge.sensor_noise.{key}"), v, 0.0, 100.0)?;
+        }
         let mirror = &self.bridge.mirror;
         c.in_range("bridge.mirror.joint_time_constant_s", mirror.joint_time_constant_s, 0.0, 10.0)?;
         c.in_range("bridge.mirror.base_time_constant_s", mirror.base_time_constant_s, 0.0, 10.0)?;

@@ -8,7 +8,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the payload layouts below; bumped on any change of a field, size or meaning.
-pub const LAYOUT_VERSION: u32 = 1;
+pub const LAYOUT_VERSION: u32 = 2;
 /// Hands per robot: index 0 is the right hand, 1 the left.
 pub const HANDS: usize = 2;
 /// Index of the right hand in every per-hand array.
@@ -20,6 +20,11 @@ pub const LEFT: usize = 1;
 pub const JOINTS_PER_HAND: usize = 17;
 /// Motion groups of a hand, as in the paper's section IV: palm, thumb, other fingers.
 pub const GROUPS: usize = 3;
+/// Fingers of a hand with a fingertip force sensor, in wire order: thumb, index, middle, ring
+/// (the order of their joints in [`JOINT_NAMES`]).
+pub const FINGERS: usize = 4;
+/// The finger names of [`HandJointState::fingertip_force_n`]'s rows.
+pub const FINGER_NAMES: [&str; FINGERS] = ["thumb", "index", "middle", "ring"];
 
 /// The wire joint order of one hand (also the joint names of the shipped URDFs, without the
 /// `right_`/`left_` prefix).
@@ -108,7 +113,13 @@ pub struct HandJointState {
     /// positive direction (closing a finger). The SAH's strain gauges; the embedded simulator
     /// reports what holds its contacts' load, MuJoCo its servos' torques.
     pub torque_nm: [f64; JOINTS_PER_HAND],
-    /// Bit `i` set: a link of motion group `i` (0 palm, 1 thumb, 2 other fingers) touches something.
+    /// The force the world exerts on each fingertip ([`FINGER_NAMES`] order), N, in the frame of
+    /// the finger's distal link (the child link of its `*_dip_joint`), as the SAH's fingertip
+    /// sensors measure it; zero where nothing touches.
+    pub fingertip_force_n: [[f64; 3]; FINGERS],
+    /// Simulator truth, for tests and monitors (the planner never decides on it): bit `i` set, a
+    /// link of motion group `i` (0 palm, 1 thumb, 2 other fingers) touches something. A real
+    /// hand reports 0.
     pub contact_groups: u32,
     /// 1 when this hand is present and its values are meaningful, 0 otherwise.
     pub valid: u32,
@@ -120,6 +131,7 @@ impl Default for HandJointState {
             position_rad: [0.0; JOINTS_PER_HAND],
             velocity_rad_s: [0.0; JOINTS_PER_HAND],
             torque_nm: [0.0; JOINTS_PER_HAND],
+            fingertip_force_n: [[0.0; 3]; FINGERS],
             contact_groups: 0,
             valid: 0,
         }
@@ -128,7 +140,7 @@ impl Default for HandJointState {
 
 /// Service `state/joints`, bridge -> planner, once per bridge cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("preshape::JointStates::v1")]
+#[type_name("preshape::JointStates::v2")]
 #[repr(C)]
 pub struct JointStates {
     pub header: Header,
@@ -200,9 +212,10 @@ pub struct ObjectPoses {
     pub box_twist: Twist,
     /// Full edge lengths of the box along its own x, y, z axes, m.
     pub box_size_m: [f64; 3],
-    /// Hand holding the box with opposing contacts: 0 right, 1 left, -1 none.
+    /// Simulator truth, for tests and monitors (the planner never decides on it): the hand
+    /// holding the box with opposing contacts, 0 right, 1 left, -1 none (a real robot reports -1).
     pub held_by: i32,
-    /// 1 while the box rests on the table.
+    /// Simulator truth like `held_by`: 1 while the box rests on the table.
     pub on_table: u32,
     pub camera: CameraReport,
 }
@@ -384,8 +397,8 @@ const _: () = {
     assert!(size_of::<Header>() == 24 && align_of::<Header>() == 8);
     assert!(size_of::<Pose>() == 56);
     assert!(size_of::<Twist>() == 48);
-    assert!(size_of::<HandJointState>() == 416);
-    assert!(size_of::<JointStates>() == 856);
+    assert!(size_of::<HandJointState>() == 512);
+    assert!(size_of::<JointStates>() == 1048);
     assert!(size_of::<HandBasePoses>() == 240);
     assert!(size_of::<CameraReport>() == 40);
     assert!(size_of::<ObjectPoses>() == 200);

@@ -20,10 +20,12 @@ fn joint_states() {
     assert_eq!(offset_of!(HandJointState, position_rad), 0);
     assert_eq!(offset_of!(HandJointState, velocity_rad_s), 136);
     assert_eq!(offset_of!(HandJointState, torque_nm), 272);
-    assert_eq!(offset_of!(HandJointState, contact_groups), 408);
-    assert_eq!(offset_of!(HandJointState, valid), 412);
+    assert_eq!(offset_of!(HandJointState, fingertip_force_n), 408);
+    assert_eq!(offset_of!(HandJointState, contact_groups), 504);
+    assert_eq!(offset_of!(HandJointState, valid), 508);
+    assert_eq!(size_of::<HandJointState>(), 512);
     assert_eq!((offset_of!(JointStates, header), offset_of!(JointStates, hands)), (0, 24));
-    assert_eq!((size_of::<JointStates>(), align_of::<JointStates>()), (856, 8));
+    assert_eq!((size_of::<JointStates>(), align_of::<JointStates>()), (1048, 8));
 }
 
 #[test]

@@ -63,10 +63,12 @@ struct GraspMode {
     torque_nm: f64,
     /// The preshape was reached (the closing has started).
     reached: bool,
-    /// Thumb and fingers (or palm) touch the object while closing.
+    /// The hand holds the object while closing (as sensed: thumb against fingers or palm).
     grasped: bool,
     /// The box pose the goal was last placed for: the goal follows the observed box.
     box_pose: nalgebra::Isometry3<f64>,
+    /// What the hand senses: the closing's desired collision and "grasped" read it.
+    estimator: crate::sensing::Estimator,
 }
 
 /// The world as the planner measures it each tick: both hands' kinematics and collision boxes,
@@ -129,6 +131,7 @@ impl GraspMode {
             reached: false,
             grasped: false,
             box_pose: c.scene.box_pose(),
+            estimator: crate::sensing::Estimator::new(setup, c.planner.sensing),
         }))
     }
 
@@ -162,7 +165,8 @@ impl GraspMode {
         if !self.started {
             return TickReport::default();
         }
-        let thumb = js.contact_groups & (1 << preshape_model::Group::Thumb.index()) != 0;
+        let sensed = self.estimator.update(&joints.hands, &bases.poses, objects, &world.obstacles[1..]).hands[0];
+        let thumb = sensed.touches(preshape_model::Group::Thumb);
         world.field_obstacles.clear();
         world.field_obstacles.extend_from_slice(&world.obstacles);
         let left = &world.shapes[1];
@@ -176,8 +180,7 @@ impl GraspMode {
         let st = self.motion.drive_grasp(&world.models[0], &world.field_obstacles, None, thumb, self.torque_nm, dt);
         self.escapes = st.escapes;
         self.reached |= st.phase == Phase::Done;
-        let others = js.contact_groups & !(1 << preshape_model::Group::Thumb.index()) != 0;
-        self.grasped = st.phase == Phase::Grasp && thumb && others;
+        self.grasped = st.phase == Phase::Grasp && sensed.holds;
         let hc = &mut cmd.hands[0];
         hc.mode = preshape_interfaces::CommandMode::Position as u32;
         hc.joint_position_rad = self.motion.q;

@@ -22,21 +22,35 @@ pub struct Obstacle {
     /// Centre and bounding radius for the range check.
     pub center: Vector3<f64>,
     pub radius: f64,
+    /// World to the cuboid's frame, and its half extents: the exact lower bound of
+    /// [`Obstacle::lower_bound`].
+    pub to_local: Isometry3<f64>,
+    pub half: Vector3<f64>,
 }
 
 impl Obstacle {
     pub fn new(size: &Vector3<f64>, pose: &Isometry3<f64>) -> Self {
-        Self { shape: cuboid(size), pose: to_pose(pose), center: pose.translation.vector, radius: 0.5 * size.norm() }
+        Self::placed(cuboid(size), pose)
+    }
+
+    fn placed(shape: Cuboid, pose: &Isometry3<f64>) -> Self {
+        let half = Vector3::new(shape.half_extents.x, shape.half_extents.y, shape.half_extents.z);
+        Self { shape, pose: to_pose(pose), center: pose.translation.vector, radius: half.norm(), to_local: pose.inverse(), half }
+    }
+
+    /// A lower bound of the distance from this cuboid to anything inside the sphere of radius
+    /// `r` about `c` (world): the distance from `c` to the cuboid, less `r` (negative when `c`
+    /// is inside). Never above the true distance, and tighter than the bounding spheres' for a
+    /// long or flat cuboid (the table): the culling of a distance query.
+    pub fn lower_bound(&self, c: &Vector3<f64>, r: f64) -> f64 {
+        let p = self.to_local * nalgebra::Point3::from(*c);
+        let outside = (p.coords.abs() - self.half).map(|x| x.max(0.0));
+        outside.norm() - r
     }
 
     /// Collision box `k` of a hand, as an obstacle for the other hand.
     pub fn of_link(shapes: &HandShapes, k: usize) -> Self {
-        Self {
-            shape: shapes.cuboids[k],
-            pose: shapes.parry_poses[k],
-            center: shapes.poses[k].translation.vector,
-            radius: shapes.cuboids[k].half_extents.length(),
-        }
+        Self::placed(shapes.cuboids[k], &shapes.poses[k])
     }
 }
 
@@ -59,27 +73,33 @@ impl GroupDistances {
     /// the group's minimum found so far (exact: a pair that cannot beat the minimum cannot change
     /// it).
     pub fn measure(hand: &HandShapes, obstacles: &[Obstacle], other: Option<&HandShapes>) -> Self {
+        Self::measure_within(hand, obstacles, other, RANGE_M)
+    }
+
+    /// [`Self::measure`] out to `range_m` instead of [`RANGE_M`]: a group with nothing within it
+    /// reports `f64::INFINITY` (a short range culls most pairs: the sensing's contact check).
+    pub fn measure_within(hand: &HandShapes, obstacles: &[Obstacle], other: Option<&HandShapes>, range_m: f64) -> Self {
         let mut d = [f64::INFINITY; GROUPS];
         for k in 0..hand.links.len() {
             let g = hand.groups[k].index();
             let c = hand.poses[k].translation.vector;
             let r = hand.cuboids[k].half_extents.length();
             for o in obstacles {
-                if (c - o.center).norm() - r - o.radius > RANGE_M.min(d[g]) {
+                if o.lower_bound(&c, r) > range_m.min(d[g]) {
                     continue;
                 }
-                if let Some(c) = cuboid_contact(&hand.parry_poses[k], &hand.cuboids[k], &o.pose, &o.shape, RANGE_M) {
+                if let Some(c) = cuboid_contact(&hand.parry_poses[k], &hand.cuboids[k], &o.pose, &o.shape, range_m) {
                     d[g] = d[g].min(c.dist);
                 }
             }
             if let Some(other) = other {
                 for j in 0..other.links.len() {
                     let rj = other.cuboids[j].half_extents.length();
-                    if (c - other.poses[j].translation.vector).norm() - r - rj > RANGE_M.min(d[g]) {
+                    if (c - other.poses[j].translation.vector).norm() - r - rj > range_m.min(d[g]) {
                         continue;
                     }
                     if let Some(c) =
-                        cuboid_contact(&hand.parry_poses[k], &hand.cuboids[k], &other.parry_poses[j], &other.cuboids[j], RANGE_M)
+                        cuboid_contact(&hand.parry_poses[k], &hand.cuboids[k], &other.parry_poses[j], &other.cuboids[j], range_m)
                     {
                         d[g] = d[g].min(c.dist);
                     }

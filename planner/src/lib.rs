@@ -43,6 +43,7 @@ pub mod distance;
 pub mod grasp_motion;
 pub mod reach;
 pub mod search;
+pub mod sensing;
 pub mod sequencer;
 pub mod vector_field;
 pub mod worker;

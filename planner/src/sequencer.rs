@@ -26,6 +26,7 @@
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use preshape_config::Setup;
+use crate::sensing::{Estimate, Estimator};
 use preshape_interfaces::{Command, CommandMode, HANDS, HandBasePoses, JointStates, LEFT, ObjectPoses, RIGHT, opening_state};
 use preshape_model::geometry::{HandShapes, from_vector, lowest_z};
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
@@ -161,6 +162,9 @@ enum Work {
     /// its circle about the flap's hinge and lifts the flap open (open: the paper's "rotating the
     /// right hand pinching the opened area").
     Lift,
+    /// After a full lift the camera has not seen open (the lifting hand hides the flap): the hand
+    /// moves away from the face and out of the camera's line of sight, for the camera to judge.
+    Withdraw,
 }
 
 /// The index of a joint in the wire order, at compile time (a name not on the wire does not
@@ -334,20 +338,24 @@ struct World<'a> {
     area: (Point3<f64>, Vector3<f64>),
     /// What does not move: the table, then the scene's obstacles.
     fixed: &'a [Obstacle],
+    /// What the planner senses (never the simulator's truth).
+    est: Estimate,
     dt: f64,
 }
 
 impl World<'_> {
+    /// The groups of hand `h` that touch something.
     fn contacts(&self, h: usize) -> u32 {
-        self.obs.joints.hands[h].contact_groups
+        self.est.hands[h].touching
     }
 
     fn thumb_and_fingers(&self, h: usize) -> bool {
         self.contacts(h) & (1 << Group::Thumb.index()) != 0 && self.contacts(h) & (1 << Group::Fingers.index()) != 0
     }
 
-    fn held_by(&self, h: usize) -> bool {
-        self.obs.objects.held_by == h as i32
+    /// Whether hand `h` holds the box.
+    fn holds(&self, h: usize) -> bool {
+        self.est.hands[h].holds
     }
 }
 
@@ -422,6 +430,13 @@ pub struct Sequencer {
     /// Makes the regrasp plan after the search, off the control thread.
     worker: PlanningWorker,
     options: SequencerOptions,
+    /// The senses: every decision on contact, holding and the opening reads its estimate.
+    estimator: Estimator,
+    /// The crush ended on what its fingertip felt (`felt_n`, N), not yet on what the camera saw.
+    crush_felt: bool,
+    felt_n: f64,
+    /// Where the right hand withdraws after the lift (unit, world).
+    withdraw_dir: Vector3<f64>,
     state: State,
     step_s: f64,
     settled_s: f64,
@@ -543,7 +558,16 @@ impl Sequencer {
             camera: c.scene.camera.position_m,
             search_options: c.planner.search,
             status: [None; HANDS],
+            estimator: Estimator::new(setup, c.planner.sensing),
+            crush_felt: false,
+            felt_n: 0.0,
+            withdraw_dir: Vector3::zeros(),
         })
+    }
+
+    /// What the planner senses this tick: contacts, holding, the opening's state.
+    pub fn estimate(&self) -> &Estimate {
+        self.estimator.estimate()
     }
 
     pub fn step(&self) -> Step {
@@ -629,7 +653,8 @@ impl Sequencer {
     pub fn tick(&mut self, obs: &Observed<'_>, fixed: &[Obstacle], dt: f64, cmd: &mut Command) -> Step {
         let Some(box_pose) = iso_from_pose(&obs.objects.box_pose) else { return self.step() };
         self.measure(obs);
-        let w = World { obs, box_pose, box_size: Vector3::from(obs.objects.box_size_m), area: self.opening_area(&box_pose), fixed, dt };
+        let est = *self.estimator.update(&obs.joints.hands, &obs.bases.poses, obs.objects, fixed);
+        let w = World { obs, box_pose, box_size: Vector3::from(obs.objects.box_size_m), area: self.opening_area(&box_pose), fixed, est, dt };
         self.step_s += dt;
         let step = self.step();
         let state = std::mem::replace(&mut self.state, State::Failed);
@@ -708,7 +733,7 @@ impl Sequencer {
             Step::Crush | Step::Open | Step::Done => true,
             _ => false,
         };
-        let lost = alone && !w.held_by(LEFT);
+        let lost = alone && !w.holds(LEFT);
         self.left_lost_s = if lost { self.left_lost_s + w.dt } else { 0.0 };
         if self.left_lost_s >= self.options.settle_s {
             return self.fail(step, "the left hand lost the box".to_owned());
@@ -719,7 +744,7 @@ impl Sequencer {
     /// Step 1: to the planned grasp and closed; on to the search once the right hand holds the box.
     fn grasp(&mut self, w: &World<'_>) -> State {
         let phase = self.drive_grasp(RIGHT, w);
-        if phase == Some(Phase::Grasp) && self.settled(w.held_by(RIGHT), w.dt) {
+        if phase == Some(Phase::Grasp) && self.settled(w.holds(RIGHT), w.dt) {
             let camera = Point3::from(self.camera);
             let search = CameraSearch::new(self.base[RIGHT], w.box_pose, &w.box_size, &camera, self.search_options);
             self.active[RIGHT] = false;
@@ -772,7 +797,7 @@ impl Sequencer {
             }
         }
         // Lost for a settle window, not for one report: contacts come and go for a step or two.
-        if self.settled(!w.held_by(RIGHT), dt) {
+        if self.settled(!w.holds(RIGHT), dt) {
             return self.fail(Step::Search, "the box left the right hand".to_owned());
         }
         State::Search { search, views_raised, awaiting_plan }
@@ -855,7 +880,7 @@ impl Sequencer {
         let right_off = w.contacts(RIGHT) == 0;
         // Once the right hand has let go, the left hand turns the opening area back to the camera.
         let presented = right_off && self.present_face(w);
-        let clear = w.held_by(LEFT) && right_off && presented && (matches!(st.phase, Phase::Preshape | Phase::Done) || gone);
+        let clear = w.holds(LEFT) && right_off && presented && (matches!(st.phase, Phase::Preshape | Phase::Done) || gone);
         if self.settled(clear, w.dt) && self.step_s > 1.5 {
             self.active[RIGHT] = false;
             return self.enter(State::work(Tool::Crush));
@@ -988,7 +1013,7 @@ impl Sequencer {
     /// crushed: turned `scene.box.crushed_flap_rad` out of its face (what the crush leaves; a thin
     /// slab, [`FLAP_SLAB_M`]). The fingers that curl out of the thumb's way keep clear of it.
     fn standing_flap(&self, tool: Tool, w: &World<'_>) -> Option<Obstacle> {
-        (tool == Tool::Open && w.obs.objects.camera.opening_state == opening_state::CRUSHED)
+        (tool == Tool::Open && (w.est.opening_state == opening_state::CRUSHED || (self.crush_felt && w.est.opening_state < opening_state::OPEN)))
             .then(|| self.flap(&w.box_pose).standing(self.box_config.crushed_flap_rad, FLAP_SLAB_M))
     }
 
@@ -1121,6 +1146,9 @@ impl Sequencer {
     /// the thumb (open).
     fn work_on_opening(&mut self, state: State, w: &World<'_>) -> State {
         let State::Work { tool, mut work, mut progress, mut turns_tried, mut best_turn } = state else { return state };
+        if let Some(why) = self.crush_unconfirmed(tool, w) {
+            return self.fail(tool.step(), why);
+        }
         let (_, n) = w.area;
         let dt = w.dt;
         // The approach's goal, and the lifting hand, keep their place on the box as it moves in
@@ -1182,7 +1210,11 @@ impl Sequencer {
                 self.base[RIGHT].translation.vector -= n * step;
                 progress += step;
                 self.torque[RIGHT] = tool.torque_nm(&self.options);
-                if w.obs.objects.camera.opening_state >= opening_state::CRUSHED {
+                // The hand hides the area it presses: the press stops on what its fingertip
+                // feels (or on the camera, where it still sees), then backs off for the camera.
+                let felt = w.est.hands[RIGHT].tip_force_n[tool.finger() as usize];
+                if w.est.opening_state >= opening_state::CRUSHED || felt >= self.options.crush_feel_n {
+                    self.felt_n = felt;
                     work = Work::Retreat;
                     progress = 0.0;
                 } else if progress > 0.03 + self.options.max_press_m {
@@ -1192,24 +1224,67 @@ impl Sequencer {
             Work::Retreat => {
                 self.base[RIGHT].translation.vector += n * (0.1 * dt);
                 progress += 0.1 * dt;
-                if progress >= 0.05 {
+                if progress >= RETREAT_M {
+                    // Crushed as the camera saw it, or as the fingertip felt it: the camera,
+                    // which the pressing hand blocked, judges it once the hand is out of its view
+                    // (see `crush_unconfirmed`).
+                    self.crush_felt = w.est.opening_state < opening_state::CRUSHED;
                     self.active[RIGHT] = false;
                     return self.enter(State::work(Tool::Open));
                 }
             }
             Work::Lift => {
-                if w.obs.objects.camera.opening_state == opening_state::OPEN {
+                if w.est.opening_state == opening_state::OPEN {
                     return self.enter(State::Done);
                 }
                 if progress >= self.options.max_lift_rad {
-                    let why =
-                        format!("the flap did not open after the thumb lifted it {:.0} degrees about its hinge", progress.to_degrees());
+                    work = Work::Withdraw;
+                    progress = 0.0;
+                    self.withdraw_dir = self.out_of_sight(w);
+                } else {
+                    progress += self.lift_flap(w);
+                }
+            }
+            Work::Withdraw => {
+                if w.est.opening_state == opening_state::OPEN {
+                    return self.enter(State::Done);
+                }
+                if progress >= WITHDRAW_M {
+                    let why = format!(
+                        "the camera did not see the flap open after the thumb lifted it {:.0} degrees about its hinge and the hand withdrew {:.0} mm",
+                        self.options.max_lift_rad.to_degrees(),
+                        WITHDRAW_M * 1e3
+                    );
                     return self.fail(Step::Open, why);
                 }
-                progress += self.lift_flap(w);
+                let step = 0.1 * dt;
+                self.base[RIGHT].translation.vector += self.withdraw_dir * step;
+                progress += step;
             }
         }
         State::Work { tool, work, progress, turns_tried, best_turn }
+    }
+
+    /// The way out for the right hand after the lift: away from the opening face, and across the
+    /// camera's line of sight to the area, on the side the hand already is.
+    fn out_of_sight(&self, w: &World<'_>) -> Vector3<f64> {
+        let (c, n) = w.area;
+        let ray = (Point3::from(self.camera) - c).try_normalize(1e-9).unwrap_or(n);
+        let off = self.measured_base[RIGHT].translation.vector - c.coords;
+        let across = (off - ray * off.dot(&ray)).try_normalize(1e-9).unwrap_or_else(|| n.cross(&ray).try_normalize(1e-9).unwrap_or(n));
+        (n + across).try_normalize(1e-9).unwrap_or(n)
+    }
+
+    /// A crush that ended on what its fingertip felt is confirmed by the camera once it sees the
+    /// area again (the estimate turns crushed); seen still intact, the opening fails.
+    fn crush_unconfirmed(&mut self, tool: Tool, w: &World<'_>) -> Option<String> {
+        if w.est.opening_state >= opening_state::CRUSHED {
+            self.crush_felt = false;
+        }
+        let cam = &w.obs.objects.camera;
+        (tool == Tool::Open && self.crush_felt && cam.opening_visible == 1 && cam.opening_state == opening_state::INTACT).then(|| {
+            format!("the crush pressed until its fingertip felt {:.1} N, but the camera sees the opening area intact", self.felt_n)
+        })
     }
 
     /// One tick of the opening's lift: the commanded hand moved (not turned, so that it swings
@@ -1228,6 +1303,11 @@ impl Sequencer {
         step / radius
     }
 }
+
+/// How far the crush backs off along the face's normal, m.
+const RETREAT_M: f64 = 0.05;
+/// How far the right hand withdraws after the lift for the camera to see the flap, m.
+const WITHDRAW_M: f64 = 0.15;
 
 /// The thickness of the planner's crushed flap, m (the card's, with a margin).
 const FLAP_SLAB_M: f64 = 0.004;

@@ -144,7 +144,7 @@ impl VectorField {
             let (c, r) = (goal_shapes.poses[k].translation.vector, goal_shapes.cuboids[k].half_extents.length());
             for (oi, ob) in obstacles.iter().enumerate() {
                 let range = if targets.contains(&oi) { dt } else { d0 };
-                if (c - ob.center).norm() - r - ob.radius > range {
+                if ob.lower_bound(&c, r) > range {
                     continue;
                 }
                 // The distance alone (zero when they overlap): parry's penetration depth (EPA)
@@ -235,7 +235,7 @@ impl VectorField {
                     continue;
                 }
                 let d0 = if is_target { self.target_d0[k] } else { self.other_d0[k] };
-                if (c - ob.center).norm() - r - ob.radius > d0 {
+                if ob.lower_bound(&c, r) > d0 {
                     continue;
                 }
                 report.queries += 1;

@@ -9,12 +9,14 @@ per-hand arrays index 0 right, 1 left; per-group arrays 0 palm, 1 thumb, 2 other
 import ctypes
 from ctypes import c_double, c_int32, c_uint32, c_uint64
 
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 HANDS = 2
 RIGHT = 0
 LEFT = 1
 JOINTS_PER_HAND = 17
 GROUPS = 3
+FINGERS = 4
+FINGER_NAMES = ("thumb", "index", "middle", "ring")
 
 JOINT_NAMES = (
     "thumb_palm_joint",
@@ -79,6 +81,7 @@ class HandJointState(ctypes.Structure):
         ("position_rad", F64_JOINTS),
         ("velocity_rad_s", F64_JOINTS),
         ("torque_nm", F64_JOINTS),
+        ("fingertip_force_n", (c_double * 3) * FINGERS),
         ("contact_groups", c_uint32),
         ("valid", c_uint32),
     ]
@@ -119,7 +122,7 @@ class _Message(ctypes.Structure):
 
 
 class JointStates(_Message):
-    TYPE_NAME = "preshape::JointStates::v1"
+    TYPE_NAME = "preshape::JointStates::v2"
     _fields_ = [("header", Header), ("hands", HandJointState * HANDS)]
 
 

@@ -6,7 +6,8 @@
 //! infeasible before anything moved (with their reasons). Run:
 //! `cargo bench -p preshape-tests --bench scenarios` (`-- 50` for another number of scenes; `--
 //! --backend mujoco` with `--features mujoco` runs them on MuJoCo;
-//! `-- --scene 6` runs scene 6 alone and traces it every 0.25 s of simulated time (`--every 0.02` for another interval); `-- --config
+//! `-- --jobs 1` runs the scenes on one thread (default: one per core); `-- --noise 4` scales
+//! `[bridge.sensor_noise]` by 4 (0: perfect sensors); `-- --scene 6` runs scene 6 alone and traces it every 0.25 s of simulated time (`--every 0.02` for another interval); `-- --config
 //! FILE` runs and traces the scene of a configuration file).
 
 use std::collections::BTreeMap;
@@ -57,6 +58,17 @@ fn main() {
     // Feasible scenes with an obstacle, and of those the ones opened.
     let mut with_obstacle = (0usize, 0usize);
     let mut sim_s = 0.0;
+    // The scenes, drawn in order (the same seeded scenes whatever runs them), then run on
+    // `--jobs` threads (default: every core) and reported in order.
+    let noise: f64 = args.iter().position(|a| a == "--noise").and_then(|i| args.get(i + 1)).and_then(|a| a.parse().ok()).unwrap_or(1.0);
+    let jobs: usize = args
+        .iter()
+        .position(|a| a == "--jobs")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|a| a.parse().ok())
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let every = args.iter().position(|a| a == "--every").and_then(|i| args.get(i + 1)).and_then(|a| a.parse().ok());
+    let mut scenes = Vec::new();
     for i in 0..n {
         let size = [rng.random_range(0.04..0.10), rng.random_range(0.10..0.24), rng.random_range(0.06..0.14)];
         let xy = [rng.random_range(0.42..0.58), rng.random_range(-0.10..0.10)];
@@ -77,34 +89,24 @@ fn main() {
         let yaw_s = format!("yaw_rad = {yaw:.3}");
         let face_s = format!("opening_face = \"{face}\"");
         let mut edits = vec![
-            ("size_m = [0.06, 0.16, 0.10]", size_s.as_str()),
-            ("position_xy_m = [0.5, 0.0]", xy_s.as_str()),
-            ("yaw_rad = 0.0", yaw_s.as_str()),
-            ("opening_face = \"+x\"", face_s.as_str()),
+            ("size_m = [0.06, 0.16, 0.10]".to_owned(), size_s.clone()),
+            ("position_xy_m = [0.5, 0.0]".to_owned(), xy_s.clone()),
+            ("yaw_rad = 0.0".to_owned(), yaw_s.clone()),
+            ("opening_face = \"+x\"".to_owned(), face_s.clone()),
         ];
         if upside_down {
-            edits.push(("rests_on = \"-z\"", "rests_on = \"+z\""));
+            edits.push(("rests_on = \"-z\"".to_owned(), "rests_on = \"+z\"".to_owned()));
         }
-        let obstacle_s = obstacle.map_or_else(String::new, |(size, xy, yaw)| {
-            format!(
+        if let Some((size, xy, yaw)) = obstacle {
+            let text = format!(
                 "[[scene.obstacles]]\nsize_m = [{:.3}, {:.3}, {:.3}]\nposition_xy_m = [{:.3}, {:.3}]\nyaw_rad = {yaw:.3}\n\n[bridge]",
                 size[0], size[1], size[2], xy[0], xy[1]
-            )
-        });
-        if obstacle.is_some() {
-            edits.push(("[bridge]", obstacle_s.as_str()));
+            );
+            edits.push(("[bridge]".to_owned(), text));
         }
         if only.is_some_and(|o| o != i) {
             continue;
         }
-        let (_dir, path) = preshape_tests::config_with(&edits);
-        let setup = match preshape_config::Setup::load(&path) {
-            Ok(s) => s,
-            Err(e) => {
-                println!("scene {i}: rejected by the configuration: {e}");
-                continue;
-            }
-        };
         let scene = format!(
             "{size_s} {xy_s} {yaw_s} {face_s}{}{}",
             if upside_down { " upside down" } else { "" },
@@ -113,14 +115,57 @@ fn main() {
                 s[0], s[1], s[2], xy[0], xy[1]
             ))
         );
-        let every = args.iter().position(|a| a == "--every").and_then(|i| args.get(i + 1)).and_then(|a| a.parse().ok());
-        let run = run(&setup, backend, only.map(|_| every.unwrap_or(0.25)));
+        scenes.push((i, scene, obstacle.is_some(), edits));
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<Option<Result<SequenceRun, String>>>> = scenes.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.clamp(1, scenes.len().max(1)) {
+            scope.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some((_, _, _, edits)) = scenes.get(k) else { break };
+                    let edits: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+                    let (_dir, path) = preshape_tests::config_with(&edits);
+                    let r = preshape_config::Setup::load(&path).map_err(|e| e.to_string()).map(|mut setup| {
+                        setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(noise);
+                        run(&setup, backend, only.map(|_| every.unwrap_or(0.25)))
+                    });
+                    *results[k].lock().expect("result slot") = Some(r);
+                }
+            });
+        }
+    });
+    let mut agreement = preshape_tests::rig::Agreement::default();
+    let mut worst: Option<(f64, String, f64, usize)> = None;
+    for ((i, scene, with_an_obstacle, _), r) in scenes.iter().zip(results) {
+        let (i, obstacle) = (*i, with_an_obstacle.then_some(()));
+        let run = match r.into_inner().expect("result slot").expect("every scene ran") {
+            Ok(run) => run,
+            Err(e) => {
+                println!("scene {i}: rejected by the configuration: {e}");
+                continue;
+            }
+        };
         if run.steps.is_empty() {
             if only.is_some() {
                 println!("scene {i} ({scene}): {}", run.result.err().unwrap_or_default());
             }
-            infeasible.push((scene, run.infeasible));
+            infeasible.push((scene.clone(), run.infeasible));
             continue;
+        }
+        let a = &run.agreement;
+        agreement.ticks += a.ticks;
+        agreement.agreed += a.agreed;
+        for q in 0..4 {
+            agreement.each[q] += a.each[q];
+        }
+        agreement.seen += a.seen;
+        agreement.seen_agreed += a.seen_agreed;
+        if let Some((len, what, at)) = &a.worst
+            && worst.as_ref().is_none_or(|w| *len > w.0)
+        {
+            worst = Some((*len, what.clone(), *at, i));
         }
         feasible += 1;
         with_obstacle.0 += usize::from(obstacle.is_some());
@@ -180,5 +225,21 @@ fn main() {
     );
     for (k, c) in &failures {
         println!("  {c:4}  {k}");
+    }
+    // The planner decided from its estimate; how often that agreed with the simulator's truth.
+    let pct = |k: u64| 100.0 * k as f64 / agreement.ticks.max(1) as f64;
+    println!(
+        "sensing (noise x{noise}): the estimate agreed with the truth on {:.2}% of {} ticks (target 99%): {}",
+        pct(agreement.agreed),
+        agreement.ticks,
+        preshape_tests::rig::Agreement::QUANTITIES.iter().zip(agreement.each).map(|(q, k)| format!("{q} {:.2}%", pct(k))).collect::<Vec<_>>().join(", ")
+    );
+    println!(
+        "  the opening's state while the camera sees the area: agreed on {:.2}% of {} ticks (hidden, the estimate keeps the last state seen)",
+        100.0 * agreement.seen_agreed as f64 / agreement.seen.max(1) as f64,
+        agreement.seen
+    );
+    if let Some((len, what, at, i)) = worst {
+        println!("  longest disagreement: {len:.3} s in scene {i} from {at:.3} s, {what}");
     }
 }

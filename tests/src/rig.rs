@@ -89,10 +89,111 @@ pub struct SequenceRun {
     pub found_face: Option<i32>,
     /// Closest each hand came to the scene's obstacles (not the table), m (`INFINITY` without).
     pub closest_to_obstacles_m: [f64; 2],
+    /// How the planner's estimate compared with the backend's truth.
+    pub agreement: Agreement,
+}
+
+/// How the planner's estimate ([`preshape_planner::sensing::Estimate`]) compared with a
+/// simulator's truth (`held_by`, `contact_groups`, `on_table`, the opening's state), tick by tick.
+#[derive(Debug, Clone, Default)]
+pub struct Agreement {
+    pub ticks: u64,
+    /// Ticks on which everything agreed.
+    pub agreed: u64,
+    /// Ticks on which each quantity agreed, in [`Agreement::QUANTITIES`] order.
+    pub each: [u64; 4],
+    /// Ticks on which the camera saw the opening area, and of those the ones on which the
+    /// opening's state agreed (the estimate keeps the last state seen while the area is hidden,
+    /// by design: the camera alone judges it).
+    pub seen: u64,
+    pub seen_agreed: u64,
+    /// The longest run of consecutive ticks on which one quantity disagreed: its length, s, what
+    /// disagreed (estimate against truth) and when it began, s.
+    pub worst: Option<(f64, String, f64)>,
+    /// Per quantity, when its current run of disagreement began and what it was.
+    open: [Option<(f64, String)>; 4],
+}
+
+impl Agreement {
+    /// What is compared: who holds the box (each hand the truth says holds it is estimated to,
+    /// none when the truth says none: during a hand-over both may hold), each hand's contact
+    /// groups, whether the box rests on the table, the opening's state.
+    pub const QUANTITIES: [&'static str; 4] = ["holds", "contacts", "on table", "opening"];
+
+    /// Compares one tick's estimate with the truth in `f`, at time `t`.
+    pub fn record(&mut self, est: &preshape_planner::sensing::Estimate, f: &preshape_bridge::StateFrame, t: f64) {
+        let held = f.objects.held_by;
+        let holds_ok = match held {
+            h @ 0..=1 => est.hands[h as usize].holds,
+            _ => !est.hands.iter().any(|e| e.holds),
+        };
+        let contacts_ok = (0..2).all(|h| est.hands[h].touching == f.joints.hands[h].contact_groups);
+        let table_ok = est.on_table == (f.objects.on_table == 1);
+        let opening_ok = est.opening_state == f.objects.camera.opening_state;
+        let ok = [holds_ok, contacts_ok, table_ok, opening_ok];
+        if f.objects.camera.opening_visible == 1 {
+            self.seen += 1;
+            self.seen_agreed += u64::from(opening_ok);
+        }
+        self.ticks += 1;
+        self.agreed += u64::from(ok.iter().all(|&o| o));
+        for (q, &good) in ok.iter().enumerate() {
+            self.each[q] += u64::from(good);
+            if good {
+                self.close(q, t);
+            } else if self.open[q].is_none() {
+                let what = match q {
+                    0 => format!("holds: estimate R {} L {}, truth held_by {held}", est.hands[0].holds, est.hands[1].holds),
+                    1 => format!(
+                        "contacts: estimate R {:#05b} L {:#05b}, truth R {:#05b} L {:#05b}",
+                        est.hands[0].touching,
+                        est.hands[1].touching,
+                        f.joints.hands[0].contact_groups,
+                        f.joints.hands[1].contact_groups
+                    ),
+                    2 => format!("on table: estimate {}, truth {}", est.on_table, f.objects.on_table),
+                    _ => format!("opening: estimate {}, truth {}", est.opening_state, f.objects.camera.opening_state),
+                };
+                self.open[q] = Some((t, what));
+            }
+        }
+    }
+
+    fn close(&mut self, q: usize, t: f64) {
+        if let Some((from, what)) = self.open[q].take()
+            && self.worst.as_ref().is_none_or(|(len, _, _)| t - from > *len)
+        {
+            self.worst = Some((t - from, what, from));
+        }
+    }
+
+    /// Ends the open runs at time `t`.
+    pub fn finish(&mut self, t: f64) {
+        for q in 0..4 {
+            self.close(q, t);
+        }
+    }
+}
+
+/// `f` as a real robot would report it: no simulator truth (`held_by` -1, no `contact_groups`,
+/// `on_table` 0), and the opening's state only while the camera sees the area (intact otherwise).
+/// What the rig hands the sequencer: a planner that read the truth would fail on it.
+pub fn blind(f: &preshape_bridge::StateFrame) -> preshape_bridge::StateFrame {
+    let mut b = *f;
+    for js in &mut b.joints.hands {
+        js.contact_groups = 0;
+    }
+    b.objects.held_by = -1;
+    b.objects.on_table = 0;
+    if b.objects.camera.opening_visible != 1 {
+        b.objects.camera.opening_state = preshape_interfaces::opening_state::INTACT;
+    }
+    b
 }
 
 /// Runs the sequencer against the embedded simulator until the box is open, the sequence failed,
-/// or `max_s` of simulated time, checking throughout: no hand touches anything while its motion
+/// or `max_s` of simulated time, the sequencer seeing the simulator's reports [`blind`]ed and
+/// its estimate compared with the truth ([`Agreement`]), checking throughout: no hand touches anything while its motion
 /// approaches (only the thumb may touch the box while it reaches for the flap), the left hand never
 /// touches the opening area, and the opening face looks toward the camera while it is crushed and
 /// opened.
@@ -130,6 +231,7 @@ pub fn run_sequence_on<B: Backend>(
         violations: Vec::new(),
         found_face: None,
         closest_to_obstacles_m: [f64::INFINITY; 2],
+        agreement: Agreement::default(),
     };
     let mut seq = match Sequencer::new(setup, setup.sequencer_options()) {
         Ok(s) => s,
@@ -163,13 +265,18 @@ pub fn run_sequence_on<B: Backend>(
             run.violations.push(format!("{what} (first at {t:.3} s)"));
         }
     };
+    let mut last_t = 0.0;
     for tick in 0..(max_s / period_s) as usize {
         let t = tick as f64 * period_s;
         let f = frame;
-        let step = seq.tick(&Observed { joints: &f.joints, bases: &f.bases, objects: &f.objects }, &fixed, period_s, &mut cmd);
+        // The sequencer sees what a robot would: the simulator's truth blanked.
+        let seen = blind(&f);
+        let step = seq.tick(&Observed { joints: &seen.joints, bases: &seen.bases, objects: &seen.objects }, &fixed, period_s, &mut cmd);
         if run.steps.last().is_some_and(|(s, _)| *s != step) {
             run.steps.push((step, t));
         }
+        run.agreement.record(seq.estimate(), &f, t);
+        last_t = t;
         for h in [RIGHT, LEFT] {
             if let Some(b) = iso_from_pose(&f.bases.poses[h]) {
                 setup.hands[h].forward(&b, &f.joints.hands[h].position_rad, &mut frames[h]);
@@ -179,7 +286,17 @@ pub fn run_sequence_on<B: Backend>(
         if let Some(every) = trace_every_s
             && (tick % ((every / period_s).round() as usize).max(1) == 0 || run.steps.last().is_some_and(|(_, at)| *at == t))
         {
-            let mut line = format!("t={t:7.3} {step:?} held_by={} opening={}", f.objects.held_by, f.objects.camera.opening_state);
+            let est = seq.estimate();
+            let mut line = format!(
+                "t={t:7.3} {step:?} held_by={} opening={} | sensed holds R {} L {} touching R {:#05b} L {:#05b} opening {} |",
+                f.objects.held_by,
+                f.objects.camera.opening_state,
+                est.hands[0].holds,
+                est.hands[1].holds,
+                est.hands[0].touching,
+                est.hands[1].touching,
+                est.opening_state
+            );
             // Each hand's nearest distance to the box, the table and the other hand.
             let shapes = &now;
             let bx = Obstacle::new(&Vector3::from(f.objects.box_size_m), &iso_from_pose(&f.objects.box_pose).unwrap_or_default());
@@ -335,6 +452,7 @@ pub fn run_sequence_on<B: Backend>(
             run.result = Err(format!("still at step {:?} after {max_s} s", seq.step()));
         }
     }
+    run.agreement.finish(last_t);
     run.found_face = seq.found_face().map(|f| f.index());
     let _ = backend.stop();
     run

@@ -407,12 +407,7 @@ fn a_box_carried_by_the_other_hand_is_grasped_while_it_moves() {
         rm.forward(&iso_from_pose(&rig.frame.bases.poses[RIGHT]).expect("pose"), &rig.frame.joints.hands[RIGHT].position_rad, &mut rf);
         rs.update(rm, &rf);
         for k in 0..rs.links.len() {
-            obs.push(Obstacle {
-                shape: rs.cuboids[k],
-                pose: rs.parry_poses[k],
-                center: rs.poses[k].translation.vector,
-                radius: rs.cuboids[k].half_extents.length(),
-            });
+            obs.push(Obstacle::of_link(&rs, k));
         }
         let st = left.tick(lm, &obs, 0..1, Contact::None, false, 1e-3);
         if st.phase == Phase::Done && closed_at.is_none() {
@@ -516,6 +511,13 @@ fn the_papers_box_is_opened_by_the_sequencer_in_the_simulator() {
     assert!(run.result.is_ok(), "{:?}; steps {:?}", run.result, run.steps);
     assert!(run.violations.is_empty(), "{:#?}", run.violations);
     assert_eq!(run.found_face, Some(0), "the camera found the opening area on +x");
+    // The sequencer saw no simulator truth (the rig blinds it); its estimate matched the truth.
+    let a = &run.agreement;
+    for (q, name) in preshape_tests::rig::Agreement::QUANTITIES.iter().enumerate().take(3) {
+        let share = a.each[q] as f64 / a.ticks as f64;
+        assert!(share > 0.99, "{name}: the estimate agreed on {:.2}% of {} ticks; longest disagreement {:?}", 100.0 * share, a.ticks, a.worst);
+    }
+    assert!(a.seen > 1000 && a.seen_agreed == a.seen, "the opening while seen: {} of {} ticks", a.seen_agreed, a.seen);
 }
 
 /// Seeded variants of the scene open too: another box size, a turned box, the opening area on

@@ -40,7 +40,7 @@ fn rust_layouts() -> Vec<(&'static str, Layout)> {
         layout!(Header { seq, stamp_ns, layout_version, reserved }),
         layout!(Pose { position_m, orientation_xyzw }),
         layout!(Twist { linear_m_s, angular_rad_s }),
-        layout!(HandJointState { position_rad, velocity_rad_s, torque_nm, contact_groups, valid }),
+        layout!(HandJointState { position_rad, velocity_rad_s, torque_nm, fingertip_force_n, contact_groups, valid }),
         layout!(CameraReport { box_visible, opening_visible, opening_face, opening_state, opening_center_box_m }),
         layout!(HandCommand { joint_position_rad, joint_velocity_rad_s, base_target, base_twist, max_torque_nm, mode, reserved }),
         layout!(payload JointStates { header, hands }),

@@ -1,0 +1,322 @@
+//! The planner's senses: what touches what, whether a hand holds the box, whether the box rests
+//! on the table, and the opening area's state, estimated from what a robot has. A real hand
+//! reports joint angles, speeds, joint torques and fingertip forces; a camera reports the box's
+//! pose and what it sees of the opening area. Simulators also publish their truth (`held_by`,
+//! `contact_groups`, `on_table`); the planner never decides on it, tests compare it with
+//! the [`Estimate`].
+//!
+//! Per hand, each tick ([`Estimator::update`]):
+//! - the links are placed by the measured joints and base (forward kinematics), and each motion
+//!   group's distance to the known bodies is measured: the box where the camera sees it, the table
+//!   and the obstacles of the configuration, the other hand's links;
+//! - a finger **presses** when its fingertip sensor's force exceeds `press_force_n`, or its
+//!   flexing joints exert more than `press_torque_nm` toward closing (a contact below the
+//!   fingertip shows only in the torques);
+//! - a group **touches** something when it lies within `touch_m` of a known body, or within
+//!   `sense_radius_m` of one while pressing (the camera's and the kinematics' error); the palm has
+//!   no sensor and touches by distance alone;
+//! - the hand **holds** the box when its thumb presses within `sense_radius_m` of the box and its
+//!   other fingers press within that distance of it too, or its palm touches the box: the grasp
+//!   of the paper's Fig. 2, thumb against fingers or palm;
+//! - the box **rests on the table** when its lowest corner (camera pose and configured size) is
+//!   within `touch_m` of the table's top;
+//! - the **opening state** is the last state the camera reported while it saw the opening area
+//!   (`opening_visible`); the area only goes forward (intact, crushed, open), so a state seen
+//!   once stays until a later one is seen.
+//!
+//! Thresholds are `[planner.sensing]` ([`SensingOptions`]).
+//!
+//! # Real-time
+//! [`Estimator::update`] does not allocate: the frames and shapes are made in
+//! [`Estimator::new`], the distance queries are [`GroupDistances::measure_within`], out to
+//! `sense_radius_m` only (pairs farther apart are culled by their bounding spheres).
+
+use nalgebra::Vector3;
+use preshape_interfaces::{FINGERS, GROUPS, HANDS, HandJointState, ObjectPoses, opening_state};
+use preshape_model::geometry::{HandShapes, lowest_z};
+use preshape_model::wire::iso_from_pose;
+use preshape_model::{Finger, Frames, Group, HandModel, NQ};
+
+use crate::distance::{GroupDistances, Obstacle};
+pub use preshape_config::tunables::SensingOptions;
+
+/// What the estimator believes of one hand.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HandEstimate {
+    /// Bit `i` set: motion group `i` (0 palm, 1 thumb, 2 other fingers) touches something (the
+    /// wire's `contact_groups` bits).
+    pub touching: u32,
+    /// Per finger ([`Finger`] order), whether it presses on something, and the magnitude of its
+    /// fingertip sensor's force, N.
+    pub pressing: [bool; FINGERS],
+    pub tip_force_n: [f64; FINGERS],
+    /// Whether the hand holds the box.
+    pub holds: bool,
+    /// Each group's distance to the box, and to anything known (box, table, obstacles, the
+    /// other hand), from the measured joints and the camera's box pose, m; `INFINITY` beyond
+    /// `sense_radius_m`.
+    pub to_box_m: [f64; GROUPS],
+    pub to_anything_m: [f64; GROUPS],
+}
+
+impl HandEstimate {
+    /// Whether group `g` touches something.
+    pub fn touches(&self, g: Group) -> bool {
+        self.touching & (1 << g.index()) != 0
+    }
+}
+
+/// What the estimator believes this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    pub hands: [HandEstimate; HANDS],
+    /// Whether the box rests on the table.
+    pub on_table: bool,
+    /// The opening area's state as the camera last saw it ([`opening_state`] values).
+    pub opening_state: u32,
+}
+
+impl Default for Estimate {
+    fn default() -> Self {
+        Self { hands: [HandEstimate::default(); HANDS], on_table: true, opening_state: opening_state::INTACT }
+    }
+}
+
+/// The wire joints that flex each finger (closing positive): the thumb's flex and PIP, each other
+/// finger's flex and PIP (the DIPs follow the PIPs and the SAH measures no torque of their own).
+const FLEXING: [[usize; 2]; FINGERS] = [[2, 3], [6, 7], [10, 11], [14, 15]];
+
+/// Estimates contact, holding and the opening's state from joint states, fingertip forces and
+/// the camera's report.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    options: SensingOptions,
+    models: [HandModel; HANDS],
+    frames: [Frames; HANDS],
+    shapes: [HandShapes; HANDS],
+    table_top_z: f64,
+    estimate: Estimate,
+}
+
+impl Estimator {
+    /// An estimator for the two hands of `setup` with `options` (allocates; setup only).
+    pub fn new(setup: &preshape_config::Setup, options: SensingOptions) -> Self {
+        let models = setup.hands.clone();
+        let t = &setup.config.scene.table;
+        Self {
+            options,
+            frames: [models[0].new_frames(), models[1].new_frames()],
+            shapes: [HandShapes::new(&models[0]), HandShapes::new(&models[1])],
+            models,
+            table_top_z: t.center_pose().translation.vector.z + 0.5 * t.size_m[2],
+            estimate: Estimate::default(),
+        }
+    }
+
+    /// The latest estimate.
+    pub fn estimate(&self) -> &Estimate {
+        &self.estimate
+    }
+
+    /// Both hands' collision boxes as last placed by the measured joints and bases.
+    pub fn shapes(&self) -> &[HandShapes; HANDS] {
+        &self.shapes
+    }
+
+    /// Updates the estimate from this tick's joint states, hand base poses, the camera's report,
+    /// and `fixed` (the table, then the scene's obstacles).
+    pub fn update(
+        &mut self,
+        joints: &[HandJointState; HANDS],
+        bases: &[preshape_interfaces::Pose; HANDS],
+        objects: &ObjectPoses,
+        fixed: &[Obstacle],
+    ) -> &Estimate {
+        let mut placed = [false; HANDS];
+        for h in 0..HANDS {
+            if joints[h].valid == 1
+                && let Some(b) = iso_from_pose(&bases[h])
+                && joints[h].position_rad.iter().all(|q| q.is_finite())
+            {
+                let q: &[f64; NQ] = &joints[h].position_rad;
+                self.models[h].forward(&b, q, &mut self.frames[h]);
+                self.shapes[h].update(&self.models[h], &self.frames[h]);
+                placed[h] = true;
+            }
+        }
+        let seen_box = (objects.camera.box_visible == 1)
+            .then(|| iso_from_pose(&objects.box_pose))
+            .flatten()
+            .filter(|_| objects.box_size_m.iter().all(|s| s.is_finite() && *s > 0.0));
+        let the_box = seen_box.map(|p| Obstacle::new(&Vector3::from(objects.box_size_m), &p));
+        let o = self.options;
+        for h in 0..HANDS {
+            if !placed[h] {
+                self.estimate.hands[h] = HandEstimate::default();
+                continue;
+            }
+            let shapes = &self.shapes[h];
+            let to_box = the_box.map_or([f64::INFINITY; GROUPS], |b| GroupDistances::measure_within(shapes, &[b], None, o.sense_radius_m).0);
+            let other = placed[1 - h].then(|| &self.shapes[1 - h]);
+            let to_rest = GroupDistances::measure_within(shapes, fixed, other, o.sense_radius_m).0;
+            let to_anything: [f64; GROUPS] = std::array::from_fn(|g| to_box[g].min(to_rest[g]));
+            let js = &joints[h];
+            let tip_force_n: [f64; FINGERS] = std::array::from_fn(|f| Vector3::from(js.fingertip_force_n[f]).norm());
+            let pressing: [bool; FINGERS] = std::array::from_fn(|f| {
+                let torque = FLEXING[f].iter().map(|&j| js.torque_nm[j]).fold(f64::NEG_INFINITY, f64::max);
+                tip_force_n[f] > o.press_force_n || torque > o.press_torque_nm
+            });
+            let thumb_presses = pressing[Finger::Thumb as usize];
+            let fingers_press = pressing[1..].iter().any(|&p| p);
+            let group_presses = |g: Group| match g {
+                Group::Palm => false,
+                Group::Thumb => thumb_presses,
+                Group::Fingers => fingers_press,
+            };
+            let mut touching = 0;
+            for g in Group::ALL {
+                let d = to_anything[g.index()];
+                if d <= o.touch_m || (d <= o.sense_radius_m && group_presses(g)) {
+                    touching |= 1 << g.index();
+                }
+            }
+            let (palm, thumb, fingers) = (Group::Palm.index(), Group::Thumb.index(), Group::Fingers.index());
+            let holds = thumb_presses
+                && to_box[thumb] <= o.sense_radius_m
+                && ((fingers_press && to_box[fingers] <= o.sense_radius_m) || to_box[palm] <= o.touch_m);
+            self.estimate.hands[h] = HandEstimate { touching, pressing, tip_force_n, holds, to_box_m: to_box, to_anything_m: to_anything };
+        }
+        if let (Some(p), true) = (seen_box, the_box.is_some()) {
+            let lowest = lowest_z(&p, &(Vector3::from(objects.box_size_m) * 0.5));
+            self.estimate.on_table = lowest <= self.table_top_z + o.touch_m;
+        }
+        let cam = &objects.camera;
+        if cam.opening_visible == 1 && cam.opening_state <= opening_state::OPEN {
+            self.estimate.opening_state = self.estimate.opening_state.max(cam.opening_state);
+        }
+        &self.estimate
+    }
+
+    /// Forgets the opening area's state (a new box).
+    pub fn reset_opening(&mut self) {
+        self.estimate.opening_state = opening_state::INTACT;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use preshape_interfaces::{JointStates, LEFT, RIGHT};
+    use preshape_model::wire::pose_from_iso;
+
+    fn setup() -> preshape_config::Setup {
+        preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config")
+    }
+
+    /// The box where the configuration puts it, seen by the camera, and both hands at their
+    /// start poses with open fingers and quiet sensors.
+    fn at_start(setup: &preshape_config::Setup) -> (JointStates, [preshape_interfaces::Pose; HANDS], ObjectPoses) {
+        let c = &setup.config;
+        let mut js = JointStates::default();
+        let mut bases = [preshape_interfaces::Pose::default(); HANDS];
+        for (h, base) in [(RIGHT, &c.hands.right.base_pose), (LEFT, &c.hands.left.base_pose)] {
+            js.hands[h].position_rad = setup.hands[h].open();
+            js.hands[h].valid = 1;
+            bases[h] = pose_from_iso(&base.to_isometry());
+        }
+        let mut o = ObjectPoses { box_pose: pose_from_iso(&c.scene.box_pose()), box_size_m: c.scene.box_.size_m, ..Default::default() };
+        o.camera.box_visible = 1;
+        (js, bases, o)
+    }
+
+    /// A box between the right hand's thumb tip and index tip (at the start pose, fingers open):
+    /// both tips on its faces.
+    fn box_in_the_hand(setup: &preshape_config::Setup, js: &JointStates, bases: &[preshape_interfaces::Pose; HANDS]) -> ObjectPoses {
+        let model = &setup.hands[RIGHT];
+        let mut frames = model.new_frames();
+        model.forward(&iso_from_pose(&bases[RIGHT]).expect("pose"), &js.hands[RIGHT].position_rad, &mut frames);
+        let (t, i) = (model.fingertip(&frames, Finger::Thumb), model.fingertip(&frames, Finger::Index));
+        let x = (i - t).normalize();
+        let frame = nalgebra::Rotation3::rotation_between(&Vector3::x(), &x).expect("a direction");
+        let pose = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(nalgebra::center(&t, &i).coords), frame.into());
+        let mut o = ObjectPoses { box_pose: pose_from_iso(&pose), box_size_m: [(i - t).norm(), 0.02, 0.02], ..Default::default() };
+        o.camera.box_visible = 1;
+        o
+    }
+
+    #[test]
+    fn the_opening_state_is_what_the_camera_saw_last() {
+        let setup = setup();
+        let mut e = Estimator::new(&setup, SensingOptions::default());
+        let (js, bases, mut o) = at_start(&setup);
+        // Reported crushed, but not seen: still intact.
+        o.camera.opening_state = opening_state::CRUSHED;
+        assert_eq!(e.update(&js.hands, &bases, &o, &[]).opening_state, opening_state::INTACT);
+        o.camera.opening_visible = 1;
+        assert_eq!(e.update(&js.hands, &bases, &o, &[]).opening_state, opening_state::CRUSHED);
+        // Hidden again, whatever the report says: what was seen stands.
+        o.camera.opening_visible = 0;
+        o.camera.opening_state = opening_state::INTACT;
+        assert_eq!(e.update(&js.hands, &bases, &o, &[]).opening_state, opening_state::CRUSHED);
+        o.camera.opening_visible = 1;
+        o.camera.opening_state = opening_state::OPEN;
+        assert_eq!(e.update(&js.hands, &bases, &o, &[]).opening_state, opening_state::OPEN);
+        o.camera.opening_state = 7;
+        assert_eq!(e.update(&js.hands, &bases, &o, &[]).opening_state, opening_state::OPEN, "an unknown state is ignored");
+        e.reset_opening();
+        assert_eq!(e.estimate().opening_state, opening_state::INTACT);
+    }
+
+    #[test]
+    fn the_box_rests_on_the_table_until_it_is_lifted() {
+        let setup = setup();
+        let mut e = Estimator::new(&setup, SensingOptions::default());
+        let (js, bases, mut o) = at_start(&setup);
+        assert!(e.update(&js.hands, &bases, &o, &[]).on_table);
+        o.box_pose.position_m[2] += 0.05;
+        assert!(!e.update(&js.hands, &bases, &o, &[]).on_table);
+    }
+
+    /// With the fingertips on the box the groups touch it, but nothing holds it until the thumb
+    /// and a finger press; far from everything, no force makes a contact.
+    #[test]
+    fn a_hand_holds_the_box_when_its_thumb_and_fingers_press_on_it() {
+        let setup = setup();
+        let fixed = crate::distance::fixed_obstacles(&setup.config);
+        let mut e = Estimator::new(&setup, SensingOptions::default());
+        let (mut js, bases, o) = at_start(&setup);
+        let far = *e.update(&js.hands, &bases, &o, &fixed);
+        assert_eq!(far.hands[RIGHT].touching, 0, "{far:?}");
+        assert!(!far.hands[RIGHT].holds);
+        // Pressing hard in the air: near nothing, so neither contact nor hold.
+        js.hands[RIGHT].fingertip_force_n = [[0.0, 0.0, 3.0]; FINGERS];
+        js.hands[RIGHT].torque_nm[2] = 1.0;
+        let air = e.update(&js.hands, &bases, &o, &fixed).hands[RIGHT];
+        assert_eq!((air.touching, air.holds), (0, false), "{air:?}");
+        assert!(air.pressing.iter().all(|&p| p));
+
+        let o = box_in_the_hand(&setup, &js, &bases);
+        js.hands[RIGHT].fingertip_force_n = [[0.0; 3]; FINGERS];
+        js.hands[RIGHT].torque_nm = [0.0; NQ];
+        let resting = e.update(&js.hands, &bases, &o, &fixed).hands[RIGHT];
+        assert!(resting.to_box_m[Group::Thumb.index()] <= 0.01 && resting.to_box_m[Group::Fingers.index()] <= 0.01, "{resting:?}");
+        assert!(!resting.holds, "fingertips on the box, pressing nothing: {resting:?}");
+        // The thumb alone presses: not held.
+        js.hands[RIGHT].fingertip_force_n[Finger::Thumb as usize] = [0.0, 0.0, 2.0];
+        assert!(!e.update(&js.hands, &bases, &o, &fixed).hands[RIGHT].holds);
+        // Thumb and index press (the index below its fingertip: by its torque): held, and both
+        // groups touch.
+        js.hands[RIGHT].torque_nm[FLEXING[Finger::Index as usize][1]] = 0.6;
+        let held = e.update(&js.hands, &bases, &o, &fixed).hands[RIGHT];
+        assert!(held.holds, "{held:?}");
+        assert!(held.touches(Group::Thumb) && held.touches(Group::Fingers), "{held:?}");
+        // A torque that opens the finger is no press.
+        js.hands[RIGHT].torque_nm[FLEXING[Finger::Index as usize][1]] = -0.6;
+        assert!(!e.update(&js.hands, &bases, &o, &fixed).hands[RIGHT].holds);
+        // The camera losing the box loses the hold with it.
+        js.hands[RIGHT].torque_nm[FLEXING[Finger::Index as usize][1]] = 0.6;
+        let mut unseen = o;
+        unseen.camera.box_visible = 0;
+        assert!(!e.update(&js.hands, &bases, &unseen, &fixed).hands[RIGHT].holds);
+    }
+}
