@@ -156,7 +156,8 @@ impl Estimator {
                 continue;
             }
             let shapes = &self.shapes[h];
-            let to_box = the_box.map_or([f64::INFINITY; GROUPS], |b| GroupDistances::measure_within(shapes, &[b], None, o.sense_radius_m).0);
+            let to_box =
+                the_box.map_or([f64::INFINITY; GROUPS], |b| GroupDistances::measure_within(shapes, &[b], None, o.sense_radius_m).0);
             let other = placed[1 - h].then(|| &self.shapes[1 - h]);
             let to_rest = GroupDistances::measure_within(shapes, fixed, other, o.sense_radius_m).0;
             let to_anything: [f64; GROUPS] = std::array::from_fn(|g| to_box[g].min(to_rest[g]));

@@ -24,9 +24,9 @@
 //! ([`crate::worker`]); the right hand holds the box where the camera saw the area until it
 //! comes.
 
+use crate::sensing::{Estimate, Estimator};
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use preshape_config::Setup;
-use crate::sensing::{Estimate, Estimator};
 use preshape_interfaces::{Command, CommandMode, HANDS, HandBasePoses, JointStates, LEFT, ObjectPoses, RIGHT, opening_state};
 use preshape_model::geometry::{HandShapes, from_vector, lowest_z};
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
@@ -654,7 +654,8 @@ impl Sequencer {
         let Some(box_pose) = iso_from_pose(&obs.objects.box_pose) else { return self.step() };
         self.measure(obs);
         let est = *self.estimator.update(&obs.joints.hands, &obs.bases.poses, obs.objects, fixed);
-        let w = World { obs, box_pose, box_size: Vector3::from(obs.objects.box_size_m), area: self.opening_area(&box_pose), fixed, est, dt };
+        let w =
+            World { obs, box_pose, box_size: Vector3::from(obs.objects.box_size_m), area: self.opening_area(&box_pose), fixed, est, dt };
         self.step_s += dt;
         let step = self.step();
         let state = std::mem::replace(&mut self.state, State::Failed);
@@ -1013,7 +1014,8 @@ impl Sequencer {
     /// crushed: turned `scene.box.crushed_flap_rad` out of its face (what the crush leaves; a thin
     /// slab, [`FLAP_SLAB_M`]). The fingers that curl out of the thumb's way keep clear of it.
     fn standing_flap(&self, tool: Tool, w: &World<'_>) -> Option<Obstacle> {
-        (tool == Tool::Open && (w.est.opening_state == opening_state::CRUSHED || (self.crush_felt && w.est.opening_state < opening_state::OPEN)))
+        (tool == Tool::Open
+            && (w.est.opening_state == opening_state::CRUSHED || (self.crush_felt && w.est.opening_state < opening_state::OPEN)))
             .then(|| self.flap(&w.box_pose).standing(self.box_config.crushed_flap_rad, FLAP_SLAB_M))
     }
 

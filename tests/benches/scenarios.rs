@@ -232,7 +232,12 @@ fn main() {
         "sensing (noise x{noise}): the estimate agreed with the truth on {:.2}% of {} ticks (target 99%): {}",
         pct(agreement.agreed),
         agreement.ticks,
-        preshape_tests::rig::Agreement::QUANTITIES.iter().zip(agreement.each).map(|(q, k)| format!("{q} {:.2}%", pct(k))).collect::<Vec<_>>().join(", ")
+        preshape_tests::rig::Agreement::QUANTITIES
+            .iter()
+            .zip(agreement.each)
+            .map(|(q, k)| format!("{q} {:.2}%", pct(k)))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     println!(
         "  the opening's state while the camera sees the area: agreed on {:.2}% of {} ticks (hidden, the estimate keeps the last state seen)",

@@ -146,10 +146,7 @@ impl Agreement {
                     0 => format!("holds: estimate R {} L {}, truth held_by {held}", est.hands[0].holds, est.hands[1].holds),
                     1 => format!(
                         "contacts: estimate R {:#05b} L {:#05b}, truth R {:#05b} L {:#05b}",
-                        est.hands[0].touching,
-                        est.hands[1].touching,
-                        f.joints.hands[0].contact_groups,
-                        f.joints.hands[1].contact_groups
+                        est.hands[0].touching, est.hands[1].touching, f.joints.hands[0].contact_groups, f.joints.hands[1].contact_groups
                     ),
                     2 => format!("on table: estimate {}, truth {}", est.on_table, f.objects.on_table),
                     _ => format!("opening: estimate {}, truth {}", est.opening_state, f.objects.camera.opening_state),

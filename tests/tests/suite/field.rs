@@ -515,7 +515,13 @@ fn the_papers_box_is_opened_by_the_sequencer_in_the_simulator() {
     let a = &run.agreement;
     for (q, name) in preshape_tests::rig::Agreement::QUANTITIES.iter().enumerate().take(3) {
         let share = a.each[q] as f64 / a.ticks as f64;
-        assert!(share > 0.99, "{name}: the estimate agreed on {:.2}% of {} ticks; longest disagreement {:?}", 100.0 * share, a.ticks, a.worst);
+        assert!(
+            share > 0.99,
+            "{name}: the estimate agreed on {:.2}% of {} ticks; longest disagreement {:?}",
+            100.0 * share,
+            a.ticks,
+            a.worst
+        );
     }
     assert!(a.seen > 1000 && a.seen_agreed == a.seen, "the opening while seen: {} of {} ticks", a.seen_agreed, a.seen);
 }
