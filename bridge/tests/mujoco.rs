@@ -93,8 +93,11 @@ fn the_flap_is_crushed_by_force_and_lifted_open_by_a_thumb_under_it() {
     go(&mut mj, &open, &above(&away), 4000);
     go(&mut mj, &open, &away, 2000);
     assert_eq!(mj.opening(), Opening::Intact, "not touched yet");
+    let felt = |f: &StateFrame, finger: Finger| Vector3::from(f.joints.hands[0].fingertip_force_n[finger as usize]).norm();
+    assert!(felt(&f, Finger::Middle) < 0.5, "the middle fingertip feels {:.2} N before it touches", felt(&f, Finger::Middle));
     go(&mut mj, &open, &press, 1500);
     assert_eq!(mj.opening(), Opening::Crushed, "pressed on the area");
+    assert!(felt(&f, Finger::Middle) > 2.0, "the middle fingertip pressing the area feels {:.2} N", felt(&f, Finger::Middle));
     go(&mut mj, &open, &away, 1500);
     go(&mut mj, &open, &above(&away), 2000);
     let stand = setup.config.scene.box_.crushed_flap_rad;

@@ -114,8 +114,8 @@ pub struct HandJointState {
     /// reports what holds its contacts' load, MuJoCo its servos' torques.
     pub torque_nm: [f64; JOINTS_PER_HAND],
     /// The force the world exerts on each fingertip ([`FINGER_NAMES`] order), N, in the frame of
-    /// the finger's distal link (the child link of its `*_dip_joint`), as the SAH's fingertip
-    /// sensors measure it; zero where nothing touches.
+    /// the finger's fingertip link (`<finger>_tip` in the URDFs, fixed to the distal link), as the
+    /// SAH's fingertip sensors measure it; zero where nothing touches.
     pub fingertip_force_n: [[f64; 3]; FINGERS],
     /// Simulator truth, for tests and monitors (the planner never decides on it): bit `i` set, a
     /// link of motion group `i` (0 palm, 1 thumb, 2 other fingers) touches something. A real
@@ -183,8 +183,8 @@ pub struct CameraReport {
     /// Face of the box (box frame) that carries the opening area when detected: 0 +x, 1 -x, 2 +y,
     /// 3 -y, 4 +z, 5 -z; -1 while unknown.
     pub opening_face: i32,
-    /// State of the opening area as the bridge knows it: [`opening_state`] (always reported,
-    /// seen or not).
+    /// State of the opening area: [`opening_state`]. The planner reads it only while
+    /// `opening_visible` is 1 (what the camera sees); a simulator reports its truth at all times.
     pub opening_state: u32,
     /// Centre of the detected opening area in the box frame, m.
     pub opening_center_box_m: [f64; 3],

@@ -7,11 +7,17 @@
 //! | 2 search | the camera search ([`crate::search`]) while the right hand turns the box | the camera reports the opening area | no view shows it |
 //! | 3 regrasp | replanned with the face found (by the planning thread, [`crate::worker`]): the left hand's grasp away from the opening area, placed on the box where it is when the plan arrives and kept there, reached while the right hand holds the box with the opening face toward the camera, closed | the left hand's thumb and fingers are on the box | no grasp, the grasp beside the right hand, not reached or not holding in time |
 //! | 4 release | the right hand opens, then backs off through the field (away from the box and the left hand, never down); once it has let go, the left hand turns the box until the opening area faces the camera again (a box turns in fingertips as it is handed over) | the left hand holds the box alone, the area facing the camera | the box is dropped |
-//! | 5 crush | the right hand's middle fingertip in front of the opening area (of twelve turns about the face's normal, the pose clearest of the left hand, the table and the obstacles), then pressing along its normal with the crush torque limit | the area is crushed | pressed too deep without effect |
-//! | 6 open | the thumb laid along the face under the crushed flap, slid in from beyond its free edge (of twelve turns about its length, the pose clearest of the left hand, the table and the obstacles; desired collision: the thumb touches, the rest keep clear), then carried out along its circle about the flap's hinge, lifting the flap (the paper's "rotating the right hand pinching the opened area") | the flap is open | not open after the lift (`max_lift_rad`) |
+//! | 5 crush | the right hand's middle fingertip in front of the opening area (of twelve turns about the face's normal, the pose clearest of the left hand, the table and the obstacles), then pressing along its normal with the crush torque limit, then backing off 5 cm | the camera sees the area crushed, or the fingertip feels `crush_feel_n` (the flap is then presumed crushed; the camera has the last word in step 6) | pressed too deep without effect |
+//! | 6 open | the thumb laid along the face under the crushed flap, slid in from beyond its free edge (of twelve turns about its length, the pose clearest of the left hand, the table and the obstacles; desired collision: the thumb touches, the rest keep clear), then carried out along its circle about the flap's hinge, lifting the flap (the paper's "rotating the right hand pinching the opened area") | the camera sees the flap open (after the lift, the hand withdraws 15 cm out of the camera's line of sight) | the camera sees the area intact after a felt crush; not seen open after the lift and the withdrawal |
 //!
 //! The crush's and the opening's goals keep their place on the box as it moves in the left hand
 //! (the box creeps and turns in a fingertip grasp under its weight and the right hand's touch).
+//!
+//! # What it decides on
+//! Only what a robot senses: the [`Estimator`]'s [`Estimate`] of the joint torques, the fingertip
+//! forces, the box's pose and the camera's report ([`crate::sensing`]): who holds the box, which
+//! groups touch, whether it rests on the table, what the camera has seen of the opening area. The
+//! simulators' truth on the wire (`held_by`, `contact_groups`) is never read here.
 //!
 //! (The paper's five tasks; the hand-over of task 3 is split into regrasp and release.) Each step has a
 //! timeout; a motion that keeps stalling (more than [`SequencerOptions::max_escapes`] escapes) fails
