@@ -11,7 +11,7 @@
 //! | `complete_frame` | every cycle, every field of the frame written (the suite fills it with a sentinel first; headers are the loop's) |
 //! | `finite_values` | every value finite, quaternions unit, enumerations within their wire values |
 //! | `valid_hands` | `valid = 1` for each present hand, every cycle |
-//! | `follows_position_command` | joints and bases reach a position command, never outside the joint limits nor faster than the speed limits |
+//! | `follows_position_command` | joints and bases reach a position command, never outside the joint limits nor faster than the speed limits (a device's speeds over [`DEVICE_SPEED_WINDOW`] cycles, less [`Options::resolution_rad`]) |
 //! | `coupled_joints` | each coupled joint reported equal to its master (the URDF's mimic) |
 //! | `hold_keeps_pose` | after a hold the pose stays where it stopped |
 //! | `stop_holds` | the bridge's stop (a hold, then `stop`) in mid-motion leaves the hand where it was; `start` again resumes there |
@@ -65,7 +65,14 @@ pub struct Options {
     pub call_budget_us: f64,
     /// Fail `call_time` over the budget (default: report it as measured).
     pub strict_timing: bool,
+    /// The resolution of the backend's joint position sensors, rad: a step this size between two
+    /// readings is no speed (the SAH's thumb base reports whole degrees).
+    pub resolution_rad: f64,
 }
+
+/// A device's joint speeds are judged over this many cycles (its samples jitter against the
+/// loop's cycles).
+pub const DEVICE_SPEED_WINDOW: usize = 10;
 
 impl Default for Options {
     fn default() -> Self {
@@ -78,6 +85,7 @@ impl Default for Options {
             base_tolerance_m: 0.002,
             call_budget_us: 200.0,
             strict_timing: false,
+            resolution_rad: 0.0,
         }
     }
 }
@@ -482,19 +490,33 @@ fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let present: Vec<usize> = h.present().collect();
     let moves_bases = h.options.moves_bases;
     let (mut fastest_joint, mut fastest_base) = (0.0f64, 0.0f64);
+    // A simulator's joints are judged cycle by cycle; a device's over a window (its samples
+    // jitter against the loop's cycles), less its sensors' resolution.
+    let window = if h.options.virtual_time { 1 } else { DEVICE_SPEED_WINDOW };
+    let resolution = h.options.resolution_rad;
+    let mut history: Vec<[[f64; NQ]; HANDS]> = Vec::new();
     let target = toward_target(h, 0.4, |before, now, k| {
+        if history.is_empty() {
+            history.push(before.joints.hands.map(|j| j.position_rad));
+        }
+        history.push(now.joints.hands.map(|j| j.position_rad));
+        let span = (history.len() - 1).min(window);
+        let past = history[history.len() - 1 - span];
         for &hnd in &present {
             let model = &models[hnd];
-            let (q0, q1) = (&before.joints.hands[hnd].position_rad, &now.joints.hands[hnd].position_rad);
+            let (q0, q1) = (&past[hnd], &now.joints.hands[hnd].position_rad);
             if let Some((i, v)) = model.limit_violation(q1, 1e-6) {
                 return Err(format!("cycle {k}: hand {hnd} joint {} at {v} rad, outside its limits", model.joints()[i].name));
             }
             for &i in model.actuated() {
                 let j = &model.joints()[i];
-                let speed = (q1[i] - q0[i]).abs() / dt;
+                let speed = ((q1[i] - q0[i]).abs() - resolution).max(0.0) / (span as f64 * dt);
                 fastest_joint = fastest_joint.max(speed / j.max_speed_rad_s);
                 if speed > j.max_speed_rad_s * 1.05 + 1e-6 {
-                    return Err(format!("cycle {k}: hand {hnd} joint {} moved at {speed:.3} rad/s, limit {}", j.name, j.max_speed_rad_s));
+                    return Err(format!(
+                        "cycle {k}: hand {hnd} joint {} moved at {speed:.3} rad/s over {span} cycles, limit {}",
+                        j.name, j.max_speed_rad_s
+                    ));
                 }
             }
             if moves_bases && let (Some(b0), Some(b1)) = (iso_from_pose(&before.bases.poses[hnd]), iso_from_pose(&now.bases.poses[hnd])) {

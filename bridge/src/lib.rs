@@ -7,6 +7,8 @@
 //! - [`mirror::Mirror`], commanded joints become measured ones (bring-up, testing against nothing);
 //! - `mujoco::Mujoco` (feature `mujoco`), the hands and the box in MuJoCo with contact physics
 //!   (feature `render` adds `picture`: the scene posed from the wire's states, drawn offscreen);
+//! - `sah::Sah` (feature `sah`), the SCHUNK Anthropomorphic Hand through its vendor's library or
+//!   the emulator of it, loaded at run time;
 //! - your own: implement [`Backend`] (read state into a buffer, write a command, start/stop) and
 //!   hand it to the [`runner`] ([`runner::BridgeDaemon::run`]), which does everything else. The
 //!   [`conformance`] suite (feature `conformance`) checks a backend against the contract.
@@ -35,6 +37,8 @@ pub mod mujoco;
 pub mod picture;
 pub mod runner;
 pub mod safety;
+#[cfg(feature = "sah")]
+pub mod sah;
 pub mod sensing;
 pub mod sim;
 

@@ -52,6 +52,19 @@ fn run(args: &Args) -> Result<(), RunError> {
                 .map_err(|e| RunError::Backend { backend: kind.name().into(), reason: e.to_string() })?;
             daemon.run(kind.name(), backend)?
         }
+        #[cfg(feature = "sah")]
+        BackendKind::Sah => {
+            let backend = preshape_bridge::sah::Sah::new(setup)
+                .map_err(|e| RunError::Backend { backend: kind.name().into(), reason: e.to_string() })?;
+            daemon.run(kind.name(), backend)?
+        }
+        #[cfg(not(feature = "sah"))]
+        BackendKind::Sah => {
+            return Err(RunError::Backend {
+                backend: kind.name().into(),
+                reason: "this preshape-bridge was built without the SAH backend: build it with `cargo build --release -p preshape-bridge --features sah` (and the emulator with `-p preshape-sah-emulator`)".into(),
+            });
+        }
         #[cfg(not(feature = "mujoco"))]
         BackendKind::Mujoco => {
             return Err(RunError::Backend {

@@ -67,7 +67,7 @@ fn the_flap_is_crushed_by_force_and_lifted_open_by_a_thumb_under_it() {
     let r0 = setup.config.hands.right.base_pose.to_isometry().rotation;
     let mut frames = model.new_frames();
     let (mut t, mut f) = (0u64, StateFrame::default());
-    let mut go = |mj: &mut Mujoco, q: &[f64; 17], base: &Isometry3<f64>, ms: u64| {
+    let mut go = |mj: &mut Mujoco, f: &mut StateFrame, q: &[f64; 17], base: &Isometry3<f64>, ms: u64| {
         let mut c = Command::default();
         for h in 0..HANDS {
             c.hands[h].mode = CommandMode::Hold as u32;
@@ -78,7 +78,7 @@ fn the_flap_is_crushed_by_force_and_lifted_open_by_a_thumb_under_it() {
         for _ in 0..ms {
             t += 1_000_000;
             mj.write_command(&c).expect("command");
-            mj.read_state(t, &mut f).expect("state");
+            mj.read_state(t, f).expect("state");
         }
     };
     let area = setup.config.scene.box_.opening_area();
@@ -90,16 +90,16 @@ fn the_flap_is_crushed_by_force_and_lifted_open_by_a_thumb_under_it() {
     // The crush.
     let away = model.place_fingertip(&mut frames, &r0, &open, Finger::Middle, &(centre + n * 0.05), &-n);
     let press = model.place_fingertip(&mut frames, &r0, &open, Finger::Middle, &(centre - n * 0.008), &-n);
-    go(&mut mj, &open, &above(&away), 4000);
-    go(&mut mj, &open, &away, 2000);
+    go(&mut mj, &mut f, &open, &above(&away), 4000);
+    go(&mut mj, &mut f, &open, &away, 2000);
     assert_eq!(mj.opening(), Opening::Intact, "not touched yet");
     let felt = |f: &StateFrame, finger: Finger| Vector3::from(f.joints.hands[0].fingertip_force_n[finger as usize]).norm();
     assert!(felt(&f, Finger::Middle) < 0.5, "the middle fingertip feels {:.2} N before it touches", felt(&f, Finger::Middle));
-    go(&mut mj, &open, &press, 1500);
+    go(&mut mj, &mut f, &open, &press, 1500);
     assert_eq!(mj.opening(), Opening::Crushed, "pressed on the area");
     assert!(felt(&f, Finger::Middle) > 2.0, "the middle fingertip pressing the area feels {:.2} N", felt(&f, Finger::Middle));
-    go(&mut mj, &open, &away, 1500);
-    go(&mut mj, &open, &above(&away), 2000);
+    go(&mut mj, &mut f, &open, &away, 1500);
+    go(&mut mj, &mut f, &open, &above(&away), 2000);
     let stand = setup.config.scene.box_.crushed_flap_rad;
     assert!((mj.flap_angle_rad() - stand).abs() < 0.1, "the torn flap stands {} rad out, not {stand}", mj.flap_angle_rad());
     // The thumb laid along the face under the flap, 2.5 cm in from its free edge, pointing at the
@@ -111,15 +111,15 @@ fn the_flap_is_crushed_by_force_and_lifted_open_by_a_thumb_under_it() {
     let under = hinge + b * (flap.width_m - 0.025) + n * 0.0115;
     let hook = model.align_fingertip(&mut frames, &r0, &open, Finger::Thumb, &under, &-b);
     let via = Translation3::from(b * 0.065 + n * 0.01) * hook;
-    go(&mut mj, &open, &above(&via), 3000);
-    go(&mut mj, &open, &via, 2000);
-    go(&mut mj, &open, &hook, 2000);
+    go(&mut mj, &mut f, &open, &above(&via), 3000);
+    go(&mut mj, &mut f, &open, &via, 2000);
+    go(&mut mj, &mut f, &open, &hook, 2000);
     assert_eq!(mj.opening(), Opening::Crushed, "a thumb under the flap alone does not open it");
     let axis = nalgebra::Unit::new_normalize(box_pose.rotation * Vector3::from(flap.axis));
     for k in 1..=50 {
         let turn = UnitQuaternion::from_axis_angle(&axis, 0.03 * f64::from(k));
         let tip = hinge + turn * (under - hinge);
-        go(&mut mj, &open, &(Translation3::from(tip - under) * hook), 60);
+        go(&mut mj, &mut f, &open, &(Translation3::from(tip - under) * hook), 60);
     }
     assert_eq!(mj.opening(), Opening::Open, "lifted to {} rad", mj.flap_angle_rad());
     assert_eq!(f.objects.camera.opening_state, preshape_interfaces::opening_state::OPEN);

@@ -15,6 +15,7 @@
 //! The shipped files live beside this crate: `preshape.toml` (the default configuration, the
 //! paper's scene) and `robots/` (the SAH right and left hand URDFs).
 
+pub mod sah;
 pub mod tunables;
 mod validate;
 
@@ -487,6 +488,9 @@ pub enum BackendKind {
     /// MuJoCo with real contact physics (the bridge built with its `mujoco` feature):
     /// `[bridge.mujoco]`.
     Mujoco,
+    /// The SCHUNK Anthropomorphic Hand through its vendor library or the emulator of it (the
+    /// bridge built with its `sah` feature): `[bridge.sah]`.
+    Sah,
 }
 
 impl BackendKind {
@@ -496,6 +500,7 @@ impl BackendKind {
             BackendKind::Sim => "sim",
             BackendKind::Mirror => "mirror",
             BackendKind::Mujoco => "mujoco",
+            BackendKind::Sah => "sah",
         }
     }
 }
@@ -524,6 +529,9 @@ pub struct Bridge {
     /// `[bridge.mujoco]`: the MuJoCo backend.
     #[serde(default)]
     pub mujoco: Mujoco,
+    /// `[bridge.sah]`: the SAH backend.
+    #[serde(default)]
+    pub sah: sah::Sah,
     /// `[bridge.sensor_noise]`: what the simulating backends (sim, mujoco) add to the joint torques
     /// and fingertip forces they report.
     #[serde(default)]

@@ -66,6 +66,85 @@ impl Check<'_> {
 }
 
 impl Check<'_> {
+    /// `[bridge.sah]`: rates and times positive, the two sides on different ports, each mapping's
+    /// angle order a permutation with signs of +-1, the emulator's faults on real ports, fingers
+    /// and calls.
+    fn sah(&self, s: &crate::sah::Sah) -> Result<(), ConfigError> {
+        self.in_range("bridge.sah.rate_hz", s.rate_hz, 10.0, 20_000.0)?;
+        self.positive("bridge.sah.answer_timeout_ms", s.answer_timeout_ms)?;
+        self.positive("bridge.sah.follow_tolerance_rad", s.follow_tolerance_rad)?;
+        self.positive("bridge.sah.follow_timeout_ms", s.follow_timeout_ms)?;
+        self.in_range("bridge.sah.speed_fraction", s.speed_fraction, 0.01, 1.0)?;
+        if s.frozen_cycles == 0 {
+            return Err(self.fail("bridge.sah.frozen_cycles", 0, "must be at least 1"));
+        }
+        for (side, h) in [("right", &s.right), ("left", &s.left)] {
+            let key = |k: &str| format!("bridge.sah.{side}.{k}");
+            if !(0..=2).contains(&h.port) {
+                return Err(self.fail(key("port"), h.port, "must be 1 or 2 (the card's ports), or 0 for no hand on this side"));
+            }
+            let order = &h.angle_order;
+            if order[0] == order[1] || order[1] == order[2] || order[0] == order[2] {
+                return Err(self.fail(key("angle_order"), format!("{order:?}"), "must name abduction, flexion and pip once each"));
+            }
+            for (i, sign) in h.angle_sign.iter().chain([&h.thumb_sign]).enumerate() {
+                if *sign != 1.0 && *sign != -1.0 {
+                    let k = if i < 3 { format!("angle_sign[{i}]") } else { "thumb_sign".into() };
+                    return Err(self.fail(key(&k), sign, "must be 1 or -1"));
+                }
+            }
+            self.finite3(&key("angle_offset_rad"), &h.angle_offset_rad)?;
+            self.finite(&key("thumb_offset_rad"), h.thumb_offset_rad)?;
+            self.positive(&key("torque_scale"), h.torque_scale)?;
+            self.positive(&key("force_scale"), h.force_scale)?;
+        }
+        if s.right.port != 0 && s.right.port == s.left.port {
+            return Err(self.fail("bridge.sah.left.port", s.left.port, "is also bridge.sah.right.port: each hand has its own port"));
+        }
+        let e = &s.emulator;
+        self.in_range("bridge.sah.emulator.cycle_us", e.cycle_us, 10.0, 1e5)?;
+        self.positive("bridge.sah.emulator.max_speed_rad_s", e.max_speed_rad_s)?;
+        self.positive("bridge.sah.emulator.grip_stiffness_nm_rad", e.grip_stiffness_nm_rad)?;
+        self.positive("bridge.sah.emulator.max_torque_nm", e.max_torque_nm)?;
+        self.finite("bridge.sah.emulator.temperature_c", e.temperature_c)?;
+        for (side, b) in [("right_box", &e.right_box), ("left_box", &e.left_box)] {
+            if let Some(b) = b {
+                self.finite3(&format!("bridge.sah.emulator.{side}.center_m"), &b.center_m)?;
+                self.positive3(&format!("bridge.sah.emulator.{side}.half_m"), &b.half_m)?;
+            }
+        }
+        for (i, f) in e.faults.iter().enumerate() {
+            let key = |k: &str| format!("bridge.sah.emulator.faults[{i}].{k}");
+            use crate::sah::SahFaultKind as K;
+            if !(1..=2).contains(&f.port) {
+                return Err(self.fail(key("port"), f.port, "must be 1 or 2"));
+            }
+            if let Some(finger) = f.finger
+                && !(0..4).contains(&finger)
+            {
+                return Err(self.fail(key("finger"), finger, "must be 0 (thumb), 1 (index), 2 (middle) or 3 (ring)"));
+            }
+            if f.kind == K::StuckFinger && f.finger.is_none() {
+                return Err(self.fail(key("finger"), "(none)", "a stuck_finger fault names its finger"));
+            }
+            match (&f.call, f.kind) {
+                (None, K::Error) => return Err(self.fail(key("call"), "(none)", "an error fault names its call")),
+                (Some(call), _) if !crate::sah::SAH_CALLS.contains(&call.as_str()) => {
+                    let why = format!("is not a call of preshape_sah.h (one of {})", crate::sah::SAH_CALLS.join(", "));
+                    return Err(self.fail(key("call"), format!("{call:?}"), why));
+                }
+                _ => {}
+            }
+            self.in_range(&key("after_ms"), f.after_ms, 0.0, 1e9)?;
+            if f.code >= 0 && matches!(f.kind, K::Error | K::Disconnect) {
+                return Err(self.fail(key("code"), f.code, "must be negative (an error code)"));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Check<'_> {
     /// Every `[planner.*]` tunable: finite and positive where it is a gain, a speed, a length or a
     /// time; fractions in (0, 1); counts at least 1.
     fn tunables(&self, p: &crate::Planner) -> Result<(), ConfigError> {
@@ -327,6 +406,7 @@ impl Config {
             c.in_range(key, v, 0.0, 1e3)?;
         }
         c.open_angle("bridge.mujoco.open_angle_rad", mj.open_angle_rad, self.scene.box_.crushed_flap_rad)?;
+        c.sah(&self.bridge.sah)?;
         let cam = &self.scene.camera;
         c.finite3("scene.camera.position_m", &cam.position_m)?;
         c.finite3("scene.camera.look_at_m", &cam.look_at_m)?;

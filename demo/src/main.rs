@@ -115,6 +115,7 @@ fn run() -> anyhow::Result<()> {
         preshape_config::BackendKind::Sim => "embedded simulator",
         preshape_config::BackendKind::Mirror => "mirror backend",
         preshape_config::BackendKind::Mujoco => "MuJoCo",
+        preshape_config::BackendKind::Sah => "SAH hands",
     };
     println!("preshape demo: bridge ({backend_text}) and planner at {} Hz in iceoryx2 domain {domain}", setup.config.r#loop.rate_hz);
     let common =

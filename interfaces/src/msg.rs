@@ -319,6 +319,10 @@ pub mod status_flags {
     pub const GRASPED: u32 = 1 << 6;
     /// Task mode: a step of the sequence failed; the planner holds (its log says why).
     pub const TASK_FAILED: u32 = 1 << 7;
+    /// A hand that was present (`valid = 1`) is reported `valid = 0` (its driver lost it: an
+    /// error, a finger that stopped following, frozen data, a port gone); the planner holds both
+    /// hands from then on, until it is restarted. [`super::PlannerStatus::lost_hands`] says which.
+    pub const HAND_LOST: u32 = 1 << 8;
 }
 
 /// Service `status`, planner -> anyone, once per planner tick.
@@ -348,8 +352,9 @@ pub struct PlannerStatus {
     pub motion_stage: u32,
     /// Bit set of [`status_flags`].
     pub flags: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Bit `h` set: hand `h` (0 right, 1 left) was present and is lost
+    /// ([`status_flags::HAND_LOST`]).
+    pub lost_hands: u32,
 }
 
 /// Who sends a heartbeat.

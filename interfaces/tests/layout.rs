@@ -80,6 +80,7 @@ fn status_and_heartbeat() {
     assert_eq!(offset_of!(PlannerStatus, task_step), 136);
     assert_eq!(offset_of!(PlannerStatus, motion_stage), 140);
     assert_eq!(offset_of!(PlannerStatus, flags), 144);
+    assert_eq!(offset_of!(PlannerStatus, lost_hands), 148);
     assert_eq!(size_of::<PlannerStatus>(), 152);
     assert_eq!(offset_of!(Heartbeat, role), 24);
     assert_eq!(offset_of!(Heartbeat, state), 28);
@@ -107,7 +108,7 @@ fn type_names_are_explicit_and_versioned() {
     assert_eq!(
         names,
         [
-            "preshape::JointStates::v1",
+            "preshape::JointStates::v2",
             "preshape::HandBasePoses::v1",
             "preshape::ObjectPoses::v1",
             "preshape::Command::v1",

@@ -235,6 +235,9 @@ pub struct PlannerStats {
     pub reached: bool,
     /// Whether the bridge's heartbeat is fresh.
     pub bridge_alive: bool,
+    /// Each hand was present (`valid = 1`) and is now reported `valid = 0`: its driver lost it.
+    /// Latched until the planner restarts; while any is set, both hands hold.
+    pub lost: [bool; HANDS],
 }
 
 /// The planner's side of the wire.
@@ -263,6 +266,8 @@ pub struct PlannerLoop {
     peer_timeout_ns: u64,
     heartbeat_every: u64,
     stats: PlannerStats,
+    /// Each hand has been reported present at least once.
+    present: [bool; HANDS],
     endpoint: Endpoint,
 }
 
@@ -330,6 +335,7 @@ impl PlannerLoop {
             peer_timeout_ns: (c.r#loop.peer_timeout_ms * 1e6) as u64,
             heartbeat_every: (100_000_000 / period_ns.max(1)).max(1),
             stats: PlannerStats::default(),
+            present: [false; HANDS],
             endpoint,
         })
     }
@@ -446,7 +452,20 @@ impl PlannerLoop {
         for h in 0..HANDS {
             self.status.min_distance_m[h] = self.world.distances(h);
         }
-        let report = self.run_mode();
+        let mut report = self.run_mode();
+        // A hand its driver lost (present before, `valid = 0` now): both hands hold from here on,
+        // whatever the mode wanted; the status says which hand.
+        for h in 0..HANDS {
+            let valid = self.joints.hands[h].valid == 1;
+            self.stats.lost[h] |= self.present[h] && !valid && self.joints.header.seq != 0;
+            self.present[h] |= valid;
+        }
+        if self.stats.lost.iter().any(|&l| l) {
+            for hc in &mut self.cmd.hands {
+                hc.mode = preshape_interfaces::CommandMode::Hold as u32;
+            }
+            report.flags |= status_flags::HAND_LOST;
+        }
         let progress = report.progress;
         let stage = report.stage.unwrap_or(if progress.reached { MotionStage::Done } else { MotionStage::Approach });
         let task_step = if let Mode::Task { step, .. } = &self.mode { *step } else { 0 };
@@ -504,6 +523,7 @@ impl PlannerLoop {
             flags |= status_flags::STALE_STATE;
         }
         s.flags = flags;
+        s.lost_hands = (0..HANDS).filter(|&h| self.stats.lost[h]).map(|h| 1 << h).sum();
         self.status_pub.send(&self.status)?;
         Ok(())
     }

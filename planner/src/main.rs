@@ -62,6 +62,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let started = Instant::now();
     let deadline = args.timeout_s.map(Duration::from_secs_f64);
     let (mut alive, mut reached, mut have_state) = (false, false, false);
+    let mut lost = [false; preshape_interfaces::HANDS];
     let mut result = Ok(());
     let mut task_step = None;
     let mut step_started = Instant::now();
@@ -91,6 +92,22 @@ fn run(args: &Args) -> anyhow::Result<()> {
         if ticked && !have_state {
             tracing::info!("first state received");
             have_state = true;
+        }
+        for h in 0..preshape_interfaces::HANDS {
+            if s.lost[h] && !lost[h] {
+                lost[h] = true;
+                let hand = ["right", "left"][h];
+                tracing::error!(
+                    hand,
+                    "the bridge reports the {hand} hand lost (valid = 0; its log says why): holding both hands until the planner restarts"
+                );
+                if args.exit_when_reached && result.is_ok() {
+                    result = Err(anyhow::anyhow!("the bridge lost the {hand} hand"));
+                }
+            }
+        }
+        if result.is_err() {
+            break;
         }
         if s.bridge_alive != alive {
             alive = s.bridge_alive;
@@ -123,12 +140,13 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let s = planner.stats();
     let st = planner.status();
     println!(
-        "planner summary: ticks={} missed_states={} overruns={} max_compute_us={:.1} reached={} base_error_m=[{:.4}, {:.4}] joint_error_rad=[{:.4}, {:.4}] min_distance_m=[{}]",
+        "planner summary: ticks={} missed_states={} overruns={} max_compute_us={:.1} reached={} lost_hands={} base_error_m=[{:.4}, {:.4}] joint_error_rad=[{:.4}, {:.4}] min_distance_m=[{}]",
         s.ticks,
         s.missed_states,
         s.overruns,
         s.max_compute_ns as f64 / 1e3,
         s.reached,
+        st.lost_hands,
         st.base_error_m[0],
         st.base_error_m[1],
         st.joint_error_rad[0],

@@ -12,6 +12,9 @@
 //! - a finger **presses** when its fingertip sensor's force exceeds `press_force_n`, or its
 //!   flexing joints exert more than `press_torque_nm` toward closing (a contact below the
 //!   fingertip shows only in the torques);
+//! - the box is where the camera sees it; until the camera has reported it once, where the
+//!   configuration places it (a hand with no camera, the SAH alone, is told where the box is);
+//!   once seen, an unseen box is unknown (nothing is near it);
 //! - a group **touches** something when it lies within `touch_m` of a known body, or within
 //!   `sense_radius_m` of one while pressing (the camera's and the kinematics' error); the palm has
 //!   no sensor and touches by distance alone;
@@ -95,6 +98,9 @@ pub struct Estimator {
     frames: [Frames; HANDS],
     shapes: [HandShapes; HANDS],
     table_top_z: f64,
+    /// The configured box (pose, size) and whether the camera has reported one since.
+    prior: (nalgebra::Isometry3<f64>, Vector3<f64>),
+    seen_box_once: bool,
     estimate: Estimate,
 }
 
@@ -109,6 +115,8 @@ impl Estimator {
             shapes: [HandShapes::new(&models[0]), HandShapes::new(&models[1])],
             models,
             table_top_z: t.center_pose().translation.vector.z + 0.5 * t.size_m[2],
+            prior: (setup.config.scene.box_pose(), Vector3::from(setup.config.scene.box_.size_m)),
+            seen_box_once: false,
             estimate: Estimate::default(),
         }
     }
@@ -148,7 +156,12 @@ impl Estimator {
             .then(|| iso_from_pose(&objects.box_pose))
             .flatten()
             .filter(|_| objects.box_size_m.iter().all(|s| s.is_finite() && *s > 0.0));
-        let the_box = seen_box.map(|p| Obstacle::new(&Vector3::from(objects.box_size_m), &p));
+        self.seen_box_once |= seen_box.is_some();
+        let the_box = match seen_box {
+            Some(p) => Some(Obstacle::new(&Vector3::from(objects.box_size_m), &p)),
+            None if !self.seen_box_once => Some(Obstacle::new(&self.prior.1, &self.prior.0)),
+            None => None,
+        };
         let o = self.options;
         for h in 0..HANDS {
             if !placed[h] {
@@ -319,5 +332,23 @@ mod tests {
         let mut unseen = o;
         unseen.camera.box_visible = 0;
         assert!(!e.update(&js.hands, &bases, &unseen, &fixed).hands[RIGHT].holds);
+    }
+
+    /// A hand with no camera (the SAH alone) is told where the box is: until the camera reports
+    /// one, the configured box is the box; once the camera has seen it, an unseen box is unknown.
+    /// (The hand stays at its start, so the sensing radius is stretched to reach the box.)
+    #[test]
+    fn the_configured_box_stands_until_the_camera_reports_one() {
+        let setup = setup();
+        let (mut js, bases, seen) = at_start(&setup);
+        let mut e = Estimator::new(&setup, SensingOptions { sense_radius_m: 10.0, ..SensingOptions::default() });
+        js.hands[RIGHT].fingertip_force_n[Finger::Thumb as usize] = [0.0, 0.0, 2.0];
+        js.hands[RIGHT].fingertip_force_n[Finger::Index as usize] = [0.0, 0.0, 2.0];
+        let blind = ObjectPoses::default();
+        let told = e.update(&js.hands, &bases, &blind, &[]).hands[RIGHT];
+        assert!(told.holds && told.to_box_m.iter().all(|d| d.is_finite()), "the configured box, no camera: {told:?}");
+        assert!(e.update(&js.hands, &bases, &seen, &[]).hands[RIGHT].holds);
+        let lost = e.update(&js.hands, &bases, &blind, &[]).hands[RIGHT];
+        assert!(!lost.holds && lost.to_box_m.iter().all(|d| d.is_infinite()), "seen once, then unseen: {lost:?}");
     }
 }

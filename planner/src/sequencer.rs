@@ -441,8 +441,10 @@ pub struct Sequencer {
     /// The crush ended on what its fingertip felt (`felt_n`, N), not yet on what the camera saw.
     crush_felt: bool,
     felt_n: f64,
-    /// Where the right hand withdraws after the lift (unit, world).
+    /// Where the right hand withdraws after the lift (unit, world), and how long it has stood out
+    /// of the camera's line of sight since, s.
     withdraw_dir: Vector3<f64>,
+    look_s: f64,
     state: State,
     step_s: f64,
     settled_s: f64,
@@ -568,6 +570,7 @@ impl Sequencer {
             crush_felt: false,
             felt_n: 0.0,
             withdraw_dir: Vector3::zeros(),
+            look_s: 0.0,
         })
     }
 
@@ -1248,6 +1251,7 @@ impl Sequencer {
                 if progress >= self.options.max_lift_rad {
                     work = Work::Withdraw;
                     progress = 0.0;
+                    self.look_s = 0.0;
                     self.withdraw_dir = self.out_of_sight(w);
                 } else {
                     progress += self.lift_flap(w);
@@ -1257,30 +1261,51 @@ impl Sequencer {
                 if w.est.opening_state == opening_state::OPEN {
                     return self.enter(State::Done);
                 }
-                if progress >= WITHDRAW_M {
-                    let why = format!(
-                        "the camera did not see the flap open after the thumb lifted it {:.0} degrees about its hinge and the hand withdrew {:.0} mm",
-                        self.options.max_lift_rad.to_degrees(),
-                        WITHDRAW_M * 1e3
-                    );
+                // Out of the line of sight (as the planner's own model of the hand places it):
+                // stand and give the camera time to look.
+                let cam = Point3::from(self.camera);
+                let hides = |shapes: &HandShapes| preshape_model::geometry::segment_blocked(&[shapes], &cam, &w.area.0);
+                if !hides(&self.shapes[RIGHT]) {
+                    self.look_s += dt;
+                } else if progress < WITHDRAW_M {
+                    let step = 0.1 * dt;
+                    self.base[RIGHT].translation.vector += self.withdraw_dir * step;
+                    progress += step;
+                }
+                if self.look_s >= LOOK_S || (progress >= WITHDRAW_M && hides(&self.shapes[RIGHT])) {
+                    let lifted = self.options.max_lift_rad.to_degrees();
+                    let why = if hides(&self.shapes[LEFT]) {
+                        format!(
+                            "the flap was lifted {lifted:.0} degrees about its hinge, but the left hand hides the opening area from the camera"
+                        )
+                    } else if hides(&self.shapes[RIGHT]) {
+                        format!(
+                            "the flap was lifted {lifted:.0} degrees about its hinge, but the right hand still hides it from the camera after withdrawing {:.0} mm",
+                            WITHDRAW_M * 1e3
+                        )
+                    } else {
+                        format!(
+                            "the camera did not see the flap open after the thumb lifted it {lifted:.0} degrees about its hinge and the hand withdrew out of its view"
+                        )
+                    };
                     return self.fail(Step::Open, why);
                 }
-                let step = 0.1 * dt;
-                self.base[RIGHT].translation.vector += self.withdraw_dir * step;
-                progress += step;
             }
         }
         State::Work { tool, work, progress, turns_tried, best_turn }
     }
 
-    /// The way out for the right hand after the lift: away from the opening face, and across the
-    /// camera's line of sight to the area, on the side the hand already is.
+    /// The way out for the right hand after the lift: across the camera's line of sight to the
+    /// area, toward the side where most of the hand already is (the mean of its links), and a
+    /// little away from the face (so as not to drag over the box).
     fn out_of_sight(&self, w: &World<'_>) -> Vector3<f64> {
         let (c, n) = w.area;
         let ray = (Point3::from(self.camera) - c).try_normalize(1e-9).unwrap_or(n);
-        let off = self.measured_base[RIGHT].translation.vector - c.coords;
+        let links = &self.shapes[RIGHT].poses;
+        let mean = links.iter().map(|p| p.translation.vector).sum::<Vector3<f64>>() / links.len().max(1) as f64;
+        let off = mean - c.coords;
         let across = (off - ray * off.dot(&ray)).try_normalize(1e-9).unwrap_or_else(|| n.cross(&ray).try_normalize(1e-9).unwrap_or(n));
-        (n + across).try_normalize(1e-9).unwrap_or(n)
+        (across + n * 0.3).try_normalize(1e-9).unwrap_or(n)
     }
 
     /// A crush that ended on what its fingertip felt is confirmed by the camera once it sees the
@@ -1314,8 +1339,10 @@ impl Sequencer {
 
 /// How far the crush backs off along the face's normal, m.
 const RETREAT_M: f64 = 0.05;
-/// How far the right hand withdraws after the lift for the camera to see the flap, m.
-const WITHDRAW_M: f64 = 0.15;
+/// How far the right hand withdraws at most after the lift for the camera to see the flap, m,
+/// and how long it then stands out of the camera's line of sight for the camera to look, s.
+const WITHDRAW_M: f64 = 0.25;
+const LOOK_S: f64 = 0.5;
 
 /// The thickness of the planner's crushed flap, m (the card's, with a margin).
 const FLAP_SLAB_M: f64 = 0.004;

@@ -60,6 +60,7 @@ INFEASIBLE = 1 << 4
 ESCAPED_STALL = 1 << 5
 GRASPED = 1 << 6
 TASK_FAILED = 1 << 7
+HAND_LOST = 1 << 8
 
 F64_JOINTS = c_double * JOINTS_PER_HAND
 
@@ -169,7 +170,7 @@ class PlannerStatus(_Message):
         ("task_step", c_uint32),
         ("motion_stage", c_uint32),
         ("flags", c_uint32),
-        ("reserved", c_uint32),
+        ("lost_hands", c_uint32),
     ]
 
 

@@ -294,6 +294,14 @@ pub fn run_sequence_on<B: Backend>(
                 est.hands[1].touching,
                 est.opening_state
             );
+            // What the camera sees of the opening area, and which hand stands in its way.
+            if let Some(bp) = iso_from_pose(&f.objects.box_pose) {
+                let a = setup.config.scene.box_.opening_area();
+                let c = bp * nalgebra::Point3::from(a.center);
+                let cam = nalgebra::Point3::from(setup.config.scene.camera.position_m);
+                let blocked = |h: usize| u8::from(preshape_model::geometry::segment_blocked(&[&now[h]], &cam, &c));
+                line += &format!(" seen {} blocked R {} L {} |", f.objects.camera.opening_visible, blocked(0), blocked(1));
+            }
             // Each hand's nearest distance to the box, the table and the other hand.
             let shapes = &now;
             let bx = Obstacle::new(&Vector3::from(f.objects.box_size_m), &iso_from_pose(&f.objects.box_pose).unwrap_or_default());

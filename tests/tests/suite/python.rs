@@ -49,7 +49,7 @@ fn rust_layouts() -> Vec<(&'static str, Layout)> {
         layout!(payload Command { header, state_seq, hands, task_step, motion_stage }),
         layout!(payload PlannerStatus {
             header, state_seq, min_distance_m, base_error_m, joint_error_rad, overruns, missed_states, compute_ns, task_step,
-            motion_stage, flags, reserved,
+            motion_stage, flags, lost_hands,
         }),
         layout!(payload Heartbeat { header, role, state, pid, reserved, cycles, overruns, missed }),
     ]
