@@ -41,4 +41,4 @@ if [ ! -e .mujoco/lib/libmujoco.so ]; then
     ln -sf ../wheel/mujoco/libmujoco.so.3.17.0 .mujoco/lib/libmujoco.so.3.17.0
 fi
 
-cargo build --workspace --bins --features preshape-demo/mujoco,preshape-tests/mujoco
+cargo build --workspace --lib --bins --features preshape-demo/mujoco,preshape-tests/mujoco

@@ -1136,6 +1136,7 @@ mod tests {
         assert_eq!(p.preshape, tunables::PreshapeOptions::default());
         assert_eq!(p.search, tunables::SearchOptions::default());
         assert_eq!(p.sequencer, tunables::SequencerOptions { grasp_torque_nm: p.sequencer.grasp_torque_nm, ..Default::default() });
+        assert_eq!(c.bridge.sah, sah::Sah::default(), "[bridge.sah] as shipped");
         // Every table also reads as its defaults when it is left out.
         let text = default_text();
         let bare = text[..text.find("\n[planner.field]\n").expect("the tunables")].to_owned()

@@ -87,9 +87,12 @@ struct WorldModel {
 }
 
 impl WorldModel {
-    /// From the measured state: the box where the bridge reports it, both hands' links.
+    /// From the measured state: the box where the camera last saw it (where the configuration
+    /// places it until then), both hands' links.
     fn update(&mut self, joints: &JointStates, bases: &HandBasePoses, objects: &ObjectPoses) {
-        if let Some(bp) = iso_from_pose(&objects.box_pose) {
+        if objects.camera.box_visible == 1
+            && let Some(bp) = iso_from_pose(&objects.box_pose)
+        {
             self.obstacles[0] = Obstacle::new(&Vector3::from(objects.box_size_m), &bp);
         }
         for h in 0..HANDS {
@@ -157,6 +160,7 @@ impl GraspMode {
         }
         if let Some(bp) = iso_from_pose(&objects.box_pose)
             && objects.header.seq != 0
+            && objects.camera.box_visible == 1
         {
             let delta = bp * self.box_pose.inverse();
             self.motion.follow(&delta);

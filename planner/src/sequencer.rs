@@ -660,7 +660,9 @@ impl Sequencer {
     /// `fixed` is what does not move: the table, then the scene's obstacles
     /// ([`crate::distance::fixed_obstacles`]).
     pub fn tick(&mut self, obs: &Observed<'_>, fixed: &[Obstacle], dt: f64, cmd: &mut Command) -> Step {
-        let Some(box_pose) = iso_from_pose(&obs.objects.box_pose) else { return self.step() };
+        // The box's pose is the camera's report, meaningful only while it sees the box.
+        let seen = (obs.objects.camera.box_visible == 1).then(|| iso_from_pose(&obs.objects.box_pose)).flatten();
+        let Some(box_pose) = seen else { return self.step() };
         self.measure(obs);
         let est = *self.estimator.update(&obs.joints.hands, &obs.bases.poses, obs.objects, fixed);
         let w =

@@ -11,3 +11,4 @@ mod kinematics;
 mod latency;
 mod processes;
 mod python;
+mod sah;

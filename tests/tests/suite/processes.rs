@@ -12,7 +12,7 @@ fn start(domain: &str, wake: &str) -> (Daemon, Daemon) {
 }
 
 /// The hand state the monitor sees is at the configured reach target.
-fn assert_at_target(m: &Monitor) {
+pub(crate) fn assert_at_target(m: &Monitor) {
     let setup = Setup::load(default_config()).expect("default config");
     for (h, (side, target)) in setup.config.planner.reach.iter().into_iter().enumerate() {
         let target = target.expect("default config has both targets");
@@ -295,7 +295,7 @@ fn the_planner_opens_the_box_through_both_processes() {
 
 /// Any bridge through the one runner: the real planner in reach mode drives the hands to their
 /// targets, both stop cleanly on SIGTERM, and the bridge's summary names its backend.
-fn reach_through(bridge_bin: &str, extra: &[&str], backend: &str) -> Monitor {
+pub(crate) fn reach_through(bridge_bin: &str, extra: &[&str], backend: &str) -> Monitor {
     let domain = unique_domain(&format!("reach-{backend}"));
     let (mut bridge, mut planner) = start_daemons(bridge_bin, extra, &domain, "event");
     let mut m = Monitor::new(&domain);
@@ -352,10 +352,11 @@ fn an_unknown_backend_or_an_old_key_exits_non_zero_saying_what_to_write() {
 }
 
 /// `preshape-demo --backend NAME` (the reach demo: both daemons, watched) exits 0 with both hands
-/// at their targets, on the embedded simulator and on the mirror backend alike.
+/// at their targets, on the embedded simulator, the mirror backend and the SAH backend (on the
+/// emulator of the vendor's API) alike.
 #[test]
-fn the_reach_demo_runs_on_the_simulator_and_on_the_mirror() {
-    for backend in ["sim", "mirror"] {
+fn the_reach_demo_runs_on_the_simulator_the_mirror_and_the_sah() {
+    for backend in ["sim", "mirror", "sah"] {
         let mut demo = Daemon::spawn("preshape-demo", &["--backend", backend, "--no-plots", "--timeout-s", "30"]);
         let status = demo.wait_timeout(Duration::from_secs(60)).unwrap_or_else(|| panic!("the demo on {backend} did not finish"));
         let out = demo.stdout();
