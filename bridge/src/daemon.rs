@@ -62,6 +62,10 @@ pub struct BridgeStats {
     pub watchdog_holds: u64,
     /// Whether the planner's heartbeat is fresh.
     pub planner_alive: bool,
+    /// Commands dropped because their writer speaks another wire layout, and the last such
+    /// layout version (0: none).
+    pub foreign_commands: u64,
+    pub foreign_version: u32,
 }
 
 /// The bridge's side of the wire, around a backend.
@@ -159,6 +163,8 @@ impl<B: Backend> BridgeLoop<B> {
             self.stats.commands = self.commands.received();
             self.stats.missed_commands = self.commands.missed();
         }
+        self.stats.foreign_commands = self.commands.rejected();
+        self.stats.foreign_version = self.commands.rejected_version();
         let fresh = self.last_cmd_ns.is_some_and(|t| now_ns.saturating_sub(t) <= self.opts.command_timeout_ns);
         let cmd = if fresh {
             &self.cmd

@@ -180,13 +180,14 @@ pub struct Runner<B: Backend, C: Clock> {
     cycles: Option<u64>,
     shutdown: Shutdown,
     planner_alive: bool,
+    foreign_logged: bool,
 }
 
 impl<B: Backend, C: Clock> Runner<B, C> {
     /// A runner at the configuration's rate and wake-up mode.
     pub fn new(bridge: BridgeLoop<Safety<B>>, clock: C, setup: &Setup, cycles: Option<u64>, shutdown: Shutdown) -> Self {
         let rate = Rate::new(setup.period_ns(), clock.now_ns());
-        Self { bridge, clock, rate, wake: setup.config.r#loop.wake.into(), cycles, shutdown, planner_alive: false }
+        Self { bridge, clock, rate, wake: setup.config.r#loop.wake.into(), cycles, shutdown, planner_alive: false, foreign_logged: false }
     }
 
     /// Starts the backend and announces the bridge; the deadline grid starts now.
@@ -200,7 +201,8 @@ impl<B: Backend, C: Clock> Runner<B, C> {
     /// arrived or the cycle count is reached.
     ///
     /// # Real-time
-    /// No allocation, no lock; a log line only when the planner's heartbeat appears or is lost.
+    /// No allocation, no lock; a log line only when the planner's heartbeat appears or is lost,
+    /// and once when a command of another wire layout is dropped.
     pub fn cycle(&mut self) -> Result<bool, BridgeError> {
         if self.shutdown.requested() || self.cycles.is_some_and(|n| self.bridge.stats().cycles >= n) {
             return Ok(false);
@@ -216,6 +218,17 @@ impl<B: Backend, C: Clock> Runner<B, C> {
                 tracing::warn!("planner heartbeat lost; holding when commands stop");
             }
             self.planner_alive = alive;
+        }
+        let s = self.bridge.stats();
+        if s.foreign_commands > 0 && !self.foreign_logged {
+            // Once: the summary counts the rest.
+            tracing::error!(
+                version = s.foreign_version,
+                "dropping commands written in wire layout version {}: this bridge reads version {} (build the planner from the same release)",
+                s.foreign_version,
+                preshape_interfaces::LAYOUT_VERSION
+            );
+            self.foreign_logged = true;
         }
         Ok(true)
     }
@@ -263,7 +276,7 @@ impl fmt::Display for Summary {
         let (s, c) = (&self.stats, &self.safety);
         write!(
             f,
-            "bridge summary: backend={} cycles={} overruns={} skipped={} max_lateness_us={:.1} commands={} missed_commands={} watchdog_holds={} rejected={} clamped={} box_held_by={}",
+            "bridge summary: backend={} cycles={} overruns={} skipped={} max_lateness_us={:.1} commands={} missed_commands={} watchdog_holds={} rejected={} clamped={} foreign_layout={} box_held_by={}",
             self.backend,
             s.cycles,
             self.overruns,
@@ -274,6 +287,7 @@ impl fmt::Display for Summary {
             s.watchdog_holds,
             c.rejected_non_finite + c.rejected_mode,
             c.clamped_joints,
+            s.foreign_commands,
             self.box_held_by,
         )
     }

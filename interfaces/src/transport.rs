@@ -239,6 +239,7 @@ impl Endpoint {
             last_seq: None,
             missed: 0,
             rejected: 0,
+            rejected_version: 0,
             received: 0,
         };
         s.search(monotonic_ns());
@@ -298,12 +299,18 @@ impl<T: Message> Publisher<T> {
     /// # Real-time
     /// No allocation.
     pub fn send(&mut self, value: &T) -> Result<u64, TransportError> {
+        self.send_as_layout(value, LAYOUT_VERSION)
+    }
+
+    /// Like [`Self::send`], stamped with `layout_version` instead of this release's: what a peer
+    /// of another release would write (for tests of how a reader drops it).
+    pub fn send_as_layout(&mut self, value: &T, layout_version: u32) -> Result<u64, TransportError> {
         self.seq += 1;
         let mut v = *value;
         {
             let h = v.header_mut();
             h.seq = self.seq;
-            h.layout_version = LAYOUT_VERSION;
+            h.layout_version = layout_version;
         }
         self.slots[(self.seq % RING as u64) as usize].update_with_copy(v);
         self.head.update_with_copy(self.seq);
@@ -365,6 +372,7 @@ pub struct Subscriber<T: Message> {
     last_seq: Option<u64>,
     missed: u64,
     rejected: u64,
+    rejected_version: u32,
     received: u64,
 }
 
@@ -461,6 +469,7 @@ impl<T: Message> Subscriber<T> {
             }
             if h.layout_version != LAYOUT_VERSION {
                 self.rejected += 1;
+                self.rejected_version = h.layout_version;
                 continue;
             }
             self.received += 1;
@@ -481,6 +490,10 @@ impl<T: Message> Subscriber<T> {
     /// Messages dropped for a wrong layout version.
     pub fn rejected(&self) -> u64 {
         self.rejected
+    }
+    /// The layout version of the last message dropped for it (0: none was).
+    pub fn rejected_version(&self) -> u32 {
+        self.rejected_version
     }
     /// Messages received.
     pub fn received(&self) -> u64 {

@@ -242,6 +242,10 @@ pub struct PlannerStats {
     /// Each hand was present (`valid = 1`) and is now reported `valid = 0`: its driver lost it.
     /// Latched until the planner restarts; while any is set, both hands hold.
     pub lost: [bool; HANDS],
+    /// States dropped because their writer speaks another wire layout, and the last such
+    /// layout version (0: none).
+    pub foreign_states: u64,
+    pub foreign_version: u32,
 }
 
 /// The planner's side of the wire.
@@ -401,7 +405,12 @@ impl PlannerLoop {
     /// # Real-time
     /// No allocation, no lock, no logging.
     pub fn poll(&mut self) -> Result<bool, PlannerError> {
-        if !self.objects_sub.take_newest(&mut self.objects)? {
+        let fresh = self.objects_sub.take_newest(&mut self.objects)?;
+        // A bridge of another release: its states are dropped (and counted) however they come.
+        let subs = [self.joints_sub.rejected_version(), self.bases_sub.rejected_version(), self.objects_sub.rejected_version()];
+        self.stats.foreign_states = self.joints_sub.rejected() + self.bases_sub.rejected() + self.objects_sub.rejected();
+        self.stats.foreign_version = subs.into_iter().max().unwrap_or(0);
+        if !fresh {
             return Ok(false);
         }
         let start = monotonic_ns();

@@ -63,6 +63,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let deadline = args.timeout_s.map(Duration::from_secs_f64);
     let (mut alive, mut reached, mut have_state) = (false, false, false);
     let mut lost = [false; preshape_interfaces::HANDS];
+    let mut foreign_logged = false;
     let mut result = Ok(());
     let mut task_step = None;
     let mut step_started = Instant::now();
@@ -109,6 +110,16 @@ fn run(args: &Args) -> anyhow::Result<()> {
         if result.is_err() {
             break;
         }
+        if s.foreign_states > 0 && !foreign_logged {
+            // Once: the summary counts the rest.
+            foreign_logged = true;
+            tracing::error!(
+                version = s.foreign_version,
+                "dropping states written in wire layout version {}: this planner reads version {} (build the bridge from the same release)",
+                s.foreign_version,
+                preshape_interfaces::LAYOUT_VERSION
+            );
+        }
         if s.bridge_alive != alive {
             alive = s.bridge_alive;
             if alive {
@@ -140,13 +151,14 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let s = planner.stats();
     let st = planner.status();
     println!(
-        "planner summary: ticks={} missed_states={} overruns={} max_compute_us={:.1} reached={} lost_hands={} base_error_m=[{:.4}, {:.4}] joint_error_rad=[{:.4}, {:.4}] min_distance_m=[{}]",
+        "planner summary: ticks={} missed_states={} overruns={} max_compute_us={:.1} reached={} lost_hands={} foreign_layout={} base_error_m=[{:.4}, {:.4}] joint_error_rad=[{:.4}, {:.4}] min_distance_m=[{}]",
         s.ticks,
         s.missed_states,
         s.overruns,
         s.max_compute_ns as f64 / 1e3,
         s.reached,
         st.lost_hands,
+        s.foreign_states,
         st.base_error_m[0],
         st.base_error_m[1],
         st.joint_error_rad[0],

@@ -365,3 +365,54 @@ fn the_reach_demo_runs_on_the_simulator_the_mirror_and_the_sah() {
         assert!(out.contains(&format!("bridge summary: backend={backend} ")), "the bridge ran {backend}:\n{out}");
     }
 }
+
+/// A peer of another release: states stamped with another wire layout version reach the
+/// planner, which drops them (it never acts on them), logs once which version it saw and which it
+/// reads, and counts them in its summary.
+#[test]
+fn the_planner_drops_states_of_another_wire_layout_counting_and_saying_why() {
+    use preshape_interfaces::transport::Endpoint;
+    use preshape_interfaces::{JointStates, ObjectPoses, services};
+    let domain = unique_domain("foreign-layout");
+    let cfg = default_config();
+    let mut planner = Daemon::spawn("preshape-planner", &["--config", cfg.to_str().expect("utf-8"), "--domain", &domain]);
+    let e = Endpoint::new(&domain, "old-bridge").expect("endpoint");
+    let mut joints = e.publisher::<JointStates>(services::JOINT_STATES).expect("publisher");
+    let mut objects = e.publisher::<ObjectPoses>(services::OBJECT_POSES).expect("publisher");
+    let mut js = JointStates::default();
+    js.hands[0].valid = 1;
+    let seen = wait_until(Duration::from_secs(20), || {
+        joints.send_as_layout(&js, 1).expect("send");
+        objects.send_as_layout(&ObjectPoses::default(), 1).expect("send");
+        planner.stderr().contains("dropping states written in wire layout version 1")
+    });
+    assert!(seen, "no log line for the foreign layout; planner stderr:\n{}", planner.stderr());
+    let err = planner.stderr();
+    assert!(err.contains("this planner reads version 2"), "{err}");
+    assert!(!err.contains("first state received"), "the planner took a foreign state:\n{err}");
+    assert_eq!(err.matches("dropping states").count(), 1, "logged once:\n{err}");
+    assert!(planner.terminate().success());
+    assert!(planner.summary_u64("foreign_layout") > 0, "{}", planner.stdout());
+}
+
+/// The same on the bridge's side: commands of another wire layout are dropped (the watchdog
+/// holds the hands), logged once and counted.
+#[test]
+fn the_bridge_drops_commands_of_another_wire_layout_counting_and_saying_why() {
+    use preshape_interfaces::transport::Endpoint;
+    use preshape_interfaces::{Command, services};
+    let domain = unique_domain("foreign-command");
+    let cfg = default_config();
+    let mut bridge = Daemon::spawn("preshape-bridge", &["--config", cfg.to_str().expect("utf-8"), "--domain", &domain]);
+    let e = Endpoint::new(&domain, "old-planner").expect("endpoint");
+    let mut commands = e.publisher::<Command>(services::COMMAND).expect("publisher");
+    let seen = wait_until(Duration::from_secs(20), || {
+        commands.send_as_layout(&Command::default(), 3).expect("send");
+        bridge.stderr().contains("dropping commands written in wire layout version 3")
+    });
+    assert!(seen, "no log line for the foreign layout; bridge stderr:\n{}", bridge.stderr());
+    assert!(bridge.terminate().success());
+    assert!(bridge.summary_u64("foreign_layout") > 0, "{}", bridge.stdout());
+    assert_eq!(bridge.summary_u64("commands"), 0, "none was taken");
+    assert_eq!(bridge.stderr().matches("dropping commands").count(), 1, "logged once:\n{}", bridge.stderr());
+}
