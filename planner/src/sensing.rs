@@ -87,7 +87,7 @@ impl Default for Estimate {
 
 /// The wire joints that flex each finger (closing positive): the thumb's flex and PIP, each other
 /// finger's flex and PIP (the DIPs follow the PIPs and the SAH measures no torque of their own).
-const FLEXING: [[usize; 2]; FINGERS] = [[2, 3], [6, 7], [10, 11], [14, 15]];
+pub const FLEXING: [[usize; 2]; FINGERS] = [[2, 3], [6, 7], [10, 11], [14, 15]];
 
 /// Estimates contact, holding and the opening's state from joint states, fingertip forces and
 /// the camera's report.

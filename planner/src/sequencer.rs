@@ -858,6 +858,18 @@ impl Sequencer {
         for (q, measured) in m.q.iter_mut().zip(&self.measured_q[LEFT]) {
             *q = q.clamp(measured - lead, measured + lead);
         }
+        // A finger whose joints already exert more than the grip's limit presses no further
+        // (its flex, PIP and DIP commanded no farther closed than they are): squeezing on
+        // drives a kinematic finger ever deeper and turns the box out of the grip.
+        let limit = self.torque[LEFT].max(self.options.brace_torque_nm);
+        let tau = &w.obs.joints.hands[LEFT].torque_nm;
+        for flex in crate::sensing::FLEXING {
+            if flex.iter().any(|&j| tau[j] > limit) {
+                for j in flex[0]..=flex[1] + 1 {
+                    m.q[j] = m.q[j].min(self.measured_q[LEFT][j]);
+                }
+            }
+        }
         self.q[LEFT] = m.q;
     }
 
