@@ -143,6 +143,13 @@ pub struct Fault {
     pub declared_cycle: u64,
 }
 
+impl Fault {
+    /// A vendor call `call` on `port` (and `finger`) that returned `code` in driver cycle `cycle`.
+    fn error(call: &'static str, port: i32, finger: Option<i32>, code: i16, cycle: u64) -> Self {
+        Fault { kind: FaultKind::Error { code }, call, port, finger, first_bad_cycle: cycle, declared_cycle: cycle }
+    }
+}
+
 impl std::fmt::Display for Fault {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let where_ = format!("port {}{}", self.port, finger_text(self.finger));
@@ -539,14 +546,7 @@ impl Driver {
     /// Every reading of one hand; the first failing call is the fault.
     fn read(card: &Card, hand: &mut DriverHand, cycle: u64) -> Result<(), Fault> {
         let port = hand.map.port;
-        let fault = |call, finger, code| Fault {
-            kind: FaultKind::Error { code },
-            call,
-            port,
-            finger,
-            first_bad_cycle: cycle,
-            declared_cycle: cycle,
-        };
+        let fault = |call, finger, code| Fault::error(call, port, finger, code, cycle);
         let counter = card.counter(port).map_err(|c| fault("psah_get_counter", None, c))?;
         let r = &mut hand.reading;
         let m = hand.map;
@@ -593,14 +593,7 @@ impl Driver {
     /// Sends one hand's order.
     fn command(card: &Card, hand: &mut DriverHand, order: &HandOrder, angles: &mut [f32; 12], cycle: u64) -> Result<(), Fault> {
         let port = hand.map.port;
-        let fault = |call, finger, code| Fault {
-            kind: FaultKind::Error { code },
-            call,
-            port,
-            finger,
-            first_bad_cycle: cycle,
-            declared_cycle: cycle,
-        };
+        let fault = |call, finger, code| Fault::error(call, port, finger, code, cycle);
         // A hold keeps the hand where it was when the hold began.
         let q = match (order.position, hand.held_at) {
             (true, _) => {
