@@ -105,9 +105,13 @@ fn no_allocation_per_tick_in_the_grasp_motion() {
         Obstacle::new(&Vector3::from(setup.config.scene.table.size_m), &setup.config.scene.table.center_pose()),
     ];
     let mut motion = GraspMotion::new(model, FieldOptions::default(), setup.config.hands.right.base_pose.to_isometry(), model.open(), goal);
-    for _ in 0..100 {
-        motion.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3);
+    // Until the hand comes within the field's influence of the box or the table (the field
+    // culls farther pairs before it queries them), then 3000 ticks from there.
+    let mut warm = 0;
+    while warm < 20_000 && motion.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3).field.queries == 0 {
+        warm += 1;
     }
+    assert!(warm < 20_000, "the hand never came near the box in 20 s");
     let (queries, allocations) = counted(|| {
         let mut q = 0;
         for _ in 0..3000 {
