@@ -26,9 +26,11 @@
 //! - the card's counter not moving for `frozen_cycles` cycles ([`FaultKind::Frozen`]);
 //! - a finger farther than `follow_tolerance_rad` from its command, not moving and not pressing
 //!   anything, for `follow_timeout_ms` ([`FaultKind::NotFollowing`]);
+//! - a call that answers later than `answer_timeout_ms` ([`FaultKind::Late`]);
 //!
 //! and the bridge loop reports a hand `valid = 0` whose newest reading is older than
-//! `answer_timeout_ms` (the driver is stuck in a call). The driver logs each fault once, naming the
+//! `answer_timeout_ms` (the driver is still stuck in a call: the late call is named once it
+//! returns). The driver logs each fault once, naming the
 //! call, the port and the finger. A lost hand stays lost until the next `start`.
 //!
 //! # The mapping
@@ -127,6 +129,8 @@ pub enum FaultKind {
     Frozen,
     /// A finger does not follow its command.
     NotFollowing,
+    /// A vendor call answered only after this long (more than `answer_timeout_ms`), us.
+    Late { took_us: u64 },
 }
 
 /// A lost hand's fault, as the driver saw it.
@@ -150,6 +154,35 @@ impl Fault {
     }
 }
 
+/// One hand's vendor calls in one driver cycle: each answer is checked for an error code and for
+/// coming later than the answer timeout (a card that hung in the call).
+#[derive(Debug, Clone, Copy)]
+struct Asking {
+    port: i32,
+    cycle: u64,
+    limit_ns: u64,
+}
+
+impl Asking {
+    /// The answer `r` of `call`, asked at `asked_ns` (write `monotonic_ns()` as the first
+    /// argument: it is evaluated before the call).
+    fn answer<T>(self, asked_ns: u64, call: &'static str, finger: Option<i32>, r: Result<T, i16>) -> Result<T, Fault> {
+        let took_ns = monotonic_ns().saturating_sub(asked_ns);
+        match r {
+            Err(code) => Err(Fault::error(call, self.port, finger, code, self.cycle)),
+            Ok(_) if took_ns > self.limit_ns => Err(Fault {
+                kind: FaultKind::Late { took_us: took_ns / 1000 },
+                call,
+                port: self.port,
+                finger,
+                first_bad_cycle: self.cycle,
+                declared_cycle: self.cycle,
+            }),
+            Ok(v) => Ok(v),
+        }
+    }
+}
+
 impl std::fmt::Display for Fault {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let where_ = format!("port {}{}", self.port, finger_text(self.finger));
@@ -157,6 +190,7 @@ impl std::fmt::Display for Fault {
             FaultKind::Error { code } => write!(f, "{} on {where_} returned {code}", self.call),
             FaultKind::Frozen => write!(f, "frozen data on {where_}: {} has not moved", self.call),
             FaultKind::NotFollowing => write!(f, "{where_} does not follow {}", self.call),
+            FaultKind::Late { took_us } => write!(f, "{} on {where_} answered after {:.1} ms", self.call, took_us as f64 / 1e3),
         }
     }
 }
@@ -488,6 +522,8 @@ struct Driver {
     frozen_cycles: u32,
     follow_tolerance_rad: f64,
     follow_timeout_ns: u64,
+    /// A call answering later than this loses its hand.
+    answer_timeout_ns: u64,
     cycle: u64,
     scratch: [f32; 12],
 }
@@ -525,7 +561,7 @@ impl Driver {
             hand.held_at = None;
         }
         for h in 0..HANDS {
-            if let Some(Err(f)) = self.hands[h].as_mut().map(|hand| Self::read(&self.card, hand, 0)) {
+            if let Some(Err(f)) = self.hands[h].as_mut().map(|hand| Self::read(&self.card, hand, 0, u64::MAX)) {
                 return Err(SahError::Call { call: f.call, port: f.port, finger: f.finger, code: f.code() });
             }
         }
@@ -544,25 +580,28 @@ impl Driver {
     }
 
     /// Every reading of one hand; the first failing call is the fault.
-    fn read(card: &Card, hand: &mut DriverHand, cycle: u64) -> Result<(), Fault> {
+    fn read(card: &Card, hand: &mut DriverHand, cycle: u64, limit_ns: u64) -> Result<(), Fault> {
         let port = hand.map.port;
-        let fault = |call, finger, code| Fault::error(call, port, finger, code, cycle);
-        let counter = card.counter(port).map_err(|c| fault("psah_get_counter", None, c))?;
+        let ask = Asking { port, cycle, limit_ns };
+        let counter = ask.answer(monotonic_ns(), "psah_get_counter", None, card.counter(port))?;
         let r = &mut hand.reading;
         let m = hand.map;
         for f in 0..FINGERS {
             let fi = Some(f as i32);
-            let a: [f32; 3] = card.finger(card.api.get_joint_angle, port, f as i32).map_err(|c| fault("psah_get_joint_angle", fi, c))?;
+            let a: [f32; 3] =
+                ask.answer(monotonic_ns(), "psah_get_joint_angle", fi, card.finger(card.api.get_joint_angle, port, f as i32))?;
             m.finger_to_wire(f, &a, m.unit, true, &mut r.q);
-            let s: [f32; 3] = card.finger(card.api.get_joint_speed, port, f as i32).map_err(|c| fault("psah_get_joint_speed", fi, c))?;
+            let s: [f32; 3] =
+                ask.answer(monotonic_ns(), "psah_get_joint_speed", fi, card.finger(card.api.get_joint_speed, port, f as i32))?;
             m.finger_to_wire(f, &s, m.unit, false, &mut r.qd);
-            let t: [f32; 3] = card.finger(card.api.get_joint_torque, port, f as i32).map_err(|c| fault("psah_get_joint_torque", fi, c))?;
+            let t: [f32; 3] =
+                ask.answer(monotonic_ns(), "psah_get_joint_torque", fi, card.finger(card.api.get_joint_torque, port, f as i32))?;
             m.finger_to_wire(f, &t, m.torque_scale, false, &mut r.torque);
             let ft: [f32; 6] =
-                card.finger(card.api.get_finger_tip_ft, port, f as i32).map_err(|c| fault("psah_get_finger_tip_ft", fi, c))?;
+                ask.answer(monotonic_ns(), "psah_get_finger_tip_ft", fi, card.finger(card.api.get_finger_tip_ft, port, f as i32))?;
             r.tip_force[f] = [0, 1, 2].map(|k| f64::from(ft[k]) * m.force_scale);
         }
-        let thumb = card.thumb_angle(port).map_err(|c| fault("psah_get_thumb_angle", Some(0), c))?;
+        let thumb = ask.answer(monotonic_ns(), "psah_get_thumb_angle", Some(0), card.thumb_angle(port))?;
         r.q[0] = m.thumb_to_wire(thumb);
         r.qd[0] = 0.0;
         // Coupled joints: reported as their masters (position, speed); their torque is the
@@ -575,7 +614,7 @@ impl Driver {
             }
         }
         // The temperatures are informative: a failure here is a fault like any other call's.
-        r.temperature_c = card.temperatures(port).map_err(|c| fault("psah_get_temperatures", None, c))?;
+        r.temperature_c = ask.answer(monotonic_ns(), "psah_get_temperatures", None, card.temperatures(port))?;
         // Frozen data: the counter stands still.
         if hand.counter == Some(counter) {
             if hand.still == 0 {
@@ -591,9 +630,8 @@ impl Driver {
     }
 
     /// Sends one hand's order.
-    fn command(card: &Card, hand: &mut DriverHand, order: &HandOrder, angles: &mut [f32; 12], cycle: u64) -> Result<(), Fault> {
+    fn command(card: &Card, hand: &mut DriverHand, order: &HandOrder, angles: &mut [f32; 12], ask: Asking) -> Result<(), Fault> {
         let port = hand.map.port;
-        let fault = |call, finger, code| Fault::error(call, port, finger, code, cycle);
         // A hold keeps the hand where it was when the hold began.
         let q = match (order.position, hand.held_at) {
             (true, _) => {
@@ -604,10 +642,10 @@ impl Driver {
             (false, None) => *hand.held_at.insert(hand.reading.q),
         };
         hand.map.angles_to_vendor(&q, angles);
-        card.move_hand(port, angles, &hand.speed).map_err(|c| fault("psah_move_hand", None, c))?;
+        ask.answer(monotonic_ns(), "psah_move_hand", None, card.move_hand(port, angles, &hand.speed))?;
         let thumb = hand.map.thumb_to_vendor(q[0]);
         if hand.thumb_sent != Some(thumb) {
-            card.set_thumb_angle(port, thumb).map_err(|c| fault("psah_set_thumb_angle", Some(0), c))?;
+            ask.answer(monotonic_ns(), "psah_set_thumb_angle", Some(0), card.set_thumb_angle(port, thumb))?;
             hand.thumb_sent = Some(thumb);
         }
         hand.commanded = Some(q);
@@ -696,8 +734,9 @@ impl Driver {
         for h in 0..HANDS {
             let Some(mut hand) = self.hands[h].take() else { continue };
             if hand.reading.lost.is_none() {
-                let result = Self::command(&self.card, &mut hand, &orders.hands[h], &mut self.scratch, self.cycle)
-                    .and_then(|()| Self::read(&self.card, &mut hand, self.cycle));
+                let ask = Asking { port: hand.map.port, cycle: self.cycle, limit_ns: self.answer_timeout_ns };
+                let result = Self::command(&self.card, &mut hand, &orders.hands[h], &mut self.scratch, ask)
+                    .and_then(|()| Self::read(&self.card, &mut hand, self.cycle, self.answer_timeout_ns));
                 let fault = result.err().or_else(|| self.judge(&mut hand, now_ns));
                 if let Some(fault) = fault {
                     tracing::error!(
@@ -824,6 +863,7 @@ impl Sah {
             frozen_cycles: s.frozen_cycles,
             follow_tolerance_rad: s.follow_tolerance_rad,
             follow_timeout_ns: (s.follow_timeout_ms * 1e6) as u64,
+            answer_timeout_ns: (s.answer_timeout_ms * 1e6) as u64,
             cycle: 0,
             scratch: [0.0; 12],
         };

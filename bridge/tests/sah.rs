@@ -104,7 +104,8 @@ fn fault_ends_in_a_hold(
     expect: impl Fn(&preshape_bridge::sah::Fault),
 ) {
     let mut s = setup();
-    s.config.bridge.sah.emulator.faults = vec![SahFault { kind, port: 1, finger, call: call.map(str::to_owned), after_ms, code: -7 }];
+    s.config.bridge.sah.emulator.faults =
+        vec![SahFault { kind, port: 1, finger, call: call.map(str::to_owned), after_ms, code: -7, delay_ms: 0.0 }];
     let cmd = flex_middle(&s);
     let mut b = sah(&s);
     b.start().expect("start");
@@ -163,4 +164,36 @@ fn a_missing_library_is_named_with_how_to_build_it() {
     let e = Sah::new(&s).expect_err("no library");
     let text = e.to_string();
     assert!(text.contains("no/such/libpreshape_sah_emulator.so") && text.contains("cargo build"), "{text}");
+}
+
+/// A call the card hangs in (80 ms, beyond the 50 ms answer timeout): while the driver waits,
+/// the loop reports the hand `valid = 0` (its reading grows old); once the call returns, the
+/// driver declares the hand lost naming the late call, port and finger, and holds it; the left
+/// hand, whose calls waited behind the hung one, comes back.
+#[test]
+fn a_call_that_answers_too_late_loses_its_hand_naming_the_call() {
+    let mut s = setup();
+    s.config.bridge.sah.emulator.faults = vec![SahFault {
+        kind: SahFaultKind::Slow,
+        port: 1,
+        finger: Some(1),
+        call: Some("psah_get_joint_speed".into()),
+        after_ms: 300.0,
+        code: -7,
+        delay_ms: 80.0,
+    }];
+    let cmd = flex_middle(&s);
+    let mut b = sah(&s);
+    b.start().expect("start");
+    let mut seen: Vec<(u32, u32)> = Vec::with_capacity(4000);
+    let f = run(&mut b, &cmd, 1.0, |f, _| seen.push((f.joints.hands[0].valid, f.joints.hands[1].valid)));
+    let fault = b.reading(0).and_then(|r| r.lost).expect("the right hand was lost");
+    b.stop().expect("stop");
+    assert!(matches!(fault.kind, FaultKind::Late { took_us } if took_us >= 80_000), "{fault}");
+    assert_eq!((fault.call, fault.port, fault.finger), ("psah_get_joint_speed", 1, Some(1)));
+    assert!(fault.to_string().starts_with("psah_get_joint_speed on port 1 finger 1 (index) answered after 8"), "{fault}");
+    // (The first cycles come before the first reading.)
+    let first_invalid = seen.iter().skip(10).position(|(r, _)| *r == 0).map(|i| i + 10).expect("the right hand went invalid");
+    assert!(seen[first_invalid..].iter().all(|(r, _)| *r == 0), "the right hand came back after its late call");
+    assert_eq!(f.joints.hands[1].valid, 1, "the left hand is back once the hung call returned");
 }

@@ -164,6 +164,8 @@ pub enum SahFaultKind {
     Frozen,
     /// Every call on `port` returns `code` (the hand's cable is pulled).
     Disconnect,
+    /// `call` on `port` (and `finger`) answers only after `delay_ms` (the card hangs in it).
+    Slow,
 }
 
 /// `[[bridge.sah.emulator.faults]]`: one fault, from `after_ms` after the card was opened on.
@@ -180,6 +182,9 @@ pub struct SahFault {
     pub after_ms: f64,
     #[serde(default = "SahFault::default_code")]
     pub code: i16,
+    /// How long a `slow` call takes, ms.
+    #[serde(default)]
+    pub delay_ms: f64,
 }
 
 impl SahFault {

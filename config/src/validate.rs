@@ -128,7 +128,7 @@ impl Check<'_> {
                 return Err(self.fail(key("finger"), "(none)", "a stuck_finger fault names its finger"));
             }
             match (&f.call, f.kind) {
-                (None, K::Error) => return Err(self.fail(key("call"), "(none)", "an error fault names its call")),
+                (None, K::Error | K::Slow) => return Err(self.fail(key("call"), "(none)", "an error or slow fault names its call")),
                 (Some(call), _) if !crate::sah::SAH_CALLS.contains(&call.as_str()) => {
                     let why = format!("is not a call of preshape_sah.h (one of {})", crate::sah::SAH_CALLS.join(", "));
                     return Err(self.fail(key("call"), format!("{call:?}"), why));
@@ -136,6 +136,9 @@ impl Check<'_> {
                 _ => {}
             }
             self.in_range(&key("after_ms"), f.after_ms, 0.0, 1e9)?;
+            if f.kind == K::Slow {
+                self.in_range(&key("delay_ms"), f.delay_ms, 1e-3, 1e5)?;
+            }
             if f.code >= 0 && matches!(f.kind, K::Error | K::Disconnect) {
                 return Err(self.fail(key("code"), f.code, "must be negative (an error code)"));
             }

@@ -31,7 +31,7 @@
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3, SMatrix, Vector3};
-use preshape_config::sah::{AngleUnit, EmulatorSettings, HeldBox, SahEmulator, SahFaultKind};
+use preshape_config::sah::{AngleUnit, EmulatorSettings, HeldBox, SahEmulator, SahFault, SahFaultKind};
 use preshape_model::{Finger, Frames, HandModel, NQ, NX};
 
 mod ffi;
@@ -162,13 +162,17 @@ impl Card {
         self.opened.elapsed().as_secs_f64()
     }
 
-    /// The code an injected fault makes `call` return now, if one does.
+    /// The code an injected fault makes `call` return now, if one does; a slow call's delay is
+    /// waited out here.
     fn injected(&self, now_s: f64, call: &str, port: i32, finger: Option<i32>) -> Option<i16> {
-        self.settings.faults.iter().filter(|f| now_s * 1e3 >= f.after_ms && f.port == port).find_map(|f| match f.kind {
+        let active = self.settings.faults.iter().filter(|f| now_s * 1e3 >= f.after_ms && f.port == port);
+        let this_call = |f: &SahFault| f.call.as_deref() == Some(call) && (f.finger.is_none() || finger.is_none() || f.finger == finger);
+        for f in active.clone().filter(|f| f.kind == SahFaultKind::Slow && this_call(f)) {
+            std::thread::sleep(std::time::Duration::from_secs_f64(f.delay_ms * 1e-3));
+        }
+        active.clone().find_map(|f| match f.kind {
             SahFaultKind::Disconnect => Some(f.code),
-            SahFaultKind::Error if f.call.as_deref() == Some(call) && (f.finger.is_none() || finger.is_none() || f.finger == finger) => {
-                Some(f.code)
-            }
+            SahFaultKind::Error if this_call(f) => Some(f.code),
             _ => None,
         })
     }

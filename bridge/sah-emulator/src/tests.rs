@@ -111,7 +111,7 @@ fn a_finger_closing_on_the_held_box_stops_at_its_face_and_its_fingertip_feels_th
 fn with_fault(kind: SahFaultKind, finger: Option<i32>, call: Option<&str>) -> Card {
     let mut s = setup();
     s.config.bridge.sah.emulator.faults =
-        vec![SahFault { kind, port: 1, finger, call: call.map(str::to_owned), after_ms: 100.0, code: -7 }];
+        vec![SahFault { kind, port: 1, finger, call: call.map(str::to_owned), after_ms: 100.0, code: -7, delay_ms: 0.0 }];
     let mut card = card_with(&s);
     started(&mut card, 1);
     started_port2(&mut card);
