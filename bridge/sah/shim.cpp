@@ -48,6 +48,17 @@ int16_t on_finger(psah_card *card, int32_t port, int32_t finger, F f) {
     return on_port(card, port, f);
 }
 
+// A getter of one integer: `get` has the vendor write it into an int, which goes out as `T` (the
+// vendor's call runs through `on_port` or `on_finger`, passed as `run`).
+template <typename T, typename Run, typename Get>
+int16_t get_int(T *out, Run run, Get get) {
+    if (out == nullptr) return PSAH_E_NULL;
+    int value = 0;
+    int16_t r = run([&](CSAHandCtrlApi &a) { return get(a, &value); });
+    *out = static_cast<T>(value);
+    return r;
+}
+
 }  // namespace
 
 extern "C" {
@@ -81,11 +92,8 @@ int16_t psah_board_info(psah_card *card, char *info, size_t len) {
 }
 
 int16_t psah_get_counter(psah_card *card, int32_t port, uint32_t *counter) {
-    if (counter == nullptr) return PSAH_E_NULL;
-    int value = 0;
-    int16_t r = on_port(card, port, [&](CSAHandCtrlApi &a) { return a.GetCounter(port, &value); });
-    *counter = static_cast<uint32_t>(value);
-    return r;
+    return get_int(counter, [&](auto f) { return on_port(card, port, f); },
+                   [&](CSAHandCtrlApi &a, int *v) { return a.GetCounter(port, v); });
 }
 
 int16_t psah_set_finger_enable(psah_card *card, int32_t port, int32_t finger, int32_t enable) {
@@ -93,11 +101,8 @@ int16_t psah_set_finger_enable(psah_card *card, int32_t port, int32_t finger, in
 }
 
 int16_t psah_get_finger_enable(psah_card *card, int32_t port, int32_t finger, int32_t *enable) {
-    if (enable == nullptr) return PSAH_E_NULL;
-    int value = 0;
-    int16_t r = on_finger(card, port, finger, [&](CSAHandCtrlApi &a) { return a.GetFingerEnableState(port, finger, &value); });
-    *enable = value;
-    return r;
+    return get_int(enable, [&](auto f) { return on_finger(card, port, finger, f); },
+                   [&](CSAHandCtrlApi &a, int *v) { return a.GetFingerEnableState(port, finger, v); });
 }
 
 int16_t psah_set_controller(psah_card *card, int32_t port, int32_t mode) {
@@ -106,11 +111,8 @@ int16_t psah_set_controller(psah_card *card, int32_t port, int32_t mode) {
 }
 
 int16_t psah_get_controller(psah_card *card, int32_t port, int32_t *mode) {
-    if (mode == nullptr) return PSAH_E_NULL;
-    int value = 0;
-    int16_t r = on_port(card, port, [&](CSAHandCtrlApi &a) { return a.GetController(port, &value); });
-    *mode = value;
-    return r;
+    return get_int(mode, [&](auto f) { return on_port(card, port, f); },
+                   [&](CSAHandCtrlApi &a, int *v) { return a.GetController(port, v); });
 }
 
 int16_t psah_set_emergency_stop(psah_card *card, int32_t port, int32_t stop) {
@@ -118,11 +120,8 @@ int16_t psah_set_emergency_stop(psah_card *card, int32_t port, int32_t stop) {
 }
 
 int16_t psah_get_emergency_stop(psah_card *card, int32_t port, int32_t *stop) {
-    if (stop == nullptr) return PSAH_E_NULL;
-    int value = 0;
-    int16_t r = on_port(card, port, [&](CSAHandCtrlApi &a) { return a.GetEmergencyStop(port, &value); });
-    *stop = value;
-    return r;
+    return get_int(stop, [&](auto f) { return on_port(card, port, f); },
+                   [&](CSAHandCtrlApi &a, int *v) { return a.GetEmergencyStop(port, v); });
 }
 
 int16_t psah_set_thumb_angle(psah_card *card, int32_t port, int32_t angle) {
@@ -130,11 +129,8 @@ int16_t psah_set_thumb_angle(psah_card *card, int32_t port, int32_t angle) {
 }
 
 int16_t psah_get_thumb_angle(psah_card *card, int32_t port, int32_t *angle) {
-    if (angle == nullptr) return PSAH_E_NULL;
-    int value = 0;
-    int16_t r = on_port(card, port, [&](CSAHandCtrlApi &a) { return a.GetThumbAngle(port, &value); });
-    *angle = value;
-    return r;
+    return get_int(angle, [&](auto f) { return on_port(card, port, f); },
+                   [&](CSAHandCtrlApi &a, int *v) { return a.GetThumbAngle(port, v); });
 }
 
 int16_t psah_set_thumb_brake(psah_card *card, int32_t port, int32_t brake) {
