@@ -202,6 +202,14 @@ pub fn start_daemons(bridge_bin: &str, extra: &[&str], domain: &str, wake: &str)
     (bridge, planner)
 }
 
+/// The bridge and the planner on the configuration at `config`, in `domain`.
+pub fn start_daemons_with(config: &Path, domain: &str) -> (Daemon, Daemon) {
+    let cfg = config.to_str().expect("utf-8 path");
+    let bridge = Daemon::spawn("preshape-bridge", &["--config", cfg, "--domain", domain]);
+    let planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", domain]);
+    (bridge, planner)
+}
+
 /// Waits until `cond` holds, polling every 2 ms, for at most `timeout`; returns whether it held.
 pub fn wait_until(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
     let start = Instant::now();

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use preshape_config::Setup;
 use preshape_model::wire::iso_from_pose;
-use preshape_tests::{Daemon, Monitor, config_with, default_config, start_daemons, unique_domain, wait_until};
+use preshape_tests::{Daemon, Monitor, config_with, default_config, start_daemons, start_daemons_with, unique_domain, wait_until};
 
 fn start(domain: &str, wake: &str) -> (Daemon, Daemon) {
     start_daemons("preshape-bridge", &[], domain, wake)
@@ -215,9 +215,7 @@ fn grasp_through(backend: &str, box_settles_m: f64) {
     let domain = unique_domain(&format!("grasp-{backend}"));
     let backend_line = format!("backend = \"{backend}\"");
     let (_dir, path) = config_with(&[("mode = \"reach\"", "mode = \"grasp\""), ("backend = \"sim\"", &backend_line)]);
-    let cfg = path.to_str().expect("utf-8");
-    let mut bridge = Daemon::spawn("preshape-bridge", &["--config", cfg, "--domain", &domain]);
-    let mut planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", &domain]);
+    let (mut bridge, mut planner) = start_daemons_with(&path, &domain);
     let mut m = Monitor::new(&domain);
     let mut touched = 0u32;
     let mut closest = [f64::INFINITY; 3];

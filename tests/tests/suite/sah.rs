@@ -11,7 +11,7 @@ use preshape_interfaces::status_flags::{GRASPED, HAND_LOST, TARGET_REACHED};
 use preshape_interfaces::{CommandMode, LEFT, RIGHT};
 use preshape_planner::plan::{GraspPlanner, Scene, plan};
 use preshape_planner::priority::{Actor, Procedure};
-use preshape_tests::{Daemon, Monitor, config_with, unique_domain, wait_until};
+use preshape_tests::{Monitor, config_with, start_daemons_with, unique_domain, wait_until};
 
 use crate::processes::reach_through;
 
@@ -55,10 +55,8 @@ fn the_planner_grasps_a_box_its_fingertips_feel_through_the_sah_backend() {
     let setup = Setup::load(&path).expect("config");
     let text = std::fs::read_to_string(&path).expect("config").replacen("[bridge.sah.emulator]\n", &box_in_the_planned_grasp(&setup), 1);
     std::fs::write(&path, text).expect("config");
-    let cfg = path.to_str().expect("utf-8");
     let domain = unique_domain("grasp-sah");
-    let mut bridge = Daemon::spawn("preshape-bridge", &["--config", cfg, "--domain", &domain]);
-    let mut planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", &domain]);
+    let (mut bridge, mut planner) = start_daemons_with(&path, &domain);
     let mut m = Monitor::new(&domain);
     let reached = wait_until(Duration::from_secs(60), || {
         m.poll();
@@ -97,10 +95,8 @@ fn the_planner_grasps_a_box_its_fingertips_feel_through_the_sah_backend() {
 fn a_fault_on_the_sah_ends_in_a_hold_a_log_line_naming_it_and_a_lost_hand_status() {
     let fault = "[[bridge.sah.emulator.faults]]\nkind = \"error\"\nport = 1\nfinger = 2\ncall = \"psah_get_joint_angle\"\nafter_ms = 2000.0\ncode = -7\n\n# What the simulating backends";
     let (_dir, path) = config_with(&[("backend = \"sim\"", "backend = \"sah\""), ("# What the simulating backends", fault)]);
-    let cfg = path.to_str().expect("utf-8");
     let domain = unique_domain("sah-fault");
-    let mut bridge = Daemon::spawn("preshape-bridge", &["--config", cfg, "--domain", &domain]);
-    let mut planner = Daemon::spawn("preshape-planner", &["--config", cfg, "--domain", &domain]);
+    let (mut bridge, mut planner) = start_daemons_with(&path, &domain);
     let mut m = Monitor::new(&domain);
     let present = wait_until(Duration::from_secs(30), || {
         m.poll();
