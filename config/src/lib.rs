@@ -359,16 +359,23 @@ impl BoxConfig {
     /// Its centre, its outward unit normal and its half extents along the box axes (zero along the
     /// normal).
     pub fn opening_area(&self) -> OpeningArea {
-        let (axis, sign) = self.opening_face.axis_sign();
-        let longest = (1..3).fold(0, |m, i| if self.size_m[i] > self.size_m[m] { i } else { m });
+        OpeningArea::on(&self.size_m, self.opening_face)
+    }
+}
+
+impl OpeningArea {
+    /// The opening area of a box of `size_m` on `face` (see [`BoxConfig::opening_area`]).
+    pub fn on(size_m: &[f64; 3], face: Face) -> Self {
+        let (axis, sign) = face.axis_sign();
+        let longest = (1..3).fold(0, |m, i| if size_m[i] > size_m[m] { i } else { m });
         let mut center = [0.0; 3];
-        center[axis] = sign * 0.5 * self.size_m[axis];
+        center[axis] = sign * 0.5 * size_m[axis];
         let mut normal = [0.0; 3];
         normal[axis] = sign;
         let mut half = [0.0; 3];
         for (i, h) in half.iter_mut().enumerate() {
             if i != axis {
-                *h = if i == longest && axis != longest { self.size_m[i] / 6.0 } else { 0.5 * self.size_m[i] };
+                *h = if i == longest && axis != longest { size_m[i] / 6.0 } else { 0.5 * size_m[i] };
             }
         }
         OpeningArea { center, normal, half }

@@ -41,6 +41,7 @@
 pub mod daemon;
 pub mod distance;
 pub mod grasp_motion;
+pub mod opening;
 pub mod reach;
 pub mod search;
 pub mod sensing;

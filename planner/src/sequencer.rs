@@ -20,7 +20,8 @@
 //! simulators' truth on the wire (`held_by`, `contact_groups`) is never read here.
 //!
 //! (The paper's five tasks; the hand-over of task 3 is split into regrasp and release.) Each step has a
-//! timeout; a motion that keeps stalling (more than [`SequencerOptions::max_escapes`] escapes) fails
+//! timeout (the opening's bounds reaching the flap: the lift and the withdrawal, as long as the
+//! flap's width makes them, get their own time on top); a motion that keeps stalling (more than [`SequencerOptions::max_escapes`] escapes) fails
 //! its step as stuck. The plan is made from the scene at start-up, and made again after the search with the
 //! face the camera found; the left hand's grasp is placed on the box where the box is then.
 //!
@@ -41,6 +42,7 @@ use preshape_model::{Finger, Frames, Group, HandModel, NQ};
 use crate::area::Face;
 use crate::distance::Obstacle;
 use crate::grasp_motion::{GraspGoal, GraspMotion, Lead, Phase};
+use crate::opening::{FLAP_SLAB_M, FingertipPose, OPENING_FLEX, TURNS, WorldFlap, open_with, thumb_half_thickness, wire_joint};
 use crate::plan::{GraspPlanner, Scene, plan};
 use crate::priority::{Actor, Procedure};
 use crate::search::{CameraSearch, SearchOptions, SearchPhase};
@@ -150,9 +152,6 @@ pub struct Observed<'a> {
 /// Settings: `[planner.sequencer]` of the configuration ([`Setup::sequencer_options`]).
 pub use preshape_config::tunables::{SequencerOptions, StepTimeouts};
 
-/// Turns about the opening face's normal tried for the crush's and the opening's hand pose.
-const TURNS: usize = 12;
-
 /// Where the right hand is in the crush or the opening (steps 5 and 6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Work {
@@ -171,27 +170,6 @@ enum Work {
     /// After a full lift the camera has not seen open (the lifting hand hides the flap): the hand
     /// moves away from the face and out of the camera's line of sight, for the camera to judge.
     Withdraw,
-}
-
-/// The index of a joint in the wire order, at compile time (a name not on the wire does not
-/// compile).
-const fn wire_joint(name: &str) -> usize {
-    let names = preshape_interfaces::JOINT_NAMES;
-    let mut i = 0;
-    while i < names.len() {
-        let (a, b) = (names[i].as_bytes(), name.as_bytes());
-        if a.len() == b.len() {
-            let mut k = 0;
-            while k < a.len() && a[k] == b[k] {
-                k += 1;
-            }
-            if k == a.len() {
-                return i;
-            }
-        }
-        i += 1;
-    }
-    panic!("not a joint of the wire contract")
 }
 
 /// What the right hand does to the opening area: step 5's crush or step 6's opening. Every way the
@@ -215,24 +193,10 @@ impl Tool {
     fn joints(self, model: &HandModel) -> [f64; NQ] {
         const CRUSH: [(usize, f64); 3] =
             [(wire_joint("index_flex_joint"), 0.2), (wire_joint("middle_flex_joint"), 0.2), (wire_joint("ring_flex_joint"), 0.2)];
-        const OPEN: [(usize, f64); 6] = [
-            (wire_joint("index_flex_joint"), 1.3),
-            (wire_joint("middle_flex_joint"), 1.3),
-            (wire_joint("ring_flex_joint"), 1.3),
-            (wire_joint("index_pip_joint"), 1.3),
-            (wire_joint("middle_pip_joint"), 1.3),
-            (wire_joint("ring_pip_joint"), 1.3),
-        ];
-        let mut q = model.open();
-        let flex: &[(usize, f64)] = match self {
-            Tool::Crush => &CRUSH,
-            Tool::Open => &OPEN,
-        };
-        for &(i, v) in flex {
-            q[i] = v;
+        match self {
+            Tool::Crush => open_with(model, &CRUSH),
+            Tool::Open => open_with(model, &OPENING_FLEX),
         }
-        model.clamp_to_limits(&mut q);
-        q
     }
 
     /// The fingertip that does the work.
@@ -366,67 +330,12 @@ impl World<'_> {
 }
 
 /// A pose of the right hand to try for the crush or the opening: `tool`'s fingertip (joints
-/// `q`) at `tip`, pointing along `pointing` (its direction from the base for the crush, its last
-/// link's for the opening), turned about `about`; the approach starts at the pose moved by `via`.
+/// `q`) placed as `pose` says.
 #[derive(Debug, Clone, Copy)]
 struct TurnQuery<'a> {
     tool: Tool,
     q: &'a [f64; NQ],
-    tip: Point3<f64>,
-    pointing: Vector3<f64>,
-    about: Vector3<f64>,
-    via: Vector3<f64>,
-    /// The thumb laid along a face (the opening's): the face's outward normal. At each turn the
-    /// pose is moved along it until the thumb's lowest link stands
-    /// [`THUMB_GAP_M`] off the box: a link's cross-section is not round, so how far it reaches
-    /// below the fingertip's axis depends on the turn.
-    stand_off: Option<Vector3<f64>>,
-}
-
-/// The opening area's flap in the world ([`preshape_config::OpeningArea::flap`]).
-#[derive(Debug, Clone, Copy)]
-struct WorldFlap {
-    hinge: Point3<f64>,
-    axis: nalgebra::Unit<Vector3<f64>>,
-    /// In the face, from the hinge toward the free edge.
-    along: Vector3<f64>,
-    normal: Vector3<f64>,
-    width_m: f64,
-    half_length_m: f64,
-}
-
-impl WorldFlap {
-    /// The flap of opening area `a` (box frame) with the box at `box_pose`.
-    fn of(a: &preshape_config::OpeningArea, box_pose: &Isometry3<f64>) -> Self {
-        let f = a.flap();
-        Self {
-            hinge: box_pose * Point3::from(f.hinge),
-            axis: nalgebra::Unit::new_normalize(box_pose.rotation * Vector3::from(f.axis)),
-            along: box_pose.rotation * Vector3::from(f.along),
-            normal: box_pose.rotation * Vector3::from(a.normal),
-            width_m: f.width_m,
-            half_length_m: f.half_length_m,
-        }
-    }
-
-    /// The flap turned `angle_rad` out of its face about its hinge, as an obstacle: a slab of
-    /// `thickness_m` lying on its inner side.
-    fn standing(&self, angle_rad: f64, thickness_m: f64) -> Obstacle {
-        let (pose, size) = self.slab(angle_rad, thickness_m);
-        Obstacle::new(&size, &pose)
-    }
-
-    /// The pose (centre; x toward the free edge, y along the hinge, z out of the flap) and the
-    /// size of [`WorldFlap::standing`]'s slab.
-    fn slab(&self, angle_rad: f64, thickness_m: f64) -> (Isometry3<f64>, Vector3<f64>) {
-        let turn = nalgebra::UnitQuaternion::from_axis_angle(&self.axis, angle_rad);
-        let (along, normal) = (turn * self.along, turn * self.normal);
-        let center = self.hinge + along * (0.5 * self.width_m) + normal * (0.5 * thickness_m);
-        // Right-handed: the hinge's axis is along x normal, so y is its opposite.
-        let frame = nalgebra::Rotation3::from_basis_unchecked(&[along, normal.cross(&along), normal]);
-        let pose = Isometry3::from_parts(Translation3::from(center.coords), nalgebra::UnitQuaternion::from_rotation_matrix(&frame));
-        (pose, Vector3::new(self.width_m, 2.0 * self.half_length_m, thickness_m))
-    }
+    pose: FingertipPose,
 }
 
 /// The sequencer.
@@ -447,6 +356,9 @@ pub struct Sequencer {
     look_s: f64,
     state: State,
     step_s: f64,
+    /// Time the step may take beyond its timeout: the opening's lift and withdrawal, whose
+    /// length the flap sets (a wide flap's free edge travels far), s.
+    allowance_s: f64,
     settled_s: f64,
     /// How long the left hand has not held the box since it must, s.
     left_lost_s: f64,
@@ -553,6 +465,7 @@ impl Sequencer {
             options,
             state: State::Grasp,
             step_s: 0.0,
+            allowance_s: 0.0,
             settled_s: 0.0,
             left_lost_s: 0.0,
             failure: None,
@@ -612,6 +525,7 @@ impl Sequencer {
     /// Enters `next`: its time and its settle time start from zero.
     fn enter(&mut self, next: State) -> State {
         self.step_s = 0.0;
+        self.allowance_s = 0.0;
         self.settled_s = 0.0;
         next
     }
@@ -670,7 +584,7 @@ impl Sequencer {
         self.step_s += dt;
         let step = self.step();
         let state = std::mem::replace(&mut self.state, State::Failed);
-        let state = if self.step_s > step.timeout_s(&self.options.timeouts) {
+        let state = if self.step_s > step.timeout_s(&self.options.timeouts) + self.allowance_s {
             let s = self.step_s;
             self.fail(step, format!("timed out after {s:.1} s"))
         } else {
@@ -1048,30 +962,25 @@ impl Sequencer {
     }
 
     /// What the work of `tool` tries: the crush's middle fingertip 3 cm in front of the area's
-    /// centre, pointing at it, the approach from 10 cm out; the opening's thumb tip laid along
-    /// the face under the crushed flap, [`HOOK_DEPTH_M`] in from its free edge (half way on a narrow
-    /// flap) and pointing at the hinge, the approach from 5 cm further out along the face and
-    /// 4 mm higher, so that the thumb slides in along the face under the free edge (coming down
-    /// from higher up, it met the flap's outside and pushed it shut; a flap too narrow to stand
-    /// clear of the 18 mm thumb is still pushed shut: a known failure in MuJoCo).
+    /// centre, pointing at it, the approach from 10 cm out; the opening's thumb laid along the
+    /// face under the crushed flap ([`FingertipPose::thumb_under`]).
     fn turn_query<'q>(&self, tool: Tool, q: &'q [f64; NQ], w: &World<'_>) -> TurnQuery<'q> {
         let (c, n) = w.area;
-        match tool {
-            Tool::Crush => TurnQuery { tool, q, tip: c + n * 0.03, pointing: -n, about: n, via: n * 0.10, stand_off: None },
+        let pose = match tool {
+            Tool::Crush => FingertipPose {
+                finger: Finger::Middle,
+                tip: c + n * 0.03,
+                pointing: -n,
+                about: n,
+                via: n * 0.10,
+                laid_on: None,
+                hook: None,
+            },
             Tool::Open => {
-                let f = self.flap(&w.box_pose);
-                let depth = f.width_m - HOOK_DEPTH_M.min(0.5 * f.width_m);
-                TurnQuery {
-                    tool,
-                    q,
-                    tip: f.hinge + f.along * depth + f.normal * (self.thumb_half_thickness_m + THUMB_GAP_M),
-                    pointing: -f.along,
-                    about: f.along,
-                    via: f.along * 0.05 + f.normal * 0.004,
-                    stand_off: Some(f.normal),
-                }
+                FingertipPose::thumb_under(&self.flap(&w.box_pose), self.box_config.crushed_flap_rad, self.thumb_half_thickness_m)
             }
-        }
+        };
+        TurnQuery { tool, q, pose }
     }
 
     /// Raises the search's view `n` when the hand or the box would come within
@@ -1134,24 +1043,8 @@ impl Sequencer {
         let object = self.fill_object_and_fixed(w, self.standing_flap(t.tool, w));
         let obstacles = &self.obstacles;
         let model = &self.models[RIGHT];
-        let axis = nalgebra::Unit::new_normalize(t.about);
-        // 0, +30, -30, +60, ... degrees: the smaller turns first.
-        let turn = k.div_ceil(2) as f64 * if k.is_multiple_of(2) { -1.0 } else { 1.0 } * core::f64::consts::PI / 6.0;
-        let from = nalgebra::UnitQuaternion::from_axis_angle(&axis, turn) * self.base[RIGHT].rotation;
-        let finger = t.tool.finger();
-        let mut pre = match t.tool {
-            Tool::Crush => model.place_fingertip(&mut self.scratch, &from, t.q, finger, &t.tip, &t.pointing),
-            Tool::Open => model.align_fingertip(&mut self.scratch, &from, t.q, finger, &t.tip, &t.pointing),
-        };
-        if let Some(n) = t.stand_off {
-            model.forward(&pre, t.q, &mut self.scratch);
-            self.scratch_shapes.update(model, &self.scratch);
-            let gap = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[..1], None).0[Group::Thumb.index()];
-            if gap.is_finite() {
-                pre.translation.vector += n * (THUMB_GAP_M - gap);
-            }
-        }
-        let via = Isometry3::from_parts(Translation3::from(pre.translation.vector + t.via), pre.rotation);
+        let (pre, via) =
+            t.pose.at_turn(model, &mut self.scratch, &mut self.scratch_shapes, &self.base[RIGHT].rotation, t.q, k, &obstacles[0]);
         let mut clear = f64::INFINITY;
         for pose in [&pre, &via] {
             model.forward(pose, t.q, &mut self.scratch);
@@ -1228,6 +1121,12 @@ impl Sequencer {
                 if st.phase == Phase::Done {
                     work = if tool == Tool::Crush { Work::Press } else { Work::Lift };
                     progress = 0.0;
+                    if tool == Tool::Open {
+                        // The step's timeout bounds reaching the flap; the lift and the withdrawal
+                        // are bounded by their own length, which the flap's width sets.
+                        let lift_s = self.options.max_lift_rad * self.lift_radius(w) / self.options.press_speed_m_s;
+                        self.allowance_s = lift_s + WITHDRAW_M / WITHDRAW_SPEED_M_S + LOOK_S;
+                    }
                 }
             }
             Work::Press => {
@@ -1282,7 +1181,7 @@ impl Sequencer {
                 if !hides(&self.shapes[RIGHT]) {
                     self.look_s += dt;
                 } else if progress < WITHDRAW_M {
-                    let step = 0.1 * dt;
+                    let step = WITHDRAW_SPEED_M_S * dt;
                     self.base[RIGHT].translation.vector += self.withdraw_dir * step;
                     progress += step;
                 }
@@ -1334,15 +1233,25 @@ impl Sequencer {
         })
     }
 
+    /// How far the commanded thumb tip is from the flap's hinge (at least 1 cm), m: the radius of
+    /// its circle in the lift.
+    fn lift_radius(&mut self, w: &World<'_>) -> f64 {
+        let f = self.flap(&w.box_pose);
+        let model = &self.models[RIGHT];
+        model.forward(&self.base[RIGHT], &self.q[RIGHT], &mut self.scratch);
+        let tip = model.fingertip(&self.scratch, Finger::Thumb) - f.hinge;
+        (tip - f.axis.into_inner() * tip.dot(&f.axis)).norm().max(0.01)
+    }
+
     /// One tick of the opening's lift: the commanded hand moved (not turned, so that it swings
     /// into nothing) so that its thumb tip goes out along its circle about the flap's hinge at the
     /// pull's speed; returns the turn about the hinge, rad.
     fn lift_flap(&mut self, w: &World<'_>) -> f64 {
         let f = self.flap(&w.box_pose);
+        let radius = self.lift_radius(w);
         let model = &self.models[RIGHT];
         model.forward(&self.base[RIGHT], &self.q[RIGHT], &mut self.scratch);
         let tip = model.fingertip(&self.scratch, Finger::Thumb) - f.hinge;
-        let radius = (tip - f.axis.into_inner() * tip.dot(&f.axis)).norm().max(0.01);
         let step = self.options.press_speed_m_s * w.dt;
         let turn = nalgebra::UnitQuaternion::from_axis_angle(&f.axis, step / radius);
         self.base[RIGHT].translation.vector += turn * tip - tip;
@@ -1357,29 +1266,8 @@ const RETREAT_M: f64 = 0.05;
 /// and how long it then stands out of the camera's line of sight for the camera to look, s.
 const WITHDRAW_M: f64 = 0.25;
 const LOOK_S: f64 = 0.5;
-
-/// The thickness of the planner's crushed flap, m (the card's, with a margin).
-const FLAP_SLAB_M: f64 = 0.004;
-
-/// How far the opening's thumb, laid along the face, stands off it, m.
-const THUMB_GAP_M: f64 = 0.0025;
-
-/// How far in from the crushed flap's free edge the thumb tip goes under it, m.
-const HOOK_DEPTH_M: f64 = 0.025;
-
-/// Half the thickness of the thumb's last link (its collision box across the finger; 9 mm on the
-/// SAH), m.
-fn thumb_half_thickness(model: &HandModel) -> f64 {
-    let links = model.links();
-    let mut k = Some(model.tip_link(Finger::Thumb));
-    while let Some(i) = k {
-        if let Some(c) = &links[i].collision {
-            return c.half_extents.x.min(c.half_extents.y);
-        }
-        k = links[i].parent;
-    }
-    0.009
-}
+/// The withdrawal's speed, m/s.
+const WITHDRAW_SPEED_M_S: f64 = 0.1;
 
 #[cfg(test)]
 mod tests {

@@ -151,7 +151,7 @@ fn main() {
             if only.is_some() {
                 println!("scene {i} ({scene}): {}", run.result.err().unwrap_or_default());
             }
-            infeasible.push((scene.clone(), run.infeasible));
+            infeasible.push((i, run.infeasible));
             continue;
         }
         let a = &run.agreement;
@@ -193,17 +193,18 @@ fn main() {
     println!("\n{n} seeded scenes, {:.0} s wall, {sim_s:.0} s simulated", started.elapsed().as_secs_f64());
     println!("reported infeasible before moving: {} of {n}", infeasible.len());
     // By the hand whose grasp failed first and what stopped its candidates.
-    let mut kinds: BTreeMap<String, usize> = BTreeMap::new();
-    for (_, reasons) in &infeasible {
+    let mut kinds: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    for (i, reasons) in &infeasible {
         let key = match reasons.first() {
             Some(Infeasibility::Grasp { actor, failure, .. }) => format!("{} hand: {}", actor.name(), failure.kinds().join(", ")),
             Some(other) => other.to_string(),
             None => "other".to_owned(),
         };
-        *kinds.entry(key).or_default() += 1;
+        kinds.entry(key).or_default().push(*i);
     }
-    for (k, c) in &kinds {
-        println!("  {c:4}  {k}");
+    for (k, scenes) in &kinds {
+        let list: Vec<String> = scenes.iter().map(usize::to_string).collect();
+        println!("  {:4}  {k} (scene {})", scenes.len(), list.join(", "));
     }
     println!("feasible: {feasible}; steps reached (of the feasible scenes):");
     for s in order {

@@ -1,6 +1,7 @@
 //! The checks a solved preshape passes before the plan takes it: its links clear of the box and
 //! the table it stands on, of the obstacles along the approach, of the space in front of the
-//! opening area, and of the other hand's grasp in a task both hands share.
+//! opening area and out of the way of the hand that opens it, and of the other hand's grasp in
+//! a task both hands share.
 
 use nalgebra::{Isometry3, Vector3};
 use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, to_pose};
@@ -10,6 +11,8 @@ use preshape_model::{HandModel, NQ};
 
 use super::outcome::{Along, Clash};
 use super::{GraspPlanner, Scene};
+use crate::distance::Obstacle;
+use crate::opening::{OPENING_FLEX, ThumbWay, WorldFlap, open_with};
 use crate::preshape::Preshape;
 
 /// Least distance of a preshape's links from the box, m: the preshape is reached touching
@@ -118,4 +121,44 @@ pub(super) fn covers_opening(model: &HandModel, pre: &Preshape, scene: &Scene, p
     let shapes = shapes_at(model, &pre.base, &pre.q);
     let (k, d) = link_within(&shapes, &cuboid(&(half * 2.0)), &to_pose(&pose), planner.hand_clearance_m)?;
     Some(Clash::Opening { link: link_name(model, &shapes, k), dist_m: d })
+}
+
+/// The hand that opens the box (`opener`: its model and its orientation now) finds no way to the
+/// crushed flap beside the solved preshape ([`ThumbWay`]): none of its thumb's turns keeps
+/// `clearance_m` from the preshape's links (or, where the box alone leaves less, what the box
+/// leaves). The plan asks for [`OBSTACLE_CLEARANCE_M`]: the holding hand is an obstacle to the
+/// opening hand, whose damper stops its links 3 mm short of one. The clash names the
+/// preshape's link nearest the clearest turn.
+pub(super) fn blocks_opening(
+    model: &HandModel,
+    pre: &Preshape,
+    scene: &Scene,
+    opener: (&HandModel, &nalgebra::UnitQuaternion<f64>),
+    clearance_m: f64,
+) -> Option<Clash> {
+    let (om, from) = opener;
+    let holder = shapes_at(model, &pre.base, &pre.q);
+    let size = scene.box_shape.size;
+    let area = preshape_config::OpeningArea::on(&[size.x, size.y, size.z], scene.opening_face);
+    let world_flap = WorldFlap::of(&area, &scene.box_pose);
+    let flap = (&world_flap, scene.crushed_flap_rad);
+    let the_box = Obstacle::new(&size, &scene.box_pose);
+    let way = ThumbWay::measure(om, from, &flap, &the_box, &holder);
+    let need = clearance_m.min(way.free_m);
+    if way.clear_m >= need {
+        return None;
+    }
+    // The holding hand's link nearest the clearest turn.
+    let mut nearest = (f64::INFINITY, 0);
+    for p in way.poses(om, from, &flap, &the_box) {
+        let hand = shapes_at(om, &p, &open_with(om, &OPENING_FLEX));
+        for j in 0..holder.links.len() {
+            if let Some((_, d)) = link_within(&hand, &holder.cuboids[j], &holder.parry_poses[j], need)
+                && d < nearest.0
+            {
+                nearest = (d, j);
+            }
+        }
+    }
+    Some(Clash::OpeningHand { link: link_name(model, &holder, nearest.1), dist_m: way.clear_m, keep_m: need })
 }

@@ -54,6 +54,9 @@ pub struct Scene {
     /// Other boxes in the way (full edge lengths, pose of the centre), kept clear of by the
     /// preshapes and their approaches.
     pub obstacles: Vec<(Vector3<f64>, Isometry3<f64>)>,
+    /// How far the crush leaves the opening area's flap standing out of its face, rad
+    /// (`scene.box.crushed_flap_rad`): the opening hand's thumb goes under it.
+    pub crushed_flap_rad: f64,
 }
 
 impl Scene {
@@ -74,6 +77,7 @@ impl Scene {
             hand_q: [setup.hands[0].open(), setup.hands[1].open()],
             table: Some((Vector3::from(c.scene.table.size_m), c.scene.table.center_pose())),
             obstacles: c.scene.obstacles.iter().map(|o| (Vector3::from(o.size_m), o.pose(&c.scene.table))).collect(),
+            crushed_flap_rad: c.scene.box_.crushed_flap_rad,
         }
     }
 }
@@ -207,6 +211,11 @@ fn other_works_at_opening(p: &Procedure, c: &Chain) -> bool {
     c.tasks.iter().any(|&t| Actor::ALL.iter().any(|&a| a != c.actor && matches!(p.tasks[t].role(a), HandRole::Crush | HandRole::Open)))
 }
 
+/// The other hand that opens the box in a task of `c`.
+fn opener(p: &Procedure, c: &Chain) -> Option<Actor> {
+    c.tasks.iter().find_map(|&t| Actor::ALL.into_iter().find(|&a| a != c.actor && p.tasks[t].role(a) == HandRole::Open))
+}
+
 /// Evaluates the chains in priority order (then by first task): the given areas, then each grasp
 /// chain's area, its candidates and its preshape.
 fn evaluate(cx: &Ctx, chains: Vec<Chain>, solved: &mut Solved) -> Attempt {
@@ -273,6 +282,7 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
     let checks = Checks {
         others: others_in_shared_tasks(planner, chains, c, grasps),
         keep_opening_clear: holds_after_search(cx.p, c) && other_works_at_opening(cx.p, c),
+        opener: holds_after_search(cx.p, c).then(|| opener(cx.p, c)).flatten(),
         on_table: bottom.is_some(),
     };
     let keep_out = keep_out(scene, bottom);
@@ -385,6 +395,9 @@ struct Checks<'a> {
     others: Vec<OtherGrasp<'a>>,
     /// The space in front of the opening area must stay free (the other hand works there).
     keep_opening_clear: bool,
+    /// The hand that opens the box in a task of the chain, while the chain holds it: the grasp
+    /// leaves that hand's thumb a way under the flap.
+    opener: Option<Actor>,
     /// The box stands on the table in one of the chain's tasks.
     on_table: bool,
 }
@@ -403,7 +416,12 @@ impl Checks<'_> {
         let back = world.rotation * -Vector3::z() * cx.planner.approach_m;
         let fixed = clash::preshape_clash(model, pre, scene, self.on_table)
             .or_else(|| clash::obstacle_clash(model, pre, &back, scene))
-            .or_else(|| self.keep_opening_clear.then(|| clash::covers_opening(model, pre, scene, cx.planner)).flatten());
+            .or_else(|| self.keep_opening_clear.then(|| clash::covers_opening(model, pre, scene, cx.planner)).flatten())
+            .or_else(|| {
+                let opener = self.opener?.index();
+                let hand = (&cx.planner.hands[opener].model, &scene.hand_bases[opener].rotation);
+                clash::blocks_opening(model, pre, scene, hand, clash::OBSTACLE_CLEARANCE_M)
+            });
         if let Some(c) = fixed {
             return Some((c, None));
         }

@@ -214,6 +214,9 @@ pub enum Clash {
     Obstacle { link: String, obstacle: usize, dist_m: f64, at: Along },
     /// The space in front of the opening area, which must stay uncovered.
     Opening { link: String, dist_m: f64 },
+    /// In the way of the hand that opens the box: every pose of its thumb under the flap comes
+    /// within `dist_m` of `link` (or of the box), less than `keep_m`.
+    OpeningHand { link: String, dist_m: f64, keep_m: f64 },
     /// A link (`theirs`) of the other hand's grasp in a task both hands share.
     OtherHand { link: String, theirs: String, dist_m: f64, at: Along },
 }
@@ -228,6 +231,7 @@ impl Clash {
             Self::Table { .. } => "a link too near the table",
             Self::Obstacle { .. } => "too near an obstacle",
             Self::Opening { .. } => "covering the opening area",
+            Self::OpeningHand { .. } => "in the opening hand's way",
             Self::OtherHand { .. } => "too near the other hand's grasp",
         }
     }
@@ -249,6 +253,12 @@ impl fmt::Display for Clash {
             Self::Opening { link, dist_m } => {
                 write!(f, "{link} {:.1} mm from the space in front of the opening area (it must stay uncovered)", mm(dist_m))
             }
+            Self::OpeningHand { link, dist_m, keep_m } => write!(
+                f,
+                "{link} in the way of the hand that opens the box: its thumb under the flap keeps at best {:.1} mm (it needs {:.0} mm)",
+                mm(dist_m),
+                mm(keep_m)
+            ),
             Self::OtherHand { link, theirs, dist_m, at } => {
                 write!(f, "{link} within {:.1} mm of the other hand's {theirs} {at}", mm(dist_m))
             }
@@ -309,6 +319,12 @@ mod tests {
         let json = serde_json::to_value(&r).expect("serializes");
         assert_eq!(json["kind"], "clash");
         assert_eq!(json["clash"]["kind"], "opening");
+        let way = Clash::OpeningHand { link: "left_palm".into(), dist_m: -0.0021, keep_m: 0.02 };
+        assert_eq!(serde_json::to_value(&way).expect("serializes")["kind"], "opening_hand");
+        assert_eq!(
+            way.to_string(),
+            "left_palm in the way of the hand that opens the box: its thumb under the flap keeps at best -2.1 mm (it needs 20 mm)"
+        );
         let u = serde_json::to_value(Rejection::Unavailable { why: Unavailable::OnTable { face: "-z" } }).expect("serializes");
         assert_eq!(u["why"]["OnTable"]["face"], "-z");
     }

@@ -138,6 +138,29 @@ fn check(p: &Plan, s: &Scene) {
             }
         }
     }
+    // A hand holding the box while the other opens it leaves that hand's thumb a way under the
+    // flap: of the opening's turns, one keeps 5 mm (the obstacles' clearance) from the holding
+    // hand at the pose and at its approach point (or what the box alone leaves, where less).
+    for (g, chosen) in p.grasps.iter().zip(&p.preshapes) {
+        let Some((_, pre)) = chosen else { continue };
+        let hand = g.actor.index();
+        let opens = g.tasks.iter().any(|&t| {
+            let task = &p.procedure.tasks[t - 1];
+            (if hand == 0 { task.left } else { task.right }) == HandRole::Open && p.procedure.tasks[..t].iter().any(|x| x.camera)
+        });
+        if opens {
+            let way = opening_hand_way(s, hand, pre);
+            let (clear, free) = (way.clear_m, way.free_m);
+            assert!(
+                clear >= 0.005f64.min(free) - 1e-6,
+                "tasks {:?}: the {} hand's grasp leaves the opening thumb at best {:.1} mm (the box alone leaves {:.1} mm)",
+                g.tasks,
+                g.actor.name(),
+                clear * 1e3,
+                free * 1e3
+            );
+        }
+    }
     // Two hands on the box in the same task keep the planner's hand clearance at their preshapes.
     let shapes_of = |hand: usize, pre: &preshape_planner::preshape::Preshape| {
         let model = &setup.hands[hand];
@@ -178,6 +201,23 @@ fn check(p: &Plan, s: &Scene) {
             }
         }
     }
+}
+
+/// The way of the opening hand (the other one) to the crushed flap beside hand `hand` at `pre`.
+fn opening_hand_way(s: &Scene, hand: usize, pre: &preshape_planner::preshape::Preshape) -> preshape_planner::opening::ThumbWay {
+    use preshape_planner::distance::Obstacle;
+    use preshape_planner::opening::{ThumbWay, WorldFlap};
+    let (setup, _, _) = fixture();
+    let (holder_model, opener) = (&setup.hands[hand], 1 - hand);
+    let mut frames = holder_model.new_frames();
+    holder_model.forward(&pre.base, &pre.q, &mut frames);
+    let mut holder = preshape_model::geometry::HandShapes::new(holder_model);
+    holder.update(holder_model, &frames);
+    let size = s.box_shape.size;
+    let area = preshape_config::OpeningArea::on(&[size.x, size.y, size.z], s.opening_face);
+    let flap = WorldFlap::of(&area, &s.box_pose);
+    let from = &s.hand_bases[opener].rotation;
+    ThumbWay::measure(&setup.hands[opener], from, &(&flap, s.crushed_flap_rad), &Obstacle::new(&size, &s.box_pose), &holder)
 }
 
 fn face(i: u8) -> Face {
