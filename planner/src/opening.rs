@@ -264,10 +264,18 @@ pub struct ThumbWay {
 }
 
 impl ThumbWay {
-    /// The way of the opening hand (`model`, turned from `from`) to the crushed `flap` on `the_box`, beside
-    /// the holding hand's links `holder`. Allocates its scratch kinematics (planning, not the
-    /// tick).
-    pub fn measure(model: &HandModel, from: &UnitQuaternion<f64>, flap: &Flap<'_>, the_box: &Obstacle, holder: &HandShapes) -> Self {
+    /// The way of the opening hand (`model`, turned from `from`) to the crushed `flap` on
+    /// `the_box`, beside the holding hand's links `holder`, trying the turns in order until one
+    /// is clear by `enough_m` (then `free_m` is of the turns tried; `f64::INFINITY` tries them
+    /// all). Allocates its scratch kinematics (planning, not the tick).
+    pub fn measure(
+        model: &HandModel,
+        from: &UnitQuaternion<f64>,
+        flap: &Flap<'_>,
+        the_box: &Obstacle,
+        holder: &HandShapes,
+        enough_m: f64,
+    ) -> Self {
         let pose = FingertipPose::thumb_under(flap.0, flap.1, thumb_half_thickness(model));
         let q = open_with(model, &OPENING_FLEX);
         let (mut frames, mut hand) = (model.new_frames(), HandShapes::new(model));
@@ -286,6 +294,9 @@ impl ThumbWay {
             way.free_m = way.free_m.max(to_box);
             if clear > way.clear_m {
                 (way.clear_m, way.turn) = (clear, k);
+            }
+            if clear >= enough_m {
+                break;
             }
         }
         way

@@ -143,7 +143,7 @@ pub(super) fn blocks_opening(
     let world_flap = WorldFlap::of(&area, &scene.box_pose);
     let flap = (&world_flap, scene.crushed_flap_rad);
     let the_box = Obstacle::new(&size, &scene.box_pose);
-    let way = ThumbWay::measure(om, from, &flap, &the_box, &holder);
+    let way = ThumbWay::measure(om, from, &flap, &the_box, &holder, clearance_m);
     let need = clearance_m.min(way.free_m);
     if way.clear_m >= need {
         return None;

@@ -217,7 +217,7 @@ fn opening_hand_way(s: &Scene, hand: usize, pre: &preshape_planner::preshape::Pr
     let area = preshape_config::OpeningArea::on(&[size.x, size.y, size.z], s.opening_face);
     let flap = WorldFlap::of(&area, &s.box_pose);
     let from = &s.hand_bases[opener].rotation;
-    ThumbWay::measure(&setup.hands[opener], from, &(&flap, s.crushed_flap_rad), &Obstacle::new(&size, &s.box_pose), &holder)
+    ThumbWay::measure(&setup.hands[opener], from, &(&flap, s.crushed_flap_rad), &Obstacle::new(&size, &s.box_pose), &holder, f64::INFINITY)
 }
 
 fn face(i: u8) -> Face {
