@@ -21,8 +21,8 @@
 //!
 //! (The paper's five tasks; the hand-over of task 3 is split into regrasp and release.) Each step has a
 //! timeout (the opening's bounds reaching the flap: the lift and the withdrawal, as long as the
-//! flap's width makes them, get their own time on top); a motion that keeps stalling (more than [`SequencerOptions::max_escapes`] escapes) fails
-//! its step as stuck. The plan is made from the scene at start-up, and made again after the search with the
+//! flap's width makes them, get their own time on top); a motion that keeps stalling (more than
+//! [`SequencerOptions::max_escapes`] escapes) fails its step as stuck. The plan is made from the scene at start-up, and made again after the search with the
 //! face the camera found; the left hand's grasp is placed on the box where the box is then.
 //!
 //! # Real-time
@@ -967,15 +967,9 @@ impl Sequencer {
     fn turn_query<'q>(&self, tool: Tool, q: &'q [f64; NQ], w: &World<'_>) -> TurnQuery<'q> {
         let (c, n) = w.area;
         let pose = match tool {
-            Tool::Crush => FingertipPose {
-                finger: Finger::Middle,
-                tip: c + n * 0.03,
-                pointing: -n,
-                about: n,
-                via: n * 0.10,
-                laid_on: None,
-                hook: None,
-            },
+            Tool::Crush => {
+                FingertipPose { finger: tool.finger(), tip: c + n * 0.03, pointing: -n, about: n, via: n * 0.10, laid_on: None, hook: None }
+            }
             Tool::Open => {
                 FingertipPose::thumb_under(&self.flap(&w.box_pose), self.box_config.crushed_flap_rad, self.thumb_half_thickness_m)
             }
@@ -1236,22 +1230,25 @@ impl Sequencer {
     /// How far the commanded thumb tip is from the flap's hinge (at least 1 cm), m: the radius of
     /// its circle in the lift.
     fn lift_radius(&mut self, w: &World<'_>) -> f64 {
+        self.thumb_about_hinge(w).2
+    }
+
+    /// The flap, the commanded thumb tip seen from its hinge, and the radius of the tip's circle
+    /// about the hinge (at least 1 cm), m.
+    fn thumb_about_hinge(&mut self, w: &World<'_>) -> (WorldFlap, Vector3<f64>, f64) {
         let f = self.flap(&w.box_pose);
         let model = &self.models[RIGHT];
         model.forward(&self.base[RIGHT], &self.q[RIGHT], &mut self.scratch);
         let tip = model.fingertip(&self.scratch, Finger::Thumb) - f.hinge;
-        (tip - f.axis.into_inner() * tip.dot(&f.axis)).norm().max(0.01)
+        let radius = (tip - f.axis.into_inner() * tip.dot(&f.axis)).norm().max(0.01);
+        (f, tip, radius)
     }
 
     /// One tick of the opening's lift: the commanded hand moved (not turned, so that it swings
     /// into nothing) so that its thumb tip goes out along its circle about the flap's hinge at the
     /// pull's speed; returns the turn about the hinge, rad.
     fn lift_flap(&mut self, w: &World<'_>) -> f64 {
-        let f = self.flap(&w.box_pose);
-        let radius = self.lift_radius(w);
-        let model = &self.models[RIGHT];
-        model.forward(&self.base[RIGHT], &self.q[RIGHT], &mut self.scratch);
-        let tip = model.fingertip(&self.scratch, Finger::Thumb) - f.hinge;
+        let (f, tip, radius) = self.thumb_about_hinge(w);
         let step = self.options.press_speed_m_s * w.dt;
         let turn = nalgebra::UnitQuaternion::from_axis_angle(&f.axis, step / radius);
         self.base[RIGHT].translation.vector += turn * tip - tip;
