@@ -250,48 +250,50 @@ impl FingertipPose {
 /// The flap and its crushed angle out of the face, rad.
 pub type Flap<'a> = (&'a WorldFlap, f64);
 
-/// How clear the way of the hand that opens the box is of a hand that holds it: over the
-/// [`TURNS`] turns of its thumb under the flap ([`FingertipPose::thumb_under`]), at the pose and
-/// at its approach point.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ThumbWay {
-    /// The clearest turn's distance from the box (palm and fingers: the thumb is on it by design)
-    /// and from the holding hand, m, and that turn.
-    pub clear_m: f64,
-    pub turn: usize,
-    /// The clearest turn's distance from the box alone, m: what the holding hand cannot improve.
-    pub free_m: f64,
+/// The opening hand's poses over the [`TURNS`] turns of its thumb under the flap
+/// ([`FingertipPose::thumb_under`]), at the flap and at the approach point, with their links and
+/// how clear of the box each turn keeps (palm and fingers: the thumb is on it by design). They do
+/// not depend on a holding hand: made once, measured against each holding grasp ([`Self::way`]).
+#[derive(Debug, Clone)]
+pub struct ThumbTurns {
+    turns: Vec<([Isometry3<f64>; 2], [HandShapes; 2], f64)>,
 }
 
-impl ThumbWay {
-    /// The way of the opening hand (`model`, turned from `from`) to the crushed `flap` on
-    /// `the_box`, beside the holding hand's links `holder`, trying the turns in order until one
-    /// is clear by `enough_m` (then `free_m` is of the turns tried; `f64::INFINITY` tries them
-    /// all). Allocates its scratch kinematics (planning, not the tick).
-    pub fn measure(
-        model: &HandModel,
-        from: &UnitQuaternion<f64>,
-        flap: &Flap<'_>,
-        the_box: &Obstacle,
-        holder: &HandShapes,
-        enough_m: f64,
-    ) -> Self {
+impl ThumbTurns {
+    /// The turns of the opening hand (`model`, turned from `from`) to the crushed `flap` on
+    /// `the_box`. Allocates (planning, not the tick).
+    pub fn new(model: &HandModel, from: &UnitQuaternion<f64>, flap: &Flap<'_>, the_box: &Obstacle) -> Self {
         let pose = FingertipPose::thumb_under(flap.0, flap.1, thumb_half_thickness(model));
         let q = open_with(model, &OPENING_FLEX);
-        let (mut frames, mut hand) = (model.new_frames(), HandShapes::new(model));
-        let mut way = Self { clear_m: f64::NEG_INFINITY, turn: 0, free_m: f64::NEG_INFINITY };
-        for k in 0..TURNS {
-            let (at, via) = pose.at_turn(model, &mut frames, &mut hand, from, &q, k, the_box);
-            let (mut to_box, mut clear) = (f64::INFINITY, f64::INFINITY);
-            for p in [at, via] {
-                model.forward(&p, &q, &mut frames);
-                hand.update(model, &frames);
-                let d = GroupDistances::measure(&hand, core::slice::from_ref(the_box), None).0;
-                to_box = to_box.min(d[Group::Palm.index()].min(d[Group::Fingers.index()]));
-                let h = GroupDistances::measure(&hand, &[], Some(holder)).0;
-                clear = clear.min(h.iter().fold(to_box, |a, &b| a.min(b)));
-            }
-            way.free_m = way.free_m.max(to_box);
+        let (mut frames, mut scratch) = (model.new_frames(), HandShapes::new(model));
+        let turns = (0..TURNS)
+            .map(|k| {
+                let (at, via) = pose.at_turn(model, &mut frames, &mut scratch, from, &q, k, the_box);
+                let mut to_box = f64::INFINITY;
+                let shapes = [at, via].map(|p| {
+                    model.forward(&p, &q, &mut frames);
+                    let mut hand = HandShapes::new(model);
+                    hand.update(model, &frames);
+                    let d = GroupDistances::measure(&hand, core::slice::from_ref(the_box), None).0;
+                    to_box = to_box.min(d[Group::Palm.index()].min(d[Group::Fingers.index()]));
+                    hand
+                });
+                ([at, via], shapes, to_box)
+            })
+            .collect();
+        Self { turns }
+    }
+
+    /// How clear the way is beside the holding hand's links `holder`, trying the turns in order
+    /// until one is clear by `enough_m` (`f64::INFINITY` tries them all).
+    pub fn way(&self, holder: &HandShapes, enough_m: f64) -> ThumbWay {
+        let free_m = self.turns.iter().fold(f64::NEG_INFINITY, |a, t| a.max(t.2));
+        let mut way = ThumbWay { clear_m: f64::NEG_INFINITY, turn: 0, free_m };
+        for (k, (_, shapes, to_box)) in self.turns.iter().enumerate() {
+            let clear = shapes
+                .iter()
+                .map(|hand| GroupDistances::measure(hand, &[], Some(holder)).0.iter().fold(*to_box, |a, &b| a.min(b)))
+                .fold(f64::INFINITY, f64::min);
             if clear > way.clear_m {
                 (way.clear_m, way.turn) = (clear, k);
             }
@@ -302,11 +304,21 @@ impl ThumbWay {
         way
     }
 
-    /// The opening hand's poses (at the flap, and its approach point) at the clearest turn.
-    pub fn poses(&self, model: &HandModel, from: &UnitQuaternion<f64>, flap: &Flap<'_>, the_box: &Obstacle) -> [Isometry3<f64>; 2] {
-        let pose = FingertipPose::thumb_under(flap.0, flap.1, thumb_half_thickness(model));
-        let (mut frames, mut hand) = (model.new_frames(), HandShapes::new(model));
-        let (at, via) = pose.at_turn(model, &mut frames, &mut hand, from, &open_with(model, &OPENING_FLEX), self.turn, the_box);
-        [at, via]
+    /// The opening hand's poses (at the flap, and its approach point) and links at turn `k`.
+    pub fn turn(&self, k: usize) -> (&[Isometry3<f64>; 2], &[HandShapes; 2]) {
+        let (poses, shapes, _) = &self.turns[k];
+        (poses, shapes)
     }
+}
+
+/// How clear the way of the hand that opens the box is of a hand that holds it
+/// ([`ThumbTurns::way`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ThumbWay {
+    /// The clearest turn's distance from the box (palm and fingers) and from the holding hand,
+    /// m, and that turn.
+    pub clear_m: f64,
+    pub turn: usize,
+    /// The clearest turn's distance from the box alone, m: what the holding hand cannot improve.
+    pub free_m: f64,
 }

@@ -12,7 +12,7 @@ use preshape_model::{HandModel, NQ};
 use super::outcome::{Along, Clash};
 use super::{GraspPlanner, Scene};
 use crate::distance::Obstacle;
-use crate::opening::{OPENING_FLEX, ThumbWay, WorldFlap, open_with};
+use crate::opening::{ThumbTurns, WorldFlap};
 use crate::preshape::Preshape;
 
 /// Least distance of a preshape's links from the box, m: the preshape is reached touching
@@ -123,37 +123,33 @@ pub(super) fn covers_opening(model: &HandModel, pre: &Preshape, scene: &Scene, p
     Some(Clash::Opening { link: link_name(model, &shapes, k), dist_m: d })
 }
 
-/// The hand that opens the box (`opener`: its model and its orientation now) finds no way to the
-/// crushed flap beside the solved preshape ([`ThumbWay`]): none of its thumb's turns keeps
-/// `clearance_m` from the preshape's links (or, where the box alone leaves less, what the box
-/// leaves). The plan asks for [`OBSTACLE_CLEARANCE_M`]: the holding hand is an obstacle to the
-/// opening hand, whose damper stops its links 3 mm short of one. The clash names the
-/// preshape's link nearest the clearest turn.
-pub(super) fn blocks_opening(
-    model: &HandModel,
-    pre: &Preshape,
-    scene: &Scene,
-    opener: (&HandModel, &nalgebra::UnitQuaternion<f64>),
-    clearance_m: f64,
-) -> Option<Clash> {
-    let (om, from) = opener;
-    let holder = shapes_at(model, &pre.base, &pre.q);
+/// The turns of the hand that opens the box (`opener`: its model and its orientation now) with
+/// its thumb under the crushed flap of `scene`'s box ([`ThumbTurns`]), for [`blocks_opening`].
+pub(super) fn opening_turns(scene: &Scene, opener: (&HandModel, &nalgebra::UnitQuaternion<f64>)) -> ThumbTurns {
     let size = scene.box_shape.size;
     let area = preshape_config::OpeningArea::on(&[size.x, size.y, size.z], scene.opening_face);
-    let world_flap = WorldFlap::of(&area, &scene.box_pose);
-    let flap = (&world_flap, scene.crushed_flap_rad);
-    let the_box = Obstacle::new(&size, &scene.box_pose);
-    let way = ThumbWay::measure(om, from, &flap, &the_box, &holder, clearance_m);
+    let flap = WorldFlap::of(&area, &scene.box_pose);
+    ThumbTurns::new(opener.0, opener.1, &(&flap, scene.crushed_flap_rad), &Obstacle::new(&size, &scene.box_pose))
+}
+
+/// The hand that opens the box finds no way to the crushed flap beside the solved preshape
+/// (`turns`: its thumb's turns, [`opening_turns`]): none keeps `clearance_m` from the preshape's
+/// links (or, where the box alone leaves less, what the box leaves). The plan asks for
+/// [`OBSTACLE_CLEARANCE_M`]: the holding hand is an obstacle to the opening hand, whose damper
+/// stops its links 3 mm short of one. The clash names the preshape's link nearest the clearest
+/// turn.
+pub(super) fn blocks_opening(model: &HandModel, pre: &Preshape, turns: &ThumbTurns, clearance_m: f64) -> Option<Clash> {
+    let holder = shapes_at(model, &pre.base, &pre.q);
+    let way = turns.way(&holder, clearance_m);
     let need = clearance_m.min(way.free_m);
     if way.clear_m >= need {
         return None;
     }
     // The holding hand's link nearest the clearest turn.
     let mut nearest = (f64::INFINITY, 0);
-    for p in way.poses(om, from, &flap, &the_box) {
-        let hand = shapes_at(om, &p, &open_with(om, &OPENING_FLEX));
+    for hand in turns.turn(way.turn).1 {
         for j in 0..holder.links.len() {
-            if let Some((_, d)) = link_within(&hand, &holder.cuboids[j], &holder.parry_poses[j], need)
+            if let Some((_, d)) = link_within(hand, &holder.cuboids[j], &holder.parry_poses[j], need)
                 && d < nearest.0
             {
                 nearest = (d, j);

@@ -283,6 +283,7 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
         others: others_in_shared_tasks(planner, chains, c, grasps),
         keep_opening_clear: holds_after_search(cx.p, c) && other_works_at_opening(cx.p, c),
         opener: holds_after_search(cx.p, c).then(|| opener(cx.p, c)).flatten(),
+        opener_turns: std::cell::OnceCell::new(),
         on_table: bottom.is_some(),
     };
     let keep_out = keep_out(scene, bottom);
@@ -396,8 +397,9 @@ struct Checks<'a> {
     /// The space in front of the opening area must stay free (the other hand works there).
     keep_opening_clear: bool,
     /// The hand that opens the box in a task of the chain, while the chain holds it: the grasp
-    /// leaves that hand's thumb a way under the flap.
+    /// leaves that hand's thumb a way under the flap. Its turns are made on first use.
     opener: Option<Actor>,
+    opener_turns: std::cell::OnceCell<crate::opening::ThumbTurns>,
     /// The box stands on the table in one of the chain's tasks.
     on_table: bool,
 }
@@ -419,8 +421,10 @@ impl Checks<'_> {
             .or_else(|| self.keep_opening_clear.then(|| clash::covers_opening(model, pre, scene, cx.planner)).flatten())
             .or_else(|| {
                 let opener = self.opener?.index();
-                let hand = (&cx.planner.hands[opener].model, &scene.hand_bases[opener].rotation);
-                clash::blocks_opening(model, pre, scene, hand, clash::OBSTACLE_CLEARANCE_M)
+                let turns = self
+                    .opener_turns
+                    .get_or_init(|| clash::opening_turns(scene, (&cx.planner.hands[opener].model, &scene.hand_bases[opener].rotation)));
+                clash::blocks_opening(model, pre, turns, clash::OBSTACLE_CLEARANCE_M)
             });
         if let Some(c) = fixed {
             return Some((c, None));

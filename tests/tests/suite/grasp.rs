@@ -206,7 +206,7 @@ fn check(p: &Plan, s: &Scene) {
 /// The way of the opening hand (the other one) to the crushed flap beside hand `hand` at `pre`.
 fn opening_hand_way(s: &Scene, hand: usize, pre: &preshape_planner::preshape::Preshape) -> preshape_planner::opening::ThumbWay {
     use preshape_planner::distance::Obstacle;
-    use preshape_planner::opening::{ThumbWay, WorldFlap};
+    use preshape_planner::opening::{ThumbTurns, WorldFlap};
     let (setup, _, _) = fixture();
     let (holder_model, opener) = (&setup.hands[hand], 1 - hand);
     let mut frames = holder_model.new_frames();
@@ -217,7 +217,8 @@ fn opening_hand_way(s: &Scene, hand: usize, pre: &preshape_planner::preshape::Pr
     let area = preshape_config::OpeningArea::on(&[size.x, size.y, size.z], s.opening_face);
     let flap = WorldFlap::of(&area, &s.box_pose);
     let from = &s.hand_bases[opener].rotation;
-    ThumbWay::measure(&setup.hands[opener], from, &(&flap, s.crushed_flap_rad), &Obstacle::new(&size, &s.box_pose), &holder, f64::INFINITY)
+    ThumbTurns::new(&setup.hands[opener], from, &(&flap, s.crushed_flap_rad), &Obstacle::new(&size, &s.box_pose))
+        .way(&holder, f64::INFINITY)
 }
 
 fn face(i: u8) -> Face {
