@@ -9,7 +9,8 @@
 //! "in the opening hand's way" clash), so that the hand which opens the box has a way to its flap.
 //!
 //! # Real-time
-//! Nothing here allocates (the kinematics and shapes are the caller's scratch).
+//! What the tick uses does not allocate (the kinematics and shapes are the caller's scratch);
+//! [`ThumbTurns`], for the plan, does.
 
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use preshape_model::geometry::HandShapes;
@@ -159,11 +160,7 @@ pub struct FingertipPose {
 /// A crushed flap the fingertip goes under (see [`FingertipPose::hook`]).
 #[derive(Debug, Clone, Copy)]
 pub struct Hook {
-    pub hinge: Point3<f64>,
-    /// In the face, from the hinge toward the free edge.
-    pub along: Vector3<f64>,
-    pub normal: Vector3<f64>,
-    pub width_m: f64,
+    pub flap: WorldFlap,
     /// The tangent of the flap's angle out of the face.
     pub tan_stand: f64,
 }
@@ -193,13 +190,7 @@ impl FingertipPose {
             about: flap.along,
             via: flap.along * 0.05 + flap.normal * 0.004,
             laid_on: Some(flap.normal),
-            hook: Some(Hook {
-                hinge: flap.hinge,
-                along: flap.along,
-                normal: flap.normal,
-                width_m: flap.width_m,
-                tan_stand: stand_rad.tan(),
-            }),
+            hook: Some(Hook { flap: *flap, tan_stand: stand_rad.tan() }),
         }
     }
 
@@ -234,11 +225,12 @@ impl FingertipPose {
             {
                 // The tip's place under the flap: its height above the face sets how near the
                 // free edge it must be for the flap to stand above it.
-                let tip = model.fingertip(frames, self.finger) + lift - h.hinge;
-                let (s, height) = (tip.dot(&h.along), tip.dot(&h.normal));
-                let need = ((height + HOOK_MARGIN_M) / h.tan_stand).min(h.width_m - EDGE_MARGIN_M);
+                let f = &h.flap;
+                let tip = model.fingertip(frames, self.finger) + lift - f.hinge;
+                let (s, height) = (tip.dot(&f.along), tip.dot(&f.normal));
+                let need = ((height + HOOK_MARGIN_M) / h.tan_stand).min(f.width_m - EDGE_MARGIN_M);
                 if need > s {
-                    pre.translation.vector += h.along * (need - s);
+                    pre.translation.vector += f.along * (need - s);
                 }
             }
         }
@@ -282,6 +274,21 @@ impl ThumbTurns {
             })
             .collect();
         Self { turns }
+    }
+
+    /// [`Self::new`] for the opening area on `face` of a box of `size` at `box_pose`, its flap
+    /// crushed `crushed_flap_rad` out of the face.
+    pub fn on_box(
+        model: &HandModel,
+        from: &UnitQuaternion<f64>,
+        size: &Vector3<f64>,
+        box_pose: &Isometry3<f64>,
+        face: preshape_config::Face,
+        crushed_flap_rad: f64,
+    ) -> Self {
+        let area = preshape_config::OpeningArea::on(&[size.x, size.y, size.z], face);
+        let flap = WorldFlap::of(&area, box_pose);
+        Self::new(model, from, &(&flap, crushed_flap_rad), &Obstacle::new(size, box_pose))
     }
 
     /// How clear the way is beside the holding hand's links `holder`, trying the turns in order

@@ -11,8 +11,7 @@ use preshape_model::{HandModel, NQ};
 
 use super::outcome::{Along, Clash};
 use super::{GraspPlanner, Scene};
-use crate::distance::Obstacle;
-use crate::opening::{ThumbTurns, WorldFlap};
+use crate::opening::ThumbTurns;
 use crate::preshape::Preshape;
 
 /// Least distance of a preshape's links from the box, m: the preshape is reached touching
@@ -126,10 +125,7 @@ pub(super) fn covers_opening(model: &HandModel, pre: &Preshape, scene: &Scene, p
 /// The turns of the hand that opens the box (`opener`: its model and its orientation now) with
 /// its thumb under the crushed flap of `scene`'s box ([`ThumbTurns`]), for [`blocks_opening`].
 pub(super) fn opening_turns(scene: &Scene, opener: (&HandModel, &nalgebra::UnitQuaternion<f64>)) -> ThumbTurns {
-    let size = scene.box_shape.size;
-    let area = preshape_config::OpeningArea::on(&[size.x, size.y, size.z], scene.opening_face);
-    let flap = WorldFlap::of(&area, &scene.box_pose);
-    ThumbTurns::new(opener.0, opener.1, &(&flap, scene.crushed_flap_rad), &Obstacle::new(&size, &scene.box_pose))
+    ThumbTurns::on_box(opener.0, opener.1, &scene.box_shape.size, &scene.box_pose, scene.opening_face, scene.crushed_flap_rad)
 }
 
 /// The hand that opens the box finds no way to the crushed flap beside the solved preshape

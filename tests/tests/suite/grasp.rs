@@ -205,20 +205,22 @@ fn check(p: &Plan, s: &Scene) {
 
 /// The way of the opening hand (the other one) to the crushed flap beside hand `hand` at `pre`.
 fn opening_hand_way(s: &Scene, hand: usize, pre: &preshape_planner::preshape::Preshape) -> preshape_planner::opening::ThumbWay {
-    use preshape_planner::distance::Obstacle;
-    use preshape_planner::opening::{ThumbTurns, WorldFlap};
     let (setup, _, _) = fixture();
     let (holder_model, opener) = (&setup.hands[hand], 1 - hand);
     let mut frames = holder_model.new_frames();
     holder_model.forward(&pre.base, &pre.q, &mut frames);
     let mut holder = preshape_model::geometry::HandShapes::new(holder_model);
     holder.update(holder_model, &frames);
-    let size = s.box_shape.size;
-    let area = preshape_config::OpeningArea::on(&[size.x, size.y, size.z], s.opening_face);
-    let flap = WorldFlap::of(&area, &s.box_pose);
     let from = &s.hand_bases[opener].rotation;
-    ThumbTurns::new(&setup.hands[opener], from, &(&flap, s.crushed_flap_rad), &Obstacle::new(&size, &s.box_pose))
-        .way(&holder, f64::INFINITY)
+    preshape_planner::opening::ThumbTurns::on_box(
+        &setup.hands[opener],
+        from,
+        &s.box_shape.size,
+        &s.box_pose,
+        s.opening_face,
+        s.crushed_flap_rad,
+    )
+    .way(&holder, f64::INFINITY)
 }
 
 fn face(i: u8) -> Face {
