@@ -501,6 +501,11 @@ impl Sequencer {
         self.status[h]
     }
 
+    /// Where hand `h`'s motion is headed (its grasp goal), while one drives it.
+    pub fn motion_goal(&self, h: usize) -> Option<&GraspGoal> {
+        self.active[h].then(|| self.motions[h].goal())
+    }
+
     /// Why the sequence stopped, when it failed.
     pub fn failure(&self) -> Option<&str> {
         self.failure.as_deref()
@@ -773,14 +778,19 @@ impl Sequencer {
             *q = q.clamp(measured - lead, measured + lead);
         }
         // A finger whose joints already exert more than the grip's limit presses no further
-        // (its flex, PIP and DIP commanded no farther closed than they are): squeezing on
-        // drives a kinematic finger ever deeper and turns the box out of the grip.
+        // (its flex, PIP and DIP commanded no farther closed than on the last tick): squeezing
+        // on drives a kinematic finger ever deeper and turns the box out of the grip. It keeps
+        // what it presses with: a command pulled back to the measured joints would drop a
+        // servo's torque to nothing, the box would spring back in the grip, and the squeeze
+        // would start over, a wobble of a few degrees at 5 Hz that the other hand's goals on the
+        // box follow (in MuJoCo, where a servo saturates at the limit and its reading's noise
+        // crosses it on every other tick).
         let limit = self.torque[LEFT].max(self.options.brace_torque_nm);
         let tau = &w.obs.joints.hands[LEFT].torque_nm;
         for flex in crate::sensing::FLEXING {
             if flex.iter().any(|&j| tau[j] > limit) {
                 for j in flex[0]..=flex[1] + 1 {
-                    m.q[j] = m.q[j].min(self.measured_q[LEFT][j]);
+                    m.q[j] = m.q[j].min(self.q[LEFT][j]);
                 }
             }
         }

@@ -333,6 +333,8 @@ pub fn run_sequence_on<B: Backend>(
                 let rel = l.inverse() * b;
                 let p = rel.translation.vector * 1e3;
                 line += &format!(" box-in-L [{:.1} {:.1} {:.1}] {:.1} deg", p.x, p.y, p.z, rel.rotation.angle().to_degrees());
+                let bw = b.translation.vector * 1e3;
+                line += &format!(" box [{:.1} {:.1} {:.1}] {:.2} deg", bw.x, bw.y, bw.z, b.rotation.angle().to_degrees());
             }
             // Links within a centimetre of the box, with their distance (mm): each hand as
             // measured, and the right hand as commanded (a command that runs into the box shows
@@ -360,12 +362,15 @@ pub fn run_sequence_on<B: Backend>(
             // a grasp that closes on and on, or one finger that yields, shows here.
             let list =
                 |v: &[f64], scale: f64, digits: usize| v.iter().map(|x| format!("{:.*}", digits, x * scale)).collect::<Vec<_>>().join(" ");
-            let (lj, deg) = (&f.joints.hands[LEFT], 180.0 / std::f64::consts::PI);
+            // (The hand that holds the box: the right one until the left hand has grasped it.)
+            let deg = 180.0 / std::f64::consts::PI;
+            let (h, name) = if matches!(step, Step::Grasp | Step::Search | Step::Regrasp) { (RIGHT, "R") } else { (LEFT, "L") };
+            let hj = &f.joints.hands[h];
             line += &format!(
-                " qL [{}] cmdL [{}] tauL [{}]",
-                list(&lj.position_rad, deg, 0),
-                list(&cmd.hands[LEFT].joint_position_rad, deg, 0),
-                list(&lj.torque_nm, 1.0, 2)
+                " q{name} [{}] cmd{name} [{}] tau{name} [{}]",
+                list(&hj.position_rad, deg, 0),
+                list(&cmd.hands[h].joint_position_rad, deg, 0),
+                list(&hj.torque_nm, 1.0, 2)
             );
             for h in [RIGHT, LEFT] {
                 let c = f.joints.hands[h].contact_groups;
@@ -383,6 +388,21 @@ pub fn run_sequence_on<B: Backend>(
                         )
                     }
                     None => line += &format!(" | h{h} - contacts={c:#05b}"),
+                }
+                // The goal's base as the commanded and the measured base see it (mm, degrees).
+                if let (Some(g), Some(c), Some(m)) =
+                    (seq.motion_goal(h), iso_from_pose(&cmd.hands[h].base_target), iso_from_pose(&f.bases.poses[h]))
+                {
+                    let (gc, gm) = (c.inverse() * g.base, m.inverse() * g.base);
+                    let mm = |v: Vector3<f64>| format!("[{:.1} {:.1} {:.1}]", v.x * 1e3, v.y * 1e3, v.z * 1e3);
+                    line += &format!(" goal {}", mm(g.base.translation.vector));
+                    line += &format!(
+                        " goal-from-cmd {} {:.1} deg from-measured {} {:.1} deg",
+                        mm(gc.translation.vector),
+                        gc.rotation.angle().to_degrees(),
+                        mm(gm.translation.vector),
+                        gm.rotation.angle().to_degrees()
+                    );
                 }
             }
             println!("{line}");
