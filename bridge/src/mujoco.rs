@@ -108,6 +108,7 @@ pub struct Mujoco {
     owners: Vec<Owner>,
     /// Per geom: the hand and finger whose fingertip sensor it carries (its distal link).
     sensor_of: Vec<Option<(usize, usize)>>,
+    box_body: usize,
     box_qpos: usize,
     box_dof: usize,
     box_size: [f64; 3],
@@ -253,6 +254,7 @@ impl Mujoco {
         };
         let hands = [hand(0, &mut owners, &mut sensor_of)?, hand(1, &mut owners, &mut sensor_of)?];
         let BoxSlots { box_qpos, box_dof, flap_qpos, flap_lock } = BoxSlots::find(m)?;
+        let box_body = id(m, MjtObjBase::mjOBJ_BODY, "body", names::BOX)?;
         let area = setup.config.scene.box_.opening_area();
         let data = MjData::new(Box::new(model));
         let mut me = Self {
@@ -261,6 +263,7 @@ impl Mujoco {
             hands,
             owners,
             sensor_of,
+            box_body,
             box_qpos,
             box_dof,
             box_size: setup.config.scene.box_.size_m,
@@ -320,6 +323,17 @@ impl Mujoco {
     /// The box's pose (centre, world).
     pub fn box_pose(&self) -> Isometry3<f64> {
         pose_at(self.data.qpos(), self.box_qpos)
+    }
+
+    /// Pushes on the box's centre of mass with `force` (world, N) from now on, until pushed
+    /// otherwise (zero: no push). For tests of the contact physics: nothing on the wire does this.
+    pub fn push_box(&mut self, force: Vector3<f64>) {
+        self.data.xfrc_applied_mut()[self.box_body] = [force.x, force.y, force.z, 0.0, 0.0, 0.0];
+    }
+
+    /// The box's mass with its flap's, kg.
+    pub fn box_mass_kg(&self) -> f64 {
+        self.settings.box_mass_kg + self.settings.flap_mass_kg
     }
 
     /// A hand's base pose (world).

@@ -669,7 +669,10 @@ pub struct Mujoco {
     /// Ratio of frictional to normal constraint impedance (MuJoCo's `impratio`): MuJoCo's contacts
     /// are soft, and a contact inside its friction cone still slides, less the higher this is
     /// (MuJoCo advises values above 1 with elliptic cones). The friction coefficient, the force
-    /// at which a contact does slide, is unchanged by it.
+    /// at which a contact does slide, is unchanged by it. At 5 a box resting on the table crept
+    /// 1 mm a second under 60% of its friction limit, and a box held in a 10-20 N fingertip grip
+    /// (a load of 1.5 N) turned in it by 4-6 degrees a second; at 100, 0.2 mm and 0.4 degrees a
+    /// second (`bridge/tests/mujoco.rs`; scene 51 of the scenario benchmark).
     pub impratio: f64,
     /// Total normal contact force on the opening area's flap that breaks its perforation, N.
     pub crush_force_n: f64,
@@ -761,7 +764,7 @@ impl Default for Mujoco {
             friction: 1.0,
             torsional_friction_m: 0.01,
             friction_cone: FrictionCone::Pyramidal,
-            impratio: 5.0,
+            impratio: 100.0,
             crush_force_n: 6.0,
             open_angle_rad: 1.2,
             flap_mass_kg: 0.005,
