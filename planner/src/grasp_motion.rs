@@ -138,6 +138,9 @@ pub struct GraspMotion {
 /// hold the hand short of its goal.
 const REFIT_AFTER_M: f64 = 0.002;
 
+/// How far from its base a hand's turn is measured for progress, m (about a fingertip's reach).
+const TURN_REACH_M: f64 = 0.1;
+
 /// How far a grasp's command may run ahead of the measured hand (see [`GraspMotion::limit_lead`]).
 #[derive(Debug, Clone, Copy)]
 pub struct Lead<'a> {
@@ -413,11 +416,21 @@ impl GraspMotion {
         } else {
             (self.unimproved_s, self.best_joint_error) = (0.0, f64::INFINITY);
         }
-        let stalled =
-            !matches!(self.phase, Phase::Done | Phase::Grasp) && self.stall.update(report.base_error_m + 0.02 * report.joint_error_rad, dt);
-        if stalled && self.phase == Phase::Approach && report.base_error_m < 3.0 * self.waypoint_tolerance_m {
-            // Held a little short of the approach point (by the table's repulsion, say): it has
-            // done its work; go on to the preshape rather than escape.
+        // Turning in place is progress too: the base's turn counts as the motion of a point a
+        // hand's reach from its base (a hand that has reached the approach point and still turns
+        // toward its preshape is not stalled).
+        let error = report.base_error_m + TURN_REACH_M * report.base_angle_rad + 0.02 * report.joint_error_rad;
+        let stalled = !matches!(self.phase, Phase::Done | Phase::Grasp) && self.stall.update(error, dt);
+        if stalled
+            && self.phase == Phase::Approach
+            && report.base_error_m < 3.0 * self.waypoint_tolerance_m
+            && report.base_angle_rad < self.waypoint_tolerance_rad
+        {
+            // Held a little short of the approach point (by the table's repulsion, say), turned as
+            // planned: it has done its work; go on to the preshape rather than escape. (Not
+            // turned: a preshape that turns the hand as it slides in sweeps the fingertips through
+            // what they were to slide along; in MuJoCo the opening's thumb, 25 degrees short of its
+            // turn, pushed the box out of the other hand.)
             self.phase = Phase::Preshape;
             self.stall.reset();
         } else if stalled

@@ -14,8 +14,11 @@
 //!   joints when close to the goal; grasp applies no repulsion and closes the fingers along the
 //!   internal-force directions (toward the grasp centre); the bridge's torque limit stops them.
 //! - **Desired collision** ([`Contact::ThumbTouches`], task 5): the thumb group may touch the target
-//!   object and is not repelled by it; before the thumb touches, the others' repulsion goes to the
-//!   base and the other fingers' joints, after it to the other fingers' joints only.
+//!   object and is not repelled by it once the hand is at its approach point (the preshape);
+//!   on the way there it keeps clear like every link (a thumb that brushed a held box on the
+//!   way in turned it in the other hand's fingertips). Before the thumb touches, the others'
+//!   repulsion goes to the base and the other fingers' joints, after it to the other fingers'
+//!   joints only.
 //! - **Velocity damper** (beyond the paper): inside an obstacle's influence a link may approach it
 //!   only at a speed falling to zero at the safety distance ([`FieldOptions::damper_speed_m_s`]),
 //!   so neither the attraction nor a fast turn of the hand pushes a link through the repulsion,
@@ -82,8 +85,10 @@ pub struct FieldReport {
     pub ties: [usize; GROUPS],
     /// Distance queries made.
     pub queries: usize,
-    /// Base position error to the goal, m; largest joint error, rad.
+    /// Base position error to the goal, m; base orientation error, rad; largest joint error,
+    /// rad.
     pub base_error_m: f64,
+    pub base_angle_rad: f64,
     pub joint_error_rad: f64,
 }
 
@@ -217,6 +222,7 @@ impl VectorField {
             ties: [0; GROUPS],
             queries: 0,
             base_error_m: e_p.norm(),
+            base_angle_rad: e_r.norm(),
             joint_error_rad: joint_err,
         };
         if stage == Stage::Grasp {
@@ -231,7 +237,7 @@ impl VectorField {
             let r = shapes.cuboids[k].half_extents.length();
             for (oi, ob) in obstacles.iter().enumerate() {
                 let is_target = targets.contains(&oi);
-                if is_target && contact == Contact::ThumbTouches && g == Group::Thumb {
+                if is_target && contact == Contact::ThumbTouches && g == Group::Thumb && stage != Stage::Approach {
                     continue;
                 }
                 let d0 = if is_target { self.target_d0[k] } else { self.other_d0[k] };
@@ -548,6 +554,42 @@ mod tests {
     /// commanded state. Without the velocity damper the attraction and the repulsion trade places
     /// every tick (the base velocity reverses, the hand chatters by millimetres); with it the
     /// hand settles just outside the safety distance.
+    /// The desired collision of the opening (the thumb may touch the target) holds at the object,
+    /// not on the way there: in the approach the thumb keeps clear of the target like every link.
+    #[test]
+    fn the_thumb_may_touch_the_target_in_the_preshape_not_on_the_way() {
+        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+        let p = plan(&Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), &Scene::from_setup(&setup), &GraspPlanner::new(&setup));
+        let (_, pre) = p.preshapes[0].as_ref().expect("the right hand's first grasp");
+        let model = &setup.hands[0];
+        let mut frames = model.new_frames();
+        model.forward(&pre.base, &pre.q, &mut frames);
+        let mut shapes = HandShapes::new(model);
+        shapes.update(model, &frames);
+        // A plate 6 mm beyond the thumb tip, across the grasp axis: the target.
+        let thumb = model.fingertip(&frames, Finger::Thumb);
+        let u = (thumb - model.fingertip(&frames, Finger::Middle)).normalize();
+        let r = UnitQuaternion::from_rotation_matrix(&Rotation3::rotation_between(&Vector3::z(), &u).expect("rotation"));
+        let plate =
+            |at: Point3<f64>| Obstacle::new(&Vector3::new(0.05, 0.05, 0.002), &Isometry3::from_parts(Translation3::from(at.coords), r));
+        let mut at = thumb + u * 0.02;
+        for _ in 0..3 {
+            at += u * (0.006 - dist(&shapes, &plate(at), Group::Thumb));
+        }
+        let target = [plate(at)];
+        let mut field = VectorField::new(FieldOptions { influence_m: 0.02, ..FieldOptions::default() }, shapes.links.len());
+        let mut m = Motion::default();
+        let mut thumb_distance = |stage| {
+            let r =
+                field.step(model, &frames, &shapes, &pre.q, &pre.base, &pre.q, stage, Contact::ThumbTouches, &target, 0..1, false, &mut m);
+            r.min_distance_m[Group::Thumb.index()]
+        };
+        let on_the_way = thumb_distance(Stage::Approach);
+        assert!((on_the_way - 0.006).abs() < 5e-4, "in the approach the thumb is repelled by the target 6 mm away: {on_the_way}");
+        let at_it = thumb_distance(Stage::Preshape);
+        assert!(at_it.is_infinite(), "in the preshape the thumb may touch the target: repelled from {at_it} m");
+    }
+
     #[test]
     fn the_velocity_damper_stops_chatter_at_an_obstacle() {
         let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");

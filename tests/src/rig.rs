@@ -395,7 +395,11 @@ pub fn run_sequence_on<B: Backend>(
                 {
                     let (gc, gm) = (c.inverse() * g.base, m.inverse() * g.base);
                     let mm = |v: Vector3<f64>| format!("[{:.1} {:.1} {:.1}]", v.x * 1e3, v.y * 1e3, v.z * 1e3);
-                    line += &format!(" goal {}", mm(g.base.translation.vector));
+                    line += &format!(
+                        " goal {} via-turn {:.1} deg",
+                        mm(g.base.translation.vector),
+                        g.via.rotation.angle_to(&g.base.rotation).to_degrees()
+                    );
                     line += &format!(
                         " goal-from-cmd {} {:.1} deg from-measured {} {:.1} deg",
                         mm(gc.translation.vector),

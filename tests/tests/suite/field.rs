@@ -8,7 +8,7 @@ use preshape_model::geometry::HandShapes;
 use preshape_model::parry::query;
 use preshape_model::wire::iso_from_pose;
 use preshape_planner::distance::Obstacle;
-use preshape_planner::grasp_motion::{GraspGoal, GraspMotion, Phase};
+use preshape_planner::grasp_motion::{GraspGoal, GraspMotion, Lead, Phase};
 use preshape_planner::plan::{GraspPlanner, Scene, plan};
 use preshape_planner::priority::{DEFAULT_PROCEDURE, Procedure};
 use preshape_planner::vector_field::{Contact, FieldOptions};
@@ -167,6 +167,42 @@ fn the_preshape_starts_only_once_the_hand_is_turned_as_planned() {
     // At the field's turning speed, 0.6 rad take most of a second.
     let min_s = (0.6 - tolerance) / FieldOptions::default().max_base_angular_speed_rad_s;
     assert!(approach_ticks as f64 * 1e-3 >= 0.9 * min_s, "left the approach after {approach_ticks} ticks, before it could have turned");
+}
+
+/// A hand held a little short of its approach point (its arm lags: the command leads the measured
+/// hand by at most `max_lead_m`) while it still turns toward its preshape is not stalled: turning
+/// is progress. It goes on to the preshape only once turned as planned, not after the stall window
+/// with the turn unfinished (the preshape then swept the opening's thumb into the box in MuJoCo).
+#[test]
+fn a_hand_held_short_of_its_approach_point_turns_before_it_goes_on() {
+    let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+    let model = &setup.hands[RIGHT];
+    let goal = preshape_goal(&setup);
+    let motion = &setup.config.planner.motion;
+    let (tolerance, lead) = (motion.waypoint_tolerance_rad, &setup.config.planner.sequencer);
+    // 1.5 rad to turn (2 s at the field's turning speed, several stall windows), the measured hand
+    // 8 mm short of the approach point, where it stays: the command is held 4 mm from the point.
+    let short = goal.via.translation.vector + Vector3::new(0.0, 0.0, 0.008);
+    let start =
+        Isometry3::from_parts(Translation3::from(short), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1.5) * goal.via.rotation);
+    let mut m = GraspMotion::new(model, FieldOptions::default(), start, goal.q, goal).with_options(motion);
+    let obstacles = scene_obstacles(&setup, &[]);
+    let mut ticks = 0;
+    for _ in 0..10_000 {
+        // The measured hand turns as commanded but stays where it is.
+        let measured = Isometry3::from_parts(Translation3::from(short), m.base.rotation);
+        let q = m.q;
+        m.limit_lead(&Lead { base: &measured, q: &q, max_m: lead.max_lead_m, max_rad: lead.max_lead_rad, approach: true });
+        let turned = m.base.rotation.angle_to(&goal.via.rotation);
+        let st = m.tick(model, &obstacles, 0..1, Contact::None, false, 1e-3);
+        assert_ne!(st.phase, Phase::Escape, "escaped after {ticks} ticks, {turned:.3} rad from the approach point's turn");
+        if st.phase != Phase::Approach {
+            assert!(turned < tolerance, "went on to {:?} still {turned:.3} rad from the approach point's turn", st.phase);
+            break;
+        }
+        ticks += 1;
+    }
+    assert_ne!(m.phase(), Phase::Approach, "never went on from the approach point (held {ticks} ticks)");
 }
 
 #[test]
