@@ -354,6 +354,8 @@ pub struct Sequencer {
     /// of the camera's line of sight since, s.
     withdraw_dir: Vector3<f64>,
     look_s: f64,
+    /// How long the left hand has turned the opening area back to the camera in the withdrawal, s.
+    present_s: f64,
     state: State,
     step_s: f64,
     /// Time the step may take beyond its timeout: the opening's lift and withdrawal, whose
@@ -484,6 +486,7 @@ impl Sequencer {
             felt_n: 0.0,
             withdraw_dir: Vector3::zeros(),
             look_s: 0.0,
+            present_s: 0.0,
         })
     }
 
@@ -1129,7 +1132,7 @@ impl Sequencer {
                         // The step's timeout bounds reaching the flap; the lift and the withdrawal
                         // are bounded by their own length, which the flap's width sets.
                         let lift_s = self.options.max_lift_rad * self.lift_radius(w) / self.options.press_speed_m_s;
-                        self.allowance_s = lift_s + WITHDRAW_M / WITHDRAW_SPEED_M_S + LOOK_S;
+                        self.allowance_s = lift_s + WITHDRAW_M / WITHDRAW_SPEED_M_S + PRESENT_S + LOOK_S;
                     }
                 }
             }
@@ -1168,7 +1171,7 @@ impl Sequencer {
                 if progress >= self.options.max_lift_rad {
                     work = Work::Withdraw;
                     progress = 0.0;
-                    self.look_s = 0.0;
+                    (self.look_s, self.present_s) = (0.0, 0.0);
                     self.withdraw_dir = self.out_of_sight(w);
                 } else {
                     progress += self.lift_flap(w);
@@ -1182,12 +1185,23 @@ impl Sequencer {
                 // stand and give the camera time to look.
                 let cam = Point3::from(self.camera);
                 let hides = |shapes: &HandShapes| preshape_model::geometry::segment_blocked(&[shapes], &cam, &w.area.0);
-                if !hides(&self.shapes[RIGHT]) {
+                // Out of it, the opening area turned back to the camera first: a touch of the
+                // thumb may have turned the box in the left hand's fingertips past where the
+                // camera sees the area (the right hand withdraws on meanwhile, until it is clear
+                // enough of the box for the turn), for at most `PRESENT_S`.
+                let out_of_sight = !hides(&self.shapes[RIGHT]);
+                let presented = out_of_sight && (self.present_s >= PRESENT_S || self.present_face(w));
+                if presented {
                     self.look_s += dt;
-                } else if progress < WITHDRAW_M {
-                    let step = WITHDRAW_SPEED_M_S * dt;
-                    self.base[RIGHT].translation.vector += self.withdraw_dir * step;
-                    progress += step;
+                } else {
+                    if out_of_sight {
+                        self.present_s += dt;
+                    }
+                    if progress < WITHDRAW_M {
+                        let step = WITHDRAW_SPEED_M_S * dt;
+                        self.base[RIGHT].translation.vector += self.withdraw_dir * step;
+                        progress += step;
+                    }
                 }
                 if self.look_s >= LOOK_S || (progress >= WITHDRAW_M && hides(&self.shapes[RIGHT])) {
                     let lifted = self.options.max_lift_rad.to_degrees();
@@ -1273,6 +1287,8 @@ const RETREAT_M: f64 = 0.05;
 /// and how long it then stands out of the camera's line of sight for the camera to look, s.
 const WITHDRAW_M: f64 = 0.25;
 const LOOK_S: f64 = 0.5;
+/// How long the left hand may turn the opening area back to the camera before it looks, s.
+const PRESENT_S: f64 = 2.0;
 /// The withdrawal's speed, m/s.
 const WITHDRAW_SPEED_M_S: f64 = 0.1;
 

@@ -300,7 +300,15 @@ pub fn run_sequence_on<B: Backend>(
                 let c = bp * nalgebra::Point3::from(a.center);
                 let cam = nalgebra::Point3::from(setup.config.scene.camera.position_m);
                 let blocked = |h: usize| u8::from(preshape_model::geometry::segment_blocked(&[&now[h]], &cam, &c));
-                line += &format!(" seen {} blocked R {} L {} |", f.objects.camera.opening_visible, blocked(0), blocked(1));
+                let n = bp.rotation * Vector3::from(a.normal);
+                let (view, incidence) = (preshape_bridge::backend::CameraView::of(setup), n.angle(&(cam - c)).to_degrees());
+                line += &format!(
+                    " seen {} blocked R {} L {} in view {} at {incidence:.0} deg |",
+                    f.objects.camera.opening_visible,
+                    blocked(0),
+                    blocked(1),
+                    u8::from(view.in_view(&c, &n))
+                );
             }
             // Each hand's nearest distance to the box, the table and the other hand.
             let shapes = &now;
