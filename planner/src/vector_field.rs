@@ -502,20 +502,28 @@ mod tests {
             .fold(f64::INFINITY, f64::min)
     }
 
+    /// The right hand at its first planned grasp's preshape in the paper's scene: the setup, the
+    /// preshape, and the hand's frames and collision boxes there.
+    fn at_first_preshape() -> (preshape_config::Setup, crate::preshape::Preshape, Frames, HandShapes) {
+        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+        let p = plan(&Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), &Scene::from_setup(&setup), &GraspPlanner::new(&setup));
+        let (_, pre) = p.preshapes[0].clone().expect("the right hand's first grasp");
+        let model = &setup.hands[0];
+        let mut frames = model.new_frames();
+        model.forward(&pre.base, &pre.q, &mut frames);
+        let mut shapes = HandShapes::new(model);
+        shapes.update(model, &frames);
+        (setup, pre, frames, shapes)
+    }
+
     /// The paper's first problem: the thumb and the other fingers at equal distances from
     /// obstacles on opposite sides (the antipodal faces of a grasp). Per group, the reciprocal
     /// force is averaged over the tied minima, so the two groups push the hand base by equal and
     /// opposite amounts, although two fingertips tie against one thumb.
     #[test]
     fn grouped_repulsion_cancels_between_thumb_and_fingers() {
-        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
-        let p = plan(&Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), &Scene::from_setup(&setup), &GraspPlanner::new(&setup));
-        let (_, pre) = p.preshapes[0].as_ref().expect("the right hand's first grasp");
+        let (setup, pre, frames, shapes) = at_first_preshape();
         let model = &setup.hands[0];
-        let mut frames = model.new_frames();
-        model.forward(&pre.base, &pre.q, &mut frames);
-        let mut shapes = HandShapes::new(model);
-        shapes.update(model, &frames);
         let thumb = model.fingertip(&frames, Finger::Thumb);
         let fingers =
             Point3::from((model.fingertip(&frames, Finger::Index).coords + model.fingertip(&frames, Finger::Middle).coords) * 0.5);
@@ -550,22 +558,12 @@ mod tests {
         let net = m.base_linear.dot(&u);
         assert!(net.abs() < 0.2 * pt.abs(), "net push {net} along the grasp axis (thumb {pt}, fingers {pf})");
     }
-    /// The hand pressed toward a plate by a goal far behind it, the field run on its own
-    /// commanded state. Without the velocity damper the attraction and the repulsion trade places
-    /// every tick (the base velocity reverses, the hand chatters by millimetres); with it the
-    /// hand settles just outside the safety distance.
     /// The desired collision of the opening (the thumb may touch the target) holds at the object,
     /// not on the way there: in the approach the thumb keeps clear of the target like every link.
     #[test]
     fn the_thumb_may_touch_the_target_in_the_preshape_not_on_the_way() {
-        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
-        let p = plan(&Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), &Scene::from_setup(&setup), &GraspPlanner::new(&setup));
-        let (_, pre) = p.preshapes[0].as_ref().expect("the right hand's first grasp");
+        let (setup, pre, frames, shapes) = at_first_preshape();
         let model = &setup.hands[0];
-        let mut frames = model.new_frames();
-        model.forward(&pre.base, &pre.q, &mut frames);
-        let mut shapes = HandShapes::new(model);
-        shapes.update(model, &frames);
         // A plate 6 mm beyond the thumb tip, across the grasp axis: the target.
         let thumb = model.fingertip(&frames, Finger::Thumb);
         let u = (thumb - model.fingertip(&frames, Finger::Middle)).normalize();
@@ -590,6 +588,10 @@ mod tests {
         assert!(at_it.is_infinite(), "in the preshape the thumb may touch the target: repelled from {at_it} m");
     }
 
+    /// The hand pressed toward a plate by a goal far behind it, the field run on its own
+    /// commanded state. Without the velocity damper the attraction and the repulsion trade places
+    /// every tick (the base velocity reverses, the hand chatters by millimetres); with it the
+    /// hand settles just outside the safety distance.
     #[test]
     fn the_velocity_damper_stops_chatter_at_an_obstacle() {
         let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
