@@ -254,6 +254,7 @@ pub fn run_sequence_on<B: Backend>(
     let mut cmd = Command::default();
     run.steps.push((seq.step(), 0.0));
     let camera = nalgebra::Point3::from(setup.config.scene.camera.position_m);
+    let view = preshape_bridge::backend::CameraView::of(setup);
     // Both hands as the simulator reports them, refreshed every tick.
     let mut frames = [setup.hands[RIGHT].new_frames(), setup.hands[LEFT].new_frames()];
     let mut now = [HandShapes::new(&setup.hands[RIGHT]), HandShapes::new(&setup.hands[LEFT])];
@@ -298,10 +299,9 @@ pub fn run_sequence_on<B: Backend>(
             if let Some(bp) = iso_from_pose(&f.objects.box_pose) {
                 let a = setup.config.scene.box_.opening_area();
                 let c = bp * nalgebra::Point3::from(a.center);
-                let cam = nalgebra::Point3::from(setup.config.scene.camera.position_m);
-                let blocked = |h: usize| u8::from(preshape_model::geometry::segment_blocked(&[&now[h]], &cam, &c));
+                let blocked = |h: usize| u8::from(preshape_model::geometry::segment_blocked(&[&now[h]], &camera, &c));
                 let n = bp.rotation * Vector3::from(a.normal);
-                let (view, incidence) = (preshape_bridge::backend::CameraView::of(setup), n.angle(&(cam - c)).to_degrees());
+                let incidence = n.angle(&(camera - c)).to_degrees();
                 line += &format!(
                     " seen {} blocked R {} L {} in view {} at {incidence:.0} deg |",
                     f.objects.camera.opening_visible,
