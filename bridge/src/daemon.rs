@@ -1,12 +1,15 @@
 //! The bridge loop: owns the clock, as hardware does.
 //!
 //! Each cycle, at its absolute deadline:
-//! 1. take the newest command (if one arrived); with none fresher than `bridge.command_timeout_ms`
-//!    the backend is told to hold (the watchdog);
+//! 1. read the planner's heartbeat, then take the newest command (if one arrived) and check its
+//!    authority ([`Refusal`]): it is applied only while the planner's heartbeat is fresh, only
+//!    from the process that heartbeat names, and only when it answers a state this bridge sent
+//!    within the command timeout; with no accepted command fresher than
+//!    `bridge.command_timeout_ms` the backend is told to hold (the watchdog);
 //! 2. `write_command`, then `read_state` for this cycle's time;
 //! 3. publish `state/joints`, `state/bases`, `state/objects` with one sequence number (the cycle
 //!    count) and stamp, then notify `event/state`;
-//! 4. every 100 ms, publish the bridge heartbeat and read the planner's.
+//! 4. every 100 ms, publish the bridge heartbeat.
 //!
 //! A command computed from the state of cycle k is applied at cycle k+1: the bridge never waits
 //! for the planner (determinism and a steady rate over the last fraction of a period of latency).
@@ -51,6 +54,71 @@ impl BridgeOptions {
     }
 }
 
+/// Why a command that arrived was not applied (each is counted in [`Refusals`]; the runner logs
+/// them, one line per reason per second).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// No planner heartbeat fresher than `loop.peer_timeout_ms` (none yet, the planner stopped
+    /// or died): nobody has authority over the hands.
+    NoLivePlanner,
+    /// Written by another process than the one the planner's heartbeat names (a second planner,
+    /// a forgotten test tool).
+    OtherWriter,
+    /// It answers a state older than the command timeout, or one this bridge never sent (a
+    /// command left from before the bridge restarted).
+    Stale,
+}
+
+impl Refusal {
+    /// Every reason, in the order of [`Refusals`]' fields.
+    pub const ALL: [Refusal; 3] = [Refusal::NoLivePlanner, Refusal::OtherWriter, Refusal::Stale];
+
+    /// The reason's key in the summary line.
+    pub const fn key(self) -> &'static str {
+        match self {
+            Refusal::NoLivePlanner => "refused_no_planner",
+            Refusal::OtherWriter => "refused_other_writer",
+            Refusal::Stale => "refused_stale",
+        }
+    }
+
+    /// What a log line says about it.
+    pub const fn describe(self) -> &'static str {
+        match self {
+            Refusal::NoLivePlanner => "no live planner (its heartbeat is missing, stale or stopping)",
+            Refusal::OtherWriter => "written by a process other than the planner its heartbeat names",
+            Refusal::Stale => "answering a state older than the command timeout, or one this bridge never sent",
+        }
+    }
+}
+
+/// Commands refused, by reason (see [`Refusal`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Refusals {
+    pub no_live_planner: u64,
+    pub other_writer: u64,
+    pub stale: u64,
+}
+
+impl Refusals {
+    /// The count of `reason`.
+    pub const fn of(&self, reason: Refusal) -> u64 {
+        match reason {
+            Refusal::NoLivePlanner => self.no_live_planner,
+            Refusal::OtherWriter => self.other_writer,
+            Refusal::Stale => self.stale,
+        }
+    }
+
+    fn count(&mut self, reason: Refusal) {
+        match reason {
+            Refusal::NoLivePlanner => self.no_live_planner += 1,
+            Refusal::OtherWriter => self.other_writer += 1,
+            Refusal::Stale => self.stale += 1,
+        }
+    }
+}
+
 /// Counters of the loop.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BridgeStats {
@@ -66,6 +134,10 @@ pub struct BridgeStats {
     /// layout version (0: none).
     pub foreign_commands: u64,
     pub foreign_version: u32,
+    /// Commands that arrived and were not applied, by reason.
+    pub refused: Refusals,
+    /// The pid the planner's heartbeat names (0: none heard yet).
+    pub planner_pid: u32,
 }
 
 /// The bridge's side of the wire, around a backend.
@@ -157,15 +229,31 @@ impl<B: Backend> BridgeLoop<B> {
     /// # Real-time
     /// No allocation, no lock, no logging.
     pub fn tick(&mut self, now_ns: u64) -> Result<(), BridgeError> {
+        // Authority first: whose commands count this cycle.
+        if self.planner_heartbeat.take_newest(&mut self.planner_hb)? {
+            self.planner_hb_ns = Some(now_ns);
+            self.stats.planner_pid = self.planner_hb.pid;
+        }
+        let planner_live = self.planner_hb_ns.is_some_and(|t| now_ns.saturating_sub(t) <= self.opts.peer_timeout_ns)
+            && self.planner_hb.role == Role::Planner as u32
+            && self.planner_hb.state != LifeState::Stopping as u32;
+        self.stats.planner_alive = planner_live;
         if self.commands.take_newest(&mut self.incoming)? {
-            self.cmd = self.incoming;
-            self.last_cmd_ns = Some(now_ns);
-            self.stats.commands = self.commands.received();
             self.stats.missed_commands = self.commands.missed();
+            match self.authority(planner_live) {
+                None => {
+                    self.cmd = self.incoming;
+                    self.last_cmd_ns = Some(now_ns);
+                    self.stats.commands += 1;
+                }
+                Some(why) => self.stats.refused.count(why),
+            }
         }
         self.stats.foreign_commands = self.commands.rejected();
         self.stats.foreign_version = self.commands.rejected_version();
-        let fresh = self.last_cmd_ns.is_some_and(|t| now_ns.saturating_sub(t) <= self.opts.command_timeout_ns);
+        // A planner that stopped (or whose heartbeat went stale) has no authority left: its last
+        // command is not followed to its timeout.
+        let fresh = planner_live && self.last_cmd_ns.is_some_and(|t| now_ns.saturating_sub(t) <= self.opts.command_timeout_ns);
         let cmd = if fresh {
             &self.cmd
         } else {
@@ -188,12 +276,27 @@ impl<B: Backend> BridgeLoop<B> {
 
         if seq.is_multiple_of(self.heartbeat_every) {
             self.send_heartbeat(now_ns, LifeState::Running)?;
-            if self.planner_heartbeat.take_newest(&mut self.planner_hb)? {
-                self.planner_hb_ns = Some(now_ns);
-            }
-            self.stats.planner_alive = self.planner_hb_ns.is_some_and(|t| now_ns - t <= self.opts.peer_timeout_ns);
         }
         Ok(())
+    }
+
+    /// Whether the command just taken may drive the hands: `None` if so, else why not.
+    fn authority(&self, planner_live: bool) -> Option<Refusal> {
+        let c = &self.incoming;
+        if !planner_live {
+            return Some(Refusal::NoLivePlanner);
+        }
+        if c.header.writer_pid != self.planner_hb.pid {
+            return Some(Refusal::OtherWriter);
+        }
+        // It answers a state of this bridge (not one from before a restart) sent within the
+        // command timeout.
+        let sent = self.stats.cycles;
+        let timeout_cycles = self.opts.command_timeout_ns / self.opts.period_ns.max(1);
+        if c.state_seq > sent || sent - c.state_seq > timeout_cycles.max(1) {
+            return Some(Refusal::Stale);
+        }
+        None
     }
 
     pub fn stats(&self) -> BridgeStats {

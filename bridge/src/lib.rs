@@ -43,7 +43,7 @@ pub mod sensing;
 pub mod sim;
 
 pub use backend::{Backend, StateFrame};
-pub use daemon::{BridgeError, BridgeLoop, BridgeOptions, BridgeStats};
+pub use daemon::{BridgeError, BridgeLoop, BridgeOptions, BridgeStats, Refusal, Refusals};
 pub use preshape_runtime::daemon::{exit_code, init_logging};
 pub use runner::{BridgeDaemon, RunArgs, RunError, Runner, Summary};
 pub use safety::{Safety, SafetyCounters, SafetyLimits};

@@ -52,7 +52,7 @@ use preshape_runtime::daemon::{DaemonArgs, StartError};
 use preshape_runtime::process::Shutdown;
 
 use crate::backend::Backend;
-use crate::daemon::{BridgeError, BridgeLoop, BridgeOptions, BridgeStats};
+use crate::daemon::{BridgeError, BridgeLoop, BridgeOptions, BridgeStats, Refusal};
 use crate::safety::{Safety, SafetyCounters};
 
 /// Command-line options of a bridge daemon: flatten them into your binary's `clap` arguments.
@@ -181,13 +181,65 @@ pub struct Runner<B: Backend, C: Clock> {
     shutdown: Shutdown,
     planner_alive: bool,
     foreign_logged: bool,
+    dropped: DropLog,
+}
+
+/// Why a command that arrived was dropped or held, as the runner logs it: the bridge loop's
+/// [`Refusal`]s, then the safety wrapper's (non-finite values, unknown modes), then another wire
+/// layout.
+const DROP_REASONS: usize = Refusal::ALL.len() + 3;
+
+/// One log line per reason per second (not per message): what was dropped since the last line.
+#[derive(Debug, Clone, Copy, Default)]
+struct DropLog {
+    /// The count of each reason at its last line, and when that was (ns; 0: never).
+    logged: [u64; DROP_REASONS],
+    at_ns: [u64; DROP_REASONS],
+}
+
+impl DropLog {
+    /// The counts of every reason now, and what each means.
+    fn counts(stats: &BridgeStats, safety: &SafetyCounters) -> [(u64, &'static str); DROP_REASONS] {
+        let r = &stats.refused;
+        [
+            (r.of(Refusal::NoLivePlanner), Refusal::NoLivePlanner.describe()),
+            (r.of(Refusal::OtherWriter), Refusal::OtherWriter.describe()),
+            (r.of(Refusal::Stale), Refusal::Stale.describe()),
+            (safety.rejected_non_finite, "a hand's command with a non-finite value or a bad quaternion (held instead)"),
+            (safety.rejected_mode, "a hand's command with an unknown mode (held instead)"),
+            (stats.foreign_commands, "written in another wire layout"),
+        ]
+    }
+
+    /// Logs each reason whose count grew, at most once a second each.
+    fn log(&mut self, now_ns: u64, stats: &BridgeStats, safety: &SafetyCounters) {
+        for (k, (count, why)) in Self::counts(stats, safety).into_iter().enumerate() {
+            let due = self.at_ns[k] == 0 || now_ns.saturating_sub(self.at_ns[k]) >= 1_000_000_000;
+            if count > self.logged[k] && due {
+                let new = count - self.logged[k];
+                tracing::warn!(refused = new, total = count, planner_pid = stats.planner_pid, "refused {new} command(s): {why}");
+                self.logged[k] = count;
+                self.at_ns[k] = now_ns.max(1);
+            }
+        }
+    }
 }
 
 impl<B: Backend, C: Clock> Runner<B, C> {
     /// A runner at the configuration's rate and wake-up mode.
     pub fn new(bridge: BridgeLoop<Safety<B>>, clock: C, setup: &Setup, cycles: Option<u64>, shutdown: Shutdown) -> Self {
         let rate = Rate::new(setup.period_ns(), clock.now_ns());
-        Self { bridge, clock, rate, wake: setup.config.r#loop.wake.into(), cycles, shutdown, planner_alive: false, foreign_logged: false }
+        Self {
+            bridge,
+            clock,
+            rate,
+            wake: setup.config.r#loop.wake.into(),
+            cycles,
+            shutdown,
+            planner_alive: false,
+            foreign_logged: false,
+            dropped: DropLog::default(),
+        }
     }
 
     /// Starts the backend and announces the bridge; the deadline grid starts now.
@@ -202,7 +254,8 @@ impl<B: Backend, C: Clock> Runner<B, C> {
     ///
     /// # Real-time
     /// No allocation, no lock; a log line only when the planner's heartbeat appears or is lost,
-    /// and once when a command of another wire layout is dropped.
+    /// once when a command of another wire layout is dropped, and at most one a second for each
+    /// reason commands are refused or held ([`Refusal`], the safety wrapper's rejections).
     pub fn cycle(&mut self) -> Result<bool, BridgeError> {
         if self.shutdown.requested() || self.cycles.is_some_and(|n| self.bridge.stats().cycles >= n) {
             return Ok(false);
@@ -213,7 +266,7 @@ impl<B: Backend, C: Clock> Runner<B, C> {
         if alive != self.planner_alive {
             // A state change, not a per-tick log.
             if alive {
-                tracing::info!("planner connected");
+                tracing::info!(pid = self.bridge.stats().planner_pid, "planner connected: its commands drive the hands");
             } else {
                 tracing::warn!("planner heartbeat lost; holding when commands stop");
             }
@@ -230,6 +283,7 @@ impl<B: Backend, C: Clock> Runner<B, C> {
             );
             self.foreign_logged = true;
         }
+        self.dropped.log(w.deadline_ns, &s, &self.bridge.backend().counters());
         Ok(true)
     }
 
@@ -276,7 +330,7 @@ impl fmt::Display for Summary {
         let (s, c) = (&self.stats, &self.safety);
         write!(
             f,
-            "bridge summary: backend={} cycles={} overruns={} skipped={} max_lateness_us={:.1} commands={} missed_commands={} watchdog_holds={} rejected={} clamped={} foreign_layout={} box_held_by={}",
+            "bridge summary: backend={} cycles={} overruns={} skipped={} max_lateness_us={:.1} commands={} missed_commands={} watchdog_holds={} rejected={} rejected_non_finite={} rejected_mode={} refused_no_planner={} refused_other_writer={} refused_stale={} clamped={} foreign_layout={} box_held_by={}",
             self.backend,
             s.cycles,
             self.overruns,
@@ -286,6 +340,11 @@ impl fmt::Display for Summary {
             s.missed_commands,
             s.watchdog_holds,
             c.rejected_non_finite + c.rejected_mode,
+            c.rejected_non_finite,
+            c.rejected_mode,
+            s.refused.of(Refusal::NoLivePlanner),
+            s.refused.of(Refusal::OtherWriter),
+            s.refused.of(Refusal::Stale),
             c.clamped_joints,
             s.foreign_commands,
             self.box_held_by,

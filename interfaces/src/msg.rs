@@ -58,14 +58,17 @@ pub struct Header {
     pub stamp_ns: u64,
     /// [`LAYOUT_VERSION`] of the sender; a receiver rejects any other value.
     pub layout_version: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Process id of the writer (the transport's publisher fills it in; 0 from a writer that does
+    /// not say). The bridge applies a command only when this is the pid that the fresh planner
+    /// heartbeat names (command authority); it guards against a second or forgotten writer, not
+    /// against a malicious one (anyone who can map the shared memory can write anything).
+    pub writer_pid: u32,
 }
 
 impl Header {
     /// A header of the current layout version.
     pub const fn new(seq: u64, stamp_ns: u64) -> Self {
-        Self { seq, stamp_ns, layout_version: LAYOUT_VERSION, reserved: 0 }
+        Self { seq, stamp_ns, layout_version: LAYOUT_VERSION, writer_pid: 0 }
     }
 }
 

@@ -217,7 +217,7 @@ impl Endpoint {
             slots.push(writer.entry::<T>(&k).map_err(|e| format!("{e:?}"))?);
         }
         let head = writer.entry::<u64>(&(RING as u64)).map_err(|e| format!("{e:?}"))?;
-        Ok(Publisher { slots, head, _writer: writer, _factory: factory, service, seq: 0 })
+        Ok(Publisher { slots, head, _writer: writer, _factory: factory, service, seq: 0, pid: std::process::id() })
     }
 
     /// A subscriber of `T` on `service`. It connects when the publisher's service exists (at once,
@@ -284,6 +284,8 @@ pub struct Publisher<T: Message> {
     _factory: Factory,
     service: &'static str,
     seq: u64,
+    /// This process's id, written into every message's `header.writer_pid`.
+    pid: u32,
 }
 
 impl<T: Message> Debug for Publisher<T> {
@@ -293,8 +295,9 @@ impl<T: Message> Debug for Publisher<T> {
 }
 
 impl<T: Message> Publisher<T> {
-    /// Sends `value` with the next sequence number (starting at 1) and the layout version set;
-    /// returns the sequence number used. `stamp_ns` is the caller's.
+    /// Sends `value` with the next sequence number (starting at 1), the layout version and this
+    /// process's id (`header.writer_pid`) set; returns the sequence number used. `stamp_ns` is
+    /// the caller's.
     ///
     /// # Real-time
     /// No allocation.
@@ -311,6 +314,7 @@ impl<T: Message> Publisher<T> {
             let h = v.header_mut();
             h.seq = self.seq;
             h.layout_version = layout_version;
+            h.writer_pid = self.pid;
         }
         self.slots[(self.seq % RING as u64) as usize].update_with_copy(v);
         self.head.update_with_copy(self.seq);

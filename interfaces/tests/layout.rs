@@ -8,7 +8,7 @@ use preshape_interfaces::*;
 #[test]
 fn header_pose_twist() {
     assert_eq!(
-        (offset_of!(Header, seq), offset_of!(Header, stamp_ns), offset_of!(Header, layout_version), offset_of!(Header, reserved)),
+        (offset_of!(Header, seq), offset_of!(Header, stamp_ns), offset_of!(Header, layout_version), offset_of!(Header, writer_pid)),
         (0, 8, 16, 20)
     );
     assert_eq!((offset_of!(Pose, position_m), offset_of!(Pose, orientation_xyzw)), (0, 24));

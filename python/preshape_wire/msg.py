@@ -66,7 +66,7 @@ F64_JOINTS = c_double * JOINTS_PER_HAND
 
 
 class Header(ctypes.Structure):
-    _fields_ = [("seq", c_uint64), ("stamp_ns", c_uint64), ("layout_version", c_uint32), ("reserved", c_uint32)]
+    _fields_ = [("seq", c_uint64), ("stamp_ns", c_uint64), ("layout_version", c_uint32), ("writer_pid", c_uint32)]
 
 
 class Pose(ctypes.Structure):

@@ -143,10 +143,12 @@ class RingWriter:
 
     def send(self, value, seq=None):
         """Writes ``value`` with the next sequence number (or ``seq``, which must exceed the last
-        one) and the layout version; returns the number used. The stamp is the caller's."""
+        one), the layout version and this process's id (``header.writer_pid``, which the bridge
+        checks on commands); returns the number used. The stamp is the caller's."""
         self.seq = self.seq + 1 if seq is None else seq
         value.header.seq = self.seq
         value.header.layout_version = msg.LAYOUT_VERSION
+        value.header.writer_pid = os.getpid()
         self._slots[self.seq % services.RING].update_with_copy(value)
         self._head.update_with_copy(_U64(self.seq))
         return self.seq

@@ -81,7 +81,7 @@ fn the_bridge_holds_when_commands_stop_and_follows_when_they_return() {
     use preshape_bridge::mirror::Mirror;
     use preshape_bridge::{BridgeLoop, BridgeOptions, Safety};
     use preshape_interfaces::transport::Endpoint;
-    use preshape_interfaces::{Command, CommandMode, JointStates, RIGHT, services};
+    use preshape_interfaces::{Command, CommandMode, Header, Heartbeat, JointStates, LifeState, RIGHT, Role, services};
     use preshape_model::wire::pose_from_iso;
 
     let setup = Setup::load(DEFAULT_CONFIG).expect("default config");
@@ -90,6 +90,8 @@ fn the_bridge_holds_when_commands_stop_and_follows_when_they_return() {
     // would otherwise look again only after 10 ms of real time, and these cycles take less).
     let wire = Endpoint::new(&domain, "watchdog-planner").expect("endpoint");
     let mut commands = wire.publisher::<Command>(services::COMMAND).expect("publisher");
+    // The planner's heartbeat names this process: the bridge takes its commands (authority).
+    let mut heartbeat = wire.publisher::<Heartbeat>(services::HEARTBEAT_PLANNER).expect("publisher");
     let mut bridge = BridgeLoop::new(
         Endpoint::new(&domain, "watchdog-bridge").expect("endpoint"),
         Safety::from_setup(Mirror::new(&setup), &setup),
@@ -107,7 +109,16 @@ fn the_bridge_holds_when_commands_stop_and_follows_when_they_return() {
     let (mut now, mut js) = (1_000_000_000u64, JointStates::default());
     bridge.start(now).expect("start");
     let mut tick = |send: bool, bridge: &mut BridgeLoop<_>, js: &mut JointStates| {
+        let hb = Heartbeat {
+            header: Header::new(0, now),
+            role: Role::Planner as u32,
+            state: LifeState::Running as u32,
+            pid: std::process::id(),
+            ..Heartbeat::default()
+        };
+        heartbeat.send(&hb).expect("send");
         if send {
+            cmd.state_seq = bridge.stats().cycles;
             commands.send(&cmd).expect("send");
         }
         now += period;
@@ -133,4 +144,93 @@ fn the_bridge_holds_when_commands_stop_and_follows_when_they_return() {
     let again = (0..50).map(|_| tick(true, &mut bridge, &mut js)).last().expect("ticks");
     assert!(again > held[0] + 0.02, "follows again: {} -> {again}", held[0]);
     assert_eq!(bridge.stats().watchdog_holds, holds);
+}
+
+/// Command authority, seen from the wire: the bridge applies a command only while the planner's
+/// heartbeat is fresh, only from the process that heartbeat names, and only when it answers a
+/// state the bridge sent within the command timeout. Everything else is refused, counted by
+/// reason, and the hand holds where it is.
+#[test]
+fn the_bridge_takes_commands_only_from_the_live_planner_its_heartbeat_names() {
+    use preshape_bridge::mirror::Mirror;
+    use preshape_bridge::{BridgeLoop, BridgeOptions, Refusal, Safety};
+    use preshape_interfaces::transport::Endpoint;
+    use preshape_interfaces::{Command, CommandMode, Header, Heartbeat, JointStates, LifeState, RIGHT, Role, services};
+    use preshape_model::wire::pose_from_iso;
+
+    let setup = Setup::load(DEFAULT_CONFIG).expect("default config");
+    let domain = preshape_tests::unique_domain("authority");
+    let wire = Endpoint::new(&domain, "authority-writer").expect("endpoint");
+    let mut commands = wire.publisher::<Command>(services::COMMAND).expect("publisher");
+    let mut heartbeat = wire.publisher::<Heartbeat>(services::HEARTBEAT_PLANNER).expect("publisher");
+    let mut bridge = BridgeLoop::new(
+        Endpoint::new(&domain, "authority-bridge").expect("endpoint"),
+        Safety::from_setup(Mirror::new(&setup), &setup),
+        BridgeOptions::from_setup(&setup),
+    )
+    .expect("bridge");
+    let mut states = wire.subscriber::<JointStates>(services::JOINT_STATES, services::stale_after(setup.period_ns())).expect("subscriber");
+    let period = setup.period_ns();
+    let mut cmd = Command::default();
+    cmd.hands[RIGHT].mode = CommandMode::Position as u32;
+    cmd.hands[RIGHT].joint_position_rad = setup.hands[RIGHT].open();
+    cmd.hands[RIGHT].joint_position_rad[6] = 1.4; // index flex: a long way at the speed limit
+    cmd.hands[RIGHT].base_target = pose_from_iso(&setup.config.hands.right.base_pose.to_isometry());
+    let me = std::process::id();
+    let (mut now, mut js) = (1_000_000_000u64, JointStates::default());
+    bridge.start(now).expect("start");
+    // Each run: `cycles` cycles with a heartbeat naming `named` (none: no heartbeat), commands
+    // answering the state `lag` cycles back (negative: one never sent). Returns how far the
+    // index finger moved.
+    let mut run = |cycles: usize, named: Option<(u32, LifeState)>, lag: i64, bridge: &mut BridgeLoop<_>, js: &mut JointStates| {
+        let mut first = None;
+        for _ in 0..cycles {
+            if let Some((pid, state)) = named {
+                let hb =
+                    Heartbeat { header: Header::new(0, now), role: Role::Planner as u32, state: state as u32, pid, ..Heartbeat::default() };
+                heartbeat.send(&hb).expect("send");
+            }
+            cmd.state_seq = (bridge.stats().cycles as i64 - lag).max(0) as u64;
+            commands.send(&cmd).expect("send");
+            now += period;
+            bridge.tick(now).expect("tick");
+            assert!(states.take_newest(js).expect("receive"), "a state every cycle");
+            first.get_or_insert(js.hands[RIGHT].position_rad[6]);
+        }
+        js.hands[RIGHT].position_rad[6] - first.unwrap_or(0.0)
+    };
+
+    // No planner heartbeat: nobody has authority.
+    let moved = run(200, None, 0, &mut bridge, &mut js);
+    assert_eq!(moved, 0.0, "no heartbeat: the hand holds");
+    let s = bridge.stats();
+    assert!(s.refused.of(Refusal::NoLivePlanner) >= 199, "{s:?}");
+    assert_eq!(s.commands, 0);
+
+    // A heartbeat naming another process: these commands are not the planner's.
+    let moved = run(200, Some((me + 1, LifeState::Running)), 0, &mut bridge, &mut js);
+    assert_eq!(moved, 0.0, "another writer: the hand holds");
+    assert!(bridge.stats().refused.of(Refusal::OtherWriter) >= 199, "{:?}", bridge.stats());
+    assert_eq!(bridge.stats().commands, 0);
+
+    // The named planner, but answering a state this bridge never sent (from before a restart),
+    // then one far older than the command timeout.
+    let timeout_cycles = (setup.config.bridge.command_timeout_ms * 1e6 / period as f64) as i64;
+    assert_eq!(run(100, Some((me, LifeState::Running)), -1000, &mut bridge, &mut js), 0.0);
+    assert_eq!(run(100, Some((me, LifeState::Running)), timeout_cycles + 10, &mut bridge, &mut js), 0.0);
+    assert!(bridge.stats().refused.of(Refusal::Stale) >= 198, "{:?}", bridge.stats());
+    assert_eq!(bridge.stats().commands, 0);
+
+    // The live planner its heartbeat names, answering the last state: followed.
+    let moved = run(100, Some((me, LifeState::Running)), 0, &mut bridge, &mut js);
+    assert!(moved > 0.05, "the planner's commands drive the hand: moved {moved}");
+    assert!(bridge.stats().commands >= 99);
+    let refused = bridge.stats().refused;
+
+    // The planner says it stops: from then on its commands are refused too.
+    let moved = run(200, Some((me, LifeState::Stopping)), 0, &mut bridge, &mut js);
+    let s = bridge.stats();
+    assert_eq!(moved, 0.0, "a stopping planner does not drive the hands");
+    assert!(s.refused.of(Refusal::NoLivePlanner) >= refused.of(Refusal::NoLivePlanner) + 199, "{s:?}");
+    assert!(s.watchdog_holds > 0);
 }

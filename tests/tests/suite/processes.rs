@@ -414,3 +414,53 @@ fn the_bridge_drops_commands_of_another_wire_layout_counting_and_saying_why() {
     assert_eq!(bridge.summary_u64("commands"), 0, "none was taken");
     assert_eq!(bridge.stderr().matches("dropping commands").count(), 1, "logged once:\n{}", bridge.stderr());
 }
+
+/// A rogue writer: once the planner has stopped, a process that opens the command service and
+/// writes position commands (answering the newest state, as a planner would) does not move the
+/// hands. The bridge refuses every one ("no live planner"), counts them in its summary, and logs
+/// them one line a second, not one per message.
+#[test]
+fn after_the_planner_stops_a_rogue_command_writer_moves_nothing() {
+    use preshape_interfaces::transport::Endpoint;
+    use preshape_interfaces::{Command, CommandMode, JointStates, RIGHT, services};
+    let domain = unique_domain("rogue");
+    let (mut bridge, mut planner) = start(&domain, "event");
+    let mut m = Monitor::new(&domain);
+    assert!(wait_until(Duration::from_secs(20), || {
+        m.poll();
+        m.commands() > 300
+    }));
+    assert!(planner.terminate().success(), "planner stderr:\n{}", planner.stderr());
+    std::thread::sleep(Duration::from_millis(100));
+    m.poll();
+    let before = m.joints.hands[RIGHT].position_rad;
+
+    let e = Endpoint::new(&domain, "rogue").expect("endpoint");
+    let mut commands = e.publisher::<Command>(services::COMMAND).expect("publisher");
+    let mut states = e.subscriber::<JointStates>(services::JOINT_STATES, services::stale_after(1_000_000)).expect("subscriber");
+    let mut cmd = Command::default();
+    let mut js = JointStates::default();
+    let started = std::time::Instant::now();
+    let mut sent = 0u64;
+    while started.elapsed() < Duration::from_millis(2500) {
+        states.take_newest(&mut js).expect("receive");
+        cmd.state_seq = js.header.seq;
+        cmd.hands[RIGHT].mode = CommandMode::Position as u32;
+        cmd.hands[RIGHT].joint_position_rad = before;
+        cmd.hands[RIGHT].joint_position_rad[6] = before[6] + 0.5; // index flex
+        cmd.hands[RIGHT].base_target = m.bases.poses[RIGHT];
+        commands.send(&cmd).expect("send");
+        sent += 1;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    m.poll();
+    let after = m.joints.hands[RIGHT].position_rad;
+    assert!((after[6] - before[6]).abs() < 1e-9, "the rogue moved the index finger: {} -> {}", before[6], after[6]);
+    assert!(bridge.terminate().success(), "bridge stderr:\n{}", bridge.stderr());
+    let refused = bridge.summary_u64("refused_no_planner");
+    assert!(refused > sent / 2, "{refused} of {sent} rogue commands counted as refused:\n{}", bridge.stdout());
+    let err = bridge.stderr();
+    let lines = err.matches("no live planner").count();
+    assert!((1..=4).contains(&lines), "{lines} log lines for 2.5 s of refusals (one a second):\n{err}");
+    assert!(err.contains("refused"), "{err}");
+}

@@ -37,7 +37,7 @@ macro_rules! layout {
 
 fn rust_layouts() -> Vec<(&'static str, Layout)> {
     vec![
-        layout!(Header { seq, stamp_ns, layout_version, reserved }),
+        layout!(Header { seq, stamp_ns, layout_version, writer_pid }),
         layout!(Pose { position_m, orientation_xyzw }),
         layout!(Twist { linear_m_s, angular_rad_s }),
         layout!(HandJointState { position_rad, velocity_rad_s, torque_nm, fingertip_force_n, contact_groups, valid }),
