@@ -247,6 +247,12 @@ pub struct SequencerOptions {
     /// m; base rotation and joints, rad.
     pub max_lead_m: f64,
     pub max_lead_rad: f64,
+    /// Task-level recovery: how often the task may start over from what is observed (after the
+    /// box was dropped, after the bridge restarted) before a violation fails it.
+    pub max_restarts: u32,
+    /// After a violation both hands hold this long (and the bridge's states must run on
+    /// unbroken for it) before the task is planned again from what is observed, s.
+    pub recovery_hold_s: f64,
     /// `[planner.sequencer.timeouts]`: the longest each step may take.
     pub timeouts: StepTimeouts,
 }
@@ -268,6 +274,8 @@ impl Default for SequencerOptions {
             max_escapes: 10,
             max_lead_m: 0.004,
             max_lead_rad: 0.1,
+            max_restarts: 3,
+            recovery_hold_s: 0.3,
             timeouts: StepTimeouts::default(),
         }
     }

@@ -236,6 +236,7 @@ impl Check<'_> {
             ("present_speed_rad_s", q.present_speed_rad_s),
             ("max_lead_m", q.max_lead_m),
             ("max_lead_rad", q.max_lead_rad),
+            ("recovery_hold_s", q.recovery_hold_s),
         ] {
             self.positive(&format!("planner.sequencer.{key}"), v)?;
         }

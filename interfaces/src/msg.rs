@@ -326,6 +326,10 @@ pub mod status_flags {
     /// error, a finger that stopped following, frozen data, a port gone); the planner holds both
     /// hands from then on, until it is restarted. [`super::PlannerStatus::lost_hands`] says which.
     pub const HAND_LOST: u32 = 1 << 8;
+    /// Task mode: a violation was detected (the box dropped, the bridge restarted); both hands
+    /// hold, and the task starts over from what is observed (the planner's log says what was
+    /// detected and what was done).
+    pub const RECOVERING: u32 = 1 << 9;
 }
 
 /// Service `status`, planner -> anyone, once per planner tick.

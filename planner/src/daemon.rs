@@ -27,6 +27,7 @@ use preshape_runtime::clock::{WakeMode, monotonic_ns};
 use crate::distance::{GroupDistances, Obstacle};
 use crate::grasp_motion::{GraspGoal, GraspMotion, Phase};
 use crate::reach::Reach;
+use crate::recovery::Task;
 use crate::sequencer::{Observed, Sequencer, Step};
 
 /// What the control loop does (`[planner] mode`), with what only that mode needs.
@@ -38,8 +39,9 @@ enum Mode {
     Reach,
     /// The procedure's first grasp, reached and closed.
     Grasp(GraspMode),
-    /// The whole box opening; `step` is the wire number of its last step before a failure.
-    Task { sequencer: Sequencer, step: u32 },
+    /// The whole box opening (with task-level recovery); `step` is the wire number of its last
+    /// step before a failure.
+    Task { task: Task, step: u32 },
     /// The configured grasp or task cannot be done: both hands hold.
     Hold { reason: String },
 }
@@ -246,6 +248,8 @@ pub struct PlannerStats {
     /// layout version (0: none).
     pub foreign_states: u64,
     pub foreign_version: u32,
+    /// Times the states started coming from a restarted bridge.
+    pub bridge_restarts: u64,
 }
 
 /// The planner's side of the wire.
@@ -276,6 +280,10 @@ pub struct PlannerLoop {
     stats: PlannerStats,
     /// Each hand has been reported present at least once.
     present: [bool; HANDS],
+    /// The `seq` and the generation of the last tick's `state/joints`: a restarted bridge
+    /// changes the one or numbers the other afresh.
+    last_state_seq: u64,
+    last_generation: Option<usize>,
     endpoint: Endpoint,
 }
 
@@ -301,8 +309,8 @@ impl PlannerLoop {
         let mode = match c.planner.mode {
             preshape_config::PlannerMode::Reach => Mode::Reach,
             // Task mode: the sequencer plans at setup.
-            preshape_config::PlannerMode::Task => match Sequencer::new(setup, setup.sequencer_options()) {
-                Ok(sequencer) => Mode::Task { sequencer, step: 0 },
+            preshape_config::PlannerMode::Task => match Task::new(setup) {
+                Ok(task) => Mode::Task { task, step: 0 },
                 Err(why) => Mode::Hold { reason: why.to_string() },
             },
             // Grasp mode: plan at setup (milliseconds; never on the tick).
@@ -344,6 +352,8 @@ impl PlannerLoop {
             heartbeat_every: (100_000_000 / period_ns.max(1)).max(1),
             stats: PlannerStats::default(),
             present: [false; HANDS],
+            last_state_seq: 0,
+            last_generation: None,
             endpoint,
         })
     }
@@ -422,7 +432,7 @@ impl PlannerLoop {
 
     /// This tick of the loop's mode: writes the command of both hands, reports progress, stage
     /// and flags.
-    fn run_mode(&mut self) -> TickReport {
+    fn run_mode(&mut self, restarted: Option<(u64, u64)>) -> TickReport {
         let dt = self.period_ns as f64 * 1e-9;
         match &mut self.mode {
             Mode::Reach => {
@@ -437,9 +447,11 @@ impl PlannerLoop {
                 TickReport { stage: Some(MotionStage::Idle), flags: status_flags::INFEASIBLE, ..TickReport::default() }
             }
             Mode::Grasp(g) => g.tick(&mut self.world, &self.joints, &self.bases, &self.objects, dt, &mut self.cmd),
-            Mode::Task { sequencer, step: wire_step } => {
+            Mode::Task { task, step: wire_step } => {
                 let obs = Observed { joints: &self.joints, bases: &self.bases, objects: &self.objects };
-                let step = sequencer.tick(&obs, &self.world.obstacles[1..], dt, &mut self.cmd);
+                let step = task.tick(&obs, &self.world.obstacles[1..], dt, restarted, &mut self.cmd);
+                let recovering = task.recovering();
+                let sequencer = task.sequencer();
                 let failed = step == Step::Failed;
                 if !failed {
                     *wire_step = step.index();
@@ -454,7 +466,11 @@ impl PlannerLoop {
                         progress.joint_error_rad[h] = m.field.joint_error_rad;
                     }
                 }
-                TickReport { progress, stage: Some(stage), flags: if failed { status_flags::TASK_FAILED } else { 0 } }
+                let mut flags = if failed { status_flags::TASK_FAILED } else { 0 };
+                if recovering {
+                    flags |= status_flags::RECOVERING;
+                }
+                TickReport { progress, stage: Some(stage), flags }
             }
         }
     }
@@ -465,7 +481,8 @@ impl PlannerLoop {
         for h in 0..HANDS {
             self.status.min_distance_m[h] = self.world.distances(h);
         }
-        let mut report = self.run_mode();
+        let restarted = self.world_restarted();
+        let mut report = self.run_mode(restarted);
         // A hand its driver lost (present before, `valid = 0` now): both hands hold from here on,
         // whatever the mode wanted; the status says which hand.
         for h in 0..HANDS {
@@ -541,10 +558,34 @@ impl PlannerLoop {
         Ok(())
     }
 
+    /// Whether this tick's states come from another bridge than the last tick's (a restart: a
+    /// new generation of `state/joints`, or its `seq` numbered afresh); the last `seq` before
+    /// and the first after, if so. Counted in [`PlannerStats::bridge_restarts`].
+    fn world_restarted(&mut self) -> Option<(u64, u64)> {
+        let seq = self.joints.header.seq;
+        let generation = self.joints_sub.generation();
+        let (last_seq, last_generation) = (self.last_state_seq, self.last_generation);
+        self.last_state_seq = seq;
+        self.last_generation = generation;
+        let restarted = last_seq != 0 && (seq < last_seq || (last_generation.is_some() && generation != last_generation));
+        if restarted {
+            self.stats.bridge_restarts += 1;
+        }
+        restarted.then_some((last_seq, seq))
+    }
+
     /// The task sequencer (task mode).
     pub fn task(&self) -> Option<&Sequencer> {
         match &self.mode {
-            Mode::Task { sequencer, .. } => Some(sequencer),
+            Mode::Task { task, .. } => Some(task.sequencer()),
+            _ => None,
+        }
+    }
+
+    /// The task with its recovery (task mode).
+    pub fn task_recovery(&self) -> Option<&Task> {
+        match &self.mode {
+            Mode::Task { task, .. } => Some(task),
             _ => None,
         }
     }

@@ -43,6 +43,7 @@ pub mod distance;
 pub mod grasp_motion;
 pub mod opening;
 pub mod reach;
+pub mod recovery;
 pub mod search;
 pub mod sensing;
 pub mod sequencer;

@@ -66,11 +66,24 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut foreign_logged = false;
     let mut result = Ok(());
     let mut task_step = None;
+    let mut task_events = 0;
+    let mut bridge_restarts = 0;
     let mut step_started = Instant::now();
     while !shutdown.requested() {
         let ticked = planner.wait_and_poll(wake, timeout)?;
         let s = planner.stats();
-        if let Some(t) = planner.task()
+        if let Some(t) = planner.task_recovery()
+            && t.events().0 != task_events
+        {
+            // A violation detected, or what was done about it: one line each.
+            task_events = t.events().0;
+            if t.recovering() {
+                tracing::warn!(restarts = t.restarts(), "{}", t.events().1);
+            } else {
+                tracing::info!(restarts = t.restarts(), "{}", t.events().1);
+            }
+        }
+        if let Some(t) = planner.task_recovery()
             && task_step != Some(t.step())
         {
             let previous = task_step.replace(t.step());
@@ -88,6 +101,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 (step, Some(prev)) => tracing::info!(step = step.index(), name = step.name(), previous = prev.name(), took_s, "task step"),
                 (step, None) => tracing::info!(step = step.index(), name = step.name(), "task step"),
             }
+        }
+        if s.bridge_restarts != bridge_restarts {
+            bridge_restarts = s.bridge_restarts;
+            tracing::warn!(restarts = bridge_restarts, "the bridge restarted: its states come from a new writer, numbered afresh");
         }
         // State changes only: nothing is logged per tick.
         if ticked && !have_state {
@@ -151,7 +168,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let s = planner.stats();
     let st = planner.status();
     println!(
-        "planner summary: ticks={} missed_states={} overruns={} max_compute_us={:.1} reached={} lost_hands={} foreign_layout={} base_error_m=[{:.4}, {:.4}] joint_error_rad=[{:.4}, {:.4}] min_distance_m=[{}]",
+        "planner summary: ticks={} missed_states={} overruns={} max_compute_us={:.1} reached={} lost_hands={} foreign_layout={} bridge_restarts={} task_restarts={} base_error_m=[{:.4}, {:.4}] joint_error_rad=[{:.4}, {:.4}] min_distance_m=[{}]",
         s.ticks,
         s.missed_states,
         s.overruns,
@@ -159,6 +176,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
         s.reached,
         st.lost_hands,
         s.foreign_states,
+        s.bridge_restarts,
+        planner.task_recovery().map_or(0, |t| t.restarts()),
         st.base_error_m[0],
         st.base_error_m[1],
         st.joint_error_rad[0],

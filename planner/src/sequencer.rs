@@ -365,6 +365,8 @@ pub struct Sequencer {
     /// How long the left hand has not held the box since it must, s.
     left_lost_s: f64,
     failure: Option<String>,
+    /// The failure was the box leaving the hand that held it.
+    dropped: bool,
     /// Motions of the right and left hand (to their grasps, to the crush and open poses, away
     /// from the box), allocated once and retargeted; `active` says which drives its hand.
     motions: [GraspMotion; HANDS],
@@ -471,6 +473,7 @@ impl Sequencer {
             settled_s: 0.0,
             left_lost_s: 0.0,
             failure: None,
+            dropped: false,
             motions: [right, left],
             active: [true, false],
             found: None,
@@ -528,6 +531,18 @@ impl Sequencer {
     fn fail(&mut self, step: Step, why: String) -> State {
         self.failure = Some(format!("step {} ({}): {why}", step.task(), step.name()));
         State::Failed
+    }
+
+    /// Step `step` failed because the box left the hand that held it ([`Self::dropped_the_box`]).
+    fn fail_dropped(&mut self, step: Step, why: &str) -> State {
+        self.dropped = true;
+        self.fail(step, why.to_owned())
+    }
+
+    /// Whether the sequence failed because the box left the hand that held it (what
+    /// [`crate::recovery::Task`] recovers from by starting over from where the box lies).
+    pub fn dropped_the_box(&self) -> bool {
+        self.dropped
     }
 
     /// Enters `next`: its time and its settle time start from zero.
@@ -670,7 +685,7 @@ impl Sequencer {
         let lost = alone && !w.holds(LEFT);
         self.left_lost_s = if lost { self.left_lost_s + w.dt } else { 0.0 };
         if self.left_lost_s >= self.options.settle_s {
-            return self.fail(step, "the left hand lost the box".to_owned());
+            return self.fail_dropped(step, "the left hand lost the box");
         }
         state
     }
@@ -732,7 +747,7 @@ impl Sequencer {
         }
         // Lost for a settle window, not for one report: contacts come and go for a step or two.
         if self.settled(!w.holds(RIGHT), dt) {
-            return self.fail(Step::Search, "the box left the right hand".to_owned());
+            return self.fail_dropped(Step::Search, "the box left the right hand");
         }
         State::Search { search, views_raised, awaiting_plan }
     }

@@ -464,3 +464,55 @@ fn after_the_planner_stops_a_rogue_command_writer_moves_nothing() {
     assert!((1..=4).contains(&lines), "{lines} log lines for 2.5 s of refusals (one a second):\n{err}");
     assert!(err.contains("refused"), "{err}");
 }
+
+/// Task-level recovery from a bridge restart: the bridge is killed (SIGKILL) in the regrasp (step
+/// 3) and started again, its simulated world starting over (the box back on the table, the hands
+/// at their start). The planner sees the new writer, holds both hands, and starts the task over
+/// from what is observed; the box is opened. The log says what was detected and what was done.
+#[test]
+fn a_bridge_restarted_mid_task_is_seen_and_the_task_starts_over_from_what_is_observed() {
+    use preshape_interfaces::status_flags::{RECOVERING, TARGET_REACHED, TASK_FAILED};
+    let domain = unique_domain("task-restart");
+    let cfg = default_config();
+    let cfg = cfg.to_str().expect("utf-8");
+    let args = ["--config", cfg, "--domain", domain.as_str()];
+    let mut bridge = Daemon::spawn("preshape-bridge", &args);
+    let mut planner = Daemon::spawn(
+        "preshape-planner",
+        &["--config", cfg, "--domain", &domain, "--mode", "task", "--exit-when-reached", "--timeout-s", "240"],
+    );
+    let mut m = Monitor::new(&domain);
+    let in_regrasp = wait_until(Duration::from_secs(120), || {
+        m.poll();
+        m.status.task_step == 3 || m.status.flags & TASK_FAILED != 0
+    });
+    assert!(in_regrasp && m.status.flags & TASK_FAILED == 0, "never reached the regrasp; planner stderr:\n{}", planner.stderr());
+    std::thread::sleep(Duration::from_millis(500));
+    bridge.kill();
+    std::thread::sleep(Duration::from_millis(200));
+    let mut bridge = Daemon::spawn("preshape-bridge", &args);
+    let mut steps: Vec<u32> = Vec::new();
+    let mut recovering = false;
+    let done = wait_until(Duration::from_secs(200), || {
+        m.poll();
+        recovering |= m.status.flags & RECOVERING != 0;
+        if steps.last() != Some(&m.status.task_step) && m.status.task_step != 0 {
+            steps.push(m.status.task_step);
+        }
+        m.status.flags & (TARGET_REACHED | TASK_FAILED) != 0
+    });
+    let err = planner.stderr();
+    assert!(done, "no result: step {}; planner stderr:\n{err}", m.status.task_step);
+    assert_eq!(m.status.flags & TASK_FAILED, 0, "the task failed; planner stderr:\n{err}");
+    assert!(recovering, "the status never said it was recovering");
+    assert!(err.contains("the bridge restarted"), "{err}");
+    assert!(err.contains("starts over from step 1"), "{err}");
+    // After the restart the task ran again from the grasp to the end.
+    let from = steps.iter().position(|&s| s == 1).unwrap_or_else(|| panic!("never back at step 1: {steps:?}"));
+    assert_eq!(&steps[from..], &[1, 2, 3, 4, 5, 6, 7], "every step in order after the restart: {steps:?}");
+    assert_eq!(m.objects.camera.opening_state, preshape_interfaces::opening_state::OPEN, "the box is open");
+    assert!(planner.wait_timeout(Duration::from_secs(10)).is_some_and(|s| s.success()), "the planner exits 0 when done:\n{err}");
+    assert!(bridge.terminate().success());
+    assert_eq!(planner.summary_u64("task_restarts"), 1, "{}", planner.stdout());
+    assert!(planner.summary_u64("bridge_restarts") >= 1, "{}", planner.stdout());
+}
