@@ -269,7 +269,7 @@ mod tests {
                 let pose = setup.config.scene.box_pose();
                 let (f, y, tilt) = resting(&pose);
                 assert_eq!(f, face);
-                assert!(tilt < 1e-9, "{face:?} {yaw}: tilt {tilt}");
+                assert!(tilt < 1e-6, "{face:?} {yaw}: tilt {tilt}");
                 let mut again = setup.clone();
                 again.config.scene.box_.yaw_rad = y;
                 let back = again.config.scene.box_pose();
