@@ -7,9 +7,10 @@ cd "$(dirname "$0")/.."
 # urdfdom's check_urdf (Debian's liburdfdom-tools) validates the shipped URDFs as ROS tools read them;
 # python3 regenerates them in a test and runs the Python bridge; the latency harness and the demo draw
 # their text with DejaVu Sans; the demo's frame strip renders offscreen with EGL on Mesa's software
-# renderer (libegl1, libegl-mesa0, libgl1-mesa-dri; no GPU needed).
+# renderer (libegl1, libegl-mesa0, libgl1-mesa-dri; no GPU needed); systemd's systemd-analyze verifies the
+# units config/install.sh writes (nothing of systemd needs to run).
 missing=""
-for pkg in liburdfdom-tools python3 python3-venv fonts-dejavu-core libegl1 libegl-mesa0 libgl1-mesa-dri; do
+for pkg in liburdfdom-tools python3 python3-venv fonts-dejavu-core libegl1 libegl-mesa0 libgl1-mesa-dri systemd; do
     dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing="$missing $pkg"
 done
 if [ -n "$missing" ] || ! python3 -c 'import venv, ensurepip' >/dev/null 2>&1; then
@@ -17,7 +18,7 @@ if [ -n "$missing" ] || ! python3 -c 'import venv, ensurepip' >/dev/null 2>&1; t
     [ "$(id -u)" -eq 0 ] || SUDO="sudo"
     $SUDO apt-get update -qq
     $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq liburdfdom-tools python3 python3-venv fonts-dejavu-core \
-        libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null
+        libegl1 libegl-mesa0 libgl1-mesa-dri systemd >/dev/null
 fi
 command -v cargo-nextest >/dev/null 2>&1 || cargo install --locked cargo-nextest
 

@@ -50,6 +50,7 @@ use preshape_interfaces::transport::{Endpoint, TransportError};
 use preshape_runtime::clock::{Clock, Manual, Monotonic, Rate, WakeMode};
 use preshape_runtime::daemon::{DaemonArgs, StartError};
 use preshape_runtime::process::Shutdown;
+use preshape_runtime::systemd::ServiceManager;
 
 use crate::backend::Backend;
 use crate::daemon::{BridgeError, BridgeLoop, BridgeOptions, BridgeStats, Refusal};
@@ -150,9 +151,17 @@ impl BridgeDaemon {
             tracing::error!(backend = name, "backend did not start: {e}");
             return Err(e);
         }
+        // systemd (`Type=notify`): ready after the first cycle, the watchdog while cycles run.
+        let mut manager = ServiceManager::from_env(describe_bridge);
         let result = loop {
             match runner.cycle() {
-                Ok(true) => {}
+                Ok(true) => {
+                    let s = runner.bridge().stats();
+                    manager.progress().cycle(s.cycles, 0, u32::from(s.planner_alive));
+                    if s.cycles == 1 {
+                        manager.ready();
+                    }
+                }
                 Ok(false) => break Ok(()),
                 Err(e) => break Err(e),
             }
@@ -160,12 +169,19 @@ impl BridgeDaemon {
         if let Err(e) = &result {
             tracing::error!(backend = name, "stopping after an error: {e}");
         }
+        manager.stopping();
         // Hold, then stop: on every way out.
         let stopped = runner.stop();
         result?;
         stopped?;
         Ok(runner.summary(name))
     }
+}
+
+/// The bridge's `STATUS=` line for the service manager.
+fn describe_bridge(cycles: u64, _step: u32, planner_alive: u32) -> String {
+    let planner = if planner_alive == 1 { "connected" } else { "not connected" };
+    format!("running: {cycles} cycles, planner {planner}")
 }
 
 /// The bridge loop of one backend on one clock: [`Runner::start`], [`Runner::cycle`] until it

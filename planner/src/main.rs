@@ -11,6 +11,7 @@ use preshape_planner::PlannerLoop;
 use preshape_planner::sequencer::Step;
 use preshape_runtime::daemon::{DaemonArgs, exit_code, init_logging};
 use preshape_runtime::process::Shutdown;
+use preshape_runtime::systemd::ServiceManager;
 
 /// The preshape grasp and motion planner.
 #[derive(Debug, Parser)]
@@ -34,6 +35,32 @@ fn main() -> ExitCode {
     init_logging();
     let args = Args::parse();
     exit_code("preshape-planner", run(&args))
+}
+
+/// The planner's `STATUS=` line for the service manager: the mode, the loop's cycles, the task step, and
+/// what the status flags say.
+fn describe_planner(iterations: u64, mode_and_step: u32, flags: u32) -> String {
+    use preshape_interfaces::status_flags as f;
+    let mode = ["reach", "grasp", "task"].get((mode_and_step >> 8) as usize).copied().unwrap_or("?");
+    let step = mode_and_step & 0xff;
+    let mut line = format!("{mode} mode, {iterations} loop cycles");
+    if let Some(st) = Step::from_index(step).filter(|_| mode == "task") {
+        line.push_str(&format!(", step {step} ({})", st.name()));
+    }
+    for (bit, what) in [
+        (f::PEER_LOST, "bridge lost"),
+        (f::INFEASIBLE, "infeasible: holding"),
+        (f::TASK_FAILED, "task failed: holding"),
+        (f::RECOVERING, "recovering"),
+        (f::HAND_LOST, "a hand is lost: holding"),
+        (f::TARGET_REACHED, "done"),
+    ] {
+        if flags & bit != 0 {
+            line.push_str(", ");
+            line.push_str(what);
+        }
+    }
+    line
 }
 
 fn run(args: &Args) -> anyhow::Result<()> {
@@ -69,9 +96,18 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut task_events = 0;
     let mut bridge_restarts = 0;
     let mut step_started = Instant::now();
+    // systemd (`Type=notify`): ready once the services are open and the loop ran its first
+    // wait, the watchdog while the loop runs, the mode and the step in the status.
+    let mut manager = ServiceManager::from_env(describe_planner);
+    let mode_bits = (setup.config.planner.mode as u32) << 8;
+    let mut iterations = 0u64;
     while !shutdown.requested() {
         let ticked = planner.wait_and_poll(wake, timeout)?;
         let s = planner.stats();
+        // The loop's progress, not the ticks: a planner waiting for its bridge is alive too.
+        iterations += 1;
+        manager.progress().cycle(iterations, mode_bits | planner.status().task_step, planner.status().flags);
+        manager.ready();
         if let Some(t) = planner.task_recovery()
             && t.events().0 != task_events
         {
@@ -164,6 +200,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             break;
         }
     }
+    manager.stopping();
     planner.stop()?;
     let s = planner.stats();
     let st = planner.status();

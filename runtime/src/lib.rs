@@ -15,3 +15,4 @@
 pub mod clock;
 pub mod daemon;
 pub mod process;
+pub mod systemd;

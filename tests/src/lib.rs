@@ -92,10 +92,16 @@ impl Daemon {
 
     /// Any program (a Python bridge, a script), called `name` in messages.
     pub fn spawn_program(name: &str, program: &Path, args: &[&str]) -> Self {
+        Self::spawn_program_with_env(name, program, args, &[])
+    }
+
+    /// [`Self::spawn_program`] with `env` added to the environment.
+    pub fn spawn_program_with_env(name: &str, program: &Path, args: &[&str], env: &[(&str, &str)]) -> Self {
         let binary = name;
         let mut child = Command::new(program)
             .args(args)
             .env("RUST_LOG", "info")
+            .envs(env.iter().copied())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()

@@ -12,3 +12,4 @@ mod latency;
 mod processes;
 mod python;
 mod sah;
+mod systemd;
