@@ -917,7 +917,8 @@ impl Setup {
         config.validate(file)?;
         let dir = file.parent().unwrap_or(Path::new("."));
         let load = |side: &str, h: &HandConfig| -> Result<HandModel, ConfigError> {
-            let key = format!("hands.{side}.urdf");
+            // The joints are found by the URDF's names with the prefix: both keys are in play.
+            let key = format!("hands.{side}.urdf (with hands.{side}.prefix = {:?})", h.prefix);
             let mut model = HandModel::from_urdf_file(dir.join(&h.urdf), &h.prefix).map_err(|e| ConfigError::Model {
                 file: file.to_path_buf(),
                 key,
@@ -980,13 +981,24 @@ impl Config {
     pub fn parse(text: &str, file: &Path) -> Result<Self, ConfigError> {
         toml::from_str(text).map_err(|e: toml::de::Error| {
             let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
-            ConfigError::Parse { file: file.to_path_buf(), line, column, message: e.message().trim().to_owned() }
+            // The line itself, so that the message names the key (toml's says only what it
+            // expected: "invalid type: string \"x\", expected f64").
+            let shown = text.lines().nth(line.saturating_sub(1)).map(str::trim).filter(|l| line > 0 && !l.is_empty());
+            let message = match shown {
+                Some(l) => format!("{}, in `{l}`", e.message().trim()),
+                None => e.message().trim().to_owned(),
+            };
+            ConfigError::Parse { file: file.to_path_buf(), line, column, message }
         })
     }
 }
 
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text[..offset.min(text.len())];
+    let mut end = offset.min(text.len());
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    let before = &text[..end];
     let line = before.matches('\n').count() + 1;
     let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
     (line, column)

@@ -315,15 +315,18 @@ impl Config {
         c.finite3("scene.box.position_xy_m", &b.position_xy_m)?;
         c.finite("scene.box.yaw_rad", b.yaw_rad)?;
         c.in_range("scene.box.crushed_flap_rad", b.crushed_flap_rad, 0.1, 1.2)?;
-        for k in 0..2 {
-            let off = (b.position_xy_m[k] - t.top_center_m[k]).abs();
-            if off > 0.5 * t.size_m[k] {
-                return Err(c.fail(
-                    format!("scene.box.position_xy_m[{k}]"),
-                    b.position_xy_m[k],
-                    format!("puts the box's centre off the table (table spans {} m about {})", t.size_m[k], t.top_center_m[k]),
-                ));
-            }
+        // The box stands wholly on the table: every corner of its footprint.
+        if let Some((corner, k)) = off_table(footprint(b, &self.scene.box_pose()), t) {
+            return Err(c.fail(
+                "scene.box.position_xy_m",
+                format!("{:?}", b.position_xy_m),
+                format!(
+                    "puts a corner of the box's footprint off the table, at {k} = {:.3} m (scene.table.size_m: {} m about scene.table.top_center_m: {}; scene.box.size_m, rests_on and yaw_rad count)",
+                    corner[if k == "x" { 0 } else { 1 }],
+                    t.size_m[if k == "x" { 0 } else { 1 }],
+                    t.top_center_m[if k == "x" { 0 } else { 1 }]
+                ),
+            ));
         }
         for (i, o) in self.scene.obstacles.iter().enumerate() {
             let key = format!("scene.obstacles[{i}]");
@@ -333,14 +336,17 @@ impl Config {
             }
             c.finite3(&format!("{key}.position_xy_m"), &o.position_xy_m)?;
             c.finite(&format!("{key}.yaw_rad"), o.yaw_rad)?;
-            for k in 0..2 {
-                if (o.position_xy_m[k] - t.top_center_m[k]).abs() > 0.5 * t.size_m[k] {
-                    return Err(c.fail(
-                        format!("{key}.position_xy_m[{k}]"),
-                        o.position_xy_m[k],
-                        format!("puts the obstacle's centre off the table (table spans {} m about {})", t.size_m[k], t.top_center_m[k]),
-                    ));
-                }
+            let rect = (o.position_xy_m, [0.5 * o.size_m[0], 0.5 * o.size_m[1]], o.yaw_rad);
+            if let Some((corner, k)) = off_table(rect, t) {
+                let i = if k == "x" { 0 } else { 1 };
+                return Err(c.fail(
+                    format!("{key}.position_xy_m"),
+                    format!("{:?}", o.position_xy_m),
+                    format!(
+                        "puts a corner of the obstacle's footprint off the table, at {k} = {:.3} m (scene.table.size_m: {} m about scene.table.top_center_m: {})",
+                        corner[i], t.size_m[i], t.top_center_m[i]
+                    ),
+                ));
             }
             // Footprints on the table: the obstacle must not stand where the box stands.
             let stands = footprint(&self.scene.box_, &self.scene.box_pose());
@@ -505,6 +511,22 @@ fn footprint(b: &crate::BoxConfig, pose: &nalgebra::Isometry3<f64>) -> Rect {
     let half =
         |dir: &nalgebra::Vector3<f64>| (0..3).map(|k| (r * nalgebra::Vector3::ith(k, 0.5 * b.size_m[k])).dot(dir).abs()).sum::<f64>();
     (b.position_xy_m, [half(&u), half(&v)], b.yaw_rad)
+}
+
+/// The first corner of `r` off the table top `t`, and along which axis ("x" or "y"), if any.
+fn off_table(r: Rect, t: &crate::Table) -> Option<([f64; 2], &'static str)> {
+    let (c, half, yaw) = r;
+    let (cy, sy) = (yaw.cos(), yaw.sin());
+    for (a, b) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
+        let (dx, dy) = (a * half[0], b * half[1]);
+        let p = [c[0] + cy * dx - sy * dy, c[1] + sy * dx + cy * dy];
+        for (k, name) in [(0, "x"), (1, "y")] {
+            if (p[k] - t.top_center_m[k]).abs() > 0.5 * t.size_m[k] + 1e-9 {
+                return Some((p, name));
+            }
+        }
+    }
+    None
 }
 
 /// Whether two rectangles on the table overlap (separating axes).

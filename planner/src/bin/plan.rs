@@ -27,21 +27,46 @@ struct Args {
     single: bool,
 }
 
+/// Bad input: the message on stderr, and with `--json` a JSON error object on stdout too
+/// (`{"status": "error", "error": {"message", "file", "key", "value", "reason"}}`, the fields the
+/// error has), so a caller that reads JSON always gets JSON.
+fn bad_input(json: bool, message: String, fields: &[(&str, String)]) -> ExitCode {
+    eprintln!("preshape-plan: {message}");
+    if json {
+        let mut error = serde_json::Map::new();
+        error.insert("message".into(), message.into());
+        for (k, v) in fields {
+            error.insert((*k).into(), v.clone().into());
+        }
+        println!("{}", serde_json::json!({ "status": "error", "error": error }));
+    }
+    ExitCode::FAILURE
+}
+
+/// The fields of a configuration error a caller may want apart.
+fn config_fields(e: &preshape_config::ConfigError) -> Vec<(&'static str, String)> {
+    use preshape_config::ConfigError as E;
+    match e {
+        E::Read { file, .. } => vec![("file", file.display().to_string())],
+        E::Parse { file, line, column, .. } => {
+            vec![("file", file.display().to_string()), ("line", line.to_string()), ("column", column.to_string())]
+        }
+        E::Invalid { file, key, value, reason } => {
+            vec![("file", file.display().to_string()), ("key", key.clone()), ("value", value.clone()), ("reason", reason.clone())]
+        }
+        E::Model { file, key, .. } => vec![("file", file.display().to_string()), ("key", key.clone())],
+    }
+}
+
 fn main() -> ExitCode {
     let args = Args::parse();
     let setup = match preshape_config::Setup::load(&args.scene) {
         Ok(s) => s,
-        Err(e) => {
-            eprintln!("preshape-plan: {e}");
-            return ExitCode::FAILURE;
-        }
+        Err(e) => return bad_input(args.json, e.to_string(), &config_fields(&e)),
     };
     let procedure = match Procedure::load(&args.procedure) {
         Ok(p) => p,
-        Err(e) => {
-            eprintln!("preshape-plan: {e}");
-            return ExitCode::FAILURE;
-        }
+        Err(e) => return bad_input(args.json, e.to_string(), &[("file", args.procedure.display().to_string())]),
     };
     let mut planner = GraspPlanner::new(&setup);
     if args.single {

@@ -29,7 +29,12 @@ fn invalid_values_name_key_and_value() {
         (&[("rate_hz = 1000.0", "rate_hz = nan")], &["loop.rate_hz", "NaN"]),
         (&[("rate_hz = 1000.0", "rate_hz = -5.0")], &["loop.rate_hz", "-5"]),
         (&[("size_m = [0.06, 0.16, 0.10]", "size_m = [0.06, 0.0, 0.10]")], &["scene.box.size_m[1]", "= 0"]),
-        (&[("position_xy_m = [0.5, 0.0]", "position_xy_m = [0.5, 3.0]")], &["scene.box.position_xy_m[1]", "3", "off the table"]),
+        (&[("position_xy_m = [0.5, 0.0]", "position_xy_m = [0.5, 3.0]")], &["scene.box.position_xy_m", "3", "off the table"]),
+        // Its centre on the table (which spans y = +-0.7), a corner of its footprint not.
+        (
+            &[("position_xy_m = [0.5, 0.0]", "position_xy_m = [0.5, 0.65]")],
+            &["scene.box.position_xy_m", "[0.5, 0.65]", "corner", "y = 0.730"],
+        ),
         (&[("domain = \"preshape\"", "domain = \"a/b\"")], &["transport.domain", "a/b"]),
         (
             &[(
@@ -50,7 +55,7 @@ fn invalid_values_name_key_and_value() {
                 "# [[scene.obstacles]]\n# size_m = [0.04, 0.04, 0.20]\n# position_xy_m = [0.5, 0.25]",
                 "[[scene.obstacles]]\nsize_m = [0.04, 0.04, 0.20]\nposition_xy_m = [0.5, 0.9]",
             )],
-            &["scene.obstacles[0].position_xy_m[1]", "off the table"],
+            &["scene.obstacles[0].position_xy_m", "off the table"],
         ),
         (&[("joint_speed_rad_s = 3.0", "joint_speed_rad_s = inf")], &["limits.joint_speed_rad_s", "inf"]),
         (&[("command_timeout_ms = 50.0", "command_timeout_ms = 0.0")], &["bridge.command_timeout_ms"]),
@@ -191,5 +196,125 @@ fn shipped_urdfs_match_their_generator() {
             std::fs::read_to_string(robots.join(&f)).expect("shipped"),
             "{f} differs from its generator's output"
         );
+    }
+}
+
+/// Property-based fuzzing of the configuration loader: random edits of the shipped file (a key
+/// removed, a value of another type, a number out of every range, an extra key) never panic,
+/// and every rejection names the key it is about.
+mod fuzz_config {
+    use preshape_config::Setup;
+    use proptest::prelude::*;
+    use toml::Value;
+
+    /// Every leaf of `v` (arrays' elements too), with its dotted path and its last key.
+    fn leaves(v: &Value, path: &mut Vec<String>, out: &mut Vec<Vec<String>>) {
+        match v {
+            Value::Table(t) => {
+                for (k, x) in t {
+                    path.push(k.clone());
+                    leaves(x, path, out);
+                    path.pop();
+                }
+            }
+            Value::Array(a) => {
+                for (i, x) in a.iter().enumerate() {
+                    path.push(format!("#{i}"));
+                    leaves(x, path, out);
+                    path.pop();
+                }
+            }
+            _ => out.push(path.clone()),
+        }
+    }
+
+    fn slot<'a>(v: &'a mut Value, path: &[String]) -> Option<&'a mut Value> {
+        let mut at = v;
+        for p in path {
+            at = match p.strip_prefix('#') {
+                Some(i) => at.as_array_mut()?.get_mut(i.parse::<usize>().ok()?)?,
+                None => at.as_table_mut()?.get_mut(p)?,
+            };
+        }
+        Some(at)
+    }
+
+    /// The last key of a path (not an array index).
+    fn key(path: &[String]) -> &str {
+        path.iter().rev().find(|p| !p.starts_with('#')).map_or("", String::as_str)
+    }
+
+    #[derive(Debug, Clone)]
+    enum Edit {
+        Remove,
+        Replace(Value),
+        Extra,
+    }
+
+    fn edits() -> impl Strategy<Value = Edit> {
+        prop_oneof![
+            Just(Edit::Remove),
+            Just(Edit::Extra),
+            prop_oneof![
+                Just(Value::Float(f64::NAN)),
+                Just(Value::Float(f64::INFINITY)),
+                Just(Value::Float(-1e300)),
+                Just(Value::Float(1e300)),
+                Just(Value::Float(0.0)),
+                Just(Value::Float(-1.0)),
+                Just(Value::Integer(-7)),
+                Just(Value::Integer(i64::MAX)),
+                Just(Value::Boolean(true)),
+                Just(Value::String("x".into())),
+                Just(Value::String(String::new())),
+                Just(Value::Array(vec![])),
+                Just(Value::Array(vec![Value::Float(1.0); 7])),
+                (-5.0f64..5.0).prop_map(Value::Float),
+            ]
+            .prop_map(Edit::Replace),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+        #[test]
+        fn a_random_edit_never_panics_and_a_rejection_names_its_key(pick in any::<prop::sample::Index>(), edit in edits()) {
+            let (dir, path) = preshape_tests::config_with(&[]);
+            let text = std::fs::read_to_string(&path).expect("config");
+            let mut root: Value = toml::from_str(&text).expect("shipped TOML");
+            let mut all = Vec::new();
+            leaves(&root, &mut Vec::new(), &mut all);
+            let at = pick.get(&all).clone();
+            let name = match &edit {
+                Edit::Extra => "no_such_key_anywhere".to_owned(),
+                _ => key(&at).to_owned(),
+            };
+            match &edit {
+                Edit::Remove | Edit::Extra => {
+                    // The key's table (for an array element: the array's own key).
+                    let cut = at.iter().rposition(|p| !p.starts_with('#')).expect("a key");
+                    let (parent, last) = (&at[..cut], &at[cut]);
+                    let table = slot(&mut root, parent).and_then(Value::as_table_mut).expect("parent table");
+                    if matches!(edit, Edit::Remove) {
+                        table.remove(last);
+                    } else {
+                        table.insert(name.clone(), Value::Float(1.0));
+                    }
+                }
+                Edit::Replace(v) => *slot(&mut root, &at).expect("leaf") = v.clone(),
+            }
+            let edited = dir.path().join("edited.toml");
+            std::fs::write(&edited, toml::to_string(&root).expect("serialize")).expect("write");
+            let loaded = std::panic::catch_unwind(|| Setup::load(&edited));
+            prop_assert!(loaded.is_ok(), "Setup::load panicked on {edit:?} at {at:?}");
+            if let Ok(Err(e)) = loaded {
+                let msg = e.to_string();
+                // A removed optional key, or a value the check accepts, loads; a rejection names
+                // the key (or, for an edit that breaks a cross-check, the key it is checked with:
+                // then the message still names some key of the file).
+                let named = msg.contains(&name);
+                prop_assert!(named, "{edit:?} at {}: the error names no key: {msg}", at.join("."));
+            }
+        }
     }
 }
