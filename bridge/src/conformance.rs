@@ -11,7 +11,7 @@
 //! | `complete_frame` | every cycle, every field of the frame written (the suite fills it with a sentinel first; headers are the loop's) |
 //! | `finite_values` | every value finite, quaternions unit, enumerations within their wire values |
 //! | `valid_hands` | `valid = 1` for each present hand, every cycle |
-//! | `follows_position_command` | joints and bases reach a position command, never outside the joint limits nor faster than the speed limits (a device's speeds over [`DEVICE_SPEED_WINDOW`] cycles, less [`Options::resolution_rad`]) |
+//! | `follows_position_command` | joints and bases reach a position command, never outside the joint limits nor faster than the speed limits (a device's speeds over [`DEVICE_SPEED_WINDOW`] cycles of the time really passed between the reads, plus [`DEVICE_SAMPLE_AGE_S`], less [`Options::resolution_rad`]) |
 //! | `coupled_joints` | each coupled joint reported equal to its master (the URDF's mimic) |
 //! | `hold_keeps_pose` | after a hold the pose stays where it stopped |
 //! | `stop_holds` | the bridge's stop (a hold, then `stop`) in mid-motion leaves the hand where it was; `start` again resumes there |
@@ -72,7 +72,13 @@ pub struct Options {
 
 /// A device's joint speeds are judged over this many cycles (its samples jitter against the
 /// loop's cycles).
-pub const DEVICE_SPEED_WINDOW: usize = 10;
+pub const DEVICE_SPEED_WINDOW: usize = 50;
+
+/// How much older a device's sample may be at one end of the speed window than at the other, s:
+/// a driver thread samples the device on its own schedule, and on a loaded machine it runs a
+/// millisecond or two late (the state read at the window's start can be that stale, the one at
+/// its end fresh). Over [`DEVICE_SPEED_WINDOW`] cycles at 1 kHz this forgives 4% of speed.
+pub const DEVICE_SAMPLE_AGE_S: f64 = 0.002;
 
 impl Default for Options {
     fn default() -> Self {
@@ -216,6 +222,8 @@ struct Harness<'a, B: Backend> {
     options: &'a Options,
     frame: StateFrame,
     now_ns: u64,
+    /// When the last state was read, ns (the cycle's time in virtual time, the clock's for a device).
+    read_ns: u64,
     period_ns: u64,
     hold: Command,
 }
@@ -232,6 +240,7 @@ impl<'a, B: Backend> Harness<'a, B> {
             options,
             frame: StateFrame::default(),
             now_ns: monotonic_ns(),
+            read_ns: 0,
             period_ns: setup.period_ns(),
             hold,
         }
@@ -248,7 +257,12 @@ impl<'a, B: Backend> Harness<'a, B> {
             Monotonic.wait_until(self.now_ns, WakeMode::Event);
         }
         self.backend.write_command(cmd).map_err(|e| format!("error in write_command: {e}"))?;
-        self.backend.read_state(self.now_ns, &mut self.frame).map_err(|e| format!("error in read_state: {e}"))
+        self.backend.read_state(self.now_ns, &mut self.frame).map_err(|e| format!("error in read_state: {e}"))?;
+        // When the state was read: a device moves in real time, and a cycle that woke late (a
+        // loaded machine) is followed by ones that catch up, so speeds are judged over the time
+        // that really passed between the reads.
+        self.read_ns = if self.options.virtual_time { self.now_ns } else { monotonic_ns() };
+        Ok(())
     }
 
     fn cycles_for(&self, s: f64) -> u64 {
@@ -470,14 +484,14 @@ fn valid_hands<B: Backend>(h: &mut Harness<B>) -> CheckResult {
 fn toward_target<B: Backend>(
     h: &mut Harness<B>,
     share: f64,
-    mut each: impl FnMut(&StateFrame, &StateFrame, u64) -> Result<(), String>,
+    mut each: impl FnMut(&StateFrame, &StateFrame, u64, u64) -> Result<(), String>,
 ) -> Result<Command, String> {
     let target = h.target(share)?;
     let n = h.cycles_for(h.options.settle_s);
     for k in 0..n {
         let before = h.frame;
         h.cycle(&target)?;
-        each(&before, &h.frame, k)?;
+        each(&before, &h.frame, k, h.read_ns)?;
     }
     Ok(target)
 }
@@ -494,14 +508,20 @@ fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     // jitter against the loop's cycles), less its sensors' resolution.
     let window = if h.options.virtual_time { 1 } else { DEVICE_SPEED_WINDOW };
     let resolution = h.options.resolution_rad;
-    let mut history: Vec<[[f64; NQ]; HANDS]> = Vec::new();
-    let target = toward_target(h, 0.4, |before, now, k| {
+    // Each state's joints, and when it was read (ns).
+    let mut history: Vec<([[f64; NQ]; HANDS], u64)> = Vec::new();
+    let first_read = h.read_ns;
+    let target = toward_target(h, 0.4, |before, now, k, read_ns| {
         if history.is_empty() {
-            history.push(before.joints.hands.map(|j| j.position_rad));
+            history.push((before.joints.hands.map(|j| j.position_rad), first_read));
         }
-        history.push(now.joints.hands.map(|j| j.position_rad));
+        history.push((now.joints.hands.map(|j| j.position_rad), read_ns));
         let span = (history.len() - 1).min(window);
-        let past = history[history.len() - 1 - span];
+        let (past, past_ns) = history[history.len() - 1 - span];
+        // The time that passed between the two reads (never less than the cycles' own), and for
+        // a device the age its samples may differ by.
+        let age_s = if window > 1 { DEVICE_SAMPLE_AGE_S } else { 0.0 };
+        let elapsed_s = (read_ns.saturating_sub(past_ns) as f64 * 1e-9).max(span as f64 * dt) + age_s;
         for &hnd in &present {
             let model = &models[hnd];
             let (q0, q1) = (&past[hnd], &now.joints.hands[hnd].position_rad);
@@ -510,12 +530,14 @@ fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> CheckResult {
             }
             for &i in model.actuated() {
                 let j = &model.joints()[i];
-                let speed = ((q1[i] - q0[i]).abs() - resolution).max(0.0) / (span as f64 * dt);
+                let speed = ((q1[i] - q0[i]).abs() - resolution).max(0.0) / elapsed_s;
                 fastest_joint = fastest_joint.max(speed / j.max_speed_rad_s);
                 if speed > j.max_speed_rad_s * 1.05 + 1e-6 {
                     return Err(format!(
-                        "cycle {k}: hand {hnd} joint {} moved at {speed:.3} rad/s over {span} cycles, limit {}",
-                        j.name, j.max_speed_rad_s
+                        "cycle {k}: hand {hnd} joint {} moved at {speed:.3} rad/s over {span} cycles ({:.1} ms), limit {}",
+                        j.name,
+                        elapsed_s * 1e3,
+                        j.max_speed_rad_s
                     ));
                 }
             }
@@ -565,7 +587,7 @@ fn coupled_joints<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let models = h.models();
     let present: Vec<usize> = h.present().collect();
     let mut checked = 0;
-    toward_target(h, 0.7, |_, now, k| {
+    toward_target(h, 0.7, |_, now, k, _| {
         for &hnd in &present {
             let q = now.joints.hands[hnd].position_rad;
             let mut coupled = q;

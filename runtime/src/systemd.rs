@@ -62,6 +62,8 @@ pub struct ServiceManager {
     progress: Arc<Progress>,
     describe: Describe,
     stop: Arc<AtomicBool>,
+    /// READY=1 was sent (once; the loop may call [`Self::ready`] every cycle).
+    ready: bool,
     watchdog: Option<JoinHandle<()>>,
 }
 
@@ -74,6 +76,7 @@ impl ServiceManager {
             progress: Arc::new(Progress::default()),
             describe,
             stop: Arc::new(AtomicBool::new(false)),
+            ready: false,
             watchdog: None,
         }
     }
@@ -99,9 +102,10 @@ impl ServiceManager {
     /// `READY=1` with the status, and the watchdog thread when systemd asks for a watchdog (or a
     /// status refresher at 1 Hz when it does not).
     pub fn ready(&mut self) {
-        if !self.active || self.watchdog.is_some() {
+        if !self.active || self.ready {
             return;
         }
+        self.ready = true;
         let (c, s, f) = self.progress.get();
         let status = (self.describe)(c, s, f);
         self.send(&[NotifyState::Ready, NotifyState::Status(&status)]);
