@@ -288,6 +288,35 @@ impl Sim {
         self.held.map(|(h, _)| h)
     }
 
+    /// Fault injection (tests and the fault benchmark): the box falls out of the hand that holds
+    /// it and lands on the table below, as it was turned. No real backend can do this; it stands
+    /// for a grasp that slipped.
+    pub fn drop_box(&mut self) {
+        self.held = None;
+        // It settles on the face nearest to down (a box does not land on an edge).
+        let r = self.box_pose.rotation;
+        let down = -Vector3::z();
+        let normal = (0..6)
+            .map(|i| r * Vector3::ith(i / 2, if i % 2 == 0 { 1.0 } else { -1.0 }))
+            .max_by(|a, b| a.dot(&down).total_cmp(&b.dot(&down)))
+            .unwrap_or(down);
+        if let Some(settle) = nalgebra::UnitQuaternion::rotation_between(&normal, &down) {
+            self.box_pose.rotation = settle * r;
+        }
+        let (lowest, top) = (self.lowest_corner_z(), self.top_of_table());
+        self.box_pose.translation.vector.z += top - lowest;
+        self.on_table = true;
+    }
+
+    /// Fault injection (tests and the fault benchmark): the box is shoved by `by` (world, m), on
+    /// the table or in the hand that holds it (it slips in the fingers by as much).
+    pub fn shove_box(&mut self, by: &Vector3<f64>) {
+        self.box_pose.translation.vector += by;
+        if let Some((h, rel)) = &mut self.held {
+            *rel = self.hands[*h].base.inverse() * self.box_pose;
+        }
+    }
+
     fn top_of_table(&self) -> f64 {
         self.table_pose.translation.vector.z + self.table.half_extents.z
     }

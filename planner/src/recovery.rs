@@ -8,7 +8,12 @@
 //!   starting over; the planner loop tells [`Task::tick`]); a restarted simulator puts the box back
 //!   on the table, a restarted driver may have dropped it;
 //! - **the box is held by the hand that should hold it** (the sequencer's own watch: the right
-//!   hand from the grasp to the hand-over, the left hand after it; [`Sequencer::dropped_the_box`]).
+//!   hand from the grasp to the hand-over, the left hand after it; [`Sequencer::dropped_the_box`]);
+//! - **the box is where the step expects it**: until the first grasp closes, where the grasp was
+//!   planned for (within 15 mm and 0.15 rad); at start, where the configuration puts it (a
+//!   restarted planner next to a moved box plans for where the camera sees it; one that finds
+//!   the box held in the air has the hand that holds it put it down on the table below, open and
+//!   rise, and then plans for where it lies).
 //!
 //! On a violation both hands hold at once (the same tick), for
 //! `planner.sequencer.recovery_hold_s` of unbroken states; then the task starts over from what is
@@ -26,22 +31,68 @@
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use preshape_config::{Face, Setup};
-use preshape_interfaces::{Command, CommandMode};
+use preshape_interfaces::{Command, CommandMode, RIGHT};
 
 use crate::distance::Obstacle;
+use crate::grasp_motion::Phase;
 use crate::sequencer::{Observed, Sequencer, Step};
 
 /// A box tilted more than this from resting flat on one of its faces cannot be planned for, rad.
 const MAX_TILT_RAD: f64 = 0.17;
 
+/// At start, a box this far (m) or this much turned (rad) from the configuration's pose is
+/// planned for where the camera sees it; one whose lowest corner stands this far above the table
+/// (m) is not resting on it.
+const START_MOVED_M: f64 = 0.01;
+const START_TURNED_RAD: f64 = 0.1;
+const START_OFF_TABLE_M: f64 = 0.01;
+
+/// Putting a held box down: the speed the hand lowers it and rises after, m/s; the box counts as
+/// down this near the table, m; and it must be down within this, s.
+const PUT_DOWN_SPEED_M_S: f64 = 0.04;
+const PUT_DOWN_M: f64 = 0.003;
+const PUT_DOWN_S: f64 = 15.0;
+/// A hand group this near the box touches it, m.
+const GRIP_M: f64 = 0.005;
+
+/// Where putting the box down (or backing off from a dropped one) is.
+#[derive(Debug, Clone)]
+enum PutDown {
+    /// After a drop: both hands open and back off 10 cm up and away from the box (commanded
+    /// `bases`), then the task starts over after `violation`.
+    Withdraw { bases: [Isometry3<f64>; 2], violation: Violation, t: f64 },
+    /// Sensing which hand holds it (one tick).
+    Choosing,
+    /// The other hand opens its fingers and backs off 10 cm along `away` (to `other`), out of
+    /// the way of the box going down; the holding hand holds (`base`, joints `q`).
+    Clear { hand: usize, base: Isometry3<f64>, q: [f64; preshape_model::NQ], other: Isometry3<f64>, away: Vector3<f64>, t: f64 },
+    /// The holding hand carries the box above where the configuration placed it (clear of the
+    /// obstacles); the other stays clear.
+    Carry { hand: usize, base: Isometry3<f64>, q: [f64; preshape_model::NQ], other: Isometry3<f64>, t: f64 },
+    /// The holding hand lowers the box; the other stays clear.
+    Lower { hand: usize, base: Isometry3<f64>, q: [f64; preshape_model::NQ], other: Isometry3<f64>, t: f64 },
+    /// On the table: the fingers open.
+    Open { hand: usize, base: Isometry3<f64>, t: f64 },
+    /// The open hand rises 10 cm.
+    Rise { hand: usize, base: Isometry3<f64>, t: f64 },
+}
+
+/// Before the first grasp closes, a box this far (m) or this much turned (rad) from where the
+/// grasp was planned is planned for again.
+const MOVED_M: f64 = 0.015;
+const MOVED_RAD: f64 = 0.15;
+
 /// What was violated.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Violation {
     /// The bridge restarted: its states come from a new writer (another generation, or `seq`
     /// numbered afresh).
     BridgeRestarted { last_seq: u64, new_seq: u64 },
     /// The box left the hand that held it (the sequencer's failure says which and in what step).
     BoxDropped { why: String },
+    /// The box is not where the first grasp was planned for any more, before the hand reached it
+    /// (pushed, knocked): m and rad from the planned pose.
+    BoxMoved { moved_m: f64, turned_rad: f64 },
 }
 
 impl std::fmt::Display for Violation {
@@ -51,6 +102,12 @@ impl std::fmt::Display for Violation {
                 write!(f, "the bridge restarted (states went from seq {last_seq} to a new writer at seq {new_seq})")
             }
             Violation::BoxDropped { why } => write!(f, "the box was dropped: {why}"),
+            Violation::BoxMoved { moved_m, turned_rad } => write!(
+                f,
+                "the box moved {:.0} mm and {:.0} degrees from where the grasp was planned, before the hand reached it",
+                moved_m * 1e3,
+                turned_rad.to_degrees()
+            ),
         }
     }
 }
@@ -78,13 +135,33 @@ pub struct Task {
     last_event: String,
     /// Why the task failed, when recovery could not help (else the sequencer's failure).
     failure: Option<String>,
+    /// The box's first sighting was compared with where the plan expects it.
+    checked_start: bool,
+    /// The box pose the running sequencer was planned for.
+    planned_box: Isometry3<f64>,
+    /// Putting down a box found held in the air at start, or backing off from a dropped one.
+    put_down: Option<PutDown>,
+    /// The step reported meanwhile (the one that ran when the violation was detected).
+    paused: Option<Step>,
 }
 
 impl Task {
     /// Plans the task of `setup` (allocates; setup).
     pub fn new(setup: &Setup) -> Result<Self, crate::sequencer::TaskError> {
         let sequencer = Sequencer::new(setup, setup.sequencer_options())?;
-        Ok(Self { sequencer, setup: setup.clone(), holding: None, restarts: 0, events: 0, last_event: String::new(), failure: None })
+        Ok(Self {
+            sequencer,
+            setup: setup.clone(),
+            holding: None,
+            restarts: 0,
+            events: 0,
+            last_event: String::new(),
+            failure: None,
+            checked_start: false,
+            planned_box: setup.config.scene.box_pose(),
+            put_down: None,
+            paused: None,
+        })
     }
 
     /// The running sequencer (a new one after each restart).
@@ -95,10 +172,11 @@ impl Task {
     /// The step: the sequencer's, [`Step::Failed`] once recovery gave up. While holding after a
     /// violation, the step that was running when it was detected.
     pub fn step(&self) -> Step {
-        match (&self.failure, &self.holding) {
-            (Some(_), _) => Step::Failed,
-            (None, Some(h)) => h.step,
-            (None, None) => self.sequencer.step(),
+        match (&self.failure, &self.holding, self.paused) {
+            (Some(_), _, _) => Step::Failed,
+            (None, Some(h), _) => h.step,
+            (None, None, Some(step)) => step,
+            (None, None, None) => self.sequencer.step(),
         }
     }
 
@@ -107,9 +185,10 @@ impl Task {
         self.failure.as_deref().or(self.sequencer.failure())
     }
 
-    /// Whether both hands hold after a violation, waiting to start over.
+    /// Whether both hands hold after a violation, waiting to start over (or one puts the box
+    /// down first).
     pub fn recovering(&self) -> bool {
-        self.holding.is_some()
+        self.holding.is_some() || self.put_down.is_some()
     }
 
     /// How often the task started over.
@@ -142,9 +221,46 @@ impl Task {
             hold(cmd);
             return Step::Failed;
         }
+        if !self.checked_start && obs.objects.camera.box_visible == 1 {
+            self.checked_start = true;
+            if let Err(why) = self.check_start(obs) {
+                self.failure = Some(why.clone());
+                self.event(why);
+                hold(cmd);
+                return Step::Failed;
+            }
+        }
+        if let Some(phase) = self.put_down.take() {
+            match self.put_down(phase, obs, fixed, dt, cmd) {
+                Ok(next) => self.put_down = next,
+                Err(why) => {
+                    self.failure = Some(why.clone());
+                    self.event(why);
+                    hold(cmd);
+                    return Step::Failed;
+                }
+            }
+            if self.put_down.is_some() {
+                return self.step();
+            }
+        }
         if let Some((last_seq, new_seq)) = world_restarted {
             let step = self.step();
             self.detect(Violation::BridgeRestarted { last_seq, new_seq }, step);
+        }
+        if self.holding.is_none() && self.failure.is_none() && self.sequencer.step() == Step::Grasp {
+            let reaching =
+                self.sequencer.motion_status(RIGHT).is_some_and(|m| matches!(m.phase, Phase::Approach | Phase::Preshape | Phase::Escape));
+            if let Some(pose) = preshape_model::wire::iso_from_pose(&obs.objects.box_pose)
+                && reaching
+                && obs.objects.camera.box_visible == 1
+            {
+                let moved_m = (pose.translation.vector - self.planned_box.translation.vector).norm();
+                let turned_rad = pose.rotation.angle_to(&self.planned_box.rotation);
+                if moved_m > MOVED_M || turned_rad > MOVED_RAD {
+                    self.detect(Violation::BoxMoved { moved_m, turned_rad }, Step::Grasp);
+                }
+            }
         }
         if self.holding.is_none() && self.failure.is_none() {
             let before = self.sequencer.step();
@@ -163,7 +279,23 @@ impl Task {
             return self.step();
         }
         let violation = h.violation.clone();
+        if matches!(violation, Violation::BoxDropped { .. }) {
+            // The hand that let it fall is still about where the box was: both hands open and
+            // back off 10 cm, up and away from the box, before the new grasp comes for it.
+            let bases = [0, 1].map(|k| preshape_model::wire::iso_from_pose(&obs.bases.poses[k]).unwrap_or_else(Isometry3::identity));
+            self.paused = Some(h.step);
+            self.holding = None;
+            self.put_down = Some(PutDown::Withdraw { bases, violation, t: 0.0 });
+            return self.step();
+        }
         self.holding = None;
+        self.restart(obs, violation);
+        self.step()
+    }
+
+    /// Starts the task over from what is observed after `violation` (or fails, saying why).
+    fn restart(&mut self, obs: &Observed<'_>, violation: Violation) {
+        self.paused = None;
         match self.start_over(obs) {
             Ok(()) => {
                 self.restarts += 1;
@@ -176,7 +308,174 @@ impl Task {
                 self.event(what);
             }
         }
-        self.step()
+    }
+
+    /// At the first sight of the box: where the plan expects it (the configuration's pose, or
+    /// where the last restart planned for)? A planner (re)started next to a box that was moved
+    /// plans again for where the camera sees it; one that stands anywhere but on the table (in a
+    /// hand) cannot be started from.
+    fn check_start(&mut self, obs: &Observed<'_>) -> Result<(), String> {
+        let Some(pose) = preshape_model::wire::iso_from_pose(&obs.objects.box_pose) else { return Ok(()) };
+        let planned = self.setup.config.scene.box_pose();
+        let moved_m = (pose.translation.vector - planned.translation.vector).norm();
+        let turned = pose.rotation.angle_to(&planned.rotation);
+        if moved_m <= START_MOVED_M && turned <= START_TURNED_RAD {
+            return Ok(());
+        }
+        let above = self.box_above_table(obs);
+        if above > START_OFF_TABLE_M {
+            // Held in the air (a planner restarted mid-task): put it down first.
+            self.put_down = Some(PutDown::Choosing);
+            self.event(format!(
+                "at start the box is {:.0} mm above the table, held in a hand: putting it down, then planning for where it lies",
+                above * 1e3
+            ));
+            return Ok(());
+        }
+        self.start_over(obs).map_err(|why| format!("at start the box is not where the configuration puts it, and {why}"))?;
+        self.event(format!(
+            "at start the box is {:.0} mm and {:.0} degrees from where the configuration puts it: planned for where the camera sees it",
+            moved_m * 1e3,
+            turned.to_degrees()
+        ));
+        Ok(())
+    }
+
+    /// How far the box's lowest corner stands above the table top, m.
+    fn box_above_table(&self, obs: &Observed<'_>) -> f64 {
+        let Some(pose) = preshape_model::wire::iso_from_pose(&obs.objects.box_pose) else { return 0.0 };
+        let size = Vector3::from(obs.objects.box_size_m);
+        preshape_model::geometry::lowest_z(&pose, &(size * 0.5)) - self.setup.config.scene.table.top_center_m[2]
+    }
+
+    /// One tick of putting the box down: the other hand opens and backs off 10 cm, then the hand
+    /// that holds the box (as the sequencer's estimate senses it) carries it above where the
+    /// configuration placed it (a place clear of the obstacles) and lowers it onto the table, opens its fingers and rises 10 cm; then the task is planned for where the box
+    /// lies.
+    fn put_down(
+        &mut self,
+        phase: PutDown,
+        obs: &Observed<'_>,
+        fixed: &[Obstacle],
+        dt: f64,
+        cmd: &mut Command,
+    ) -> Result<Option<PutDown>, String> {
+        let measured = |h: usize| preshape_model::wire::iso_from_pose(&obs.bases.poses[h]);
+        let drive = |h: usize, base: &Isometry3<f64>, q: &[f64; preshape_model::NQ], cmd: &mut Command| {
+            let hc = &mut cmd.hands[h];
+            hc.mode = CommandMode::Position as u32;
+            hc.base_target = preshape_model::wire::pose_from_iso(base);
+            hc.joint_position_rad = *q;
+            hc.max_torque_nm = 0.0;
+        };
+        Ok(Some(match phase {
+            PutDown::Withdraw { mut bases, violation, t } => {
+                let box_at = preshape_model::wire::iso_from_pose(&obs.objects.box_pose).map(|b| b.translation.vector);
+                for (k, base) in bases.iter_mut().enumerate() {
+                    let mut away = box_at.map_or_else(Vector3::zeros, |b| base.translation.vector - b);
+                    away.z = 0.0;
+                    let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::zeros) + Vector3::z();
+                    base.translation.vector += away.normalize() * (PUT_DOWN_SPEED_M_S * dt);
+                    drive(k, base, &self.setup.hands[k].open(), cmd);
+                }
+                if t > 0.1 / PUT_DOWN_SPEED_M_S {
+                    hold(cmd);
+                    self.restart(obs, violation);
+                    return Ok(None);
+                }
+                PutDown::Withdraw { bases, violation, t: t + dt }
+            }
+            PutDown::Choosing => {
+                // One sequencer tick senses who holds the box; its commands are not sent.
+                self.sequencer.tick(obs, fixed, dt, cmd);
+                let est = self.sequencer.estimate();
+                let near = |h: usize| est.hands[h].to_box_m.iter().copied().fold(f64::INFINITY, f64::min);
+                // Holding: the thumb against the box and the other fingers or the palm too (the
+                // estimate's `holds` takes a settle time this first tick has not had).
+                let grips = |h: usize| {
+                    let d = &est.hands[h].to_box_m;
+                    est.hands[h].holds || (d[1] < GRIP_M && d[0].min(d[2]) < GRIP_M)
+                };
+                let hand = match (grips(0), grips(1)) {
+                    (_, true) => 1,
+                    (true, false) => 0,
+                    _ if near(1) < near(0) => 1,
+                    _ => 0,
+                };
+                let base = measured(hand).ok_or("the holding hand's base pose is not a pose")?;
+                let other = measured(1 - hand).ok_or("the other hand's base pose is not a pose")?;
+                // The other hand opens and backs off 10 cm from the box, out of the way down.
+                let box_at =
+                    preshape_model::wire::iso_from_pose(&obs.objects.box_pose).map_or(base.translation.vector, |b| b.translation.vector);
+                let mut away = other.translation.vector - box_at;
+                away.z = 0.0;
+                let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::x);
+                hold(cmd);
+                PutDown::Clear { hand, base, q: obs.joints.hands[hand].position_rad, other, away, t: 0.0 }
+            }
+            PutDown::Clear { hand, base, q, mut other, away, t } => {
+                hold(cmd);
+                drive(hand, &base, &q, cmd);
+                other.translation.vector += away * (PUT_DOWN_SPEED_M_S * dt);
+                drive(1 - hand, &other, &self.setup.hands[1 - hand].open(), cmd);
+                if t > 0.1 / PUT_DOWN_SPEED_M_S {
+                    PutDown::Carry { hand, base, q, other, t: 0.0 }
+                } else {
+                    PutDown::Clear { hand, base, q, other, away, t: t + dt }
+                }
+            }
+            PutDown::Carry { hand, mut base, q, other, t } => {
+                hold(cmd);
+                drive(1 - hand, &other, &self.setup.hands[1 - hand].open(), cmd);
+                // Above where the configuration placed the box (clear of the scene's obstacles
+                // by the configuration's own check), at the height it has.
+                let [x, y] = self.setup.config.scene.box_.position_xy_m;
+                let at =
+                    preshape_model::wire::iso_from_pose(&obs.objects.box_pose).map_or(base.translation.vector, |b| b.translation.vector);
+                let mut to = Vector3::new(x - at.x, y - at.y, 0.0);
+                if to.norm() <= 0.005 || t > PUT_DOWN_S {
+                    PutDown::Lower { hand, base, q, other, t: 0.0 }
+                } else {
+                    to *= (PUT_DOWN_SPEED_M_S * dt / to.norm()).min(1.0);
+                    base.translation.vector += to;
+                    drive(hand, &base, &q, cmd);
+                    PutDown::Carry { hand, base, q, other, t: t + dt }
+                }
+            }
+            PutDown::Lower { hand, mut base, q, other, t } => {
+                hold(cmd);
+                drive(1 - hand, &other, &self.setup.hands[1 - hand].open(), cmd);
+                if self.box_above_table(obs) <= PUT_DOWN_M {
+                    PutDown::Open { hand, base, t: 0.0 }
+                } else if t > PUT_DOWN_S {
+                    return Err(format!(
+                        "putting the box down: the hand stopped with the box {:.0} mm above the table (the hand or the box on an obstacle?)",
+                        self.box_above_table(obs) * 1e3
+                    ));
+                } else {
+                    base.translation.vector.z -= PUT_DOWN_SPEED_M_S * dt;
+                    drive(hand, &base, &q, cmd);
+                    PutDown::Lower { hand, base, q, other, t: t + dt }
+                }
+            }
+            PutDown::Open { hand, base, t } => {
+                hold(cmd);
+                drive(hand, &base, &self.setup.hands[hand].open(), cmd);
+                if t > 1.0 { PutDown::Rise { hand, base, t: 0.0 } } else { PutDown::Open { hand, base, t: t + dt } }
+            }
+            PutDown::Rise { hand, mut base, t } => {
+                hold(cmd);
+                if t > 0.1 / PUT_DOWN_SPEED_M_S {
+                    self.start_over(obs).map_err(|why| format!("after putting the box down: {why}"))?;
+                    self.restarts += 1;
+                    self.event(format!("the box is down: the task starts over from step 1 (restart {})", self.restarts));
+                    return Ok(None);
+                }
+                base.translation.vector.z += PUT_DOWN_SPEED_M_S * dt;
+                drive(hand, &base, &self.setup.hands[hand].open(), cmd);
+                PutDown::Rise { hand, base, t: t + dt }
+            }
+        }))
     }
 
     fn sequencer_hold_s(&self) -> f64 {
@@ -219,6 +518,7 @@ impl Task {
         let file = setup.file.clone();
         setup.config.validate(&file).map_err(|e| format!("the box where it lies: {e}"))?;
         self.sequencer = Sequencer::new(&setup, setup.sequencer_options()).map_err(|e| e.to_string())?;
+        self.planned_box = setup.config.scene.box_pose();
         Ok(())
     }
 }

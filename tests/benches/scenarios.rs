@@ -8,14 +8,16 @@
 //! --backend mujoco` with `--features mujoco` runs them on MuJoCo;
 //! `-- --jobs 1` runs the scenes on one thread (default: one per core); `-- --noise 4` scales
 //! `[bridge.sensor_noise]` by 4 (0: perfect sensors); `-- --scene 6` runs scene 6 alone and traces it every 0.25 s of simulated time (`--every 0.02` for another interval); `-- --config
-//! FILE` runs and traces the scene of a configuration file).
+//! FILE` runs and traces the scene of a configuration file); `-- 40 --faults` runs each of the first
+//! 40 scenes once with each fault of [`Fault::ALL`] injected at a random time in a random step
+//! (the embedded simulator), and prints per fault how many feasible scenes still opened.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
 
 use preshape_planner::plan::Infeasibility;
 use preshape_planner::sequencer::Step;
-use preshape_tests::rig::{SequenceRun, run_sequence_on};
+use preshape_tests::rig::{Fault, FaultPlan, SequenceRun, run_sequence_on, run_with_fault};
 use proptest::test_runner::{RngAlgorithm, TestRng};
 use rand::RngExt;
 
@@ -116,6 +118,10 @@ fn main() {
             ))
         );
         scenes.push((i, scene, obstacle.is_some(), edits));
+    }
+    if args.iter().any(|a| a == "--faults") {
+        faults(&scenes, jobs, noise);
+        return;
     }
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results: Vec<std::sync::Mutex<Option<Result<SequenceRun, String>>>> = scenes.iter().map(|_| std::sync::Mutex::new(None)).collect();
@@ -248,4 +254,108 @@ fn main() {
     if let Some((len, what, at, i)) = worst {
         println!("  longest disagreement: {len:.3} s in scene {i} from {at:.3} s, {what}");
     }
+}
+
+/// The fault benchmark: every scene once per fault, each struck at a time and in a step drawn
+/// from the scene's own seed (the scenes are the same as without `--faults`).
+fn faults(scenes: &[(usize, String, bool, Vec<(String, String)>)], jobs: usize, noise: f64) {
+    let started = Instant::now();
+    let runs: Vec<(usize, FaultPlan)> = scenes
+        .iter()
+        .flat_map(|(i, ..)| {
+            let mut rng = TestRng::from_seed(RngAlgorithm::ChaCha, &[(*i % 251) as u8 + 1; 32]);
+            Fault::ALL
+                .iter()
+                .map(|&fault| {
+                    let steps = [Step::Grasp, Step::Search, Step::Regrasp, Step::Release, Step::Crush, Step::Open];
+                    let step = steps[rng.random_range(0..steps.len())];
+                    let plan = FaultPlan {
+                        fault,
+                        step,
+                        after_s: rng.random_range(0.0..2.0),
+                        bearing_rad: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+                    };
+                    (*i, plan)
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<Option<Result<SequenceRun, String>>>> = runs.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.clamp(1, runs.len().max(1)) {
+            scope.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some((i, plan)) = runs.get(k) else { break };
+                    let Some((_, _, _, edits)) = scenes.iter().find(|s| s.0 == *i) else { break };
+                    let edits: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+                    let (_dir, path) = preshape_tests::config_with(&edits);
+                    let r = preshape_config::Setup::load(&path).map_err(|e| e.to_string()).map(|mut setup| {
+                        setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(noise);
+                        let sim = preshape_bridge::sim::Sim::new(&setup);
+                        let inject = |sim: &mut preshape_bridge::sim::Sim, p: &FaultPlan| match p.fault {
+                            Fault::DropBox => {
+                                sim.drop_box();
+                                true
+                            }
+                            Fault::PushBox => {
+                                sim.shove_box(&nalgebra::Vector3::new(0.03 * p.bearing_rad.cos(), 0.03 * p.bearing_rad.sin(), 0.0));
+                                true
+                            }
+                            Fault::RestartBridge => {
+                                use preshape_bridge::Backend;
+                                *sim = preshape_bridge::sim::Sim::new(&setup);
+                                sim.start().is_ok()
+                            }
+                            _ => false,
+                        };
+                        run_with_fault(&setup, 180.0, None, 1e-3, sim, Some(*plan), inject)
+                    });
+                    *results[k].lock().expect("result slot") = Some(r);
+                }
+            });
+        }
+    });
+    // Per fault: feasible scenes, struck, opened with no broken invariant.
+    let mut per: BTreeMap<Fault, (usize, usize, usize, Vec<String>)> = BTreeMap::new();
+    let mut restarts = 0u32;
+    for ((i, plan), r) in runs.iter().zip(results) {
+        let Some(Ok(run)) = r.into_inner().expect("result slot") else { continue };
+        if run.steps.is_empty() {
+            continue;
+        }
+        restarts += run.restarts;
+        let e = per.entry(plan.fault).or_default();
+        e.0 += 1;
+        e.1 += usize::from(run.fault_at_s.is_some());
+        let at = run.fault_at_s.map_or_else(|| "never struck".to_owned(), |t| format!("struck at {t:.1} s"));
+        match (&run.result, run.violations.is_empty()) {
+            (Ok(()), true) => e.2 += 1,
+            (Ok(()), false) => {
+                e.3.push(format!("scene {i} ({:?} +{:.1} s, {at}): opened, but {}", plan.step, plan.after_s, run.violations.join("; ")))
+            }
+            (Err(why), _) => e.3.push(format!("scene {i} ({:?} +{:.1} s, {at}): {why}", plan.step, plan.after_s)),
+        }
+    }
+    println!(
+        "\nfault benchmark: {} scenes x {} faults, {:.0} s wall, {restarts} task restarts",
+        scenes.len(),
+        Fault::ALL.len(),
+        started.elapsed().as_secs_f64()
+    );
+    let (mut all_opened, mut all_feasible) = (0, 0);
+    for (fault, (feasible, struck, opened, failed)) in &per {
+        all_opened += opened;
+        all_feasible += feasible;
+        println!(
+            "  {:28} opened {opened} of {feasible} feasible scenes with no broken invariant: {:.1}% (struck in {struck}; target 90%)",
+            fault.name(),
+            100.0 * *opened as f64 / (*feasible).max(1) as f64
+        );
+        for f in failed {
+            println!("      {f}");
+        }
+    }
+    println!("  all faults: {all_opened} of {all_feasible}: {:.1}%", 100.0 * all_opened as f64 / all_feasible.max(1) as f64);
 }

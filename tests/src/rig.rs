@@ -91,6 +91,10 @@ pub struct SequenceRun {
     pub closest_to_obstacles_m: [f64; 2],
     /// How the planner's estimate compared with the backend's truth.
     pub agreement: Agreement,
+    /// When the injected fault struck, s (none: it never did, or none was planned).
+    pub fault_at_s: Option<f64>,
+    /// How often the task started over ([`preshape_planner::recovery`]).
+    pub restarts: u32,
 }
 
 /// How the planner's estimate ([`preshape_planner::sensing::Estimate`]) compared with a
@@ -218,9 +222,69 @@ pub fn run_sequence_on<B: Backend>(
     max_s: f64,
     trace_every_s: Option<f64>,
     period_s: f64,
-    mut backend: B,
+    backend: B,
 ) -> SequenceRun {
-    use preshape_planner::sequencer::{Observed, Sequencer, Step};
+    run_with_fault(setup, max_s, trace_every_s, period_s, backend, None, |_: &mut B, _| false)
+}
+
+/// A fault the fault benchmark injects into a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Fault {
+    /// The box falls out of the hand that holds it (or, on the table, stays there).
+    DropBox,
+    /// The box is shoved 3 cm sideways, on the table or in the hand.
+    PushBox,
+    /// The hand that works in the step follows no command for 0.5 s (the bridge holds it).
+    FreezeHand,
+    /// For 2 s the planner sees every state 20 ms late.
+    DelayStates,
+    /// The bridge restarts: its world starts over (the box on the table, the hands at their start).
+    RestartBridge,
+    /// The planner restarts: a new one, planned from the configuration, sees the world as it is.
+    RestartPlanner,
+}
+
+impl Fault {
+    pub const ALL: [Fault; 6] =
+        [Fault::DropBox, Fault::PushBox, Fault::FreezeHand, Fault::DelayStates, Fault::RestartBridge, Fault::RestartPlanner];
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            Fault::DropBox => "box dropped",
+            Fault::PushBox => "box pushed 3 cm",
+            Fault::FreezeHand => "hand frozen 0.5 s",
+            Fault::DelayStates => "states 20 ms late for 2 s",
+            Fault::RestartBridge => "bridge restarted",
+            Fault::RestartPlanner => "planner restarted",
+        }
+    }
+}
+
+/// When a fault strikes: once the task has been `after_s` in `step`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultPlan {
+    pub fault: Fault,
+    pub step: preshape_planner::sequencer::Step,
+    pub after_s: f64,
+    /// The direction of a push, radians about the vertical.
+    pub bearing_rad: f64,
+}
+
+/// [`run_sequence_on`] with one fault injected as `plan` says (none: a plain run). The planner
+/// side is the task with its recovery ([`preshape_planner::recovery::Task`]). `inject` does what
+/// only the backend can (drop or shove the box, restart its world: replace it) and returns
+/// whether it did; the loop itself freezes a hand, delays the states and restarts the planner.
+pub fn run_with_fault<B: Backend>(
+    setup: &preshape_config::Setup,
+    max_s: f64,
+    trace_every_s: Option<f64>,
+    period_s: f64,
+    mut backend: B,
+    plan: Option<FaultPlan>,
+    mut inject: impl FnMut(&mut B, &FaultPlan) -> bool,
+) -> SequenceRun {
+    use preshape_planner::recovery::Task;
+    use preshape_planner::sequencer::{Observed, Step};
     let mut run = SequenceRun {
         steps: Vec::new(),
         result: Ok(()),
@@ -229,8 +293,10 @@ pub fn run_sequence_on<B: Backend>(
         found_face: None,
         closest_to_obstacles_m: [f64::INFINITY; 2],
         agreement: Agreement::default(),
+        fault_at_s: None,
+        restarts: 0,
     };
-    let mut seq = match Sequencer::new(setup, setup.sequencer_options()) {
+    let mut task = match Task::new(setup) {
         Ok(s) => s,
         Err(e) => {
             run.result = Err(e.to_string());
@@ -252,14 +318,22 @@ pub fn run_sequence_on<B: Backend>(
     let fixed = preshape_planner::distance::fixed_obstacles(&setup.config);
     let table = fixed[0];
     let mut cmd = Command::default();
-    run.steps.push((seq.step(), 0.0));
+    run.steps.push((task.step(), 0.0));
+    // The fault: when it strikes (the time the step began), a frozen hand's and the delay's ends,
+    // the states the planner sees late, a restarted bridge to report.
+    let mut pending = plan;
+    let mut step_began = (task.step(), 0.0);
+    let (mut frozen, mut delayed_until) = (None::<(usize, f64)>, f64::NEG_INFINITY);
+    let mut late: std::collections::VecDeque<preshape_bridge::StateFrame> = std::collections::VecDeque::new();
+    let mut restarted = None;
+    let mut last_seq = 0u64;
     let camera = nalgebra::Point3::from(setup.config.scene.camera.position_m);
     let view = preshape_bridge::backend::CameraView::of(setup);
     // Both hands as the simulator reports them, refreshed every tick.
     let mut frames = [setup.hands[RIGHT].new_frames(), setup.hands[LEFT].new_frames()];
     let mut now = [HandShapes::new(&setup.hands[RIGHT]), HandShapes::new(&setup.hands[LEFT])];
-    let violate = |run: &mut SequenceRun, what: String, t: f64| {
-        if !run.violations.iter().any(|v| v.starts_with(&what)) {
+    let violate = |run: &mut SequenceRun, recovering: bool, what: String, t: f64| {
+        if !recovering && !run.violations.iter().any(|v| v.starts_with(&what)) {
             run.violations.push(format!("{what} (first at {t:.3} s)"));
         }
     };
@@ -267,12 +341,59 @@ pub fn run_sequence_on<B: Backend>(
     for tick in 0..(max_s / period_s) as usize {
         let t = tick as f64 * period_s;
         let f = frame;
-        // The sequencer sees what a robot would: the simulator's truth blanked.
-        let seen = blind(&f);
-        let step = seq.tick(&Observed { joints: &seen.joints, bases: &seen.bases, objects: &seen.objects }, &fixed, period_s, &mut cmd);
+        // The sequencer sees what a robot would: the simulator's truth blanked (and, while the
+        // states are delayed, 20 ms late).
+        late.push_back(blind(&f));
+        while late.len() > 21 {
+            late.pop_front();
+        }
+        let seen = if t < delayed_until { late[0] } else { *late.back().expect("a state") };
+        let step = task.tick(
+            &Observed { joints: &seen.joints, bases: &seen.bases, objects: &seen.objects },
+            &fixed,
+            period_s,
+            restarted.take(),
+            &mut cmd,
+        );
+        last_seq += 1;
+        if step_began.0 != step {
+            step_began = (step, t);
+        }
+        if let Some(p) = pending
+            && step == p.step
+            && t - step_began.1 >= p.after_s
+        {
+            pending = None;
+            run.fault_at_s = Some(t);
+            match p.fault {
+                Fault::DropBox | Fault::PushBox => {
+                    inject(&mut backend, &p);
+                }
+                Fault::RestartBridge => {
+                    if inject(&mut backend, &p) {
+                        restarted = Some((last_seq, 1));
+                        last_seq = 1;
+                        late.clear();
+                    }
+                }
+                Fault::FreezeHand => {
+                    let h = if matches!(step, Step::Regrasp | Step::Release) { LEFT } else { RIGHT };
+                    frozen = Some((h, t + 0.5));
+                }
+                Fault::DelayStates => delayed_until = t + 2.0,
+                Fault::RestartPlanner => match Task::new(setup) {
+                    Ok(t) => task = t,
+                    Err(e) => {
+                        run.result = Err(format!("the restarted planner could not plan: {e}"));
+                        break;
+                    }
+                },
+            }
+        }
         if run.steps.last().is_some_and(|(s, _)| *s != step) {
             run.steps.push((step, t));
         }
+        let seq = task.sequencer();
         run.agreement.record(seq.estimate(), &f, t);
         last_t = t;
         for h in [RIGHT, LEFT] {
@@ -419,13 +540,15 @@ pub fn run_sequence_on<B: Backend>(
             }
             println!("{line}");
         }
-        // Invariants, on what the simulator reports.
+        // Invariants, on what the simulator reports (not while both hands hold after a detected
+        // violation: no step runs then, and a restarted world jumped under the planner).
+        let recovering = task.recovering();
         for h in [RIGHT, LEFT] {
             let approaching = seq.motion_status(h).is_some_and(|s| matches!(s.phase, Phase::Approach | Phase::Preshape | Phase::Escape));
             let allowed = if step == Step::Open && h == RIGHT { 0b010 } else { 0 };
             let c = f.joints.hands[h].contact_groups & !allowed;
             if approaching && c != 0 && matches!(step, Step::Grasp | Step::Regrasp | Step::Crush | Step::Open) {
-                violate(&mut run, format!("hand {h} touched something (groups {c:#b}) while approaching in step {step:?}"), t);
+                violate(&mut run, recovering, format!("hand {h} touched something (groups {c:#b}) while approaching in step {step:?}"), t);
             }
         }
         let box_pose = iso_from_pose(&f.objects.box_pose).expect("box pose");
@@ -451,34 +574,43 @@ pub fn run_sequence_on<B: Backend>(
                 && -c.dist > allowed + 1e-4
             {
                 let what = if k == 0 { "the table".to_owned() } else { format!("obstacle {k}") };
-                violate(&mut run, format!("the box pressed into {what} in step {step:?}"), t);
+                violate(&mut run, recovering, format!("the box pressed into {what} in step {step:?}"), t);
             }
         }
         let ls = &now[LEFT];
         let touching =
             (0..ls.links.len()).any(|k| cuboid_contact(&ls.parry_poses[k], &ls.cuboids[k], &area.pose, &area.shape, 0.0).is_some());
         if touching && seq.found_face().is_some() {
-            violate(&mut run, "the left hand touched the opening area".to_owned(), t);
+            violate(&mut run, recovering, "the left hand touched the opening area".to_owned(), t);
         }
         if matches!(step, Step::Crush | Step::Open) {
             let c = box_pose * nalgebra::Point3::from(a.center);
             let n = box_pose.rotation * Vector3::from(a.normal);
             let to_cam = (camera - c).normalize();
             if n.dot(&to_cam) < 0.5 {
-                violate(&mut run, format!("the opening face turned away from the camera in step {step:?}"), t);
+                violate(&mut run, recovering, format!("the opening face turned away from the camera in step {step:?}"), t);
             }
         }
         match step {
             Step::Done => break,
             Step::Failed => {
-                run.result = Err(seq.failure().unwrap_or("failed").to_owned());
+                run.result = Err(task.failure().unwrap_or("failed").to_owned());
                 break;
             }
             _ => {}
         }
         t_ns += period_ns;
+        // A frozen hand follows no command (the bridge holds it).
+        let mut sent = cmd;
+        if let Some((h, until)) = frozen {
+            if t < until {
+                sent.hands[h].mode = CommandMode::Hold as u32;
+            } else {
+                frozen = None;
+            }
+        }
         if let Err(e) = backend
-            .write_command(&cmd)
+            .write_command(&sent)
             .map_err(|e| e.to_string())
             .and_then(|()| backend.read_state(t_ns, &mut frame).map_err(|e| e.to_string()))
         {
@@ -486,11 +618,12 @@ pub fn run_sequence_on<B: Backend>(
             break;
         }
         if tick + 1 == (max_s / period_s) as usize {
-            run.result = Err(format!("still at step {:?} after {max_s} s", seq.step()));
+            run.result = Err(format!("still at step {:?} after {max_s} s", task.step()));
         }
     }
     run.agreement.finish(last_t);
-    run.found_face = seq.found_face().map(|f| f.index());
+    run.found_face = task.sequencer().found_face().map(|f| f.index());
+    run.restarts = task.restarts();
     let _ = backend.stop();
     run
 }

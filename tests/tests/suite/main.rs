@@ -11,5 +11,6 @@ mod kinematics;
 mod latency;
 mod processes;
 mod python;
+mod recovery;
 mod sah;
 mod systemd;
