@@ -293,19 +293,26 @@ impl Sim {
     /// for a grasp that slipped.
     pub fn drop_box(&mut self) {
         self.held = None;
-        // It settles on the face nearest to down (a box does not land on an edge).
+        self.settle_flat();
+        let (lowest, top) = (self.lowest_corner_z(), self.top_of_table());
+        self.box_pose.translation.vector.z += top - lowest;
+        self.on_table = true;
+    }
+
+    /// Turns the box onto the face nearest to down (a box set down tilted does not rest on an
+    /// edge: it tips onto a face).
+    fn settle_flat(&mut self) {
         let r = self.box_pose.rotation;
         let down = -Vector3::z();
         let normal = (0..6)
             .map(|i| r * Vector3::ith(i / 2, if i % 2 == 0 { 1.0 } else { -1.0 }))
             .max_by(|a, b| a.dot(&down).total_cmp(&b.dot(&down)))
             .unwrap_or(down);
-        if let Some(settle) = nalgebra::UnitQuaternion::rotation_between(&normal, &down) {
+        if normal.dot(&down) < 1.0 - 1e-12
+            && let Some(settle) = nalgebra::UnitQuaternion::rotation_between(&normal, &down)
+        {
             self.box_pose.rotation = settle * r;
         }
-        let (lowest, top) = (self.lowest_corner_z(), self.top_of_table());
-        self.box_pose.translation.vector.z += top - lowest;
-        self.on_table = true;
     }
 
     /// Fault injection (tests and the fault benchmark): the box is shoved by `by` (world, m), on
@@ -553,7 +560,8 @@ impl Sim {
                 push = Vector3::zeros();
             }
             self.box_pose.translation.vector += push;
-            // Set down on the table when released above it.
+            // Set down on the table when released above it, on a face.
+            self.settle_flat();
             let lowest = self.lowest_corner_z();
             let top = self.top_of_table();
             self.box_pose.translation.vector.z += top - lowest;

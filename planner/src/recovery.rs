@@ -518,7 +518,9 @@ impl Task {
         let file = setup.file.clone();
         setup.config.validate(&file).map_err(|e| format!("the box where it lies: {e}"))?;
         self.sequencer = Sequencer::new(&setup, setup.sequencer_options()).map_err(|e| e.to_string())?;
-        self.planned_box = setup.config.scene.box_pose();
+        // Where the camera saw it (the plan's own pose is that, laid flat): a box that moves on
+        // from here is what the check compares with.
+        self.planned_box = pose;
         Ok(())
     }
 }

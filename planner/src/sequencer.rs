@@ -364,6 +364,8 @@ pub struct Sequencer {
     settled_s: f64,
     /// How long the left hand has not held the box since it must, s.
     left_lost_s: f64,
+    /// How long neither hand has held the box in the regrasp, s.
+    right_lost_s: f64,
     failure: Option<String>,
     /// The failure was the box leaving the hand that held it.
     dropped: bool,
@@ -472,6 +474,7 @@ impl Sequencer {
             allowance_s: 0.0,
             settled_s: 0.0,
             left_lost_s: 0.0,
+            right_lost_s: 0.0,
             failure: None,
             dropped: false,
             motions: [right, left],
@@ -686,6 +689,13 @@ impl Sequencer {
         self.left_lost_s = if lost { self.left_lost_s + w.dt } else { 0.0 };
         if self.left_lost_s >= self.options.settle_s {
             return self.fail_dropped(step, "the left hand lost the box");
+        }
+        // In the regrasp the right hand holds the box until the left hand has it: neither holding
+        // it for a settle window, it fell.
+        let fell = step == Step::Regrasp && !w.holds(RIGHT) && !w.holds(LEFT);
+        self.right_lost_s = if fell { self.right_lost_s + w.dt } else { 0.0 };
+        if self.right_lost_s >= self.options.settle_s {
+            return self.fail_dropped(step, "the box left the right hand before the left hand had it");
         }
         state
     }
