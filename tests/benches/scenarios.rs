@@ -258,7 +258,11 @@ fn main() {
 
 /// The fault benchmark: every scene once per fault, each struck at a time and in a step drawn
 /// from the scene's own seed (the scenes are the same as without `--faults`).
-fn faults(scenes: &[(usize, String, bool, Vec<(String, String)>)], jobs: usize, noise: f64) {
+/// A drawn scene: its number, its description, whether it has an obstacle, and its edits of the
+/// shipped configuration.
+type DrawnScene = (usize, String, bool, Vec<(String, String)>);
+
+fn faults(scenes: &[DrawnScene], jobs: usize, noise: f64) {
     let started = Instant::now();
     let runs: Vec<(usize, FaultPlan)> = scenes
         .iter()
