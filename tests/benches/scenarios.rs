@@ -17,7 +17,7 @@ use std::time::Instant;
 
 use preshape_planner::plan::Infeasibility;
 use preshape_planner::sequencer::Step;
-use preshape_tests::rig::{Fault, FaultPlan, SequenceRun, run_sequence_on, run_with_fault};
+use preshape_tests::rig::{Fault, FaultPlan, SequenceRun, run_sequence_on, run_with_fault_in_sim};
 use proptest::test_runner::{RngAlgorithm, TestRng};
 use rand::RngExt;
 
@@ -297,24 +297,7 @@ fn faults(scenes: &[DrawnScene], jobs: usize, noise: f64) {
                     let (_dir, path) = preshape_tests::config_with(&edits);
                     let r = preshape_config::Setup::load(&path).map_err(|e| e.to_string()).map(|mut setup| {
                         setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(noise);
-                        let sim = preshape_bridge::sim::Sim::new(&setup);
-                        let inject = |sim: &mut preshape_bridge::sim::Sim, p: &FaultPlan| match p.fault {
-                            Fault::DropBox => {
-                                sim.drop_box();
-                                true
-                            }
-                            Fault::PushBox => {
-                                sim.shove_box(&nalgebra::Vector3::new(0.03 * p.bearing_rad.cos(), 0.03 * p.bearing_rad.sin(), 0.0));
-                                true
-                            }
-                            Fault::RestartBridge => {
-                                use preshape_bridge::Backend;
-                                *sim = preshape_bridge::sim::Sim::new(&setup);
-                                sim.start().is_ok()
-                            }
-                            _ => false,
-                        };
-                        run_with_fault(&setup, 180.0, None, 1e-3, sim, Some(*plan), inject)
+                        run_with_fault_in_sim(&setup, 180.0, *plan)
                     });
                     *results[k].lock().expect("result slot") = Some(r);
                 }

@@ -270,6 +270,27 @@ pub struct FaultPlan {
     pub bearing_rad: f64,
 }
 
+/// [`run_with_fault`] on the embedded simulator, which does its part of every fault itself: it
+/// drops the box, shoves it 3 cm along the plan's bearing, or starts its world over.
+pub fn run_with_fault_in_sim(setup: &preshape_config::Setup, max_s: f64, plan: FaultPlan) -> SequenceRun {
+    let inject = |sim: &mut Sim, p: &FaultPlan| match p.fault {
+        Fault::DropBox => {
+            sim.drop_box();
+            true
+        }
+        Fault::PushBox => {
+            sim.shove_box(&Vector3::new(0.03 * p.bearing_rad.cos(), 0.03 * p.bearing_rad.sin(), 0.0));
+            true
+        }
+        Fault::RestartBridge => {
+            *sim = Sim::new(setup);
+            sim.start().is_ok()
+        }
+        Fault::FreezeHand | Fault::DelayStates | Fault::RestartPlanner => false,
+    };
+    run_with_fault(setup, max_s, None, 1e-3, Sim::new(setup), Some(plan), inject)
+}
+
 /// [`run_sequence_on`] with one fault injected as `plan` says (none: a plain run). The planner
 /// side is the task with its recovery ([`preshape_planner::recovery::Task`]). `inject` does what
 /// only the backend can (drop or shove the box, restart its world: replace it) and returns

@@ -2,31 +2,14 @@
 //! fault struck in a given step, and the box opened all the same (the planner's side is the task
 //! with its recovery, `preshape_planner::recovery::Task`, as in the daemon).
 
-use preshape_bridge::Backend;
-use preshape_bridge::sim::Sim;
 use preshape_config::Setup;
 use preshape_planner::sequencer::Step;
-use preshape_tests::rig::{Fault, FaultPlan, SequenceRun, run_with_fault};
+use preshape_tests::rig::{Fault, FaultPlan, SequenceRun, run_with_fault_in_sim};
 
 fn with_fault(fault: Fault, step: Step, after_s: f64) -> SequenceRun {
     let setup = Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
     let plan = FaultPlan { fault, step, after_s, bearing_rad: 0.5 };
-    let inject = |sim: &mut Sim, p: &FaultPlan| match p.fault {
-        Fault::DropBox => {
-            sim.drop_box();
-            true
-        }
-        Fault::PushBox => {
-            sim.shove_box(&nalgebra::Vector3::new(0.03 * p.bearing_rad.cos(), 0.03 * p.bearing_rad.sin(), 0.0));
-            true
-        }
-        Fault::RestartBridge => {
-            *sim = Sim::new(&setup);
-            sim.start().is_ok()
-        }
-        _ => false,
-    };
-    run_with_fault(&setup, 150.0, None, 1e-3, Sim::new(&setup), Some(plan), inject)
+    run_with_fault_in_sim(&setup, 150.0, plan)
 }
 
 fn assert_opened(run: &SequenceRun, what: &str, restarts: u32) {
