@@ -204,6 +204,8 @@ pub struct Runner<B: Backend, C: Clock> {
 /// [`Refusal`]s, then the safety wrapper's (non-finite values, unknown modes), then another wire
 /// layout.
 const DROP_REASONS: usize = Refusal::ALL.len() + 3;
+/// The safety wrapper's reasons among them (their log line names the last refused field).
+const SAFETY_REASONS: core::ops::Range<usize> = Refusal::ALL.len()..Refusal::ALL.len() + 2;
 
 /// One log line per reason per second (not per message): what was dropped since the last line.
 #[derive(Debug, Clone, Copy, Default)]
@@ -221,7 +223,10 @@ impl DropLog {
             (r.of(Refusal::NoLivePlanner), Refusal::NoLivePlanner.describe()),
             (r.of(Refusal::OtherWriter), Refusal::OtherWriter.describe()),
             (r.of(Refusal::Stale), Refusal::Stale.describe()),
-            (safety.rejected_non_finite, "a hand's command with a non-finite value or a bad quaternion (held instead)"),
+            (
+                safety.rejected_non_finite,
+                "a hand's command with a non-finite value, a bad quaternion or a negative torque limit (held instead)",
+            ),
             (safety.rejected_mode, "a hand's command with an unknown mode (held instead)"),
             (stats.foreign_commands, "written in another wire layout"),
         ]
@@ -233,7 +238,12 @@ impl DropLog {
             let due = self.at_ns[k] == 0 || now_ns.saturating_sub(self.at_ns[k]) >= 1_000_000_000;
             if count > self.logged[k] && due {
                 let new = count - self.logged[k];
-                tracing::warn!(refused = new, total = count, planner_pid = stats.planner_pid, "refused {new} command(s): {why}");
+                match safety.last_rejected {
+                    Some(last) if (SAFETY_REASONS).contains(&k) => {
+                        tracing::warn!(refused = new, total = count, planner_pid = stats.planner_pid, %last, "refused {new} command(s): {why}");
+                    }
+                    _ => tracing::warn!(refused = new, total = count, planner_pid = stats.planner_pid, "refused {new} command(s): {why}"),
+                }
                 self.logged[k] = count;
                 self.at_ns[k] = now_ns.max(1);
             }

@@ -14,7 +14,7 @@
 
 use nalgebra::Isometry3;
 use preshape_config::Setup;
-use preshape_interfaces::{Command, CommandMode, HANDS};
+use preshape_interfaces::{Check, Command, CommandMode, HANDS, Invalid, Problem};
 use preshape_model::motion::{step_joints_toward, step_pose_toward};
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
 use preshape_model::{HandModel, NQ};
@@ -22,7 +22,7 @@ use preshape_model::{HandModel, NQ};
 use crate::backend::{Backend, StateFrame};
 
 /// What the wrapper changed or refused.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SafetyCounters {
     /// Hand commands turned into holds for a non-finite value or a bad quaternion.
     pub rejected_non_finite: u64,
@@ -32,6 +32,8 @@ pub struct SafetyCounters {
     pub clamped_joints: u64,
     /// Cycles in which a target was rate-limited.
     pub rate_limited: u64,
+    /// The field and value of the last hand command turned into a hold.
+    pub last_rejected: Option<Invalid>,
 }
 
 /// Limits the wrapper enforces.
@@ -100,10 +102,6 @@ impl<B: Backend> Safety<B> {
     }
 }
 
-fn finite(v: &[f64]) -> bool {
-    v.iter().all(|x| x.is_finite())
-}
-
 impl<B: Backend> Backend for Safety<B> {
     type Error = B::Error;
 
@@ -128,27 +126,18 @@ impl<B: Backend> Backend for Safety<B> {
         for h in 0..HANDS {
             let hc = &mut self.out.hands[h];
             let model = &self.limits.hands[h];
-            let mode = CommandMode::from_wire(hc.mode);
-            let target = match mode {
-                None => {
-                    self.counters.rejected_mode += 1;
+            let target = match hc.check() {
+                Err(why) => {
+                    if why.problem == Problem::Unknown {
+                        self.counters.rejected_mode += 1;
+                    } else {
+                        self.counters.rejected_non_finite += 1;
+                    }
+                    self.counters.last_rejected = Some(why.under_hand(h));
                     None
                 }
-                Some(CommandMode::Hold) => None,
-                Some(CommandMode::Position) => {
-                    let base = iso_from_pose(&hc.base_target);
-                    let ok = finite(&hc.joint_position_rad)
-                        && finite(&hc.joint_velocity_rad_s)
-                        && hc.max_torque_nm.is_finite()
-                        && hc.max_torque_nm >= 0.0;
-                    match base {
-                        Some(b) if ok => Some(b),
-                        _ => {
-                            self.counters.rejected_non_finite += 1;
-                            None
-                        }
-                    }
-                }
+                Ok(()) if hc.mode == CommandMode::Hold as u32 => None,
+                Ok(()) => iso_from_pose(&hc.base_target),
             };
             let Some(base) = target else {
                 hc.mode = CommandMode::Hold as u32;

@@ -18,8 +18,10 @@
 //! ```
 #![deny(unsafe_code)]
 
+pub mod check;
 pub mod msg;
 pub mod services;
 pub mod transport;
 
+pub use check::{Check, Invalid, Problem};
 pub use msg::*;

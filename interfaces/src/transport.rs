@@ -39,6 +39,7 @@ use std::rc::Rc;
 use iceoryx2::port::{listener, notifier, reader, writer};
 use iceoryx2::prelude::*;
 
+use crate::check::{Check, Invalid};
 use crate::msg::{Command, HandBasePoses, Header, Heartbeat, JointStates, LAYOUT_VERSION, ObjectPoses, PlannerStatus};
 use crate::services::{MAX_PUBLISHERS, MAX_SUBSCRIBERS, RING};
 
@@ -74,20 +75,25 @@ pub enum TransportError {
 }
 
 /// Messages that carry a [`Header`].
-pub trait Message: Copy + Debug + Default + ZeroCopySend + 'static {
+pub trait Message: Copy + Debug + Default + ZeroCopySend + Check + 'static {
+    /// Whether a [`Subscriber`] drops a message that fails its [`Check`] (states, status,
+    /// heartbeats). A [`Command`] is checked hand by hand by the bridge's safety layer instead,
+    /// which holds the bad hand at once.
+    const CHECKED_ON_ARRIVAL: bool = true;
     fn header(&self) -> &Header;
     fn header_mut(&mut self) -> &mut Header;
 }
 
 macro_rules! impl_message {
-    ($($t:ty),*) => {$(
+    ($($t:ty $(: $checked:expr)?),*) => {$(
         impl Message for $t {
+            $(const CHECKED_ON_ARRIVAL: bool = $checked;)?
             fn header(&self) -> &Header { &self.header }
             fn header_mut(&mut self) -> &mut Header { &mut self.header }
         }
     )*};
 }
-impl_message!(JointStates, HandBasePoses, ObjectPoses, Command, PlannerStatus, Heartbeat);
+impl_message!(JointStates, HandBasePoses, ObjectPoses, Command: false, PlannerStatus, Heartbeat);
 
 /// The iceoryx2 configuration of a domain: the default configuration with the global prefix set to
 /// `<domain>_`.
@@ -240,6 +246,8 @@ impl Endpoint {
             missed: 0,
             rejected: 0,
             rejected_version: 0,
+            invalid: 0,
+            last_invalid: None,
             received: 0,
         };
         s.search(monotonic_ns());
@@ -377,6 +385,8 @@ pub struct Subscriber<T: Message> {
     missed: u64,
     rejected: u64,
     rejected_version: u32,
+    invalid: u64,
+    last_invalid: Option<Invalid>,
     received: u64,
 }
 
@@ -476,6 +486,13 @@ impl<T: Message> Subscriber<T> {
                 self.rejected_version = h.layout_version;
                 continue;
             }
+            if T::CHECKED_ON_ARRIVAL
+                && let Err(why) = v.check()
+            {
+                self.invalid += 1;
+                self.last_invalid = Some(why);
+                continue;
+            }
             self.received += 1;
             *out = v;
             got = true;
@@ -498,6 +515,14 @@ impl<T: Message> Subscriber<T> {
     /// The layout version of the last message dropped for it (0: none was).
     pub fn rejected_version(&self) -> u32 {
         self.rejected_version
+    }
+    /// Messages of this layout dropped because a field is out of its domain ([`Check`]).
+    pub fn invalid(&self) -> u64 {
+        self.invalid
+    }
+    /// Why the last of them was dropped.
+    pub fn last_invalid(&self) -> Option<Invalid> {
+        self.last_invalid
     }
     /// Messages received.
     pub fn received(&self) -> u64 {

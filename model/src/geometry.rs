@@ -179,6 +179,11 @@ impl HandShapes {
         Self { links, groups, cuboids, poses: vec![Isometry3::identity(); n], parry_poses: vec![Pose::IDENTITY; n] }
     }
 
+    /// The height of the lowest corner of any of the boxes, m.
+    pub fn lowest_z(&self) -> f64 {
+        self.poses.iter().zip(&self.cuboids).map(|(p, c)| lowest_z(p, &from_vector(c.half_extents))).fold(f64::INFINITY, f64::min)
+    }
+
     /// Places the boxes for the link poses in `frames`.
     pub fn update(&mut self, model: &HandModel, frames: &Frames) {
         for (k, &l) in self.links.iter().enumerate() {

@@ -228,7 +228,7 @@ pub enum PlannerError {
 }
 
 /// Counters of the loop.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PlannerStats {
     pub ticks: u64,
     /// States lost between received ones (sequence gaps on `state/joints`).
@@ -248,6 +248,10 @@ pub struct PlannerStats {
     /// layout version (0: none).
     pub foreign_states: u64,
     pub foreign_version: u32,
+    /// States of this layout dropped because a field is out of its domain (NaN, a bad
+    /// quaternion, an unknown value), and the last one's field and value.
+    pub invalid_states: u64,
+    pub last_invalid: Option<preshape_interfaces::Invalid>,
     /// Times the states started coming from a restarted bridge.
     pub bridge_restarts: u64,
 }
@@ -271,6 +275,8 @@ pub struct PlannerLoop {
     status: PlannerStatus,
     bridge_hb: Heartbeat,
     bridge_hb_ns: Option<u64>,
+    /// Each state subscriber's count of states dropped for a bad field, at the last look.
+    invalid_seen: [u64; 3],
     reach: Reach,
     mode: Mode,
     world: WorldModel,
@@ -336,6 +342,7 @@ impl PlannerLoop {
             status: PlannerStatus::default(),
             bridge_hb: Heartbeat::default(),
             bridge_hb_ns: None,
+            invalid_seen: [0; 3],
             reach: Reach::new(setup),
             mode,
             world: WorldModel {
@@ -421,13 +428,41 @@ impl PlannerLoop {
         self.stats.foreign_states = self.joints_sub.rejected() + self.bases_sub.rejected() + self.objects_sub.rejected();
         self.stats.foreign_version = subs.into_iter().max().unwrap_or(0);
         if !fresh {
+            self.count_invalid();
             return Ok(false);
         }
         let start = monotonic_ns();
         self.joints_sub.take_newest(&mut self.joints)?;
         self.bases_sub.take_newest(&mut self.bases)?;
+        self.count_invalid();
+        let seq = self.objects.header.seq;
+        if self.joints.header.seq < seq || self.bases.header.seq < seq {
+            // A part of this state was dropped (a bad field): no tick on the rest of it with an
+            // older part (the bridge holds when the commands stop answering its states).
+            return Ok(false);
+        }
         self.tick(start)?;
         Ok(true)
+    }
+
+    /// Counts the states dropped for a field out of its domain (the last one's finding is
+    /// kept); whether any was since the last count.
+    fn count_invalid(&mut self) -> bool {
+        let subs = [
+            (self.joints_sub.invalid(), self.joints_sub.last_invalid()),
+            (self.bases_sub.invalid(), self.bases_sub.last_invalid()),
+            (self.objects_sub.invalid(), self.objects_sub.last_invalid()),
+        ];
+        let mut grew = false;
+        for (k, (n, last)) in subs.into_iter().enumerate() {
+            if n != self.invalid_seen[k] {
+                self.invalid_seen[k] = n;
+                self.stats.last_invalid = last;
+                grew = true;
+            }
+        }
+        self.stats.invalid_states = self.invalid_seen.iter().sum();
+        grew
     }
 
     /// This tick of the loop's mode: writes the command of both hands, reports progress, stage

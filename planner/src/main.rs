@@ -91,6 +91,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let (mut alive, mut reached, mut have_state) = (false, false, false);
     let mut lost = [false; preshape_interfaces::HANDS];
     let mut foreign_logged = false;
+    // The count of states dropped for a bad field when the last line said so, and when.
+    let mut invalid_logged = (0_u64, Instant::now() - Duration::from_secs(2));
     let mut result = Ok(());
     let mut task_step = None;
     let mut task_events = 0;
@@ -173,6 +175,13 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 preshape_interfaces::LAYOUT_VERSION
             );
         }
+        if s.invalid_states > invalid_logged.0 && invalid_logged.1.elapsed() >= Duration::from_secs(1) {
+            // At most one line a second: the summary counts them all.
+            let new = s.invalid_states - invalid_logged.0;
+            invalid_logged = (s.invalid_states, Instant::now());
+            let last = s.last_invalid.map(|i| i.to_string()).unwrap_or_default();
+            tracing::warn!(dropped = new, total = s.invalid_states, %last, "dropped {new} state(s) with a field out of its domain");
+        }
         if s.bridge_alive != alive {
             alive = s.bridge_alive;
             if alive {
@@ -205,7 +214,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let s = planner.stats();
     let st = planner.status();
     println!(
-        "planner summary: ticks={} missed_states={} overruns={} max_compute_us={:.1} reached={} lost_hands={} foreign_layout={} bridge_restarts={} task_restarts={} base_error_m=[{:.4}, {:.4}] joint_error_rad=[{:.4}, {:.4}] min_distance_m=[{}]",
+        "planner summary: ticks={} missed_states={} overruns={} max_compute_us={:.1} reached={} lost_hands={} foreign_layout={} invalid_states={} bridge_restarts={} task_restarts={} base_error_m=[{:.4}, {:.4}] joint_error_rad=[{:.4}, {:.4}] min_distance_m=[{}]",
         s.ticks,
         s.missed_states,
         s.overruns,
@@ -213,6 +222,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         s.reached,
         st.lost_hands,
         s.foreign_states,
+        s.invalid_states,
         s.bridge_restarts,
         planner.task_recovery().map_or(0, |t| t.restarts()),
         st.base_error_m[0],

@@ -54,6 +54,12 @@ const PUT_DOWN_M: f64 = 0.003;
 const PUT_DOWN_S: f64 = 15.0;
 /// A hand group this near the box touches it, m.
 const GRIP_M: f64 = 0.005;
+/// Lowering stops when the holding hand's lowest link is this far above the table, m.
+const HAND_CLEARANCE_M: f64 = 0.008;
+/// A hand sliding out from under a box is out when every group is this far from it, m; it
+/// slides at most `SLIDE_M`.
+const SLIDE_CLEAR_M: f64 = 0.02;
+const SLIDE_M: f64 = 0.2;
 
 /// Where putting the box down (or backing off from a dropped one) is.
 #[derive(Debug, Clone)]
@@ -71,8 +77,13 @@ enum PutDown {
     Carry { hand: usize, base: Isometry3<f64>, q: [f64; preshape_model::NQ], other: Isometry3<f64>, t: f64 },
     /// The holding hand lowers the box; the other stays clear.
     Lower { hand: usize, base: Isometry3<f64>, q: [f64; preshape_model::NQ], other: Isometry3<f64>, t: f64 },
-    /// On the table: the fingers open.
+    /// On the table, or as low as the hand can go (a hand that holds the box from below stops
+    /// with its lowest link `HAND_CLEARANCE_M` above the table): the fingers open.
     Open { hand: usize, base: Isometry3<f64>, t: f64 },
+    /// The box still rests on the open hand (it held it from below): the hand slides out from
+    /// under it along `away` (horizontal, from the box toward the hand's base), and the box
+    /// drops the last centimetres onto the table.
+    Slide { hand: usize, base: Isometry3<f64>, away: Vector3<f64>, t: f64 },
     /// The open hand rises 10 cm.
     Rise { hand: usize, base: Isometry3<f64>, t: f64 },
 }
@@ -345,7 +356,11 @@ impl Task {
     fn box_above_table(&self, obs: &Observed<'_>) -> f64 {
         let Some(pose) = preshape_model::wire::iso_from_pose(&obs.objects.box_pose) else { return 0.0 };
         let size = Vector3::from(obs.objects.box_size_m);
-        preshape_model::geometry::lowest_z(&pose, &(size * 0.5)) - self.setup.config.scene.table.top_center_m[2]
+        preshape_model::geometry::lowest_z(&pose, &(size * 0.5)) - self.table_top_z()
+    }
+
+    fn table_top_z(&self) -> f64 {
+        self.setup.config.scene.table.top_center_m[2]
     }
 
     /// One tick of putting the box down: the other hand opens and backs off 10 cm, then the hand
@@ -445,7 +460,9 @@ impl Task {
             PutDown::Lower { hand, mut base, q, other, t } => {
                 hold(cmd);
                 drive(1 - hand, &other, &self.setup.hands[1 - hand].open(), cmd);
-                if self.box_above_table(obs) <= PUT_DOWN_M {
+                self.sequencer.sense(obs, fixed);
+                let hand_above = self.sequencer.hand_shapes()[hand].lowest_z() - self.table_top_z();
+                if self.box_above_table(obs) <= PUT_DOWN_M || hand_above <= HAND_CLEARANCE_M {
                     PutDown::Open { hand, base, t: 0.0 }
                 } else if t > PUT_DOWN_S {
                     return Err(format!(
@@ -461,7 +478,30 @@ impl Task {
             PutDown::Open { hand, base, t } => {
                 hold(cmd);
                 drive(hand, &base, &self.setup.hands[hand].open(), cmd);
-                if t > 1.0 { PutDown::Rise { hand, base, t: 0.0 } } else { PutDown::Open { hand, base, t: t + dt } }
+                if t <= 1.0 {
+                    PutDown::Open { hand, base, t: t + dt }
+                } else if self.box_above_table(obs) <= PUT_DOWN_M {
+                    PutDown::Rise { hand, base, t: 0.0 }
+                } else {
+                    let box_at = preshape_model::wire::iso_from_pose(&obs.objects.box_pose)
+                        .map_or(base.translation.vector, |b| b.translation.vector);
+                    let mut away = base.translation.vector - box_at;
+                    away.z = 0.0;
+                    let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::x);
+                    PutDown::Slide { hand, base, away, t: 0.0 }
+                }
+            }
+            PutDown::Slide { hand, mut base, away, t } => {
+                hold(cmd);
+                let est = self.sequencer.sense(obs, fixed);
+                let clear = est.hands[hand].to_box_m.iter().all(|&d| d > SLIDE_CLEAR_M);
+                if clear || self.box_above_table(obs) <= PUT_DOWN_M || t > SLIDE_M / PUT_DOWN_SPEED_M_S {
+                    PutDown::Rise { hand, base, t: 0.0 }
+                } else {
+                    base.translation.vector += away * (PUT_DOWN_SPEED_M_S * dt);
+                    drive(hand, &base, &self.setup.hands[hand].open(), cmd);
+                    PutDown::Slide { hand, base, away, t: t + dt }
+                }
             }
             PutDown::Rise { hand, mut base, t } => {
                 hold(cmd);

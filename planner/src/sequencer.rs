@@ -35,7 +35,7 @@ use crate::sensing::{Estimate, Estimator};
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use preshape_config::Setup;
 use preshape_interfaces::{Command, CommandMode, HANDS, HandBasePoses, JointStates, LEFT, ObjectPoses, RIGHT, opening_state};
-use preshape_model::geometry::{HandShapes, from_vector, lowest_z};
+use preshape_model::geometry::{HandShapes, lowest_z};
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ};
 
@@ -638,6 +638,18 @@ impl Sequencer {
         self.step()
     }
 
+    /// Senses this tick without running a step: both hands' collision boxes placed where the
+    /// bridge reports them, and the estimate (for a recovery that drives the hands itself).
+    pub fn sense(&mut self, obs: &Observed<'_>, fixed: &[Obstacle]) -> &Estimate {
+        self.measure(obs);
+        self.estimator.update(&obs.joints.hands, &obs.bases.poses, obs.objects, fixed)
+    }
+
+    /// Both hands' collision boxes where they were last measured.
+    pub fn hand_shapes(&self) -> &[HandShapes; HANDS] {
+        &self.shapes
+    }
+
     /// Both hands as the bridge reports them; on the first tick, the commanded state too.
     fn measure(&mut self, obs: &Observed<'_>) {
         let mut measured = [Isometry3::identity(); HANDS];
@@ -1037,11 +1049,7 @@ impl Sequencer {
         search.way_to_view(n, 0.05, |at| {
             model.forward(at, &self.measured_q[RIGHT], &mut self.scratch);
             self.scratch_shapes.update(model, &self.scratch);
-            let sh = &self.scratch_shapes;
-            low = (0..sh.links.len())
-                .map(|k| lowest_z(&sh.poses[k], &from_vector(sh.cuboids[k].half_extents)))
-                .fold(low, f64::min)
-                .min(lowest_z(&search.box_at(at), &half_box));
+            low = low.min(self.scratch_shapes.lowest_z()).min(lowest_z(&search.box_at(at), &half_box));
         });
         search.raise_view(n, (floor + SEARCH_FLOOR_CLEARANCE_M - low).max(0.0));
     }

@@ -8,7 +8,7 @@
 //! --backend mujoco` with `--features mujoco` runs them on MuJoCo;
 //! `-- --jobs 1` runs the scenes on one thread (default: one per core); `-- --noise 4` scales
 //! `[bridge.sensor_noise]` by 4 (0: perfect sensors); `-- --scene 6` runs scene 6 alone and traces it every 0.25 s of simulated time (`--every 0.02` for another interval); `-- --config
-//! FILE` runs and traces the scene of a configuration file); `-- 40 --faults` runs each of the first
+//! FILE` runs and traces the scene of a configuration file); `-- 40 --faults` (`--fault planner`: only the faults whose name has it) runs each of the first
 //! 40 scenes once with each fault of [`Fault::ALL`] injected at a random time in a random step
 //! (the embedded simulator), and prints per fault how many feasible scenes still opened.
 
@@ -120,7 +120,8 @@ fn main() {
         scenes.push((i, scene, obstacle.is_some(), edits));
     }
     if args.iter().any(|a| a == "--faults") {
-        faults(&scenes, jobs, noise);
+        let only = args.iter().position(|a| a == "--fault").and_then(|i| args.get(i + 1)).map(String::as_str);
+        faults(&scenes, jobs, noise, only);
         return;
     }
     let next = std::sync::atomic::AtomicUsize::new(0);
@@ -262,7 +263,7 @@ fn main() {
 /// shipped configuration.
 type DrawnScene = (usize, String, bool, Vec<(String, String)>);
 
-fn faults(scenes: &[DrawnScene], jobs: usize, noise: f64) {
+fn faults(scenes: &[DrawnScene], jobs: usize, noise: f64, only: Option<&str>) {
     let started = Instant::now();
     let runs: Vec<(usize, FaultPlan)> = scenes
         .iter()
@@ -271,6 +272,7 @@ fn faults(scenes: &[DrawnScene], jobs: usize, noise: f64) {
             Fault::ALL
                 .iter()
                 .map(|&fault| {
+                    // (Drawn for every fault, so a scene's plan does not depend on `--fault`.)
                     let steps = [Step::Grasp, Step::Search, Step::Regrasp, Step::Release, Step::Crush, Step::Open];
                     let step = steps[rng.random_range(0..steps.len())];
                     let plan = FaultPlan {
@@ -281,6 +283,7 @@ fn faults(scenes: &[DrawnScene], jobs: usize, noise: f64) {
                     };
                     (*i, plan)
                 })
+                .filter(|(_, p)| only.is_none_or(|o| p.fault.name().contains(o)))
                 .collect::<Vec<_>>()
         })
         .collect();

@@ -6,6 +6,7 @@ mod alloc;
 mod conformance;
 mod field;
 mod fixtures;
+mod fuzz_wire;
 mod grasp;
 mod kinematics;
 mod latency;
