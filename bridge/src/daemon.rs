@@ -85,7 +85,7 @@ impl Refusal {
     /// What a log line says about it.
     pub const fn describe(self) -> &'static str {
         match self {
-            Refusal::NoLivePlanner => "no live planner (its heartbeat is missing, stale or stopping)",
+            Refusal::NoLivePlanner => "no live planner (its heartbeat is missing, stale or stopping, or its process exited)",
             Refusal::OtherWriter => "written by a process other than the planner its heartbeat names",
             Refusal::Stale => "answering a state older than the command timeout, or one this bridge never sent",
         }
@@ -159,6 +159,8 @@ pub struct BridgeLoop<B: Backend> {
     planner_heartbeat: Subscriber<Heartbeat>,
     planner_hb: Heartbeat,
     planner_hb_ns: Option<u64>,
+    /// The process the planner's heartbeat names: its death is seen at the next cycle.
+    planner_watch: preshape_runtime::process::PeerWatch,
     heartbeat_every: u64,
     stats: BridgeStats,
     // Last: the node must outlive its ports.
@@ -182,6 +184,7 @@ impl<B: Backend> BridgeLoop<B> {
             planner_heartbeat: endpoint.subscriber(services::HEARTBEAT_PLANNER, services::HEARTBEAT_STALE_AFTER)?,
             planner_hb: Heartbeat::default(),
             planner_hb_ns: None,
+            planner_watch: preshape_runtime::process::PeerWatch::new(),
             heartbeat_every: (100_000_000 / opts.period_ns.max(1)).max(1),
             backend,
             opts,
@@ -233,10 +236,15 @@ impl<B: Backend> BridgeLoop<B> {
         if self.planner_heartbeat.take_newest(&mut self.planner_hb)? {
             self.planner_hb_ns = Some(now_ns);
             self.stats.planner_pid = self.planner_hb.pid;
+            // (Opens a pidfd only when the pid changes.)
+            self.planner_watch.watch(self.planner_hb.pid);
         }
+        // A planner killed outright is seen at once (its pidfd), not when its heartbeat goes
+        // stale.
         let planner_live = self.planner_hb_ns.is_some_and(|t| now_ns.saturating_sub(t) <= self.opts.peer_timeout_ns)
             && self.planner_hb.role == Role::Planner as u32
-            && self.planner_hb.state != LifeState::Stopping as u32;
+            && self.planner_hb.state != LifeState::Stopping as u32
+            && !self.planner_watch.exited();
         self.stats.planner_alive = planner_live;
         if self.commands.take_newest(&mut self.incoming)? {
             self.stats.missed_commands = self.commands.missed();

@@ -277,6 +277,11 @@ pub struct PlannerLoop {
     bridge_hb_ns: Option<u64>,
     /// Each state subscriber's count of states dropped for a bad field, at the last look.
     invalid_seen: [u64; 3],
+    /// The process the bridge's heartbeat names, and whether both hands were commanded to hold
+    /// since it exited (once per outage).
+    bridge_watch: preshape_runtime::process::PeerWatch,
+    held_for_exit: bool,
+    last_tick_ns: u64,
     reach: Reach,
     mode: Mode,
     world: WorldModel,
@@ -343,6 +348,9 @@ impl PlannerLoop {
             bridge_hb: Heartbeat::default(),
             bridge_hb_ns: None,
             invalid_seen: [0; 3],
+            bridge_watch: preshape_runtime::process::PeerWatch::new(),
+            held_for_exit: false,
+            last_tick_ns: 0,
             reach: Reach::new(setup),
             mode,
             world: WorldModel {
@@ -429,6 +437,7 @@ impl PlannerLoop {
         self.stats.foreign_version = subs.into_iter().max().unwrap_or(0);
         if !fresh {
             self.count_invalid();
+            self.idle()?;
             return Ok(false);
         }
         let start = monotonic_ns();
@@ -443,6 +452,32 @@ impl PlannerLoop {
         }
         self.tick(start)?;
         Ok(true)
+    }
+
+    /// No state arrived for a period: if the bridge's process exited (a `kill -9` says nothing
+    /// on the wire), both hands are commanded to hold at once, and the status says the peer is
+    /// lost; a restarted bridge then takes a hold, not the last motion command (which it refuses
+    /// anyway: it answers a state it never sent).
+    ///
+    /// # Real-time
+    /// One non-blocking `poll` of a pidfd per call after a period without a state.
+    fn idle(&mut self) -> Result<(), PlannerError> {
+        let now = monotonic_ns();
+        if self.held_for_exit || now.saturating_sub(self.last_tick_ns) <= self.period_ns || !self.bridge_watch.exited() {
+            return Ok(());
+        }
+        self.held_for_exit = true;
+        self.stats.bridge_alive = false;
+        for hc in &mut self.cmd.hands {
+            hc.mode = preshape_interfaces::CommandMode::Hold as u32;
+        }
+        self.cmd.header = Header::new(0, now);
+        self.command_pub.send(&self.cmd)?;
+        self.command_ready.notify()?;
+        self.status.header = Header::new(0, now);
+        self.status.flags |= status_flags::PEER_LOST;
+        self.status_pub.send(&self.status)?;
+        Ok(())
     }
 
     /// Counts the states dropped for a field out of its domain (the last one's finding is
@@ -544,6 +579,8 @@ impl PlannerLoop {
         self.command_ready.notify()?;
 
         let end = monotonic_ns();
+        self.last_tick_ns = end;
+        self.held_for_exit = false;
         let compute = end.saturating_sub(start_ns);
         self.stats.ticks += 1;
         self.stats.last_compute_ns = compute;
@@ -563,6 +600,7 @@ impl PlannerLoop {
             self.send_heartbeat(LifeState::Running)?;
             if self.bridge_heartbeat.take_newest(&mut self.bridge_hb)? {
                 self.bridge_hb_ns = Some(end);
+                self.bridge_watch.watch(self.bridge_hb.pid);
             }
             self.stats.bridge_alive = self.bridge_hb_ns.is_some_and(|t| end - t <= self.peer_timeout_ns);
         }

@@ -13,11 +13,13 @@
 //!   planned for (within 15 mm and 0.15 rad); at start, where the configuration puts it (a
 //!   restarted planner next to a moved box plans for where the camera sees it; one that finds
 //!   the box held in the air has the hand that holds it put it down on the table below, open and
-//!   rise, and then plans for where it lies).
+//!   rise (a hand that holds it from below lowers it until the hand is just above the table,
+//!   opens and slides out from under it), and then plans for where it lies).
 //!
 //! On a violation both hands hold at once (the same tick), for
-//! `planner.sequencer.recovery_hold_s` of unbroken states; then the task starts over from what is
-//! observed: the procedure is planned again for the box where the camera sees it now (its
+//! `planner.sequencer.recovery_hold_s` of unbroken states (after a drop both hands then open and
+//! back off 10 cm; after a drop or a put-down both go back to where the configuration starts
+//! them, so the new plan starts as planned); then the task starts over from what is observed: the procedure is planned again for the box where the camera sees it now (its
 //! position, its yaw, the face it rests on; the opening area on the face the camera found, if it
 //! did), and runs from step 1. A box the camera does not see, one that lies tilted, off the table
 //! or out of every grasp, or a violation past `planner.sequencer.max_restarts`, fails the task
@@ -29,7 +31,7 @@
 //! allocates its message; the replan after the hold allocates and takes milliseconds (as long as
 //! the plan at start-up), once per recovery, while both hands hold.
 
-use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use preshape_config::{Face, Setup};
 use preshape_interfaces::{Command, CommandMode, RIGHT};
 
@@ -60,12 +62,19 @@ const HAND_CLEARANCE_M: f64 = 0.008;
 /// slides at most `SLIDE_M`.
 const SLIDE_CLEAR_M: f64 = 0.02;
 const SLIDE_M: f64 = 0.2;
+/// Going home: the hands' speed, m/s and rad/s, how near counts as there, m and rad, and how
+/// long it may take before the task starts over from wherever they got, s.
+const HOME_SPEED_M_S: f64 = 0.08;
+const HOME_SPEED_RAD_S: f64 = 0.5;
+const HOME_NEAR_M: f64 = 0.002;
+const HOME_NEAR_RAD: f64 = 0.02;
+const HOME_S: f64 = 20.0;
 
 /// Where putting the box down (or backing off from a dropped one) is.
 #[derive(Debug, Clone)]
 enum PutDown {
     /// After a drop: both hands open and back off 10 cm up and away from the box (commanded
-    /// `bases`), then the task starts over after `violation`.
+    /// `bases`), then go home, and the task starts over after `violation`.
     Withdraw { bases: [Isometry3<f64>; 2], violation: Violation, t: f64 },
     /// Sensing which hand holds it (one tick).
     Choosing,
@@ -86,6 +95,11 @@ enum PutDown {
     Slide { hand: usize, base: Isometry3<f64>, away: Vector3<f64>, t: f64 },
     /// The open hand rises 10 cm.
     Rise { hand: usize, base: Isometry3<f64>, t: f64 },
+    /// Both hands, open, go back to where the configuration starts them (up to the higher of
+    /// the two heights first, then over, then down: `stage` 0, 1, 2), so the task starts over as
+    /// it was planned to start, with neither hand in the other's way; then it starts over
+    /// (after `violation`, or after the box was put down).
+    Home { bases: [Isometry3<f64>; 2], stage: [u8; 2], violation: Option<Violation>, t: f64 },
 }
 
 /// Before the first grasp closes, a box this far (m) or this much turned (rad) from where the
@@ -395,8 +409,7 @@ impl Task {
                 }
                 if t > 0.1 / PUT_DOWN_SPEED_M_S {
                     hold(cmd);
-                    self.restart(obs, violation);
-                    return Ok(None);
+                    return Ok(Some(PutDown::Home { bases, stage: [0; 2], violation: Some(violation), t: 0.0 }));
                 }
                 PutDown::Withdraw { bases, violation, t: t + dt }
             }
@@ -506,14 +519,49 @@ impl Task {
             PutDown::Rise { hand, mut base, t } => {
                 hold(cmd);
                 if t > 0.1 / PUT_DOWN_SPEED_M_S {
-                    self.start_over(obs).map_err(|why| format!("after putting the box down: {why}"))?;
-                    self.restarts += 1;
-                    self.event(format!("the box is down: the task starts over from step 1 (restart {})", self.restarts));
-                    return Ok(None);
+                    let mut bases = [0, 1].map(|k| measured(k).unwrap_or(base));
+                    bases[hand] = base;
+                    return Ok(Some(PutDown::Home { bases, stage: [0; 2], violation: None, t: 0.0 }));
                 }
                 base.translation.vector.z += PUT_DOWN_SPEED_M_S * dt;
                 drive(hand, &base, &self.setup.hands[hand].open(), cmd);
                 PutDown::Rise { hand, base, t: t + dt }
+            }
+            PutDown::Home { mut bases, mut stage, violation, t } => {
+                let homes = [self.setup.config.hands.right.base_pose.to_isometry(), self.setup.config.hands.left.base_pose.to_isometry()];
+                let high = homes.iter().chain(&bases).map(|b| b.translation.z).fold(f64::NEG_INFINITY, f64::max);
+                for k in 0..2 {
+                    let mut goal = homes[k];
+                    match stage[k] {
+                        0 => goal = Isometry3::from_parts(Translation3::new(bases[k].translation.x, bases[k].translation.y, high), bases[k].rotation),
+                        1 => goal.translation.z = high,
+                        _ => {}
+                    }
+                    let (next, _) = preshape_model::motion::step_pose_toward(&bases[k], &goal, HOME_SPEED_M_S * dt, HOME_SPEED_RAD_S * dt);
+                    bases[k] = next;
+                    let there = (next.translation.vector - goal.translation.vector).norm() <= HOME_NEAR_M
+                        && next.rotation.angle_to(&goal.rotation) <= HOME_NEAR_RAD;
+                    if there && stage[k] < 2 {
+                        stage[k] += 1;
+                    }
+                    drive(k, &bases[k], &self.setup.hands[k].open(), cmd);
+                }
+                let home = (0..2).all(|k| {
+                    stage[k] == 2 && measured(k).is_some_and(|m| (m.translation.vector - homes[k].translation.vector).norm() <= 2.0 * HOME_NEAR_M)
+                });
+                if !home && t <= HOME_S {
+                    return Ok(Some(PutDown::Home { bases, stage, violation, t: t + dt }));
+                }
+                hold(cmd);
+                match violation {
+                    Some(v) => self.restart(obs, v),
+                    None => {
+                        self.start_over(obs).map_err(|why| format!("after putting the box down: {why}"))?;
+                        self.restarts += 1;
+                        self.event(format!("the box is down: the task starts over from step 1 (restart {})", self.restarts));
+                    }
+                }
+                return Ok(None);
             }
         }))
     }

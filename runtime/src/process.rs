@@ -77,3 +77,88 @@ pub fn set_fifo(priority: i32) -> Result<(), SchedError> {
     }
     Ok(())
 }
+
+/// Watches the peer process a heartbeat names, to see its death at once (a `pidfd`, Linux 5.3
+/// and later): a `kill -9` leaves no heartbeat saying "stopping", and the heartbeat's own
+/// staleness takes hundreds of milliseconds to show.
+///
+/// A pid this process cannot open (a peer in another pid namespace, an older kernel, a peer
+/// that was already gone when it was first named) is not watched: the heartbeat's timeout is
+/// then all there is.
+///
+/// # Real-time
+/// [`Self::exited`] is one non-blocking `poll` of the pidfd, no allocation; [`Self::watch`] opens
+/// a pidfd only when the pid changes.
+#[derive(Debug)]
+pub struct PeerWatch {
+    pid: u32,
+    fd: Option<std::os::fd::OwnedFd>,
+}
+
+impl Default for PeerWatch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl PeerWatch {
+    pub const fn new() -> Self {
+        Self { pid: 0, fd: None }
+    }
+
+    /// Watches `pid` from now on (nothing for 0 or the pid already watched).
+    pub fn watch(&mut self, pid: u32) {
+        if pid == self.pid {
+            return;
+        }
+        self.pid = pid;
+        self.fd = None;
+        let Ok(raw) = libc::pid_t::try_from(pid) else { return };
+        if raw <= 0 {
+            return;
+        }
+        // SAFETY: pidfd_open takes a pid and flags and returns a new descriptor or -1.
+        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, raw, 0) };
+        if let Ok(fd) = i32::try_from(fd)
+            && fd >= 0
+        {
+            // SAFETY: the descriptor was just opened and is owned by nothing else.
+            self.fd = Some(unsafe { std::os::fd::FromRawFd::from_raw_fd(fd) });
+        }
+    }
+
+    /// The pid watched (0: none).
+    pub fn pid(&self) -> u32 {
+        self.pid
+    }
+
+    /// Whether the watched process has exited (false while nothing is watched).
+    pub fn exited(&self) -> bool {
+        let Some(fd) = &self.fd else { return false };
+        let mut p = libc::pollfd { fd: std::os::fd::AsRawFd::as_raw_fd(fd), events: libc::POLLIN, revents: 0 };
+        // SAFETY: one valid pollfd, no wait.
+        let n = unsafe { libc::poll(&mut p, 1, 0) };
+        n > 0 && p.revents & libc::POLLIN != 0
+    }
+}
+
+#[cfg(test)]
+mod peer_tests {
+    use super::PeerWatch;
+
+    #[test]
+    fn a_watched_child_is_seen_to_exit_and_a_live_one_is_not() {
+        let mut child = std::process::Command::new("sleep").arg("10").spawn().expect("sleep");
+        let mut w = PeerWatch::new();
+        w.watch(child.id());
+        assert!(!w.exited(), "a sleeping child counts as exited");
+        child.kill().expect("kill");
+        child.wait().expect("wait");
+        assert!(w.exited(), "a killed child does not count as exited");
+        w.watch(std::process::id());
+        assert!(!w.exited(), "this process counts as exited");
+        let mut none = PeerWatch::new();
+        none.watch(0);
+        assert!(!none.exited());
+    }
+}
