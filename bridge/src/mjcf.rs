@@ -142,9 +142,10 @@ fn world_statics(s: &mut String, setup: &Setup) {
         pos(&half),
         pose_attrs(&t.center_pose())
     );
-    for (i, o) in c.scene.obstacles.iter().enumerate() {
-        let half = Vector3::from(o.size_m) * 0.5;
-        let _ = writeln!(s, "    <geom name=\"{}\" type=\"box\" size=\"{}\" {}/>", names::obstacle(i), pos(&half), pose_attrs(&o.pose(t)));
+    // The obstacles, then the camera's body (an obstacle like them).
+    for (i, (size, pose)) in c.scene.fixed_boxes().iter().enumerate() {
+        let half = size * 0.5;
+        let _ = writeln!(s, "    <geom name=\"{}\" type=\"box\" size=\"{}\" {}/>", names::obstacle(i), pos(&half), pose_attrs(pose));
     }
     let cam = &c.scene.camera;
     let (at, look) = (Point3::from(cam.position_m), Point3::from(cam.look_at_m));

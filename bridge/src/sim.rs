@@ -208,15 +208,7 @@ impl Sim {
             hands: [hand(0, c.hands.right.base_pose.to_isometry()), hand(1, c.hands.left.base_pose.to_isometry())],
             table: cuboid(&table_size),
             table_pose,
-            obstacles: c
-                .scene
-                .obstacles
-                .iter()
-                .map(|o| {
-                    let size = Vector3::from(o.size_m);
-                    (cuboid(&size), o.pose(t), 0.5 * size.norm())
-                })
-                .collect(),
+            obstacles: c.scene.fixed_boxes().into_iter().map(|(size, pose)| (cuboid(&size), pose, 0.5 * size.norm())).collect(),
             box_shape: cuboid(&box_size),
             box_size,
             box_pose: c.scene.box_pose(),
@@ -819,6 +811,35 @@ mod tests {
         let front = sim.box_pose().translation.vector.x + 0.04;
         assert!(front > 0.56 && front < 0.59 + TABLE_TOLERANCE + 1e-4, "the box's front face stopped at {front} m (block at 0.59 m)");
         assert!(sim.box_penetration(&sim.box_pose()) <= TABLE_TOLERANCE + 1e-4);
+    }
+
+    /// The camera's body is rigid like an obstacle: a hand driven up through it stops at it,
+    /// touching.
+    #[test]
+    fn a_hand_is_stopped_by_the_cameras_body() {
+        // The camera 20 cm above the right hand's start, looking along +y: its body spans z 0.46
+        // to 0.54 around the hand's vertical.
+        let setup = scene_with(&[(
+            "position_m = [1.3, 0.0, 0.45]\nlook_at_m = [0.5, 0.0, 0.2]",
+            "position_m = [0.45, -0.40, 0.50]\nlook_at_m = [0.45, 0.5, 0.50]",
+        )]);
+        let (size, pose) = setup.config.scene.camera.body().expect("a body");
+        let bottom = pose.translation.vector.z - 0.5 * size.z;
+        let mut sim = Sim::new(&setup);
+        let mut t = 0;
+        let base = setup.config.hands.right.base_pose.to_isometry();
+        let open = setup.hands[RIGHT].open();
+        let up = Isometry3::translation(0.0, 0.0, 0.30) * base;
+        let f = run(&mut sim, &command(RIGHT, &open, &up), &mut t, 4000);
+        let reached = sim.hands[RIGHT].base.translation.vector.z;
+        assert!(reached < up.translation.vector.z - 0.05, "the hand went through the camera (base at z {reached})");
+        assert_ne!(f.joints.hands[RIGHT].contact_groups, 0, "the hand stopped at the camera without touching it");
+        assert!(
+            sim.table_penetration(RIGHT) <= TABLE_TOLERANCE + 1e-4,
+            "a link is {} mm into the camera",
+            sim.table_penetration(RIGHT) * 1e3
+        );
+        assert!(bottom > base.translation.vector.z, "the camera's body is above the hand's start");
     }
 
     #[test]

@@ -21,7 +21,7 @@ mod validate;
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use preshape_model::{HandModel, ModelError};
 use serde::Deserialize;
 
@@ -190,6 +190,14 @@ pub struct Scene {
     pub obstacles: Vec<ObstacleConfig>,
 }
 
+impl Scene {
+    /// Every fixed box the hands keep clear of besides the table (edges, centre pose): the
+    /// obstacles in their order, then the camera's body.
+    pub fn fixed_boxes(&self) -> Vec<(Vector3<f64>, Isometry3<f64>)> {
+        self.obstacles.iter().map(|o| (Vector3::from(o.size_m), o.pose(&self.table))).chain(self.camera.body()).collect()
+    }
+}
+
 /// `[[scene.obstacles]]`: a box standing on the table (a post, a wall, another package).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -231,12 +239,46 @@ pub struct Camera {
     /// Largest angle between the opening face's normal and the direction to the camera at which
     /// the area is still detected, degrees.
     pub max_incidence_deg: f64,
+    /// The camera's body, a box behind the optical centre: its edges along the optical axis,
+    /// across it and up, m. The hands keep clear of it like of any obstacle; `[0, 0, 0]`: no body.
+    #[serde(default = "Camera::default_body_size")]
+    pub body_size_m: [f64; 3],
+}
+
+impl Camera {
+    fn default_body_size() -> [f64; 3] {
+        [0.12, 0.15, 0.08]
+    }
+
+    /// Pose of the body's centre: x along the optical axis, y across it (level), z up as far as
+    /// the axis allows; the body's front face holds the optical centre.
+    pub fn body_pose(&self) -> Isometry3<f64> {
+        let at = Vector3::from(self.position_m);
+        let x = (Vector3::from(self.look_at_m) - at).try_normalize(1e-12).unwrap_or_else(Vector3::x);
+        let up = if x.z.abs() > 0.99 { Vector3::x() } else { Vector3::z() };
+        let y = up.cross(&x).normalize();
+        let z = x.cross(&y);
+        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_basis_unchecked(&[x, y, z]));
+        Isometry3::from_parts(Translation3::from(at - x * (0.5 * self.body_size_m[0])), rotation)
+    }
+
+    /// The body as a box (edges, centre pose), if it has one.
+    pub fn body(&self) -> Option<(Vector3<f64>, Isometry3<f64>)> {
+        self.body_size_m.iter().any(|&e| e > 0.0).then(|| (Vector3::from(self.body_size_m), self.body_pose()))
+    }
 }
 
 impl Default for Camera {
     fn default() -> Self {
         // In front of the table, looking at the workspace above the box.
-        Self { position_m: [1.3, 0.0, 0.45], look_at_m: [0.5, 0.0, 0.2], fov_deg: 60.0, range_m: 1.5, max_incidence_deg: 60.0 }
+        Self {
+            position_m: [1.3, 0.0, 0.45],
+            look_at_m: [0.5, 0.0, 0.2],
+            fov_deg: 60.0,
+            range_m: 1.5,
+            max_incidence_deg: 60.0,
+            body_size_m: Self::default_body_size(),
+        }
     }
 }
 
@@ -1047,6 +1089,31 @@ impl Setup {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The camera's body lies behind its optical centre along the optical axis, level across it;
+    /// it is the last of the scene's fixed boxes, and a zero body is none.
+    #[test]
+    fn the_cameras_body_sits_behind_its_optical_centre() {
+        let mut cam = Camera { position_m: [1.0, 0.2, 0.5], look_at_m: [0.0, 0.2, 0.0], ..Camera::default() };
+        let (size, pose) = cam.body().expect("a body");
+        let axis = (Vector3::from(cam.look_at_m) - Vector3::from(cam.position_m)).normalize();
+        assert!((pose.rotation * Vector3::x() - axis).norm() < 1e-12, "x along the optical axis");
+        assert!((pose.rotation * Vector3::y()).z.abs() < 1e-12, "y level");
+        assert!((pose.rotation * Vector3::z()).z > 0.0, "z up");
+        let front = pose * nalgebra::Point3::new(0.5 * size.x, 0.0, 0.0);
+        assert!((front.coords - Vector3::from(cam.position_m)).norm() < 1e-12, "the front face holds the optical centre");
+        let text = std::fs::read_to_string(crate::DEFAULT_CONFIG).expect("default config");
+        let setup = Setup::from_str(&text, Path::new(crate::DEFAULT_CONFIG)).expect("default config");
+        let boxes = setup.config.scene.fixed_boxes();
+        assert_eq!(boxes.len(), setup.config.scene.obstacles.len() + 1);
+        assert_eq!(boxes.last().map(|b| b.0), Some(Vector3::from(setup.config.scene.camera.body_size_m)));
+        cam.body_size_m = [0.0; 3];
+        assert!(cam.body().is_none());
+        // Straight down: a body all the same.
+        cam.look_at_m = [1.0, 0.2, 0.0];
+        cam.body_size_m = [0.1, 0.1, 0.1];
+        assert!(cam.body().is_some_and(|(_, p)| p.translation.vector.iter().all(|v| v.is_finite())));
+    }
 
     fn tea_box(face: Face) -> BoxConfig {
         BoxConfig {

@@ -427,6 +427,14 @@ impl Config {
         c.in_range("scene.camera.fov_deg", cam.fov_deg, 1.0, 179.0)?;
         c.positive("scene.camera.range_m", cam.range_m)?;
         c.in_range("scene.camera.max_incidence_deg", cam.max_incidence_deg, 1.0, 90.0)?;
+        c.finite3("scene.camera.body_size_m", &cam.body_size_m)?;
+        if let Some(e) = cam.body_size_m.iter().find(|&&e| !(0.0..=2.0).contains(&e)) {
+            return Err(c.fail(
+                "scene.camera.body_size_m",
+                format!("{:?}", cam.body_size_m),
+                &format!("has edge {e}: each edge must be 0 to 2 m"),
+            ));
+        }
         c.positive("planner.grasp_torque_nm", self.planner.grasp_torque_nm)?;
         if self.planner.procedure.as_os_str().is_empty() {
             return Err(c.fail("planner.procedure", "\"\"", "must name the task procedure's file"));

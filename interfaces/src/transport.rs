@@ -442,7 +442,16 @@ impl<T: Message> Subscriber<T> {
     /// # Real-time
     /// No allocation once connected.
     pub fn take_newest(&mut self, out: &mut T) -> Result<bool, TransportError> {
-        let got = self.read(out);
+        self.take_each(|v| *out = *v)
+    }
+
+    /// Like [`Self::take_newest`], but hands every valid message not seen yet to `each`, oldest
+    /// first (a recorder's way: nothing is skipped that is still in the ring).
+    ///
+    /// # Real-time
+    /// No allocation once connected.
+    pub fn take_each(&mut self, mut each: impl FnMut(&T)) -> Result<bool, TransportError> {
+        let got = self.read(&mut each);
         if !got {
             let now = monotonic_ns();
             // Not connected: retry every 10 ms. Connected: look for a restarted publisher when
@@ -450,13 +459,13 @@ impl<T: Message> Subscriber<T> {
             let retry = if self.link.is_some() { self.stale_ns } else { self.stale_ns.min(10_000_000) };
             if now.saturating_sub(self.last_news_ns) > self.stale_ns && now.saturating_sub(self.last_search_ns) > retry {
                 self.search(now);
-                return Ok(self.read(out));
+                return Ok(self.read(&mut each));
             }
         }
         Ok(got)
     }
 
-    fn read(&mut self, out: &mut T) -> bool {
+    fn read(&mut self, each: &mut impl FnMut(&T)) -> bool {
         let Some(link) = &self.link else { return false };
         let head = *link.head.get();
         if head == 0 {
@@ -494,7 +503,7 @@ impl<T: Message> Subscriber<T> {
                 continue;
             }
             self.received += 1;
-            *out = v;
+            each(&v);
             got = true;
         }
         self.last_seq = Some(head);

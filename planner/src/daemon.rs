@@ -430,6 +430,9 @@ impl PlannerLoop {
     /// # Real-time
     /// No allocation, no lock, no logging.
     pub fn poll(&mut self) -> Result<bool, PlannerError> {
+        // Before reading: a subscriber that found nothing for a while looks for a restarted
+        // publisher, which takes a while itself.
+        self.idle()?;
         let fresh = self.objects_sub.take_newest(&mut self.objects)?;
         // A bridge of another release: its states are dropped (and counted) however they come.
         let subs = [self.joints_sub.rejected_version(), self.bases_sub.rejected_version(), self.objects_sub.rejected_version()];
@@ -437,7 +440,6 @@ impl PlannerLoop {
         self.stats.foreign_version = subs.into_iter().max().unwrap_or(0);
         if !fresh {
             self.count_invalid();
-            self.idle()?;
             return Ok(false);
         }
         let start = monotonic_ns();

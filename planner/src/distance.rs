@@ -54,11 +54,12 @@ impl Obstacle {
     }
 }
 
-/// What does not move in a scene: the table, then the scene's obstacles (`[[scene.obstacles]]`).
+/// What does not move in a scene: the table, then the scene's obstacles (`[[scene.obstacles]]`),
+/// then the camera's body (`scene.camera.body_size_m`).
 pub fn fixed_obstacles(c: &preshape_config::Config) -> Vec<Obstacle> {
     let t = &c.scene.table;
     std::iter::once(Obstacle::new(&Vector3::from(t.size_m), &t.center_pose()))
-        .chain(c.scene.obstacles.iter().map(|o| Obstacle::new(&Vector3::from(o.size_m), &o.pose(t))))
+        .chain(c.scene.fixed_boxes().iter().map(|(size, pose)| Obstacle::new(size, pose)))
         .collect()
 }
 

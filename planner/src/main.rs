@@ -85,7 +85,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
         tracing::error!(%why, "the configured task cannot be done: holding the hands");
     }
     planner.start()?;
-    let timeout = Duration::from_nanos(2 * setup.period_ns());
+    // One period: a state is due every period, and a bridge whose process exited is held for
+    // at the first wait that times out.
+    let timeout = Duration::from_nanos(setup.period_ns());
     let started = Instant::now();
     let deadline = args.timeout_s.map(Duration::from_secs_f64);
     let (mut alive, mut reached, mut have_state) = (false, false, false);

@@ -533,7 +533,12 @@ impl Task {
                 for k in 0..2 {
                     let mut goal = homes[k];
                     match stage[k] {
-                        0 => goal = Isometry3::from_parts(Translation3::new(bases[k].translation.x, bases[k].translation.y, high), bases[k].rotation),
+                        0 => {
+                            goal = Isometry3::from_parts(
+                                Translation3::new(bases[k].translation.x, bases[k].translation.y, high),
+                                bases[k].rotation,
+                            )
+                        }
                         1 => goal.translation.z = high,
                         _ => {}
                     }
@@ -547,7 +552,8 @@ impl Task {
                     drive(k, &bases[k], &self.setup.hands[k].open(), cmd);
                 }
                 let home = (0..2).all(|k| {
-                    stage[k] == 2 && measured(k).is_some_and(|m| (m.translation.vector - homes[k].translation.vector).norm() <= 2.0 * HOME_NEAR_M)
+                    stage[k] == 2
+                        && measured(k).is_some_and(|m| (m.translation.vector - homes[k].translation.vector).norm() <= 2.0 * HOME_NEAR_M)
                 });
                 if !home && t <= HOME_S {
                     return Ok(Some(PutDown::Home { bases, stage, violation, t: t + dt }));

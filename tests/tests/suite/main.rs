@@ -4,6 +4,7 @@
 
 mod alloc;
 mod conformance;
+mod fault_matrix;
 mod field;
 mod fixtures;
 mod fuzz_wire;
