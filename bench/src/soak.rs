@@ -113,7 +113,7 @@ struct Totals {
 
 fn main() -> Result<()> {
     let a = Args::parse();
-    if !(a.duration_s > 0.0) {
+    if !a.duration_s.is_finite() || a.duration_s <= 0.0 {
         bail!("--duration-s must be positive (got {})", a.duration_s);
     }
     if a.mode != "task" && a.mode != "reach" {

@@ -432,7 +432,7 @@ impl Config {
             return Err(c.fail(
                 "scene.camera.body_size_m",
                 format!("{:?}", cam.body_size_m),
-                &format!("has edge {e}: each edge must be 0 to 2 m"),
+                format!("has edge {e}: each edge must be 0 to 2 m"),
             ));
         }
         c.positive("planner.grasp_torque_nm", self.planner.grasp_torque_nm)?;

@@ -357,16 +357,16 @@ mod tests {
         let mut js = JointStates::default();
         js.hands[1].valid = 1;
         js.hands[1].position_rad[3] = f64::NAN;
-        assert_eq!(js.check().unwrap_err().to_string(), "hands[1].position_rad[3] = NaN: not finite");
+        assert_eq!(js.check().expect_err("a bad field").to_string(), "hands[1].position_rad[3] = NaN: not finite");
         let mut cmd = Command::default();
         cmd.hands[0].mode = 1;
         cmd.hands[0].base_target.orientation_xyzw = [0.0; 4];
         assert_eq!(
-            cmd.check().unwrap_err().to_string(),
+            cmd.check().expect_err("a bad field").to_string(),
             "hands[0].base_target.orientation_xyzw = 0: not a unit quaternion (its norm is the value)"
         );
         let mut bases = HandBasePoses::default();
         bases.kind[1] = 7;
-        assert_eq!(bases.check().unwrap_err().to_string(), "kind[1] = 7: not a value this field takes");
+        assert_eq!(bases.check().expect_err("a bad field").to_string(), "kind[1] = 7: not a value this field takes");
     }
 }

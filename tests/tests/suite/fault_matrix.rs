@@ -183,7 +183,6 @@ fn matrix(kill_bridge: bool) {
     let (_dir, config) = config_with(&[("max_restarts = 3", "max_restarts = 12")]);
     let config = config.to_str().expect("utf-8").to_owned();
     let setup = Setup::load(&config).expect("config");
-    let period_ns = setup.period_ns();
     let rec = Recorder::start(&domain);
     let mut pair = Pair::start(&config, &domain);
     let mut outcomes: Vec<Outcome> = Vec::new();
