@@ -177,11 +177,10 @@ fn main() -> Result<()> {
             if started.elapsed() >= next_report {
                 next_report += Duration::from_secs_f64(a.report_every_s);
                 println!(
-                    "  {:>6.0} s  round {}: bridge cycles {} overruns {} missed commands {} | planner cycles {} overruns {} missed states {}",
+                    "  {:>6.0} s  round {}: bridge cycles {} missed commands {} | planner cycles {} overruns {} missed states {}",
                     started.elapsed().as_secs_f64(),
                     t.rounds + 1,
                     bhb.cycles,
-                    bhb.overruns,
                     bhb.missed,
                     phb.cycles,
                     phb.overruns,
