@@ -483,23 +483,20 @@ impl PlannerLoop {
     }
 
     /// Counts the states dropped for a field out of its domain (the last one's finding is
-    /// kept); whether any was since the last count.
-    fn count_invalid(&mut self) -> bool {
+    /// kept).
+    fn count_invalid(&mut self) {
         let subs = [
             (self.joints_sub.invalid(), self.joints_sub.last_invalid()),
             (self.bases_sub.invalid(), self.bases_sub.last_invalid()),
             (self.objects_sub.invalid(), self.objects_sub.last_invalid()),
         ];
-        let mut grew = false;
         for (k, (n, last)) in subs.into_iter().enumerate() {
             if n != self.invalid_seen[k] {
                 self.invalid_seen[k] = n;
                 self.stats.last_invalid = last;
-                grew = true;
             }
         }
         self.stats.invalid_states = self.invalid_seen.iter().sum();
-        grew
     }
 
     /// This tick of the loop's mode: writes the command of both hands, reports progress, stage
