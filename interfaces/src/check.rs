@@ -226,12 +226,17 @@ impl Check for HandJointState {
     }
 }
 
+/// Each hand's check, its finding put under `hands[h].`.
+fn each_hand<H: Check>(hands: &[H]) -> Result<(), Invalid> {
+    for (h, hand) in hands.iter().enumerate() {
+        hand.check().map_err(|e| e.under_hand(h))?;
+    }
+    Ok(())
+}
+
 impl Check for JointStates {
     fn check(&self) -> Result<(), Invalid> {
-        for (h, hand) in self.hands.iter().enumerate() {
-            hand.check().map_err(|e| e.under("hands", h))?;
-        }
-        Ok(())
+        each_hand(&self.hands)
     }
 }
 
@@ -240,9 +245,8 @@ impl Check for HandBasePoses {
         for h in 0..self.poses.len() {
             pose("position_m[]", "orientation_xyzw", &self.poses[h]).map_err(|e| e.under("poses", h))?;
             twist("linear_m_s[]", "angular_rad_s[]", &self.twists[h]).map_err(|e| e.under("twists", h))?;
-            if one_of("kind[]", self.kind[h], &[BaseKind::Floating as u32, BaseKind::ArmFlange as u32]).is_err() {
-                return Err(Invalid::new("kind[]", [h as u16, 0], f64::from(self.kind[h]), Problem::Unknown));
-            }
+            one_of("kind[]", self.kind[h], &[BaseKind::Floating as u32, BaseKind::ArmFlange as u32])
+                .map_err(|e| Invalid { index: [h as u16, 0], ..e })?;
         }
         Ok(())
     }
@@ -301,10 +305,7 @@ impl Check for HandCommand {
 
 impl Check for Command {
     fn check(&self) -> Result<(), Invalid> {
-        for (h, hand) in self.hands.iter().enumerate() {
-            hand.check().map_err(|e| e.under("hands", h))?;
-        }
-        Ok(())
+        each_hand(&self.hands)
     }
 }
 
