@@ -433,11 +433,7 @@ impl Task {
                 let base = measured(hand).ok_or("the holding hand's base pose is not a pose")?;
                 let other = measured(1 - hand).ok_or("the other hand's base pose is not a pose")?;
                 // The other hand opens and backs off 10 cm from the box, out of the way down.
-                let box_at =
-                    preshape_model::wire::iso_from_pose(&obs.objects.box_pose).map_or(base.translation.vector, |b| b.translation.vector);
-                let mut away = other.translation.vector - box_at;
-                away.z = 0.0;
-                let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::x);
+                let away = level_away(&other.translation.vector, &box_at_or(obs, &base.translation.vector));
                 hold(cmd);
                 PutDown::Clear { hand, base, q: obs.joints.hands[hand].position_rad, other, away, t: 0.0 }
             }
@@ -458,8 +454,7 @@ impl Task {
                 // Above where the configuration placed the box (clear of the scene's obstacles
                 // by the configuration's own check), at the height it has.
                 let [x, y] = self.setup.config.scene.box_.position_xy_m;
-                let at =
-                    preshape_model::wire::iso_from_pose(&obs.objects.box_pose).map_or(base.translation.vector, |b| b.translation.vector);
+                let at = box_at_or(obs, &base.translation.vector);
                 let mut to = Vector3::new(x - at.x, y - at.y, 0.0);
                 if to.norm() <= 0.005 || t > PUT_DOWN_S {
                     PutDown::Lower { hand, base, q, other, t: 0.0 }
@@ -496,11 +491,7 @@ impl Task {
                 } else if self.box_above_table(obs) <= PUT_DOWN_M {
                     PutDown::Rise { hand, base, t: 0.0 }
                 } else {
-                    let box_at = preshape_model::wire::iso_from_pose(&obs.objects.box_pose)
-                        .map_or(base.translation.vector, |b| b.translation.vector);
-                    let mut away = base.translation.vector - box_at;
-                    away.z = 0.0;
-                    let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::x);
+                    let away = level_away(&base.translation.vector, &box_at_or(obs, &base.translation.vector));
                     PutDown::Slide { hand, base, away, t: 0.0 }
                 }
             }
@@ -617,6 +608,18 @@ impl Task {
         self.planned_box = pose;
         Ok(())
     }
+}
+
+/// Where the camera sees the box, or `fallback` when its pose is not a pose.
+fn box_at_or(obs: &Observed<'_>, fallback: &Vector3<f64>) -> Vector3<f64> {
+    preshape_model::wire::iso_from_pose(&obs.objects.box_pose).map_or(*fallback, |b| b.translation.vector)
+}
+
+/// The level unit direction from `from_box` toward `to`; +x when `to` is straight above or below.
+fn level_away(to: &Vector3<f64>, from_box: &Vector3<f64>) -> Vector3<f64> {
+    let mut away = to - from_box;
+    away.z = 0.0;
+    away.try_normalize(1e-9).unwrap_or_else(Vector3::x)
 }
 
 /// Both hands hold where they are.
