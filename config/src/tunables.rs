@@ -253,6 +253,16 @@ pub struct SequencerOptions {
     /// After a violation both hands hold this long (and the bridge's states must run on
     /// unbroken for it) before the task is planned again from what is observed, s.
     pub recovery_hold_s: f64,
+    /// The regrasp plan of the planning thread takes effect this long after it was asked for
+    /// (in state time), s: a plan that is ready sooner waits for it, so the tick it lands on, and
+    /// with it the whole run, follows from the states alone (replay depends on it). A plan
+    /// later than this takes effect when it comes (counted as late).
+    pub plan_budget_s: f64,
+    /// Wait for a plan not yet there when its budget is up, instead of going on without it:
+    /// what a replay needs to reproduce a run whose plans came in time; a robot never waits
+    /// (set by `preshape-planner --replay`, not a key).
+    #[serde(skip)]
+    pub wait_for_plans: bool,
     /// `[planner.sequencer.timeouts]`: the longest each step may take.
     pub timeouts: StepTimeouts,
 }
@@ -276,6 +286,8 @@ impl Default for SequencerOptions {
             max_lead_rad: 0.1,
             max_restarts: 3,
             recovery_hold_s: 0.3,
+            plan_budget_s: 0.05,
+            wait_for_plans: false,
             timeouts: StepTimeouts::default(),
         }
     }

@@ -237,6 +237,7 @@ impl Check<'_> {
             ("max_lead_m", q.max_lead_m),
             ("max_lead_rad", q.max_lead_rad),
             ("recovery_hold_s", q.recovery_hold_s),
+            ("plan_budget_s", q.plan_budget_s),
         ] {
             self.positive(&format!("planner.sequencer.{key}"), v)?;
         }

@@ -45,6 +45,13 @@ struct Args {
     /// bridge built with the feature `preshape-bridge/mujoco`).
     #[arg(long, value_enum)]
     backend: Option<preshape_config::BackendKind>,
+    /// Record the run to this MCAP file (`preshape-view --record`, started before the daemons
+    /// and stopped after them): open it in Foxglove, or replay it with `preshape-replay`.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// With `--record`: only the wire's messages (the smallest file that replays).
+    #[arg(long, requires = "record")]
+    record_wire_only: bool,
 }
 
 fn sibling(name: &str) -> anyhow::Result<PathBuf> {
@@ -72,6 +79,27 @@ fn spawn(bin: &Path, label: &'static str, args: &[String]) -> anyhow::Result<(Ch
     let out = child.stdout.take().context("stdout of the child")?;
     let reader = std::thread::spawn(move || BufReader::new(out).lines().map_while(Result::ok).collect::<Vec<_>>().join("\n"));
     Ok((child, reader))
+}
+
+/// The recorder (`preshape-view`): stopped with SIGTERM (its file finalised) however the demo
+/// ends, also on an early error.
+struct Recorder(Option<(Child, std::thread::JoinHandle<String>)>);
+
+impl Recorder {
+    fn stop(&mut self) -> anyhow::Result<(std::process::ExitStatus, String)> {
+        let (mut child, out) = self.0.take().context("the recorder was stopped already")?;
+        terminate(&child);
+        let code = child.wait()?;
+        Ok((code, out.join().unwrap_or_default()))
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if self.0.is_some() {
+            let _ = self.stop();
+        }
+    }
 }
 
 fn terminate(child: &Child) {
@@ -118,6 +146,29 @@ fn run() -> anyhow::Result<()> {
         preshape_config::BackendKind::Sah => "SAH hands",
     };
     println!("preshape demo: bridge ({backend_text}) and planner at {} Hz in iceoryx2 domain {domain}", setup.config.r#loop.rate_hz);
+    // The recorder first, so that it sees the daemons' first messages.
+    let viewer = match &args.record {
+        Some(file) => {
+            let mut view_args = vec![
+                "--config".into(),
+                args.config.display().to_string(),
+                "--domain".into(),
+                domain.clone(),
+                "--record".into(),
+                file.display().to_string(),
+                "--meta".into(),
+                format!("planner_mode={}", if args.task { "task" } else { "reach" }),
+            ];
+            if args.record_wire_only {
+                view_args.extend(["--topics".into(), "wire".into()]);
+            }
+            let (child, out) = spawn(&sibling("preshape-view")?, "view", &view_args)?;
+            // Its subscribers are open once it says it runs; a moment is enough.
+            std::thread::sleep(Duration::from_millis(300));
+            Some(Recorder(Some((child, out))))
+        }
+        None => None,
+    };
     let common =
         vec!["--config".into(), args.config.display().to_string(), "--domain".into(), domain.clone(), "--wake".into(), args.wake.clone()];
     let mut bridge_args = common.clone();
@@ -219,6 +270,16 @@ fn run() -> anyhow::Result<()> {
     let bridge_exit = bridge.wait()?;
     let (bo, po) = (bridge_out.join().unwrap_or_default(), planner_out.join().unwrap_or_default());
     println!("{po}\n{bo}");
+    if let Some(mut recorder) = viewer {
+        let (code, out) = recorder.stop()?;
+        println!("{out}");
+        if !code.success() {
+            bail!("the recorder failed ({code})");
+        }
+        if let Some(f) = &args.record {
+            println!("recording: {}", f.display());
+        }
+    }
     let moved = first_box.map_or(0.0, |p| {
         let q = ob.box_pose.position_m;
         ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt()

@@ -249,6 +249,7 @@ impl Endpoint {
             invalid: 0,
             last_invalid: None,
             received: 0,
+            history: false,
         };
         s.search(monotonic_ns());
         Ok(s)
@@ -388,6 +389,9 @@ pub struct Subscriber<T: Message> {
     invalid: u64,
     last_invalid: Option<Invalid>,
     received: u64,
+    /// On its first read of a publisher, take every message the ring still holds, not only the
+    /// newest (see [`Subscriber::with_history`]).
+    history: bool,
 }
 
 impl<T: Message> Debug for Subscriber<T> {
@@ -426,6 +430,14 @@ impl<T: Message> Subscriber<T> {
             self.last_seq = None;
             self.last_news_ns = now_ns;
         }
+    }
+
+    /// A recorder's subscriber: on its first read of a publisher (and of a restarted one) it
+    /// takes every message the ring still holds, oldest first, instead of only the newest, so a
+    /// recording started before the daemons has their first messages.
+    pub fn with_history(mut self) -> Self {
+        self.history = true;
+        self
     }
 
     /// The generation of the publisher followed, once found.
@@ -475,7 +487,9 @@ impl<T: Message> Subscriber<T> {
         let first = match self.last_seq {
             Some(last) if head == last => return false,
             Some(last) if head > last => last + 1,
-            // First read, or a restarted publisher: only the newest counts.
+            // First read, or a restarted publisher: only the newest counts (a recorder's
+            // subscriber takes what the ring still holds).
+            _ if self.history => head.saturating_sub(ring - 1).max(1),
             _ => head,
         };
         if head - first >= ring {

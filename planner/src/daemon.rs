@@ -294,6 +294,9 @@ pub struct PlannerLoop {
     /// The `seq` and the generation of the last tick's `state/joints`: a restarted bridge
     /// changes the one or numbers the other afresh.
     last_state_seq: u64,
+    /// The stamp of the last tick's `state/joints`, ns: the planner's time (see
+    /// [`PlannerLoop::state_dt_s`]).
+    last_state_stamp_ns: u64,
     last_generation: Option<usize>,
     endpoint: Endpoint,
 }
@@ -368,6 +371,7 @@ impl PlannerLoop {
             stats: PlannerStats::default(),
             present: [false; HANDS],
             last_state_seq: 0,
+            last_state_stamp_ns: 0,
             last_generation: None,
             endpoint,
         })
@@ -502,7 +506,7 @@ impl PlannerLoop {
     /// This tick of the loop's mode: writes the command of both hands, reports progress, stage
     /// and flags.
     fn run_mode(&mut self, restarted: Option<(u64, u64)>) -> TickReport {
-        let dt = self.period_ns as f64 * 1e-9;
+        let dt = self.state_dt_s(restarted.is_some());
         match &mut self.mode {
             Mode::Reach => {
                 let progress = self.reach.update(&self.joints, &self.bases, &mut self.cmd);
@@ -628,6 +632,18 @@ impl PlannerLoop {
         s.lost_hands = (0..HANDS).filter(|&h| self.stats.lost[h]).map(|h| 1 << h).sum();
         self.status_pub.send(&self.status)?;
         Ok(())
+    }
+
+    /// The time since the last tick's state, s, from the states' own stamps (not the planner's
+    /// clock: a run is a function of its states, and a replay reproduces it): one period on the
+    /// first state, after a restart or when the stamps do not advance; at most four periods
+    /// (after a gap the hands do not jump).
+    fn state_dt_s(&mut self, restarted: bool) -> f64 {
+        let stamp = self.joints.header.stamp_ns;
+        let last = core::mem::replace(&mut self.last_state_stamp_ns, stamp);
+        let period = self.period_ns;
+        let dt_ns = if last == 0 || restarted || stamp <= last { period } else { (stamp - last).min(4 * period) };
+        dt_ns as f64 * 1e-9
     }
 
     /// Whether this tick's states come from another bridge than the last tick's (a restart: a

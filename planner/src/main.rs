@@ -29,6 +29,10 @@ struct Args {
     /// Give up (status 1) when not done after this many seconds.
     #[arg(long)]
     timeout_s: Option<f64>,
+    /// Answer states played back from a recording (`preshape-replay`): a regrasp plan not ready
+    /// at its budget (`planner.sequencer.plan_budget_s`) is waited for. Never on a robot.
+    #[arg(long)]
+    replay: bool,
 }
 
 fn main() -> ExitCode {
@@ -68,6 +72,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     if let Some(m) = args.mode {
         setup.config.planner.mode = m;
     }
+    setup.config.planner.sequencer.wait_for_plans = args.replay;
     let wake = setup.config.r#loop.wake.into();
     let shutdown = Shutdown::install().context("installing the SIGTERM/SIGINT handlers")?;
     let endpoint = Endpoint::new(&setup.config.transport.domain, "preshape-planner")?;
@@ -216,7 +221,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let s = planner.stats();
     let st = planner.status();
     println!(
-        "planner summary: ticks={} missed_states={} overruns={} max_compute_us={:.1} reached={} lost_hands={} foreign_layout={} invalid_states={} bridge_restarts={} task_restarts={} base_error_m=[{:.4}, {:.4}] joint_error_rad=[{:.4}, {:.4}] min_distance_m=[{}]",
+        "planner summary: ticks={} missed_states={} overruns={} max_compute_us={:.1} reached={} lost_hands={} foreign_layout={} invalid_states={} bridge_restarts={} task_restarts={} late_plans={} base_error_m=[{:.4}, {:.4}] joint_error_rad=[{:.4}, {:.4}] min_distance_m=[{}]",
         s.ticks,
         s.missed_states,
         s.overruns,
@@ -227,6 +232,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         s.invalid_states,
         s.bridge_restarts,
         planner.task_recovery().map_or(0, |t| t.restarts()),
+        planner.task().map_or(0, |t| t.late_plans()),
         st.base_error_m[0],
         st.base_error_m[1],
         st.joint_error_rad[0],

@@ -255,8 +255,8 @@ enum State {
         search: CameraSearch,
         /// How many of the search's views have been raised clear of what lies below.
         views_raised: usize,
-        /// A regrasp plan was asked for and has not come yet.
-        awaiting_plan: bool,
+        /// A regrasp plan was asked for and has not taken effect yet: how long ago, s.
+        awaiting_plan: Option<f64>,
     },
     /// Step 3: the left hand's motion to its grasp, kept on the box as it moves.
     Regrasp,
@@ -344,6 +344,9 @@ pub struct Sequencer {
     models: [HandModel; HANDS],
     /// Makes the regrasp plan after the search, off the control thread.
     worker: PlanningWorker,
+    /// Regrasp plans that took effect after their budget (`plan_budget_s`): a run with one does
+    /// not replay exactly.
+    late_plans: u32,
     options: SequencerOptions,
     /// The senses: every decision on contact, holding and the opening reads its estimate.
     estimator: Estimator,
@@ -468,6 +471,7 @@ impl Sequencer {
             q: [models[0].open(), models[1].open()],
             models,
             worker: PlanningWorker::start(procedure, scene, planner).map_err(TaskError::Worker)?,
+            late_plans: 0,
             options,
             state: State::Grasp,
             step_s: 0.0,
@@ -645,6 +649,11 @@ impl Sequencer {
         self.estimator.update(&obs.joints.hands, &obs.bases.poses, obs.objects, fixed)
     }
 
+    /// Regrasp plans that took effect later than their budget (`plan_budget_s`).
+    pub fn late_plans(&self) -> u32 {
+        self.late_plans
+    }
+
     /// Both hands' collision boxes where they were last measured.
     pub fn hand_shapes(&self) -> &[HandShapes; HANDS] {
         &self.shapes
@@ -719,14 +728,14 @@ impl Sequencer {
             let camera = Point3::from(self.camera);
             let search = CameraSearch::new(self.base[RIGHT], w.box_pose, &w.box_size, &camera, self.search_options);
             self.active[RIGHT] = false;
-            return self.enter(State::Search { search, views_raised: 0, awaiting_plan: false });
+            return self.enter(State::Search { search, views_raised: 0, awaiting_plan: None });
         }
         State::Grasp
     }
 
     /// Step 2: the views raised clear of what lies below (one a tick), the search, then the
     /// regrasp plan from the planning thread; on to the regrasp once it comes.
-    fn search(&mut self, mut search: CameraSearch, mut views_raised: usize, mut awaiting_plan: bool, w: &World<'_>) -> State {
+    fn search(&mut self, mut search: CameraSearch, mut views_raised: usize, mut awaiting_plan: Option<f64>, w: &World<'_>) -> State {
         let dt = w.dt;
         // The waiting left hand backs off 15 cm from the box (horizontally), out of the way of the
         // box the right hand lifts and turns.
@@ -744,10 +753,22 @@ impl Sequencer {
             self.keep_view_above(&mut search, views_raised, &w.box_size, w.fixed);
             views_raised += 1;
         }
-        if awaiting_plan {
-            // The right hand holds the box where the camera saw the area until the planning
-            // thread answers.
-            match self.worker.poll() {
+        if let Some(waited_s) = awaiting_plan {
+            // The right hand holds the box where the camera saw the area until the plan takes
+            // effect: at its budget (in state time, so a replay lands it on the same tick), or
+            // when it comes, if later.
+            let waited_s = waited_s + dt;
+            awaiting_plan = Some(waited_s);
+            let budget = self.options.plan_budget_s;
+            let answer = match (waited_s + 1e-9 >= budget, self.options.wait_for_plans) {
+                (false, _) => None,
+                (true, false) => self.worker.poll(),
+                (true, true) => Some(self.worker.wait(std::time::Duration::from_secs(30))),
+            };
+            if answer.is_some() && waited_s > budget + dt {
+                self.late_plans += 1;
+            }
+            match answer {
                 Some(Ok(goal)) => return self.regrasp_planned(goal, w),
                 Some(Err(why)) => return self.fail(Step::Search, why),
                 None => {}
@@ -759,7 +780,7 @@ impl Sequencer {
                     self.found = Some(Face::from_index(f as u8));
                     self.worker.request(RegraspRequest { face: Face::from_index(f as u8), box_now: w.box_pose });
                     self.goal_box = w.box_pose;
-                    awaiting_plan = true;
+                    awaiting_plan = Some(0.0);
                 }
                 SearchPhase::NotFound => {
                     return self.fail(Step::Search, "the camera did not see the opening area on any face it was shown".to_owned());

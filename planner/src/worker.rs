@@ -81,6 +81,20 @@ impl PlanningWorker {
     pub fn poll(&self) -> Option<RegraspAnswer> {
         self.answers.pop()
     }
+
+    /// The answer, waiting for it (at most `limit`): replay only, never on a robot's tick.
+    pub fn wait(&self, limit: std::time::Duration) -> RegraspAnswer {
+        let until = std::time::Instant::now() + limit;
+        loop {
+            if let Some(a) = self.answers.pop() {
+                return a;
+            }
+            if std::time::Instant::now() >= until {
+                return Err(format!("the planning thread did not answer within {:.1} s", limit.as_secs_f64()));
+            }
+            std::thread::sleep(std::time::Duration::from_micros(100));
+        }
+    }
 }
 
 impl Drop for PlanningWorker {
