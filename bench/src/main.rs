@@ -6,7 +6,8 @@
 //!
 //! 1. the **control round trip**: a state published as the bridge does, the planner's tick, its
 //!    command back ([`control`]); the planner's compute time comes from its status message, so
-//!    the transport's share is known per sample;
+//!    the transport's share is known per sample; then the same with a `preshape-view` attached
+//!    (recording the run to MCAP and serving it to Foxglove), which is what a viewer costs the loop;
 //! 2. the **transport round trip** alone with the project's message types ([`pingpong`]);
 //! 3. the same payload over the **baselines**: raw iceoryx2 publish-subscribe, a Unix domain
 //!    socket and TCP on loopback;
@@ -298,18 +299,23 @@ fn run(mut a: RunArgs) -> Result<()> {
             println!("{:<22} {:<5} {}  lost {}", kind.name(), wake_name(wake), rt.summary.line(), rt.lost);
             report.round_trips.push(rt);
         }
-        let c = control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, plan.control_iterations, 0.0)?;
-        println!(
-            "{:<22} {:<5} {}  late {}, planner missed {}",
-            "control round trip",
-            wake_name(wake),
-            c.round_trip.line(),
-            c.late,
-            c.planner_missed_states
-        );
-        println!("{:<22} {:<5} {}", "  planner compute", wake_name(wake), c.compute.line());
-        println!("{:<22} {:<5} {}", "  transport share", wake_name(wake), c.transport_share.line());
-        report.control.push(c);
+        // The control round trip alone, then with a viewer recording and serving the run (its cost).
+        let recording = a.out.join(format!("viewer-{}.mcap", wake_name(wake)));
+        for viewer in [None, Some(recording.as_path())] {
+            let c = control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, plan.control_iterations, 0.0, viewer)?;
+            let name = if viewer.is_some() { "control, viewer on" } else { "control round trip" };
+            println!(
+                "{name:<22} {:<5} {}  late {}, planner missed {}",
+                wake_name(wake),
+                c.round_trip.line(),
+                c.late,
+                c.planner_missed_states
+            );
+            println!("{:<22} {:<5} {}", "  planner compute", wake_name(wake), c.compute.line());
+            println!("{:<22} {:<5} {}", "  transport share", wake_name(wake), c.transport_share.line());
+            report.control.push(c);
+        }
+        let _ = std::fs::remove_file(&recording);
     }
     for &hz in &a.rates {
         for &wake in a.wake.modes() {
@@ -330,7 +336,7 @@ fn run(mut a: RunArgs) -> Result<()> {
     if a.soak_seconds > 0.0 {
         let wake = a.wake.modes()[0];
         let n = (a.soak_seconds * 1000.0) as u64;
-        let c = control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, n, a.soak_seconds)?;
+        let c = control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, n, a.soak_seconds, None)?;
         let soak = SoakResult::of(&c, a.soak_seconds);
         println!(
             "soak {:.0} s at 1 kHz ({}): {} lost, {} deadline misses ({:.4}%)",
@@ -459,7 +465,9 @@ fn transport_round_trip(exe: &Path, domain: &str, kind: Kind, wake: WakeMode, pl
 }
 
 /// The control round trip through a `preshape-planner` process, paced at the configured rate;
-/// with `soak_s > 0` also counts the cycles whose command did not come back within the period.
+/// with `soak_s > 0` also counts the cycles whose command did not come back within the period;
+/// with `viewer`, a `preshape-view` reads the wire meanwhile, recording to that file and serving
+/// Foxglove on a free loopback port (unpinned: it shares the cores as a user's would).
 #[allow(clippy::too_many_arguments)]
 fn control_round_trip(
     planner: &Path,
@@ -471,8 +479,16 @@ fn control_round_trip(
     fifo: Option<i32>,
     n: u64,
     soak_s: f64,
+    viewer: Option<&Path>,
 ) -> Result<ControlResult> {
-    let domain = format!("{domain}-control-{}{}", wake_name(wake), if soak_s > 0.0 { "-soak" } else { "" });
+    let tag = if soak_s > 0.0 {
+        "-soak"
+    } else if viewer.is_some() {
+        "-viewer"
+    } else {
+        ""
+    };
+    let domain = format!("{domain}-control-{}{tag}", wake_name(wake));
     let mut args = vec![
         "--config".to_owned(),
         config.to_string_lossy().into_owned(),
@@ -487,6 +503,26 @@ fn control_round_trip(
         args.extend(["--fifo".to_owned(), p.to_string()]);
     }
     let mut peer = Peer::spawn(planner, &args, &format!("preshape-planner ({})", wake_name(wake)))?;
+    let mut view = match viewer {
+        Some(file) => {
+            let program = planner.with_file_name("preshape-view");
+            if !program.exists() {
+                bail!("{} is missing: build it with `cargo build --release --bins`", program.display());
+            }
+            let view_args = [
+                "--config".to_owned(),
+                config.to_string_lossy().into_owned(),
+                "--domain".to_owned(),
+                domain.clone(),
+                "--record".to_owned(),
+                file.to_string_lossy().into_owned(),
+                "--serve".to_owned(),
+                "127.0.0.1:0".to_owned(),
+            ];
+            Some(Peer::spawn(&program, &view_args, "preshape-view")?)
+        }
+        None => None,
+    };
     let endpoint = Endpoint::new(&domain, "latency-bridge")?;
     let mut bridge = control::FakeBridge::new(&endpoint, setup, wake)?;
     let period = setup.period_ns();
@@ -501,6 +537,15 @@ fn control_round_trip(
             bail!("the planner did not answer a state within 10 s");
         }
         std::thread::sleep(Duration::from_millis(1));
+    }
+    if let Some(v) = &mut view {
+        // Until the view has its subscribers and its sinks (it reads what the ring holds).
+        let until = monotonic_ns() + 2_000_000_000;
+        while monotonic_ns() < until && viewer.is_some_and(|f| !f.exists()) {
+            v.check_alive()?;
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_millis(300));
     }
     let clock = Monotonic;
     let mut rate = Rate::new(period, clock.now_ns());
@@ -533,8 +578,12 @@ fn control_round_trip(
         }
     }
     peer.check_alive()?;
+    if let Some(v) = &mut view {
+        v.check_alive()?;
+    }
     Ok(ControlResult {
         wake: wake_name(wake),
+        viewer: viewer.is_some(),
         period_us: period as f64 / 1e3,
         round_trip: rt.summary(),
         compute: compute.summary(),

@@ -54,6 +54,8 @@ pub struct RoundTrip {
 #[derive(Debug, Clone, Serialize)]
 pub struct ControlResult {
     pub wake: &'static str,
+    /// Measured with a `preshape-view` attached (recording to MCAP and serving Foxglove).
+    pub viewer: bool,
     pub period_us: f64,
     pub round_trip: Summary,
     /// The planner's compute per tick (from its status).
@@ -217,7 +219,7 @@ impl Report {
                 }
             }
         }
-        for c in &self.control {
+        for c in self.control.iter().filter(|c| !c.viewer) {
             let spin = c.wake == "spin";
             let share = c.transport_share.p99_us;
             out.push(ratio(
@@ -238,6 +240,17 @@ impl Report {
                 "",
                 Some(("0", c.planner_missed_states == 0)),
             ));
+        }
+        // What a viewer costs the loop: the same measurement with `preshape-view` attached.
+        for with in self.control.iter().filter(|c| c.viewer) {
+            let Some(without) = self.control.iter().find(|c| !c.viewer && c.wake == with.wake) else { continue };
+            for (name, w, wo) in [
+                ("planner compute p99, viewer attached / without", with.compute.p99_us, without.compute.p99_us),
+                ("planner compute p50, viewer attached / without", with.compute.p50_us, without.compute.p50_us),
+                ("control round trip p99, viewer attached / without", with.round_trip.p99_us, without.round_trip.p99_us),
+            ] {
+                out.push(ratio(name.to_owned(), with.wake, w / wo, "x", None));
+            }
         }
         for l in &self.loops {
             let pct = l.miss_fraction * 100.0;
@@ -319,7 +332,11 @@ pub fn plot(report: &Report, path: &Path) -> Result<()> {
     for (area, wake) in panels.iter().zip(["spin", "event"]) {
         let mut curves: Vec<Curve<'_>> =
             report.round_trips.iter().filter(|r| r.wake == wake).map(|r| (r.transport.name().to_owned(), r.cdf.as_slice())).collect();
-        curves.extend(report.control.iter().filter(|c| c.wake == wake).map(|c| ("control round trip".to_owned(), c.cdf.as_slice())));
+        curves.extend(
+            report.control.iter().filter(|c| c.wake == wake).map(|c| {
+                (if c.viewer { "control round trip, viewer attached" } else { "control round trip" }.to_owned(), c.cdf.as_slice())
+            }),
+        );
         panel(area, &format!("round trips, {wake}"), &curves)?;
     }
     let loops: Vec<Curve<'_>> = report.loops.iter().map(|l| (format!("{:.0} Hz {}", l.rate_hz, l.wake), l.cdf.as_slice())).collect();

@@ -49,6 +49,9 @@ struct Args {
     /// and stopped after them): open it in Foxglove, or replay it with `preshape-replay`.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Control rate of both daemons (and the recorder), overriding `loop.rate_hz`, Hz.
+    #[arg(long)]
+    rate_hz: Option<f64>,
     /// With `--record`: only the wire's messages (the smallest file that replays).
     #[arg(long, requires = "record")]
     record_wire_only: bool,
@@ -159,6 +162,9 @@ fn run() -> anyhow::Result<()> {
                 "--meta".into(),
                 format!("planner_mode={}", if args.task { "task" } else { "reach" }),
             ];
+            if let Some(r) = args.rate_hz {
+                view_args.extend(["--rate-hz".into(), r.to_string()]);
+            }
             if args.record_wire_only {
                 view_args.extend(["--topics".into(), "wire".into()]);
             }
@@ -171,6 +177,10 @@ fn run() -> anyhow::Result<()> {
     };
     let common =
         vec!["--config".into(), args.config.display().to_string(), "--domain".into(), domain.clone(), "--wake".into(), args.wake.clone()];
+    let mut common = common;
+    if let Some(r) = args.rate_hz {
+        common.extend(["--rate-hz".into(), r.to_string()]);
+    }
     let mut bridge_args = common.clone();
     bridge_args.extend(["--backend".into(), backend.name().into()]);
     let (mut bridge, bridge_out) = spawn(&sibling("preshape-bridge")?, "bridge", &bridge_args)?;

@@ -4,8 +4,10 @@
 //!   planner's status) over time for both hands, with the contacts the bridge reported and the steps.
 //! - `joints.png`: the joint angles of both hands over time, with the steps.
 //! - `timeline.png`: the steps as bars over time.
-//! - `scenes.png`: hands, box, opening area and table at the end of each step, seen from the side
-//!   (x-z) and from the top (x-y), in the spirit of the paper's Fig. 6.
+//! - `scenes.png`: hands, box, opening area, table, obstacles and the camera's body at the end of
+//!   each step, seen from the side (x-z) and from the top (x-y), in the spirit of the paper's Fig. 6;
+//!   the camera is marked where it is, or by an arrow at the edge with its coordinates when showing
+//!   it would shrink the rest too much.
 
 use std::path::{Path, PathBuf};
 
@@ -229,6 +231,10 @@ type Drawn = (Vec<(f64, f64)>, RGBColor, f64);
 fn bodies(setup: &Setup, s: &Sample, shapes: &mut [HandShapes; HANDS], ax: (usize, usize)) -> Vec<Drawn> {
     let c = &setup.config.scene;
     let mut out = vec![(outline(&c.table.center_pose(), &(Vector3::from(c.table.size_m) / 2.0), ax), RGBColor(215, 215, 205), 1.0)];
+    // The obstacles and the camera's body: the fixed boxes the hands keep clear of.
+    for (size, pose) in c.fixed_boxes() {
+        out.push((outline(&pose, &(size / 2.0), ax), RGBColor(120, 110, 140), 0.8));
+    }
     out.push((outline(&s.box_pose, &(Vector3::from(s.box_size_m) / 2.0), ax), RGBColor(190, 140, 80), 0.75));
     for h in 0..HANDS {
         let model = &setup.hands[h];
@@ -285,7 +291,19 @@ fn scenes(path: &Path, setup: &Setup, samples: &[Sample], timeline: &[Span]) -> 
             hi = hi.sup(&p);
         }
     }
-    let (lo, hi) = (lo - Vector3::repeat(0.15), hi + Vector3::repeat(0.15));
+    let (mut lo, mut hi) = (lo - Vector3::repeat(0.15), hi + Vector3::repeat(0.15));
+    // The obstacles are in every view; the camera too, unless that would more than double the
+    // view (then it is marked at the edge, with its coordinates).
+    for (size, pose) in setup.config.scene.fixed_boxes() {
+        let (c, r) = (pose.translation.vector, size / 2.0);
+        lo = lo.inf(&(c - r));
+        hi = hi.sup(&(c + r));
+    }
+    let cam = Vector3::from(setup.config.scene.camera.position_m);
+    let (with_lo, with_hi) = (lo.inf(&(cam - Vector3::repeat(0.05))), hi.sup(&(cam + Vector3::repeat(0.05))));
+    if (with_hi - with_lo).max() <= 2.0 * (hi - lo).max() {
+        (lo, hi) = (with_lo, with_hi);
+    }
     let cells = root.split_evenly((shots.len(), 2));
     for (i, (n, s)) in shots.iter().enumerate() {
         let name = Step::from_index(*n).map_or("", |st| st.name());
@@ -342,8 +360,63 @@ fn view(
         chart.draw_series(std::iter::once(PathElement::new(closed, BLACK.mix(0.5)))).map_err(pe)?;
     }
     let cam = setup.config.scene.camera.position_m;
-    chart.draw_series(std::iter::once(Cross::new((cam[ax.0], cam[ax.1]), 6, BLACK.stroke_width(2)))).map_err(pe)?;
+    match camera_mark((cam[ax.0], cam[ax.1]), x, y) {
+        Mark::Inside(p) => {
+            chart.draw_series(std::iter::once(Cross::new(p, 6, BLACK.stroke_width(2)))).map_err(pe)?;
+            chart.draw_series(std::iter::once(Text::new("camera", p, ("sans-serif", 11)))).map_err(pe)?;
+        }
+        Mark::Edge { tip, tail } => {
+            let style = BLACK.stroke_width(2);
+            chart.draw_series(std::iter::once(PathElement::new(vec![tail, tip], style))).map_err(pe)?;
+            // The arrow's head: two strokes back from the tip at +-30 degrees.
+            let (dx, dy) = (tip.0 - tail.0, tip.1 - tail.1);
+            for a in [0.5f64, -0.5] {
+                let (c, s) = (a.cos(), a.sin());
+                let back = (tip.0 - 0.4 * (dx * c - dy * s), tip.1 - 0.4 * (dx * s + dy * c));
+                chart.draw_series(std::iter::once(PathElement::new(vec![tip, back], style))).map_err(pe)?;
+            }
+            let label = format!("camera at ({:.2}, {:.2}, {:.2}) m", cam[0], cam[1], cam[2]);
+            let at = (tail.0 - 0.1 * (x.1 - x.0) * dx.signum().max(0.0), tail.1 + 0.03 * (y.1 - y.0));
+            chart.draw_series(std::iter::once(Text::new(label, at, ("sans-serif", 11)))).map_err(pe)?;
+        }
+    }
     Ok(())
+}
+
+/// Where a view marks the camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mark {
+    /// At its place, inside the view.
+    Inside((f64, f64)),
+    /// Outside the view: an arrow from `tail` to `tip` at the edge, pointing toward it.
+    Edge { tip: (f64, f64), tail: (f64, f64) },
+}
+
+/// The camera's mark in a view of ranges `x` and `y`: at `p` when inside, else an arrow at the edge
+/// on the line from the view's middle toward `p`.
+fn camera_mark(p: (f64, f64), x: (f64, f64), y: (f64, f64)) -> Mark {
+    let inside = |v: f64, r: (f64, f64)| v >= r.0 && v <= r.1;
+    if inside(p.0, x) && inside(p.1, y) {
+        return Mark::Inside(p);
+    }
+    let m = ((x.0 + x.1) / 2.0, (y.0 + y.1) / 2.0);
+    let d = (p.0 - m.0, p.1 - m.1);
+    // The largest fraction of d from the middle that stays 4 % inside both ranges.
+    let room = |dv: f64, lo: f64, hi: f64, mid: f64| {
+        let margin = 0.04 * (hi - lo);
+        if dv > 0.0 {
+            (hi - margin - mid) / dv
+        } else if dv < 0.0 {
+            (lo + margin - mid) / dv
+        } else {
+            f64::INFINITY
+        }
+    };
+    let f = room(d.0, x.0, x.1, m.0).min(room(d.1, y.0, y.1, m.1)).min(1.0);
+    let tip = (m.0 + f * d.0, m.1 + f * d.1);
+    let len = 0.1 * (x.1 - x.0).min(y.1 - y.0);
+    let n = d.0.hypot(d.1).max(f64::MIN_POSITIVE);
+    Mark::Edge { tip, tail: (tip.0 - len * d.0 / n, tip.1 - len * d.1 / n) }
 }
 
 #[cfg(test)]
@@ -397,6 +470,18 @@ mod tests {
         assert_eq!(reach.len(), 2);
         assert!(write_all(&dir, &setup, &samples[..1], &timeline).is_err(), "one observation is not a run");
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_camera_outside_the_view_is_an_arrow_at_its_edge_pointing_at_it() {
+        let (x, y) = ((0.0, 1.0), (0.0, 0.5));
+        assert_eq!(camera_mark((0.3, 0.2), x, y), Mark::Inside((0.3, 0.2)));
+        let Mark::Edge { tip, tail } = camera_mark((3.0, 0.25), x, y) else { panic!("a far camera is not inside") };
+        // At the right edge (4 % in), at the camera's height, pointing right.
+        assert!((tip.0 - 0.96).abs() < 1e-12 && (tip.1 - 0.25).abs() < 1e-12, "{tip:?}");
+        assert!(tail.0 < tip.0 && (tail.1 - tip.1).abs() < 1e-12, "{tail:?}");
+        let Mark::Edge { tip, .. } = camera_mark((0.5, -4.0), x, y) else { panic!("below the view is not inside") };
+        assert!((tip.1 - 0.02).abs() < 1e-12 && (tip.0 - 0.5).abs() < 1e-12, "{tip:?}");
     }
 
     #[test]

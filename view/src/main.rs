@@ -38,6 +38,9 @@ struct Args {
     /// iceoryx2 domain, overriding `transport.domain`.
     #[arg(long)]
     domain: Option<String>,
+    /// The daemons' control rate, overriding `loop.rate_hz` (recorded for replay), Hz.
+    #[arg(long)]
+    rate_hz: Option<f64>,
     /// Write every message to this MCAP file (zstd chunks; replaced if it exists).
     #[arg(long)]
     record: Option<PathBuf>,
@@ -70,7 +73,7 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     let mut setup = Setup::load(&args.config)?;
-    setup.apply(&Overrides { domain: args.domain.clone(), ..Overrides::default() })?;
+    setup.apply(&Overrides { domain: args.domain.clone(), rate_hz: args.rate_hz, ..Overrides::default() })?;
     if args.record.is_none() && args.serve.is_none() {
         anyhow::bail!("nothing to do: give --record FILE.mcap, --serve [ADDR], or both");
     }

@@ -43,8 +43,18 @@ pub mod topics {
 }
 
 /// Names of the status flags, by bit, as `/plot/planner` and `/log` spell them.
-pub const FLAG_NAMES: [&str; 10] =
-    ["have_state", "target_reached", "peer_lost", "stale_state", "infeasible", "escaped_stall", "grasped", "task_failed", "hand_lost", "recovering"];
+pub const FLAG_NAMES: [&str; 10] = [
+    "have_state",
+    "target_reached",
+    "peer_lost",
+    "stale_state",
+    "infeasible",
+    "escaped_stall",
+    "grasped",
+    "task_failed",
+    "hand_lost",
+    "recovering",
+];
 
 /// What the view sends.
 #[derive(Debug, Clone, Copy)]
@@ -368,7 +378,8 @@ impl View {
             let bit = 1 << b;
             if (flags ^ old_flags) & bit != 0 && bit != status_flags::HAVE_STATE {
                 let raised = flags & bit != 0;
-                let bad = matches!(bit, status_flags::PEER_LOST | status_flags::TASK_FAILED | status_flags::HAND_LOST | status_flags::INFEASIBLE);
+                let bad =
+                    matches!(bit, status_flags::PEER_LOST | status_flags::TASK_FAILED | status_flags::HAND_LOST | status_flags::INFEASIBLE);
                 let level = if raised && bad { Level::Warning } else { Level::Info };
                 self.log_line(st.header.stamp_ns, level, "planner", format!("{n} {}", if raised { "raised" } else { "cleared" }));
             }
@@ -391,7 +402,8 @@ impl View {
             _ => "in an unknown state",
         };
         let restarted = before.is_some_and(|(pid, _)| pid != hb.pid);
-        let message = if restarted { format!("{who} restarted (pid {}): {state}", hb.pid) } else { format!("{who} (pid {}) {state}", hb.pid) };
+        let message =
+            if restarted { format!("{who} restarted (pid {}): {state}", hb.pid) } else { format!("{who} (pid {}) {state}", hb.pid) };
         let level = if restarted { Level::Warning } else { Level::Info };
         self.log_line(hb.header.stamp_ns, level, who, message);
     }
@@ -426,9 +438,7 @@ impl View {
                 .collect();
             self.distance.log_with_meta(serde_json::Value::from(distance).to_string().as_bytes(), meta);
             let joints: serde_json::Map<String, serde_json::Value> = (0..HANDS)
-                .map(|h| {
-                    (HAND_NAMES[h].to_owned(), json!({"position_rad": s.joints.hands[h].position_rad, "target_rad": s.targets[h]}))
-                })
+                .map(|h| (HAND_NAMES[h].to_owned(), json!({"position_rad": s.joints.hands[h].position_rad, "target_rad": s.targets[h]})))
                 .collect();
             self.plot_joints.log_with_meta(serde_json::Value::from(joints).to_string().as_bytes(), meta);
             let step = preshape_planner::sequencer::Step::from_index(st.task_step).map_or("", |s| s.name());

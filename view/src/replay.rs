@@ -137,7 +137,8 @@ impl Recording {
             .filter(|c| c.state_seq != 0)
             .filter_map(|c| {
                 let of_seq = cycles.get(&c.state_seq)?;
-                let cycle = of_seq.iter().filter(|k| k.joints.header.stamp_ns <= c.header.stamp_ns).max_by_key(|k| k.joints.header.stamp_ns)?;
+                let cycle =
+                    of_seq.iter().filter(|k| k.joints.header.stamp_ns <= c.header.stamp_ns).max_by_key(|k| k.joints.header.stamp_ns)?;
                 Some((*cycle, *c))
             })
             .collect();
@@ -212,13 +213,33 @@ pub fn compare(a: &Command, b: &Command, tol: &Tolerance) -> Option<(String, f64
         }
         let mut fields: Vec<(String, f64, f64, f64)> = Vec::with_capacity(64);
         for j in 0..JOINT_NAMES.len() {
-            fields.push((format!("{hand}.joint_position_rad[{}]", JOINT_NAMES[j]), x.joint_position_rad[j], y.joint_position_rad[j], tol.angle));
-            fields.push((format!("{hand}.joint_velocity_rad_s[{}]", JOINT_NAMES[j]), x.joint_velocity_rad_s[j], y.joint_velocity_rad_s[j], tol.angle));
+            fields.push((
+                format!("{hand}.joint_position_rad[{}]", JOINT_NAMES[j]),
+                x.joint_position_rad[j],
+                y.joint_position_rad[j],
+                tol.angle,
+            ));
+            fields.push((
+                format!("{hand}.joint_velocity_rad_s[{}]", JOINT_NAMES[j]),
+                x.joint_velocity_rad_s[j],
+                y.joint_velocity_rad_s[j],
+                tol.angle,
+            ));
         }
         for k in 0..3 {
-            fields.push((format!("{hand}.base_target.position_m[{k}]"), x.base_target.position_m[k], y.base_target.position_m[k], tol.length));
+            fields.push((
+                format!("{hand}.base_target.position_m[{k}]"),
+                x.base_target.position_m[k],
+                y.base_target.position_m[k],
+                tol.length,
+            ));
             fields.push((format!("{hand}.base_twist.linear_m_s[{k}]"), x.base_twist.linear_m_s[k], y.base_twist.linear_m_s[k], tol.length));
-            fields.push((format!("{hand}.base_twist.angular_rad_s[{k}]"), x.base_twist.angular_rad_s[k], y.base_twist.angular_rad_s[k], tol.angle));
+            fields.push((
+                format!("{hand}.base_twist.angular_rad_s[{k}]"),
+                x.base_twist.angular_rad_s[k],
+                y.base_twist.angular_rad_s[k],
+                tol.angle,
+            ));
         }
         // A quaternion and its negative are one rotation.
         let dot: f64 = (0..4).map(|k| x.base_target.orientation_xyzw[k] * y.base_target.orientation_xyzw[k]).sum();
@@ -280,6 +301,8 @@ pub struct ReplayOptions {
     pub config: PathBuf,
     /// The planner's mode (`--mode`), if not the configuration's.
     pub mode: Option<String>,
+    /// The control rate (`--rate-hz`), if not the configuration's.
+    pub rate_hz: Option<String>,
     /// A domain no one else uses.
     pub domain: String,
     pub tolerance: Tolerance,
@@ -306,9 +329,13 @@ pub fn replay(rec: &Recording, opts: &ReplayOptions) -> Result<Report, ReplayErr
     let ready = endpoint.notifier(services::STATE_READY)?;
     let mut heartbeat = endpoint.publisher::<Heartbeat>(services::HEARTBEAT_BRIDGE)?;
     let mut commands: Subscriber<Command> = endpoint.subscriber(services::COMMAND, Duration::from_millis(20))?;
-    let mut args = vec!["--config".to_owned(), opts.config.display().to_string(), "--domain".to_owned(), opts.domain.clone(), "--replay".to_owned()];
+    let mut args =
+        vec!["--config".to_owned(), opts.config.display().to_string(), "--domain".to_owned(), opts.domain.clone(), "--replay".to_owned()];
     if let Some(m) = &opts.mode {
         args.extend(["--mode".to_owned(), m.clone()]);
+    }
+    if let Some(r) = &opts.rate_hz {
+        args.extend(["--rate-hz".to_owned(), r.clone()]);
     }
     let child = std::process::Command::new(&opts.planner)
         .args(&args)
@@ -320,8 +347,15 @@ pub fn replay(rec: &Recording, opts: &ReplayOptions) -> Result<Report, ReplayErr
     let started = Instant::now();
     let t0 = rec.answered[0].0.joints.header.stamp_ns;
     let total = rec.answered.len();
-    let mut report =
-        Report { played: 0, diverged: 0, first: None, max_joint_diff_rad: 0.0, steps: Vec::new(), recorded_steps: steps_of(rec.answered.iter().map(|(_, c)| c)), took_s: 0.0 };
+    let mut report = Report {
+        played: 0,
+        diverged: 0,
+        first: None,
+        max_joint_diff_rad: 0.0,
+        steps: Vec::new(),
+        recorded_steps: steps_of(rec.answered.iter().map(|(_, c)| c)),
+        took_s: 0.0,
+    };
     let mut replayed_cmds: Vec<Command> = Vec::with_capacity(total);
     let mut cmd = Command::default();
     for (index, (cycle, recorded)) in rec.answered.iter().enumerate() {

@@ -109,6 +109,7 @@ fn run(args: &Args) -> anyhow::Result<bool> {
         planner,
         config: temp.0.clone(),
         mode,
+        rate_hz: rec.metadata.get("rate_hz").cloned(),
         domain: format!("preshape-replay-{}", std::process::id()),
         tolerance: Tolerance { angle: args.tolerance, length: args.tolerance, torque: args.tolerance },
         answer_timeout_s: args.answer_timeout_s,

@@ -51,15 +51,23 @@ fn the_harness_measures_everything_in_short_mode() {
             let p = &m["summary"];
             assert!(p["p50_us"].as_f64() <= p["p99_us"].as_f64() && p["p99_us"].as_f64() <= p["max_us"].as_f64());
         }
-        // The control round trip through the planner daemon: samples, compute and transport share.
-        let c = field(&r, "control").as_array().expect("control").iter().find(|c| c["wake"] == wake).expect("control round trip");
-        let n = count(&c["round_trip"]);
-        assert_eq!(n + c["late"].as_u64().expect("late"), 2000, "{wake}: every control cycle counted");
-        assert_eq!(c["cycles"].as_u64(), Some(2000), "{wake}: cycles");
-        assert!(c["planner_missed_states"].as_u64().is_some(), "{wake}: the planner's missed states recorded");
-        // How many came back within the period depends on the machine's load: not asserted.
-        assert!(n > 0, "{wake}: no control round trip came back within the period");
-        assert!(count(&c["compute"]) > 0 && count(&c["transport_share"]) > 0);
+        // The control round trip through the planner daemon, alone and with a viewer attached:
+        // samples, compute and transport share.
+        for viewer in [false, true] {
+            let c = field(&r, "control")
+                .as_array()
+                .expect("control")
+                .iter()
+                .find(|c| c["wake"] == wake && c["viewer"] == viewer)
+                .unwrap_or_else(|| panic!("no control round trip with {wake}, viewer {viewer}"));
+            let n = count(&c["round_trip"]);
+            assert_eq!(n + c["late"].as_u64().expect("late"), 2000, "{wake}: every control cycle counted");
+            assert_eq!(c["cycles"].as_u64(), Some(2000), "{wake}: cycles");
+            assert!(c["planner_missed_states"].as_u64().is_some(), "{wake}: the planner's missed states recorded");
+            // How many came back within the period depends on the machine's load: not asserted.
+            assert!(n > 0, "{wake}: no control round trip came back within the period");
+            assert!(count(&c["compute"]) > 0 && count(&c["transport_share"]) > 0);
+        }
     }
     // The fixed-rate loop at every default rate in both modes.
     let loops = field(&r, "loops").as_array().expect("loops");
@@ -76,6 +84,7 @@ fn the_harness_measures_everything_in_short_mode() {
         "project / raw iceoryx2 round trip, p99",
         "tcp loopback / project round trip, p99",
         "transport share of the control round trip, p99",
+        "planner compute p99, viewer attached / without",
     ] {
         assert!(ratios.iter().any(|x| x["name"] == name && x["value"].as_f64().is_some()), "ratio {name:?} missing");
         assert!(stdout.contains(name), "ratio {name:?} not printed");

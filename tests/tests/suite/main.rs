@@ -16,3 +16,4 @@ mod python;
 mod recovery;
 mod sah;
 mod systemd;
+mod view;
