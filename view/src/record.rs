@@ -75,8 +75,10 @@ impl Default for ViewOptions {
     }
 }
 
-/// One message read from the wire.
+/// One message read from the wire, by value (the wire's messages differ in size by a few hundred
+/// bytes; boxing them would cost an allocation per message for nothing).
 #[derive(Debug, Clone, Copy)]
+#[allow(clippy::large_enum_variant)]
 pub enum Item {
     Joints(JointStates),
     Bases(HandBasePoses),
@@ -145,13 +147,16 @@ impl Reader {
     }
 }
 
+/// The reader thread: what it lost, or why it stopped.
+pub type ReaderThread = std::thread::JoinHandle<Result<Losses, ViewError>>;
+
 /// Starts the reader thread on `domain`: it drains the wire every `period` into batches for
 /// `View::handle` until `stop` is set, then once more, and returns what it lost.
 pub fn spawn_reader(
     domain: String,
     period: Duration,
     stop: Arc<std::sync::atomic::AtomicBool>,
-) -> std::io::Result<(std::sync::mpsc::Receiver<Vec<Item>>, std::thread::JoinHandle<Result<Losses, ViewError>>)> {
+) -> std::io::Result<(std::sync::mpsc::Receiver<Vec<Item>>, ReaderThread)> {
     let (tx, rx) = std::sync::mpsc::channel();
     let thread = std::thread::Builder::new().name("preshape-view-reader".into()).spawn(move || {
         let endpoint = Endpoint::new(&domain, &format!("preshape-view-{}", std::process::id()))?;

@@ -212,19 +212,9 @@ pub fn compare(a: &Command, b: &Command, tol: &Tolerance) -> Option<(String, f64
             return Some((format!("{hand}.mode"), f64::from(x.mode), f64::from(y.mode)));
         }
         let mut fields: Vec<(String, f64, f64, f64)> = Vec::with_capacity(64);
-        for j in 0..JOINT_NAMES.len() {
-            fields.push((
-                format!("{hand}.joint_position_rad[{}]", JOINT_NAMES[j]),
-                x.joint_position_rad[j],
-                y.joint_position_rad[j],
-                tol.angle,
-            ));
-            fields.push((
-                format!("{hand}.joint_velocity_rad_s[{}]", JOINT_NAMES[j]),
-                x.joint_velocity_rad_s[j],
-                y.joint_velocity_rad_s[j],
-                tol.angle,
-            ));
+        for (j, name) in JOINT_NAMES.iter().enumerate() {
+            fields.push((format!("{hand}.joint_position_rad[{name}]"), x.joint_position_rad[j], y.joint_position_rad[j], tol.angle));
+            fields.push((format!("{hand}.joint_velocity_rad_s[{name}]"), x.joint_velocity_rad_s[j], y.joint_velocity_rad_s[j], tol.angle));
         }
         for k in 0..3 {
             fields.push((
@@ -337,7 +327,12 @@ pub fn replay(rec: &Recording, opts: &ReplayOptions) -> Result<Report, ReplayErr
     if let Some(r) = &opts.rate_hz {
         args.extend(["--rate-hz".to_owned(), r.clone()]);
     }
-    let child = std::process::Command::new(&opts.planner)
+    let mut command = std::process::Command::new(&opts.planner);
+    // The planner's warnings and errors show; its step-by-step info only when RUST_LOG asks.
+    if std::env::var_os("RUST_LOG").is_none() {
+        command.env("RUST_LOG", "warn");
+    }
+    let child = command
         .args(&args)
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())

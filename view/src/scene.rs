@@ -125,8 +125,8 @@ impl SceneBuilder {
                 rotation: Some(quaternion(&p.rotation)),
             });
         };
-        for h in 0..HANDS {
-            let base_frame = format!("{}/base", HAND_NAMES[h]);
+        for (h, hand) in HAND_NAMES.iter().enumerate() {
+            let base_frame = format!("{hand}/base");
             push(WORLD, &base_frame, &self.frames[h].base);
             for (l, link) in self.models[h].links().iter().enumerate() {
                 let (parent, parent_pose) = match link.parent {
@@ -155,7 +155,7 @@ impl SceneBuilder {
             ..SceneEntity::default()
         };
         let mut entities = Vec::with_capacity(8);
-        for h in 0..HANDS {
+        for (h, hand) in HAND_NAMES.iter().enumerate() {
             let contacts = s.joints.hands[h].contact_groups;
             let cubes = (0..self.shapes[h].poses.len())
                 .map(|k| {
@@ -165,7 +165,7 @@ impl SceneBuilder {
                     cube(&self.shapes[h].poses[k], &size, group_color(g, contacts & (1 << g.index()) != 0))
                 })
                 .collect();
-            entities.push(entity(&format!("{}/links", HAND_NAMES[h]), cubes, Vec::new()));
+            entities.push(entity(&format!("{hand}/links"), cubes, Vec::new()));
         }
         if let Some(b) = iso_from_pose(&s.objects.box_pose) {
             let size = V3::from(s.objects.box_size_m);
