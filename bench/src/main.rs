@@ -37,7 +37,7 @@ use preshape_runtime::process::{pin_to_core, set_fifo};
 
 use crate::pingpong::{Client, Echo, Kind};
 use crate::report::{ControlResult, Report, RoundTrip, SoakResult};
-use crate::stats::Samples;
+use crate::stats::{Samples, Spread, Summary};
 
 #[derive(Debug, Parser)]
 #[command(name = "preshape-latency", about = "Latency of the preshape loop and its transport on two pinned cores, with baselines")]
@@ -84,9 +84,14 @@ struct RunArgs {
     /// Control round trips per wake-up strategy (paced at 1 kHz, as the bridge sends states).
     #[arg(long, default_value_t = 10_000)]
     control_iterations: u64,
-    /// Round trips run and discarded before measuring.
+    /// Round trips run and discarded before measuring (in each round, per transport).
     #[arg(long, default_value_t = 1_000)]
     warmup: u64,
+    /// Rounds the transport round trips are measured in: each round measures every transport
+    /// (`--iterations` / rounds round trips) in a rotating order; ratios are also taken per
+    /// round and reported as their median and spread.
+    #[arg(long, default_value_t = 10)]
+    rounds: u64,
     /// Wake-up strategies to measure.
     #[arg(long, value_enum, default_value = "both")]
     wake: Wakes,
@@ -114,6 +119,10 @@ struct RunArgs {
     /// Configuration for the planner of the control round trip.
     #[arg(long, default_value = preshape_config::DEFAULT_CONFIG)]
     config: PathBuf,
+    /// The results.json of an earlier run: says for each ratio taken per round whether the two
+    /// runs agree (medians no farther apart than the mean of their interquartile ranges).
+    #[arg(long)]
+    compare: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -255,6 +264,7 @@ impl Drop for Peer {
 struct Plan {
     cores: [usize; 2],
     iterations: u64,
+    rounds: u64,
     control_iterations: u64,
     warmup: u64,
     rate_seconds: f64,
@@ -268,6 +278,7 @@ fn run(mut a: RunArgs) -> Result<()> {
         a.iterations = a.iterations.min(3_000);
         a.control_iterations = a.control_iterations.min(2_000);
         a.warmup = a.warmup.min(200);
+        a.rounds = a.rounds.min(3);
         a.rate_seconds = a.rate_seconds.min(0.5);
     }
     for r in &a.rates {
@@ -278,6 +289,7 @@ fn run(mut a: RunArgs) -> Result<()> {
     let plan = Plan {
         cores: [a.cores[0], a.cores[1]],
         iterations: a.iterations,
+        rounds: a.rounds.max(1),
         control_iterations: a.control_iterations,
         warmup: a.warmup,
         rate_seconds: a.rate_seconds,
@@ -294,9 +306,34 @@ fn run(mut a: RunArgs) -> Result<()> {
     let mut report = Report::new(&domain, plan.cores, a.fifo, a.short);
 
     for &wake in a.wake.modes() {
-        for kind in Kind::ALL {
-            let rt = transport_round_trip(&exe, &domain, kind, wake, &plan, a.fifo)?;
-            println!("{:<22} {:<5} {}  lost {}", kind.name(), wake_name(wake), rt.summary.line(), rt.lost);
+        // The transports in rounds, each round every transport briefly in a rotating order, so
+        // that a noisy minute lands on all of them alike; pooled, and each round's own.
+        let mut pooled: Vec<(Kind, Samples, u64, Vec<Summary>)> = Kind::ALL.iter().map(|&k| (k, Samples::new(), 0, Vec::new())).collect();
+        let per_round = (plan.iterations / plan.rounds).max(1);
+        for round in 0..plan.rounds {
+            for j in 0..pooled.len() {
+                let slot = &mut pooled[(round as usize + j) % Kind::ALL.len()];
+                let domain = format!("{domain}-r{round}");
+                let (samples, lost) = transport_samples(&exe, &domain, slot.0, wake, &plan, a.fifo, per_round)?;
+                slot.1.add(&samples);
+                slot.2 += lost;
+                slot.3.push(samples.summary());
+            }
+        }
+        for (kind, samples, lost, rounds) in pooled {
+            let rt = RoundTrip {
+                transport: kind,
+                wake: wake_name(wake),
+                ping_bytes: pingpong::PING_BYTES,
+                pong_bytes: pingpong::PONG_BYTES,
+                summary: samples.summary(),
+                rounds,
+                lost,
+                cdf: samples.cdf(),
+            };
+            let p99 = Spread::of(rt.rounds.iter().map(|r| r.p99_us));
+            let p99 = p99.map_or_else(String::new, |s| format!("  rounds' p99: median {:.2} (IQR {:.2} .. {:.2})", s.median, s.q1, s.q3));
+            println!("{:<22} {:<5} {}  lost {}{p99}", kind.name(), wake_name(wake), rt.summary.line(), rt.lost);
             report.round_trips.push(rt);
         }
         // The control round trip alone, then with a viewer recording and serving the run (its cost).
@@ -353,11 +390,55 @@ fn run(mut a: RunArgs) -> Result<()> {
     for r in &report.ratios {
         println!("{}", r.line());
     }
+    if let Some(earlier) = &a.compare {
+        compare(&report, earlier)?;
+    }
     let json = a.out.join("results.json");
     std::fs::write(&json, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", json.display()))?;
     let png = a.out.join("latency.png");
     report::plot(&report, &png)?;
     println!("\nwrote {} and {}", json.display(), png.display());
+    Ok(())
+}
+
+/// Prints, for each ratio taken per round in both this run and the earlier one (its results.json),
+/// whether they agree: medians no farther apart than the mean of their interquartile ranges.
+fn compare(report: &Report, earlier: &Path) -> Result<()> {
+    let text = std::fs::read_to_string(earlier).with_context(|| format!("reading {}", earlier.display()))?;
+    let before: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{} is not JSON", earlier.display()))?;
+    let ratios = before.get("ratios").and_then(|r| r.as_array()).with_context(|| format!("{}: no ratios", earlier.display()))?;
+    println!("\ncompared with {}:", earlier.display());
+    let (mut agree, mut differ) = (0, 0);
+    for r in &report.ratios {
+        let Some(now) = r.over_rounds else { continue };
+        let then = ratios
+            .iter()
+            .find(|x| x["name"] == r.name.as_str() && x["wake"] == r.wake)
+            .and_then(|x| serde_json::from_value::<Spread>(x["over_rounds"].clone()).ok());
+        let Some(then) = then else {
+            println!("  {:<56} {:<5} not in the earlier run", r.name, r.wake);
+            continue;
+        };
+        let ok = now.agrees_with(&then);
+        if ok {
+            agree += 1;
+        } else {
+            differ += 1;
+        }
+        println!(
+            "  {:<56} {:<5} now {:.3} ({:.3} .. {:.3})  then {:.3} ({:.3} .. {:.3})  {}",
+            r.name,
+            r.wake,
+            now.median,
+            now.q1,
+            now.q3,
+            then.median,
+            then.q1,
+            then.q3,
+            if ok { "agree" } else { "DIFFER" }
+        );
+    }
+    println!("  {agree} ratios agree within their spreads, {differ} differ");
     Ok(())
 }
 
@@ -410,7 +491,16 @@ fn serve_args(kind: Kind, wake: WakeMode, domain: &str, core: usize, fifo: Optio
     v
 }
 
-fn transport_round_trip(exe: &Path, domain: &str, kind: Kind, wake: WakeMode, plan: &Plan, fifo: Option<i32>) -> Result<RoundTrip> {
+#[allow(clippy::too_many_arguments)]
+fn transport_samples(
+    exe: &Path,
+    domain: &str,
+    kind: Kind,
+    wake: WakeMode,
+    plan: &Plan,
+    fifo: Option<i32>,
+    iterations: u64,
+) -> Result<(Samples, u64)> {
     // Each measurement in its own sub-domain: nothing left from the previous one interferes.
     let domain = format!("{domain}-{}-{}", kind.key(), wake_name(wake));
     let name = format!("{} echo ({})", kind.name(), wake_name(wake));
@@ -425,7 +515,7 @@ fn transport_round_trip(exe: &Path, domain: &str, kind: Kind, wake: WakeMode, pl
                 Box::new(pingpong::RawClient::new(&domain, wake)?)
             };
             handshake(client.as_mut(), &mut peer)?;
-            measure(client.as_mut(), plan.warmup, plan.iterations)?
+            measure(client.as_mut(), plan.warmup, iterations)?
         }
         Kind::Uds => {
             let dir = std::env::temp_dir().join(format!("preshape-latency-{}", std::process::id()));
@@ -438,7 +528,7 @@ fn transport_round_trip(exe: &Path, domain: &str, kind: Kind, wake: WakeMode, pl
             let (stream, _) = listener.accept()?;
             let mut client = pingpong::Stream::unix(stream, wake)?;
             handshake(&mut client, &mut peer)?;
-            let r = measure(&mut client, plan.warmup, plan.iterations)?;
+            let r = measure(&mut client, plan.warmup, iterations)?;
             drop(client);
             let _ = std::fs::remove_dir_all(&dir);
             r
@@ -450,18 +540,10 @@ fn transport_round_trip(exe: &Path, domain: &str, kind: Kind, wake: WakeMode, pl
             let (stream, _) = listener.accept()?;
             let mut client = pingpong::Stream::tcp(stream, wake)?;
             handshake(&mut client, &mut peer)?;
-            measure(&mut client, plan.warmup, plan.iterations)?
+            measure(&mut client, plan.warmup, iterations)?
         }
     };
-    Ok(RoundTrip {
-        transport: kind,
-        wake: wake_name(wake),
-        ping_bytes: pingpong::PING_BYTES,
-        pong_bytes: pingpong::PONG_BYTES,
-        summary: samples.summary(),
-        lost,
-        cdf: samples.cdf(),
-    })
+    Ok((samples, lost))
 }
 
 /// The control round trip through a `preshape-planner` process, paced at the configured rate;

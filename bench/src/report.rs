@@ -8,7 +8,7 @@ use plotters::prelude::*;
 use serde::Serialize;
 
 use crate::pingpong::Kind;
-use crate::stats::Summary;
+use crate::stats::{Spread, Summary};
 
 /// The machine the run was on.
 #[derive(Debug, Clone, Serialize)]
@@ -43,7 +43,10 @@ pub struct RoundTrip {
     pub wake: &'static str,
     pub ping_bytes: usize,
     pub pong_bytes: usize,
+    /// All rounds pooled.
     pub summary: Summary,
+    /// Each round's own (the rounds interleave the transports in a rotating order).
+    pub rounds: Vec<Summary>,
     /// Pings without a pong within 100 ms.
     pub lost: u64,
     #[serde(skip)]
@@ -132,7 +135,11 @@ pub struct Ratio {
     pub unit: &'static str,
     /// The target, in words, where the project sets one.
     pub target: Option<String>,
+    /// Whether the target is met: by the value, or, where the ratio was taken per round, by its
+    /// whole interquartile spread (`None` with a target: the spread straddles it, no verdict).
     pub met: Option<bool>,
+    /// The ratio per round (each round measures every transport briefly): median and spread.
+    pub over_rounds: Option<Spread>,
 }
 
 impl Ratio {
@@ -140,11 +147,18 @@ impl Ratio {
         let t = match (&self.target, self.met) {
             (Some(t), Some(true)) => format!("  target {t}: met"),
             (Some(t), Some(false)) => format!("  target {t}: NOT met"),
+            (Some(t), None) => format!("  target {t}: no verdict (the spread straddles it)"),
             _ => String::new(),
         };
-        format!("{:<62} {:<5} {:>9.3} {}{}", self.name, self.wake, self.value, self.unit, t)
+        let rounds = self.over_rounds.map_or_else(String::new, |s| {
+            format!("  rounds: median {:.3} (IQR {:.3} .. {:.3}, {} rounds)", s.median, s.q1, s.q3, s.rounds)
+        });
+        format!("{:<62} {:<5} {:>9.3} {}{rounds}{t}", self.name, self.wake, self.value, self.unit)
     }
 }
+
+/// A target as words and a test of a value.
+type Target<'a> = Option<(&'a str, &'a dyn Fn(f64) -> bool)>;
 
 /// Everything a run measured.
 #[derive(Debug, Clone, Serialize)]
@@ -181,8 +195,8 @@ impl Report {
         }
     }
 
-    fn rt(&self, kind: Kind, wake: &str) -> Option<&Summary> {
-        self.round_trips.iter().find(|r| r.transport == kind && r.wake == wake).map(|r| &r.summary)
+    fn rt(&self, kind: Kind, wake: &str) -> Option<&RoundTrip> {
+        self.round_trips.iter().find(|r| r.transport == kind && r.wake == wake)
     }
 
     /// Computes the ratios against the baselines and the targets.
@@ -195,27 +209,48 @@ impl Report {
             unit,
             target: target.map(|t| t.0.to_owned()),
             met: target.map(|t| t.1),
+            over_rounds: None,
         };
+        // A ratio of two transports: pooled, and per round (the rounds of both were measured side
+        // by side), with the verdict from the spread.
+        let between = |name: String, wake: &'static str, a: &RoundTrip, b: &RoundTrip, q: fn(&Summary) -> f64, target: Target<'_>| {
+            let spread = Spread::of(a.rounds.iter().zip(&b.rounds).map(|(x, y)| q(x) / q(y)));
+            let met = target.map(|(_, ok)| match spread {
+                Some(s) if s.rounds > 1 => match (ok(s.q1), ok(s.q3)) {
+                    (true, true) => Some(true),
+                    (false, false) => Some(false),
+                    _ => None,
+                },
+                _ => Some(ok(q(&a.summary) / q(&b.summary))),
+            });
+            Ratio {
+                name,
+                wake,
+                value: q(&a.summary) / q(&b.summary),
+                unit: "x",
+                target: target.map(|t| t.0.to_owned()),
+                met: met.flatten(),
+                over_rounds: spread,
+            }
+        };
+        let p50: fn(&Summary) -> f64 = |s| s.p50_us;
+        let p99: fn(&Summary) -> f64 = |s| s.p99_us;
+        let at_most_1_2 = |v: f64| v <= 1.2;
+        let at_least_4 = |v: f64| v >= 4.0;
         for wake in ["spin", "event"] {
-            let Some(p) = self.rt(Kind::Project, wake).copied() else { continue };
+            let Some(p) = self.rt(Kind::Project, wake) else { continue };
             let spin = wake == "spin";
             if let Some(r) = self.rt(Kind::Iceoryx2, wake) {
-                for (q, pv, rv) in [("p50", p.p50_us, r.p50_us), ("p99", p.p99_us, r.p99_us)] {
-                    let v = pv / rv;
-                    out.push(ratio(format!("project / raw iceoryx2 round trip, {q}"), wake, v, "x", spin.then_some(("<= 1.2x", v <= 1.2))));
+                for (name, q) in [("p50", p50), ("p99", p99)] {
+                    let target: Target<'_> = spin.then_some(("<= 1.2x", &at_most_1_2));
+                    out.push(between(format!("project / raw iceoryx2 round trip, {name}"), wake, p, r, q, target));
                 }
             }
-            for (kind, target) in [(Kind::Tcp, true), (Kind::Uds, false)] {
+            for (kind, with_target) in [(Kind::Tcp, true), (Kind::Uds, false)] {
                 if let Some(r) = self.rt(kind, wake) {
-                    let v = r.p99_us / p.p99_us;
-                    out.push(ratio(
-                        format!("{} / project round trip, p99", kind.name()),
-                        wake,
-                        v,
-                        "x",
-                        (spin && target).then_some((">= 4x", v >= 4.0)),
-                    ));
-                    out.push(ratio(format!("{} / project round trip, p50", kind.name()), wake, r.p50_us / p.p50_us, "x", None));
+                    let target: Target<'_> = (spin && with_target).then_some((">= 4x", &at_least_4));
+                    out.push(between(format!("{} / project round trip, p99", kind.name()), wake, r, p, p99, target));
+                    out.push(between(format!("{} / project round trip, p50", kind.name()), wake, r, p, p50, None));
                 }
             }
         }

@@ -28,6 +28,16 @@ impl Samples {
         self.hist.saturating_record(ns.clamp(1, 10_000_000_000));
     }
 
+    /// Adds every sample of `other` (rounds pooled into one distribution).
+    pub fn add(&mut self, other: &Samples) {
+        // Both histograms have the same bounds: adding cannot fail; saturate if it ever did.
+        if self.hist.add(&other.hist).is_err() {
+            for v in other.hist.iter_recorded() {
+                self.hist.saturating_record_n(v.value_iterated_to(), v.count_at_value());
+            }
+        }
+    }
+
     pub fn summary(&self) -> Summary {
         let h = &self.hist;
         let q = |p: f64| if h.is_empty() { 0.0 } else { h.value_at_quantile(p) as f64 / 1e3 };
@@ -56,6 +66,40 @@ impl Samples {
     }
 }
 
+/// The spread of one figure over rounds: its median and interquartile range.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct Spread {
+    pub rounds: usize,
+    pub median: f64,
+    /// First and third quartiles.
+    pub q1: f64,
+    pub q3: f64,
+}
+
+impl Spread {
+    /// Of the finite values in `values`; `None` without any.
+    pub fn of(values: impl IntoIterator<Item = f64>) -> Option<Self> {
+        let mut v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        // Linear interpolation between the order statistics.
+        let at = |q: f64| {
+            let x = q * (v.len() - 1) as f64;
+            let (i, f) = (x.floor() as usize, x.fract());
+            v[i] + (v[(i + 1).min(v.len() - 1)] - v[i]) * f
+        };
+        Some(Self { rounds: v.len(), median: at(0.5), q1: at(0.25), q3: at(0.75) })
+    }
+
+    /// Whether two measurements of one figure agree: their medians differ by no more than their
+    /// typical spread (the mean of the two interquartile ranges).
+    pub fn agrees_with(&self, other: &Spread) -> bool {
+        (self.median - other.median).abs() <= 0.5 * ((self.q3 - self.q1) + (other.q3 - other.q1))
+    }
+}
+
 /// Percentiles of a measurement, µs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Summary {
@@ -81,6 +125,34 @@ impl Summary {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_spread_of_rounds_is_their_median_and_quartiles() {
+        let s = Spread::of([5.0, 1.0, 3.0, 2.0, 4.0, f64::NAN]).expect("values");
+        assert_eq!((s.rounds, s.median, s.q1, s.q3), (5, 3.0, 2.0, 4.0));
+        let t = Spread::of([2.5, 3.5]).expect("values");
+        assert_eq!((t.median, t.q1, t.q3), (3.0, 2.75, 3.25));
+        // Same medians: agree. Medians 3 and 4 with IQRs 2 and 0.5: 1 apart, within 1.25.
+        assert!(s.agrees_with(&t) && t.agrees_with(&s));
+        let near = Spread::of([3.5, 4.0, 4.5]).expect("values");
+        assert!(s.agrees_with(&near) && near.agrees_with(&s), "{s:?} {near:?}");
+        let beyond = Spread::of([3.9, 4.4, 4.9]).expect("values");
+        assert!(!s.agrees_with(&beyond), "1.4 apart, beyond 1.25: {s:?} {beyond:?}");
+        let far = Spread::of([9.0, 10.0, 11.0]).expect("values");
+        assert!(!s.agrees_with(&far) && !far.agrees_with(&s));
+        assert!(Spread::of([f64::NAN]).is_none());
+    }
+
+    #[test]
+    fn pooled_rounds_hold_every_sample() {
+        let (mut a, mut b) = (Samples::new(), Samples::new());
+        (1..=500u64).for_each(|v| a.record(v * 1000));
+        (501..=1000u64).for_each(|v| b.record(v * 1000));
+        a.add(&b);
+        let m = a.summary();
+        assert_eq!(m.count, 1000);
+        assert!((m.p50_us - 500.0).abs() < 1.0, "{m:?}");
+    }
 
     #[test]
     fn percentiles_of_known_samples() {

@@ -184,6 +184,26 @@ impl HandShapes {
         self.poses.iter().zip(&self.cuboids).map(|(p, c)| lowest_z(p, &from_vector(c.half_extents))).fold(f64::INFINITY, f64::min)
     }
 
+    /// A sphere holding every box's bounding sphere: centre (the middle of the boxes' centres'
+    /// bounding box) and radius, m. An obstacle farther from it than a distance is farther than
+    /// that from every box: the hand-level broad phase of the distance queries. No allocation.
+    pub fn bounding_sphere(&self) -> (Vector3<f64>, f64) {
+        let mut lo = Vector3::repeat(f64::INFINITY);
+        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+        for p in &self.poses {
+            lo = lo.inf(&p.translation.vector);
+            hi = hi.sup(&p.translation.vector);
+        }
+        let c = (lo + hi) / 2.0;
+        let r = self
+            .poses
+            .iter()
+            .zip(&self.cuboids)
+            .map(|(p, b)| (p.translation.vector - c).norm() + b.half_extents.length())
+            .fold(0.0, f64::max);
+        (c, r)
+    }
+
     /// Places the boxes for the link poses in `frames`.
     pub fn update(&mut self, model: &HandModel, frames: &Frames) {
         for (k, &l) in self.links.iter().enumerate() {

@@ -81,18 +81,28 @@ impl GroupDistances {
     /// reports `f64::INFINITY` (a short range culls most pairs: the sensing's contact check).
     pub fn measure_within(hand: &HandShapes, obstacles: &[Obstacle], other: Option<&HandShapes>, range_m: f64) -> Self {
         let mut d = [f64::INFINITY; GROUPS];
-        for k in 0..hand.links.len() {
-            let g = hand.groups[k].index();
-            let c = hand.poses[k].translation.vector;
-            let r = hand.cuboids[k].half_extents.length();
-            for o in obstacles {
-                if o.lower_bound(&c, r) > range_m.min(d[g]) {
+        // Obstacle by obstacle, each first against the whole hand's sphere (in clutter most are
+        // out of range of every link), then link by link.
+        let (hc, hr) = hand.bounding_sphere();
+        for o in obstacles {
+            if o.lower_bound(&hc, hr) > range_m {
+                continue;
+            }
+            for k in 0..hand.links.len() {
+                let g = hand.groups[k].index();
+                let r = hand.cuboids[k].half_extents.length();
+                if o.lower_bound(&hand.poses[k].translation.vector, r) > range_m.min(d[g]) {
                     continue;
                 }
                 if let Some(c) = cuboid_contact(&hand.parry_poses[k], &hand.cuboids[k], &o.pose, &o.shape, range_m) {
                     d[g] = d[g].min(c.dist);
                 }
             }
+        }
+        for k in 0..hand.links.len() {
+            let g = hand.groups[k].index();
+            let c = hand.poses[k].translation.vector;
+            let r = hand.cuboids[k].half_extents.length();
             if let Some(other) = other {
                 for j in 0..other.links.len() {
                     let rj = other.cuboids[j].half_extents.length();

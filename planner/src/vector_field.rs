@@ -26,7 +26,8 @@
 //!
 //! # Real-time
 //! [`VectorField::step`] does not allocate; per hand and tick it makes at most 18 x (obstacles)
-//! box-box queries (pairs beyond the influence distance are culled by bounding spheres first) and
+//! box-box queries (an obstacle beyond the influence distance of the whole hand's bounding sphere
+//! is culled once for every link, a pair beyond it by the link's sphere, both before any query) and
 //! at most 2 x 18 point Jacobians (reciprocal forces and the damper).
 
 use core::ops::Range;
@@ -144,11 +145,20 @@ impl VectorField {
     /// No allocation (18 x obstacles box-box queries).
     pub fn fit_influence(&mut self, goal_shapes: &HandShapes, obstacles: &[Obstacle], targets: Range<usize>) {
         let (dt, d0) = (self.options.target_influence_m, self.options.influence_m);
-        for k in 0..goal_shapes.links.len().min(self.target_d0.len()) {
-            let (mut to_target, mut to_other) = (dt, d0);
-            let (c, r) = (goal_shapes.poses[k].translation.vector, goal_shapes.cuboids[k].half_extents.length());
-            for (oi, ob) in obstacles.iter().enumerate() {
-                let range = if targets.contains(&oi) { dt } else { d0 };
+        let links = goal_shapes.links.len().min(self.target_d0.len());
+        // The nearest target and other obstacle of each link, obstacle by obstacle after the
+        // whole hand's sphere (as in `step`).
+        self.target_d0[..links].fill(dt);
+        self.other_d0[..links].fill(d0);
+        let (hc, hr) = goal_shapes.bounding_sphere();
+        for (oi, ob) in obstacles.iter().enumerate() {
+            let is_target = targets.contains(&oi);
+            let range = if is_target { dt } else { d0 };
+            if ob.lower_bound(&hc, hr) > range {
+                continue;
+            }
+            for k in 0..links {
+                let (c, r) = (goal_shapes.poses[k].translation.vector, goal_shapes.cuboids[k].half_extents.length());
                 if ob.lower_bound(&c, r) > range {
                     continue;
                 }
@@ -157,14 +167,13 @@ impl VectorField {
                 let Ok(d) = query::distance(&goal_shapes.parry_poses[k], &goal_shapes.cuboids[k], &ob.pose, &ob.shape) else {
                     continue;
                 };
-                if targets.contains(&oi) {
-                    to_target = to_target.min(d.distance);
-                } else {
-                    to_other = to_other.min(d.distance);
-                }
+                let nearest = if is_target { &mut self.target_d0[k] } else { &mut self.other_d0[k] };
+                *nearest = nearest.min(d.distance);
             }
-            self.target_d0[k] = (0.8 * to_target).clamp(1e-3, dt);
-            self.other_d0[k] = (0.8 * to_other).clamp(1e-3, d0);
+        }
+        for k in 0..links {
+            self.target_d0[k] = (0.8 * self.target_d0[k]).clamp(1e-3, dt);
+            self.other_d0[k] = (0.8 * self.other_d0[k]).clamp(1e-3, d0);
         }
     }
 
@@ -229,19 +238,26 @@ impl VectorField {
             self.close(model, frames, out);
             return report;
         }
-        // Per link, the obstacle it is deepest into the influence zone of.
-        for k in 0..shapes.links.len() {
-            self.near[k] = None;
-            let g = shapes.groups[k];
-            let c = shapes.poses[k].translation.vector;
-            let r = shapes.cuboids[k].half_extents.length();
-            for (oi, ob) in obstacles.iter().enumerate() {
-                let is_target = targets.contains(&oi);
+        // Per link, the obstacle it is deepest into the influence zone of. Obstacle by obstacle
+        // (each link still sees them in their order), each first against the whole hand's sphere
+        // and the largest influence distance: in clutter most are out of every link's reach.
+        let links = shapes.links.len();
+        self.near[..links].fill(None);
+        let (hc, hr) = shapes.bounding_sphere();
+        let reach = |d0: &[f64]| d0[..links].iter().copied().fold(0.0, f64::max);
+        let (target_reach, other_reach) = (reach(&self.target_d0), reach(&self.other_d0));
+        for (oi, ob) in obstacles.iter().enumerate() {
+            let is_target = targets.contains(&oi);
+            if ob.lower_bound(&hc, hr) > if is_target { target_reach } else { other_reach } {
+                continue;
+            }
+            for k in 0..links {
+                let g = shapes.groups[k];
                 if is_target && contact == Contact::ThumbTouches && g == Group::Thumb && stage != Stage::Approach {
                     continue;
                 }
                 let d0 = if is_target { self.target_d0[k] } else { self.other_d0[k] };
-                if ob.lower_bound(&c, r) > d0 {
+                if ob.lower_bound(&shapes.poses[k].translation.vector, shapes.cuboids[k].half_extents.length()) > d0 {
                     continue;
                 }
                 report.queries += 1;
@@ -250,8 +266,11 @@ impl VectorField {
                     self.near[k] = Some(Near { dist: hit.dist, d0, point: from_point(hit.point1), away: -from_vector(hit.normal1) });
                 }
             }
+        }
+        for k in 0..links {
             if let Some(n) = self.near[k] {
-                report.min_distance_m[g.index()] = report.min_distance_m[g.index()].min(n.dist);
+                let g = shapes.groups[k].index();
+                report.min_distance_m[g] = report.min_distance_m[g].min(n.dist);
             }
         }
         // Group reciprocal forces: the mean of G^T f over the tied minima.
