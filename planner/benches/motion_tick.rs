@@ -91,6 +91,19 @@ fn run(setup: &preshape_config::Setup, obstacles: &[Obstacle], ticks: usize) -> 
     (us, queries)
 }
 
+/// [`run`] `rounds` times afresh: µs per tick and queries per tick of all rounds pooled, and each
+/// round's p99.
+fn in_rounds(setup: &preshape_config::Setup, obstacles: &[Obstacle], ticks: usize, rounds: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let (mut pooled, mut queries, mut p99s) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        let (us, q) = run(setup, obstacles, ticks);
+        p99s.push(percentiles(us.clone()).1);
+        pooled.extend(us);
+        queries.extend(q);
+    }
+    (pooled, queries, p99s)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let rounds: usize = args.iter().position(|a| a == "--rounds").and_then(|i| args.get(i + 1)).and_then(|a| a.parse().ok()).unwrap_or(5);
@@ -105,13 +118,7 @@ fn main() {
 
     // The paper's approach with a post in the way, in rounds.
     let with_post: Vec<Obstacle> = scene.iter().copied().chain([post]).collect();
-    let (mut pooled, mut queries, mut p99s) = (Vec::new(), Vec::new(), Vec::new());
-    for _ in 0..rounds {
-        let (us, q) = run(&setup, &with_post, 8000);
-        p99s.push(percentiles(us.clone()).1);
-        pooled.extend(us);
-        queries.extend(q);
-    }
+    let (pooled, queries, p99s) = in_rounds(&setup, &with_post, 8000, rounds);
     let (p50, p99, max) = percentiles(pooled);
     let (q50, q99, qmax) = percentiles(queries);
     let (m, q1, q3) = spread(p99s);
@@ -125,13 +132,7 @@ fn main() {
     println!("  {:>5}  {:>9}  {:>9}  {:>24}  {:>9}  {:>12}", "N", "p50 us", "p99 us", "rounds' p99 median (IQR)", "max us", "queries p50");
     for n in [1usize, 10, 50, 200, 1000] {
         let obstacles: Vec<Obstacle> = scene.iter().copied().chain(clutter(&setup, n, 7)).collect();
-        let (mut pooled, mut queries, mut p99s) = (Vec::new(), Vec::new(), Vec::new());
-        for _ in 0..rounds {
-            let (us, q) = run(&setup, &obstacles, 3000);
-            p99s.push(percentiles(us.clone()).1);
-            pooled.extend(us);
-            queries.extend(q);
-        }
+        let (pooled, queries, p99s) = in_rounds(&setup, &obstacles, 3000, rounds);
         let (p50, p99, max) = percentiles(pooled);
         let (m, q1, q3) = spread(p99s);
         let (q50, _, _) = percentiles(queries);
