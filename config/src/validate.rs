@@ -284,7 +284,10 @@ impl Config {
             return Err(c.fail(
                 "loop.peer_timeout_ms",
                 pt,
-                format!("must be at least 3 heartbeat periods ({} ms)", 3.0 * period_ms.max(100.0)),
+                format!(
+                    "must be at least 3 heartbeat periods ({} ms: a heartbeat every 100 ms, or every loop period when loop.rate_hz = {rate} makes that longer)",
+                    3.0 * period_ms.max(100.0)
+                ),
             ));
         }
         for (side, h) in self.hands.iter() {

@@ -47,16 +47,39 @@ pub fn cuboid(size: &Vector3<f64>) -> Cuboid {
 /// No allocation. `query::contact` resolves overlapping shapes with EPA, which allocates on every
 /// call; here overlapping cuboids are resolved by their 15 separating axes (the three face normals
 /// of each and the nine edge cross products: the smallest overlap along them is the penetration
-/// depth), and separated ones go to parry's GJK, which does not allocate.
+/// depth), and separated ones go to parry's GJK, which does not allocate. Pairs farther apart than
+/// `prediction` by a cheap lower bound ([`separation_bound`]) are answered before either.
 pub fn cuboid_contact(pos1: &Pose, c1: &Cuboid, pos2: &Pose, c2: &Cuboid, prediction: f64) -> Option<parry3d_f64::query::Contact> {
     let finite = |p: &Pose| p.translation.is_finite() && p.rotation.is_finite();
     if !finite(pos1) || !finite(pos2) {
+        return None;
+    }
+    // Farther apart than `prediction` by a lower bound (exact, and the common case of the
+    // planner's checks, most of whose pairs are far apart).
+    if separation_bound(pos1, c1, pos2, c2) > prediction {
         return None;
     }
     match penetration(pos1, c1, pos2, c2) {
         Some(c) => Some(c),
         None => parry3d_f64::query::contact(pos1, c1, pos2, c2, prediction).ok().flatten(),
     }
+}
+
+/// A lower bound of the distance between two cuboids: the distance from the smaller one's
+/// centre to the larger one, less the smaller one's bounding radius (tighter than the bounding
+/// spheres' for a long or flat cuboid such as the table). Never above the true distance.
+fn separation_bound(pos1: &Pose, c1: &Cuboid, pos2: &Pose, c2: &Cuboid) -> f64 {
+    let (r1, r2) = (c1.half_extents.length(), c2.half_extents.length());
+    let (small, big, pose_big, r) = if r1 <= r2 { (pos1, c2, pos2, r1) } else { (pos2, c1, pos1, r2) };
+    sphere_to_cuboid_bound(&small.translation, r, pose_big, big)
+}
+
+/// A lower bound of the distance from anything inside the sphere of radius `r` about `center`
+/// to the cuboid `shape` at `pose`: the centre's distance to the cuboid, less `r` (negative when
+/// the centre is inside). Never above the true distance. No allocation.
+pub fn sphere_to_cuboid_bound(center: &Vector, r: f64, pose: &Pose, shape: &Cuboid) -> f64 {
+    let local = pose.rotation.inverse() * (*center - pose.translation);
+    (local.abs() - shape.half_extents).max(Vector::ZERO).length() - r
 }
 
 /// The contact of two overlapping cuboids by separating axes, or `None` when an axis separates
@@ -266,6 +289,23 @@ mod contact_tests {
                     (a, b) => prop_assert!(false, "ours {a:?}, parry's {b:?}"),
                 }
             }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+        /// The cull's bound is never above the true distance, for boxes as flat and long as a
+        /// table and as small as a finger link.
+        #[test]
+        fn the_separation_bound_is_below_the_distance(
+            h1 in prop::array::uniform3(0.002f64..0.6), h2 in prop::array::uniform3(0.002f64..0.05),
+            t in prop::array::uniform3(-0.8f64..0.8), r1 in prop::array::uniform3(-3.0f64..3.0), r2 in prop::array::uniform3(-3.0f64..3.0),
+        ) {
+            let (c1, c2) = (Cuboid::new(Vector::from(h1)), Cuboid::new(Vector::from(h2)));
+            let (p1, p2) = (pose([0.0, 0.0, 0.0], r1), pose(t, r2));
+            let d = parry3d_f64::query::distance(&p1, &c1, &p2, &c2).expect("cuboids are supported").distance;
+            prop_assert!(separation_bound(&p1, &c1, &p2, &c2) <= d + 1e-12);
+            prop_assert!(separation_bound(&p2, &c2, &p1, &c1) <= d + 1e-12);
         }
     }
 

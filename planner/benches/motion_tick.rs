@@ -4,8 +4,9 @@
 //! 1000 seeded box obstacles standing on the table around the box. Each measurement repeats in
 //! rounds (`-- --rounds N`, 5 by default) and prints, besides the pooled percentiles, the median
 //! round's p99 with the interquartile spread of the rounds' p99s, so a noisy minute on this shared
-//! machine shows as spread instead of moving the figure. Run:
-//! `cargo bench -p preshape-planner --bench motion_tick`.
+//! machine shows as spread instead of moving the figure. The clutter curve (p50, p99 and the
+//! rounds' p99 median against the number of obstacles) is drawn to
+//! `target/motion_tick/clutter.png`. Run: `cargo bench -p preshape-planner --bench motion_tick`.
 
 use std::time::Instant;
 
@@ -16,43 +17,17 @@ use preshape_planner::plan::{GraspPlanner, Scene, plan};
 use preshape_planner::priority::{DEFAULT_PROCEDURE, Procedure};
 use preshape_planner::vector_field::{Contact, FieldOptions};
 
-fn percentiles(mut v: Vec<f64>) -> (f64, f64, f64) {
-    v.sort_by(f64::total_cmp);
-    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
-    (at(0.5), at(0.99), *v.last().unwrap_or(&f64::NAN))
-}
+mod common;
+// The demo's font lookup, shared as source: the planner does not depend on the demo.
+#[path = "../../demo/src/font.rs"]
+mod font;
 
-/// Median and quartiles of the rounds' figures.
-fn spread(mut v: Vec<f64>) -> (f64, f64, f64) {
-    v.sort_by(f64::total_cmp);
-    let at = |q: f64| {
-        let x = q * (v.len() - 1) as f64;
-        let (i, f) = (x.floor() as usize, x.fract());
-        v[i] + (v[(i + 1).min(v.len() - 1)] - v[i]) * f
-    };
-    (at(0.5), at(0.25), at(0.75))
-}
+use common::{percentiles, spread};
 
-/// `n` box obstacles standing on the table around the box, seeded: 2-6 cm wide, 3-15 cm tall,
-/// 15-70 cm from the box's centre, any yaw.
+/// `n` seeded box obstacles around the box (see [`common::clutter`]).
 fn clutter(setup: &preshape_config::Setup, n: usize, seed: u64) -> Vec<Obstacle> {
-    let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let mut uniform = |lo: f64, hi: f64| {
-        // xorshift64*: a fixed sequence per seed, no dependency.
-        state ^= state >> 12;
-        state ^= state << 25;
-        state ^= state >> 27;
-        lo + (hi - lo) * ((state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64)
-    };
     let at = setup.config.scene.box_pose().translation.vector;
-    (0..n)
-        .map(|_| {
-            let (w, l, h) = (uniform(0.02, 0.06), uniform(0.02, 0.06), uniform(0.03, 0.15));
-            let (r, bearing, yaw) = (uniform(0.15, 0.70), uniform(-std::f64::consts::PI, std::f64::consts::PI), uniform(-1.5, 1.5));
-            let pose = Isometry3::new(Vector3::new(at.x + r * bearing.cos(), at.y + r * bearing.sin(), 0.5 * h), Vector3::z() * yaw);
-            Obstacle::new(&Vector3::new(w, l, h), &pose)
-        })
-        .collect()
+    common::clutter(&at, n, seed).iter().map(|(size, pose)| Obstacle::new(size, pose)).collect()
 }
 
 /// Both hands' motions of the paper's plan: the right to its first grasp, the left to its grasp
@@ -105,9 +80,7 @@ fn in_rounds(setup: &preshape_config::Setup, obstacles: &[Obstacle], ticks: usiz
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let rounds: usize = args.iter().position(|a| a == "--rounds").and_then(|i| args.get(i + 1)).and_then(|a| a.parse().ok()).unwrap_or(5);
-    let rounds = rounds.max(1);
+    let rounds = common::rounds(5);
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
     let c = &setup.config;
     let scene = [
@@ -130,6 +103,7 @@ fn main() {
     // Clutter: the same motions among more and more obstacles.
     println!("\nthe tick in clutter: box and table plus N seeded boxes 15-70 cm around the box, {rounds} rounds of 3000 ticks per N");
     println!("  {:>5}  {:>9}  {:>9}  {:>24}  {:>9}  {:>12}", "N", "p50 us", "p99 us", "rounds' p99 median (IQR)", "max us", "queries p50");
+    let mut curve = Vec::new();
     for n in [1usize, 10, 50, 200, 1000] {
         let obstacles: Vec<Obstacle> = scene.iter().copied().chain(clutter(&setup, n, 7)).collect();
         let (pooled, queries, p99s) = in_rounds(&setup, &obstacles, 3000, rounds);
@@ -137,5 +111,54 @@ fn main() {
         let (m, q1, q3) = spread(p99s);
         let (q50, _, _) = percentiles(queries);
         println!("  {n:>5}  {p50:>9.1}  {p99:>9.1}  {:>24}  {max:>9.1}  {q50:>12.0}", format!("{m:.1} ({q1:.1} .. {q3:.1})"));
+        curve.push((n as f64, p50, p99, m));
     }
+    let png = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/motion_tick/clutter.png");
+    match draw(&png, &curve) {
+        Ok(()) => println!("\nthe curve: {}", png.display()),
+        Err(e) => eprintln!("\nno curve drawn: {e}"),
+    }
+}
+
+/// The tick's p50, p99 and rounds' p99 median against the number of obstacles (both axes log),
+/// with the 100 us target.
+fn draw(path: &std::path::Path, curve: &[(f64, f64, f64, f64)]) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    font::register()?;
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let top = curve.iter().map(|c| c.2.max(c.3)).fold(100.0, f64::max) * 1.5;
+    let bottom = curve.iter().map(|c| c.1).fold(10.0, f64::min) * 0.7;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("vector-field tick, both hands, in clutter", ("sans-serif", 22))
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(60)
+        .build_cartesian_2d((0.8f64..1500.0).log_scale(), (bottom..top).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("box obstacles around the box")
+        .y_desc("compute per tick, us (log)")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .draw()?;
+    let series = [("p50 (pooled)", BLUE, 1), ("p99 (pooled)", RED, 2), ("rounds' p99 median", BLACK, 3)];
+    for (label, color, k) in series {
+        let pts: Vec<(f64, f64)> = curve.iter().map(|c| (c.0, [c.1, c.2, c.3][k - 1])).collect();
+        chart
+            .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2)));
+        chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 4, color.filled())))?;
+    }
+    chart
+        .draw_series(LineSeries::new([(0.8, 100.0), (1500.0, 100.0)], GREEN.stroke_width(1)))?
+        .label("target p99 at 200 obstacles: 100 us")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], GREEN.stroke_width(1)));
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).position(SeriesLabelPosition::UpperLeft).draw()?;
+    root.present()?;
+    Ok(())
 }

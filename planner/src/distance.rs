@@ -99,6 +99,11 @@ impl GroupDistances {
                 }
             }
         }
+        // The other hand as a whole first, sphere against sphere.
+        let other = other.filter(|o| {
+            let (oc, or) = o.bounding_sphere();
+            (hc - oc).norm() - hr - or <= range_m
+        });
         for k in 0..hand.links.len() {
             let g = hand.groups[k].index();
             let c = hand.poses[k].translation.vector;

@@ -12,6 +12,8 @@
 //! What the tick uses does not allocate (the kinematics and shapes are the caller's scratch);
 //! [`ThumbTurns`], for the plan, does.
 
+use std::cell::OnceCell;
+
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use preshape_model::geometry::HandShapes;
 use preshape_model::{Finger, Frames, Group, HandModel, NQ};
@@ -245,35 +247,51 @@ pub type Flap<'a> = (&'a WorldFlap, f64);
 /// The opening hand's poses over the [`TURNS`] turns of its thumb under the flap
 /// ([`FingertipPose::thumb_under`]), at the flap and at the approach point, with their links and
 /// how clear of the box each turn keeps (palm and fingers: the thumb is on it by design). They do
-/// not depend on a holding hand: made once, measured against each holding grasp ([`Self::way`]).
+/// not depend on a holding hand: each turn is made once, on first use, and measured against each
+/// holding grasp ([`Self::way`]). The methods take the opening hand's model, the one the turns
+/// were made for.
 #[derive(Debug, Clone)]
 pub struct ThumbTurns {
-    turns: Vec<([Isometry3<f64>; 2], [HandShapes; 2], f64)>,
+    pose: FingertipPose,
+    from: UnitQuaternion<f64>,
+    q: [f64; NQ],
+    the_box: Obstacle,
+    turns: Vec<OnceCell<Turn>>,
 }
+
+/// One turn: the poses at the flap and at the approach point, their links, and how clear of the
+/// box they keep, m.
+type Turn = ([Isometry3<f64>; 2], [HandShapes; 2], f64);
 
 impl ThumbTurns {
     /// The turns of the opening hand (`model`, turned from `from`) to the crushed `flap` on
     /// `the_box`. Allocates (planning, not the tick).
     pub fn new(model: &HandModel, from: &UnitQuaternion<f64>, flap: &Flap<'_>, the_box: &Obstacle) -> Self {
-        let pose = FingertipPose::thumb_under(flap.0, flap.1, thumb_half_thickness(model));
-        let q = open_with(model, &OPENING_FLEX);
-        let (mut frames, mut scratch) = (model.new_frames(), HandShapes::new(model));
-        let turns = (0..TURNS)
-            .map(|k| {
-                let (at, via) = pose.at_turn(model, &mut frames, &mut scratch, from, &q, k, the_box);
-                let mut to_box = f64::INFINITY;
-                let shapes = [at, via].map(|p| {
-                    model.forward(&p, &q, &mut frames);
-                    let mut hand = HandShapes::new(model);
-                    hand.update(model, &frames);
-                    let d = GroupDistances::measure(&hand, core::slice::from_ref(the_box), None).0;
-                    to_box = to_box.min(d[Group::Palm.index()].min(d[Group::Fingers.index()]));
-                    hand
-                });
-                ([at, via], shapes, to_box)
-            })
-            .collect();
-        Self { turns }
+        Self {
+            pose: FingertipPose::thumb_under(flap.0, flap.1, thumb_half_thickness(model)),
+            from: *from,
+            q: open_with(model, &OPENING_FLEX),
+            the_box: *the_box,
+            turns: (0..TURNS).map(|_| OnceCell::new()).collect(),
+        }
+    }
+
+    /// Turn `k`, made on first use.
+    fn turn_at(&self, model: &HandModel, k: usize) -> &Turn {
+        self.turns[k].get_or_init(|| {
+            let (mut frames, mut scratch) = (model.new_frames(), HandShapes::new(model));
+            let (at, via) = self.pose.at_turn(model, &mut frames, &mut scratch, &self.from, &self.q, k, &self.the_box);
+            let mut to_box = f64::INFINITY;
+            let shapes = [at, via].map(|p| {
+                model.forward(&p, &self.q, &mut frames);
+                let mut hand = HandShapes::new(model);
+                hand.update(model, &frames);
+                let d = GroupDistances::measure(&hand, core::slice::from_ref(&self.the_box), None).0;
+                to_box = to_box.min(d[Group::Palm.index()].min(d[Group::Fingers.index()]));
+                hand
+            });
+            ([at, via], shapes, to_box)
+        })
     }
 
     /// [`Self::new`] for the opening area on `face` of a box of `size` at `box_pose`, its flap
@@ -293,13 +311,21 @@ impl ThumbTurns {
 
     /// How clear the way is beside the holding hand's links `holder`, trying the turns in order
     /// until one is clear by `enough_m` (`f64::INFINITY` tries them all).
-    pub fn way(&self, holder: &HandShapes, enough_m: f64) -> ThumbWay {
-        let free_m = self.turns.iter().fold(f64::NEG_INFINITY, |a, t| a.max(t.2));
-        let mut way = ThumbWay { clear_m: f64::NEG_INFINITY, turn: 0, free_m };
-        for (k, (_, shapes, to_box)) in self.turns.iter().enumerate() {
+    ///
+    /// Distances are measured out to `enough_m` only (at most [`crate::distance::RANGE_M`]): a
+    /// turn whose links are all farther from the holder is clear enough whatever the distance,
+    /// and below it every distance is exact, so the turn taken and, when none is clear enough,
+    /// `clear_m` are those of measuring everything. `free_m` is over the turns tried: all of them
+    /// unless one was clear enough.
+    pub fn way(&self, model: &HandModel, holder: &HandShapes, enough_m: f64) -> ThumbWay {
+        let range = enough_m.min(crate::distance::RANGE_M);
+        let mut way = ThumbWay { clear_m: f64::NEG_INFINITY, turn: 0, free_m: f64::NEG_INFINITY };
+        for k in 0..TURNS {
+            let (_, shapes, to_box) = self.turn_at(model, k);
+            way.free_m = way.free_m.max(*to_box);
             let clear = shapes
                 .iter()
-                .map(|hand| GroupDistances::measure(hand, &[], Some(holder)).0.iter().fold(*to_box, |a, &b| a.min(b)))
+                .map(|hand| GroupDistances::measure_within(hand, &[], Some(holder), range).0.iter().fold(*to_box, |a, &b| a.min(b)))
                 .fold(f64::INFINITY, f64::min);
             if clear > way.clear_m {
                 (way.clear_m, way.turn) = (clear, k);
@@ -312,8 +338,8 @@ impl ThumbTurns {
     }
 
     /// The opening hand's poses (at the flap, and its approach point) and links at turn `k`.
-    pub fn turn(&self, k: usize) -> (&[Isometry3<f64>; 2], &[HandShapes; 2]) {
-        let (poses, shapes, _) = &self.turns[k];
+    pub fn turn(&self, model: &HandModel, k: usize) -> (&[Isometry3<f64>; 2], &[HandShapes; 2]) {
+        let (poses, shapes, _) = self.turn_at(model, k);
         (poses, shapes)
     }
 }
@@ -326,6 +352,7 @@ pub struct ThumbWay {
     /// m, and that turn.
     pub clear_m: f64,
     pub turn: usize,
-    /// The clearest turn's distance from the box alone, m: what the holding hand cannot improve.
+    /// The largest distance from the box alone of the turns tried, m: what the holding hand
+    /// cannot improve.
     pub free_m: f64,
 }

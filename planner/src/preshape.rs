@@ -11,7 +11,8 @@
 //! where the grasping plane of a nominal preshape coincides with the preshaping box. The paper
 //! solves (5) once; [`PreshapeOptions::max_iterations`] > 1 re-linearizes at the solution until the
 //! fingertip error is below [`PreshapeOptions::tolerance_m`], minimizing the distance to `x_0`
-//! (`|x_n + dx - x_0|^2`, eq. (5)'s objective at the first step). Each QP is solved with Clarabel.
+//! (`|x_n + dx - x_0|^2`, eq. (5)'s objective at the first step). Each QP is solved as the `qp` module says: in closed form on the
+//! rows active at the previous linearization when that is provably its optimum, with Clarabel otherwise.
 //!
 //! The *grasping plane* of fingertips: its origin is midway between the thumb tip and the centre
 //! of the other fingertips' triangle (or segment, or point); x is that triangle's normal (or the
@@ -21,16 +22,17 @@
 
 use std::time::Instant;
 
-use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, SMatrix, Translation3, UnitQuaternion, Vector3};
-use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, to_pose};
-use preshape_model::parry::math::Pose;
+use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, sphere_to_cuboid_bound, to_pose};
+use preshape_model::parry::math::{Pose, Vector};
 use preshape_model::parry::shape::Cuboid;
 use preshape_model::{Finger, Frames, HandModel, NQ, NX, displace_base};
 use serde::Serialize;
 
+use self::qp::{Linearized, QpEnd, RowKey, SolvedBy};
 use crate::preshaping_box::PreshapingBox;
+
+mod qp;
 
 /// Settings of the preshape solve: `[planner.preshape]` of the configuration.
 pub use preshape_config::tunables::PreshapeOptions;
@@ -121,6 +123,9 @@ pub struct Preshape {
     /// Whether the solved fingertips form a force-closure grasping plane.
     pub force_closure: bool,
     pub solve_time_s: f64,
+    /// Linearizations Clarabel solved; the others were solved in closed form on the rows active
+    /// at the previous one (see the `qp` module).
+    pub clarabel_solves: usize,
 }
 
 /// A grasping plane.
@@ -350,7 +355,10 @@ impl HandGeometry {
             iterations: 0,
             force_closure: false,
             solve_time_s: 0.0,
+            clarabel_solves: 0,
         };
+        // The inequality rows active at the last linearization's optimum (see `qp`).
+        let mut active = Vec::new();
         for it in 0..=o.max_iterations {
             model.forward(&base, &q, &mut s.frames);
             let reached: Vec<Point3<f64>> = fingers.iter().map(|&f| model.fingertip(&s.frames, f)).collect();
@@ -371,17 +379,20 @@ impl HandGeometry {
                 );
                 break;
             }
-            let mut qp = Linearized::new(6 + model.actuated().len());
-            qp.add_fingertip_rows(model, &mut s, &fingers, &out.reached, &targets);
-            qp.add_joint_limit_rows(model, &q);
+            let mut qp = Linearized::new(qp_columns(model));
+            add_fingertip_rows(&mut qp, model, &mut s, &fingers, &out.reached, &targets);
+            add_joint_limit_rows(&mut qp, model, &q);
             // The clearance rows only once the fingertips are near their targets: far from them a
             // linearization's step is long and the linearized clearance would be wrong.
             if residual < CLEARANCE_FROM_RESIDUAL_M {
-                qp.add_clearance_rows(model, &mut s, keep_out, o.max_step_m.min(0.05));
+                add_clearance_rows(&mut qp, model, &mut s, keep_out, o.max_step_m.min(0.05));
             }
-            let lin = qp.objective(model, (&base, &q), (&base0, &q0));
-            let dx = match qp.solve(&lin) {
-                Ok(dx) => dx,
+            let lin = objective(model, (&base, &q), (&base0, &q0));
+            let dx = match qp.solve(&lin, &mut active) {
+                Ok((dx, by)) => {
+                    out.clarabel_solves += usize::from(by == SolvedBy::Clarabel);
+                    dx
+                }
                 Err(QpEnd::Infeasible) => {
                     let failure =
                         PreshapeFailure::Unreachable { linearization: it + 1, residual_m: residual, keeping_clear: !keep_out.is_empty() };
@@ -457,126 +468,82 @@ impl Scratch {
     }
 }
 
-/// How a QP of eq. (5) ended without a step.
-enum QpEnd {
-    /// Its constraints admit no step.
-    Infeasible,
-    /// Clarabel could not solve it.
-    Failed(String),
+/// `A1 dx = b1`: eq. (4) linearized at each fingertip, `J_i dx = p_fid - p_fi` (three rows a
+/// finger).
+fn add_fingertip_rows(
+    qp: &mut Linearized,
+    model: &HandModel,
+    s: &mut Scratch,
+    fingers: &[Finger],
+    reached: &[Point3<f64>],
+    targets: &[Point3<f64>],
+) {
+    for (k, &f) in fingers.iter().enumerate() {
+        model.point_jacobian_actuated(&s.frames, model.tip_link(f), &reached[k], &mut s.full, &mut s.act);
+        for r in 0..3 {
+            let act = &s.act;
+            qp.push_equality((0..qp_columns(model)).map(|c| (c, act[(r, c)])), targets[k][r] - reached[k][r]);
+        }
+    }
 }
 
-/// Eq. (5) at one linearization, in `dx = [dp_h; dphi_h; dq]` (`nx` columns): the equality rows
-/// first (`A1 dx = b1`), then the inequality rows (`A2 dx <= b2`), as the triplets of `[A1; A2]`.
-struct Linearized {
-    nx: usize,
-    rows: Vec<usize>,
-    cols: Vec<usize>,
-    vals: Vec<f64>,
-    b: Vec<f64>,
-    n_eq: usize,
+/// `A2 dx <= b2`: the actuated joints stay within their limits, `q + dq <= q_max` and
+/// `-(q + dq) <= -q_min`.
+fn add_joint_limit_rows(qp: &mut Linearized, model: &HandModel, q: &[f64; NQ]) {
+    for (a, &w) in model.actuated().iter().enumerate() {
+        let j = &model.joints()[w];
+        qp.push_inequality(RowKey::Upper(a), std::iter::once((6 + a, 1.0)), j.upper_rad - q[w]);
+        qp.push_inequality(RowKey::Lower(a), std::iter::once((6 + a, -1.0)), q[w] - j.lower_rad);
+    }
 }
 
-impl Linearized {
-    fn new(nx: usize) -> Self {
-        Self { nx, rows: Vec::new(), cols: Vec::new(), vals: Vec::new(), b: Vec::new(), n_eq: 0 }
-    }
-
-    /// Adds the row `a^T dx (= or <=) rhs` (zero coefficients left out).
-    fn push_row(&mut self, a: impl Iterator<Item = (usize, f64)>, rhs: f64) {
-        let row = self.b.len();
-        for (col, v) in a.filter(|(_, v)| *v != 0.0) {
-            self.rows.push(row);
-            self.cols.push(col);
-            self.vals.push(v);
-        }
-        self.b.push(rhs);
-    }
-
-    /// `A1 dx = b1`: eq. (4) linearized at each fingertip, `J_i dx = p_fid - p_fi` (three rows a
-    /// finger). Must come first: these are the equality rows.
-    fn add_fingertip_rows(
-        &mut self,
-        model: &HandModel,
-        s: &mut Scratch,
-        fingers: &[Finger],
-        reached: &[Point3<f64>],
-        targets: &[Point3<f64>],
-    ) {
-        debug_assert_eq!(self.b.len(), self.n_eq, "the equality rows come first");
-        for (k, &f) in fingers.iter().enumerate() {
-            model.point_jacobian_actuated(&s.frames, model.tip_link(f), &reached[k], &mut s.full, &mut s.act);
-            for r in 0..3 {
-                let act = &s.act;
-                self.push_row((0..self.nx).map(|c| (c, act[(r, c)])), targets[k][r] - reached[k][r]);
-            }
-        }
-        self.n_eq = self.b.len();
-    }
-
-    /// `A2 dx <= b2`: the actuated joints stay within their limits, `q + dq <= q_max` and
-    /// `-(q + dq) <= -q_min`.
-    fn add_joint_limit_rows(&mut self, model: &HandModel, q: &[f64; NQ]) {
-        for (a, &w) in model.actuated().iter().enumerate() {
-            let j = &model.joints()[w];
-            self.push_row(std::iter::once((6 + a, 1.0)), j.upper_rad - q[w]);
-            self.push_row(std::iter::once((6 + a, -1.0)), q[w] - j.lower_rad);
+/// The clearance rows, `n^T J dx <= d - clearance`, for every link within its body's clearance
+/// plus `reach_m` (what one step can cover) of a body of `keep_out`.
+fn add_clearance_rows(qp: &mut Linearized, model: &HandModel, s: &mut Scratch, keep_out: &[KeepOut], reach_m: f64) {
+    s.shapes.update(model, &s.frames);
+    // The bodies within range of the whole hand (its bounding sphere against each body's box:
+    // exact, and most obstacles of a cluttered table are out of it); the rows keep their order.
+    let (center, radius) = s.shapes.bounding_sphere();
+    let near: Vec<bool> = keep_out
+        .iter()
+        .map(|body| {
+            let at = Vector::new(center.x, center.y, center.z);
+            sphere_to_cuboid_bound(&at, radius, &body.pose, &body.shape) <= body.clearance_m + reach_m
+        })
+        .collect();
+    for k in 0..s.shapes.links.len() {
+        for (i, body) in keep_out.iter().enumerate().filter(|(i, _)| near[*i]) {
+            let range = body.clearance_m + reach_m;
+            let Some(c) = cuboid_contact(&s.shapes.parry_poses[k], &s.shapes.cuboids[k], &body.pose, &body.shape, range) else {
+                continue;
+            };
+            let (point, n) = (from_point(c.point1), from_vector(c.normal1));
+            model.point_jacobian_actuated(&s.frames, s.shapes.links[k], &point, &mut s.full, &mut s.act);
+            let act = &s.act;
+            let row = (0..qp_columns(model)).map(|col| (col, (0..3).map(|r| n[r] * act[(r, col)]).sum::<f64>()));
+            qp.push_inequality(RowKey::Clearance { link: k, body: i }, row, c.dist - body.clearance_m);
         }
     }
+}
 
-    /// The clearance rows, `n^T J dx <= d - clearance`, for every link within its body's
-    /// clearance plus `reach_m` (what one step can cover) of a body of `keep_out`.
-    fn add_clearance_rows(&mut self, model: &HandModel, s: &mut Scratch, keep_out: &[KeepOut], reach_m: f64) {
-        s.shapes.update(model, &s.frames);
-        for k in 0..s.shapes.links.len() {
-            for body in keep_out {
-                let range = body.clearance_m + reach_m;
-                let Some(c) = cuboid_contact(&s.shapes.parry_poses[k], &s.shapes.cuboids[k], &body.pose, &body.shape, range) else {
-                    continue;
-                };
-                let (point, n) = (from_point(c.point1), from_vector(c.normal1));
-                model.point_jacobian_actuated(&s.frames, s.shapes.links[k], &point, &mut s.full, &mut s.act);
-                let act = &s.act;
-                self.push_row((0..self.nx).map(|col| (col, (0..3).map(|r| n[r] * act[(r, col)]).sum::<f64>())), c.dist - body.clearance_m);
-            }
-        }
-    }
+/// The columns of eq. (5): the base's six and the actuated joints.
+fn qp_columns(model: &HandModel) -> usize {
+    6 + model.actuated().len()
+}
 
-    /// The linear term of the objective: eq. (5)'s `dx'dx` at the first linearization; at later
-    /// ones the distance of the new state to the nominal state `x_0` (not to the last iterate), so
-    /// the iterations converge to the solution nearest the nominal preshape instead of drifting.
-    fn objective(
-        &self,
-        model: &HandModel,
-        (base, q): (&Isometry3<f64>, &[f64; NQ]),
-        (base0, q0): (&Isometry3<f64>, &[f64; NQ]),
-    ) -> Vec<f64> {
-        let mut lin = vec![0.0; self.nx];
-        let dp = base.translation.vector - base0.translation.vector;
-        let dr = (base.rotation * base0.rotation.inverse()).scaled_axis();
-        lin[..3].copy_from_slice(dp.as_slice());
-        lin[3..6].copy_from_slice(dr.as_slice());
-        for (a, &w) in model.actuated().iter().enumerate() {
-            lin[6 + a] = q[w] - q0[w];
-        }
-        lin
+/// The linear term of the objective: eq. (5)'s `dx'dx` at the first linearization; at later ones
+/// the distance of the new state to the nominal state `x_0` (not to the last iterate), so the
+/// iterations converge to the solution nearest the nominal preshape instead of drifting.
+fn objective(model: &HandModel, (base, q): (&Isometry3<f64>, &[f64; NQ]), (base0, q0): (&Isometry3<f64>, &[f64; NQ])) -> Vec<f64> {
+    let mut lin = vec![0.0; qp_columns(model)];
+    let dp = base.translation.vector - base0.translation.vector;
+    let dr = (base.rotation * base0.rotation.inverse()).scaled_axis();
+    lin[..3].copy_from_slice(dp.as_slice());
+    lin[3..6].copy_from_slice(dr.as_slice());
+    for (a, &w) in model.actuated().iter().enumerate() {
+        lin[6 + a] = q[w] - q0[w];
     }
-
-    /// Solves `min dx'dx / 2 + lin'dx` subject to the rows, with Clarabel.
-    fn solve(self, lin: &[f64]) -> Result<Vec<f64>, QpEnd> {
-        let n_ineq = self.b.len() - self.n_eq;
-        let a = CscMatrix::new_from_triplets(self.b.len(), self.nx, self.rows, self.cols, self.vals);
-        let p = CscMatrix::identity(self.nx);
-        let cones = [SupportedConeT::ZeroConeT(self.n_eq), SupportedConeT::NonnegativeConeT(n_ineq)];
-        let settings = DefaultSettingsBuilder::default().verbose(false).build().expect("valid settings");
-        let mut solver =
-            DefaultSolver::new(&p, lin, &a, &self.b, &cones, settings).map_err(|e| QpEnd::Failed(format!("Clarabel setup: {e}")))?;
-        solver.solve();
-        match solver.solution.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(std::mem::take(&mut solver.solution.x)),
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Err(QpEnd::Infeasible),
-            other => Err(QpEnd::Failed(format!("Clarabel: {other:?}"))),
-        }
-    }
+    lin
 }
 
 /// The damped step of a linearization: the linearization holds near `x_n` only, so a step longer

@@ -41,6 +41,12 @@ pub(super) fn shapes_at(model: &HandModel, base: &Isometry3<f64>, q: &[f64; NQ])
 /// The first link of `shapes` nearer than `clearance_m` to the cuboid `shape` at `pose` (negative:
 /// inside it): its index in `shapes` and the distance.
 fn link_within(shapes: &HandShapes, shape: &Cuboid, pose: &Pose, clearance_m: f64) -> Option<(usize, f64)> {
+    // The whole hand's bounding sphere first: a body beyond it is beyond every link (exact).
+    let (center, radius) = shapes.bounding_sphere();
+    let at = Vector3::new(pose.translation.x, pose.translation.y, pose.translation.z);
+    if (at - center).norm() - radius - shape.half_extents.length() >= clearance_m {
+        return None;
+    }
     (0..shapes.links.len()).find_map(|k| {
         cuboid_contact(&shapes.parry_poses[k], &shapes.cuboids[k], pose, shape, clearance_m)
             .filter(|c| c.dist < clearance_m)
@@ -132,18 +138,23 @@ pub(super) fn opening_turns(scene: &Scene, opener: (&HandModel, &nalgebra::UnitQ
 /// (`turns`: its thumb's turns, [`opening_turns`]): none keeps `clearance_m` from the preshape's
 /// links (or, where the box alone leaves less, what the box leaves). The plan asks for
 /// [`OBSTACLE_CLEARANCE_M`]: the holding hand is an obstacle to the opening hand, whose damper
-/// stops its links 3 mm short of one. The clash names the preshape's link nearest the clearest
+/// stops its links 3 mm short of one. `opener`: the opening hand's model. The clash names the preshape's link nearest the clearest
 /// turn.
-pub(super) fn blocks_opening(model: &HandModel, pre: &Preshape, turns: &ThumbTurns, clearance_m: f64) -> Option<Clash> {
+pub(super) fn blocks_opening(
+    model: &HandModel,
+    pre: &Preshape,
+    (turns, opener): (&ThumbTurns, &HandModel),
+    clearance_m: f64,
+) -> Option<Clash> {
     let holder = shapes_at(model, &pre.base, &pre.q);
-    let way = turns.way(&holder, clearance_m);
+    let way = turns.way(opener, &holder, clearance_m);
     let need = clearance_m.min(way.free_m);
     if way.clear_m >= need {
         return None;
     }
     // The holding hand's link nearest the clearest turn.
     let mut nearest = (f64::INFINITY, 0);
-    for hand in turns.turn(way.turn).1 {
+    for hand in turns.turn(opener, way.turn).1 {
         for j in 0..holder.links.len() {
             if let Some((_, d)) = link_within(hand, &holder.cuboids[j], &holder.parry_poses[j], need)
                 && d < nearest.0

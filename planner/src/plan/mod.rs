@@ -25,6 +25,7 @@ mod clash;
 pub mod outcome;
 mod report;
 
+use std::cell::{OnceCell, RefCell};
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -35,6 +36,7 @@ use self::clash::{BOX_CLEARANCE_M, OBSTACLE_CLEARANCE_M, OtherGrasp, TABLE_CLEAR
 pub use self::outcome::{Along, Change, Clash, Counted, GraspFailure, Infeasibility, Rejected, Rejection};
 pub use self::report::{Chosen, ChosenGrasp, GraspPlan, JsonPose, Plan, PlanStatus, PreshapeReport, TaskReport};
 use crate::area::{Area, BoxShape, Component, Face, opening_cell, search_area};
+use crate::opening::ThumbTurns;
 use crate::preshape::{HandGeometry, KeepOut, PreshapeOptions, PreshapeStatus};
 use crate::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
 use crate::priority::{Actor, Chain, HandRole, Procedure, Task, chains, derive_for, table};
@@ -171,7 +173,19 @@ struct Ctx<'a> {
     /// raised above keeps the rest of the box).
     narrow: &'a [(Actor, usize)],
     excluded: &'a [LeftOut],
+    /// The turns of each hand's thumb under the flap when it opens the box (right, left): they
+    /// depend on the scene alone, so they are made once per plan, on first use.
+    turns: &'a [OnceCell<ThumbTurns>; 2],
+    /// The checks of a solved preshape that do not depend on the other hand's grasp, by preshape
+    /// (hand, component, face on the table) and what the chain asks of it: the same every time a
+    /// remedy re-evaluates the procedure, so made once per plan.
+    fixed_clashes: &'a RefCell<HashMap<FixedKey, Option<Clash>>>,
 }
+
+/// What the fixed checks of a solved preshape depend on: the preshape (hand, component, face on
+/// the table), whether the space in front of the opening area must stay free, and the hand that
+/// opens the box beside it.
+type FixedKey = (usize, Component, Option<Face>, bool, Option<Actor>);
 
 /// What each chain of an evaluation has fixed so far: its area, and what it keeps others from
 /// (its area, or its grasp's cells when narrowed).
@@ -283,7 +297,6 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
         others: others_in_shared_tasks(planner, chains, c, grasps),
         keep_opening_clear: holds_after_search(cx.p, c) && other_works_at_opening(cx.p, c),
         opener: holds_after_search(cx.p, c).then(|| opener(cx.p, c)).flatten(),
-        opener_turns: std::cell::OnceCell::new(),
         on_table: bottom.is_some(),
     };
     let keep_out = keep_out(scene, bottom);
@@ -299,7 +312,7 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
             .clone();
         let reason = if pre.status != PreshapeStatus::Solved {
             Rejection::Preshape { status: pre.status, failure: pre.reason.clone() }
-        } else if let Some((clash, with)) = checks.clash(cx, geo, &pre, &world) {
+        } else if let Some((clash, with)) = checks.clash(cx, geo, &pre, &world, (hand, pb.component, bottom)) {
             clashed = clashed.or(with);
             Rejection::Clash { clash }
         } else {
@@ -397,9 +410,8 @@ struct Checks<'a> {
     /// The space in front of the opening area must stay free (the other hand works there).
     keep_opening_clear: bool,
     /// The hand that opens the box in a task of the chain, while the chain holds it: the grasp
-    /// leaves that hand's thumb a way under the flap. Its turns are made on first use.
+    /// leaves that hand's thumb a way under the flap.
     opener: Option<Actor>,
-    opener_turns: std::cell::OnceCell<crate::opening::ThumbTurns>,
     /// The box stands on the table in one of the chain's tasks.
     on_table: bool,
 }
@@ -413,24 +425,43 @@ impl Checks<'_> {
         geo: &HandGeometry,
         pre: &crate::preshape::Preshape,
         world: &Isometry3<f64>,
+        (hand, component, bottom): (usize, Component, Option<Face>),
     ) -> Option<(Clash, Option<usize>)> {
-        let (model, scene) = (&geo.model, cx.scene);
+        let model = &geo.model;
         let back = world.rotation * -Vector3::z() * cx.planner.approach_m;
-        let fixed = clash::preshape_clash(model, pre, scene, self.on_table)
-            .or_else(|| clash::obstacle_clash(model, pre, &back, scene))
-            .or_else(|| self.keep_opening_clear.then(|| clash::covers_opening(model, pre, scene, cx.planner)).flatten())
-            .or_else(|| {
-                let opener = self.opener?.index();
-                let turns = self
-                    .opener_turns
-                    .get_or_init(|| clash::opening_turns(scene, (&cx.planner.hands[opener].model, &scene.hand_bases[opener].rotation)));
-                clash::blocks_opening(model, pre, turns, clash::OBSTACLE_CLEARANCE_M)
-            });
+        let key = (hand, component, bottom, self.keep_opening_clear, self.opener);
+        let known = cx.fixed_clashes.borrow().get(&key).cloned();
+        let fixed = known.unwrap_or_else(|| {
+            let found = self.fixed_clash(cx, model, pre, &back);
+            cx.fixed_clashes.borrow_mut().insert(key, found.clone());
+            found
+        });
         if let Some(c) = fixed {
             return Some((c, None));
         }
         let (j, c) = clash::hand_clash(model, pre, &back, &self.others, cx.planner.hand_clearance_m)?;
         Some((c, Some(j)))
+    }
+
+    /// The first check the preshape fails of those that do not depend on the other hand's grasp.
+    fn fixed_clash(
+        &self,
+        cx: &Ctx,
+        model: &preshape_model::HandModel,
+        pre: &crate::preshape::Preshape,
+        back: &Vector3<f64>,
+    ) -> Option<Clash> {
+        let scene = cx.scene;
+        clash::preshape_clash(model, pre, scene, self.on_table)
+            .or_else(|| clash::obstacle_clash(model, pre, back, scene))
+            .or_else(|| self.keep_opening_clear.then(|| clash::covers_opening(model, pre, scene, cx.planner)).flatten())
+            .or_else(|| {
+                let opener = self.opener?.index();
+                let opener_model = &cx.planner.hands[opener].model;
+                let turns =
+                    cx.turns[opener].get_or_init(|| clash::opening_turns(scene, (opener_model, &scene.hand_bases[opener].rotation)));
+                clash::blocks_opening(model, pre, (turns, opener_model), clash::OBSTACLE_CLEARANCE_M)
+            })
     }
 }
 
@@ -446,6 +477,8 @@ struct Planning<'a> {
     /// Priority swaps tried: (raised actor, its first task, lowered actor, its first task).
     tried_swaps: Vec<(Actor, usize, Actor, usize)>,
     changes: Vec<Change>,
+    turns: [OnceCell<ThumbTurns>; 2],
+    fixed_clashes: RefCell<HashMap<FixedKey, Option<Clash>>>,
     start: Instant,
 }
 
@@ -460,6 +493,8 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
         solved: Solved::new(),
         tried_swaps: Vec::new(),
         changes: Vec::new(),
+        turns: Default::default(),
+        fixed_clashes: RefCell::default(),
         start: Instant::now(),
     };
     let mut cs = chains(&pl.p);
@@ -486,7 +521,15 @@ pub fn plan(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner) -> Pla
 impl Planning<'_> {
     /// Evaluates `chains` with the current narrowing and exclusions.
     fn evaluate(&mut self, chains: Vec<Chain>) -> Attempt {
-        let cx = Ctx { p: &self.p, scene: self.scene, planner: self.planner, narrow: &self.narrow, excluded: &self.excluded };
+        let cx = Ctx {
+            p: &self.p,
+            scene: self.scene,
+            planner: self.planner,
+            narrow: &self.narrow,
+            excluded: &self.excluded,
+            turns: &self.turns,
+            fixed_clashes: &self.fixed_clashes,
+        };
         evaluate(&cx, chains, &mut self.solved)
     }
 
@@ -501,7 +544,15 @@ impl Planning<'_> {
             let k = attempt.chosen_component(holder)?;
             let oc = &attempt.chains[holder];
             excluded.push(LeftOut { grasp: (oc.actor, oc.tasks[0], k), for_hand: attempt.chains[f].actor, because: because.clone() });
-            let cx = Ctx { p: &self.p, scene: self.scene, planner: self.planner, narrow: &self.narrow, excluded: &excluded };
+            let cx = Ctx {
+                p: &self.p,
+                scene: self.scene,
+                planner: self.planner,
+                narrow: &self.narrow,
+                excluded: &excluded,
+                turns: &self.turns,
+                fixed_clashes: &self.fixed_clashes,
+            };
             let trial = evaluate(&cx, attempt.chains.clone(), &mut self.solved);
             if trial.failed.len() < attempt.failed.len() {
                 self.excluded = excluded;
@@ -536,7 +587,15 @@ impl Planning<'_> {
         (next[f].priority, next[j].priority) = (o.priority, fc.priority);
         let mut narrow = self.narrow.clone();
         narrow.push((fc.actor, fc.tasks[0]));
-        let cx = Ctx { p: &self.p, scene: self.scene, planner: self.planner, narrow: &narrow, excluded: &self.excluded };
+        let cx = Ctx {
+            p: &self.p,
+            scene: self.scene,
+            planner: self.planner,
+            narrow: &narrow,
+            excluded: &self.excluded,
+            turns: &self.turns,
+            fixed_clashes: &self.fixed_clashes,
+        };
         let trial = evaluate(&cx, next, &mut self.solved);
         if trial.failed.len() >= attempt.failed.len() {
             return None;

@@ -220,7 +220,7 @@ fn opening_hand_way(s: &Scene, hand: usize, pre: &preshape_planner::preshape::Pr
         s.opening_face,
         s.crushed_flap_rad,
     )
-    .way(&holder, f64::INFINITY)
+    .way(&setup.hands[opener], &holder, f64::INFINITY)
 }
 
 fn face(i: u8) -> Face {
