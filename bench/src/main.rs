@@ -119,6 +119,11 @@ struct RunArgs {
     /// Configuration for the planner of the control round trip.
     #[arg(long, default_value = preshape_config::DEFAULT_CONFIG)]
     config: PathBuf,
+    /// Also measure the control round trip through two `preshape-gateway`s (Zenoh): on loopback,
+    /// and between two network namespaces joined by a veth pair (needs root; on loopback
+    /// otherwise, saying so). Needs the gateway built (`cargo build --release -p preshape-gateway`).
+    #[arg(long)]
+    gateways: bool,
     /// The results.json of an earlier run: says for each ratio taken per round whether the two
     /// runs agree (medians no farther apart than the mean of their interquartile ranges).
     #[arg(long)]
@@ -336,11 +341,28 @@ fn run(mut a: RunArgs) -> Result<()> {
             println!("{:<22} {:<5} {}  lost {}{p99}", kind.name(), wake_name(wake), rt.summary.line(), rt.lost);
             report.round_trips.push(rt);
         }
-        // The control round trip alone, then with a viewer recording and serving the run (its cost).
+        // The control round trip alone, then with a viewer recording and serving the run (its
+        // cost), then across two hosts' gateways (what the network adds).
         let recording = a.out.join(format!("viewer-{}.mcap", wake_name(wake)));
-        for viewer in [None, Some(recording.as_path())] {
-            let c = control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, plan.control_iterations, 0.0, viewer)?;
-            let name = if viewer.is_some() { "control, viewer on" } else { "control round trip" };
+        let mut ways = vec![Way::Shared, Way::Viewer(recording.as_path())];
+        if a.gateways {
+            ways.extend([Way::Gateways(GatewayLink::Loopback), Way::Gateways(GatewayLink::Veth)]);
+        }
+        for way in ways {
+            let c = match control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, plan.control_iterations, 0.0, way) {
+                Ok(c) => c,
+                Err(e) if matches!(way, Way::Gateways(_)) => {
+                    println!("{:<22} {:<5} not measured: {e:#}", "control, 2 gateways", wake_name(wake));
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+            let name = match c.via {
+                VIA_VIEWER => "control, viewer on",
+                VIA_LOOPBACK => "control, 2 gw loopback",
+                VIA_VETH => "control, 2 gw veth",
+                _ => "control round trip",
+            };
             println!(
                 "{name:<22} {:<5} {}  late {}, planner missed {}",
                 wake_name(wake),
@@ -373,7 +395,7 @@ fn run(mut a: RunArgs) -> Result<()> {
     if a.soak_seconds > 0.0 {
         let wake = a.wake.modes()[0];
         let n = (a.soak_seconds * 1000.0) as u64;
-        let c = control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, n, a.soak_seconds, None)?;
+        let c = control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, n, a.soak_seconds, Way::Shared)?;
         let soak = SoakResult::of(&c, a.soak_seconds);
         println!(
             "soak {:.0} s at 1 kHz ({}): {} lost, {} deadline misses ({:.4}%)",
@@ -546,10 +568,93 @@ fn transport_samples(
     Ok((samples, lost))
 }
 
+/// How the two ends of the control round trip are joined.
+#[derive(Debug, Clone, Copy)]
+enum Way<'a> {
+    /// One domain, shared memory.
+    Shared,
+    /// One domain, with a `preshape-view` recording to this file and serving Foxglove.
+    Viewer(&'a Path),
+    /// Two domains, each with its gateway, the gateways joined by Zenoh.
+    Gateways(GatewayLink),
+}
+
+/// Where the two gateways' Zenoh link runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum GatewayLink {
+    Loopback,
+    /// Two network namespaces joined by a veth pair.
+    Veth,
+}
+
+use crate::report::{VIA_LOOPBACK, VIA_SHARED, VIA_VETH, VIA_VIEWER};
+
+/// The two gateways of a control round trip across hosts: the bridge side in `domain` (where this
+/// process plays the bridge), the planner side in the planner's domain; in two namespaces for
+/// [`GatewayLink::Veth`]. Stopped (then the namespaces removed) when dropped.
+struct Gateways {
+    _peers: [Peer; 2],
+    _pair: Option<preshape_runtime::netns::NetPair>,
+    via: &'static str,
+}
+
+impl Gateways {
+    fn start(planner: &Path, config: &Path, domains: [&str; 2], link: GatewayLink) -> Result<Self> {
+        let program = planner.with_file_name("preshape-gateway");
+        if !program.exists() {
+            bail!("{} is missing: build it with `cargo build --release -p preshape-gateway`", program.display());
+        }
+        let (pair, via) = match link {
+            GatewayLink::Loopback => (None, VIA_LOOPBACK),
+            GatewayLink::Veth => match preshape_runtime::netns::NetPair::create() {
+                Ok(p) => (Some(p), VIA_VETH),
+                Err(why) => {
+                    println!("  (network namespaces cannot be made here: {why}; the veth row runs on loopback)");
+                    (None, VIA_LOOPBACK)
+                }
+            },
+        };
+        let at = match &pair {
+            Some(p) => format!("tcp/{}:7447", p.addrs[1]),
+            None => format!("tcp/127.0.0.1:{}", std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port()),
+        };
+        let key = format!("{}-key", domains[0]);
+        let spawn = |i: usize, role: &str, extra: [&str; 2]| -> Result<Peer> {
+            let mut args: Vec<String> = Vec::new();
+            if let Some(p) = &pair {
+                args.extend(p.exec_prefix(i));
+                args.push(program.to_string_lossy().into_owned());
+            }
+            for a in [
+                "--config",
+                &config.to_string_lossy(),
+                "--domain",
+                domains[i],
+                "--role",
+                role,
+                "--key",
+                &key,
+                "--no-multicast",
+                extra[0],
+                extra[1],
+            ] {
+                args.push(a.to_owned());
+            }
+            let exe = if pair.is_some() { Path::new("ip") } else { program.as_path() };
+            Peer::spawn(exe, &args, &format!("preshape-gateway ({role})"))
+        };
+        let planner_side = spawn(1, "planner", ["--listen", &at])?;
+        let bridge_side = spawn(0, "bridge", ["--connect", &at])?;
+        Ok(Self { _peers: [bridge_side, planner_side], _pair: pair, via })
+    }
+}
+
 /// The control round trip through a `preshape-planner` process, paced at the configured rate;
 /// with `soak_s > 0` also counts the cycles whose command did not come back within the period;
-/// with `viewer`, a `preshape-view` reads the wire meanwhile, recording to that file and serving
-/// Foxglove on a free loopback port (unpinned: it shares the cores as a user's would).
+/// with [`Way::Viewer`], a `preshape-view` reads the wire meanwhile, recording to that file and
+/// serving Foxglove on a free loopback port (unpinned: it shares the cores as a user's would); with
+/// [`Way::Gateways`], the planner runs in a domain of its own and two gateways (unpinned) carry the
+/// wire between the two domains over Zenoh.
 #[allow(clippy::too_many_arguments)]
 fn control_round_trip(
     planner: &Path,
@@ -561,21 +666,26 @@ fn control_round_trip(
     fifo: Option<i32>,
     n: u64,
     soak_s: f64,
-    viewer: Option<&Path>,
+    way: Way<'_>,
 ) -> Result<ControlResult> {
-    let tag = if soak_s > 0.0 {
-        "-soak"
-    } else if viewer.is_some() {
-        "-viewer"
-    } else {
-        ""
+    let viewer = match way {
+        Way::Viewer(f) => Some(f),
+        _ => None,
+    };
+    let tag = match way {
+        _ if soak_s > 0.0 => "-soak",
+        Way::Viewer(_) => "-viewer",
+        Way::Gateways(GatewayLink::Loopback) => "-gw-lo",
+        Way::Gateways(GatewayLink::Veth) => "-gw-veth",
+        Way::Shared => "",
     };
     let domain = format!("{domain}-control-{}{tag}", wake_name(wake));
+    let planner_domain = if matches!(way, Way::Gateways(_)) { format!("{domain}-planner") } else { domain.clone() };
     let mut args = vec![
         "--config".to_owned(),
         config.to_string_lossy().into_owned(),
         "--domain".to_owned(),
-        domain.clone(),
+        planner_domain.clone(),
         "--wake".to_owned(),
         wake_name(wake).to_owned(),
         "--core".to_owned(),
@@ -585,6 +695,15 @@ fn control_round_trip(
         args.extend(["--fifo".to_owned(), p.to_string()]);
     }
     let mut peer = Peer::spawn(planner, &args, &format!("preshape-planner ({})", wake_name(wake)))?;
+    let gateways = match way {
+        Way::Gateways(link) => Some(Gateways::start(planner, config, [&domain, &planner_domain], link)?),
+        _ => None,
+    };
+    let via = match (&gateways, way) {
+        (Some(g), _) => g.via,
+        (None, Way::Viewer(_)) => VIA_VIEWER,
+        _ => VIA_SHARED,
+    };
     let mut view = match viewer {
         Some(file) => {
             let program = planner.with_file_name("preshape-view");
@@ -665,7 +784,7 @@ fn control_round_trip(
     }
     Ok(ControlResult {
         wake: wake_name(wake),
-        viewer: viewer.is_some(),
+        via,
         period_us: period as f64 / 1e3,
         round_trip: rt.summary(),
         compute: compute.summary(),

@@ -53,12 +53,21 @@ pub struct RoundTrip {
     pub cdf: Vec<(f64, f64)>,
 }
 
+/// [`ControlResult::via`]: both ends in one domain.
+pub const VIA_SHARED: &str = "shared memory";
+/// The same, with a viewer attached.
+pub const VIA_VIEWER: &str = "viewer attached";
+/// Two domains joined by two gateways over Zenoh on loopback.
+pub const VIA_LOOPBACK: &str = "2 gateways on loopback";
+/// The same between two network namespaces joined by a veth pair.
+pub const VIA_VETH: &str = "2 gateways over veth";
+
 /// The control round trip through the planner.
 #[derive(Debug, Clone, Serialize)]
 pub struct ControlResult {
     pub wake: &'static str,
-    /// Measured with a `preshape-view` attached (recording to MCAP and serving Foxglove).
-    pub viewer: bool,
+    /// How the two ends were joined: [`VIA_SHARED`], [`VIA_VIEWER`], [`VIA_LOOPBACK`], [`VIA_VETH`].
+    pub via: &'static str,
     pub period_us: f64,
     pub round_trip: Summary,
     /// The planner's compute per tick (from its status).
@@ -254,7 +263,7 @@ impl Report {
                 }
             }
         }
-        for c in self.control.iter().filter(|c| !c.viewer) {
+        for c in self.control.iter().filter(|c| c.via == VIA_SHARED) {
             let spin = c.wake == "spin";
             let share = c.transport_share.p99_us;
             out.push(ratio(
@@ -277,8 +286,8 @@ impl Report {
             ));
         }
         // What a viewer costs the loop: the same measurement with `preshape-view` attached.
-        for with in self.control.iter().filter(|c| c.viewer) {
-            let Some(without) = self.control.iter().find(|c| !c.viewer && c.wake == with.wake) else { continue };
+        for with in self.control.iter().filter(|c| c.via == VIA_VIEWER) {
+            let Some(without) = self.control.iter().find(|c| c.via == VIA_SHARED && c.wake == with.wake) else { continue };
             for (name, w, wo) in [
                 ("planner compute p99, viewer attached / without", with.compute.p99_us, without.compute.p99_us),
                 ("planner compute p50, viewer attached / without", with.compute.p50_us, without.compute.p50_us),
@@ -286,6 +295,17 @@ impl Report {
             ] {
                 out.push(ratio(name.to_owned(), with.wake, w / wo, "x", None));
             }
+        }
+        // What the network adds: the round trip through two hosts' gateways over shared memory's.
+        for with in self.control.iter().filter(|c| c.via == VIA_LOOPBACK || c.via == VIA_VETH) {
+            let Some(without) = self.control.iter().find(|c| c.via == VIA_SHARED && c.wake == with.wake) else { continue };
+            for (q, w, wo) in
+                [("p50", with.round_trip.p50_us, without.round_trip.p50_us), ("p99", with.round_trip.p99_us, without.round_trip.p99_us)]
+            {
+                out.push(ratio(format!("control round trip {q}, added by {}", with.via), with.wake, w - wo, "us", None));
+            }
+            let late = with.late as f64 / with.cycles.max(1) as f64 * 100.0;
+            out.push(ratio(format!("control commands back after the period, {}", with.via), with.wake, late, "%", None));
         }
         for l in &self.loops {
             let pct = l.miss_fraction * 100.0;
@@ -367,11 +387,9 @@ pub fn plot(report: &Report, path: &Path) -> Result<()> {
     for (area, wake) in panels.iter().zip(["spin", "event"]) {
         let mut curves: Vec<Curve<'_>> =
             report.round_trips.iter().filter(|r| r.wake == wake).map(|r| (r.transport.name().to_owned(), r.cdf.as_slice())).collect();
-        curves.extend(
-            report.control.iter().filter(|c| c.wake == wake).map(|c| {
-                (if c.viewer { "control round trip, viewer attached" } else { "control round trip" }.to_owned(), c.cdf.as_slice())
-            }),
-        );
+        curves.extend(report.control.iter().filter(|c| c.wake == wake).map(|c| {
+            (if c.via == VIA_SHARED { "control round trip".to_owned() } else { format!("control round trip, {}", c.via) }, c.cdf.as_slice())
+        }));
         panel(area, &format!("round trips, {wake}"), &curves)?;
     }
     let loops: Vec<Curve<'_>> = report.loops.iter().map(|l| (format!("{:.0} Hz {}", l.rate_hz, l.wake), l.cdf.as_slice())).collect();

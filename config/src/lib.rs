@@ -59,6 +59,8 @@ pub struct Config {
     pub moved_sim: Option<toml::Value>,
     #[serde(default)]
     pub planner: Planner,
+    #[serde(default)]
+    pub gateway: Gateway,
 }
 
 /// `[transport]`
@@ -822,6 +824,91 @@ impl Default for Mirror {
     }
 }
 
+/// Which side of the robot a host is, for `preshape-gateway`: what it forwards to the other hosts
+/// and what it publishes into its own domain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HostRole {
+    /// The host runs the bridge: its states and heartbeat go out, commands, the planner's status and
+    /// heartbeat come in.
+    Bridge,
+    /// The host runs the planner: the other way round.
+    Planner,
+    /// The host only watches (a viewer, a Python client): everything comes in, nothing goes out.
+    Monitor,
+}
+
+impl HostRole {
+    pub const fn name(self) -> &'static str {
+        match self {
+            HostRole::Bridge => "bridge",
+            HostRole::Planner => "planner",
+            HostRole::Monitor => "monitor",
+        }
+    }
+}
+
+impl std::str::FromStr for HostRole {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "bridge" => Ok(HostRole::Bridge),
+            "planner" => Ok(HostRole::Planner),
+            "monitor" => Ok(HostRole::Monitor),
+            _ => Err(format!("{s:?} is not a host role: \"bridge\", \"planner\" or \"monitor\"")),
+        }
+    }
+}
+
+/// `[gateway]`: `preshape-gateway`, which carries the wire between hosts over Zenoh.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gateway {
+    /// This host's side of the robot (`--role` overrides it; one of the two is required).
+    #[serde(default)]
+    pub role: Option<HostRole>,
+    /// The name the hosts of one robot share: the Zenoh keys are `preshape/<key>/...` (default:
+    /// `transport.domain`).
+    #[serde(default)]
+    pub key: Option<String>,
+    /// Zenoh endpoints this gateway listens on, e.g. `"tcp/0.0.0.0:7447"` (none: Zenoh's default, any
+    /// free port on every interface).
+    #[serde(default)]
+    pub listen: Vec<String>,
+    /// Zenoh endpoints of other gateways to connect to, e.g. `"tcp/10.0.0.2:7447"` (retried until they
+    /// answer, and again after a link drops).
+    #[serde(default)]
+    pub connect: Vec<String>,
+    /// Find the other gateways on the LAN by Zenoh's multicast scouting (off: only `connect`).
+    #[serde(default = "default_true")]
+    pub multicast_scouting: bool,
+    /// A state, command, status or heartbeat older than this when it arrives (its stamp, in the
+    /// sender's clock, against this host's clock and the offset between them) is dropped and counted, ms.
+    #[serde(default = "default_max_age_ms")]
+    pub max_age_ms: f64,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_max_age_ms() -> f64 {
+    20.0
+}
+
+impl Default for Gateway {
+    fn default() -> Self {
+        Self { role: None, key: None, listen: Vec::new(), connect: Vec::new(), multicast_scouting: true, max_age_ms: default_max_age_ms() }
+    }
+}
+
+impl Gateway {
+    /// The key the hosts share: `key`, else the domain.
+    pub fn key_or<'a>(&'a self, domain: &'a str) -> &'a str {
+        self.key.as_deref().unwrap_or(domain)
+    }
+}
+
 /// `[planner]`
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -1256,6 +1343,29 @@ mod tests {
         // The damper may be turned off.
         let off = Config::parse(&default_text().replacen("damper_speed_m_s = 0.1", "damper_speed_m_s = inf", 1), file).expect("parses");
         off.validate(file).expect("inf turns the damper off");
+    }
+
+    #[test]
+    fn a_bad_gateway_setting_names_its_key_and_value() {
+        let file = Path::new(DEFAULT_CONFIG);
+        let shipped = Config::parse(&default_text(), file).expect("parses");
+        assert_eq!(shipped.gateway, Gateway::default(), "the shipped [gateway] writes out the defaults");
+        for (from, to, key) in [
+            ("connect = []", "connect = [\"10.0.0.2:7447\"]", "gateway.connect[0] = \"10.0.0.2:7447\""),
+            ("listen = []", "listen = [\"quic/0.0.0.0:7447\"]", "gateway.listen[0] = \"quic/0.0.0.0:7447\""),
+            ("# key = \"lab\"", "key = \"a/b\"", "gateway.key = \"a/b\""),
+            ("max_age_ms = 20.0", "max_age_ms = nan", "gateway.max_age_ms = NaN"),
+            ("multicast_scouting = true", "multicast_scouting = false", "gateway.multicast_scouting = false"),
+        ] {
+            let text = default_text().replacen(from, to, 1);
+            let e = Config::parse(&text, file).expect("parses").validate(file).expect_err(key).to_string();
+            assert!(e.contains(key), "{e}");
+        }
+        let role = Config::parse(&default_text().replacen("# role = \"bridge\"", "role = \"planner\"", 1), file).expect("parses");
+        assert_eq!(role.gateway.role, Some(HostRole::Planner));
+        assert!(Config::parse(&default_text().replacen("# role = \"bridge\"", "role = \"router\"", 1), file).is_err());
+        assert_eq!("monitor".parse::<HostRole>(), Ok(HostRole::Monitor));
+        assert!("both".parse::<HostRole>().expect_err("not a role").contains("\"both\""));
     }
 
     #[test]

@@ -150,6 +150,42 @@ impl Check<'_> {
 impl Check<'_> {
     /// Every `[planner.*]` tunable: finite and positive where it is a gain, a speed, a length or a
     /// time; fractions in (0, 1); counts at least 1.
+    fn gateway(&self, g: &crate::Gateway) -> Result<(), ConfigError> {
+        if let Some(k) = &g.key {
+            let ok = !k.is_empty() && k.len() <= 64 && k.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.');
+            if !ok {
+                return Err(self.fail(
+                    "gateway.key",
+                    format!("{k:?}"),
+                    "must be 1 to 64 letters, digits, '_', '-' or '.' (one Zenoh key chunk)",
+                ));
+            }
+        }
+        for (list, endpoints) in [("gateway.listen", &g.listen), ("gateway.connect", &g.connect)] {
+            for (i, e) in endpoints.iter().enumerate() {
+                let ok = e
+                    .split_once('/')
+                    .is_some_and(|(proto, addr)| matches!(proto, "tcp" | "udp") && addr.contains(':') && !addr.contains('/'));
+                if !ok {
+                    return Err(self.fail(
+                        format!("{list}[{i}]"),
+                        format!("{e:?}"),
+                        "must be a Zenoh endpoint of this build's links, \"tcp/<host>:<port>\" or \"udp/<host>:<port>\"",
+                    ));
+                }
+            }
+        }
+        if !g.multicast_scouting && g.connect.is_empty() && g.listen.is_empty() {
+            return Err(self.fail(
+                "gateway.multicast_scouting",
+                false,
+                "with no gateway.connect or gateway.listen endpoint, a gateway without multicast scouting can never meet another",
+            ));
+        }
+        self.in_range("gateway.max_age_ms", g.max_age_ms, 0.1, 10_000.0)?;
+        Ok(())
+    }
+
     fn tunables(&self, p: &crate::Planner) -> Result<(), ConfigError> {
         let f = &p.field;
         for (key, v) in [
@@ -444,6 +480,7 @@ impl Config {
             return Err(c.fail("planner.procedure", "\"\"", "must name the task procedure's file"));
         }
         c.tunables(&self.planner)?;
+        c.gateway(&self.gateway)?;
         let r = &self.planner.reach;
         c.positive("planner.reach.position_tolerance_m", r.position_tolerance_m)?;
         c.positive("planner.reach.joint_tolerance_rad", r.joint_tolerance_rad)?;

@@ -5,6 +5,7 @@
 //!
 //! Hand index 0 is the right hand, 1 the left hand. The joint order of a hand is [`JOINT_NAMES`].
 
+use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the payload layouts below; bumped on any change of a field, size or meaning.
@@ -49,7 +50,7 @@ pub const JOINT_NAMES: [&str; JOINTS_PER_HAND] = [
 ];
 
 /// Common to every message.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[repr(C)]
 pub struct Header {
     /// Incremented by one per message of this service and publisher; a gap means a lost message.
@@ -79,7 +80,7 @@ impl Default for Header {
 }
 
 /// A rigid pose.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[repr(C)]
 pub struct Pose {
     /// Position, m.
@@ -95,7 +96,7 @@ impl Default for Pose {
 }
 
 /// A rigid-body velocity.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[repr(C)]
 pub struct Twist {
     /// Linear velocity of the frame origin, m/s.
@@ -105,7 +106,7 @@ pub struct Twist {
 }
 
 /// Joint state of one hand, in [`JOINT_NAMES`] order.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[repr(C)]
 pub struct HandJointState {
     /// Joint angles, rad.
@@ -142,7 +143,7 @@ impl Default for HandJointState {
 }
 
 /// Service `state/joints`, bridge -> planner, once per bridge cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("preshape::JointStates::v2")]
 #[repr(C)]
 pub struct JointStates {
@@ -162,7 +163,7 @@ pub enum BaseKind {
 }
 
 /// Service `state/bases`, bridge -> planner, once per bridge cycle, same `seq` as `state/joints`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("preshape::HandBasePoses::v1")]
 #[repr(C)]
 pub struct HandBasePoses {
@@ -176,7 +177,7 @@ pub struct HandBasePoses {
 }
 
 /// What the camera reports about the box; valid only while `box_visible` is 1.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[repr(C)]
 pub struct CameraReport {
     /// 1 while the box is in the camera's view.
@@ -204,7 +205,7 @@ pub mod opening_state {
 }
 
 /// Service `state/objects`, bridge -> planner, once per bridge cycle, same `seq` as `state/joints`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("preshape::ObjectPoses::v1")]
 #[repr(C)]
 pub struct ObjectPoses {
@@ -245,7 +246,7 @@ impl CommandMode {
 }
 
 /// Command for one hand.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[repr(C)]
 pub struct HandCommand {
     /// Joint angle targets in [`JOINT_NAMES`] order, rad; entries of coupled joints are ignored.
@@ -279,7 +280,7 @@ impl Default for HandCommand {
 }
 
 /// Service `command`, planner -> bridge, once per planner tick.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("preshape::Command::v1")]
 #[repr(C)]
 pub struct Command {
@@ -333,7 +334,7 @@ pub mod status_flags {
 }
 
 /// Service `status`, planner -> anyone, once per planner tick.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("preshape::PlannerStatus::v1")]
 #[repr(C)]
 pub struct PlannerStatus {
@@ -382,7 +383,7 @@ pub enum LifeState {
 }
 
 /// Services `heartbeat/bridge` and `heartbeat/planner`, each side at 10 Hz.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("preshape::Heartbeat::v1")]
 #[repr(C)]
 pub struct Heartbeat {

@@ -75,7 +75,7 @@ pub enum TransportError {
 }
 
 /// Messages that carry a [`Header`].
-pub trait Message: Copy + Debug + Default + ZeroCopySend + Check + 'static {
+pub trait Message: Copy + Debug + Default + ZeroCopySend + bytemuck::Pod + Check + 'static {
     /// Whether a [`Subscriber`] drops a message that fails its [`Check`] (states, status,
     /// heartbeats). A [`Command`] is checked hand by hand by the bridge's safety layer instead,
     /// which holds the bad hand at once.

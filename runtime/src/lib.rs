@@ -14,5 +14,6 @@
 
 pub mod clock;
 pub mod daemon;
+pub mod netns;
 pub mod process;
 pub mod systemd;

@@ -300,3 +300,18 @@ impl Monitor {
 pub fn motor_torque(model: &preshape_model::HandModel, tau: &[f64; preshape_model::NQ]) -> f64 {
     model.actuated().iter().fold(0.0f64, |m, &i| m.max(model.coupled_torque(tau, i).abs()))
 }
+
+/// `program args` run inside namespace `i` of `pair` (`ip netns exec`, which execs it: the pid is
+/// the program's).
+pub fn spawn_in(pair: &preshape_runtime::netns::NetPair, i: usize, name: &str, program: &Path, args: &[&str]) -> Daemon {
+    let mut all: Vec<String> = pair.exec_prefix(i);
+    all.push(program.to_str().expect("utf-8 path").to_owned());
+    all.extend(args.iter().map(|a| a.to_string()));
+    let all: Vec<&str> = all.iter().map(String::as_str).collect();
+    Daemon::spawn_program(name, Path::new("ip"), &all)
+}
+
+/// A TCP port on 127.0.0.1 that was free a moment ago.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map_or(17447, |a| a.port())
+}

@@ -8,6 +8,7 @@ mod fault_matrix;
 mod field;
 mod fixtures;
 mod fuzz_wire;
+mod gateway;
 mod grasp;
 mod kinematics;
 mod latency;
