@@ -5,11 +5,11 @@
 
 use std::time::{Duration, Instant};
 
-use preshape_interfaces::status_flags::{TARGET_REACHED, TASK_FAILED};
+use preshape_interfaces::status_flags::TARGET_REACHED;
 use preshape_runtime::netns::NetPair;
 use preshape_tests::{Daemon, Monitor, bin, default_config, free_port, spawn_in, unique_domain, wait_until};
 
-use crate::processes::assert_at_target;
+use crate::processes::{assert_at_target, assert_task_opens_the_box};
 
 /// Where the gateways run and how they find each other.
 struct Net {
@@ -202,22 +202,7 @@ fn the_task_opens_the_box_through_two_gateways_while_a_remote_monitor_watches() 
     let mut planner = daemon("preshape-planner", &r.planner_domain, &["--mode", "task", "--exit-when-reached", "--timeout-s", "170"]);
     let mut m = Monitor::new(&r.bridge_domain);
     let mut watcher = Monitor::new(&monitor_domain);
-    let mut steps: Vec<u32> = Vec::new();
-    let done = wait_until(Duration::from_secs(190), || {
-        m.poll();
-        watcher.poll();
-        if steps.last() != Some(&m.status.task_step) && m.status.task_step != 0 {
-            steps.push(m.status.task_step);
-        }
-        m.status.flags & (TARGET_REACHED | TASK_FAILED) != 0
-    });
-    assert!(done, "no result: step {}; planner stderr:\n{}", m.status.task_step, planner.stderr());
-    assert_eq!(m.status.flags & TASK_FAILED, 0, "the task failed; planner stderr:\n{}", planner.stderr());
-    assert_eq!(steps, vec![1, 2, 3, 4, 5, 6, 7], "every step in order");
-    assert_eq!(m.objects.camera.opening_state, preshape_interfaces::opening_state::OPEN, "the box is open");
-    assert_eq!(m.objects.held_by, 1, "the left hand holds the box");
-    assert!(planner.wait_timeout(Duration::from_secs(10)).is_some_and(|s| s.success()), "the planner exits 0 when done");
-    assert!(bridge.terminate().success());
+    assert_task_opens_the_box(&mut m, &mut planner, &mut bridge, Duration::from_secs(190), || watcher.poll());
 
     // The monitor saw the same run: the bridge's states and the planner's commands and status.
     std::thread::sleep(Duration::from_millis(200));

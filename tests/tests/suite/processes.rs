@@ -264,7 +264,6 @@ fn grasp_through(backend: &str, box_settles_m: f64) {
 /// bridge's simulator (grasp, camera search, regrasp, release, crush, open) and exits 0.
 #[test]
 fn the_planner_opens_the_box_through_both_processes() {
-    use preshape_interfaces::status_flags::{TARGET_REACHED, TASK_FAILED};
     let domain = unique_domain("task");
     let cfg = default_config();
     let cfg = cfg.to_str().expect("utf-8");
@@ -274,9 +273,24 @@ fn the_planner_opens_the_box_through_both_processes() {
         &["--config", cfg, "--domain", &domain, "--mode", "task", "--exit-when-reached", "--timeout-s", "150"],
     );
     let mut m = Monitor::new(&domain);
+    assert_task_opens_the_box(&mut m, &mut planner, &mut bridge, Duration::from_secs(170), || {});
+}
+
+/// Watches a task from the bridge's domain (`m`), calling `also` at every poll, until it is done or
+/// failed; asserts that every step ran in order and the box is open in the left hand, that the
+/// planner exits 0 and the bridge stops cleanly.
+pub(crate) fn assert_task_opens_the_box(
+    m: &mut Monitor,
+    planner: &mut Daemon,
+    bridge: &mut Daemon,
+    timeout: Duration,
+    mut also: impl FnMut(),
+) {
+    use preshape_interfaces::status_flags::{TARGET_REACHED, TASK_FAILED};
     let mut steps: Vec<u32> = Vec::new();
-    let done = wait_until(Duration::from_secs(170), || {
+    let done = wait_until(timeout, || {
         m.poll();
+        also();
         if steps.last() != Some(&m.status.task_step) && m.status.task_step != 0 {
             steps.push(m.status.task_step);
         }
