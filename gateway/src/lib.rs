@@ -65,7 +65,7 @@ use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::{Locality, SampleKind};
 
-use crate::clock::{Clocks, Exchange};
+use crate::clock::{Clocks, Exchange, PeerClock};
 use crate::wire::{Carried, Envelope, Way};
 
 /// Why a gateway stopped.
@@ -417,27 +417,20 @@ fn outbound(o: &Options, session: &zenoh::Session, id: u64, counters: &Counters,
             p.forward(id, counters, |_| true)?;
         }
         // A cycle's three states in the order the receiving side expects (objects last).
-        for p in [joints.as_mut().map(|p| p as &mut dyn Forward), bases.as_mut().map(|p| p as _), objects.as_mut().map(|p| p as _)]
-            .into_iter()
-            .flatten()
-        {
-            p.forward_all(id, counters)?;
+        if let Some(p) = &mut joints {
+            p.forward(id, counters, |_| true)?;
+        }
+        if let Some(p) = &mut bases {
+            p.forward(id, counters, |_| true)?;
+        }
+        if let Some(p) = &mut objects {
+            p.forward(id, counters, |_| true)?;
         }
         if let Some(p) = &mut hb_bridge {
             p.forward(id, counters, |_| true)?;
         }
     }
     Ok(())
-}
-
-trait Forward {
-    fn forward_all(&mut self, id: u64, counters: &Counters) -> Result<(), GatewayError>;
-}
-
-impl<T: Message> Forward for OutPort<'_, T> {
-    fn forward_all(&mut self, id: u64, counters: &Counters) -> Result<(), GatewayError> {
-        self.forward(id, counters, |_| true)
-    }
 }
 
 /// The local side of one incoming service.
@@ -447,7 +440,13 @@ struct InPort<T: Message> {
 
 impl<T: Message> InPort<T> {
     /// Checks the bytes and publishes the message with its own `seq`; `Ok(false)` when dropped.
-    fn publish(&mut self, bytes: &[u8], arrival: &Arrival, counters: &Counters, patch: impl FnOnce(&mut T)) -> Result<bool, GatewayError> {
+    fn publish(
+        &mut self,
+        bytes: &[u8],
+        arrival: &Arrival<'_>,
+        counters: &Counters,
+        patch: impl FnOnce(&mut T),
+    ) -> Result<bool, GatewayError> {
         let Ok(mut m) = bytemuck::try_pod_read_unaligned::<T>(bytes) else {
             Counters::add(&counters.foreign_layout);
             return Ok(false);
@@ -478,16 +477,16 @@ fn in_port<T: Message>(endpoint: &Endpoint, wanted: bool, service: &'static str)
 }
 
 /// When and from whom a sample arrived.
-struct Arrival {
+struct Arrival<'a> {
     now_ns: u64,
     max_age_ns: u64,
-    /// The sender's clock minus ours, once known.
-    offset_ns: Option<i64>,
+    /// The sender's clock, once an exchange with it was made.
+    clock: Option<&'a PeerClock>,
 }
 
-impl Arrival {
+impl Arrival<'_> {
     fn to_local(&self, remote_ns: u64) -> Option<u64> {
-        self.offset_ns.map(|o| (remote_ns as i128 - o as i128).max(0) as u64)
+        self.clock.and_then(|c| c.to_local(remote_ns))
     }
 }
 
@@ -603,8 +602,7 @@ fn inbound(o: &Options, session: &zenoh::Session, id: u64, counters: &Counters, 
             Counters::add(&counters.malformed);
             continue;
         };
-        let offset_ns = clocks.get(env.sender).and_then(|c| c.offset_ns());
-        let arrival = Arrival { now_ns: now, max_age_ns: o.max_age_ns, offset_ns };
+        let arrival = Arrival { now_ns: now, max_age_ns: o.max_age_ns, clock: clocks.get(env.sender) };
         if let Some(sent) = arrival.to_local(env.sent_ns) {
             let _ = transit.0.record((now.saturating_sub(sent) / 1_000).max(1));
         }

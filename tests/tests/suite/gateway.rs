@@ -40,6 +40,11 @@ impl Net {
         }
     }
 
+    /// The bridge host's gateway: it listens for monitors and connects to the planner's.
+    fn bridge_gateway(&self, domain: &str, key: &str) -> Daemon {
+        self.gateway(0, "bridge", domain, key, &self.bridge_at, &[&self.planner_at])
+    }
+
     /// A gateway of `role` for `domain`; side 0 is the bridge's host, 1 the planner's.
     fn gateway(&self, side: usize, role: &str, domain: &str, key: &str, listen: &str, connect: &[&str]) -> Daemon {
         let cfg = default_config();
@@ -74,12 +79,6 @@ impl Robot {
         let planner_gw = net.gateway(1, "planner", &planner_domain, &key, &net.planner_at, &[]);
         let bridge_gw = net.bridge_gateway(&bridge_domain, &key);
         Self { net, key, bridge_domain, planner_domain, bridge_gw, planner_gw }
-    }
-}
-
-impl Net {
-    fn bridge_gateway(&self, domain: &str, key: &str) -> Daemon {
-        self.gateway(0, "bridge", domain, key, &self.bridge_at, &[&self.planner_at])
     }
 }
 
