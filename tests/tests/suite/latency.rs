@@ -53,13 +53,13 @@ fn the_harness_measures_everything_in_short_mode() {
         }
         // The control round trip through the planner daemon, alone and with a viewer attached:
         // samples, compute and transport share.
-        for viewer in [false, true] {
+        for via in ["shared memory", "viewer attached"] {
             let c = field(&r, "control")
                 .as_array()
                 .expect("control")
                 .iter()
-                .find(|c| c["wake"] == wake && c["viewer"] == viewer)
-                .unwrap_or_else(|| panic!("no control round trip with {wake}, viewer {viewer}"));
+                .find(|c| c["wake"] == wake && c["via"] == via)
+                .unwrap_or_else(|| panic!("no control round trip with {wake}, {via}"));
             let n = count(&c["round_trip"]);
             assert_eq!(n + c["late"].as_u64().expect("late"), 2000, "{wake}: every control cycle counted");
             assert_eq!(c["cycles"].as_u64(), Some(2000), "{wake}: cycles");
