@@ -5,7 +5,7 @@ their targets; no physics, no box), written only from the wire contract with `pr
 
     python examples/python-bridge/bridge.py [--config FILE] [--domain NAME] [--rate-hz HZ] [--cycles N]
 
-It does what README.md "Behaviour a bridge must have" asks: it owns the clock (absolute
+It does what docs/wire.md "Behaviour a bridge must have" asks: it owns the clock (absolute
 deadlines), publishes the three state messages of a cycle with one `seq` (objects last) and then
 notifies `event/state`, applies the newest command and holds when it is older than
 `bridge.command_timeout_ms` (counted from its arrival), or has an unknown mode or a value that is

@@ -7,7 +7,7 @@
 //! around the wire live in `preshape-runtime`.
 //!
 //! The contract is also written down, for other languages, in the "wire contract" section of the
-//! repository's README.md; the layout test in `tests/layout.rs` keeps the two in step.
+//! repository's docs/wire.md; the layout test in `tests/layout.rs` keeps the two in step.
 //!
 //! ```
 //! use preshape_interfaces::msg::{JointStates, Header, LAYOUT_VERSION};

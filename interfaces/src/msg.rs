@@ -404,7 +404,7 @@ pub struct Heartbeat {
     pub missed: u64,
 }
 
-// Frozen sizes and alignments: a change here is a new LAYOUT_VERSION and a README update.
+// Frozen sizes and alignments: a change here is a new LAYOUT_VERSION and a docs/wire.md update.
 const _: () = {
     use core::mem::{align_of, size_of};
     assert!(size_of::<Header>() == 24 && align_of::<Header>() == 8);

@@ -1,5 +1,5 @@
-//! Field offsets of every payload, as README.md's wire contract states them. A failure here means
-//! the layout changed: bump `LAYOUT_VERSION`, the type names' `::vN`, and the README table.
+//! Field offsets of every payload, as docs/wire.md states them. A failure here means
+//! the layout changed: bump `LAYOUT_VERSION`, the type names' `::vN`, and the table in docs/wire.md.
 
 use core::mem::{align_of, offset_of, size_of};
 

@@ -8,7 +8,7 @@ and ring as the Rust daemons (`preshape-interfaces`):
     status = ep.reader(services.PLANNER_STATUS, msg.PlannerStatus, services.stale_after_ns(1_000_000))
     s = status.take_newest()   # a msg.PlannerStatus, or None
 
-See README.md "The wire contract" of the repository for every field, and
+See docs/wire.md of the repository for every field, and
 examples/python-bridge/bridge.py for a whole bridge.
 """
 

@@ -263,7 +263,7 @@ fn a_foxglove_websocket_client_receives_the_scene_with_both_hands_the_box_and_th
     assert!(view.stdout().contains("preshape-view summary: missed=0"), "{}", view.stdout());
 }
 
-/// The shipped recording of the paper's task (`tests/fixtures/task-100hz.mcap`, see README).
+/// The shipped recording of the paper's task (`tests/fixtures/task-100hz.mcap`, see docs/view.md).
 fn fixture() -> PathBuf {
     workspace_dir().join("tests/fixtures/task-100hz.mcap")
 }
