@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set-up of a fresh machine: the system tools the test suite uses, the project's Python
-# environment, then a build of everything. Safe to run again.
+# environment and the MuJoCo library. It builds nothing: each of README.md's commands builds what it
+# runs (the demo the release binaries, the test command the debug ones). Safe to run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -42,4 +43,3 @@ if [ ! -e .mujoco/lib/libmujoco.so ]; then
     ln -sf ../wheel/mujoco/libmujoco.so.3.17.0 .mujoco/lib/libmujoco.so.3.17.0
 fi
 
-cargo build --workspace --lib --bins --features preshape-demo/mujoco,preshape-tests/mujoco
