@@ -554,8 +554,21 @@ fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> CheckResult {
         }
         Ok(())
     })?;
+    reached_target(h, &target, &present)?;
     let (jt, bt) = (h.options.joint_tolerance_rad, h.options.base_tolerance_m);
-    for &hnd in &present {
+    Ok(format!(
+        "reached within {jt} rad and {bt} m; fastest joint at {:.0}% of its limit, fastest base at {:.0}%",
+        100.0 * fastest_joint,
+        100.0 * fastest_base
+    ))
+}
+
+/// After the settle time every present hand's joints (and its base, where the backend moves
+/// bases) are at `target` within the options' tolerances.
+fn reached_target<B: Backend>(h: &Harness<B>, target: &Command, present: &[usize]) -> Result<(), Failure> {
+    let models = h.models();
+    let (jt, bt) = (h.options.joint_tolerance_rad, h.options.base_tolerance_m);
+    for &hnd in present {
         let model = &models[hnd];
         let (q, goal) = (&h.frame.joints.hands[hnd].position_rad, &target.hands[hnd].joint_position_rad);
         if let Some(&i) = model.actuated().iter().find(|&&i| (q[i] - goal[i]).abs() > jt) {
@@ -567,7 +580,7 @@ fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> CheckResult {
                 goal[i]
             )));
         }
-        if moves_bases {
+        if h.options.moves_bases {
             let got = iso_from_pose(&h.frame.bases.poses[hnd]).ok_or("the base pose is not a valid pose")?;
             let want = iso_from_pose(&target.hands[hnd].base_target).ok_or("the target is not a valid pose")?;
             let e = (got.translation.vector - want.translation.vector).norm();
@@ -576,11 +589,7 @@ fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> CheckResult {
             }
         }
     }
-    Ok(format!(
-        "reached within {jt} rad and {bt} m; fastest joint at {:.0}% of its limit, fastest base at {:.0}%",
-        100.0 * fastest_joint,
-        100.0 * fastest_base
-    ))
+    Ok(())
 }
 
 fn coupled_joints<B: Backend>(h: &mut Harness<B>) -> CheckResult {

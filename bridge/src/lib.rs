@@ -25,6 +25,9 @@
 //! assert_eq!(frame.objects.held_by, -1);
 //! ```
 
+// Short functions (clippy.toml sets the threshold); tests' own bodies aside.
+#![warn(clippy::too_many_lines)]
+
 pub mod backend;
 #[cfg(feature = "conformance")]
 pub mod conformance;

@@ -2,6 +2,9 @@
 //! `--backend`). Runs in the foreground (a service manager or `&` puts it in the background),
 //! stops cleanly on SIGTERM/SIGINT, and prints a one-line summary on exit.
 
+// Short functions (clippy.toml sets the threshold); tests' own bodies aside.
+#![warn(clippy::too_many_lines)]
+
 use std::process::ExitCode;
 
 use clap::Parser;
@@ -31,6 +34,20 @@ fn main() -> ExitCode {
     exit_code("preshape-bridge", run(&args))
 }
 
+/// Why `kind` cannot run: this binary was built without its feature, and how to build one with it.
+fn not_built(kind: BackendKind) -> RunError {
+    let reason = match kind {
+        BackendKind::Sah => {
+            "this preshape-bridge was built without the SAH backend: build it with `cargo build --release -p preshape-bridge --features sah` (and the emulator with `-p preshape-sah-emulator`)"
+        }
+        BackendKind::Mujoco => {
+            "this preshape-bridge was built without MuJoCo: build it with `cargo build --release -p preshape-bridge --features mujoco` (after .ci/setup.sh installed the library)"
+        }
+        BackendKind::Sim | BackendKind::Mirror => "this preshape-bridge was built without it",
+    };
+    RunError::Backend { backend: kind.name().into(), reason: reason.into() }
+}
+
 fn run(args: &Args) -> Result<(), RunError> {
     if let Some(file) = &args.write_mjcf {
         let setup = preshape_config::Setup::load(&args.run.daemon.config).map_err(preshape_runtime::daemon::StartError::from)?;
@@ -58,20 +75,10 @@ fn run(args: &Args) -> Result<(), RunError> {
                 .map_err(|e| RunError::Backend { backend: kind.name().into(), reason: e.to_string() })?;
             daemon.run(kind.name(), backend)?
         }
-        #[cfg(not(feature = "sah"))]
-        BackendKind::Sah => {
-            return Err(RunError::Backend {
-                backend: kind.name().into(),
-                reason: "this preshape-bridge was built without the SAH backend: build it with `cargo build --release -p preshape-bridge --features sah` (and the emulator with `-p preshape-sah-emulator`)".into(),
-            });
-        }
-        #[cfg(not(feature = "mujoco"))]
-        BackendKind::Mujoco => {
-            return Err(RunError::Backend {
-                backend: kind.name().into(),
-                reason: "this preshape-bridge was built without MuJoCo: build it with `cargo build --release -p preshape-bridge --features mujoco` (after .ci/setup.sh installed the library)".into(),
-            });
-        }
+        // A backend this binary was built without (one arm in every build, so that every build
+        // compiles the same code).
+        #[allow(unreachable_patterns)]
+        other => return Err(not_built(other)),
     };
     println!("{summary}");
     Ok(())

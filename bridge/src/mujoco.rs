@@ -202,6 +202,54 @@ impl BoxSlots {
     }
 }
 
+impl MjHand {
+    /// Hand `h` of `setup` in the compiled model `m`: its slots, its links' geoms marked as its
+    /// own in `owners` (and the fingertip sensors' in `sensor_of`), at its start pose, open.
+    fn find(
+        m: &MjModel,
+        setup: &Setup,
+        h: usize,
+        owners: &mut [Owner],
+        sensor_of: &mut [Option<(usize, usize)>],
+    ) -> Result<Self, MujocoError> {
+        let model = setup.hands[h].clone();
+        let slots = HandSlots::find(m, &model)?;
+        let links = model.links();
+        for &k in model.collision_links() {
+            let g = id(m, MjtObjBase::mjOBJ_GEOM, "geom", &links[k].name)?;
+            owners[g] = Owner::Hand(h, links[k].group);
+            sensor_of[g] = Finger::ALL.iter().position(|&f| links[model.tip_link(f)].parent == Some(k)).map(|f| (h, f));
+        }
+        let mut tip_site = [0; FINGERS];
+        for (f, site) in Finger::ALL.iter().zip(&mut tip_site) {
+            *site = id(m, MjtObjBase::mjOBJ_SITE, "site", &links[model.tip_link(*f)].name)?;
+        }
+        let base = setup.config.hands.iter()[h].1.base_pose.to_isometry();
+        let q = model.open();
+        let com = m.body_ipos()[slots.root_body];
+        Ok(MjHand {
+            com_local: Vector3::new(com[0], com[1], com[2]),
+            slots,
+            q_target: q,
+            qd_target: [0.0; NQ],
+            base_target: base,
+            q_ref: q,
+            qd_ref: [0.0; NQ],
+            base_ref: base,
+            base_ref_twist: [0.0; 6],
+            start_base: base,
+            base_twist: [0.0; 6],
+            max_torque_nm: 0.0,
+            holding: true,
+            torque: [0.0; NQ],
+            contact_groups: 0,
+            tip_site,
+            tip_force: [Vector3::zeros(); FINGERS],
+            model,
+        })
+    }
+}
+
 impl Mujoco {
     /// Compiles the scene of `setup` (allocates; setup only).
     pub fn new(setup: &Setup) -> Result<Self, MujocoError> {
@@ -215,44 +263,7 @@ impl Mujoco {
         owners[box_geom] = Owner::Box;
         owners[flap_geom] = Owner::Flap;
         let mut sensor_of = vec![None; m.ffi().ngeom as usize];
-        let hand = |h: usize, owners: &mut Vec<Owner>, sensor_of: &mut Vec<Option<(usize, usize)>>| -> Result<MjHand, MujocoError> {
-            let model = setup.hands[h].clone();
-            let slots = HandSlots::find(m, &model)?;
-            let links = model.links();
-            for &k in model.collision_links() {
-                let g = id(m, MjtObjBase::mjOBJ_GEOM, "geom", &links[k].name)?;
-                owners[g] = Owner::Hand(h, links[k].group);
-                sensor_of[g] = Finger::ALL.iter().position(|&f| links[model.tip_link(f)].parent == Some(k)).map(|f| (h, f));
-            }
-            let mut tip_site = [0; FINGERS];
-            for (f, site) in Finger::ALL.iter().zip(&mut tip_site) {
-                *site = id(m, MjtObjBase::mjOBJ_SITE, "site", &links[model.tip_link(*f)].name)?;
-            }
-            let base = setup.config.hands.iter()[h].1.base_pose.to_isometry();
-            let q = model.open();
-            let com = m.body_ipos()[slots.root_body];
-            Ok(MjHand {
-                com_local: Vector3::new(com[0], com[1], com[2]),
-                slots,
-                q_target: q,
-                qd_target: [0.0; NQ],
-                base_target: base,
-                q_ref: q,
-                qd_ref: [0.0; NQ],
-                base_ref: base,
-                base_ref_twist: [0.0; 6],
-                start_base: base,
-                base_twist: [0.0; 6],
-                max_torque_nm: 0.0,
-                holding: true,
-                torque: [0.0; NQ],
-                contact_groups: 0,
-                tip_site,
-                tip_force: [Vector3::zeros(); FINGERS],
-                model,
-            })
-        };
-        let hands = [hand(0, &mut owners, &mut sensor_of)?, hand(1, &mut owners, &mut sensor_of)?];
+        let hands = [MjHand::find(m, setup, 0, &mut owners, &mut sensor_of)?, MjHand::find(m, setup, 1, &mut owners, &mut sensor_of)?];
         let BoxSlots { box_qpos, box_dof, flap_qpos, flap_lock } = BoxSlots::find(m)?;
         let box_body = id(m, MjtObjBase::mjOBJ_BODY, "body", names::BOX)?;
         let area = setup.config.scene.box_.opening_area();

@@ -4,7 +4,7 @@
 //! The mapping of the wire's 17 joints to the vendor's calls is configuration, not code: each
 //! finger's three angles (abduction, MCP flexion, PIP; the DIP follows the PIP) in an order, a
 //! unit, signs and offsets, and the thumb base's angle. The shipped defaults are assumptions to
-//! check on a real hand (README, "The SAH hand"): the vendor's documentation leaves the order and
+//! check on a real hand (docs/hardware.md, "The SAH hand"): the vendor's documentation leaves the order and
 //! the units open.
 
 use std::path::PathBuf;

@@ -6,7 +6,7 @@
 //! Every key may be left out: it then takes the default below, which is also what the shipped
 //! `preshape.toml` writes out. Windows and durations are in seconds, never in ticks, so a
 //! different `loop.rate_hz` behaves alike. The planner's modules use these types under their own
-//! names (`preshape_planner::vector_field::FieldOptions` and so on).
+//! names (`preshape_planner::motion::vector_field::FieldOptions` and so on).
 
 use serde::Deserialize;
 

@@ -252,6 +252,12 @@ impl Check<'_> {
         ] {
             self.positive(&format!("planner.preshape.{key}"), v)?;
         }
+        self.task_tunables(p)
+    }
+
+    /// The task's tunables: `[planner.search]`, `[planner.sequencer]` with its timeouts, and
+    /// `[planner.sensing]`.
+    fn task_tunables(&self, p: &crate::Planner) -> Result<(), ConfigError> {
         let se = &p.search;
         for (key, v) in
             [("lift_m", se.lift_m), ("speed_m_s", se.speed_m_s), ("angular_speed_rad_s", se.angular_speed_rad_s), ("look_s", se.look_s)]
@@ -308,16 +314,27 @@ impl Config {
     /// Checks every value; the first bad one is returned with its key path.
     pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
         let c = Check { file };
-        let d = &self.transport.domain;
+        c.loop_and_hands(self)?;
+        c.scene(self)?;
+        c.bridge(self)?;
+        c.camera(self)?;
+        c.planner(self)
+    }
+}
+
+impl Check<'_> {
+    /// `[transport]`, `[loop]`, `[hands]` and `[limits]`.
+    fn loop_and_hands(&self, cfg: &Config) -> Result<(), ConfigError> {
+        let d = &cfg.transport.domain;
         let ok = !d.is_empty() && d.len() <= 64 && d.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.');
         if !ok {
-            return Err(c.fail("transport.domain", format!("{d:?}"), "must be 1 to 64 letters, digits, '_', '-' or '.'"));
+            return Err(self.fail("transport.domain", format!("{d:?}"), "must be 1 to 64 letters, digits, '_', '-' or '.'"));
         }
-        let rate = c.in_range("loop.rate_hz", self.r#loop.rate_hz, 1.0, 20_000.0)?;
+        let rate = self.in_range("loop.rate_hz", cfg.r#loop.rate_hz, 1.0, 20_000.0)?;
         let period_ms = 1e3 / rate;
-        let pt = c.positive("loop.peer_timeout_ms", self.r#loop.peer_timeout_ms)?;
+        let pt = self.positive("loop.peer_timeout_ms", cfg.r#loop.peer_timeout_ms)?;
         if pt < 3.0 * period_ms.max(100.0) {
-            return Err(c.fail(
+            return Err(self.fail(
                 "loop.peer_timeout_ms",
                 pt,
                 format!(
@@ -326,38 +343,43 @@ impl Config {
                 ),
             ));
         }
-        for (side, h) in self.hands.iter() {
-            c.pose(&format!("hands.{side}.base_pose"), &h.base_pose)?;
+        for (side, h) in cfg.hands.iter() {
+            self.pose(&format!("hands.{side}.base_pose"), &h.base_pose)?;
             if h.urdf.as_os_str().is_empty() {
-                return Err(c.fail(format!("hands.{side}.urdf"), "\"\"", "must name a URDF file"));
+                return Err(self.fail(format!("hands.{side}.urdf"), "\"\"", "must name a URDF file"));
             }
         }
-        c.positive("limits.joint_speed_rad_s", self.limits.joint_speed_rad_s)?;
-        c.positive("limits.base_speed_m_s", self.limits.base_speed_m_s)?;
-        c.positive("limits.base_angular_speed_rad_s", self.limits.base_angular_speed_rad_s)?;
-        for (i, j) in self.limits.joint.iter().enumerate() {
+        self.positive("limits.joint_speed_rad_s", cfg.limits.joint_speed_rad_s)?;
+        self.positive("limits.base_speed_m_s", cfg.limits.base_speed_m_s)?;
+        self.positive("limits.base_angular_speed_rad_s", cfg.limits.base_angular_speed_rad_s)?;
+        for (i, j) in cfg.limits.joint.iter().enumerate() {
             let key = format!("limits.joint[{i}]");
-            c.wire_joint(&format!("{key}.name"), &j.name)?;
-            let lo = c.finite(&format!("{key}.lower_rad"), j.lower_rad)?;
-            let hi = c.finite(&format!("{key}.upper_rad"), j.upper_rad)?;
+            self.wire_joint(&format!("{key}.name"), &j.name)?;
+            let lo = self.finite(&format!("{key}.lower_rad"), j.lower_rad)?;
+            let hi = self.finite(&format!("{key}.upper_rad"), j.upper_rad)?;
             if hi <= lo {
-                return Err(c.fail(format!("{key}.upper_rad"), hi, format!("must exceed lower_rad ({lo})")));
+                return Err(self.fail(format!("{key}.upper_rad"), hi, format!("must exceed lower_rad ({lo})")));
             }
         }
-        let t = &self.scene.table;
-        c.finite3("scene.table.top_center_m", &t.top_center_m)?;
-        c.positive3("scene.table.size_m", &t.size_m)?;
-        let b = &self.scene.box_;
-        c.positive3("scene.box.size_m", &b.size_m)?;
+        Ok(())
+    }
+
+    /// `[scene]`: the table, the box (standing wholly on the table) and the obstacles (on the table, beside the box).
+    fn scene(&self, cfg: &Config) -> Result<(), ConfigError> {
+        let t = &cfg.scene.table;
+        self.finite3("scene.table.top_center_m", &t.top_center_m)?;
+        self.positive3("scene.table.size_m", &t.size_m)?;
+        let b = &cfg.scene.box_;
+        self.positive3("scene.box.size_m", &b.size_m)?;
         for (i, s) in b.size_m.iter().enumerate() {
-            c.in_range(&format!("scene.box.size_m[{i}]"), *s, 1e-3, 2.0)?;
+            self.in_range(&format!("scene.box.size_m[{i}]"), *s, 1e-3, 2.0)?;
         }
-        c.finite3("scene.box.position_xy_m", &b.position_xy_m)?;
-        c.finite("scene.box.yaw_rad", b.yaw_rad)?;
-        c.in_range("scene.box.crushed_flap_rad", b.crushed_flap_rad, 0.1, 1.2)?;
+        self.finite3("scene.box.position_xy_m", &b.position_xy_m)?;
+        self.finite("scene.box.yaw_rad", b.yaw_rad)?;
+        self.in_range("scene.box.crushed_flap_rad", b.crushed_flap_rad, 0.1, 1.2)?;
         // The box stands wholly on the table: every corner of its footprint.
-        if let Some((corner, k)) = off_table(footprint(b, &self.scene.box_pose()), t) {
-            return Err(c.fail(
+        if let Some((corner, k)) = off_table(footprint(b, &cfg.scene.box_pose()), t) {
+            return Err(self.fail(
                 "scene.box.position_xy_m",
                 format!("{:?}", b.position_xy_m),
                 format!(
@@ -368,18 +390,18 @@ impl Config {
                 ),
             ));
         }
-        for (i, o) in self.scene.obstacles.iter().enumerate() {
+        for (i, o) in cfg.scene.obstacles.iter().enumerate() {
             let key = format!("scene.obstacles[{i}]");
-            c.positive3(&format!("{key}.size_m"), &o.size_m)?;
+            self.positive3(&format!("{key}.size_m"), &o.size_m)?;
             for (k, s) in o.size_m.iter().enumerate() {
-                c.in_range(&format!("{key}.size_m[{k}]"), *s, 1e-3, 2.0)?;
+                self.in_range(&format!("{key}.size_m[{k}]"), *s, 1e-3, 2.0)?;
             }
-            c.finite3(&format!("{key}.position_xy_m"), &o.position_xy_m)?;
-            c.finite(&format!("{key}.yaw_rad"), o.yaw_rad)?;
+            self.finite3(&format!("{key}.position_xy_m"), &o.position_xy_m)?;
+            self.finite(&format!("{key}.yaw_rad"), o.yaw_rad)?;
             let rect = (o.position_xy_m, [0.5 * o.size_m[0], 0.5 * o.size_m[1]], o.yaw_rad);
             if let Some((corner, k)) = off_table(rect, t) {
                 let i = if k == "x" { 0 } else { 1 };
-                return Err(c.fail(
+                return Err(self.fail(
                     format!("{key}.position_xy_m"),
                     format!("{:?}", o.position_xy_m),
                     format!(
@@ -389,43 +411,48 @@ impl Config {
                 ));
             }
             // Footprints on the table: the obstacle must not stand where the box stands.
-            let stands = footprint(&self.scene.box_, &self.scene.box_pose());
+            let stands = footprint(&cfg.scene.box_, &cfg.scene.box_pose());
             if rectangles_overlap((o.position_xy_m, [0.5 * o.size_m[0], 0.5 * o.size_m[1]], o.yaw_rad), stands) {
-                return Err(c.fail(
+                return Err(self.fail(
                     format!("{key}.position_xy_m"),
                     format!("{:?}", o.position_xy_m),
                     "puts the obstacle where the box stands (their footprints on the table overlap)",
                 ));
             }
         }
-        if let Some(old) = &self.moved_sim {
-            return Err(c.fail(
+        Ok(())
+    }
+
+    /// `[bridge]` and every backend's table (and the old `[sim]`, refused).
+    fn bridge(&self, cfg: &Config) -> Result<(), ConfigError> {
+        if let Some(old) = &cfg.moved_sim {
+            return Err(self.fail(
                 "sim",
                 old.to_string().trim().replace('\n', ", "),
                 "the embedded simulator's settings moved to [bridge.sim] (each backend has its table under [bridge]): rename the table",
             ));
         }
-        c.positive("bridge.command_timeout_ms", self.bridge.command_timeout_ms)?;
-        let sim = &self.bridge.sim;
-        c.positive("bridge.sim.joint_time_constant_s", sim.joint_time_constant_s)?;
-        c.positive("bridge.sim.base_time_constant_s", sim.base_time_constant_s)?;
-        c.positive("bridge.sim.contact_stiffness_n_m", sim.contact_stiffness_n_m)?;
-        c.positive("bridge.sim.crush_force_n", sim.crush_force_n)?;
-        c.open_angle("bridge.sim.open_angle_rad", sim.open_angle_rad, self.scene.box_.crushed_flap_rad)?;
-        let n = &self.bridge.sensor_noise;
+        self.positive("bridge.command_timeout_ms", cfg.bridge.command_timeout_ms)?;
+        let sim = &cfg.bridge.sim;
+        self.positive("bridge.sim.joint_time_constant_s", sim.joint_time_constant_s)?;
+        self.positive("bridge.sim.base_time_constant_s", sim.base_time_constant_s)?;
+        self.positive("bridge.sim.contact_stiffness_n_m", sim.contact_stiffness_n_m)?;
+        self.positive("bridge.sim.crush_force_n", sim.crush_force_n)?;
+        self.open_angle("bridge.sim.open_angle_rad", sim.open_angle_rad, cfg.scene.box_.crushed_flap_rad)?;
+        let n = &cfg.bridge.sensor_noise;
         for (key, v) in [
             ("torque_sd_nm", n.torque_sd_nm),
             ("torque_bias_nm", n.torque_bias_nm),
             ("force_sd_n", n.force_sd_n),
             ("force_bias_n", n.force_bias_n),
         ] {
-            c.in_range(&format!("bridge.sensor_noise.{key}"), v, 0.0, 100.0)?;
+            self.in_range(&format!("bridge.sensor_noise.{key}"), v, 0.0, 100.0)?;
         }
-        let mirror = &self.bridge.mirror;
-        c.in_range("bridge.mirror.joint_time_constant_s", mirror.joint_time_constant_s, 0.0, 10.0)?;
-        c.in_range("bridge.mirror.base_time_constant_s", mirror.base_time_constant_s, 0.0, 10.0)?;
-        let mj = &self.bridge.mujoco;
-        c.in_range("bridge.mujoco.timestep_s", mj.timestep_s, 1e-5, 0.01)?;
+        let mirror = &cfg.bridge.mirror;
+        self.in_range("bridge.mirror.joint_time_constant_s", mirror.joint_time_constant_s, 0.0, 10.0)?;
+        self.in_range("bridge.mirror.base_time_constant_s", mirror.base_time_constant_s, 0.0, 10.0)?;
+        let mj = &cfg.bridge.mujoco;
+        self.in_range("bridge.mujoco.timestep_s", mj.timestep_s, 1e-5, 0.01)?;
         for (key, v) in [
             ("bridge.mujoco.joint_kp_nm_rad", mj.joint_kp_nm_rad),
             ("bridge.mujoco.joint_armature_kg_m2", mj.joint_armature_kg_m2),
@@ -445,7 +472,7 @@ impl Config {
             ("bridge.mujoco.crush_force_n", mj.crush_force_n),
             ("bridge.mujoco.flap_mass_kg", mj.flap_mass_kg),
         ] {
-            c.positive(key, v)?;
+            self.positive(key, v)?;
         }
         for (key, v) in [
             ("bridge.mujoco.joint_kv_nm_s_rad", mj.joint_kv_nm_s_rad),
@@ -453,44 +480,54 @@ impl Config {
             ("bridge.mujoco.flap_damping_nm_s_rad", mj.flap_damping_nm_s_rad),
             ("bridge.mujoco.flap_stiffness_nm_rad", mj.flap_stiffness_nm_rad),
         ] {
-            c.in_range(key, v, 0.0, 1e3)?;
+            self.in_range(key, v, 0.0, 1e3)?;
         }
-        c.open_angle("bridge.mujoco.open_angle_rad", mj.open_angle_rad, self.scene.box_.crushed_flap_rad)?;
-        c.sah(&self.bridge.sah)?;
-        let cam = &self.scene.camera;
-        c.finite3("scene.camera.position_m", &cam.position_m)?;
-        c.finite3("scene.camera.look_at_m", &cam.look_at_m)?;
+        self.open_angle("bridge.mujoco.open_angle_rad", mj.open_angle_rad, cfg.scene.box_.crushed_flap_rad)?;
+        self.sah(&cfg.bridge.sah)?;
+        Ok(())
+    }
+
+    /// `[scene.camera]`.
+    fn camera(&self, cfg: &Config) -> Result<(), ConfigError> {
+        let cam = &cfg.scene.camera;
+        self.finite3("scene.camera.position_m", &cam.position_m)?;
+        self.finite3("scene.camera.look_at_m", &cam.look_at_m)?;
         let axis: f64 = (0..3).map(|i| (cam.look_at_m[i] - cam.position_m[i]).powi(2)).sum::<f64>().sqrt();
         if axis < 1e-6 {
-            return Err(c.fail("scene.camera.look_at_m", format!("{:?}", cam.look_at_m), "must differ from scene.camera.position_m"));
+            return Err(self.fail("scene.camera.look_at_m", format!("{:?}", cam.look_at_m), "must differ from scene.camera.position_m"));
         }
-        c.in_range("scene.camera.fov_deg", cam.fov_deg, 1.0, 179.0)?;
-        c.positive("scene.camera.range_m", cam.range_m)?;
-        c.in_range("scene.camera.max_incidence_deg", cam.max_incidence_deg, 1.0, 90.0)?;
-        c.finite3("scene.camera.body_size_m", &cam.body_size_m)?;
+        self.in_range("scene.camera.fov_deg", cam.fov_deg, 1.0, 179.0)?;
+        self.positive("scene.camera.range_m", cam.range_m)?;
+        self.in_range("scene.camera.max_incidence_deg", cam.max_incidence_deg, 1.0, 90.0)?;
+        self.finite3("scene.camera.body_size_m", &cam.body_size_m)?;
         if let Some(e) = cam.body_size_m.iter().find(|&&e| !(0.0..=2.0).contains(&e)) {
-            return Err(c.fail(
+            return Err(self.fail(
                 "scene.camera.body_size_m",
                 format!("{:?}", cam.body_size_m),
                 format!("has edge {e}: each edge must be 0 to 2 m"),
             ));
         }
-        c.positive("planner.grasp_torque_nm", self.planner.grasp_torque_nm)?;
-        if self.planner.procedure.as_os_str().is_empty() {
-            return Err(c.fail("planner.procedure", "\"\"", "must name the task procedure's file"));
+        Ok(())
+    }
+
+    /// `[planner]` with its tunables and reach targets, and `[gateway]`.
+    fn planner(&self, cfg: &Config) -> Result<(), ConfigError> {
+        self.positive("planner.grasp_torque_nm", cfg.planner.grasp_torque_nm)?;
+        if cfg.planner.procedure.as_os_str().is_empty() {
+            return Err(self.fail("planner.procedure", "\"\"", "must name the task procedure's file"));
         }
-        c.tunables(&self.planner)?;
-        c.gateway(&self.gateway)?;
-        let r = &self.planner.reach;
-        c.positive("planner.reach.position_tolerance_m", r.position_tolerance_m)?;
-        c.positive("planner.reach.joint_tolerance_rad", r.joint_tolerance_rad)?;
+        self.tunables(&cfg.planner)?;
+        self.gateway(&cfg.gateway)?;
+        let r = &cfg.planner.reach;
+        self.positive("planner.reach.position_tolerance_m", r.position_tolerance_m)?;
+        self.positive("planner.reach.joint_tolerance_rad", r.joint_tolerance_rad)?;
         for (side, t) in r.iter() {
             let Some(t) = t else { continue };
-            c.pose(&format!("planner.reach.{side}.base_pose"), &t.base_pose)?;
+            self.pose(&format!("planner.reach.{side}.base_pose"), &t.base_pose)?;
             for (name, v) in &t.joints_rad {
                 let key = format!("planner.reach.{side}.joints_rad.{name}");
-                c.wire_joint(&key, name)?;
-                c.finite(&key, *v)?;
+                self.wire_joint(&key, name)?;
+                self.finite(&key, *v)?;
             }
         }
         Ok(())

@@ -15,7 +15,7 @@ use plotters::prelude::*;
 use preshape_bridge::picture::{Photographer, Pose, View};
 use preshape_config::Setup;
 use preshape_interfaces::opening_state;
-use preshape_planner::sequencer::Step;
+use preshape_planner::task::sequencer::Step;
 
 use crate::plots::{Sample, Span, step_ends};
 

@@ -16,7 +16,7 @@ use clap::Parser;
 use preshape_interfaces::transport::Endpoint;
 use preshape_interfaces::{Command, HandBasePoses, JointStates, ObjectPoses, PlannerStatus, services, status_flags};
 use preshape_model::wire::iso_from_pose;
-use preshape_planner::sequencer::Step;
+use preshape_planner::task::sequencer::Step;
 
 /// Runs the box-scene demo: bridge and planner as two processes.
 #[derive(Debug, Parser)]
@@ -110,21 +110,20 @@ fn terminate(child: &Child) {
     unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
 }
 
-/// The frame strip of a task (feature `mujoco`): one MuJoCo frame at the end of each step.
-#[cfg(feature = "mujoco")]
+/// The frame strip of a task: one MuJoCo frame at the end of each step (feature `mujoco`; without
+/// it there is no renderer, and the plots are the pictures).
 fn frames(dir: &Path, setup: &preshape_config::Setup, samples: &[preshape_demo::plots::Sample], timeline: &[preshape_demo::plots::Span]) {
-    if timeline.is_empty() {
+    if timeline.is_empty() || !cfg!(feature = "mujoco") {
         return;
     }
+    #[cfg(feature = "mujoco")]
     match preshape_demo::frames::write_strip(dir, setup, samples, timeline) {
         Ok(files) => println!("frames: {}", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")),
         Err(e) => println!("no frames: {e:#}"),
     }
+    #[cfg(not(feature = "mujoco"))]
+    let _ = (dir, setup, samples);
 }
-
-/// Without the feature `mujoco` there is no renderer: the plots are the pictures.
-#[cfg(not(feature = "mujoco"))]
-fn frames(_: &Path, _: &preshape_config::Setup, _: &[preshape_demo::plots::Sample], _: &[preshape_demo::plots::Span]) {}
 
 fn main() -> ExitCode {
     match run() {

@@ -19,7 +19,7 @@ use preshape_config::Setup;
 use preshape_interfaces::{GROUPS, HANDS, JOINT_NAMES, opening_state};
 use preshape_model::geometry::HandShapes;
 use preshape_model::{Group, NQ};
-use preshape_planner::sequencer::Step;
+use preshape_planner::task::sequencer::Step;
 
 /// One observation of the wire.
 #[derive(Debug, Clone, Copy)]

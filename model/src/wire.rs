@@ -1,7 +1,9 @@
 //! Conversions between the wire types of `preshape-interfaces` and nalgebra.
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
-use preshape_interfaces::{Pose, Twist};
+use preshape_interfaces::{Command, CommandMode, HandCommand, ObjectPoses, Pose, Twist};
+
+use crate::NQ;
 
 /// A wire pose as an isometry; `None` when a value is not finite or the quaternion is far from
 /// unit length (more than 1e-3 off), so a bad pose is never silently "fixed".
@@ -18,6 +20,13 @@ pub fn iso_from_pose(p: &Pose) -> Option<Isometry3<f64>> {
     Some(Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_quaternion(q)))
 }
 
+/// The box where the camera sees it: `None` while the camera does not see the box (then
+/// `box_pose` is not a measurement) or when the pose is not one. Every reader of the box's pose
+/// goes through here.
+pub fn seen_box(objects: &ObjectPoses) -> Option<Isometry3<f64>> {
+    if objects.camera.box_visible == 1 { iso_from_pose(&objects.box_pose) } else { None }
+}
+
 /// An isometry as a wire pose.
 pub fn pose_from_iso(iso: &Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;
@@ -28,4 +37,20 @@ pub fn pose_from_iso(iso: &Isometry3<f64>) -> Pose {
 /// Linear and angular velocity as a wire twist.
 pub fn twist(linear: &Vector3<f64>, angular: &Vector3<f64>) -> Twist {
     Twist { linear_m_s: [linear.x, linear.y, linear.z], angular_rad_s: [angular.x, angular.y, angular.z] }
+}
+
+/// Writes one hand's position command: its base toward `base`, its joints toward `q`, closing with
+/// at most `max_torque_nm` (0: the bridge's default). The one writer of a moving hand's command.
+pub fn command_position(hc: &mut HandCommand, base: &Isometry3<f64>, q: &[f64; NQ], max_torque_nm: f64) {
+    hc.mode = CommandMode::Position as u32;
+    hc.base_target = pose_from_iso(base);
+    hc.joint_position_rad = *q;
+    hc.max_torque_nm = max_torque_nm;
+}
+
+/// Both hands hold where they are (the bridge keeps each hand's last safe targets).
+pub fn command_hold(cmd: &mut Command) {
+    for hc in &mut cmd.hands {
+        hc.mode = CommandMode::Hold as u32;
+    }
 }

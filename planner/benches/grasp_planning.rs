@@ -13,9 +13,9 @@ use std::time::Instant;
 
 use common::{median_iqr, percentiles};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use preshape_planner::area::BoxShape;
-use preshape_planner::plan::{GraspPlanner, Plan, PlanStatus, Scene, plan};
-use preshape_planner::priority::{DEFAULT_PROCEDURE, Procedure};
+use preshape_planner::grasp::area::BoxShape;
+use preshape_planner::grasp::plan::{GraspPlanner, Plan, PlanStatus, Scene, plan};
+use preshape_planner::grasp::priority::{DEFAULT_PROCEDURE, Procedure};
 
 /// A small deterministic generator (the benchmark must be repeatable).
 struct Lcg(u64);
@@ -181,7 +181,7 @@ fn main() {
     let procedure = Procedure::load(DEFAULT_PROCEDURE).expect("default procedure");
     let iterated = GraspPlanner::new(&setup);
     let mut single = iterated.clone();
-    single.preshape = preshape_planner::preshape::PreshapeOptions::paper();
+    single.preshape = preshape_planner::grasp::preshape::PreshapeOptions::paper();
     let scenes = scenes(&Scene::from_setup(&setup), 120);
     let clutter = cluttered(&scenes, 20);
     println!("grasp planning benchmark: {} scenes (the paper's and seeded random boxes), {rounds} rounds", scenes.len());

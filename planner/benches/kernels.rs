@@ -7,11 +7,11 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
 use preshape_model::geometry::HandShapes;
-use preshape_planner::distance::{GroupDistances, Obstacle};
-use preshape_planner::grasp_motion::{GraspGoal, GraspMotion};
-use preshape_planner::plan::{GraspPlanner, Scene, plan};
-use preshape_planner::priority::{DEFAULT_PROCEDURE, Procedure};
-use preshape_planner::vector_field::{Contact, FieldOptions, Motion, Stage, VectorField};
+use preshape_planner::grasp::plan::{GraspPlanner, Scene, plan};
+use preshape_planner::grasp::priority::{DEFAULT_PROCEDURE, Procedure};
+use preshape_planner::motion::distance::{GroupDistances, Obstacle};
+use preshape_planner::motion::grasp_motion::{GraspGoal, GraspMotion};
+use preshape_planner::motion::vector_field::{Contact, FieldOptions, Motion, Stage, VectorField};
 
 fn kernels(c: &mut Criterion) {
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");

@@ -11,11 +11,11 @@
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Vector3};
-use preshape_planner::distance::Obstacle;
-use preshape_planner::grasp_motion::{GraspGoal, GraspMotion};
-use preshape_planner::plan::{GraspPlanner, Scene, plan};
-use preshape_planner::priority::{DEFAULT_PROCEDURE, Procedure};
-use preshape_planner::vector_field::{Contact, FieldOptions};
+use preshape_planner::grasp::plan::{GraspPlanner, Scene, plan};
+use preshape_planner::grasp::priority::{DEFAULT_PROCEDURE, Procedure};
+use preshape_planner::motion::distance::Obstacle;
+use preshape_planner::motion::grasp_motion::{GraspGoal, GraspMotion};
+use preshape_planner::motion::vector_field::{Contact, FieldOptions};
 
 mod common;
 // The demo's font lookup, shared as source: the planner does not depend on the demo.

@@ -1,6 +1,9 @@
 //! `preshape-planner`: the planner daemon. Runs in the foreground (a service manager or `&` puts it
 //! in the background), stops cleanly on SIGTERM/SIGINT, and prints a one-line summary on exit.
 
+// Short functions (clippy.toml sets the threshold); tests' own bodies aside.
+#![warn(clippy::too_many_lines)]
+
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -8,7 +11,7 @@ use anyhow::Context;
 use clap::Parser;
 use preshape_interfaces::transport::Endpoint;
 use preshape_planner::PlannerLoop;
-use preshape_planner::sequencer::Step;
+use preshape_planner::task::sequencer::Step;
 use preshape_runtime::daemon::{DaemonArgs, exit_code, init_logging};
 use preshape_runtime::process::Shutdown;
 use preshape_runtime::systemd::ServiceManager;
@@ -93,88 +96,170 @@ fn run(args: &Args) -> anyhow::Result<()> {
     // One period: a state is due every period, and a bridge whose process exited is held for
     // at the first wait that times out.
     let timeout = Duration::from_nanos(setup.period_ns());
-    let started = Instant::now();
-    let deadline = args.timeout_s.map(Duration::from_secs_f64);
-    let (mut alive, mut reached, mut have_state) = (false, false, false);
-    let mut lost = [false; preshape_interfaces::HANDS];
-    let mut foreign_logged = false;
-    // The count of states dropped for a bad field when the last line said so, and when.
-    let mut invalid_logged = (0_u64, Instant::now() - Duration::from_secs(2));
-    let mut result = Ok(());
-    let mut task_step = None;
-    let mut task_events = 0;
-    let mut bridge_restarts = 0;
-    let mut step_started = Instant::now();
+    let mut watch = Watch::new(args);
     // systemd (`Type=notify`): ready once the services are open and the loop ran its first
     // wait, the watchdog while the loop runs, the mode and the step in the status.
     let mut manager = ServiceManager::from_env(describe_planner);
     let mode_bits = (setup.config.planner.mode as u32) << 8;
     let mut iterations = 0u64;
+    let mut result = Ok(());
     while !shutdown.requested() {
         let ticked = planner.wait_and_poll(wake, timeout)?;
-        let s = planner.stats();
         // The loop's progress, not the ticks: a planner waiting for its bridge is alive too.
         iterations += 1;
         manager.progress().cycle(iterations, mode_bits | planner.status().task_step, planner.status().flags);
         manager.ready();
-        if let Some(t) = planner.task_recovery()
-            && t.events().0 != task_events
-        {
-            // A violation detected, or what was done about it: one line each.
-            task_events = t.events().0;
+        if let Some(done) = watch.observe(&planner, ticked) {
+            result = done;
+            break;
+        }
+    }
+    manager.stopping();
+    planner.stop()?;
+    print_summary(&planner);
+    result
+}
+
+/// What the loop has logged so far, so that it logs state changes only (nothing per tick), and
+/// when it is done.
+struct Watch<'a> {
+    args: &'a Args,
+    started: Instant,
+    deadline: Option<Duration>,
+    alive: bool,
+    reached: bool,
+    have_state: bool,
+    lost: [bool; preshape_interfaces::HANDS],
+    foreign_logged: bool,
+    /// The count of states dropped for a bad field when the last line said so, and when.
+    invalid_logged: (u64, Instant),
+    task_step: Option<Step>,
+    task_events: u32,
+    bridge_restarts: u64,
+    step_started: Instant,
+}
+
+impl<'a> Watch<'a> {
+    fn new(args: &'a Args) -> Self {
+        Self {
+            args,
+            started: Instant::now(),
+            deadline: args.timeout_s.map(Duration::from_secs_f64),
+            alive: false,
+            reached: false,
+            have_state: false,
+            lost: [false; preshape_interfaces::HANDS],
+            foreign_logged: false,
+            invalid_logged: (0, Instant::now() - Duration::from_secs(2)),
+            task_step: None,
+            task_events: 0,
+            bridge_restarts: 0,
+            step_started: Instant::now(),
+        }
+    }
+
+    /// Logs what changed since the last wait; `Some` when the loop is done, with its result.
+    fn observe(&mut self, planner: &PlannerLoop, ticked: bool) -> Option<anyhow::Result<()>> {
+        if let Err(e) = self.observe_task(planner) {
+            return Some(Err(e));
+        }
+        let s = planner.stats();
+        if s.bridge_restarts != self.bridge_restarts {
+            self.bridge_restarts = s.bridge_restarts;
+            tracing::warn!(restarts = self.bridge_restarts, "the bridge restarted: its states come from a new writer, numbered afresh");
+        }
+        if ticked && !self.have_state {
+            tracing::info!("first state received");
+            self.have_state = true;
+        }
+        if let Err(e) = self.observe_hands(planner) {
+            return Some(Err(e));
+        }
+        self.observe_input(planner);
+        if s.bridge_alive != self.alive {
+            self.alive = s.bridge_alive;
+            if self.alive {
+                tracing::info!("bridge connected");
+            } else {
+                tracing::warn!("bridge heartbeat lost");
+            }
+        }
+        if s.reached != self.reached {
+            self.reached = s.reached;
+            if self.reached {
+                let what = if planner.task().is_some() { "the box is open" } else { "reach target reached" };
+                tracing::info!(after_s = self.started.elapsed().as_secs_f64(), "{what}");
+            }
+            if self.reached && self.args.exit_when_reached {
+                return Some(Ok(()));
+            }
+        }
+        if self.deadline.is_some_and(|d| self.started.elapsed() > d) {
+            let (after_s, reached, ticks) = (self.started.elapsed().as_secs_f64(), self.reached, s.ticks);
+            return Some(Err(anyhow::anyhow!("not done after {after_s:.1} s (reached: {reached}, states received: {ticks})")));
+        }
+        None
+    }
+
+    /// The task's recovery events and steps, one line each; a failed task ends the loop when it
+    /// is to exit when done.
+    fn observe_task(&mut self, planner: &PlannerLoop) -> anyhow::Result<()> {
+        let Some(t) = planner.task_recovery() else { return Ok(()) };
+        if t.events().0 != self.task_events {
+            // A violation detected, or what was done about it.
+            self.task_events = t.events().0;
             if t.recovering() {
                 tracing::warn!(restarts = t.restarts(), "{}", t.events().1);
             } else {
                 tracing::info!(restarts = t.restarts(), "{}", t.events().1);
             }
         }
-        if let Some(t) = planner.task_recovery()
-            && task_step != Some(t.step())
-        {
-            let previous = task_step.replace(t.step());
-            let took_s = step_started.elapsed().as_secs_f64();
-            step_started = Instant::now();
-            match (t.step(), previous) {
-                (Step::Failed, _) => {
-                    let why = t.failure().unwrap_or("unknown").to_owned();
-                    tracing::error!(%why, "task failed: holding");
-                    if args.exit_when_reached {
-                        result = Err(anyhow::anyhow!("the task failed: {why}"));
-                        break;
-                    }
+        if self.task_step == Some(t.step()) {
+            return Ok(());
+        }
+        let previous = self.task_step.replace(t.step());
+        let took_s = self.step_started.elapsed().as_secs_f64();
+        self.step_started = Instant::now();
+        match (t.step(), previous) {
+            (Step::Failed, _) => {
+                let why = t.failure().unwrap_or("unknown").to_owned();
+                tracing::error!(%why, "task failed: holding");
+                if self.args.exit_when_reached {
+                    anyhow::bail!("the task failed: {why}");
                 }
-                (step, Some(prev)) => tracing::info!(step = step.index(), name = step.name(), previous = prev.name(), took_s, "task step"),
-                (step, None) => tracing::info!(step = step.index(), name = step.name(), "task step"),
             }
+            (step, Some(prev)) => tracing::info!(step = step.index(), name = step.name(), previous = prev.name(), took_s, "task step"),
+            (step, None) => tracing::info!(step = step.index(), name = step.name(), "task step"),
         }
-        if s.bridge_restarts != bridge_restarts {
-            bridge_restarts = s.bridge_restarts;
-            tracing::warn!(restarts = bridge_restarts, "the bridge restarted: its states come from a new writer, numbered afresh");
-        }
-        // State changes only: nothing is logged per tick.
-        if ticked && !have_state {
-            tracing::info!("first state received");
-            have_state = true;
-        }
+        Ok(())
+    }
+
+    /// A hand the bridge reports lost, once per hand.
+    fn observe_hands(&mut self, planner: &PlannerLoop) -> anyhow::Result<()> {
+        let s = planner.stats();
+        let mut result = Ok(());
         for h in 0..preshape_interfaces::HANDS {
-            if s.lost[h] && !lost[h] {
-                lost[h] = true;
+            if s.lost[h] && !self.lost[h] {
+                self.lost[h] = true;
                 let hand = ["right", "left"][h];
                 tracing::error!(
                     hand,
                     "the bridge reports the {hand} hand lost (valid = 0; its log says why): holding both hands until the planner restarts"
                 );
-                if args.exit_when_reached && result.is_ok() {
+                if self.args.exit_when_reached && result.is_ok() {
                     result = Err(anyhow::anyhow!("the bridge lost the {hand} hand"));
                 }
             }
         }
-        if result.is_err() {
-            break;
-        }
-        if s.foreign_states > 0 && !foreign_logged {
-            // Once: the summary counts the rest.
-            foreign_logged = true;
+        result
+    }
+
+    /// States dropped for a foreign layout (once) or a field out of its domain (at most one line
+    /// a second): the summary counts them all.
+    fn observe_input(&mut self, planner: &PlannerLoop) {
+        let s = planner.stats();
+        if s.foreign_states > 0 && !self.foreign_logged {
+            self.foreign_logged = true;
             tracing::error!(
                 version = s.foreign_version,
                 "dropping states written in wire layout version {}: this planner reads version {} (build the bridge from the same release)",
@@ -182,42 +267,17 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 preshape_interfaces::LAYOUT_VERSION
             );
         }
-        if s.invalid_states > invalid_logged.0 && invalid_logged.1.elapsed() >= Duration::from_secs(1) {
-            // At most one line a second: the summary counts them all.
-            let new = s.invalid_states - invalid_logged.0;
-            invalid_logged = (s.invalid_states, Instant::now());
+        if s.invalid_states > self.invalid_logged.0 && self.invalid_logged.1.elapsed() >= Duration::from_secs(1) {
+            let new = s.invalid_states - self.invalid_logged.0;
+            self.invalid_logged = (s.invalid_states, Instant::now());
             let last = s.last_invalid.map(|i| i.to_string()).unwrap_or_default();
             tracing::warn!(dropped = new, total = s.invalid_states, %last, "dropped {new} state(s) with a field out of its domain");
         }
-        if s.bridge_alive != alive {
-            alive = s.bridge_alive;
-            if alive {
-                tracing::info!("bridge connected");
-            } else {
-                tracing::warn!("bridge heartbeat lost");
-            }
-        }
-        if s.reached != reached {
-            reached = s.reached;
-            if reached {
-                let what = if planner.task().is_some() { "the box is open" } else { "reach target reached" };
-                tracing::info!(after_s = started.elapsed().as_secs_f64(), "{what}");
-            }
-            if reached && args.exit_when_reached {
-                break;
-            }
-        }
-        if deadline.is_some_and(|d| started.elapsed() > d) {
-            result = Err(anyhow::anyhow!(
-                "not done after {:.1} s (reached: {reached}, states received: {})",
-                started.elapsed().as_secs_f64(),
-                s.ticks
-            ));
-            break;
-        }
     }
-    manager.stopping();
-    planner.stop()?;
+}
+
+/// The one-line summary on exit.
+fn print_summary(planner: &PlannerLoop) {
     let s = planner.stats();
     let st = planner.status();
     println!(
@@ -239,5 +299,4 @@ fn run(args: &Args) -> anyhow::Result<()> {
         st.joint_error_rad[1],
         st.min_distance_m.iter().flatten().map(|d| format!("{d:.4}")).collect::<Vec<_>>().join(", "),
     );
-    result
 }

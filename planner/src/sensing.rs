@@ -40,7 +40,7 @@ use preshape_model::geometry::{HandShapes, lowest_z};
 use preshape_model::wire::iso_from_pose;
 use preshape_model::{Finger, Frames, Group, HandModel, NQ};
 
-use crate::distance::{GroupDistances, Obstacle};
+use crate::motion::distance::{GroupDistances, Obstacle};
 pub use preshape_config::tunables::SensingOptions;
 
 /// What the estimator believes of one hand.
@@ -152,10 +152,7 @@ impl Estimator {
                 placed[h] = true;
             }
         }
-        let seen_box = (objects.camera.box_visible == 1)
-            .then(|| iso_from_pose(&objects.box_pose))
-            .flatten()
-            .filter(|_| objects.box_size_m.iter().all(|s| s.is_finite() && *s > 0.0));
+        let seen_box = preshape_model::wire::seen_box(objects).filter(|_| objects.box_size_m.iter().all(|s| s.is_finite() && *s > 0.0));
         self.seen_box_once |= seen_box.is_some();
         let the_box = match seen_box {
             Some(p) => Some(Obstacle::new(&Vector3::from(objects.box_size_m), &p)),
@@ -296,7 +293,7 @@ mod tests {
     #[test]
     fn a_hand_holds_the_box_when_its_thumb_and_fingers_press_on_it() {
         let setup = setup();
-        let fixed = crate::distance::fixed_obstacles(&setup.config);
+        let fixed = crate::motion::distance::fixed_obstacles(&setup.config);
         let mut e = Estimator::new(&setup, SensingOptions::default());
         let (mut js, bases, o) = at_start(&setup);
         let far = *e.update(&js.hands, &bases, &o, &fixed);

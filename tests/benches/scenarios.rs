@@ -15,8 +15,10 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use preshape_planner::plan::Infeasibility;
-use preshape_planner::sequencer::Step;
+use clap::Parser;
+
+use preshape_planner::grasp::plan::Infeasibility;
+use preshape_planner::task::sequencer::Step;
 use preshape_tests::rig::{Fault, FaultPlan, SequenceRun, run_sequence_on, run_with_fault_in_sim};
 use proptest::test_runner::{RngAlgorithm, TestRng};
 use rand::RngExt;
@@ -39,37 +41,73 @@ fn run(setup: &preshape_config::Setup, backend: &str, trace_every_s: Option<f64>
     }
 }
 
+/// The scenario benchmark's options.
+#[derive(Debug, Parser)]
+#[command(about = "Scenario benchmark of the whole box opening over seeded random scenes")]
+struct Args {
+    /// How many seeded scenes.
+    #[arg(default_value_t = 200)]
+    scenes: usize,
+    /// The backend the scenes run on: sim, or mujoco (built with --features mujoco).
+    #[arg(long, default_value = "sim")]
+    backend: String,
+    /// Run and trace the scene of this configuration file instead.
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+    /// Run scene K alone, traced.
+    #[arg(long)]
+    scene: Option<usize>,
+    /// The trace's interval of simulated time, s.
+    #[arg(long)]
+    every: Option<f64>,
+    /// Scale `[bridge.sensor_noise]` by this (0: perfect sensors).
+    #[arg(long, default_value_t = 1.0)]
+    noise: f64,
+    /// Threads the scenes run on (default: one per core).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Run each scene once per fault instead.
+    #[arg(long)]
+    faults: bool,
+    /// With --faults: only the faults whose name has this.
+    #[arg(long)]
+    fault: Option<String>,
+    /// Passed by `cargo bench`; ignored.
+    #[arg(long, hide = true)]
+    bench: bool,
+}
+
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let backend = args.iter().position(|a| a == "--backend").and_then(|i| args.get(i + 1)).map_or("sim", String::as_str);
+    let args = Args::parse();
+    let backend = args.backend.as_str();
     println!("backend: {backend}");
-    if let Some(file) = args.iter().position(|a| a == "--config").and_then(|i| args.get(i + 1)) {
+    if let Some(file) = &args.config {
         let setup = preshape_config::Setup::load(file).unwrap_or_else(|e| panic!("{e}"));
         let run = run(&setup, backend, Some(0.25));
-        println!("{file}: {:?}; broken invariants: {:?}; steps {:?}", run.result, run.violations, run.steps);
+        println!("{}: {:?}; broken invariants: {:?}; steps {:?}", file.display(), run.result, run.violations, run.steps);
         return;
     }
-    let only: Option<usize> = args.iter().position(|a| a == "--scene").and_then(|i| args.get(i + 1)).and_then(|a| a.parse().ok());
-    let n: usize = only.map_or_else(|| args.iter().filter_map(|a| a.parse().ok()).next().unwrap_or(200), |i| i + 1);
-    let mut rng = TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]);
-    let (mut infeasible, mut reached) = (Vec::new(), BTreeMap::<&'static str, usize>::new());
-    let (mut opened, mut feasible) = (0usize, 0usize);
-    let mut failures: BTreeMap<String, usize> = BTreeMap::new();
-    let order = [Step::Grasp, Step::Search, Step::Regrasp, Step::Release, Step::Crush, Step::Open, Step::Done];
+    let n = args.scene.map_or(args.scenes, |i| i + 1);
+    let jobs = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let scenes = draw_scenes(n, args.scene);
+    if args.faults {
+        faults(&scenes, jobs, args.noise, args.fault.as_deref());
+        return;
+    }
     let started = Instant::now();
-    // Feasible scenes with an obstacle, and of those the ones opened.
-    let mut with_obstacle = (0usize, 0usize);
-    let mut sim_s = 0.0;
-    // The scenes, drawn in order (the same seeded scenes whatever runs them), then run on
-    // `--jobs` threads (default: every core) and reported in order.
-    let noise: f64 = args.iter().position(|a| a == "--noise").and_then(|i| args.get(i + 1)).and_then(|a| a.parse().ok()).unwrap_or(1.0);
-    let jobs: usize = args
-        .iter()
-        .position(|a| a == "--jobs")
-        .and_then(|i| args.get(i + 1))
-        .and_then(|a| a.parse().ok())
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let every = args.iter().position(|a| a == "--every").and_then(|i| args.get(i + 1)).and_then(|a| a.parse().ok());
+    let trace = args.scene.map(|_| args.every.unwrap_or(0.25));
+    let results = on_threads(&scenes, jobs, |(_, _, _, edits)| load_and(edits, args.noise, |setup| run(setup, backend, trace)));
+    let mut summary = Summary::default();
+    for ((i, scene, with_an_obstacle, _), r) in scenes.iter().zip(results) {
+        summary.add(*i, scene, *with_an_obstacle, r, args.scene.is_some());
+    }
+    summary.print(n, started.elapsed().as_secs_f64(), args.noise);
+}
+
+/// The seeded scenes, drawn in order (the same seeded scenes whatever runs them); `only`: keep
+/// that one alone.
+fn draw_scenes(n: usize, only: Option<usize>) -> Vec<DrawnScene> {
+    let mut rng = TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]);
     let mut scenes = Vec::new();
     for i in 0..n {
         let size = [rng.random_range(0.04..0.10), rng.random_range(0.10..0.24), rng.random_range(0.06..0.14)];
@@ -86,6 +124,9 @@ fn main() {
             let yaw: f64 = rng.random_range(-1.5..1.5);
             ([w, l, h], [xy[0] + d * bearing.cos(), xy[1] + d * bearing.sin()], yaw)
         });
+        if only.is_some_and(|o| o != i) {
+            continue;
+        }
         let size_s = format!("size_m = [{:.3}, {:.3}, {:.3}]", size[0], size[1], size[2]);
         let xy_s = format!("position_xy_m = [{:.3}, {:.3}]", xy[0], xy[1]);
         let yaw_s = format!("yaw_rad = {yaw:.3}");
@@ -106,9 +147,6 @@ fn main() {
             );
             edits.push(("[bridge]".to_owned(), text));
         }
-        if only.is_some_and(|o| o != i) {
-            continue;
-        }
         let scene = format!(
             "{size_s} {xy_s} {yaw_s} {face_s}{}{}",
             if upside_down { " upside down" } else { "" },
@@ -119,150 +157,187 @@ fn main() {
         );
         scenes.push((i, scene, obstacle.is_some(), edits));
     }
-    if args.iter().any(|a| a == "--faults") {
-        let only = args.iter().position(|a| a == "--fault").and_then(|i| args.get(i + 1)).map(String::as_str);
-        faults(&scenes, jobs, noise, only);
-        return;
-    }
+    scenes
+}
+
+/// `work` done on every item, on `jobs` threads (each takes the next item left), the results in
+/// the items' order.
+fn on_threads<T: Sync, R: Send>(items: &[T], jobs: usize, work: impl Fn(&T) -> R + Sync) -> Vec<R> {
     let next = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<std::sync::Mutex<Option<Result<SequenceRun, String>>>> = scenes.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    let results: Vec<std::sync::Mutex<Option<R>>> = items.iter().map(|_| std::sync::Mutex::new(None)).collect();
     std::thread::scope(|scope| {
-        for _ in 0..jobs.clamp(1, scenes.len().max(1)) {
+        for _ in 0..jobs.clamp(1, items.len().max(1)) {
             scope.spawn(|| {
                 loop {
                     let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some((_, _, _, edits)) = scenes.get(k) else { break };
-                    let edits: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
-                    let (_dir, path) = preshape_tests::config_with(&edits);
-                    let r = preshape_config::Setup::load(&path).map_err(|e| e.to_string()).map(|mut setup| {
-                        setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(noise);
-                        run(&setup, backend, only.map(|_| every.unwrap_or(0.25)))
-                    });
+                    let Some(item) = items.get(k) else { break };
+                    let r = work(item);
                     *results[k].lock().expect("result slot") = Some(r);
                 }
             });
         }
     });
-    let mut agreement = preshape_tests::rig::Agreement::default();
-    let mut worst: Option<(f64, String, f64, usize)> = None;
-    for ((i, scene, with_an_obstacle, _), r) in scenes.iter().zip(results) {
-        let (i, obstacle) = (*i, with_an_obstacle.then_some(()));
-        let run = match r.into_inner().expect("result slot").expect("every scene ran") {
+    results.into_iter().map(|r| r.into_inner().expect("result slot").expect("every item ran")).collect()
+}
+
+/// The shipped configuration with a scene's `edits`, its sensor noise scaled by `noise`, given to
+/// `run`; or why it was rejected.
+fn load_and(
+    edits: &[(String, String)],
+    noise: f64,
+    run: impl FnOnce(&preshape_config::Setup) -> SequenceRun,
+) -> Result<SequenceRun, String> {
+    let edits: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+    let (_dir, path) = preshape_tests::config_with(&edits);
+    preshape_config::Setup::load(&path).map_err(|e| e.to_string()).map(|mut setup| {
+        setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(noise);
+        run(&setup)
+    })
+}
+
+/// What the scenes did, added up in the scenes' order.
+#[derive(Debug, Default)]
+struct Summary {
+    infeasible: Vec<(usize, Vec<Infeasibility>)>,
+    reached: BTreeMap<&'static str, usize>,
+    opened: usize,
+    feasible: usize,
+    failures: BTreeMap<String, usize>,
+    /// Feasible scenes with an obstacle, and of those the ones opened.
+    with_obstacle: (usize, usize),
+    sim_s: f64,
+    agreement: preshape_tests::rig::Agreement,
+    worst: Option<(f64, String, f64, usize)>,
+}
+
+impl Summary {
+    /// Scene `i`'s run (described as `scene`), printing what did not go to plan.
+    fn add(&mut self, i: usize, scene: &str, with_an_obstacle: bool, r: Result<SequenceRun, String>, alone: bool) {
+        let run = match r {
             Ok(run) => run,
             Err(e) => {
                 println!("scene {i}: rejected by the configuration: {e}");
-                continue;
+                return;
             }
         };
         if run.steps.is_empty() {
-            if only.is_some() {
+            if alone {
                 println!("scene {i} ({scene}): {}", run.result.err().unwrap_or_default());
             }
-            infeasible.push((i, run.infeasible));
-            continue;
+            self.infeasible.push((i, run.infeasible));
+            return;
         }
         let a = &run.agreement;
-        agreement.ticks += a.ticks;
-        agreement.agreed += a.agreed;
+        self.agreement.ticks += a.ticks;
+        self.agreement.agreed += a.agreed;
         for q in 0..4 {
-            agreement.each[q] += a.each[q];
+            self.agreement.each[q] += a.each[q];
         }
-        agreement.seen += a.seen;
-        agreement.seen_agreed += a.seen_agreed;
+        self.agreement.seen += a.seen;
+        self.agreement.seen_agreed += a.seen_agreed;
         if let Some((len, what, at)) = &a.worst
-            && worst.as_ref().is_none_or(|w| *len > w.0)
+            && self.worst.as_ref().is_none_or(|w| *len > w.0)
         {
-            worst = Some((*len, what.clone(), *at, i));
+            self.worst = Some((*len, what.clone(), *at, i));
         }
-        feasible += 1;
-        with_obstacle.0 += usize::from(obstacle.is_some());
-        sim_s += run.steps.last().map_or(0.0, |s| s.1);
+        self.feasible += 1;
+        self.with_obstacle.0 += usize::from(with_an_obstacle);
+        self.sim_s += run.steps.last().map_or(0.0, |s| s.1);
         for (step, _) in &run.steps {
-            *reached.entry(step.name()).or_default() += 1;
+            *self.reached.entry(step.name()).or_default() += 1;
         }
         match (&run.result, run.violations.is_empty()) {
             (Ok(()), true) => {
-                opened += 1;
-                with_obstacle.1 += usize::from(obstacle.is_some());
+                self.opened += 1;
+                self.with_obstacle.1 += usize::from(with_an_obstacle);
             }
             (Ok(()), false) => {
-                *failures.entry(format!("opened, but: {}", run.violations[0].split(" (first").next().unwrap_or(""))).or_default() += 1;
+                *self.failures.entry(format!("opened, but: {}", run.violations[0].split(" (first").next().unwrap_or(""))).or_default() += 1;
                 println!("scene {i} ({scene}): opened, but {}", run.violations.join("; "));
             }
             (Err(e), _) => {
                 // Group by the reason without its numbers.
                 let key: String = e.chars().filter(|c| !c.is_ascii_digit() && *c != '.').collect();
-                *failures.entry(key).or_default() += 1;
+                *self.failures.entry(key).or_default() += 1;
                 println!("scene {i} ({scene}): {e}");
             }
         }
     }
-    println!("\n{n} seeded scenes, {:.0} s wall, {sim_s:.0} s simulated", started.elapsed().as_secs_f64());
-    println!("reported infeasible before moving: {} of {n}", infeasible.len());
-    // By the hand whose grasp failed first and what stopped its candidates.
-    let mut kinds: BTreeMap<String, Vec<usize>> = BTreeMap::new();
-    for (i, reasons) in &infeasible {
-        let key = match reasons.first() {
-            Some(Infeasibility::Grasp { actor, failure, .. }) => format!("{} hand: {}", actor.name(), failure.kinds().join(", ")),
-            Some(other) => other.to_string(),
-            None => "other".to_owned(),
-        };
-        kinds.entry(key).or_default().push(*i);
+
+    fn print(&self, n: usize, wall_s: f64, noise: f64) {
+        println!("\n{n} seeded scenes, {wall_s:.0} s wall, {:.0} s simulated", self.sim_s);
+        println!("reported infeasible before moving: {} of {n}", self.infeasible.len());
+        // By the hand whose grasp failed first and what stopped its candidates.
+        let mut kinds: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+        for (i, reasons) in &self.infeasible {
+            let key = match reasons.first() {
+                Some(Infeasibility::Grasp { actor, failure, .. }) => format!("{} hand: {}", actor.name(), failure.kinds().join(", ")),
+                Some(other) => other.to_string(),
+                None => "other".to_owned(),
+            };
+            kinds.entry(key).or_default().push(*i);
+        }
+        for (k, scenes) in &kinds {
+            let list: Vec<String> = scenes.iter().map(usize::to_string).collect();
+            println!("  {:4}  {k} (scene {})", scenes.len(), list.join(", "));
+        }
+        let (opened, feasible, with) = (self.opened, self.feasible, self.with_obstacle);
+        println!("feasible: {feasible}; steps reached (of the feasible scenes):");
+        for s in [Step::Grasp, Step::Search, Step::Regrasp, Step::Release, Step::Crush, Step::Open, Step::Done] {
+            let c = self.reached.get(s.name()).copied().unwrap_or(0);
+            println!("  {:5.1}%  {}", 100.0 * c as f64 / feasible.max(1) as f64, s.name());
+        }
+        println!(
+            "end to end: {opened} of {feasible} feasible scenes opened with no broken invariant: {:.1}% (target 95%)",
+            100.0 * opened as f64 / feasible.max(1) as f64
+        );
+        println!(
+            "  with an obstacle: {} of {} ({:.1}%); without: {} of {} ({:.1}%)",
+            with.1,
+            with.0,
+            100.0 * with.1 as f64 / with.0.max(1) as f64,
+            opened - with.1,
+            feasible - with.0,
+            100.0 * (opened - with.1) as f64 / (feasible - with.0).max(1) as f64
+        );
+        for (k, c) in &self.failures {
+            println!("  {c:4}  {k}");
+        }
+        self.print_sensing(noise);
     }
-    for (k, scenes) in &kinds {
-        let list: Vec<String> = scenes.iter().map(usize::to_string).collect();
-        println!("  {:4}  {k} (scene {})", scenes.len(), list.join(", "));
-    }
-    println!("feasible: {feasible}; steps reached (of the feasible scenes):");
-    for s in order {
-        let c = reached.get(s.name()).copied().unwrap_or(0);
-        println!("  {:5.1}%  {}", 100.0 * c as f64 / feasible.max(1) as f64, s.name());
-    }
-    println!(
-        "end to end: {opened} of {feasible} feasible scenes opened with no broken invariant: {:.1}% (target 95%)",
-        100.0 * opened as f64 / feasible.max(1) as f64
-    );
-    println!(
-        "  with an obstacle: {} of {} ({:.1}%); without: {} of {} ({:.1}%)",
-        with_obstacle.1,
-        with_obstacle.0,
-        100.0 * with_obstacle.1 as f64 / with_obstacle.0.max(1) as f64,
-        opened - with_obstacle.1,
-        feasible - with_obstacle.0,
-        100.0 * (opened - with_obstacle.1) as f64 / (feasible - with_obstacle.0).max(1) as f64
-    );
-    for (k, c) in &failures {
-        println!("  {c:4}  {k}");
-    }
-    // The planner decided from its estimate; how often that agreed with the simulator's truth.
-    let pct = |k: u64| 100.0 * k as f64 / agreement.ticks.max(1) as f64;
-    println!(
-        "sensing (noise x{noise}): the estimate agreed with the truth on {:.2}% of {} ticks (target 99%): {}",
-        pct(agreement.agreed),
-        agreement.ticks,
-        preshape_tests::rig::Agreement::QUANTITIES
-            .iter()
-            .zip(agreement.each)
-            .map(|(q, k)| format!("{q} {:.2}%", pct(k)))
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
-    println!(
-        "  the opening's state while the camera sees the area: agreed on {:.2}% of {} ticks (hidden, the estimate keeps the last state seen)",
-        100.0 * agreement.seen_agreed as f64 / agreement.seen.max(1) as f64,
-        agreement.seen
-    );
-    if let Some((len, what, at, i)) = worst {
-        println!("  longest disagreement: {len:.3} s in scene {i} from {at:.3} s, {what}");
+
+    /// The planner decided from its estimate; how often that agreed with the simulator's truth.
+    fn print_sensing(&self, noise: f64) {
+        let agreement = &self.agreement;
+        let pct = |k: u64| 100.0 * k as f64 / agreement.ticks.max(1) as f64;
+        println!(
+            "sensing (noise x{noise}): the estimate agreed with the truth on {:.2}% of {} ticks (target 99%): {}",
+            pct(agreement.agreed),
+            agreement.ticks,
+            preshape_tests::rig::Agreement::QUANTITIES
+                .iter()
+                .zip(agreement.each)
+                .map(|(q, k)| format!("{q} {:.2}%", pct(k)))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        println!(
+            "  the opening's state while the camera sees the area: agreed on {:.2}% of {} ticks (hidden, the estimate keeps the last state seen)",
+            100.0 * agreement.seen_agreed as f64 / agreement.seen.max(1) as f64,
+            agreement.seen
+        );
+        if let Some((len, what, at, i)) = &self.worst {
+            println!("  longest disagreement: {len:.3} s in scene {i} from {at:.3} s, {what}");
+        }
     }
 }
 
-/// The fault benchmark: every scene once per fault, each struck at a time and in a step drawn
-/// from the scene's own seed (the scenes are the same as without `--faults`).
 /// A drawn scene: its number, its description, whether it has an obstacle, and its edits of the
 /// shipped configuration.
 type DrawnScene = (usize, String, bool, Vec<(String, String)>);
 
+/// The fault benchmark: every scene once per fault, each struck at a time and in a step drawn
+/// from the scene's own seed (the scenes are the same as without `--faults`).
 fn faults(scenes: &[DrawnScene], jobs: usize, noise: f64, only: Option<&str>) {
     let started = Instant::now();
     let runs: Vec<(usize, FaultPlan)> = scenes
@@ -287,31 +362,19 @@ fn faults(scenes: &[DrawnScene], jobs: usize, noise: f64, only: Option<&str>) {
                 .collect::<Vec<_>>()
         })
         .collect();
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<std::sync::Mutex<Option<Result<SequenceRun, String>>>> = runs.iter().map(|_| std::sync::Mutex::new(None)).collect();
-    std::thread::scope(|scope| {
-        for _ in 0..jobs.clamp(1, runs.len().max(1)) {
-            scope.spawn(|| {
-                loop {
-                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some((i, plan)) = runs.get(k) else { break };
-                    let Some((_, _, _, edits)) = scenes.iter().find(|s| s.0 == *i) else { break };
-                    let edits: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
-                    let (_dir, path) = preshape_tests::config_with(&edits);
-                    let r = preshape_config::Setup::load(&path).map_err(|e| e.to_string()).map(|mut setup| {
-                        setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(noise);
-                        run_with_fault_in_sim(&setup, 180.0, *plan)
-                    });
-                    *results[k].lock().expect("result slot") = Some(r);
-                }
-            });
-        }
+    let results = on_threads(&runs, jobs, |(i, plan)| {
+        let (_, _, _, edits) = scenes.iter().find(|s| s.0 == *i).expect("the run's scene");
+        load_and(edits, noise, |setup| run_with_fault_in_sim(setup, 180.0, *plan))
     });
-    // Per fault: feasible scenes, struck, opened with no broken invariant.
+    print_faults(scenes.len(), &runs, results, started.elapsed().as_secs_f64());
+}
+
+/// Per fault: feasible scenes, struck, opened with no broken invariant, and what the others did.
+fn print_faults(scenes: usize, runs: &[(usize, FaultPlan)], results: Vec<Result<SequenceRun, String>>, wall_s: f64) {
     let mut per: BTreeMap<Fault, (usize, usize, usize, Vec<String>)> = BTreeMap::new();
     let mut restarts = 0u32;
     for ((i, plan), r) in runs.iter().zip(results) {
-        let Some(Ok(run)) = r.into_inner().expect("result slot") else { continue };
+        let Ok(run) = r else { continue };
         if run.steps.is_empty() {
             continue;
         }
@@ -328,12 +391,7 @@ fn faults(scenes: &[DrawnScene], jobs: usize, noise: f64, only: Option<&str>) {
             (Err(why), _) => e.3.push(format!("scene {i} ({:?} +{:.1} s, {at}): {why}", plan.step, plan.after_s)),
         }
     }
-    println!(
-        "\nfault benchmark: {} scenes x {} faults, {:.0} s wall, {restarts} task restarts",
-        scenes.len(),
-        Fault::ALL.len(),
-        started.elapsed().as_secs_f64()
-    );
+    println!("\nfault benchmark: {scenes} scenes x {} faults, {wall_s:.0} s wall, {restarts} task restarts", Fault::ALL.len());
     let (mut all_opened, mut all_feasible) = (0, 0);
     for (fault, (feasible, struck, opened, failed)) in &per {
         all_opened += opened;

@@ -2,6 +2,9 @@
 //! test, child processes that never outlive a failing test, configuration fixtures, and a monitor
 //! that watches the wire like any third participant.
 
+// Short functions (clippy.toml sets the threshold); tests' own bodies aside.
+#![warn(clippy::too_many_lines)]
+
 pub mod rig;
 
 use std::io::{BufRead, BufReader};

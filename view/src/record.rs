@@ -376,7 +376,7 @@ impl View {
         let (flags, step) = (st.flags, st.task_step);
         let (old_flags, old_step) = self.logged.unwrap_or((0, u32::MAX));
         if step != old_step {
-            let name = preshape_planner::sequencer::Step::from_index(step).map_or("unknown", |s| s.name());
+            let name = preshape_planner::task::sequencer::Step::from_index(step).map_or("unknown", |s| s.name());
             self.log_line(st.header.stamp_ns, Level::Info, "task", format!("step {step}: {name}"));
         }
         for (b, n) in FLAG_NAMES.iter().enumerate() {
@@ -446,7 +446,7 @@ impl View {
                 .map(|h| (HAND_NAMES[h].to_owned(), json!({"position_rad": s.joints.hands[h].position_rad, "target_rad": s.targets[h]})))
                 .collect();
             self.plot_joints.log_with_meta(serde_json::Value::from(joints).to_string().as_bytes(), meta);
-            let step = preshape_planner::sequencer::Step::from_index(st.task_step).map_or("", |s| s.name());
+            let step = preshape_planner::task::sequencer::Step::from_index(st.task_step).map_or("", |s| s.name());
             let planner = json!({
                 "compute_us": st.compute_ns as f64 * 1e-3,
                 "task_step": st.task_step,

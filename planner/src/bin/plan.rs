@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use preshape_planner::plan::{GraspPlanner, PlanStatus, Scene, plan};
-use preshape_planner::priority::{DEFAULT_PROCEDURE, Procedure};
+use preshape_planner::grasp::plan::{GraspPlanner, PlanStatus, Scene, plan};
+use preshape_planner::grasp::priority::{DEFAULT_PROCEDURE, Procedure};
 
 /// Plans grasping areas, preshaping boxes and preshapes for every task of a procedure.
 #[derive(Debug, Parser)]
@@ -70,7 +70,7 @@ fn main() -> ExitCode {
     };
     let mut planner = GraspPlanner::new(&setup);
     if args.single {
-        planner.preshape = preshape_planner::preshape::PreshapeOptions::paper();
+        planner.preshape = preshape_planner::grasp::preshape::PreshapeOptions::paper();
     }
     let result = plan(&procedure, &Scene::from_setup(&setup), &planner);
     if args.json {

@@ -89,11 +89,11 @@ fn loops_do_not_allocate(mode: preshape_config::PlannerMode) {
 #[test]
 fn no_allocation_per_tick_in_the_grasp_motion() {
     use nalgebra::Vector3;
-    use preshape_planner::distance::Obstacle;
-    use preshape_planner::grasp_motion::{GraspGoal, GraspMotion};
-    use preshape_planner::plan::{GraspPlanner, Scene, plan};
-    use preshape_planner::priority::{DEFAULT_PROCEDURE, Procedure};
-    use preshape_planner::vector_field::{Contact, FieldOptions};
+    use preshape_planner::grasp::plan::{GraspPlanner, Scene, plan};
+    use preshape_planner::grasp::priority::{DEFAULT_PROCEDURE, Procedure};
+    use preshape_planner::motion::distance::Obstacle;
+    use preshape_planner::motion::grasp_motion::{GraspGoal, GraspMotion};
+    use preshape_planner::motion::vector_field::{Contact, FieldOptions};
 
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
     let model = &setup.hands[0];
@@ -130,12 +130,12 @@ fn no_allocation_per_tick_in_the_grasp_motion() {
 #[test]
 fn no_allocation_in_any_tick_of_the_whole_box_opening() {
     use preshape_bridge::Backend;
-    use preshape_planner::sequencer::{Observed, Sequencer, Step};
+    use preshape_planner::task::sequencer::{Observed, Sequencer, Step};
 
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
     let mut seq = Sequencer::new(&setup, setup.sequencer_options()).expect("the paper's task is feasible");
     let mut sim = Sim::new(&setup);
-    let fixed = preshape_planner::distance::fixed_obstacles(&setup.config);
+    let fixed = preshape_planner::motion::distance::fixed_obstacles(&setup.config);
     let (mut frame, mut cmd) = (preshape_bridge::StateFrame::default(), preshape_interfaces::Command::default());
     let mut t = 1_000_000u64;
     sim.read_state(t, &mut frame).expect("state");

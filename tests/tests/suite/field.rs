@@ -7,11 +7,11 @@ use preshape_interfaces::{LEFT, RIGHT};
 use preshape_model::geometry::HandShapes;
 use preshape_model::parry::query;
 use preshape_model::wire::iso_from_pose;
-use preshape_planner::distance::Obstacle;
-use preshape_planner::grasp_motion::{GraspGoal, GraspMotion, Lead, Phase};
-use preshape_planner::plan::{GraspPlanner, Scene, plan};
-use preshape_planner::priority::{DEFAULT_PROCEDURE, Procedure};
-use preshape_planner::vector_field::{Contact, FieldOptions};
+use preshape_planner::grasp::plan::{GraspPlanner, Scene, plan};
+use preshape_planner::grasp::priority::{DEFAULT_PROCEDURE, Procedure};
+use preshape_planner::motion::distance::Obstacle;
+use preshape_planner::motion::grasp_motion::{GraspGoal, GraspMotion, Lead, Phase};
+use preshape_planner::motion::vector_field::{Contact, FieldOptions};
 use preshape_tests::rig::{Rig, run_sequence, scene_obstacles};
 
 pub fn preshape_goal(setup: &preshape_config::Setup) -> GraspGoal {
@@ -399,7 +399,8 @@ fn a_box_carried_by_the_other_hand_is_grasped_while_it_moves() {
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
     let procedure = Procedure::load(DEFAULT_PROCEDURE).expect("procedure");
     let p = plan(&procedure, &Scene::from_setup(&setup), &GraspPlanner::new(&setup));
-    let left_grasp = p.grasps.iter().zip(&p.preshapes).find_map(|(g, c)| (g.actor == preshape_planner::priority::Actor::Left).then_some(c));
+    let left_grasp =
+        p.grasps.iter().zip(&p.preshapes).find_map(|(g, c)| (g.actor == preshape_planner::grasp::priority::Actor::Left).then_some(c));
     let (pb, pre) = left_grasp.and_then(|c| c.as_ref()).expect("the left hand's grasp");
     let box0 = setup.config.scene.box_pose();
     let (rm, lm) = (&setup.hands[RIGHT], &setup.hands[LEFT]);
@@ -498,7 +499,7 @@ fn a_box_carried_by_the_other_hand_is_grasped_while_it_moves() {
 /// and however the box stands, and the box never leaves the hand.
 #[test]
 fn the_camera_search_finds_the_opening_area_on_any_candidate_face() {
-    use preshape_planner::search::{CameraSearch, SearchOptions, SearchPhase};
+    use preshape_planner::task::search::{CameraSearch, SearchOptions, SearchPhase};
     let op = "opening_face = \"+x\"";
     let cases: [(&[(&str, &str)], i32); 5] = [
         (&[], 0),

@@ -5,11 +5,13 @@
 use std::sync::OnceLock;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use preshape_planner::area::{Area, BoxShape, Face, opening_cell};
-use preshape_planner::plan::{Change, GraspFailure, GraspPlanner, Infeasibility, Plan, PlanStatus, Rejected, Rejection, Scene, plan};
-use preshape_planner::preshape::PreshapeStatus;
-use preshape_planner::preshaping_box::Unavailable;
-use preshape_planner::priority::{Actor, DEFAULT_PROCEDURE, HandRole, Procedure};
+use preshape_planner::grasp::area::{Area, BoxShape, Face, opening_cell};
+use preshape_planner::grasp::plan::{
+    Change, GraspFailure, GraspPlanner, Infeasibility, Plan, PlanStatus, Rejected, Rejection, Scene, plan,
+};
+use preshape_planner::grasp::preshape::PreshapeStatus;
+use preshape_planner::grasp::preshaping_box::Unavailable;
+use preshape_planner::grasp::priority::{Actor, DEFAULT_PROCEDURE, HandRole, Procedure};
 use proptest::prelude::*;
 
 fn fixture() -> &'static (preshape_config::Setup, GraspPlanner, Procedure) {
@@ -116,7 +118,7 @@ fn check(p: &Plan, s: &Scene) {
             matches!(other, HandRole::Crush | HandRole::Open)
         });
         if works_at_opening && g.tasks.iter().any(|&t| p.procedure.tasks[..t].iter().any(|x| x.camera)) {
-            let (half, centre) = preshape_planner::area::opening_corridor(b, s.opening_face, planner.approach_m);
+            let (half, centre) = preshape_planner::grasp::area::opening_corridor(b, s.opening_face, planner.approach_m);
             let corridor = preshape_model::geometry::cuboid(&(half * 2.0));
             let at = preshape_model::geometry::to_pose(&(s.box_pose * nalgebra::Isometry3::translation(centre.x, centre.y, centre.z)));
             for k in 0..shapes.links.len() {
@@ -162,7 +164,7 @@ fn check(p: &Plan, s: &Scene) {
         }
     }
     // Two hands on the box in the same task keep the planner's hand clearance at their preshapes.
-    let shapes_of = |hand: usize, pre: &preshape_planner::preshape::Preshape| {
+    let shapes_of = |hand: usize, pre: &preshape_planner::grasp::preshape::Preshape| {
         let model = &setup.hands[hand];
         let mut frames = model.new_frames();
         model.forward(&pre.base, &pre.q, &mut frames);
@@ -173,7 +175,7 @@ fn check(p: &Plan, s: &Scene) {
     for (a, ca) in p.grasps.iter().zip(&p.preshapes) {
         for (b, cb) in p.grasps.iter().zip(&p.preshapes) {
             let (Some((_, pa)), Some((_, pb))) = (ca, cb) else { continue };
-            if a.actor != preshape_planner::priority::Actor::Right || b.actor != preshape_planner::priority::Actor::Left {
+            if a.actor != preshape_planner::grasp::priority::Actor::Right || b.actor != preshape_planner::grasp::priority::Actor::Left {
                 continue;
             }
             if !a.tasks.iter().any(|t| b.tasks.contains(t)) {
@@ -204,7 +206,11 @@ fn check(p: &Plan, s: &Scene) {
 }
 
 /// The way of the opening hand (the other one) to the crushed flap beside hand `hand` at `pre`.
-fn opening_hand_way(s: &Scene, hand: usize, pre: &preshape_planner::preshape::Preshape) -> preshape_planner::opening::ThumbWay {
+fn opening_hand_way(
+    s: &Scene,
+    hand: usize,
+    pre: &preshape_planner::grasp::preshape::Preshape,
+) -> preshape_planner::task::opening::ThumbWay {
     let (setup, _, _) = fixture();
     let (holder_model, opener) = (&setup.hands[hand], 1 - hand);
     let mut frames = holder_model.new_frames();
@@ -212,7 +218,7 @@ fn opening_hand_way(s: &Scene, hand: usize, pre: &preshape_planner::preshape::Pr
     let mut holder = preshape_model::geometry::HandShapes::new(holder_model);
     holder.update(holder_model, &frames);
     let from = &s.hand_bases[opener].rotation;
-    preshape_planner::opening::ThumbTurns::on_box(
+    preshape_planner::task::opening::ThumbTurns::on_box(
         &setup.hands[opener],
         from,
         &s.box_shape.size,
@@ -259,7 +265,7 @@ fn the_papers_scene_is_feasible_and_gives_eq_3() {
     // Eq. (1): one area per chain; G_r1 = G_o minus the search area (two separated end parts).
     let b = &s.box_shape;
     assert_eq!(p.areas[0][0], p.areas[2][0]);
-    assert_eq!(p.areas[0][0], Area::whole(b).minus(preshape_planner::area::search_area(b)));
+    assert_eq!(p.areas[0][0], Area::whole(b).minus(preshape_planner::grasp::area::search_area(b)));
     assert_eq!(p.areas[2][1], p.areas[4][1]);
     assert_eq!(p.areas[2][1], Area::whole(b).minus(p.areas[2][0].union(p.areas[3][0]).union(p.areas[4][0])));
 }

@@ -1,9 +1,9 @@
 //! Task-level recovery in the closed loop with the embedded simulator, on the paper's scene: a
 //! fault struck in a given step, and the box opened all the same (the planner's side is the task
-//! with its recovery, `preshape_planner::recovery::Task`, as in the daemon).
+//! with its recovery, `preshape_planner::task::recovery::Task`, as in the daemon).
 
 use preshape_config::Setup;
-use preshape_planner::sequencer::Step;
+use preshape_planner::task::sequencer::Step;
 use preshape_tests::rig::{Fault, FaultPlan, SequenceRun, run_with_fault_in_sim};
 
 fn with_fault(fault: Fault, step: Step, after_s: f64) -> SequenceRun {

@@ -9,8 +9,8 @@ use std::time::Duration;
 use preshape_config::Setup;
 use preshape_interfaces::status_flags::{GRASPED, HAND_LOST, TARGET_REACHED};
 use preshape_interfaces::{CommandMode, LEFT, RIGHT};
-use preshape_planner::plan::{GraspPlanner, Scene, plan};
-use preshape_planner::priority::{Actor, Procedure};
+use preshape_planner::grasp::plan::{GraspPlanner, Scene, plan};
+use preshape_planner::grasp::priority::{Actor, Procedure};
 use preshape_tests::{Monitor, config_with, start_daemons_with, unique_domain, wait_until};
 
 use crate::processes::reach_through;

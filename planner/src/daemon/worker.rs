@@ -18,10 +18,10 @@ use std::thread::JoinHandle;
 use crossbeam_queue::ArrayQueue;
 use nalgebra::Isometry3;
 
-use crate::area::Face;
-use crate::grasp_motion::GraspGoal;
-use crate::plan::{GraspPlanner, PlanStatus, Scene, plan};
-use crate::priority::{Actor, Procedure};
+use crate::grasp::area::Face;
+use crate::grasp::plan::{GraspPlanner, PlanStatus, Scene, plan};
+use crate::grasp::priority::{Actor, Procedure};
+use crate::motion::grasp_motion::GraspGoal;
 
 /// What the sequencer asks for.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -140,7 +140,7 @@ pub fn regrasp(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner, r: 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::priority::DEFAULT_PROCEDURE;
+    use crate::grasp::priority::DEFAULT_PROCEDURE;
 
     #[test]
     fn the_worker_answers_a_request_with_the_plan_the_caller_would_make() {

@@ -5,7 +5,7 @@
 //! (the thumb laid along the face under the crushed flap, pointing at its hinge) try
 //! [`TURNS`] turns of the hand about one axis and take the clearest ([`FingertipPose::at_turn`]).
 //! The sequencer picks among them at run time, against everything it senses; the plan keeps the
-//! holding hand's grasp out of the way of the opening's turns ([`crate::plan`]'s
+//! holding hand's grasp out of the way of the opening's turns ([`crate::grasp::plan`]'s
 //! "in the opening hand's way" clash), so that the hand which opens the box has a way to its flap.
 //!
 //! # Real-time
@@ -18,7 +18,7 @@ use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use preshape_model::geometry::HandShapes;
 use preshape_model::{Finger, Frames, Group, HandModel, NQ};
 
-use crate::distance::{GroupDistances, Obstacle};
+use crate::motion::distance::{GroupDistances, Obstacle};
 
 /// Turns of the hand about the pose's axis that the crush and the opening try.
 pub const TURNS: usize = 12;
@@ -312,13 +312,13 @@ impl ThumbTurns {
     /// How clear the way is beside the holding hand's links `holder`, trying the turns in order
     /// until one is clear by `enough_m` (`f64::INFINITY` tries them all).
     ///
-    /// Distances are measured out to `enough_m` only (at most [`crate::distance::RANGE_M`]): a
+    /// Distances are measured out to `enough_m` only (at most [`crate::motion::distance::RANGE_M`]): a
     /// turn whose links are all farther from the holder is clear enough whatever the distance,
     /// and below it every distance is exact, so the turn taken and, when none is clear enough,
     /// `clear_m` are those of measuring everything. `free_m` is over the turns tried: all of them
     /// unless one was clear enough.
     pub fn way(&self, model: &HandModel, holder: &HandShapes, enough_m: f64) -> ThumbWay {
-        let range = enough_m.min(crate::distance::RANGE_M);
+        let range = enough_m.min(crate::motion::distance::RANGE_M);
         let mut way = ThumbWay { clear_m: f64::NEG_INFINITY, turn: 0, free_m: f64::NEG_INFINITY };
         for k in 0..TURNS {
             let (_, shapes, to_box) = self.turn_at(model, k);

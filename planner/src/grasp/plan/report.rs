@@ -8,10 +8,10 @@ use nalgebra::Isometry3;
 use serde::Serialize;
 
 use super::outcome::{Change, Counted, GraspFailure, Infeasibility, Rejected};
-use crate::area::Area;
-use crate::preshape::{Preshape, PreshapeFailure, PreshapeStatus};
-use crate::preshaping_box::PreshapingBox;
-use crate::priority::{Actor, Procedure, Task};
+use crate::grasp::area::Area;
+use crate::grasp::preshape::{Preshape, PreshapeFailure, PreshapeStatus};
+use crate::grasp::preshaping_box::PreshapingBox;
+use crate::grasp::priority::{Actor, Procedure, Task};
 
 /// Outcome of a plan.
 #[derive(Debug, Clone, PartialEq, Serialize)]

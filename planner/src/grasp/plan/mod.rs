@@ -35,11 +35,11 @@ use preshape_model::NQ;
 use self::clash::{BOX_CLEARANCE_M, OBSTACLE_CLEARANCE_M, OtherGrasp, TABLE_CLEARANCE_M};
 pub use self::outcome::{Along, Change, Clash, Counted, GraspFailure, Infeasibility, Rejected, Rejection};
 pub use self::report::{Chosen, ChosenGrasp, GraspPlan, JsonPose, Plan, PlanStatus, PreshapeReport, TaskReport};
-use crate::area::{Area, BoxShape, Component, Face, opening_cell, search_area};
-use crate::opening::ThumbTurns;
-use crate::preshape::{HandGeometry, KeepOut, PreshapeOptions, PreshapeStatus};
-use crate::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
-use crate::priority::{Actor, Chain, HandRole, Procedure, Task, chains, derive_for, table};
+use crate::grasp::area::{Area, BoxShape, Component, Face, opening_cell, search_area};
+use crate::grasp::preshape::{HandGeometry, KeepOut, PreshapeOptions, PreshapeStatus};
+use crate::grasp::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
+use crate::grasp::priority::{Actor, Chain, HandRole, Procedure, Task, chains, derive_for, table};
+use crate::task::opening::ThumbTurns;
 
 /// The scene a plan is made for.
 #[derive(Debug, Clone, PartialEq)]
@@ -161,7 +161,7 @@ struct LeftOut {
 }
 
 /// Preshapes solved within one plan, by hand, component and the box face on the table.
-type Solved = HashMap<(usize, Component, Option<Face>), crate::preshape::Preshape>;
+type Solved = HashMap<(usize, Component, Option<Face>), crate::grasp::preshape::Preshape>;
 
 /// What an evaluation is made with: the procedure and the scene, and the remedies' state.
 struct Ctx<'a> {
@@ -423,7 +423,7 @@ impl Checks<'_> {
         &self,
         cx: &Ctx,
         geo: &HandGeometry,
-        pre: &crate::preshape::Preshape,
+        pre: &crate::grasp::preshape::Preshape,
         world: &Isometry3<f64>,
         (hand, component, bottom): (usize, Component, Option<Face>),
     ) -> Option<(Clash, Option<usize>)> {
@@ -448,7 +448,7 @@ impl Checks<'_> {
         &self,
         cx: &Ctx,
         model: &preshape_model::HandModel,
-        pre: &crate::preshape::Preshape,
+        pre: &crate::grasp::preshape::Preshape,
         back: &Vector3<f64>,
     ) -> Option<Clash> {
         let scene = cx.scene;

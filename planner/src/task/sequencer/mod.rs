@@ -4,8 +4,8 @@
 //! | step | what | ends when | fails when |
 //! |---|---|---|---|
 //! | 1 grasp | the right hand's first grasp (section III), reached with the vector field and closed along the internal forces | the right hand holds the box | no preshape reached, not held in time |
-//! | 2 search | the camera search ([`crate::search`]) while the right hand turns the box | the camera reports the opening area | no view shows it |
-//! | 3 regrasp | replanned with the face found (by the planning thread, [`crate::worker`]): the left hand's grasp away from the opening area, placed on the box where it is when the plan arrives and kept there, reached while the right hand holds the box with the opening face toward the camera, closed | the left hand's thumb and fingers are on the box | no grasp, the grasp beside the right hand, not reached or not holding in time |
+//! | 2 search | the camera search ([`crate::task::search`]) while the right hand turns the box | the camera reports the opening area | no view shows it |
+//! | 3 regrasp | replanned with the face found (by the planning thread, [`crate::daemon::worker`]): the left hand's grasp away from the opening area, placed on the box where it is when the plan arrives and kept there, reached while the right hand holds the box with the opening face toward the camera, closed | the left hand's thumb and fingers are on the box | no grasp, the grasp beside the right hand, not reached or not holding in time |
 //! | 4 release | the right hand opens, then backs off through the field (away from the box and the left hand, never down); once it has let go, the left hand turns the box until the opening area faces the camera again (a box turns in fingertips as it is handed over) | the left hand holds the box alone, the area facing the camera | the box is dropped |
 //! | 5 crush | the right hand's middle fingertip in front of the opening area (of twelve turns about the face's normal, the pose clearest of the left hand, the table and the obstacles), then pressing along its normal with the crush torque limit, then backing off 5 cm | the camera sees the area crushed, or the fingertip feels `crush_feel_n` (the flap is then presumed crushed; the camera has the last word in step 6) | pressed too deep without effect |
 //! | 6 open | the thumb laid along the face under the crushed flap, slid in from beyond its free edge (of twelve turns about its length, the pose clearest of the left hand, the table and the obstacles; desired collision: the thumb touches, the rest keep clear), then carried out along its circle about the flap's hinge, lifting the flap (the paper's "rotating the right hand pinching the opened area") | the camera sees the flap open (after the lift, the hand withdraws 15 cm out of the camera's line of sight) | the camera sees the area intact after a felt crush; not seen open after the lift and the withdrawal |
@@ -28,7 +28,7 @@
 //! # Real-time
 //! [`Sequencer::tick`] does not allocate, lock or wait (only a failure's message allocates). The
 //! regrasp plan after the search (milliseconds) is made by the planning thread
-//! ([`crate::worker`]); the right hand holds the box where the camera saw the area until it
+//! ([`crate::daemon::worker`]); the right hand holds the box where the camera saw the area until it
 //! comes.
 
 use crate::sensing::{Estimate, Estimator};
@@ -36,18 +36,26 @@ use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use preshape_config::Setup;
 use preshape_interfaces::{Command, CommandMode, HANDS, HandBasePoses, JointStates, LEFT, ObjectPoses, RIGHT, opening_state};
 use preshape_model::geometry::{HandShapes, lowest_z};
-use preshape_model::wire::{iso_from_pose, pose_from_iso};
+use preshape_model::wire::{iso_from_pose, pose_from_iso, seen_box};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ};
 
-use crate::area::Face;
-use crate::distance::Obstacle;
-use crate::grasp_motion::{GraspGoal, GraspMotion, Lead, Phase};
-use crate::opening::{FLAP_SLAB_M, FingertipPose, OPENING_FLEX, TURNS, WorldFlap, open_with, thumb_half_thickness, wire_joint};
-use crate::plan::{GraspPlanner, Scene, plan};
-use crate::priority::{Actor, Procedure};
-use crate::search::{CameraSearch, SearchOptions, SearchPhase};
-use crate::vector_field::Contact;
-use crate::worker::{PlanningWorker, RegraspRequest};
+use crate::daemon::worker::{PlanningWorker, RegraspRequest};
+use crate::grasp::area::Face;
+use crate::grasp::plan::{GraspPlanner, Scene, plan};
+use crate::grasp::priority::{Actor, Procedure};
+use crate::motion::distance::Obstacle;
+use crate::motion::grasp_motion::{GraspGoal, GraspMotion, Lead, Phase};
+use crate::motion::vector_field::Contact;
+use crate::task::opening::{FLAP_SLAB_M, FingertipPose, OPENING_FLEX, TURNS, WorldFlap, open_with, thumb_half_thickness, wire_joint};
+use crate::task::search::{CameraSearch, SearchOptions, SearchPhase};
+
+mod grasp;
+mod regrasp;
+mod release;
+mod search;
+mod work;
+
+use work::{Opening, Tool, Work};
 
 /// How far above the table (or a nearby obstacle's top) the hand and the box stay in every view
 /// of the camera search, m.
@@ -116,7 +124,8 @@ impl Step {
         })
     }
 
-    /// The paper's task number (1-5) of the step.
+    /// The paper's task number (1-5) of the step (the hand-over of task 3 is steps 3 and 4; every
+    /// message, the wire and the log number the steps by [`Self::index`]).
     pub const fn task(self) -> u32 {
         match self {
             Step::Grasp => 1,
@@ -152,94 +161,6 @@ pub struct Observed<'a> {
 /// Settings: `[planner.sequencer]` of the configuration ([`Setup::sequencer_options`]).
 pub use preshape_config::tunables::{SequencerOptions, StepTimeouts};
 
-/// Where the right hand is in the crush or the opening (steps 5 and 6).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Work {
-    /// Trying one turn of the hand's pose a tick ([`Sequencer::pose_at_turn`]).
-    Choosing,
-    /// Moving to the chosen pose through the field.
-    Approach,
-    /// Along the face's normal, pressing (crush).
-    Press,
-    /// Back out after the crush.
-    Retreat,
-    /// The thumb under the crushed flap, the hand carried so that the thumb tip goes out along
-    /// its circle about the flap's hinge and lifts the flap open (open: the paper's "rotating the
-    /// right hand pinching the opened area").
-    Lift,
-    /// After a full lift the camera has not seen open (the lifting hand hides the flap): the hand
-    /// moves away from the face and out of the camera's line of sight, for the camera to judge.
-    Withdraw,
-}
-
-/// What the right hand does to the opening area: step 5's crush or step 6's opening. Every way the
-/// two differ is one of these methods.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Tool {
-    Crush,
-    Open,
-}
-
-impl Tool {
-    fn step(self) -> Step {
-        match self {
-            Tool::Crush => Step::Crush,
-            Tool::Open => Step::Open,
-        }
-    }
-
-    /// The hand's joints at its pose: fingers slightly bent to press with the middle fingertip,
-    /// or curled out of the way of the thumb.
-    fn joints(self, model: &HandModel) -> [f64; NQ] {
-        const CRUSH: [(usize, f64); 3] =
-            [(wire_joint("index_flex_joint"), 0.2), (wire_joint("middle_flex_joint"), 0.2), (wire_joint("ring_flex_joint"), 0.2)];
-        match self {
-            Tool::Crush => open_with(model, &CRUSH),
-            Tool::Open => open_with(model, &OPENING_FLEX),
-        }
-    }
-
-    /// The fingertip that does the work.
-    fn finger(self) -> Finger {
-        match self {
-            Tool::Crush => Finger::Middle,
-            Tool::Open => Finger::Thumb,
-        }
-    }
-
-    /// The groups that must keep clear of the box at the pose: all but the working fingertip's.
-    fn clear_of_box(self, d: &[f64; 3]) -> f64 {
-        match self {
-            Tool::Crush => d[Group::Palm.index()].min(d[Group::Thumb.index()]),
-            Tool::Open => d[Group::Palm.index()].min(d[Group::Fingers.index()]),
-        }
-    }
-
-    /// The fingers that close in the motion's grasp stage (thumb, index, middle, ring).
-    fn closing(self) -> [bool; 4] {
-        match self {
-            Tool::Crush => [false, true, true, false],
-            Tool::Open => [true, false, false, false],
-        }
-    }
-
-    /// The approach's desired collision: the crush's keeps the whole hand 2 cm clear of the box
-    /// (an ordinary obstacle: its pose stops 3 cm short); the opening's lets the thumb touch it.
-    fn contact(self) -> Contact {
-        match self {
-            Tool::Crush => Contact::None,
-            Tool::Open => Contact::ThumbTouches,
-        }
-    }
-
-    fn torque_nm(self, o: &SequencerOptions) -> f64 {
-        match self {
-            Tool::Crush => o.crush_torque_nm,
-            Tool::Open => o.grasp_torque_nm,
-        }
-    }
-}
-
 /// The step under way, with what only it needs (paper Table I; the hand-over of task 3 split into
 /// regrasp and release).
 // The search's variant is the large one; boxing it would allocate on the tick that enters it, and
@@ -265,16 +186,7 @@ enum State {
         from: Option<Vector3<f64>>,
     },
     /// Steps 5 and 6.
-    Work {
-        tool: Tool,
-        work: Work,
-        /// How far the press or the retreat has gone, m, or the lift has turned about the flap's
-        /// hinge, rad.
-        progress: f64,
-        /// Turns tried for the hand's pose, and the clearest so far: clearance, pose, approach.
-        turns_tried: usize,
-        best_turn: Option<(f64, Isometry3<f64>, Isometry3<f64>)>,
-    },
+    Work(Opening),
     Done,
     Failed,
 }
@@ -286,14 +198,14 @@ impl State {
             State::Search { .. } => Step::Search,
             State::Regrasp => Step::Regrasp,
             State::Release { .. } => Step::Release,
-            State::Work { tool, .. } => tool.step(),
+            State::Work(o) => o.tool.step(),
             State::Done => Step::Done,
             State::Failed => Step::Failed,
         }
     }
 
     fn work(tool: Tool) -> Self {
-        State::Work { tool, work: Work::Choosing, progress: 0.0, turns_tried: 0, best_turn: None }
+        State::Work(Opening { tool, work: Work::Choosing, progress: 0.0, turns_tried: 0, best_turn: None })
     }
 }
 
@@ -327,15 +239,6 @@ impl World<'_> {
     fn holds(&self, h: usize) -> bool {
         self.est.hands[h].holds
     }
-}
-
-/// A pose of the right hand to try for the crush or the opening: `tool`'s fingertip (joints
-/// `q`) placed as `pose` says.
-#[derive(Debug, Clone, Copy)]
-struct TurnQuery<'a> {
-    tool: Tool,
-    q: &'a [f64; NQ],
-    pose: FingertipPose,
 }
 
 /// The sequencer.
@@ -390,7 +293,7 @@ pub struct Sequencer {
     camera: [f64; 3],
     search_options: SearchOptions,
     /// What each hand's motion reported last.
-    status: [Option<crate::grasp_motion::MotionStatus>; HANDS],
+    status: [Option<crate::motion::grasp_motion::MotionStatus>; HANDS],
     /// Scratch kinematics and shapes of the right hand, for placing a fingertip.
     scratch: Frames,
     scratch_shapes: HandShapes,
@@ -415,10 +318,10 @@ pub struct Sequencer {
 #[derive(Debug, thiserror::Error)]
 pub enum TaskError {
     #[error(transparent)]
-    Procedure(#[from] crate::priority::ProcedureError),
+    Procedure(#[from] crate::grasp::priority::ProcedureError),
     /// The plan says why, cause by cause.
-    #[error("the task is infeasible: {}", crate::plan::outcome::one_line(.0))]
-    Infeasible(Vec<crate::plan::Infeasibility>),
+    #[error("the task is infeasible: {}", crate::grasp::plan::outcome::one_line(.0))]
+    Infeasible(Vec<crate::grasp::plan::Infeasibility>),
     #[error("the plan has no grasp for the right hand")]
     NoRightGrasp,
     #[error("starting the planning thread: {0}")]
@@ -433,7 +336,7 @@ impl Sequencer {
         let planner = GraspPlanner::new(setup);
         let scene = Scene::from_setup(setup);
         let p = plan(&procedure, &scene, &planner);
-        if let crate::plan::PlanStatus::Infeasible { reasons } = p.status {
+        if let crate::grasp::plan::PlanStatus::Infeasible { reasons } = p.status {
             return Err(TaskError::Infeasible(reasons));
         }
         let (pb, pre) = p
@@ -510,7 +413,7 @@ impl Sequencer {
     }
 
     /// What hand `h`'s motion reported on its last tick (while one drives it).
-    pub fn motion_status(&self, h: usize) -> Option<crate::grasp_motion::MotionStatus> {
+    pub fn motion_status(&self, h: usize) -> Option<crate::motion::grasp_motion::MotionStatus> {
         self.status[h]
     }
 
@@ -536,7 +439,7 @@ impl Sequencer {
 
     /// Step `step` failed for `why`: the sequence stops (the failure's message allocates).
     fn fail(&mut self, step: Step, why: String) -> State {
-        self.failure = Some(format!("step {} ({}): {why}", step.task(), step.name()));
+        self.failure = Some(format!("step {} ({}; paper task {}): {why}", step.index(), step.name(), step.task()));
         State::Failed
     }
 
@@ -547,7 +450,7 @@ impl Sequencer {
     }
 
     /// Whether the sequence failed because the box left the hand that held it (what
-    /// [`crate::recovery::Task`] recovers from by starting over from where the box lies).
+    /// [`crate::task::recovery::Task`] recovers from by starting over from where the box lies).
     pub fn dropped_the_box(&self) -> bool {
         self.dropped
     }
@@ -602,11 +505,10 @@ impl Sequencer {
     /// One control tick of `dt` s: reads `obs`, writes both hands' commands into `cmd`.
     ///
     /// `fixed` is what does not move: the table, then the scene's obstacles
-    /// ([`crate::distance::fixed_obstacles`]).
+    /// ([`crate::motion::distance::fixed_obstacles`]).
     pub fn tick(&mut self, obs: &Observed<'_>, fixed: &[Obstacle], dt: f64, cmd: &mut Command) -> Step {
         // The box's pose is the camera's report, meaningful only while it sees the box.
-        let seen = (obs.objects.camera.box_visible == 1).then(|| iso_from_pose(&obs.objects.box_pose)).flatten();
-        let Some(box_pose) = seen else { return self.step() };
+        let Some(box_pose) = seen_box(obs.objects) else { return self.step() };
         self.measure(obs);
         let est = *self.estimator.update(&obs.joints.hands, &obs.bases.poses, obs.objects, fixed);
         let w =
@@ -623,7 +525,7 @@ impl Sequencer {
                 State::Search { search, views_raised, awaiting_plan } => self.search(search, views_raised, awaiting_plan, &w),
                 State::Regrasp => self.regrasp(&w),
                 State::Release { from } => self.release(from, &w),
-                work @ State::Work { .. } => self.work_on_opening(work, &w),
+                State::Work(o) => self.work_on_opening(o, &w),
                 done @ (State::Done | State::Failed) => done,
             }
         };
@@ -636,7 +538,7 @@ impl Sequencer {
             hc.base_target = pose_from_iso(&self.base[h]);
             // The holding hand braces from the moment it holds the box alone: the other lets go
             // (the box's weight comes onto it), then presses on the box.
-            let brace = h == LEFT && matches!(self.state, State::Release { .. } | State::Work { .. }) && self.torque[h] > 0.0;
+            let brace = h == LEFT && matches!(self.state, State::Release { .. } | State::Work(_)) && self.torque[h] > 0.0;
             hc.max_torque_nm = if brace { self.torque[h].max(self.options.brace_torque_nm) } else { self.torque[h] };
         }
         self.step()
@@ -721,114 +623,12 @@ impl Sequencer {
         state
     }
 
-    /// Step 1: to the planned grasp and closed; on to the search once the right hand holds the box.
-    fn grasp(&mut self, w: &World<'_>) -> State {
-        let phase = self.drive_grasp(RIGHT, w);
-        if phase == Some(Phase::Grasp) && self.settled(w.holds(RIGHT), w.dt) {
-            let camera = Point3::from(self.camera);
-            let search = CameraSearch::new(self.base[RIGHT], w.box_pose, &w.box_size, &camera, self.search_options);
-            self.active[RIGHT] = false;
-            return self.enter(State::Search { search, views_raised: 0, awaiting_plan: None });
-        }
-        State::Grasp
-    }
-
-    /// Step 2: the views raised clear of what lies below (one a tick), the search, then the
-    /// regrasp plan from the planning thread; on to the regrasp once it comes.
-    fn search(&mut self, mut search: CameraSearch, mut views_raised: usize, mut awaiting_plan: Option<f64>, w: &World<'_>) -> State {
-        let dt = w.dt;
-        // The waiting left hand backs off 15 cm from the box (horizontally), out of the way of the
-        // box the right hand lifts and turns.
-        let mut away = self.base[LEFT].translation.vector - w.box_pose.translation.vector;
-        away.z = 0.0;
-        if self.step_s <= 1.0
-            && let Some(u) = away.try_normalize(1e-9)
-        {
-            self.base[LEFT].translation.vector += u * (0.15 * dt);
-        }
-        // First, one view a tick, the views are raised clear of what lies below; the box stays
-        // where it is meanwhile (a dozen ticks).
-        let raising = views_raised < crate::search::VIEWS;
-        if raising {
-            self.keep_view_above(&mut search, views_raised, &w.box_size, w.fixed);
-            views_raised += 1;
-        }
-        if let Some(waited_s) = awaiting_plan {
-            // The right hand holds the box where the camera saw the area until the plan takes
-            // effect: at its budget (in state time, so a replay lands it on the same tick), or
-            // when it comes, if later.
-            let waited_s = waited_s + dt;
-            awaiting_plan = Some(waited_s);
-            let budget = self.options.plan_budget_s;
-            let answer = match (waited_s + 1e-9 >= budget, self.options.wait_for_plans) {
-                (false, _) => None,
-                (true, false) => self.worker.poll(),
-                (true, true) => Some(self.worker.wait(std::time::Duration::from_secs(30))),
-            };
-            if answer.is_some() && waited_s > budget + dt {
-                self.late_plans += 1;
-            }
-            match answer {
-                Some(Ok(goal)) => return self.regrasp_planned(goal, w),
-                Some(Err(why)) => return self.fail(Step::Search, why),
-                None => {}
-            }
-        } else if !raising {
-            match search.tick(&w.obs.objects.camera, dt) {
-                SearchPhase::Found(f) => {
-                    self.base[RIGHT] = search.base;
-                    self.found = Some(Face::from_index(f as u8));
-                    self.worker.request(RegraspRequest { face: Face::from_index(f as u8), box_now: w.box_pose });
-                    self.goal_box = w.box_pose;
-                    awaiting_plan = Some(0.0);
-                }
-                SearchPhase::NotFound => {
-                    return self.fail(Step::Search, "the camera did not see the opening area on any face it was shown".to_owned());
-                }
-                _ => self.base[RIGHT] = search.base,
-            }
-        }
-        // Lost for a settle window, not for one report: contacts come and go for a step or two.
-        if self.settled(!w.holds(RIGHT), dt) {
-            return self.fail_dropped(Step::Search, "the box left the right hand");
-        }
-        State::Search { search, views_raised, awaiting_plan }
-    }
-
-    /// The regrasp plan came: planned on the box where it was when asked, placed on the box where
-    /// it is now (it may have settled in the hand since), checked beside the right hand, started.
-    fn regrasp_planned(&mut self, goal: GraspGoal, w: &World<'_>) -> State {
-        let goal = goal.moved(&(w.box_pose * self.goal_box.inverse()));
-        self.goal_box = w.box_pose;
-        match self.left_clear_of_right(&goal) {
-            Ok(()) => {
-                self.start_motion(LEFT, goal);
-                self.enter(State::Regrasp)
-            }
-            Err(why) => self.fail(Step::Search, why),
-        }
-    }
-
-    /// Step 3: the left hand to its grasp, its goal kept on the box; on to the release once its
-    /// thumb and fingers are on the box.
-    fn regrasp(&mut self, w: &World<'_>) -> State {
-        // The left hand's goal keeps its place on the box, should the box move in the right hand.
-        if let Some(moved) = self.box_moved(&w.box_pose) {
-            self.motions[LEFT].follow(&moved);
-        }
-        let phase = self.drive_grasp(LEFT, w);
-        if phase == Some(Phase::Grasp) && self.settled(w.thumb_and_fingers(LEFT), w.dt) {
-            return self.enter(State::Release { from: None });
-        }
-        State::Regrasp
-    }
-
     /// While the right hand lets go, crushes and opens, the left hand that holds the box alone
     /// keeps closing on it along the internal forces (its command at most `max_lead_rad` ahead of
     /// the measured joints): a torque-limited grip whose fingers follow the box when the other
     /// hand pushes it, instead of stopping where the regrasp's closing ended.
     fn keep_squeezing(&mut self, w: &World<'_>) {
-        let holding = matches!(self.state, State::Release { .. } | State::Work { .. });
+        let holding = matches!(self.state, State::Release { .. } | State::Work(_));
         let m = &mut self.motions[LEFT];
         if !holding || m.phase() != Phase::Grasp {
             return;
@@ -858,45 +658,6 @@ impl Sequencer {
         self.q[LEFT] = m.q;
     }
 
-    /// Step 4: open the fingers where they are, then back off from the box the way the hand came
-    /// to it, through the field (around the left hand); on to the crush once clear.
-    fn release(&mut self, mut from: Option<Vector3<f64>>, w: &World<'_>) -> State {
-        if self.step_s <= 0.5 {
-            let open = self.models[RIGHT].open();
-            preshape_model::motion::step_joints_toward(&self.models[RIGHT], &mut self.q[RIGHT], &open, w.dt);
-            return State::Release { from };
-        }
-        if !self.active[RIGHT] {
-            let back = self.back_off_pose(w.fixed);
-            from = Some(self.base[RIGHT].translation.vector);
-            self.start_motion(RIGHT, GraspGoal { base: back, q: self.models[RIGHT].open(), via: back, fingers: [false; 4] });
-        }
-        self.fill_obstacles(RIGHT, w);
-        let m = &mut self.motions[RIGHT];
-        let st = m.tick(&self.models[RIGHT], &self.obstacles, 0..0, Contact::None, false, w.dt);
-        self.status[RIGHT] = Some(st);
-        (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
-        // At its goal but still on the box (the box turned onto the hand as it let go): back off
-        // again from where it is.
-        if st.phase == Phase::Done && st.field.min_distance_m.iter().any(|d| *d <= RELEASE_CLEAR_M) {
-            self.active[RIGHT] = false;
-        }
-        // Clear: at its goal, or half way there with no link within the field's influence of
-        // anything (an obstacle may keep it from the goal itself).
-        let start = from.unwrap_or(self.base[RIGHT].translation.vector);
-        let gone = (self.measured_base[RIGHT].translation.vector - start).norm() >= 0.5 * self.options.back_off_m
-            && st.field.min_distance_m.iter().all(|d| d.is_infinite());
-        let right_off = w.contacts(RIGHT) == 0;
-        // Once the right hand has let go, the left hand turns the opening area back to the camera.
-        let presented = right_off && self.present_face(w);
-        let clear = w.holds(LEFT) && right_off && presented && (matches!(st.phase, Phase::Preshape | Phase::Done) || gone);
-        if self.settled(clear, w.dt) && self.step_s > 1.5 {
-            self.active[RIGHT] = false;
-            return self.enter(State::work(Tool::Crush));
-        }
-        State::Release { from }
-    }
-
     /// How the box moved since [`Self::goal_box`], when it moved by more than 10 um or 10 urad
     /// (then `goal_box` becomes `box_pose`; smaller motions add up until they do).
     fn box_moved(&mut self, box_pose: &Isometry3<f64>) -> Option<Isometry3<f64>> {
@@ -914,7 +675,7 @@ impl Sequencer {
         let left = &self.models[LEFT];
         left.forward(base, q, &mut self.scratch_left.0);
         self.scratch_left.1.update(left, &self.scratch_left.0);
-        let d = crate::distance::GroupDistances::measure(&self.scratch_left.1, fixed, Some(&self.shapes[RIGHT]));
+        let d = crate::motion::distance::GroupDistances::measure(&self.scratch_left.1, fixed, Some(&self.shapes[RIGHT]));
         d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b))
     }
 
@@ -941,7 +702,7 @@ impl Sequencer {
         let delta = Isometry3::from_parts(Translation3::from(centre - turn * centre), turn);
         // Not into the right hand that is backing off: wait until it is 2 cm clear of the box.
         let turned = [Obstacle::new(&w.box_size, &(delta * w.box_pose))];
-        let right = crate::distance::GroupDistances::measure(&self.shapes[RIGHT], &turned, None);
+        let right = crate::motion::distance::GroupDistances::measure(&self.shapes[RIGHT], &turned, None);
         if right.0.iter().any(|&x| x < 0.02) {
             return false;
         }
@@ -955,30 +716,6 @@ impl Sequencer {
         self.motions[LEFT].follow(&delta);
         self.base[LEFT] = delta * self.base[LEFT];
         false
-    }
-
-    /// Where the right hand backs off to after the hand-over: back along its first grasp's
-    /// approach (the fingers leave the box the way they came; the box's centre may lie off to one
-    /// side of a grasp near its end), away from the left hand's palm and from any obstacle within
-    /// 30 cm, never down toward the table (a hand that held the box from below).
-    fn back_off_pose(&self, fixed: &[Obstacle]) -> Isometry3<f64> {
-        let palm_of = |sh: &HandShapes| sh.poses[sh.groups.iter().position(|g| *g == Group::Palm).unwrap_or(0)].translation.vector;
-        let palm = palm_of(&self.shapes[RIGHT]);
-        let unit = |v: Vector3<f64>| v.try_normalize(1e-9).unwrap_or_else(Vector3::zeros);
-        let retreat = self.base[RIGHT].rotation * self.retreat_in_hand;
-        let mut away = retreat + unit(palm - palm_of(&self.shapes[LEFT])) * 0.7;
-        for o in fixed.iter().skip(1) {
-            let mut from = palm - o.center;
-            from.z = 0.0;
-            if from.norm() < 0.3 + o.radius {
-                away += unit(from) * 0.7;
-            }
-        }
-        away.z = away.z.max(0.3);
-        let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::z);
-        let mut back = self.base[RIGHT];
-        back.translation.vector += away * self.options.back_off_m;
-        back
     }
 
     /// One tick of hand `h`'s grasp motion (avoiding the box, the table, the obstacles and the
@@ -1018,61 +755,9 @@ impl Sequencer {
         (box_pose * Point3::from(a.center), box_pose.rotation * Vector3::from(a.normal))
     }
 
-    /// The crushed flap where the opening expects it, once the camera has reported the area
-    /// crushed: turned `scene.box.crushed_flap_rad` out of its face (what the crush leaves; a thin
-    /// slab, [`FLAP_SLAB_M`]). The fingers that curl out of the thumb's way keep clear of it.
-    fn standing_flap(&self, tool: Tool, w: &World<'_>) -> Option<Obstacle> {
-        (tool == Tool::Open
-            && (w.est.opening_state == opening_state::CRUSHED || (self.crush_felt && w.est.opening_state < opening_state::OPEN)))
-            .then(|| self.flap(&w.box_pose).standing(self.box_config.crushed_flap_rad, FLAP_SLAB_M))
-    }
-
     /// The opening area's flap with the box at `box_pose`.
     fn flap(&self, box_pose: &Isometry3<f64>) -> WorldFlap {
         WorldFlap::of(&self.area_in_box(), box_pose)
-    }
-
-    /// What the work of `tool` tries: the crush's middle fingertip 3 cm in front of the area's
-    /// centre, pointing at it, the approach from 10 cm out; the opening's thumb laid along the
-    /// face under the crushed flap ([`FingertipPose::thumb_under`]).
-    fn turn_query<'q>(&self, tool: Tool, q: &'q [f64; NQ], w: &World<'_>) -> TurnQuery<'q> {
-        let (c, n) = w.area;
-        let pose = match tool {
-            Tool::Crush => {
-                FingertipPose { finger: tool.finger(), tip: c + n * 0.03, pointing: -n, about: n, via: n * 0.10, laid_on: None, hook: None }
-            }
-            Tool::Open => {
-                FingertipPose::thumb_under(&self.flap(&w.box_pose), self.box_config.crushed_flap_rad, self.thumb_half_thickness_m)
-            }
-        };
-        TurnQuery { tool, q, pose }
-    }
-
-    /// Raises the search's view `n` when the hand or the box would come within
-    /// [`SEARCH_FLOOR_CLEARANCE_M`] of what lies below on the way to it or at it: the table, or
-    /// the top of an obstacle near the box (a box turned upside down swings the hand that holds
-    /// it under it). No allocation (scratch kinematics); some 60 hand poses (a tenth of a
-    /// millisecond).
-    fn keep_view_above(&mut self, search: &mut CameraSearch, n: usize, box_size: &Vector3<f64>, fixed: &[Obstacle]) {
-        let reach = 0.5 * box_size.norm() + 0.3;
-        let box_pose = search.box_at(&search.lifted());
-        let floor = fixed.iter().enumerate().fold(f64::NEG_INFINITY, |floor, (k, o)| {
-            let mut apart = o.center - box_pose.translation.vector;
-            apart.z = 0.0;
-            let top = o.center.z + o.shape.half_extents.z;
-            if k == 0 || apart.norm() < reach + o.radius { floor.max(top) } else { floor }
-        });
-        let model = &self.models[RIGHT];
-        let half_box = box_size * 0.5;
-        // On the way to the view from the previous one as it is commanded (a turn about the box
-        // can swing the hand lower on the way than at either end), and at the view.
-        let mut low = f64::INFINITY;
-        search.way_to_view(n, 0.05, |at| {
-            model.forward(at, &self.measured_q[RIGHT], &mut self.scratch);
-            self.scratch_shapes.update(model, &self.scratch);
-            low = low.min(self.scratch_shapes.lowest_z()).min(lowest_z(&search.box_at(at), &half_box));
-        });
-        search.raise_view(n, (floor + SEARCH_FLOOR_CLEARANCE_M - low).max(0.0));
     }
 
     /// Hand `h`'s motion, from its commanded state, to `goal`; it drives the hand from now on.
@@ -1080,271 +765,7 @@ impl Sequencer {
         self.motions[h].retarget(self.base[h], self.q[h], goal);
         self.active[h] = true;
     }
-
-    /// The left hand's grasp was planned beside the right hand's planned grasp; checks it beside
-    /// the right hand where it is. No allocation, except the failure's message.
-    fn left_clear_of_right(&mut self, goal: &GraspGoal) -> Result<(), String> {
-        let closest = self.left_clearance(&goal.base, &goal.q, &[]);
-        if closest < 0.01 {
-            return Err(format!("the left hand's grasp would come within {:.1} mm of the right hand", closest * 1e3));
-        }
-        Ok(())
-    }
-
-    /// Turn `k` of the twelve ([`TURNS`]) about the query's axis for the right hand's pose that
-    /// puts its tool's fingertip at the query's point, pointing as the query says, and its
-    /// approach point: how clear the hand keeps of the left hand, the table, the
-    /// obstacles and the box (at the pose and at the approach point; capped at 5 cm), the pose and
-    /// the approach point. The crush and the opening try one turn per tick and take the clearest,
-    /// the smallest turn from the hand's present orientation among equals. No allocation (scratch
-    /// kinematics).
-    fn pose_at_turn(&mut self, k: usize, t: &TurnQuery<'_>, w: &World<'_>) -> (f64, Isometry3<f64>, Isometry3<f64>) {
-        // The box (and the standing flap), then what does not move (the other hand is measured
-        // on its own).
-        let object = self.fill_object_and_fixed(w, self.standing_flap(t.tool, w));
-        let obstacles = &self.obstacles;
-        let model = &self.models[RIGHT];
-        let (pre, via) =
-            t.pose.at_turn(model, &mut self.scratch, &mut self.scratch_shapes, &self.base[RIGHT].rotation, t.q, k, &obstacles[0]);
-        let mut clear = f64::INFINITY;
-        for pose in [&pre, &via] {
-            model.forward(pose, t.q, &mut self.scratch);
-            self.scratch_shapes.update(model, &self.scratch);
-            // The working fingertip is at the box by design; the box counts for the others.
-            let d = crate::distance::GroupDistances::measure(&self.scratch_shapes, obstacles, Some(&self.shapes[LEFT])).0;
-            let to_box = t.tool.clear_of_box(&d);
-            let others = crate::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[object..], Some(&self.shapes[LEFT])).0;
-            clear = clear.min(to_box).min(others.iter().fold(f64::INFINITY, |a, &b| a.min(b)));
-        }
-        // Clearance beyond 5 cm buys nothing.
-        (clear.min(0.05), pre, via)
-    }
-
-    /// Steps 5 and 6: the right hand's pose at the opening area chosen (one turn a tick),
-    /// reached through the field, then pressing and backing out (crush) or lifting the flap with
-    /// the thumb (open).
-    fn work_on_opening(&mut self, state: State, w: &World<'_>) -> State {
-        let State::Work { tool, mut work, mut progress, mut turns_tried, mut best_turn } = state else { return state };
-        if let Some(why) = self.crush_unconfirmed(tool, w) {
-            return self.fail(tool.step(), why);
-        }
-        let (_, n) = w.area;
-        let dt = w.dt;
-        // The approach's goal, and the lifting hand, keep their place on the box as it moves in
-        // the left hand (the press does not: it pushes the box, and its depth is the command's).
-        if let Some(moved) = self.box_moved(&w.box_pose)
-            && matches!(work, Work::Approach | Work::Lift)
-        {
-            self.motions[RIGHT].follow(&moved);
-            if work == Work::Lift {
-                self.base[RIGHT] = moved * self.base[RIGHT];
-            }
-        }
-        match work {
-            Work::Choosing => {
-                let q = tool.joints(&self.models[RIGHT]);
-                // One turn per tick (a few hundred microseconds each), the hand holding meanwhile.
-                let query = self.turn_query(tool, &q, w);
-                let candidate = self.pose_at_turn(turns_tried, &query, w);
-                if best_turn.is_none_or(|(b, _, _)| candidate.0 > b + 1e-4) {
-                    best_turn = Some(candidate);
-                }
-                turns_tried += 1;
-                if turns_tried >= TURNS {
-                    let (_, pre, via) = best_turn.take().unwrap_or((0.0, self.base[RIGHT], self.base[RIGHT]));
-                    turns_tried = 0;
-                    self.start_motion(RIGHT, GraspGoal { base: pre, q, via, fingers: tool.closing() });
-                    work = Work::Approach;
-                    // The approach starts in this same tick.
-                    return self.work_on_opening(State::Work { tool, work, progress, turns_tried, best_turn }, w);
-                }
-            }
-            Work::Approach => {
-                let object = self.fill_obstacles_with(RIGHT, w, self.standing_flap(tool, w));
-                // The crush keeps clear of the whole box; the opening's object is the box and the
-                // flap standing out of it, which its thumb may touch.
-                let targets = match tool {
-                    Tool::Crush => 0..0,
-                    Tool::Open => 0..object,
-                };
-                let thumb = w.contacts(RIGHT) & (1 << Group::Thumb.index()) != 0;
-                let m = &mut self.motions[RIGHT];
-                m.limit_lead(&Lead {
-                    base: &self.measured_base[RIGHT],
-                    q: &self.measured_q[RIGHT],
-                    max_m: self.options.max_lead_m,
-                    max_rad: self.options.max_lead_rad,
-                    approach: tool == Tool::Open,
-                });
-                let st = m.tick(&self.models[RIGHT], &self.obstacles, targets, tool.contact(), thumb, dt);
-                self.status[RIGHT] = Some(st);
-                (self.base[RIGHT], self.q[RIGHT], self.torque[RIGHT]) = (m.base, m.q, 0.0);
-                if st.phase == Phase::Done {
-                    work = if tool == Tool::Crush { Work::Press } else { Work::Lift };
-                    progress = 0.0;
-                    if tool == Tool::Open {
-                        // The step's timeout bounds reaching the flap; the lift and the withdrawal
-                        // are bounded by their own length, which the flap's width sets.
-                        let lift_s = self.options.max_lift_rad * self.lift_radius(w) / self.options.press_speed_m_s;
-                        self.allowance_s = lift_s + WITHDRAW_M / WITHDRAW_SPEED_M_S + PRESENT_S + LOOK_S;
-                    }
-                }
-            }
-            Work::Press => {
-                let step = self.options.press_speed_m_s * dt;
-                self.base[RIGHT].translation.vector -= n * step;
-                progress += step;
-                self.torque[RIGHT] = tool.torque_nm(&self.options);
-                // The hand hides the area it presses: the press stops on what its fingertip
-                // feels (or on the camera, where it still sees), then backs off for the camera.
-                let felt = w.est.hands[RIGHT].tip_force_n[tool.finger() as usize];
-                if w.est.opening_state >= opening_state::CRUSHED || felt >= self.options.crush_feel_n {
-                    self.felt_n = felt;
-                    work = Work::Retreat;
-                    progress = 0.0;
-                } else if progress > 0.03 + self.options.max_press_m {
-                    return self.fail(tool.step(), format!("pressed {:.0} mm along the face's normal without effect", progress * 1e3));
-                }
-            }
-            Work::Retreat => {
-                self.base[RIGHT].translation.vector += n * (0.1 * dt);
-                progress += 0.1 * dt;
-                if progress >= RETREAT_M {
-                    // Crushed as the camera saw it, or as the fingertip felt it: the camera,
-                    // which the pressing hand blocked, judges it once the hand is out of its view
-                    // (see `crush_unconfirmed`).
-                    self.crush_felt = w.est.opening_state < opening_state::CRUSHED;
-                    self.active[RIGHT] = false;
-                    return self.enter(State::work(Tool::Open));
-                }
-            }
-            Work::Lift => {
-                if w.est.opening_state == opening_state::OPEN {
-                    return self.enter(State::Done);
-                }
-                if progress >= self.options.max_lift_rad {
-                    work = Work::Withdraw;
-                    progress = 0.0;
-                    (self.look_s, self.present_s) = (0.0, 0.0);
-                    self.withdraw_dir = self.out_of_sight(w);
-                } else {
-                    progress += self.lift_flap(w);
-                }
-            }
-            Work::Withdraw => {
-                if w.est.opening_state == opening_state::OPEN {
-                    return self.enter(State::Done);
-                }
-                // Out of the line of sight (as the planner's own model of the hand places it):
-                // stand and give the camera time to look.
-                let cam = Point3::from(self.camera);
-                let hides = |shapes: &HandShapes| preshape_model::geometry::segment_blocked(&[shapes], &cam, &w.area.0);
-                // Out of it, the opening area turned back to the camera first: a touch of the
-                // thumb may have turned the box in the left hand's fingertips past where the
-                // camera sees the area (the right hand withdraws on meanwhile, until it is clear
-                // enough of the box for the turn), for at most `PRESENT_S`.
-                let out_of_sight = !hides(&self.shapes[RIGHT]);
-                let presented = out_of_sight && (self.present_s >= PRESENT_S || self.present_face(w));
-                if presented {
-                    self.look_s += dt;
-                } else {
-                    if out_of_sight {
-                        self.present_s += dt;
-                    }
-                    if progress < WITHDRAW_M {
-                        let step = WITHDRAW_SPEED_M_S * dt;
-                        self.base[RIGHT].translation.vector += self.withdraw_dir * step;
-                        progress += step;
-                    }
-                }
-                if self.look_s >= LOOK_S || (progress >= WITHDRAW_M && hides(&self.shapes[RIGHT])) {
-                    let lifted = self.options.max_lift_rad.to_degrees();
-                    let why = if hides(&self.shapes[LEFT]) {
-                        format!(
-                            "the flap was lifted {lifted:.0} degrees about its hinge, but the left hand hides the opening area from the camera"
-                        )
-                    } else if hides(&self.shapes[RIGHT]) {
-                        format!(
-                            "the flap was lifted {lifted:.0} degrees about its hinge, but the right hand still hides it from the camera after withdrawing {:.0} mm",
-                            WITHDRAW_M * 1e3
-                        )
-                    } else {
-                        format!(
-                            "the camera did not see the flap open after the thumb lifted it {lifted:.0} degrees about its hinge and the hand withdrew out of its view"
-                        )
-                    };
-                    return self.fail(Step::Open, why);
-                }
-            }
-        }
-        State::Work { tool, work, progress, turns_tried, best_turn }
-    }
-
-    /// The way out for the right hand after the lift: across the camera's line of sight to the
-    /// area, toward the side where most of the hand already is (the mean of its links), and a
-    /// little away from the face (so as not to drag over the box).
-    fn out_of_sight(&self, w: &World<'_>) -> Vector3<f64> {
-        let (c, n) = w.area;
-        let ray = (Point3::from(self.camera) - c).try_normalize(1e-9).unwrap_or(n);
-        let links = &self.shapes[RIGHT].poses;
-        let mean = links.iter().map(|p| p.translation.vector).sum::<Vector3<f64>>() / links.len().max(1) as f64;
-        let off = mean - c.coords;
-        let across = (off - ray * off.dot(&ray)).try_normalize(1e-9).unwrap_or_else(|| n.cross(&ray).try_normalize(1e-9).unwrap_or(n));
-        (across + n * 0.3).try_normalize(1e-9).unwrap_or(n)
-    }
-
-    /// A crush that ended on what its fingertip felt is confirmed by the camera once it sees the
-    /// area again (the estimate turns crushed); seen still intact, the opening fails.
-    fn crush_unconfirmed(&mut self, tool: Tool, w: &World<'_>) -> Option<String> {
-        if w.est.opening_state >= opening_state::CRUSHED {
-            self.crush_felt = false;
-        }
-        let cam = &w.obs.objects.camera;
-        (tool == Tool::Open && self.crush_felt && cam.opening_visible == 1 && cam.opening_state == opening_state::INTACT).then(|| {
-            format!("the crush pressed until its fingertip felt {:.1} N, but the camera sees the opening area intact", self.felt_n)
-        })
-    }
-
-    /// How far the commanded thumb tip is from the flap's hinge (at least 1 cm), m: the radius of
-    /// its circle in the lift.
-    fn lift_radius(&mut self, w: &World<'_>) -> f64 {
-        self.thumb_about_hinge(w).2
-    }
-
-    /// The flap, the commanded thumb tip seen from its hinge, and the radius of the tip's circle
-    /// about the hinge (at least 1 cm), m.
-    fn thumb_about_hinge(&mut self, w: &World<'_>) -> (WorldFlap, Vector3<f64>, f64) {
-        let f = self.flap(&w.box_pose);
-        let model = &self.models[RIGHT];
-        model.forward(&self.base[RIGHT], &self.q[RIGHT], &mut self.scratch);
-        let tip = model.fingertip(&self.scratch, Finger::Thumb) - f.hinge;
-        let radius = (tip - f.axis.into_inner() * tip.dot(&f.axis)).norm().max(0.01);
-        (f, tip, radius)
-    }
-
-    /// One tick of the opening's lift: the commanded hand moved (not turned, so that it swings
-    /// into nothing) so that its thumb tip goes out along its circle about the flap's hinge at the
-    /// pull's speed; returns the turn about the hinge, rad.
-    fn lift_flap(&mut self, w: &World<'_>) -> f64 {
-        let (f, tip, radius) = self.thumb_about_hinge(w);
-        let step = self.options.press_speed_m_s * w.dt;
-        let turn = nalgebra::UnitQuaternion::from_axis_angle(&f.axis, step / radius);
-        self.base[RIGHT].translation.vector += turn * tip - tip;
-        self.torque[RIGHT] = self.options.grasp_torque_nm;
-        step / radius
-    }
 }
-
-/// How far the crush backs off along the face's normal, m.
-const RETREAT_M: f64 = 0.05;
-/// How far the right hand withdraws at most after the lift for the camera to see the flap, m,
-/// and how long it then stands out of the camera's line of sight for the camera to look, s.
-const WITHDRAW_M: f64 = 0.25;
-const LOOK_S: f64 = 0.5;
-/// How long the left hand may turn the opening area back to the camera before it looks, s.
-const PRESENT_S: f64 = 2.0;
-/// The withdrawal's speed, m/s.
-const WITHDRAW_SPEED_M_S: f64 = 0.1;
 
 #[cfg(test)]
 mod tests {

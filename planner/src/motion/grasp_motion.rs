@@ -1,5 +1,5 @@
 //! The motion to a planned grasp, tick by tick (paper section IV): the vector field of
-//! [`crate::vector_field`] driven through the stages, with stall detection and escape.
+//! [`crate::motion::vector_field`] driven through the stages, with stall detection and escape.
 //!
 //! 1. **Approach** a point backed off from the preshape along the preshaping box's palm normal
 //!    (repulsion moves the base only);
@@ -22,8 +22,8 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use preshape_model::geometry::HandShapes;
 use preshape_model::{Frames, HandModel, NQ};
 
-use crate::distance::Obstacle;
-use crate::vector_field::{Contact, FieldOptions, FieldReport, Motion, Stage, StallDetector, VectorField};
+use crate::motion::distance::Obstacle;
+use crate::motion::vector_field::{Contact, FieldOptions, FieldReport, Motion, Stage, StallDetector, VectorField};
 
 /// Where a grasp motion goes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -356,29 +356,7 @@ impl GraspMotion {
         model.forward(&self.base, &self.q, &mut self.frames);
         self.shapes.update(model, &self.frames);
         let here = self.base.translation.vector;
-        // Waypoints reached.
-        match self.phase {
-            Phase::Approach
-                if (self.goal.via.translation.vector - here).norm() < self.waypoint_tolerance_m
-                    && self.goal.via.rotation.angle_to(&self.base.rotation) < self.waypoint_tolerance_rad =>
-            {
-                self.phase = Phase::Preshape;
-                self.stall.reset();
-            }
-            Phase::Escape => {
-                if let Some(w) = self.escape[0]
-                    && (w.translation.vector - here).norm() < self.waypoint_tolerance_m
-                {
-                    self.escape = [self.escape[1], None];
-                    self.escape_out = None;
-                    self.stall.reset();
-                    if self.escape[0].is_none() {
-                        self.phase = Phase::Approach;
-                    }
-                }
-            }
-            _ => {}
-        }
+        self.pass_waypoints(&here);
         let (stage, target_base) = match self.phase {
             Phase::Approach => (Stage::Approach, self.goal.via),
             Phase::Escape => (Stage::Approach, self.escape[0].unwrap_or(self.goal.via)),
@@ -401,28 +379,69 @@ impl GraspMotion {
             thumb_touching,
             &mut self.motion,
         );
-        if self.phase == Phase::Preshape && report.base_error_m < self.position_tolerance_m {
-            // Settled: no improvement of the joint error by 1% for the settle window.
-            if report.joint_error_rad < 0.99 * self.best_joint_error {
-                self.best_joint_error = report.joint_error_rad;
-                self.unimproved_s = 0.0;
-            } else {
-                self.unimproved_s += dt;
+        self.settle(&report, dt);
+        self.watch_stall(&report, &here, dt);
+        self.integrate(model, dt);
+        MotionStatus { phase: self.phase, field: report, escapes: self.escapes }
+    }
+
+    /// The approach point or an escape's waypoint passed: on to the next phase.
+    fn pass_waypoints(&mut self, here: &Vector3<f64>) {
+        match self.phase {
+            Phase::Approach
+                if (self.goal.via.translation.vector - here).norm() < self.waypoint_tolerance_m
+                    && self.goal.via.rotation.angle_to(&self.base.rotation) < self.waypoint_tolerance_rad =>
+            {
+                self.phase = Phase::Preshape;
+                self.stall.reset();
             }
-            let settled = self.unimproved_s + 0.5 * dt >= self.settle_window_s && report.joint_error_rad < self.settled_joint_tolerance_rad;
-            if report.joint_error_rad < self.joint_tolerance_rad || settled {
-                self.phase = Phase::Done;
+            Phase::Escape => {
+                if let Some(w) = self.escape[0]
+                    && (w.translation.vector - here).norm() < self.waypoint_tolerance_m
+                {
+                    self.escape = [self.escape[1], None];
+                    self.escape_out = None;
+                    self.stall.reset();
+                    if self.escape[0].is_none() {
+                        self.phase = Phase::Approach;
+                    }
+                }
             }
-        } else {
-            (self.unimproved_s, self.best_joint_error) = (0.0, f64::INFINITY);
+            _ => {}
         }
+    }
+
+    /// At the preshape's base pose: done once the joints are within tolerance, or settled (no
+    /// improvement of the joint error by 1% for the settle window) near enough.
+    fn settle(&mut self, report: &FieldReport, dt: f64) {
+        let at_base = self.phase == Phase::Preshape && report.base_error_m < self.position_tolerance_m;
+        if !at_base {
+            (self.unimproved_s, self.best_joint_error) = (0.0, f64::INFINITY);
+            return;
+        }
+        if report.joint_error_rad < 0.99 * self.best_joint_error {
+            self.best_joint_error = report.joint_error_rad;
+            self.unimproved_s = 0.0;
+        } else {
+            self.unimproved_s += dt;
+        }
+        let settled = self.unimproved_s + 0.5 * dt >= self.settle_window_s && report.joint_error_rad < self.settled_joint_tolerance_rad;
+        if report.joint_error_rad < self.joint_tolerance_rad || settled {
+            self.phase = Phase::Done;
+        }
+    }
+
+    /// A stalled motion: held short but turned as planned, it goes on; otherwise it escapes.
+    fn watch_stall(&mut self, report: &FieldReport, here: &Vector3<f64>, dt: f64) {
         // Turning in place is progress too: the base's turn counts as the motion of a point a
         // hand's reach from its base (a hand that has reached the approach point and still turns
         // toward its preshape is not stalled).
         let error = report.base_error_m + TURN_REACH_M * report.base_angle_rad + 0.02 * report.joint_error_rad;
         let stalled = !matches!(self.phase, Phase::Done | Phase::Grasp) && self.stall.update(error, dt);
-        if stalled
-            && self.phase == Phase::Approach
+        if !stalled {
+            return;
+        }
+        if self.phase == Phase::Approach
             && report.base_error_m < 3.0 * self.waypoint_tolerance_m
             && report.base_angle_rad < self.waypoint_tolerance_rad
         {
@@ -433,8 +452,7 @@ impl GraspMotion {
             // turn, pushed the box out of the other hand.)
             self.phase = Phase::Preshape;
             self.stall.reset();
-        } else if stalled
-            && self.phase == Phase::Preshape
+        } else if self.phase == Phase::Preshape
             && report.base_error_m < self.held_short_tolerance_m
             && report.joint_error_rad < self.settled_joint_tolerance_rad
         {
@@ -442,25 +460,34 @@ impl GraspMotion {
             // damper's safety distance keeps a link off a box that moved since the plan): close
             // from here; going away and back would end here again.
             self.phase = Phase::Done;
-        } else if stalled {
-            if self.phase == Phase::Escape && self.escape_out.is_some() {
-                // This way out is blocked: the next.
-                self.escape_way += 1;
-            }
-            let d = self.escape_direction(&here);
-            self.escapes += 1;
-            let out = here + d * self.escape_height_m;
-            let v = self.goal.via.translation.vector;
-            // Over the approach point when the escape went up; straight to it otherwise.
-            let over = if d.z > 0.3 { Vector3::new(v.x, v.y, out.z.max(v.z)) } else { v };
-            self.escape_out = Some(out);
-            self.escape = [
-                Some(Isometry3::from_parts(Translation3::from(out), self.base.rotation)),
-                Some(Isometry3::from_parts(Translation3::from(over), self.goal.via.rotation)),
-            ];
-            self.phase = Phase::Escape;
+        } else {
+            self.start_escape(here);
         }
-        // Integrate the commanded state.
+    }
+
+    /// An escape from a stall: out along [`Self::escape_direction`], then over (or straight to)
+    /// the approach point.
+    fn start_escape(&mut self, here: &Vector3<f64>) {
+        if self.phase == Phase::Escape && self.escape_out.is_some() {
+            // This way out is blocked: the next.
+            self.escape_way += 1;
+        }
+        let d = self.escape_direction(here);
+        self.escapes += 1;
+        let out = here + d * self.escape_height_m;
+        let v = self.goal.via.translation.vector;
+        // Over the approach point when the escape went up; straight to it otherwise.
+        let over = if d.z > 0.3 { Vector3::new(v.x, v.y, out.z.max(v.z)) } else { v };
+        self.escape_out = Some(out);
+        self.escape = [
+            Some(Isometry3::from_parts(Translation3::from(out), self.base.rotation)),
+            Some(Isometry3::from_parts(Translation3::from(over), self.goal.via.rotation)),
+        ];
+        self.phase = Phase::Escape;
+    }
+
+    /// The commanded state integrated over `dt` along the field's motion, within the joint limits.
+    fn integrate(&mut self, model: &HandModel, dt: f64) {
         let m = &self.motion;
         self.base = Isometry3::from_parts(
             Translation3::from(self.base.translation.vector + m.base_linear * dt),
@@ -470,6 +497,5 @@ impl GraspMotion {
             self.q[i] += m.qd[i] * dt;
         }
         model.clamp_to_limits(&mut self.q);
-        MotionStatus { phase: self.phase, field: report, escapes: self.escapes }
     }
 }

@@ -6,9 +6,9 @@ use std::fmt;
 
 use serde::Serialize;
 
-use crate::preshape::{PreshapeFailure, PreshapeStatus};
-use crate::preshaping_box::Unavailable;
-use crate::priority::{Actor, PriorityConflict};
+use crate::grasp::preshape::{PreshapeFailure, PreshapeStatus};
+use crate::grasp::preshaping_box::Unavailable;
+use crate::grasp::priority::{Actor, PriorityConflict};
 
 /// Why a task procedure cannot be done for a scene (one entry per cause).
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -38,7 +38,7 @@ use preshape_model::geometry::{HandShapes, cuboid_contact, from_point, from_vect
 use preshape_model::parry::query;
 use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
 
-use crate::distance::Obstacle;
+use crate::motion::distance::Obstacle;
 
 /// Gains and limits of the field: `[planner.field]` of the configuration.
 pub use preshape_config::tunables::FieldOptions;
@@ -212,9 +212,40 @@ impl VectorField {
         thumb_touching: bool,
         out: &mut Motion,
     ) -> FieldReport {
+        let mut report = self.attract(model, &frames.base, q, goal_base, goal_q, out);
+        if stage == Stage::Grasp {
+            self.close(model, frames, out);
+            return report;
+        }
+        let skip_thumb = contact == Contact::ThumbTouches && stage != Stage::Approach;
+        self.nearest(shapes, obstacles, &targets, skip_thumb, &mut report);
+        self.reciprocal_forces(model, frames, shapes, &mut report);
+        // To the target components of the stage.
+        let close = report.base_error_m < self.options.close_to_goal_m;
+        let to_base = match (stage, contact) {
+            (Stage::Approach, _) => true,
+            (Stage::Preshape, Contact::None) => !close,
+            (Stage::Preshape, Contact::ThumbTouches) => !thumb_touching,
+            (Stage::Grasp, _) => false,
+        };
+        self.repel(model, to_base, stage == Stage::Preshape, out);
+        self.limit(model, out);
+        self.damp(model, frames, shapes, to_base, out);
+        report
+    }
+
+    /// The attractive field toward `goal_base` and `goal_q` from `base` and `q` (into `out`), and
+    /// the report's errors.
+    fn attract(
+        &self,
+        model: &HandModel,
+        base: &Isometry3<f64>,
+        q: &[f64; NQ],
+        goal_base: &Isometry3<f64>,
+        goal_q: &[f64; NQ],
+        out: &mut Motion,
+    ) -> FieldReport {
         let o = self.options;
-        let base = frames.base;
-        // The attractive field.
         let e_p = goal_base.translation.vector - base.translation.vector;
         let e_r = (goal_base.rotation * base.rotation.inverse()).scaled_axis();
         out.base_linear = e_p * o.k_position;
@@ -226,21 +257,22 @@ impl VectorField {
             joint_err = joint_err.max(e.abs());
             out.qd[i] = e * o.k_joint;
         }
-        let mut report = FieldReport {
+        FieldReport {
             min_distance_m: [f64::INFINITY; GROUPS],
             ties: [0; GROUPS],
             queries: 0,
             base_error_m: e_p.norm(),
             base_angle_rad: e_r.norm(),
             joint_error_rad: joint_err,
-        };
-        if stage == Stage::Grasp {
-            self.close(model, frames, out);
-            return report;
         }
-        // Per link, the obstacle it is deepest into the influence zone of. Obstacle by obstacle
-        // (each link still sees them in their order), each first against the whole hand's sphere
-        // and the largest influence distance: in clutter most are out of every link's reach.
+    }
+
+    /// Per link, the obstacle it is deepest into the influence zone of (`self.near`), and each
+    /// group's minimum distance. Obstacle by obstacle (each link still sees them in their
+    /// order), each first against the whole hand's sphere and the largest influence distance: in
+    /// clutter most are out of every link's reach. `skip_thumb`: the thumb's links ignore the
+    /// target (the desired collision).
+    fn nearest(&mut self, shapes: &HandShapes, obstacles: &[Obstacle], targets: &Range<usize>, skip_thumb: bool, report: &mut FieldReport) {
         let links = shapes.links.len();
         self.near[..links].fill(None);
         let (hc, hr) = shapes.bounding_sphere();
@@ -252,8 +284,7 @@ impl VectorField {
                 continue;
             }
             for k in 0..links {
-                let g = shapes.groups[k];
-                if is_target && contact == Contact::ThumbTouches && g == Group::Thumb && stage != Stage::Approach {
+                if is_target && skip_thumb && shapes.groups[k] == Group::Thumb {
                     continue;
                 }
                 let d0 = if is_target { self.target_d0[k] } else { self.other_d0[k] };
@@ -273,7 +304,12 @@ impl VectorField {
                 report.min_distance_m[g] = report.min_distance_m[g].min(n.dist);
             }
         }
-        // Group reciprocal forces: the mean of G^T f over the tied minima.
+    }
+
+    /// Each group's reciprocal force: the mean of G^T f over its tied minima (`self.force`), and
+    /// the ties counted into the report.
+    fn reciprocal_forces(&mut self, model: &HandModel, frames: &Frames, shapes: &HandShapes, report: &mut FieldReport) {
+        let o = self.options;
         for g in Group::ALL {
             let gi = g.index();
             self.force[gi].fill(0.0);
@@ -298,26 +334,22 @@ impl VectorField {
             }
             report.ties[gi] = m;
         }
-        // To the target components of the stage.
-        let close = report.base_error_m < o.close_to_goal_m;
-        let to_base = match (stage, contact) {
-            (Stage::Approach, _) => true,
-            (Stage::Preshape, Contact::None) => !close,
-            (Stage::Preshape, Contact::ThumbTouches) => !thumb_touching,
-            (Stage::Grasp, _) => false,
-        };
+    }
+
+    /// The groups' reciprocal forces added to the motion: to the base when `to_base`, to each
+    /// group's own joints when `to_joints` (a coupled joint's share to its master).
+    fn repel(&self, model: &HandModel, to_base: bool, to_joints: bool, out: &mut Motion) {
         for g in Group::ALL {
             let f = self.force[g.index()];
             if to_base {
                 out.base_linear += Vector3::new(f[0], f[1], f[2]);
                 out.base_angular += Vector3::new(f[3], f[4], f[5]);
             }
-            if stage == Stage::Preshape {
+            if to_joints {
                 for (i, j) in model.joints().iter().enumerate() {
                     if model.links()[j.link].group != g {
                         continue;
                     }
-                    // A coupled joint's share goes to its master.
                     match j.mimic {
                         None => out.qd[i] += f[6 + i],
                         Some((m, k, _)) => out.qd[m] += k * f[6 + i],
@@ -325,9 +357,6 @@ impl VectorField {
                 }
             }
         }
-        self.limit(model, out);
-        self.damp(model, frames, shapes, to_base, out);
-        report
     }
 
     /// The velocity damper (see [`FieldOptions::damper_speed_m_s`]): for each link inside an
@@ -508,8 +537,8 @@ impl StallDetector {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plan::{GraspPlanner, Scene, plan};
-    use crate::priority::{DEFAULT_PROCEDURE, Procedure};
+    use crate::grasp::plan::{GraspPlanner, Scene, plan};
+    use crate::grasp::priority::{DEFAULT_PROCEDURE, Procedure};
     use nalgebra::{Rotation3, Translation3, UnitQuaternion};
 
     /// Distance from the collision boxes of `links` to `ob`, the smallest.
@@ -523,7 +552,7 @@ mod tests {
 
     /// The right hand at its first planned grasp's preshape in the paper's scene: the setup, the
     /// preshape, and the hand's frames and collision boxes there.
-    fn at_first_preshape() -> (preshape_config::Setup, crate::preshape::Preshape, Frames, HandShapes) {
+    fn at_first_preshape() -> (preshape_config::Setup, crate::grasp::preshape::Preshape, Frames, HandShapes) {
         let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
         let p = plan(&Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), &Scene::from_setup(&setup), &GraspPlanner::new(&setup));
         let (_, pre) = p.preshapes[0].clone().expect("the right hand's first grasp");

@@ -11,8 +11,8 @@ use preshape_model::{HandModel, NQ};
 
 use super::outcome::{Along, Clash};
 use super::{GraspPlanner, Scene};
-use crate::opening::ThumbTurns;
-use crate::preshape::Preshape;
+use crate::grasp::preshape::Preshape;
+use crate::task::opening::ThumbTurns;
 
 /// Least distance of a preshape's links from the box, m: the preshape is reached touching
 /// nothing; the grasp stage makes the contacts.
@@ -119,9 +119,9 @@ pub(super) fn obstacle_clash(model: &HandModel, pre: &Preshape, back: &Vector3<f
 }
 
 /// A link of the solved preshape in the space in front of the opening area (see
-/// [`crate::area::opening_corridor`], as deep as the approach, widened by the hands' clearance).
+/// [`crate::grasp::area::opening_corridor`], as deep as the approach, widened by the hands' clearance).
 pub(super) fn covers_opening(model: &HandModel, pre: &Preshape, scene: &Scene, planner: &GraspPlanner) -> Option<Clash> {
-    let (half, center) = crate::area::opening_corridor(&scene.box_shape, scene.opening_face, planner.approach_m);
+    let (half, center) = crate::grasp::area::opening_corridor(&scene.box_shape, scene.opening_face, planner.approach_m);
     let pose = scene.box_pose * Isometry3::translation(center.x, center.y, center.z);
     let shapes = shapes_at(model, &pre.base, &pre.q);
     let (k, d) = link_within(&shapes, &cuboid(&(half * 2.0)), &to_pose(&pose), planner.hand_clearance_m)?;

@@ -26,6 +26,15 @@
 //! with the reason. [`Task::events`] tells what was detected and what was done, for the log and
 //! the status.
 //!
+//! # Two machines, layered
+//! Recovery is the outer machine, the [`Sequencer`] the inner one, and a reader can take them
+//! one at a time. Each tick [`Task::tick`] is in exactly one of: **failed** (both hands hold);
+//! **putting down or going home** (a `PutDown` phase drives both hands itself; the sequencer
+//! only senses); **holding after a violation** (both hands hold, the sequencer does not run);
+//! **running** (the sequencer's step runs and commands the hands, its own steps and failures
+//! unchanged). A violation moves running to holding; the hold ends in a put-down or straight in a
+//! new sequencer (the task started over); a put-down ends in a new sequencer.
+//!
 //! # Real-time
 //! A tick without a violation is the sequencer's tick (no allocation). Detecting a violation
 //! allocates its message; the replan after the hold allocates and takes milliseconds (as long as
@@ -33,11 +42,13 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use preshape_config::{Face, Setup};
-use preshape_interfaces::{Command, CommandMode, RIGHT};
+use preshape_interfaces::{Command, RIGHT};
+use preshape_model::NQ;
+use preshape_model::wire::{command_hold, command_position, seen_box};
 
-use crate::distance::Obstacle;
-use crate::grasp_motion::Phase;
-use crate::sequencer::{Observed, Sequencer, Step};
+use crate::motion::distance::Obstacle;
+use crate::motion::grasp_motion::Phase;
+use crate::task::sequencer::{Observed, Sequencer, Step};
 
 /// A box tilted more than this from resting flat on one of its faces cannot be planned for, rad.
 const MAX_TILT_RAD: f64 = 0.17;
@@ -80,12 +91,12 @@ enum PutDown {
     Choosing,
     /// The other hand opens its fingers and backs off 10 cm along `away` (to `other`), out of
     /// the way of the box going down; the holding hand holds (`base`, joints `q`).
-    Clear { hand: usize, base: Isometry3<f64>, q: [f64; preshape_model::NQ], other: Isometry3<f64>, away: Vector3<f64>, t: f64 },
+    Clear { hand: usize, base: Isometry3<f64>, q: [f64; NQ], other: Isometry3<f64>, away: Vector3<f64>, t: f64 },
     /// The holding hand carries the box above where the configuration placed it (clear of the
     /// obstacles); the other stays clear.
-    Carry { hand: usize, base: Isometry3<f64>, q: [f64; preshape_model::NQ], other: Isometry3<f64>, t: f64 },
+    Carry { hand: usize, base: Isometry3<f64>, q: [f64; NQ], other: Isometry3<f64>, t: f64 },
     /// The holding hand lowers the box; the other stays clear.
-    Lower { hand: usize, base: Isometry3<f64>, q: [f64; preshape_model::NQ], other: Isometry3<f64>, t: f64 },
+    Lower { hand: usize, base: Isometry3<f64>, q: [f64; NQ], other: Isometry3<f64>, t: f64 },
     /// On the table, or as low as the hand can go (a hand that holds the box from below stops
     /// with its lowest link `HAND_CLEARANCE_M` above the table): the fingers open.
     Open { hand: usize, base: Isometry3<f64>, t: f64 },
@@ -172,7 +183,7 @@ pub struct Task {
 
 impl Task {
     /// Plans the task of `setup` (allocates; setup).
-    pub fn new(setup: &Setup) -> Result<Self, crate::sequencer::TaskError> {
+    pub fn new(setup: &Setup) -> Result<Self, crate::task::sequencer::TaskError> {
         let sequencer = Sequencer::new(setup, setup.sequencer_options())?;
         Ok(Self {
             sequencer,
@@ -243,7 +254,7 @@ impl Task {
         cmd: &mut Command,
     ) -> Step {
         if self.failure.is_some() {
-            hold(cmd);
+            command_hold(cmd);
             return Step::Failed;
         }
         if !self.checked_start && obs.objects.camera.box_visible == 1 {
@@ -251,7 +262,7 @@ impl Task {
             if let Err(why) = self.check_start(obs) {
                 self.failure = Some(why.clone());
                 self.event(why);
-                hold(cmd);
+                command_hold(cmd);
                 return Step::Failed;
             }
         }
@@ -261,7 +272,7 @@ impl Task {
                 Err(why) => {
                     self.failure = Some(why.clone());
                     self.event(why);
-                    hold(cmd);
+                    command_hold(cmd);
                     return Step::Failed;
                 }
             }
@@ -273,20 +284,7 @@ impl Task {
             let step = self.step();
             self.detect(Violation::BridgeRestarted { last_seq, new_seq }, step);
         }
-        if self.holding.is_none() && self.failure.is_none() && self.sequencer.step() == Step::Grasp {
-            let reaching =
-                self.sequencer.motion_status(RIGHT).is_some_and(|m| matches!(m.phase, Phase::Approach | Phase::Preshape | Phase::Escape));
-            if let Some(pose) = preshape_model::wire::iso_from_pose(&obs.objects.box_pose)
-                && reaching
-                && obs.objects.camera.box_visible == 1
-            {
-                let moved_m = (pose.translation.vector - self.planned_box.translation.vector).norm();
-                let turned_rad = pose.rotation.angle_to(&self.planned_box.rotation);
-                if moved_m > MOVED_M || turned_rad > MOVED_RAD {
-                    self.detect(Violation::BoxMoved { moved_m, turned_rad }, Step::Grasp);
-                }
-            }
-        }
+        self.check_box_where_planned(obs);
         if self.holding.is_none() && self.failure.is_none() {
             let before = self.sequencer.step();
             let step = self.sequencer.tick(obs, fixed, dt, cmd);
@@ -296,26 +294,51 @@ impl Task {
             let why = self.sequencer.failure().unwrap_or("the box left the hand").to_owned();
             self.detect(Violation::BoxDropped { why }, before);
         }
-        hold(cmd);
+        command_hold(cmd);
+        self.hold_then_recover(obs, dt);
+        self.step()
+    }
+
+    /// Until the first grasp closes: a box moved or turned from where the grasp was planned is a
+    /// violation.
+    fn check_box_where_planned(&mut self, obs: &Observed<'_>) {
+        if self.holding.is_some() || self.failure.is_some() || self.sequencer.step() != Step::Grasp {
+            return;
+        }
+        let reaching =
+            self.sequencer.motion_status(RIGHT).is_some_and(|m| matches!(m.phase, Phase::Approach | Phase::Preshape | Phase::Escape));
+        if let Some(pose) = seen_box(obs.objects)
+            && reaching
+        {
+            let moved_m = (pose.translation.vector - self.planned_box.translation.vector).norm();
+            let turned_rad = pose.rotation.angle_to(&self.planned_box.rotation);
+            if moved_m > MOVED_M || turned_rad > MOVED_RAD {
+                self.detect(Violation::BoxMoved { moved_m, turned_rad }, Step::Grasp);
+            }
+        }
+    }
+
+    /// While a violation holds both hands: once the hold lasted `recovery_hold_s`, a dropped box
+    /// is backed off from (then the hands go home), anything else starts the task over.
+    fn hold_then_recover(&mut self, obs: &Observed<'_>, dt: f64) {
         let hold_s = self.sequencer_hold_s();
-        let Some(h) = &mut self.holding else { return self.step() };
+        let Some(h) = &mut self.holding else { return };
         h.held_s += dt;
         if h.held_s < hold_s {
-            return self.step();
+            return;
         }
         let violation = h.violation.clone();
         if matches!(violation, Violation::BoxDropped { .. }) {
             // The hand that let it fall is still about where the box was: both hands open and
             // back off 10 cm, up and away from the box, before the new grasp comes for it.
-            let bases = [0, 1].map(|k| preshape_model::wire::iso_from_pose(&obs.bases.poses[k]).unwrap_or_else(Isometry3::identity));
+            let bases = [0, 1].map(|k| measured_base(obs, k).unwrap_or_else(Isometry3::identity));
             self.paused = Some(h.step);
             self.holding = None;
             self.put_down = Some(PutDown::Withdraw { bases, violation, t: 0.0 });
-            return self.step();
+            return;
         }
         self.holding = None;
         self.restart(obs, violation);
-        self.step()
     }
 
     /// Starts the task over from what is observed after `violation` (or fails, saying why).
@@ -340,7 +363,7 @@ impl Task {
     /// plans again for where the camera sees it; one that stands anywhere but on the table (in a
     /// hand) cannot be started from.
     fn check_start(&mut self, obs: &Observed<'_>) -> Result<(), String> {
-        let Some(pose) = preshape_model::wire::iso_from_pose(&obs.objects.box_pose) else { return Ok(()) };
+        let Some(pose) = seen_box(obs.objects) else { return Ok(()) };
         let planned = self.setup.config.scene.box_pose();
         let moved_m = (pose.translation.vector - planned.translation.vector).norm();
         let turned = pose.rotation.angle_to(&planned.rotation);
@@ -368,7 +391,7 @@ impl Task {
 
     /// How far the box's lowest corner stands above the table top, m.
     fn box_above_table(&self, obs: &Observed<'_>) -> f64 {
-        let Some(pose) = preshape_model::wire::iso_from_pose(&obs.objects.box_pose) else { return 0.0 };
+        let Some(pose) = seen_box(obs.objects) else { return 0.0 };
         let size = Vector3::from(obs.objects.box_size_m);
         preshape_model::geometry::lowest_z(&pose, &(size * 0.5)) - self.table_top_z()
     }
@@ -379,8 +402,9 @@ impl Task {
 
     /// One tick of putting the box down: the other hand opens and backs off 10 cm, then the hand
     /// that holds the box (as the sequencer's estimate senses it) carries it above where the
-    /// configuration placed it (a place clear of the obstacles) and lowers it onto the table, opens its fingers and rises 10 cm; then the task is planned for where the box
-    /// lies.
+    /// configuration placed it (a place clear of the obstacles) and lowers it onto the table,
+    /// opens its fingers and rises 10 cm; then the task is planned for where the box lies. Each
+    /// phase is a method below; each returns the next phase (`None` when done).
     fn put_down(
         &mut self,
         phase: PutDown,
@@ -389,103 +413,24 @@ impl Task {
         dt: f64,
         cmd: &mut Command,
     ) -> Result<Option<PutDown>, String> {
-        let measured = |h: usize| preshape_model::wire::iso_from_pose(&obs.bases.poses[h]);
-        let drive = |h: usize, base: &Isometry3<f64>, q: &[f64; preshape_model::NQ], cmd: &mut Command| {
-            let hc = &mut cmd.hands[h];
-            hc.mode = CommandMode::Position as u32;
-            hc.base_target = preshape_model::wire::pose_from_iso(base);
-            hc.joint_position_rad = *q;
-            hc.max_torque_nm = 0.0;
-        };
-        Ok(Some(match phase {
-            PutDown::Withdraw { mut bases, violation, t } => {
-                let box_at = preshape_model::wire::iso_from_pose(&obs.objects.box_pose).map(|b| b.translation.vector);
-                for (k, base) in bases.iter_mut().enumerate() {
-                    let mut away = box_at.map_or_else(Vector3::zeros, |b| base.translation.vector - b);
-                    away.z = 0.0;
-                    let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::zeros) + Vector3::z();
-                    base.translation.vector += away.normalize() * (PUT_DOWN_SPEED_M_S * dt);
-                    drive(k, base, &self.setup.hands[k].open(), cmd);
-                }
-                if t > 0.1 / PUT_DOWN_SPEED_M_S {
-                    hold(cmd);
-                    return Ok(Some(PutDown::Home { bases, stage: [0; 2], violation: Some(violation), t: 0.0 }));
-                }
-                PutDown::Withdraw { bases, violation, t: t + dt }
-            }
-            PutDown::Choosing => {
-                // One sequencer tick senses who holds the box; its commands are not sent.
-                self.sequencer.tick(obs, fixed, dt, cmd);
-                let est = self.sequencer.estimate();
-                let near = |h: usize| est.hands[h].to_box_m.iter().copied().fold(f64::INFINITY, f64::min);
-                // Holding: the thumb against the box and the other fingers or the palm too (the
-                // estimate's `holds` takes a settle time this first tick has not had).
-                let grips = |h: usize| {
-                    let d = &est.hands[h].to_box_m;
-                    est.hands[h].holds || (d[1] < GRIP_M && d[0].min(d[2]) < GRIP_M)
-                };
-                let hand = match (grips(0), grips(1)) {
-                    (_, true) => 1,
-                    (true, false) => 0,
-                    _ if near(1) < near(0) => 1,
-                    _ => 0,
-                };
-                let base = measured(hand).ok_or("the holding hand's base pose is not a pose")?;
-                let other = measured(1 - hand).ok_or("the other hand's base pose is not a pose")?;
-                // The other hand opens and backs off 10 cm from the box, out of the way down.
-                let away = level_away(&other.translation.vector, &box_at_or(obs, &base.translation.vector));
-                hold(cmd);
-                PutDown::Clear { hand, base, q: obs.joints.hands[hand].position_rad, other, away, t: 0.0 }
-            }
-            PutDown::Clear { hand, base, q, mut other, away, t } => {
-                hold(cmd);
-                drive(hand, &base, &q, cmd);
-                other.translation.vector += away * (PUT_DOWN_SPEED_M_S * dt);
-                drive(1 - hand, &other, &self.setup.hands[1 - hand].open(), cmd);
+        let next = match phase {
+            PutDown::Withdraw { bases, violation, t } => self.withdraw_from_drop(bases, violation, t, obs, dt, cmd),
+            PutDown::Choosing => self.choose_holding_hand(obs, fixed, dt, cmd)?,
+            PutDown::Clear { hand, base, q, other, away, t } => {
+                command_hold(cmd);
+                command_position(&mut cmd.hands[hand], &base, &q, 0.0);
+                let other = self.open_hand_at(1 - hand, other.translation.vector + away * (PUT_DOWN_SPEED_M_S * dt), &other, cmd);
                 if t > 0.1 / PUT_DOWN_SPEED_M_S {
                     PutDown::Carry { hand, base, q, other, t: 0.0 }
                 } else {
                     PutDown::Clear { hand, base, q, other, away, t: t + dt }
                 }
             }
-            PutDown::Carry { hand, mut base, q, other, t } => {
-                hold(cmd);
-                drive(1 - hand, &other, &self.setup.hands[1 - hand].open(), cmd);
-                // Above where the configuration placed the box (clear of the scene's obstacles
-                // by the configuration's own check), at the height it has.
-                let [x, y] = self.setup.config.scene.box_.position_xy_m;
-                let at = box_at_or(obs, &base.translation.vector);
-                let mut to = Vector3::new(x - at.x, y - at.y, 0.0);
-                if to.norm() <= 0.005 || t > PUT_DOWN_S {
-                    PutDown::Lower { hand, base, q, other, t: 0.0 }
-                } else {
-                    to *= (PUT_DOWN_SPEED_M_S * dt / to.norm()).min(1.0);
-                    base.translation.vector += to;
-                    drive(hand, &base, &q, cmd);
-                    PutDown::Carry { hand, base, q, other, t: t + dt }
-                }
-            }
-            PutDown::Lower { hand, mut base, q, other, t } => {
-                hold(cmd);
-                drive(1 - hand, &other, &self.setup.hands[1 - hand].open(), cmd);
-                self.sequencer.sense(obs, fixed);
-                let hand_above = self.sequencer.hand_shapes()[hand].lowest_z() - self.table_top_z();
-                if self.box_above_table(obs) <= PUT_DOWN_M || hand_above <= HAND_CLEARANCE_M {
-                    PutDown::Open { hand, base, t: 0.0 }
-                } else if t > PUT_DOWN_S {
-                    return Err(format!(
-                        "putting the box down: the hand stopped with the box {:.0} mm above the table (the hand or the box on an obstacle?)",
-                        self.box_above_table(obs) * 1e3
-                    ));
-                } else {
-                    base.translation.vector.z -= PUT_DOWN_SPEED_M_S * dt;
-                    drive(hand, &base, &q, cmd);
-                    PutDown::Lower { hand, base, q, other, t: t + dt }
-                }
-            }
+            PutDown::Carry { hand, base, q, other, t } => self.carry(hand, base, q, other, t, obs, dt, cmd),
+            PutDown::Lower { hand, base, q, other, t } => self.lower(hand, base, q, other, t, obs, fixed, dt, cmd)?,
             PutDown::Open { hand, base, t } => {
-                hold(cmd);
-                drive(hand, &base, &self.setup.hands[hand].open(), cmd);
+                command_hold(cmd);
+                self.open_hand_at(hand, base.translation.vector, &base, cmd);
                 if t <= 1.0 {
                     PutDown::Open { hand, base, t: t + dt }
                 } else if self.box_above_table(obs) <= PUT_DOWN_M {
@@ -495,72 +440,199 @@ impl Task {
                     PutDown::Slide { hand, base, away, t: 0.0 }
                 }
             }
-            PutDown::Slide { hand, mut base, away, t } => {
-                hold(cmd);
+            PutDown::Slide { hand, base, away, t } => {
+                command_hold(cmd);
                 let est = self.sequencer.sense(obs, fixed);
                 let clear = est.hands[hand].to_box_m.iter().all(|&d| d > SLIDE_CLEAR_M);
                 if clear || self.box_above_table(obs) <= PUT_DOWN_M || t > SLIDE_M / PUT_DOWN_SPEED_M_S {
                     PutDown::Rise { hand, base, t: 0.0 }
                 } else {
-                    base.translation.vector += away * (PUT_DOWN_SPEED_M_S * dt);
-                    drive(hand, &base, &self.setup.hands[hand].open(), cmd);
+                    let base = self.open_hand_at(hand, base.translation.vector + away * (PUT_DOWN_SPEED_M_S * dt), &base, cmd);
                     PutDown::Slide { hand, base, away, t: t + dt }
                 }
             }
-            PutDown::Rise { hand, mut base, t } => {
-                hold(cmd);
+            PutDown::Rise { hand, base, t } => {
+                command_hold(cmd);
                 if t > 0.1 / PUT_DOWN_SPEED_M_S {
-                    let mut bases = [0, 1].map(|k| measured(k).unwrap_or(base));
+                    let mut bases = [0, 1].map(|k| measured_base(obs, k).unwrap_or(base));
                     bases[hand] = base;
                     return Ok(Some(PutDown::Home { bases, stage: [0; 2], violation: None, t: 0.0 }));
                 }
-                base.translation.vector.z += PUT_DOWN_SPEED_M_S * dt;
-                drive(hand, &base, &self.setup.hands[hand].open(), cmd);
+                let base = self.open_hand_at(hand, base.translation.vector + Vector3::z() * (PUT_DOWN_SPEED_M_S * dt), &base, cmd);
                 PutDown::Rise { hand, base, t: t + dt }
             }
-            PutDown::Home { mut bases, mut stage, violation, t } => {
-                let homes = [self.setup.config.hands.right.base_pose.to_isometry(), self.setup.config.hands.left.base_pose.to_isometry()];
-                let high = homes.iter().chain(&bases).map(|b| b.translation.z).fold(f64::NEG_INFINITY, f64::max);
-                for k in 0..2 {
-                    let mut goal = homes[k];
-                    match stage[k] {
-                        0 => {
-                            goal = Isometry3::from_parts(
-                                Translation3::new(bases[k].translation.x, bases[k].translation.y, high),
-                                bases[k].rotation,
-                            )
-                        }
-                        1 => goal.translation.z = high,
-                        _ => {}
-                    }
-                    let (next, _) = preshape_model::motion::step_pose_toward(&bases[k], &goal, HOME_SPEED_M_S * dt, HOME_SPEED_RAD_S * dt);
-                    bases[k] = next;
-                    let there = (next.translation.vector - goal.translation.vector).norm() <= HOME_NEAR_M
-                        && next.rotation.angle_to(&goal.rotation) <= HOME_NEAR_RAD;
-                    if there && stage[k] < 2 {
-                        stage[k] += 1;
-                    }
-                    drive(k, &bases[k], &self.setup.hands[k].open(), cmd);
+            PutDown::Home { bases, stage, violation, t } => return self.go_home(bases, stage, violation, t, obs, dt, cmd),
+        };
+        Ok(Some(next))
+    }
+
+    /// Hand `h`, open, commanded to `base` moved to `at`; the pose commanded.
+    fn open_hand_at(&self, h: usize, at: Vector3<f64>, base: &Isometry3<f64>, cmd: &mut Command) -> Isometry3<f64> {
+        let mut base = *base;
+        base.translation.vector = at;
+        command_position(&mut cmd.hands[h], &base, &self.setup.hands[h].open(), 0.0);
+        base
+    }
+
+    /// After a drop: both hands open and back off, up and away from the box, for 10 cm; then home.
+    fn withdraw_from_drop(
+        &mut self,
+        mut bases: [Isometry3<f64>; 2],
+        violation: Violation,
+        t: f64,
+        obs: &Observed<'_>,
+        dt: f64,
+        cmd: &mut Command,
+    ) -> PutDown {
+        let box_at = seen_box(obs.objects).map(|b| b.translation.vector);
+        for (k, base) in bases.iter_mut().enumerate() {
+            let mut away = box_at.map_or_else(Vector3::zeros, |b| base.translation.vector - b);
+            away.z = 0.0;
+            let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::zeros) + Vector3::z();
+            *base = self.open_hand_at(k, base.translation.vector + away.normalize() * (PUT_DOWN_SPEED_M_S * dt), base, cmd);
+        }
+        if t > 0.1 / PUT_DOWN_SPEED_M_S {
+            command_hold(cmd);
+            return PutDown::Home { bases, stage: [0; 2], violation: Some(violation), t: 0.0 };
+        }
+        PutDown::Withdraw { bases, violation, t: t + dt }
+    }
+
+    /// One sequencer tick senses who holds the box (its commands are not sent); the other hand
+    /// then opens and backs off 10 cm from the box, out of the way down.
+    fn choose_holding_hand(&mut self, obs: &Observed<'_>, fixed: &[Obstacle], dt: f64, cmd: &mut Command) -> Result<PutDown, String> {
+        self.sequencer.tick(obs, fixed, dt, cmd);
+        let est = self.sequencer.estimate();
+        let near = |h: usize| est.hands[h].to_box_m.iter().copied().fold(f64::INFINITY, f64::min);
+        // Holding: the thumb against the box and the other fingers or the palm too (the
+        // estimate's `holds` takes a settle time this first tick has not had).
+        let grips = |h: usize| {
+            let d = &est.hands[h].to_box_m;
+            est.hands[h].holds || (d[1] < GRIP_M && d[0].min(d[2]) < GRIP_M)
+        };
+        let hand = match (grips(0), grips(1)) {
+            (_, true) => 1,
+            (true, false) => 0,
+            _ if near(1) < near(0) => 1,
+            _ => 0,
+        };
+        let base = measured_base(obs, hand).ok_or("the holding hand's base pose is not a pose")?;
+        let other = measured_base(obs, 1 - hand).ok_or("the other hand's base pose is not a pose")?;
+        let away = level_away(&other.translation.vector, &box_at_or(obs, &base.translation.vector));
+        command_hold(cmd);
+        Ok(PutDown::Clear { hand, base, q: obs.joints.hands[hand].position_rad, other, away, t: 0.0 })
+    }
+
+    /// The holding hand carries the box above where the configuration placed it (clear of the
+    /// scene's obstacles by the configuration's own check), at the height it has.
+    #[allow(clippy::too_many_arguments)]
+    fn carry(
+        &mut self,
+        hand: usize,
+        mut base: Isometry3<f64>,
+        q: [f64; NQ],
+        other: Isometry3<f64>,
+        t: f64,
+        obs: &Observed<'_>,
+        dt: f64,
+        cmd: &mut Command,
+    ) -> PutDown {
+        command_hold(cmd);
+        self.open_hand_at(1 - hand, other.translation.vector, &other, cmd);
+        let [x, y] = self.setup.config.scene.box_.position_xy_m;
+        let at = box_at_or(obs, &base.translation.vector);
+        let mut to = Vector3::new(x - at.x, y - at.y, 0.0);
+        if to.norm() <= 0.005 || t > PUT_DOWN_S {
+            return PutDown::Lower { hand, base, q, other, t: 0.0 };
+        }
+        to *= (PUT_DOWN_SPEED_M_S * dt / to.norm()).min(1.0);
+        base.translation.vector += to;
+        command_position(&mut cmd.hands[hand], &base, &q, 0.0);
+        PutDown::Carry { hand, base, q, other, t: t + dt }
+    }
+
+    /// The holding hand lowers the box until it is on the table or the hand is just above it.
+    #[allow(clippy::too_many_arguments)]
+    fn lower(
+        &mut self,
+        hand: usize,
+        mut base: Isometry3<f64>,
+        q: [f64; NQ],
+        other: Isometry3<f64>,
+        t: f64,
+        obs: &Observed<'_>,
+        fixed: &[Obstacle],
+        dt: f64,
+        cmd: &mut Command,
+    ) -> Result<PutDown, String> {
+        command_hold(cmd);
+        self.open_hand_at(1 - hand, other.translation.vector, &other, cmd);
+        self.sequencer.sense(obs, fixed);
+        let hand_above = self.sequencer.hand_shapes()[hand].lowest_z() - self.table_top_z();
+        if self.box_above_table(obs) <= PUT_DOWN_M || hand_above <= HAND_CLEARANCE_M {
+            return Ok(PutDown::Open { hand, base, t: 0.0 });
+        }
+        if t > PUT_DOWN_S {
+            return Err(format!(
+                "putting the box down: the hand stopped with the box {:.0} mm above the table (the hand or the box on an obstacle?)",
+                self.box_above_table(obs) * 1e3
+            ));
+        }
+        base.translation.vector.z -= PUT_DOWN_SPEED_M_S * dt;
+        command_position(&mut cmd.hands[hand], &base, &q, 0.0);
+        Ok(PutDown::Lower { hand, base, q, other, t: t + dt })
+    }
+
+    /// Both hands, open, back to where the configuration starts them (up to the higher of the
+    /// two heights, over, down); then the task starts over.
+    #[allow(clippy::too_many_arguments)]
+    fn go_home(
+        &mut self,
+        mut bases: [Isometry3<f64>; 2],
+        mut stage: [u8; 2],
+        violation: Option<Violation>,
+        t: f64,
+        obs: &Observed<'_>,
+        dt: f64,
+        cmd: &mut Command,
+    ) -> Result<Option<PutDown>, String> {
+        let homes = [self.setup.config.hands.right.base_pose.to_isometry(), self.setup.config.hands.left.base_pose.to_isometry()];
+        let high = homes.iter().chain(&bases).map(|b| b.translation.z).fold(f64::NEG_INFINITY, f64::max);
+        for k in 0..2 {
+            let mut goal = homes[k];
+            match stage[k] {
+                0 => {
+                    goal = Isometry3::from_parts(Translation3::new(bases[k].translation.x, bases[k].translation.y, high), bases[k].rotation)
                 }
-                let home = (0..2).all(|k| {
-                    stage[k] == 2
-                        && measured(k).is_some_and(|m| (m.translation.vector - homes[k].translation.vector).norm() <= 2.0 * HOME_NEAR_M)
-                });
-                if !home && t <= HOME_S {
-                    return Ok(Some(PutDown::Home { bases, stage, violation, t: t + dt }));
-                }
-                hold(cmd);
-                match violation {
-                    Some(v) => self.restart(obs, v),
-                    None => {
-                        self.start_over(obs).map_err(|why| format!("after putting the box down: {why}"))?;
-                        self.restarts += 1;
-                        self.event(format!("the box is down: the task starts over from step 1 (restart {})", self.restarts));
-                    }
-                }
-                return Ok(None);
+                1 => goal.translation.z = high,
+                _ => {}
             }
-        }))
+            let (next, _) = preshape_model::motion::step_pose_toward(&bases[k], &goal, HOME_SPEED_M_S * dt, HOME_SPEED_RAD_S * dt);
+            bases[k] = next;
+            let there = (next.translation.vector - goal.translation.vector).norm() <= HOME_NEAR_M
+                && next.rotation.angle_to(&goal.rotation) <= HOME_NEAR_RAD;
+            if there && stage[k] < 2 {
+                stage[k] += 1;
+            }
+            self.open_hand_at(k, next.translation.vector, &next, cmd);
+        }
+        let home = (0..2).all(|k| {
+            stage[k] == 2
+                && measured_base(obs, k).is_some_and(|m| (m.translation.vector - homes[k].translation.vector).norm() <= 2.0 * HOME_NEAR_M)
+        });
+        if !home && t <= HOME_S {
+            return Ok(Some(PutDown::Home { bases, stage, violation, t: t + dt }));
+        }
+        command_hold(cmd);
+        match violation {
+            Some(v) => self.restart(obs, v),
+            None => {
+                self.start_over(obs).map_err(|why| format!("after putting the box down: {why}"))?;
+                self.restarts += 1;
+                self.event(format!("the box is down: the task starts over from step 1 (restart {})", self.restarts));
+            }
+        }
+        Ok(None)
     }
 
     fn sequencer_hold_s(&self) -> f64 {
@@ -583,10 +655,7 @@ impl Task {
 
     /// Plans the task again for the box where the camera sees it.
     fn start_over(&mut self, obs: &Observed<'_>) -> Result<(), String> {
-        if obs.objects.camera.box_visible != 1 {
-            return Err("the camera does not see the box".to_owned());
-        }
-        let pose = preshape_model::wire::iso_from_pose(&obs.objects.box_pose).ok_or("the camera's box pose is not a pose")?;
+        let pose = seen_box(obs.objects).ok_or("the camera does not see the box")?;
         let mut setup = self.setup.clone();
         let found = self.sequencer.found_face();
         let b = &mut setup.config.scene.box_;
@@ -610,9 +679,9 @@ impl Task {
     }
 }
 
-/// Where the camera sees the box, or `fallback` when its pose is not a pose.
+/// Where the camera sees the box, or `fallback` when it does not.
 fn box_at_or(obs: &Observed<'_>, fallback: &Vector3<f64>) -> Vector3<f64> {
-    preshape_model::wire::iso_from_pose(&obs.objects.box_pose).map_or(*fallback, |b| b.translation.vector)
+    seen_box(obs.objects).map_or(*fallback, |b| b.translation.vector)
 }
 
 /// The level unit direction from `from_box` toward `to`; +x when `to` is straight above or below.
@@ -622,11 +691,9 @@ fn level_away(to: &Vector3<f64>, from_box: &Vector3<f64>) -> Vector3<f64> {
     away.try_normalize(1e-9).unwrap_or_else(Vector3::x)
 }
 
-/// Both hands hold where they are.
-fn hold(cmd: &mut Command) {
-    for hc in &mut cmd.hands {
-        hc.mode = CommandMode::Hold as u32;
-    }
+/// Hand `h`'s base as the bridge reports it (`None` when it is not a pose).
+fn measured_base(obs: &Observed<'_>, h: usize) -> Option<Isometry3<f64>> {
+    preshape_model::wire::iso_from_pose(&obs.bases.poses[h])
 }
 
 /// The face a box at `pose` rests on (the one whose outward normal points most nearly down), its

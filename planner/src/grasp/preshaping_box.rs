@@ -19,7 +19,7 @@
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
-use crate::area::{BoxShape, Component, Face};
+use crate::grasp::area::{BoxShape, Component, Face};
 
 /// Options of the construction.
 #[derive(Debug, Clone, Copy, PartialEq)]

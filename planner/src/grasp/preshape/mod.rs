@@ -30,7 +30,7 @@ use preshape_model::{Finger, Frames, HandModel, NQ, NX, displace_base};
 use serde::Serialize;
 
 use self::qp::{Linearized, QpEnd, RowKey, SolvedBy};
-use crate::preshaping_box::PreshapingBox;
+use crate::grasp::preshaping_box::PreshapingBox;
 
 mod qp;
 
@@ -586,8 +586,8 @@ mod tests {
 #[cfg(test)]
 mod clearance {
     use super::*;
-    use crate::area::{BoxShape, Component};
-    use crate::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
+    use crate::grasp::area::{BoxShape, Component};
+    use crate::grasp::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
 
     /// Nearest distance of any link of the preshape to the box, m.
     fn nearest(g: &HandGeometry, pre: &Preshape, size: &Vector3<f64>, pose: &Isometry3<f64>) -> f64 {
@@ -637,8 +637,8 @@ mod clearance {
 #[cfg(test)]
 mod convergence {
     use super::*;
-    use crate::area::{BoxShape, Component, Face};
-    use crate::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
+    use crate::grasp::area::{BoxShape, Component, Face};
+    use crate::grasp::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
 
     #[test]
     fn iterations_converge_to_the_solution_near_the_nominal_preshape() {

@@ -8,7 +8,9 @@
 //! # Real-time
 //! [`PlannerLoop::poll`] does not allocate, lock or log; the test suite proves it with a counting
 //! allocator (reach and grasp modes). In task mode the one tick that replans after the camera
-//! search allocates (see [`crate::sequencer`]).
+//! search allocates (see [`crate::task::sequencer`]).
+
+pub mod worker;
 
 use core::time::Duration;
 
@@ -21,14 +23,14 @@ use preshape_interfaces::{
 };
 use preshape_model::HandModel;
 use preshape_model::geometry::HandShapes;
-use preshape_model::wire::iso_from_pose;
+use preshape_model::wire::{command_hold, iso_from_pose, seen_box};
 use preshape_runtime::clock::{WakeMode, monotonic_ns};
 
-use crate::distance::{GroupDistances, Obstacle};
-use crate::grasp_motion::{GraspGoal, GraspMotion, Phase};
-use crate::reach::Reach;
-use crate::recovery::Task;
-use crate::sequencer::{Observed, Sequencer, Step};
+use crate::motion::distance::{GroupDistances, Obstacle};
+use crate::motion::grasp_motion::{GraspGoal, GraspMotion, Phase};
+use crate::motion::reach::Reach;
+use crate::task::recovery::Task;
+use crate::task::sequencer::{Observed, Sequencer, Step};
 
 /// What the control loop does (`[planner] mode`), with what only that mode needs.
 // The sequencer's variant is the large one; there is only one mode, in the loop.
@@ -49,7 +51,7 @@ enum Mode {
 /// What a mode's tick reports for the command and the status.
 #[derive(Debug, Clone, Copy, Default)]
 struct TickReport {
-    progress: crate::reach::ReachProgress,
+    progress: crate::motion::reach::ReachProgress,
     stage: Option<MotionStage>,
     /// Status flags the mode raises.
     flags: u32,
@@ -92,9 +94,7 @@ impl WorldModel {
     /// From the measured state: the box where the camera last saw it (where the configuration
     /// places it until then), both hands' links.
     fn update(&mut self, joints: &JointStates, bases: &HandBasePoses, objects: &ObjectPoses) {
-        if objects.camera.box_visible == 1
-            && let Some(bp) = iso_from_pose(&objects.box_pose)
-        {
+        if let Some(bp) = seen_box(objects) {
             self.obstacles[0] = Obstacle::new(&Vector3::from(objects.box_size_m), &bp);
         }
         for h in 0..HANDS {
@@ -118,10 +118,14 @@ impl GraspMode {
     fn plan(setup: &Setup) -> Result<Option<Self>, PlannerError> {
         let c = &setup.config;
         let procedure =
-            crate::priority::Procedure::load(setup.procedure_file()).map_err(|e| PlannerError::Plan { reason: e.to_string() })?;
-        let plan = crate::plan::plan(&procedure, &crate::plan::Scene::from_setup(setup), &crate::plan::GraspPlanner::new(setup));
+            crate::grasp::priority::Procedure::load(setup.procedure_file()).map_err(|e| PlannerError::Plan { reason: e.to_string() })?;
+        let plan = crate::grasp::plan::plan(
+            &procedure,
+            &crate::grasp::plan::Scene::from_setup(setup),
+            &crate::grasp::plan::GraspPlanner::new(setup),
+        );
         tracing::info!(status = ?plan.status, ms = plan.total_ms, "grasp plan");
-        let first = plan.grasps.iter().zip(&plan.preshapes).find(|(g, c)| g.actor == crate::priority::Actor::Right && c.is_some());
+        let first = plan.grasps.iter().zip(&plan.preshapes).find(|(g, c)| g.actor == crate::grasp::priority::Actor::Right && c.is_some());
         let Some((_, Some((pb, pre)))) = first else { return Ok(None) };
         let back_off = c.planner.motion.approach_back_off_m;
         let goal = GraspGoal::new(pre.base, pre.q, &(c.scene.box_pose() * pb.in_object), back_off).with_fingers(&pre.fingers);
@@ -160,9 +164,8 @@ impl GraspMode {
             self.motion.reset(b, js.position_rad);
             self.started = true;
         }
-        if let Some(bp) = iso_from_pose(&objects.box_pose)
+        if let Some(bp) = seen_box(objects)
             && objects.header.seq != 0
-            && objects.camera.box_visible == 1
         {
             let delta = bp * self.box_pose.inverse();
             self.motion.follow(&delta);
@@ -361,7 +364,7 @@ impl PlannerLoop {
                 frames,
                 shapes,
                 obstacles: std::iter::once(Obstacle::new(&box_size, &setup.config.scene.box_pose()))
-                    .chain(crate::distance::fixed_obstacles(c))
+                    .chain(crate::motion::distance::fixed_obstacles(c))
                     .collect(),
                 field_obstacles: Vec::with_capacity(2 + c.scene.obstacles.len() + setup.hands[1].collision_links().len()),
             },
@@ -474,9 +477,7 @@ impl PlannerLoop {
         }
         self.held_for_exit = true;
         self.stats.bridge_alive = false;
-        for hc in &mut self.cmd.hands {
-            hc.mode = preshape_interfaces::CommandMode::Hold as u32;
-        }
+        command_hold(&mut self.cmd);
         self.cmd.header = Header::new(0, now);
         self.command_pub.send(&self.cmd)?;
         self.command_ready.notify()?;
@@ -514,9 +515,7 @@ impl PlannerLoop {
                 TickReport { progress, stage: Some(stage), flags: 0 }
             }
             Mode::Hold { .. } => {
-                for hc in &mut self.cmd.hands {
-                    hc.mode = preshape_interfaces::CommandMode::Hold as u32;
-                }
+                command_hold(&mut self.cmd);
                 TickReport { stage: Some(MotionStage::Idle), flags: status_flags::INFEASIBLE, ..TickReport::default() }
             }
             Mode::Grasp(g) => g.tick(&mut self.world, &self.joints, &self.bases, &self.objects, dt, &mut self.cmd),
@@ -532,7 +531,7 @@ impl PlannerLoop {
                 let hand = if step == Step::Regrasp { 1 } else { 0 };
                 let stage =
                     if step == Step::Done || failed { MotionStage::Done } else { stage_of(sequencer.motion_status(hand).map(|m| m.phase)) };
-                let mut progress = crate::reach::ReachProgress { reached: step == Step::Done, ..Default::default() };
+                let mut progress = crate::motion::reach::ReachProgress { reached: step == Step::Done, ..Default::default() };
                 for h in 0..HANDS {
                     if let Some(m) = sequencer.motion_status(h) {
                         progress.base_error_m[h] = m.field.base_error_m;
@@ -556,19 +555,7 @@ impl PlannerLoop {
         }
         let restarted = self.world_restarted();
         let mut report = self.run_mode(restarted);
-        // A hand its driver lost (present before, `valid = 0` now): both hands hold from here on,
-        // whatever the mode wanted; the status says which hand.
-        for h in 0..HANDS {
-            let valid = self.joints.hands[h].valid == 1;
-            self.stats.lost[h] |= self.present[h] && !valid && self.joints.header.seq != 0;
-            self.present[h] |= valid;
-        }
-        if self.stats.lost.iter().any(|&l| l) {
-            for hc in &mut self.cmd.hands {
-                hc.mode = preshape_interfaces::CommandMode::Hold as u32;
-            }
-            report.flags |= status_flags::HAND_LOST;
-        }
+        self.hold_lost_hands(&mut report);
         let progress = report.progress;
         let stage = report.stage.unwrap_or(if progress.reached { MotionStage::Done } else { MotionStage::Approach });
         let task_step = if let Mode::Task { step, .. } = &self.mode { *step } else { 0 };
@@ -582,6 +569,30 @@ impl PlannerLoop {
         self.command_ready.notify()?;
 
         let end = monotonic_ns();
+        let compute = self.count_tick(start_ns, end, progress.reached);
+        if self.stats.ticks.is_multiple_of(self.heartbeat_every) {
+            self.exchange_heartbeats(end)?;
+        }
+        self.publish_status(end, compute, &report)
+    }
+
+    /// A hand its driver lost (present before, `valid = 0` now): both hands hold from here on,
+    /// whatever the mode wanted; the status says which hand.
+    fn hold_lost_hands(&mut self, report: &mut TickReport) {
+        for h in 0..HANDS {
+            let valid = self.joints.hands[h].valid == 1;
+            self.stats.lost[h] |= self.present[h] && !valid && self.joints.header.seq != 0;
+            self.present[h] |= valid;
+        }
+        if self.stats.lost.iter().any(|&l| l) {
+            command_hold(&mut self.cmd);
+            report.flags |= status_flags::HAND_LOST;
+        }
+    }
+
+    /// The tick's counters: its compute time (returned, ns), overruns, missed states, whether the
+    /// mode is done.
+    fn count_tick(&mut self, start_ns: u64, end: u64, reached: bool) -> u64 {
         self.last_tick_ns = end;
         self.held_for_exit = false;
         let compute = end.saturating_sub(start_ns);
@@ -592,31 +603,37 @@ impl PlannerLoop {
             self.stats.overruns += 1;
         }
         self.stats.missed_states = self.joints_sub.missed();
-        self.stats.reached = progress.reached
+        self.stats.reached = reached
             && match self.mode {
                 Mode::Reach => self.reach.has_targets(),
                 Mode::Grasp(_) | Mode::Task { .. } => true,
                 Mode::Hold { .. } => false,
             };
+        compute
+    }
 
-        if self.stats.ticks.is_multiple_of(self.heartbeat_every) {
-            self.send_heartbeat(LifeState::Running)?;
-            if self.bridge_heartbeat.take_newest(&mut self.bridge_hb)? {
-                self.bridge_hb_ns = Some(end);
-                self.bridge_watch.watch(self.bridge_hb.pid);
-            }
-            self.stats.bridge_alive = self.bridge_hb_ns.is_some_and(|t| end - t <= self.peer_timeout_ns);
+    /// Our heartbeat out, the bridge's in (and its process watched), the bridge's liveness.
+    fn exchange_heartbeats(&mut self, end: u64) -> Result<(), PlannerError> {
+        self.send_heartbeat(LifeState::Running)?;
+        if self.bridge_heartbeat.take_newest(&mut self.bridge_hb)? {
+            self.bridge_hb_ns = Some(end);
+            self.bridge_watch.watch(self.bridge_hb.pid);
         }
+        self.stats.bridge_alive = self.bridge_hb_ns.is_some_and(|t| end - t <= self.peer_timeout_ns);
+        Ok(())
+    }
 
+    /// The tick's status: errors, counters, step and stage as the command carried them, flags.
+    fn publish_status(&mut self, end: u64, compute: u64, report: &TickReport) -> Result<(), PlannerError> {
         let s = &mut self.status;
         s.header = Header::new(0, end);
-        s.state_seq = seq;
-        s.base_error_m = progress.base_error_m;
-        s.joint_error_rad = progress.joint_error_rad;
+        s.state_seq = self.cmd.state_seq;
+        s.base_error_m = report.progress.base_error_m;
+        s.joint_error_rad = report.progress.joint_error_rad;
         s.overruns = self.stats.overruns;
         s.missed_states = self.stats.missed_states;
         s.compute_ns = compute;
-        s.task_step = task_step;
+        s.task_step = self.cmd.task_step;
         s.motion_stage = self.cmd.motion_stage;
         let mut flags = status_flags::HAVE_STATE | report.flags;
         if self.stats.reached {

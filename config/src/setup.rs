@@ -1,0 +1,148 @@
+//! Loading: the file read and parsed (errors with line and column), validated, the hand models
+//! loaded from their URDFs and narrowed to the configured limits; the command-line overrides.
+
+use std::path::{Path, PathBuf};
+
+use preshape_model::HandModel;
+
+use crate::{BackendKind, Config, ConfigError, HandConfig, Wake, tunables, validate};
+
+/// A loaded, checked configuration with its hand models.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// The configuration file it came from.
+    pub file: PathBuf,
+    pub config: Config,
+    /// Hand models in wire order (right, left), limits narrowed to the configuration's.
+    pub hands: [HandModel; 2],
+}
+
+impl Setup {
+    /// Reads, parses, validates and loads everything a process needs.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let file = path.as_ref().to_path_buf();
+        let text = std::fs::read_to_string(&file).map_err(|source| ConfigError::Read { file: file.clone(), source })?;
+        Self::from_str(&text, &file)
+    }
+
+    /// Like [`Self::load`] from text; `file` names it in errors and anchors relative paths.
+    pub fn from_str(text: &str, file: &Path) -> Result<Self, ConfigError> {
+        let config = Config::parse(text, file)?;
+        config.validate(file)?;
+        let dir = file.parent().unwrap_or(Path::new("."));
+        let load = |side: &str, h: &HandConfig| -> Result<HandModel, ConfigError> {
+            // The joints are found by the URDF's names with the prefix: both keys are in play.
+            let key = format!("hands.{side}.urdf (with hands.{side}.prefix = {:?})", h.prefix);
+            let mut model = HandModel::from_urdf_file(dir.join(&h.urdf), &h.prefix).map_err(|e| ConfigError::Model {
+                file: file.to_path_buf(),
+                key,
+                source: Box::new(e),
+            })?;
+            validate::apply_limits(&config, file, side, &mut model)?;
+            Ok(model)
+        };
+        let hands = [load("right", &config.hands.right)?, load("left", &config.hands.left)?];
+        validate::check_reach(&config, file, &hands)?;
+        Ok(Self { file: file.to_path_buf(), config, hands })
+    }
+
+    /// The task procedure's file (`planner.procedure`, relative to the configuration file).
+    pub fn procedure_file(&self) -> PathBuf {
+        self.file.parent().unwrap_or(Path::new(".")).join(&self.config.planner.procedure)
+    }
+
+    /// The sequencer's settings: `[planner.sequencer]` with the holding grasp's torque limit
+    /// `planner.grasp_torque_nm`.
+    pub fn sequencer_options(&self) -> tunables::SequencerOptions {
+        tunables::SequencerOptions { grasp_torque_nm: self.config.planner.grasp_torque_nm, ..self.config.planner.sequencer }
+    }
+
+    /// Period of the control loop, ns.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.config.r#loop.rate_hz).round() as u64
+    }
+
+    /// The settings of a backend of your own, from its table `[bridge.custom.<name>]` (an empty
+    /// table when the file has none, so `#[serde(default)]` fields take their defaults). Errors
+    /// name the file and the key path.
+    ///
+    /// ```
+    /// #[derive(serde::Deserialize)]
+    /// #[serde(deny_unknown_fields)]
+    /// struct Delayed { #[serde(default)] delay_ms: f64 }
+    /// let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).unwrap();
+    /// let d: Delayed = setup.custom_backend_settings("delayed").unwrap();
+    /// assert_eq!(d.delay_ms, 0.0);
+    /// ```
+    pub fn custom_backend_settings<T: serde::de::DeserializeOwned>(&self, name: &str) -> Result<T, ConfigError> {
+        let table = self.config.bridge.custom.get(name).cloned().unwrap_or_default();
+        toml::Value::Table(table).try_into::<T>().map_err(|e| ConfigError::Invalid {
+            file: self.file.clone(),
+            key: format!("bridge.custom.{name}"),
+            value: self
+                .config
+                .bridge
+                .custom
+                .get(name)
+                .map_or_else(|| "(none)".to_owned(), |t| format!("{{ {} }}", t.to_string().trim().replace('\n', ", "))),
+            reason: e.to_string().trim().to_owned(),
+        })
+    }
+}
+
+impl Config {
+    /// Parses TOML text (no validation); errors carry the line and column.
+    pub fn parse(text: &str, file: &Path) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e: toml::de::Error| {
+            let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
+            // The line itself, so that the message names the key (toml's says only what it
+            // expected: "invalid type: string \"x\", expected f64").
+            let shown = text.lines().nth(line.saturating_sub(1)).map(str::trim).filter(|l| line > 0 && !l.is_empty());
+            let message = match shown {
+                Some(l) => format!("{}, in `{l}`", e.message().trim()),
+                None => e.message().trim().to_owned(),
+            };
+            ConfigError::Parse { file: file.to_path_buf(), line, column, message }
+        })
+    }
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let mut end = offset.min(text.len());
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    let before = &text[..end];
+    let line = before.matches('\n').count() + 1;
+    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+    (line, column)
+}
+
+/// Command-line overrides common to both daemons.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overrides {
+    pub domain: Option<String>,
+    pub wake: Option<Wake>,
+    pub rate_hz: Option<f64>,
+    pub backend: Option<BackendKind>,
+}
+
+impl Setup {
+    /// Applies command-line overrides and validates the result again (errors name the key).
+    pub fn apply(&mut self, o: &Overrides) -> Result<(), ConfigError> {
+        let c = &mut self.config;
+        if let Some(d) = &o.domain {
+            c.transport.domain = d.clone();
+        }
+        if let Some(w) = o.wake {
+            c.r#loop.wake = w;
+        }
+        if let Some(r) = o.rate_hz {
+            c.r#loop.rate_hz = r;
+        }
+        if let Some(b) = o.backend {
+            c.bridge.backend = b;
+        }
+        c.validate(&self.file)
+    }
+}

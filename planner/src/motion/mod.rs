@@ -1,0 +1,16 @@
+//! Section IV, vector-field motion: every tick, allocation-free, tens of microseconds.
+//!
+//! - [`distance`]: per-group (palm B1, thumb B2, other fingers B3) minimum distances with ties,
+//!   with parry.
+//! - [`vector_field`]: attraction, repulsion through the Jacobian transposes, the velocity damper,
+//!   the stages (approach, preshape, grasp), the desired collision, closing along the internal
+//!   forces; stall detection.
+//! - [`grasp_motion`]: a hand's motion to a grasp through the stages, with stall escapes,
+//!   following a moving object.
+//! - [`reach`]: the plain reach (hand base and fingers to a configured target within the speed
+//!   and joint limits), the planner's default mode.
+
+pub mod distance;
+pub mod grasp_motion;
+pub mod reach;
+pub mod vector_field;

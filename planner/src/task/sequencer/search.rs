@@ -1,0 +1,101 @@
+//! Step 2: the camera search with the box in the right hand ([`crate::task::search`]), each view
+//! raised clear of what lies below, then the regrasp plan asked of the planning thread.
+
+use super::*;
+
+impl Sequencer {
+    /// Step 2: the views raised clear of what lies below (one a tick), the search, then the
+    /// regrasp plan from the planning thread; on to the regrasp once it comes.
+    pub(super) fn search(
+        &mut self,
+        mut search: CameraSearch,
+        mut views_raised: usize,
+        mut awaiting_plan: Option<f64>,
+        w: &World<'_>,
+    ) -> State {
+        let dt = w.dt;
+        // The waiting left hand backs off 15 cm from the box (horizontally), out of the way of the
+        // box the right hand lifts and turns.
+        let mut away = self.base[LEFT].translation.vector - w.box_pose.translation.vector;
+        away.z = 0.0;
+        if self.step_s <= 1.0
+            && let Some(u) = away.try_normalize(1e-9)
+        {
+            self.base[LEFT].translation.vector += u * (0.15 * dt);
+        }
+        // First, one view a tick, the views are raised clear of what lies below; the box stays
+        // where it is meanwhile (a dozen ticks).
+        let raising = views_raised < crate::task::search::VIEWS;
+        if raising {
+            self.keep_view_above(&mut search, views_raised, &w.box_size, w.fixed);
+            views_raised += 1;
+        }
+        if let Some(waited_s) = awaiting_plan {
+            // The right hand holds the box where the camera saw the area until the plan takes
+            // effect: at its budget (in state time, so a replay lands it on the same tick), or
+            // when it comes, if later.
+            let waited_s = waited_s + dt;
+            awaiting_plan = Some(waited_s);
+            let budget = self.options.plan_budget_s;
+            let answer = match (waited_s + 1e-9 >= budget, self.options.wait_for_plans) {
+                (false, _) => None,
+                (true, false) => self.worker.poll(),
+                (true, true) => Some(self.worker.wait(std::time::Duration::from_secs(30))),
+            };
+            if answer.is_some() && waited_s > budget + dt {
+                self.late_plans += 1;
+            }
+            match answer {
+                Some(Ok(goal)) => return self.regrasp_planned(goal, w),
+                Some(Err(why)) => return self.fail(Step::Search, why),
+                None => {}
+            }
+        } else if !raising {
+            match search.tick(&w.obs.objects.camera, dt) {
+                SearchPhase::Found(f) => {
+                    self.base[RIGHT] = search.base;
+                    self.found = Some(Face::from_index(f as u8));
+                    self.worker.request(RegraspRequest { face: Face::from_index(f as u8), box_now: w.box_pose });
+                    self.goal_box = w.box_pose;
+                    awaiting_plan = Some(0.0);
+                }
+                SearchPhase::NotFound => {
+                    return self.fail(Step::Search, "the camera did not see the opening area on any face it was shown".to_owned());
+                }
+                _ => self.base[RIGHT] = search.base,
+            }
+        }
+        // Lost for a settle window, not for one report: contacts come and go for a step or two.
+        if self.settled(!w.holds(RIGHT), dt) {
+            return self.fail_dropped(Step::Search, "the box left the right hand");
+        }
+        State::Search { search, views_raised, awaiting_plan }
+    }
+
+    /// Raises the search's view `n` when the hand or the box would come within
+    /// [`SEARCH_FLOOR_CLEARANCE_M`] of what lies below on the way to it or at it: the table, or
+    /// the top of an obstacle near the box (a box turned upside down swings the hand that holds
+    /// it under it). No allocation (scratch kinematics); some 60 hand poses (a tenth of a
+    /// millisecond).
+    fn keep_view_above(&mut self, search: &mut CameraSearch, n: usize, box_size: &Vector3<f64>, fixed: &[Obstacle]) {
+        let reach = 0.5 * box_size.norm() + 0.3;
+        let box_pose = search.box_at(&search.lifted());
+        let floor = fixed.iter().enumerate().fold(f64::NEG_INFINITY, |floor, (k, o)| {
+            let mut apart = o.center - box_pose.translation.vector;
+            apart.z = 0.0;
+            let top = o.center.z + o.shape.half_extents.z;
+            if k == 0 || apart.norm() < reach + o.radius { floor.max(top) } else { floor }
+        });
+        let model = &self.models[RIGHT];
+        let half_box = box_size * 0.5;
+        // On the way to the view from the previous one as it is commanded (a turn about the box
+        // can swing the hand lower on the way than at either end), and at the view.
+        let mut low = f64::INFINITY;
+        search.way_to_view(n, 0.05, |at| {
+            model.forward(at, &self.measured_q[RIGHT], &mut self.scratch);
+            self.scratch_shapes.update(model, &self.scratch);
+            low = low.min(self.scratch_shapes.lowest_z()).min(lowest_z(&search.box_at(at), &half_box));
+        });
+        search.raise_view(n, (floor + SEARCH_FLOOR_CLEARANCE_M - low).max(0.0));
+    }
+}
