@@ -290,7 +290,14 @@ pub struct PlannerLoop {
     world: WorldModel,
     period_ns: u64,
     peer_timeout_ns: u64,
+    /// Our heartbeat goes out every `heartbeat_every` ticks (100 ms of them at the loop's rate: a
+    /// bridge on a manual clock, faster than real time, sees it as often in its time) and, while
+    /// no state comes, every `heartbeat_period_ns` of the wait: a planner that waits for its bridge
+    /// is alive, and its first commands after the wait go out under a fresh heartbeat (a bridge or
+    /// a gateway takes commands only from the writer a fresh heartbeat names).
     heartbeat_every: u64,
+    heartbeat_period_ns: u64,
+    last_heartbeat_ns: u64,
     stats: PlannerStats,
     /// Each hand has been reported present at least once.
     present: [bool; HANDS],
@@ -371,6 +378,8 @@ impl PlannerLoop {
             period_ns,
             peer_timeout_ns: (c.r#loop.peer_timeout_ms * 1e6) as u64,
             heartbeat_every: (100_000_000 / period_ns.max(1)).max(1),
+            heartbeat_period_ns: period_ns.max(100_000_000),
+            last_heartbeat_ns: 0,
             stats: PlannerStats::default(),
             present: [false; HANDS],
             last_state_seq: 0,
@@ -382,6 +391,7 @@ impl PlannerLoop {
 
     /// Announces the planner.
     pub fn start(&mut self) -> Result<(), PlannerError> {
+        self.last_heartbeat_ns = monotonic_ns();
         self.send_heartbeat(LifeState::Starting)
     }
 
@@ -468,10 +478,17 @@ impl PlannerLoop {
     /// lost; a restarted bridge then takes a hold, not the last motion command (which it refuses
     /// anyway: it answers a state it never sent).
     ///
+    /// While no state comes, our heartbeat still goes out at its period.
+    ///
     /// # Real-time
     /// One non-blocking `poll` of a pidfd per call after a period without a state.
     fn idle(&mut self) -> Result<(), PlannerError> {
         let now = monotonic_ns();
+        if now.saturating_sub(self.last_tick_ns) > self.period_ns && now.saturating_sub(self.last_heartbeat_ns) >= self.heartbeat_period_ns
+        {
+            self.send_heartbeat(LifeState::Running)?;
+            self.last_heartbeat_ns = now;
+        }
         if self.held_for_exit || now.saturating_sub(self.last_tick_ns) <= self.period_ns || !self.bridge_watch.exited() {
             return Ok(());
         }
@@ -615,6 +632,7 @@ impl PlannerLoop {
     /// Our heartbeat out, the bridge's in (and its process watched), the bridge's liveness.
     fn exchange_heartbeats(&mut self, end: u64) -> Result<(), PlannerError> {
         self.send_heartbeat(LifeState::Running)?;
+        self.last_heartbeat_ns = end;
         if self.bridge_heartbeat.take_newest(&mut self.bridge_hb)? {
             self.bridge_hb_ns = Some(end);
             self.bridge_watch.watch(self.bridge_hb.pid);
