@@ -5,10 +5,11 @@
 //! `contact_groups`, `on_table`); the planner never decides on it, tests compare it with
 //! the [`Estimate`].
 //!
-//! Per hand, each tick ([`Estimator::update`]):
-//! - the links are placed by the measured joints and base (forward kinematics), and each motion
-//!   group's distance to the known bodies is measured: the box where the camera sees it, the table
-//!   and the obstacles of the configuration, the other hand's links;
+//! Both hands are placed once a tick by [`MeasuredHands::update`] (forward kinematics of the
+//! measured joints at the measured base); the daemon's distances, the sequencer and the estimator
+//! all read that one placement. Per hand, each tick ([`Estimator::update`]):
+//! - each motion group's distance to the known bodies is measured: the box where the camera sees
+//!   it, the table and the obstacles of the configuration, the other hand's links;
 //! - a finger **presses** when its fingertip sensor's force exceeds `press_force_n`, or its
 //!   flexing joints exert more than `press_torque_nm` toward closing (a contact below the
 //!   fingertip shows only in the torques);
@@ -30,15 +31,15 @@
 //! Thresholds are `[planner.sensing]` ([`SensingOptions`]).
 //!
 //! # Real-time
-//! [`Estimator::update`] does not allocate: the frames and shapes are made in
-//! [`Estimator::new`], the distance queries are [`GroupDistances::measure_within`], out to
+//! [`MeasuredHands::update`] and [`Estimator::update`] do not allocate: the frames and shapes
+//! are made in [`MeasuredHands::new`], the distance queries are [`GroupDistances::measure_within`], out to
 //! `sense_radius_m` only (pairs farther apart are culled by their bounding spheres).
 
-use nalgebra::Vector3;
-use preshape_interfaces::{FINGERS, GROUPS, HANDS, HandJointState, ObjectPoses, opening_state};
+use nalgebra::{Isometry3, Vector3};
+use preshape_interfaces::{FINGERS, GROUPS, HANDS, HandJointState, ObjectPoses, Pose, opening_state};
 use preshape_model::geometry::{HandShapes, lowest_z};
 use preshape_model::wire::iso_from_pose;
-use preshape_model::{Finger, Frames, Group, HandModel, NQ};
+use preshape_model::{Finger, Frames, Group, HandModel};
 
 use crate::motion::distance::{GroupDistances, Obstacle};
 pub use preshape_config::tunables::SensingOptions;
@@ -89,14 +90,78 @@ impl Default for Estimate {
 /// finger's flex and PIP (the DIPs follow the PIPs and the SAH measures no torque of their own).
 pub const FLEXING: [[usize; 2]; FINGERS] = [[2, 3], [6, 7], [10, 11], [14, 15]];
 
+/// Both hands as the bridge reports them this tick: each hand's links placed by its measured
+/// joints at its measured base, once, for everyone who reads them (the daemon's distances, the
+/// sequencer's steps, the estimator).
+///
+/// A hand whose report is unusable this tick (joints not valid or not finite, or no base pose)
+/// keeps its last placement and is not [`placed`](Self::placed).
+#[derive(Debug, Clone)]
+pub struct MeasuredHands {
+    models: [HandModel; HANDS],
+    frames: [Frames; HANDS],
+    shapes: [HandShapes; HANDS],
+    bases: [Isometry3<f64>; HANDS],
+    placed: [bool; HANDS],
+}
+
+impl MeasuredHands {
+    /// Room for both hands of `models` (allocates; setup only).
+    pub fn new(models: &[HandModel; HANDS]) -> Self {
+        Self {
+            frames: [models[0].new_frames(), models[1].new_frames()],
+            shapes: [HandShapes::new(&models[0]), HandShapes::new(&models[1])],
+            models: models.clone(),
+            bases: [Isometry3::identity(); HANDS],
+            placed: [false; HANDS],
+        }
+    }
+
+    /// Places both hands from this tick's joint states and base poses (no allocation).
+    pub fn update(&mut self, joints: &[HandJointState; HANDS], bases: &[Pose; HANDS]) {
+        for h in 0..HANDS {
+            let usable = joints[h].valid == 1 && joints[h].position_rad.iter().all(|q| q.is_finite());
+            self.placed[h] = false;
+            if let (true, Some(b)) = (usable, iso_from_pose(&bases[h])) {
+                self.models[h].forward(&b, &joints[h].position_rad, &mut self.frames[h]);
+                self.shapes[h].update(&self.models[h], &self.frames[h]);
+                self.bases[h] = b;
+                self.placed[h] = true;
+            }
+        }
+    }
+
+    /// Whether hand `h` was placed from this tick's report.
+    pub fn placed(&self, h: usize) -> bool {
+        self.placed[h]
+    }
+
+    /// Both hands' collision boxes where they were last placed.
+    pub fn shapes(&self) -> &[HandShapes; HANDS] {
+        &self.shapes
+    }
+
+    /// Hand `h`'s link frames where it was last placed.
+    pub fn frames(&self, h: usize) -> &Frames {
+        &self.frames[h]
+    }
+
+    /// Hand `h`'s base pose as last reported.
+    pub fn base(&self, h: usize) -> &Isometry3<f64> {
+        &self.bases[h]
+    }
+
+    /// The hands' models.
+    pub fn models(&self) -> &[HandModel; HANDS] {
+        &self.models
+    }
+}
+
 /// Estimates contact, holding and the opening's state from joint states, fingertip forces and
 /// the camera's report.
 #[derive(Debug, Clone)]
 pub struct Estimator {
     options: SensingOptions,
-    models: [HandModel; HANDS],
-    frames: [Frames; HANDS],
-    shapes: [HandShapes; HANDS],
     table_top_z: f64,
     /// The configured box (pose, size) and whether the camera has reported one since.
     prior: (nalgebra::Isometry3<f64>, Vector3<f64>),
@@ -107,13 +172,9 @@ pub struct Estimator {
 impl Estimator {
     /// An estimator for the two hands of `setup` with `options` (allocates; setup only).
     pub fn new(setup: &preshape_config::Setup, options: SensingOptions) -> Self {
-        let models = setup.hands.clone();
         let t = &setup.config.scene.table;
         Self {
             options,
-            frames: [models[0].new_frames(), models[1].new_frames()],
-            shapes: [HandShapes::new(&models[0]), HandShapes::new(&models[1])],
-            models,
             table_top_z: t.center_pose().translation.vector.z + 0.5 * t.size_m[2],
             prior: (setup.config.scene.box_pose(), Vector3::from(setup.config.scene.box_.size_m)),
             seen_box_once: false,
@@ -126,32 +187,16 @@ impl Estimator {
         &self.estimate
     }
 
-    /// Both hands' collision boxes as last placed by the measured joints and bases.
-    pub fn shapes(&self) -> &[HandShapes; HANDS] {
-        &self.shapes
-    }
-
-    /// Updates the estimate from this tick's joint states, hand base poses, the camera's report,
-    /// and `fixed` (the table, then the scene's obstacles).
+    /// Updates the estimate from this tick's placed `hands`, their joint states (torques and
+    /// fingertip forces), the camera's report, and `fixed` (what does not move).
     pub fn update(
         &mut self,
+        hands: &MeasuredHands,
         joints: &[HandJointState; HANDS],
-        bases: &[preshape_interfaces::Pose; HANDS],
         objects: &ObjectPoses,
         fixed: &[Obstacle],
     ) -> &Estimate {
-        let mut placed = [false; HANDS];
-        for h in 0..HANDS {
-            if joints[h].valid == 1
-                && let Some(b) = iso_from_pose(&bases[h])
-                && joints[h].position_rad.iter().all(|q| q.is_finite())
-            {
-                let q: &[f64; NQ] = &joints[h].position_rad;
-                self.models[h].forward(&b, q, &mut self.frames[h]);
-                self.shapes[h].update(&self.models[h], &self.frames[h]);
-                placed[h] = true;
-            }
-        }
+        let placed: [bool; HANDS] = std::array::from_fn(|h| hands.placed(h));
         let seen_box = preshape_model::wire::seen_box(objects).filter(|_| objects.box_size_m.iter().all(|s| s.is_finite() && *s > 0.0));
         self.seen_box_once |= seen_box.is_some();
         let the_box = match seen_box {
@@ -165,10 +210,10 @@ impl Estimator {
                 self.estimate.hands[h] = HandEstimate::default();
                 continue;
             }
-            let shapes = &self.shapes[h];
+            let shapes = &hands.shapes()[h];
             let to_box =
                 the_box.map_or([f64::INFINITY; GROUPS], |b| GroupDistances::measure_within(shapes, &[b], None, o.sense_radius_m).0);
-            let other = placed[1 - h].then(|| &self.shapes[1 - h]);
+            let other = placed[1 - h].then(|| &hands.shapes()[1 - h]);
             let to_rest = GroupDistances::measure_within(shapes, fixed, other, o.sense_radius_m).0;
             let to_anything: [f64; GROUPS] = std::array::from_fn(|g| to_box[g].min(to_rest[g]));
             let js = &joints[h];
@@ -224,6 +269,19 @@ mod tests {
         preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config")
     }
 
+    /// Places the hands, then estimates.
+    fn sense<'a>(
+        e: &'a mut Estimator,
+        m: &mut MeasuredHands,
+        joints: &[HandJointState; HANDS],
+        bases: &[preshape_interfaces::Pose; HANDS],
+        o: &ObjectPoses,
+        fixed: &[Obstacle],
+    ) -> &'a Estimate {
+        m.update(joints, bases);
+        e.update(m, joints, o, fixed)
+    }
+
     /// The box where the configuration puts it, seen by the camera, and both hands at their
     /// start poses with open fingers and quiet sensors.
     fn at_start(setup: &preshape_config::Setup) -> (JointStates, [preshape_interfaces::Pose; HANDS], ObjectPoses) {
@@ -258,22 +316,23 @@ mod tests {
     #[test]
     fn the_opening_state_is_what_the_camera_saw_last() {
         let setup = setup();
+        let mut m = MeasuredHands::new(&setup.hands);
         let mut e = Estimator::new(&setup, SensingOptions::default());
         let (js, bases, mut o) = at_start(&setup);
         // Reported crushed, but not seen: still intact.
         o.camera.opening_state = opening_state::CRUSHED;
-        assert_eq!(e.update(&js.hands, &bases, &o, &[]).opening_state, opening_state::INTACT);
+        assert_eq!(sense(&mut e, &mut m, &js.hands, &bases, &o, &[]).opening_state, opening_state::INTACT);
         o.camera.opening_visible = 1;
-        assert_eq!(e.update(&js.hands, &bases, &o, &[]).opening_state, opening_state::CRUSHED);
+        assert_eq!(sense(&mut e, &mut m, &js.hands, &bases, &o, &[]).opening_state, opening_state::CRUSHED);
         // Hidden again, whatever the report says: what was seen stands.
         o.camera.opening_visible = 0;
         o.camera.opening_state = opening_state::INTACT;
-        assert_eq!(e.update(&js.hands, &bases, &o, &[]).opening_state, opening_state::CRUSHED);
+        assert_eq!(sense(&mut e, &mut m, &js.hands, &bases, &o, &[]).opening_state, opening_state::CRUSHED);
         o.camera.opening_visible = 1;
         o.camera.opening_state = opening_state::OPEN;
-        assert_eq!(e.update(&js.hands, &bases, &o, &[]).opening_state, opening_state::OPEN);
+        assert_eq!(sense(&mut e, &mut m, &js.hands, &bases, &o, &[]).opening_state, opening_state::OPEN);
         o.camera.opening_state = 7;
-        assert_eq!(e.update(&js.hands, &bases, &o, &[]).opening_state, opening_state::OPEN, "an unknown state is ignored");
+        assert_eq!(sense(&mut e, &mut m, &js.hands, &bases, &o, &[]).opening_state, opening_state::OPEN, "an unknown state is ignored");
         e.reset_opening();
         assert_eq!(e.estimate().opening_state, opening_state::INTACT);
     }
@@ -281,11 +340,12 @@ mod tests {
     #[test]
     fn the_box_rests_on_the_table_until_it_is_lifted() {
         let setup = setup();
+        let mut m = MeasuredHands::new(&setup.hands);
         let mut e = Estimator::new(&setup, SensingOptions::default());
         let (js, bases, mut o) = at_start(&setup);
-        assert!(e.update(&js.hands, &bases, &o, &[]).on_table);
+        assert!(sense(&mut e, &mut m, &js.hands, &bases, &o, &[]).on_table);
         o.box_pose.position_m[2] += 0.05;
-        assert!(!e.update(&js.hands, &bases, &o, &[]).on_table);
+        assert!(!sense(&mut e, &mut m, &js.hands, &bases, &o, &[]).on_table);
     }
 
     /// With the fingertips on the box the groups touch it, but nothing holds it until the thumb
@@ -293,42 +353,44 @@ mod tests {
     #[test]
     fn a_hand_holds_the_box_when_its_thumb_and_fingers_press_on_it() {
         let setup = setup();
-        let fixed = crate::motion::distance::fixed_obstacles(&setup.config);
+        let fixed = crate::motion::distance::FixedObstacles::of(&setup.config);
+        let fixed = fixed.all();
+        let mut m = MeasuredHands::new(&setup.hands);
         let mut e = Estimator::new(&setup, SensingOptions::default());
         let (mut js, bases, o) = at_start(&setup);
-        let far = *e.update(&js.hands, &bases, &o, &fixed);
+        let far = *sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed);
         assert_eq!(far.hands[RIGHT].touching, 0, "{far:?}");
         assert!(!far.hands[RIGHT].holds);
         // Pressing hard in the air: near nothing, so neither contact nor hold.
         js.hands[RIGHT].fingertip_force_n = [[0.0, 0.0, 3.0]; FINGERS];
         js.hands[RIGHT].torque_nm[2] = 1.0;
-        let air = e.update(&js.hands, &bases, &o, &fixed).hands[RIGHT];
+        let air = sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed).hands[RIGHT];
         assert_eq!((air.touching, air.holds), (0, false), "{air:?}");
         assert!(air.pressing.iter().all(|&p| p));
 
         let o = box_in_the_hand(&setup, &js, &bases);
         js.hands[RIGHT].fingertip_force_n = [[0.0; 3]; FINGERS];
-        js.hands[RIGHT].torque_nm = [0.0; NQ];
-        let resting = e.update(&js.hands, &bases, &o, &fixed).hands[RIGHT];
+        js.hands[RIGHT].torque_nm = [0.0; preshape_model::NQ];
+        let resting = sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed).hands[RIGHT];
         assert!(resting.to_box_m[Group::Thumb.index()] <= 0.01 && resting.to_box_m[Group::Fingers.index()] <= 0.01, "{resting:?}");
         assert!(!resting.holds, "fingertips on the box, pressing nothing: {resting:?}");
         // The thumb alone presses: not held.
         js.hands[RIGHT].fingertip_force_n[Finger::Thumb as usize] = [0.0, 0.0, 2.0];
-        assert!(!e.update(&js.hands, &bases, &o, &fixed).hands[RIGHT].holds);
+        assert!(!sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed).hands[RIGHT].holds);
         // Thumb and index press (the index below its fingertip: by its torque): held, and both
         // groups touch.
         js.hands[RIGHT].torque_nm[FLEXING[Finger::Index as usize][1]] = 0.6;
-        let held = e.update(&js.hands, &bases, &o, &fixed).hands[RIGHT];
+        let held = sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed).hands[RIGHT];
         assert!(held.holds, "{held:?}");
         assert!(held.touches(Group::Thumb) && held.touches(Group::Fingers), "{held:?}");
         // A torque that opens the finger is no press.
         js.hands[RIGHT].torque_nm[FLEXING[Finger::Index as usize][1]] = -0.6;
-        assert!(!e.update(&js.hands, &bases, &o, &fixed).hands[RIGHT].holds);
+        assert!(!sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed).hands[RIGHT].holds);
         // The camera losing the box loses the hold with it.
         js.hands[RIGHT].torque_nm[FLEXING[Finger::Index as usize][1]] = 0.6;
         let mut unseen = o;
         unseen.camera.box_visible = 0;
-        assert!(!e.update(&js.hands, &bases, &unseen, &fixed).hands[RIGHT].holds);
+        assert!(!sense(&mut e, &mut m, &js.hands, &bases, &unseen, &fixed).hands[RIGHT].holds);
     }
 
     /// A hand with no camera (the SAH alone) is told where the box is: until the camera reports
@@ -338,14 +400,15 @@ mod tests {
     fn the_configured_box_stands_until_the_camera_reports_one() {
         let setup = setup();
         let (mut js, bases, seen) = at_start(&setup);
+        let mut m = MeasuredHands::new(&setup.hands);
         let mut e = Estimator::new(&setup, SensingOptions { sense_radius_m: 10.0, ..SensingOptions::default() });
         js.hands[RIGHT].fingertip_force_n[Finger::Thumb as usize] = [0.0, 0.0, 2.0];
         js.hands[RIGHT].fingertip_force_n[Finger::Index as usize] = [0.0, 0.0, 2.0];
         let blind = ObjectPoses::default();
-        let told = e.update(&js.hands, &bases, &blind, &[]).hands[RIGHT];
+        let told = sense(&mut e, &mut m, &js.hands, &bases, &blind, &[]).hands[RIGHT];
         assert!(told.holds && told.to_box_m.iter().all(|d| d.is_finite()), "the configured box, no camera: {told:?}");
-        assert!(e.update(&js.hands, &bases, &seen, &[]).hands[RIGHT].holds);
-        let lost = e.update(&js.hands, &bases, &blind, &[]).hands[RIGHT];
+        assert!(sense(&mut e, &mut m, &js.hands, &bases, &seen, &[]).hands[RIGHT].holds);
+        let lost = sense(&mut e, &mut m, &js.hands, &bases, &blind, &[]).hands[RIGHT];
         assert!(!lost.holds && lost.to_box_m.iter().all(|d| d.is_infinite()), "seen once, then unseen: {lost:?}");
     }
 }

@@ -21,14 +21,13 @@ use preshape_interfaces::{
     Command, HANDS, HandBasePoses, Header, Heartbeat, JointStates, LifeState, MotionStage, ObjectPoses, PlannerStatus, Role, services,
     status_flags,
 };
-use preshape_model::HandModel;
-use preshape_model::geometry::HandShapes;
 use preshape_model::wire::{command_hold, iso_from_pose, seen_box};
 use preshape_runtime::clock::{WakeMode, monotonic_ns};
 
-use crate::motion::distance::{GroupDistances, Obstacle};
+use crate::motion::distance::{FixedObstacles, GroupDistances, Obstacle, field_capacity, fill_field};
 use crate::motion::grasp_motion::{GraspGoal, GraspMotion, Phase};
 use crate::motion::reach::Reach;
+use crate::sensing::MeasuredHands;
 use crate::task::recovery::Task;
 use crate::task::sequencer::{Observed, Sequencer, Step};
 
@@ -75,40 +74,53 @@ struct GraspMode {
     estimator: crate::sensing::Estimator,
 }
 
-/// The world as the planner measures it each tick: both hands' kinematics and collision boxes,
-/// the box, the table and the obstacles.
+/// What surrounds the hands as the planner measures it each tick: both hands placed once
+/// ([`MeasuredHands`], read by every mode), the box where the camera last saw it, what does not
+/// move.
 #[derive(Debug)]
-struct WorldModel {
-    models: [HandModel; HANDS],
-    frames: [preshape_model::Frames; HANDS],
-    shapes: [HandShapes; HANDS],
-    /// The box (from the measured state), then what does not move: the table and the scene's
-    /// obstacles.
-    obstacles: Vec<Obstacle>,
-    /// What the vector field avoids: box, table, obstacles and the other hand's links (capacity
-    /// fixed at setup; refilled each tick without allocating).
-    field_obstacles: Vec<Obstacle>,
+struct Surroundings {
+    hands: MeasuredHands,
+    /// The box where the camera last saw it (where the configuration places it until then).
+    the_box: Obstacle,
+    fixed: FixedObstacles,
+    /// What the grasp mode's vector field avoids: box, fixed bodies and the left hand's links
+    /// (capacity fixed at setup; refilled each tick without allocating).
+    field: Vec<Obstacle>,
 }
 
-impl WorldModel {
-    /// From the measured state: the box where the camera last saw it (where the configuration
-    /// places it until then), both hands' links.
-    fn update(&mut self, joints: &JointStates, bases: &HandBasePoses, objects: &ObjectPoses) {
-        if let Some(bp) = seen_box(objects) {
-            self.obstacles[0] = Obstacle::new(&Vector3::from(objects.box_size_m), &bp);
-        }
-        for h in 0..HANDS {
-            if let Some(base) = iso_from_pose(&bases.poses[h]) {
-                self.models[h].forward(&base, &joints.hands[h].position_rad, &mut self.frames[h]);
-                self.shapes[h].update(&self.models[h], &self.frames[h]);
-            }
+impl Surroundings {
+    fn new(setup: &Setup) -> Self {
+        let c = &setup.config;
+        let fixed = FixedObstacles::of(c);
+        let links = setup.hands.iter().map(|m| m.collision_links().len()).max().unwrap_or(0);
+        Self {
+            hands: MeasuredHands::new(&setup.hands),
+            the_box: Obstacle::new(&Vector3::from(c.scene.box_.size_m), &c.scene.box_pose()),
+            field: Vec::with_capacity(field_capacity(1, &fixed, links)),
+            fixed,
         }
     }
 
-    /// Each group's minimum distance of hand `h` to the box, the table, the obstacles and the
-    /// other hand.
+    /// From the measured state: the box where the camera sees it, both hands' links.
+    fn update(&mut self, joints: &JointStates, bases: &HandBasePoses, objects: &ObjectPoses) {
+        if let Some(bp) = seen_box(objects) {
+            self.the_box = Obstacle::new(&Vector3::from(objects.box_size_m), &bp);
+        }
+        self.hands.update(&joints.hands, &bases.poses);
+    }
+
+    /// Each group's minimum distance of hand `h` to the box, the fixed bodies and the other
+    /// hand.
     fn distances(&self, h: usize) -> [f64; preshape_interfaces::GROUPS] {
-        GroupDistances::measure(&self.shapes[h], &self.obstacles, Some(&self.shapes[1 - h])).0
+        let shapes = self.hands.shapes();
+        let to_box = GroupDistances::measure(&shapes[h], std::slice::from_ref(&self.the_box), None).0;
+        let to_rest = GroupDistances::measure(&shapes[h], self.fixed.all(), Some(&shapes[1 - h])).0;
+        std::array::from_fn(|g| to_box[g].min(to_rest[g]))
+    }
+
+    /// The grasp mode's field for hand `h`: the box, the fixed bodies, the other hand's links.
+    fn fill_field_for(&mut self, h: usize) {
+        fill_field(&mut self.field, std::slice::from_ref(&self.the_box), &self.fixed, Some(&self.hands.shapes()[1 - h]));
     }
 }
 
@@ -149,7 +161,7 @@ impl GraspMode {
     /// holds; the left hand holds.
     fn tick(
         &mut self,
-        world: &mut WorldModel,
+        world: &mut Surroundings,
         joints: &JointStates,
         bases: &HandBasePoses,
         objects: &ObjectPoses,
@@ -174,19 +186,11 @@ impl GraspMode {
         if !self.started {
             return TickReport::default();
         }
-        let sensed = self.estimator.update(&joints.hands, &bases.poses, objects, &world.obstacles[1..]).hands[0];
+        let sensed = self.estimator.update(&world.hands, &joints.hands, objects, world.fixed.all()).hands[0];
         let thumb = sensed.touches(preshape_model::Group::Thumb);
-        world.field_obstacles.clear();
-        world.field_obstacles.extend_from_slice(&world.obstacles);
-        let left = &world.shapes[1];
-        for k in 0..left.links.len() {
-            if world.field_obstacles.len() == world.field_obstacles.capacity() {
-                break;
-            }
-            world.field_obstacles.push(Obstacle::of_link(left, k));
-        }
+        world.fill_field_for(0);
         // At the preshape it closes along the internal forces until the torque limit holds.
-        let st = self.motion.drive_grasp(&world.models[0], &world.field_obstacles, None, thumb, self.torque_nm, dt);
+        let st = self.motion.drive_grasp(&world.hands.models()[0], &world.field, None, thumb, self.torque_nm, dt);
         self.escapes = st.escapes;
         self.reached |= st.phase == Phase::Done;
         self.grasped = st.phase == Phase::Grasp && sensed.holds;
@@ -287,7 +291,7 @@ pub struct PlannerLoop {
     last_tick_ns: u64,
     reach: Reach,
     mode: Mode,
-    world: WorldModel,
+    world: Surroundings,
     period_ns: u64,
     peer_timeout_ns: u64,
     /// Our heartbeat goes out every `heartbeat_every` ticks (100 ms of them at the loop's rate: a
@@ -315,10 +319,6 @@ impl PlannerLoop {
     /// Opens the planner's services in `endpoint`'s domain (allocates; setup only).
     pub fn new(endpoint: Endpoint, setup: &Setup) -> Result<Self, PlannerError> {
         let c = &setup.config;
-        let box_size = Vector3::from(c.scene.box_.size_m);
-        let models = setup.hands.clone();
-        let frames = [models[0].new_frames(), models[1].new_frames()];
-        let shapes = [HandShapes::new(&models[0]), HandShapes::new(&models[1])];
         let period_ns = setup.period_ns();
         if c.planner.mode != preshape_config::PlannerMode::Reach && !setup.procedure_file().is_file() {
             return Err(PlannerError::Plan {
@@ -366,15 +366,7 @@ impl PlannerLoop {
             last_tick_ns: 0,
             reach: Reach::new(setup),
             mode,
-            world: WorldModel {
-                models,
-                frames,
-                shapes,
-                obstacles: std::iter::once(Obstacle::new(&box_size, &setup.config.scene.box_pose()))
-                    .chain(crate::motion::distance::fixed_obstacles(c))
-                    .collect(),
-                field_obstacles: Vec::with_capacity(2 + c.scene.obstacles.len() + setup.hands[1].collision_links().len()),
-            },
+            world: Surroundings::new(setup),
             period_ns,
             peer_timeout_ns: (c.r#loop.peer_timeout_ms * 1e6) as u64,
             heartbeat_every: (100_000_000 / period_ns.max(1)).max(1),
@@ -537,8 +529,8 @@ impl PlannerLoop {
             }
             Mode::Grasp(g) => g.tick(&mut self.world, &self.joints, &self.bases, &self.objects, dt, &mut self.cmd),
             Mode::Task { task, step: wire_step } => {
-                let obs = Observed { joints: &self.joints, bases: &self.bases, objects: &self.objects };
-                let step = task.tick(&obs, &self.world.obstacles[1..], dt, restarted, &mut self.cmd);
+                let obs = Observed { hands: &self.world.hands, joints: &self.joints, bases: &self.bases, objects: &self.objects };
+                let step = task.tick(&obs, &self.world.fixed, dt, restarted, &mut self.cmd);
                 let recovering = task.recovering();
                 let sequencer = task.sequencer();
                 let failed = step == Step::Failed;
@@ -730,5 +722,36 @@ impl PlannerLoop {
     }
     pub fn endpoint(&self) -> &Endpoint {
         &self.endpoint
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The grasp mode's field holds the box, every fixed body (the table, each obstacle, the
+    /// camera's body) and every link of the left hand: none is cut off by the room made at setup.
+    #[test]
+    fn the_grasp_field_holds_every_body_and_every_link_of_the_other_hand() {
+        let text = std::fs::read_to_string(preshape_config::DEFAULT_CONFIG).expect("default config")
+            + "\n[[scene.obstacles]]\nsize_m = [0.04, 0.04, 0.20]\nposition_xy_m = [0.5, 0.25]\n"
+            + "[[scene.obstacles]]\nsize_m = [0.04, 0.04, 0.10]\nposition_xy_m = [0.3, -0.25]\n";
+        let setup = Setup::from_str(&text, std::path::Path::new(preshape_config::DEFAULT_CONFIG)).expect("two obstacles");
+        let mut world = Surroundings::new(&setup);
+        let fixed = world.fixed.all().len();
+        assert_eq!(fixed, 4, "the table, two obstacles and the camera's body");
+        let (mut js, mut bases) = (JointStates::default(), HandBasePoses::default());
+        for (h, hand) in [&setup.config.hands.right, &setup.config.hands.left].into_iter().enumerate() {
+            js.hands[h].valid = 1;
+            js.hands[h].position_rad = setup.hands[h].open();
+            bases.poses[h] = preshape_model::wire::pose_from_iso(&hand.base_pose.to_isometry());
+        }
+        world.update(&js, &bases, &ObjectPoses::default());
+        world.fill_field_for(0);
+        let links = setup.hands[1].collision_links().len();
+        assert_eq!(world.field.len(), 1 + fixed + links, "box, fixed bodies, the left hand's {links} links");
+        let last = world.field.last().expect("a field");
+        let shapes = &world.hands.shapes()[1];
+        assert_eq!(last.center, shapes.poses[links - 1].translation.vector, "the left hand's last link is in the field");
     }
 }

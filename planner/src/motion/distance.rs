@@ -54,13 +54,72 @@ impl Obstacle {
     }
 }
 
-/// What does not move in a scene: the table, then the scene's obstacles (`[[scene.obstacles]]`),
-/// then the camera's body (`scene.camera.body_size_m`).
-pub fn fixed_obstacles(c: &preshape_config::Config) -> Vec<Obstacle> {
-    let t = &c.scene.table;
-    std::iter::once(Obstacle::new(&Vector3::from(t.size_m), &t.center_pose()))
-        .chain(c.scene.fixed_boxes().iter().map(|(size, pose)| Obstacle::new(size, pose)))
-        .collect()
+/// What does not move in a scene: the table, the scene's obstacles (`[[scene.obstacles]]`) and
+/// the camera's body (`scene.camera.body_size_m`), kept in one list for the distance queries
+/// ([`Self::all`]) and named for everyone else ([`Self::table`], [`Self::around`]).
+#[derive(Debug, Clone)]
+pub struct FixedObstacles {
+    /// The table first, then the rest.
+    all: Vec<Obstacle>,
+    table_top_z: f64,
+}
+
+impl FixedObstacles {
+    /// The fixed bodies of the scene of `c` (allocates; setup only).
+    pub fn of(c: &preshape_config::Config) -> Self {
+        let t = &c.scene.table;
+        let all = std::iter::once(Obstacle::new(&Vector3::from(t.size_m), &t.center_pose()))
+            .chain(c.scene.fixed_boxes().iter().map(|(size, pose)| Obstacle::new(size, pose)))
+            .collect();
+        Self { all, table_top_z: t.top_center_m[2] }
+    }
+
+    /// Every fixed body: the table and what stands around it.
+    pub fn all(&self) -> &[Obstacle] {
+        &self.all
+    }
+
+    /// The table.
+    pub fn table(&self) -> &Obstacle {
+        &self.all[0]
+    }
+
+    /// The height of the table's top, m.
+    pub fn table_top_z(&self) -> f64 {
+        self.table_top_z
+    }
+
+    /// What stands around the table: the scene's obstacles and the camera's body.
+    pub fn around(&self) -> &[Obstacle] {
+        &self.all[1..]
+    }
+}
+
+/// Fills `field` with what a hand's vector field avoids: `object` (the box, and a crushed flap
+/// standing from it), the `fixed` bodies, then the links of `other` (the other hand) as far as
+/// `field`'s capacity reaches. Returns how many of the entries are the object. No allocation
+/// when `field` was made with [`field_capacity`].
+pub fn fill_field(field: &mut Vec<Obstacle>, object: &[Obstacle], fixed: &FixedObstacles, other: Option<&HandShapes>) -> usize {
+    field.clear();
+    for o in object.iter().chain(fixed.all()) {
+        if field.len() < field.capacity() {
+            field.push(*o);
+        }
+    }
+    if let Some(other) = other {
+        for k in 0..other.links.len() {
+            if field.len() < field.capacity() {
+                field.push(Obstacle::of_link(other, k));
+            }
+        }
+    }
+    object.len()
+}
+
+/// The room [`fill_field`] needs: `objects` object bodies, the fixed ones, and every collision
+/// link of the other hand (`other_links`).
+pub fn field_capacity(objects: usize, fixed: &FixedObstacles, other_links: usize) -> usize {
+    objects + fixed.all().len() + other_links
 }
 
 /// Minimum distance of each motion group (palm, thumb, other fingers), m.

@@ -46,7 +46,7 @@ use preshape_interfaces::{Command, RIGHT};
 use preshape_model::NQ;
 use preshape_model::wire::{command_hold, command_position, seen_box};
 
-use crate::motion::distance::Obstacle;
+use crate::motion::distance::FixedObstacles;
 use crate::motion::grasp_motion::Phase;
 use crate::task::sequencer::{Observed, Sequencer, Step};
 
@@ -248,7 +248,7 @@ impl Task {
     pub fn tick(
         &mut self,
         obs: &Observed<'_>,
-        fixed: &[Obstacle],
+        fixed: &FixedObstacles,
         dt: f64,
         world_restarted: Option<(u64, u64)>,
         cmd: &mut Command,
@@ -409,7 +409,7 @@ impl Task {
         &mut self,
         phase: PutDown,
         obs: &Observed<'_>,
-        fixed: &[Obstacle],
+        fixed: &FixedObstacles,
         dt: f64,
         cmd: &mut Command,
     ) -> Result<Option<PutDown>, String> {
@@ -500,7 +500,7 @@ impl Task {
 
     /// One sequencer tick senses who holds the box (its commands are not sent); the other hand
     /// then opens and backs off 10 cm from the box, out of the way down.
-    fn choose_holding_hand(&mut self, obs: &Observed<'_>, fixed: &[Obstacle], dt: f64, cmd: &mut Command) -> Result<PutDown, String> {
+    fn choose_holding_hand(&mut self, obs: &Observed<'_>, fixed: &FixedObstacles, dt: f64, cmd: &mut Command) -> Result<PutDown, String> {
         self.sequencer.tick(obs, fixed, dt, cmd);
         let est = self.sequencer.estimate();
         let near = |h: usize| est.hands[h].to_box_m.iter().copied().fold(f64::INFINITY, f64::min);
@@ -561,14 +561,14 @@ impl Task {
         other: Isometry3<f64>,
         t: f64,
         obs: &Observed<'_>,
-        fixed: &[Obstacle],
+        fixed: &FixedObstacles,
         dt: f64,
         cmd: &mut Command,
     ) -> Result<PutDown, String> {
         command_hold(cmd);
         self.open_hand_at(1 - hand, other.translation.vector, &other, cmd);
         self.sequencer.sense(obs, fixed);
-        let hand_above = self.sequencer.hand_shapes()[hand].lowest_z() - self.table_top_z();
+        let hand_above = obs.hands.shapes()[hand].lowest_z() - self.table_top_z();
         if self.box_above_table(obs) <= PUT_DOWN_M || hand_above <= HAND_CLEARANCE_M {
             return Ok(PutDown::Open { hand, base, t: 0.0 });
         }

@@ -9,7 +9,7 @@ use preshape_bridge::StateFrame;
 use preshape_interfaces::{LEFT, RIGHT};
 use preshape_model::geometry::{HandShapes, cuboid_contact};
 use preshape_model::wire::iso_from_pose;
-use preshape_planner::motion::distance::{GroupDistances, Obstacle};
+use preshape_planner::motion::distance::{FixedObstacles, GroupDistances, Obstacle};
 use preshape_planner::motion::grasp_motion::Phase;
 use preshape_planner::task::sequencer::{Sequencer, Step};
 
@@ -20,7 +20,7 @@ use super::SequenceRun;
 pub(super) struct Invariants<'a> {
     setup: &'a preshape_config::Setup,
     /// The table, then the scene's obstacles.
-    fixed: &'a [Obstacle],
+    fixed: &'a FixedObstacles,
     camera: Point3<f64>,
 }
 
@@ -38,7 +38,7 @@ pub(super) struct Tick<'a> {
 }
 
 impl<'a> Invariants<'a> {
-    pub fn new(setup: &'a preshape_config::Setup, fixed: &'a [Obstacle]) -> Self {
+    pub fn new(setup: &'a preshape_config::Setup, fixed: &'a FixedObstacles) -> Self {
         Self { setup, fixed, camera: Point3::from(setup.config.scene.camera.position_m) }
     }
 
@@ -60,21 +60,21 @@ impl<'a> Invariants<'a> {
             }
         }
         let box_pose = iso_from_pose(&k.f.objects.box_pose).expect("box pose");
-        if self.fixed.len() > 1 {
+        if !self.fixed.around().is_empty() {
             for h in [RIGHT, LEFT] {
-                let d = GroupDistances::measure(&k.now[h], &self.fixed[1..], None);
+                let d = GroupDistances::measure(&k.now[h], self.fixed.around(), None);
                 run.closest_to_obstacles_m[h] = d.0.iter().fold(run.closest_to_obstacles_m[h], |a, &b| a.min(b));
             }
         }
         // The box (held or not) presses into no obstacle, and into the table no deeper than the
         // simulator's contact tolerance.
         let bx = Obstacle::new(&Vector3::from(k.f.objects.box_size_m), &box_pose);
-        for (i, o) in self.fixed.iter().enumerate() {
-            let allowed = if i == 0 { 2e-3 } else { 0.0 };
+        let around = self.fixed.around().iter().enumerate().map(|(i, o)| (Some(i + 1), o, 0.0));
+        for (i, o, allowed) in std::iter::once((None, self.fixed.table(), 2e-3)).chain(around) {
             if let Some(c) = cuboid_contact(&bx.pose, &bx.shape, &o.pose, &o.shape, 0.0)
                 && -c.dist > allowed + 1e-4
             {
-                let what = if i == 0 { "the table".to_owned() } else { format!("obstacle {i}") };
+                let what = i.map_or_else(|| "the table".to_owned(), |i| format!("obstacle {i}"));
                 violate(run, format!("the box pressed into {what} in step {step:?}"));
             }
         }

@@ -23,8 +23,9 @@ use preshape_bridge::sim::Sim;
 use preshape_interfaces::{Command, LEFT, RIGHT};
 use preshape_model::geometry::HandShapes;
 use preshape_model::wire::{command_position, iso_from_pose};
-use preshape_planner::motion::distance::Obstacle;
+use preshape_planner::motion::distance::{FixedObstacles, Obstacle};
 use preshape_planner::motion::grasp_motion::GraspMotion;
+use preshape_planner::sensing::MeasuredHands;
 use preshape_planner::task::recovery::Task;
 use preshape_planner::task::sequencer::{Observed, Step};
 
@@ -36,7 +37,7 @@ use trace::Tracer;
 /// The box, the table and the obstacles of `setup`'s scene as obstacles, then `extra`.
 pub fn scene_obstacles(setup: &preshape_config::Setup, extra: &[Obstacle]) -> Vec<Obstacle> {
     let mut v = vec![Obstacle::new(&Vector3::from(setup.config.scene.box_.size_m), &setup.config.scene.box_pose())];
-    v.extend(preshape_planner::motion::distance::fixed_obstacles(&setup.config));
+    v.extend_from_slice(FixedObstacles::of(&setup.config).all());
     v.extend_from_slice(extra);
     v
 }
@@ -171,7 +172,8 @@ pub fn run_with_fault<B: Backend>(
         Err(failed) => return *failed,
     };
     let period_ns = (period_s * 1e9).round() as u64;
-    let fixed = preshape_planner::motion::distance::fixed_obstacles(&setup.config);
+    let fixed = FixedObstacles::of(&setup.config);
+    let mut hands = MeasuredHands::new(&setup.hands);
     let mut cmd = Command::default();
     run.steps.push((task.step(), 0.0));
     let mut faults = Faults::new(setup, plan, task.step());
@@ -185,7 +187,8 @@ pub fn run_with_fault<B: Backend>(
         let t = tick as f64 * period_s;
         let f = frame;
         let seen = blinding.see(&f, t);
-        let obs = Observed { joints: &seen.joints, bases: &seen.bases, objects: &seen.objects };
+        hands.update(&seen.joints.hands, &seen.bases.poses);
+        let obs = Observed { hands: &hands, joints: &seen.joints, bases: &seen.bases, objects: &seen.objects };
         let step = task.tick(&obs, &fixed, period_s, faults.restarted.take(), &mut cmd);
         match faults.strike(step, t, &mut backend, &mut inject, &mut task, &mut blinding) {
             Ok(struck) => run.fault_at_s = struck.or(run.fault_at_s),

@@ -7,7 +7,7 @@ use preshape_bridge::backend::CameraView;
 use preshape_interfaces::{Command, LEFT, RIGHT};
 use preshape_model::geometry::{HandShapes, cuboid_contact};
 use preshape_model::wire::iso_from_pose;
-use preshape_planner::motion::distance::{GroupDistances, Obstacle};
+use preshape_planner::motion::distance::{FixedObstacles, GroupDistances, Obstacle};
 use preshape_planner::task::sequencer::{Sequencer, Step};
 
 /// Prints one line every `every_s` of simulated time.
@@ -15,7 +15,7 @@ use preshape_planner::task::sequencer::{Sequencer, Step};
 pub(super) struct Tracer<'a> {
     setup: &'a preshape_config::Setup,
     /// The table, then the scene's obstacles.
-    fixed: &'a [Obstacle],
+    fixed: &'a FixedObstacles,
     every_ticks: usize,
     camera: Point3<f64>,
     view: CameraView,
@@ -32,7 +32,7 @@ pub(super) struct Tick<'a> {
 }
 
 impl<'a> Tracer<'a> {
-    pub fn new(setup: &'a preshape_config::Setup, fixed: &'a [Obstacle], every_s: f64, period_s: f64) -> Self {
+    pub fn new(setup: &'a preshape_config::Setup, fixed: &'a FixedObstacles, every_s: f64, period_s: f64) -> Self {
         Self {
             setup,
             fixed,
@@ -105,7 +105,7 @@ impl<'a> Tracer<'a> {
 
     /// Each hand's nearest distance to the box, the table and the other hand.
     fn nearest(&self, k: &Tick<'_>, bx: &Obstacle) -> String {
-        let (shapes, table) = (k.now, self.fixed[0]);
+        let (shapes, table) = (k.now, *self.fixed.table());
         let min = |d: GroupDistances| d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b));
         format!(
             " near(box/table/other) R {:.3}/{:.3}/{:.3} L {:.3}/{:.3}/{:.3}",
@@ -125,7 +125,9 @@ impl<'a> Tracer<'a> {
             (Some(a), Some(b)) => ((a.translation.vector - b.translation.vector).norm(), a.rotation.angle_to(&b.rotation).to_degrees()),
             _ => (f64::NAN, f64::NAN),
         };
-        let box_to_obstacles = self.fixed[1..]
+        let box_to_obstacles = self
+            .fixed
+            .around()
             .iter()
             .filter_map(|o| cuboid_contact(&bx.pose, &bx.shape, &o.pose, &o.shape, 1.0).map(|c| c.dist))
             .fold(f64::INFINITY, f64::min);

@@ -135,15 +135,23 @@ fn no_allocation_in_any_tick_of_the_whole_box_opening() {
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
     let mut seq = Sequencer::new(&setup, setup.sequencer_options()).expect("the paper's task is feasible");
     let mut sim = Sim::new(&setup);
-    let fixed = preshape_planner::motion::distance::fixed_obstacles(&setup.config);
+    let fixed = preshape_planner::motion::distance::FixedObstacles::of(&setup.config);
+    let mut hands = preshape_planner::sensing::MeasuredHands::new(&setup.hands);
     let (mut frame, mut cmd) = (preshape_bridge::StateFrame::default(), preshape_interfaces::Command::default());
     let mut t = 1_000_000u64;
     sim.read_state(t, &mut frame).expect("state");
     let (mut allocations, mut sim_allocations, mut ticks, mut steps) = (0u64, 0u64, 0u64, vec![seq.step()]);
     while !matches!(seq.step(), Step::Done | Step::Failed) {
         assert!(ticks < 200_000, "the box is not open after {ticks} ticks, at step {:?}", seq.step());
-        let (step, n) =
-            counted(|| seq.tick(&Observed { joints: &frame.joints, bases: &frame.bases, objects: &frame.objects }, &fixed, 1e-3, &mut cmd));
+        let (step, n) = counted(|| {
+            hands.update(&frame.joints.hands, &frame.bases.poses);
+            seq.tick(
+                &Observed { hands: &hands, joints: &frame.joints, bases: &frame.bases, objects: &frame.objects },
+                &fixed,
+                1e-3,
+                &mut cmd,
+            )
+        });
         allocations += n;
         ticks += 1;
         if steps.last() != Some(&step) {

@@ -5,7 +5,7 @@ use super::*;
 
 impl Sequencer {
     /// Step 1: to the planned grasp and closed; on to the search once the right hand holds the box.
-    pub(super) fn grasp(&mut self, w: &World<'_>) -> State {
+    pub(super) fn grasp(&mut self, w: &Now<'_>) -> State {
         let phase = self.drive_grasp(RIGHT, w);
         if phase == Some(Phase::Grasp) && self.settled(w.holds(RIGHT), w.dt) {
             let camera = Point3::from(self.camera);

@@ -31,7 +31,7 @@
 //! ([`crate::daemon::worker`]); the right hand holds the box where the camera saw the area until it
 //! comes.
 
-use crate::sensing::{Estimate, Estimator};
+use crate::sensing::{Estimate, Estimator, MeasuredHands};
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use preshape_config::Setup;
 use preshape_interfaces::{Command, CommandMode, HANDS, HandBasePoses, JointStates, LEFT, ObjectPoses, RIGHT, opening_state};
@@ -43,7 +43,7 @@ use crate::daemon::worker::{PlanningWorker, RegraspRequest};
 use crate::grasp::area::Face;
 use crate::grasp::plan::{GraspPlanner, Scene, plan};
 use crate::grasp::priority::{Actor, Procedure};
-use crate::motion::distance::Obstacle;
+use crate::motion::distance::{FixedObstacles, Obstacle, field_capacity, fill_field};
 use crate::motion::grasp_motion::{GraspGoal, GraspMotion, Lead, Phase};
 use crate::motion::vector_field::Contact;
 use crate::task::opening::{FLAP_SLAB_M, FingertipPose, OPENING_FLEX, TURNS, WorldFlap, open_with, thumb_half_thickness, wire_joint};
@@ -153,6 +153,9 @@ impl Step {
 /// What the bridge reported this cycle.
 #[derive(Debug, Clone, Copy)]
 pub struct Observed<'a> {
+    /// Both hands placed from `joints` and `bases` this tick ([`MeasuredHands::update`], once,
+    /// by whoever received the states).
+    pub hands: &'a MeasuredHands,
     pub joints: &'a JointStates,
     pub bases: &'a HandBasePoses,
     pub objects: &'a ObjectPoses,
@@ -211,21 +214,21 @@ impl State {
 
 /// This tick's world, from the bridge's report: what every step reads.
 #[derive(Debug, Clone, Copy)]
-struct World<'a> {
+struct Now<'a> {
     obs: &'a Observed<'a>,
     box_pose: Isometry3<f64>,
     box_size: Vector3<f64>,
     /// The opening area on the face found (the configured one until then): world centre and
     /// outward normal.
     area: (Point3<f64>, Vector3<f64>),
-    /// What does not move: the table, then the scene's obstacles.
-    fixed: &'a [Obstacle],
+    /// What does not move: the table, the scene's obstacles, the camera's body.
+    fixed: &'a FixedObstacles,
     /// What the planner senses (never the simulator's truth).
     est: Estimate,
     dt: f64,
 }
 
-impl World<'_> {
+impl Now<'_> {
     /// The groups of hand `h` that touch something.
     fn contacts(&self, h: usize) -> u32 {
         self.est.hands[h].touching
@@ -287,8 +290,6 @@ pub struct Sequencer {
     torque: [f64; HANDS],
     started: bool,
     obstacles: Vec<Obstacle>,
-    frames: [Frames; HANDS],
-    shapes: [HandShapes; HANDS],
     box_config: preshape_config::BoxConfig,
     camera: [f64; 3],
     search_options: SearchOptions,
@@ -355,11 +356,10 @@ impl Sequencer {
         // The left hand's motion gets its goal after the search.
         let left = GraspMotion::new(&models[LEFT], tune.field, c.hands.left.base_pose.to_isometry(), models[LEFT].open(), goal)
             .with_options(&tune.motion);
-        let links = models[0].collision_links().len() + models[1].collision_links().len();
+        let links = models.iter().map(|m| m.collision_links().len()).max().unwrap_or(0);
         let thumb_half_thickness_m = thumb_half_thickness(&models[RIGHT]);
         Ok(Self {
             thumb_half_thickness_m,
-            frames: [models[0].new_frames(), models[1].new_frames()],
             scratch: models[RIGHT].new_frames(),
             scratch_shapes: HandShapes::new(&models[RIGHT]),
             scratch_left: (models[LEFT].new_frames(), HandShapes::new(&models[LEFT])),
@@ -369,7 +369,6 @@ impl Sequencer {
                 .try_normalize(1e-9)
                 .unwrap_or_else(Vector3::zeros),
             measured_q: [[0.0; NQ]; HANDS],
-            shapes: [HandShapes::new(&models[0]), HandShapes::new(&models[1])],
             base: [c.hands.right.base_pose.to_isometry(), c.hands.left.base_pose.to_isometry()],
             q: [models[0].open(), models[1].open()],
             models,
@@ -389,7 +388,7 @@ impl Sequencer {
             found: None,
             torque: [0.0; HANDS],
             started: false,
-            obstacles: Vec::with_capacity(2 + c.scene.obstacles.len() + links),
+            obstacles: Vec::with_capacity(field_capacity(2, &FixedObstacles::of(c), links)),
             box_config: c.scene.box_.clone(),
             camera: c.scene.camera.position_m,
             search_options: c.planner.search,
@@ -470,49 +469,39 @@ impl Sequencer {
     }
 
     /// Box, table, the scene's obstacles and the other hand's links, from the measured state.
-    fn fill_obstacles(&mut self, hand: usize, w: &World<'_>) {
+    fn fill_obstacles(&mut self, hand: usize, w: &Now<'_>) {
         self.fill_obstacles_with(hand, w, None);
     }
 
     /// [`Sequencer::fill_obstacles`] with `flap` (the crushed flap) right after the box; returns
     /// how many obstacles the object is (the box, and the flap).
-    fn fill_obstacles_with(&mut self, hand: usize, w: &World<'_>, flap: Option<Obstacle>) -> usize {
-        let object = self.fill_object_and_fixed(w, flap);
-        let other = &self.shapes[1 - hand];
-        for k in 0..other.links.len() {
-            if self.obstacles.len() < self.obstacles.capacity() {
-                self.obstacles.push(Obstacle::of_link(other, k));
-            }
-        }
-        object
+    fn fill_obstacles_with(&mut self, hand: usize, w: &Now<'_>, flap: Option<Obstacle>) -> usize {
+        self.fill_object(w, flap, Some(&w.obs.hands.shapes()[1 - hand]))
     }
 
     /// The box and `flap` (the crushed flap) right after it, then what does not move: the table
     /// and the scene's obstacles. Returns how many obstacles the object is.
-    fn fill_object_and_fixed(&mut self, w: &World<'_>, flap: Option<Obstacle>) -> usize {
-        self.obstacles.clear();
-        self.obstacles.push(Obstacle::new(&w.box_size, &w.box_pose));
-        self.obstacles.extend(flap);
-        let object = self.obstacles.len();
-        for o in w.fixed {
-            if self.obstacles.len() < self.obstacles.capacity() {
-                self.obstacles.push(*o);
-            }
+    fn fill_object_and_fixed(&mut self, w: &Now<'_>, flap: Option<Obstacle>) -> usize {
+        self.fill_object(w, flap, None)
+    }
+
+    fn fill_object(&mut self, w: &Now<'_>, flap: Option<Obstacle>, other: Option<&HandShapes>) -> usize {
+        let the_box = Obstacle::new(&w.box_size, &w.box_pose);
+        match flap {
+            Some(f) => fill_field(&mut self.obstacles, &[the_box, f], w.fixed, other),
+            None => fill_field(&mut self.obstacles, &[the_box], w.fixed, other),
         }
-        object
     }
 
     /// One control tick of `dt` s: reads `obs`, writes both hands' commands into `cmd`.
     ///
-    /// `fixed` is what does not move: the table, then the scene's obstacles
-    /// ([`crate::motion::distance::fixed_obstacles`]).
-    pub fn tick(&mut self, obs: &Observed<'_>, fixed: &[Obstacle], dt: f64, cmd: &mut Command) -> Step {
+    /// `fixed` is what does not move ([`FixedObstacles::of`] the configuration).
+    pub fn tick(&mut self, obs: &Observed<'_>, fixed: &FixedObstacles, dt: f64, cmd: &mut Command) -> Step {
         // The box's pose is the camera's report, meaningful only while it sees the box.
         let Some(box_pose) = seen_box(obs.objects) else { return self.step() };
         self.measure(obs);
-        let est = *self.estimator.update(&obs.joints.hands, &obs.bases.poses, obs.objects, fixed);
-        let w =
-            World { obs, box_pose, box_size: Vector3::from(obs.objects.box_size_m), area: self.opening_area(&box_pose), fixed, est, dt };
+        let est = *self.estimator.update(obs.hands, &obs.joints.hands, obs.objects, fixed.all());
+        let w = Now { obs, box_pose, box_size: Vector3::from(obs.objects.box_size_m), area: self.opening_area(&box_pose), fixed, est, dt };
         self.step_s += dt;
         let step = self.step();
         let state = std::mem::replace(&mut self.state, State::Failed);
@@ -546,19 +535,14 @@ impl Sequencer {
 
     /// Senses this tick without running a step: both hands' collision boxes placed where the
     /// bridge reports them, and the estimate (for a recovery that drives the hands itself).
-    pub fn sense(&mut self, obs: &Observed<'_>, fixed: &[Obstacle]) -> &Estimate {
+    pub fn sense(&mut self, obs: &Observed<'_>, fixed: &FixedObstacles) -> &Estimate {
         self.measure(obs);
-        self.estimator.update(&obs.joints.hands, &obs.bases.poses, obs.objects, fixed)
+        self.estimator.update(obs.hands, &obs.joints.hands, obs.objects, fixed.all())
     }
 
     /// Regrasp plans that took effect later than their budget (`plan_budget_s`).
     pub fn late_plans(&self) -> u32 {
         self.late_plans
-    }
-
-    /// Both hands' collision boxes where they were last measured.
-    pub fn hand_shapes(&self) -> &[HandShapes; HANDS] {
-        &self.shapes
     }
 
     /// Both hands as the bridge reports them; on the first tick, the commanded state too.
@@ -567,8 +551,6 @@ impl Sequencer {
         for (h, at) in measured.iter_mut().enumerate() {
             if let Some(b) = iso_from_pose(&obs.bases.poses[h]) {
                 *at = b;
-                self.models[h].forward(&b, &obs.joints.hands[h].position_rad, &mut self.frames[h]);
-                self.shapes[h].update(&self.models[h], &self.frames[h]);
             }
         }
         self.measured_base = measured;
@@ -585,7 +567,7 @@ impl Sequencer {
 
     /// What fails any step: a hand's motion stuck (too many escapes), the left hand losing the
     /// box once it holds it alone.
-    fn watch(&mut self, state: State, w: &World<'_>) -> State {
+    fn watch(&mut self, state: State, w: &Now<'_>) -> State {
         let step = state.step();
         if matches!(state, State::Failed) {
             return state;
@@ -627,7 +609,7 @@ impl Sequencer {
     /// keeps closing on it along the internal forces (its command at most `max_lead_rad` ahead of
     /// the measured joints): a torque-limited grip whose fingers follow the box when the other
     /// hand pushes it, instead of stopping where the regrasp's closing ended.
-    fn keep_squeezing(&mut self, w: &World<'_>) {
+    fn keep_squeezing(&mut self, w: &Now<'_>) {
         let holding = matches!(self.state, State::Release { .. } | State::Work(_));
         let m = &mut self.motions[LEFT];
         if !holding || m.phase() != Phase::Grasp {
@@ -671,11 +653,11 @@ impl Sequencer {
 
     /// How close the left hand at `base` (joints `q`) comes to `fixed` and the right hand as
     /// measured, m. No allocation (scratch kinematics).
-    fn left_clearance(&mut self, base: &Isometry3<f64>, q: &[f64; NQ], fixed: &[Obstacle]) -> f64 {
+    fn left_clearance(&mut self, base: &Isometry3<f64>, q: &[f64; NQ], fixed: &[Obstacle], right: &HandShapes) -> f64 {
         let left = &self.models[LEFT];
         left.forward(base, q, &mut self.scratch_left.0);
         self.scratch_left.1.update(left, &self.scratch_left.0);
-        let d = crate::motion::distance::GroupDistances::measure(&self.scratch_left.1, fixed, Some(&self.shapes[RIGHT]));
+        let d = crate::motion::distance::GroupDistances::measure(&self.scratch_left.1, fixed, Some(right));
         d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b))
     }
 
@@ -686,7 +668,7 @@ impl Sequencer {
     /// further would bring the left hand within 1 cm of the table, an obstacle or the right hand,
     /// or the box within 2 cm of the table: then it is as presented as it can be. No allocation
     /// (scratch kinematics). It waits while the right hand is within 2 cm of the box.
-    fn present_face(&mut self, w: &World<'_>) -> bool {
+    fn present_face(&mut self, w: &Now<'_>) -> bool {
         let (c, n) = w.area;
         let Some(to_cam) = (Point3::from(self.camera) - c).try_normalize(1e-9) else { return true };
         let excess = n.dot(&to_cam).clamp(-1.0, 1.0).acos() - self.options.present_within_rad;
@@ -702,13 +684,13 @@ impl Sequencer {
         let delta = Isometry3::from_parts(Translation3::from(centre - turn * centre), turn);
         // Not into the right hand that is backing off: wait until it is 2 cm clear of the box.
         let turned = [Obstacle::new(&w.box_size, &(delta * w.box_pose))];
-        let right = crate::motion::distance::GroupDistances::measure(&self.shapes[RIGHT], &turned, None);
+        let right = crate::motion::distance::GroupDistances::measure(&w.obs.hands.shapes()[RIGHT], &turned, None);
         if right.0.iter().any(|&x| x < 0.02) {
             return false;
         }
         let (at, q) = (delta * self.base[LEFT], self.q[LEFT]);
-        let clearance = self.left_clearance(&at, &q, w.fixed);
-        let table_top = w.fixed.first().map_or(f64::NEG_INFINITY, |t| t.center.z + t.shape.half_extents.z);
+        let clearance = self.left_clearance(&at, &q, w.fixed.all(), &w.obs.hands.shapes()[RIGHT]);
+        let table_top = w.fixed.table_top_z();
         let box_low = lowest_z(&(delta * w.box_pose), &(w.box_size * 0.5));
         if clearance < 0.01 || box_low < table_top + 0.02 {
             return true;
@@ -720,7 +702,7 @@ impl Sequencer {
 
     /// One tick of hand `h`'s grasp motion (avoiding the box, the table, the obstacles and the
     /// other hand), closing once at the preshape; its phase, `None` when no motion drives the hand.
-    fn drive_grasp(&mut self, h: usize, w: &World<'_>) -> Option<Phase> {
+    fn drive_grasp(&mut self, h: usize, w: &Now<'_>) -> Option<Phase> {
         if !self.active[h] {
             return None;
         }

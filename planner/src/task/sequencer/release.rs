@@ -6,14 +6,14 @@ use super::*;
 impl Sequencer {
     /// Step 4: open the fingers where they are, then back off from the box the way the hand came
     /// to it, through the field (around the left hand); on to the crush once clear.
-    pub(super) fn release(&mut self, mut from: Option<Vector3<f64>>, w: &World<'_>) -> State {
+    pub(super) fn release(&mut self, mut from: Option<Vector3<f64>>, w: &Now<'_>) -> State {
         if self.step_s <= 0.5 {
             let open = self.models[RIGHT].open();
             preshape_model::motion::step_joints_toward(&self.models[RIGHT], &mut self.q[RIGHT], &open, w.dt);
             return State::Release { from };
         }
         if !self.active[RIGHT] {
-            let back = self.back_off_pose(w.fixed);
+            let back = self.back_off_pose(w);
             from = Some(self.base[RIGHT].translation.vector);
             self.start_motion(RIGHT, GraspGoal { base: back, q: self.models[RIGHT].open(), via: back, fingers: [false; 4] });
         }
@@ -47,13 +47,13 @@ impl Sequencer {
     /// approach (the fingers leave the box the way they came; the box's centre may lie off to one
     /// side of a grasp near its end), away from the left hand's palm and from any obstacle within
     /// 30 cm, never down toward the table (a hand that held the box from below).
-    fn back_off_pose(&self, fixed: &[Obstacle]) -> Isometry3<f64> {
+    fn back_off_pose(&self, w: &Now<'_>) -> Isometry3<f64> {
         let palm_of = |sh: &HandShapes| sh.poses[sh.groups.iter().position(|g| *g == Group::Palm).unwrap_or(0)].translation.vector;
-        let palm = palm_of(&self.shapes[RIGHT]);
+        let palm = palm_of(&w.obs.hands.shapes()[RIGHT]);
         let unit = |v: Vector3<f64>| v.try_normalize(1e-9).unwrap_or_else(Vector3::zeros);
         let retreat = self.base[RIGHT].rotation * self.retreat_in_hand;
-        let mut away = retreat + unit(palm - palm_of(&self.shapes[LEFT])) * 0.7;
-        for o in fixed.iter().skip(1) {
+        let mut away = retreat + unit(palm - palm_of(&w.obs.hands.shapes()[LEFT])) * 0.7;
+        for o in w.fixed.around() {
             let mut from = palm - o.center;
             from.z = 0.0;
             if from.norm() < 0.3 + o.radius {

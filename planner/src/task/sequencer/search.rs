@@ -11,7 +11,7 @@ impl Sequencer {
         mut search: CameraSearch,
         mut views_raised: usize,
         mut awaiting_plan: Option<f64>,
-        w: &World<'_>,
+        w: &Now<'_>,
     ) -> State {
         let dt = w.dt;
         // The waiting left hand backs off 15 cm from the box (horizontally), out of the way of the
@@ -77,14 +77,14 @@ impl Sequencer {
     /// the top of an obstacle near the box (a box turned upside down swings the hand that holds
     /// it under it). No allocation (scratch kinematics); some 60 hand poses (a tenth of a
     /// millisecond).
-    fn keep_view_above(&mut self, search: &mut CameraSearch, n: usize, box_size: &Vector3<f64>, fixed: &[Obstacle]) {
+    fn keep_view_above(&mut self, search: &mut CameraSearch, n: usize, box_size: &Vector3<f64>, fixed: &FixedObstacles) {
         let reach = 0.5 * box_size.norm() + 0.3;
         let box_pose = search.box_at(&search.lifted());
-        let floor = fixed.iter().enumerate().fold(f64::NEG_INFINITY, |floor, (k, o)| {
+        let floor = fixed.around().iter().fold(fixed.table_top_z(), |floor, o| {
             let mut apart = o.center - box_pose.translation.vector;
             apart.z = 0.0;
             let top = o.center.z + o.shape.half_extents.z;
-            if k == 0 || apart.norm() < reach + o.radius { floor.max(top) } else { floor }
+            if apart.norm() < reach + o.radius { floor.max(top) } else { floor }
         });
         let model = &self.models[RIGHT];
         let half_box = box_size * 0.5;

@@ -119,7 +119,7 @@ impl Sequencer {
     /// Steps 5 and 6: the right hand's pose at the opening area chosen (one turn a tick),
     /// reached through the field, then pressing and backing out (crush) or lifting the flap with
     /// the thumb (open).
-    pub(super) fn work_on_opening(&mut self, mut o: Opening, w: &World<'_>) -> State {
+    pub(super) fn work_on_opening(&mut self, mut o: Opening, w: &Now<'_>) -> State {
         if let Some(why) = self.crush_unconfirmed(o.tool, w) {
             return self.fail(o.tool.step(), why);
         }
@@ -155,7 +155,7 @@ impl Sequencer {
 
     /// One turn of the hand's pose tried (a few hundred microseconds, the hand holding meanwhile);
     /// after the last, the clearest one's motion started. Whether it was started.
-    fn choose_turn(&mut self, o: &mut Opening, w: &World<'_>) -> bool {
+    fn choose_turn(&mut self, o: &mut Opening, w: &Now<'_>) -> bool {
         let q = o.tool.joints(&self.models[RIGHT]);
         let query = self.turn_query(o.tool, &q, w);
         let candidate = self.pose_at_turn(o.turns_tried, &query, w);
@@ -174,7 +174,7 @@ impl Sequencer {
     }
 
     /// The chosen pose reached through the field; there, the press (crush) or the lift (open).
-    fn approach_opening(&mut self, o: &mut Opening, w: &World<'_>) {
+    fn approach_opening(&mut self, o: &mut Opening, w: &Now<'_>) {
         let tool = o.tool;
         let object = self.fill_obstacles_with(RIGHT, w, self.standing_flap(tool, w));
         // The crush keeps clear of the whole box; the opening's object is the box and the flap
@@ -209,7 +209,7 @@ impl Sequencer {
 
     /// The crush's press along the face's normal, until the fingertip feels the crush or the
     /// camera sees it.
-    fn press(&mut self, o: &mut Opening, w: &World<'_>) -> Option<State> {
+    fn press(&mut self, o: &mut Opening, w: &Now<'_>) -> Option<State> {
         let (_, n) = w.area;
         let step = self.options.press_speed_m_s * w.dt;
         self.base[RIGHT].translation.vector -= n * step;
@@ -230,7 +230,7 @@ impl Sequencer {
     }
 
     /// Back out after the press; then the opening.
-    fn retreat(&mut self, o: &mut Opening, w: &World<'_>) -> Option<State> {
+    fn retreat(&mut self, o: &mut Opening, w: &Now<'_>) -> Option<State> {
         let (_, n) = w.area;
         self.base[RIGHT].translation.vector += n * (0.1 * w.dt);
         o.progress += 0.1 * w.dt;
@@ -247,7 +247,7 @@ impl Sequencer {
 
     /// The thumb's lift of the flap about its hinge, until the camera sees it open or the lift is
     /// full (then the withdrawal).
-    fn lift(&mut self, o: &mut Opening, w: &World<'_>) -> Option<State> {
+    fn lift(&mut self, o: &mut Opening, w: &Now<'_>) -> Option<State> {
         if w.est.opening_state == opening_state::OPEN {
             return Some(self.enter(State::Done));
         }
@@ -264,7 +264,7 @@ impl Sequencer {
 
     /// After a full lift: the hand out of the camera's line of sight (as the planner's own model
     /// of the hand places it), the opening area turned back to the camera, and time to look.
-    fn withdraw(&mut self, o: &mut Opening, w: &World<'_>) -> Option<State> {
+    fn withdraw(&mut self, o: &mut Opening, w: &Now<'_>) -> Option<State> {
         if w.est.opening_state == opening_state::OPEN {
             return Some(self.enter(State::Done));
         }
@@ -274,7 +274,7 @@ impl Sequencer {
         // have turned the box in the left hand's fingertips past where the camera sees the area
         // (the right hand withdraws on meanwhile, until it is clear enough of the box for the
         // turn), for at most `PRESENT_S`.
-        let out_of_sight = !hides(&self.shapes[RIGHT]);
+        let out_of_sight = !hides(&w.obs.hands.shapes()[RIGHT]);
         let presented = out_of_sight && (self.present_s >= PRESENT_S || self.present_face(w));
         if presented {
             self.look_s += w.dt;
@@ -288,13 +288,13 @@ impl Sequencer {
                 o.progress += step;
             }
         }
-        if self.look_s < LOOK_S && !(o.progress >= WITHDRAW_M && hides(&self.shapes[RIGHT])) {
+        if self.look_s < LOOK_S && !(o.progress >= WITHDRAW_M && hides(&w.obs.hands.shapes()[RIGHT])) {
             return None;
         }
         let lifted = self.options.max_lift_rad.to_degrees();
-        let why = if hides(&self.shapes[LEFT]) {
+        let why = if hides(&w.obs.hands.shapes()[LEFT]) {
             format!("the flap was lifted {lifted:.0} degrees about its hinge, but the left hand hides the opening area from the camera")
-        } else if hides(&self.shapes[RIGHT]) {
+        } else if hides(&w.obs.hands.shapes()[RIGHT]) {
             format!(
                 "the flap was lifted {lifted:.0} degrees about its hinge, but the right hand still hides it from the camera after withdrawing {:.0} mm",
                 WITHDRAW_M * 1e3
@@ -310,10 +310,10 @@ impl Sequencer {
     /// The way out for the right hand after the lift: across the camera's line of sight to the
     /// area, toward the side where most of the hand already is (the mean of its links), and a
     /// little away from the face (so as not to drag over the box).
-    fn out_of_sight(&self, w: &World<'_>) -> Vector3<f64> {
+    fn out_of_sight(&self, w: &Now<'_>) -> Vector3<f64> {
         let (c, n) = w.area;
         let ray = (Point3::from(self.camera) - c).try_normalize(1e-9).unwrap_or(n);
-        let links = &self.shapes[RIGHT].poses;
+        let links = &w.obs.hands.shapes()[RIGHT].poses;
         let mean = links.iter().map(|p| p.translation.vector).sum::<Vector3<f64>>() / links.len().max(1) as f64;
         let off = mean - c.coords;
         let across = (off - ray * off.dot(&ray)).try_normalize(1e-9).unwrap_or_else(|| n.cross(&ray).try_normalize(1e-9).unwrap_or(n));
@@ -322,7 +322,7 @@ impl Sequencer {
 
     /// A crush that ended on what its fingertip felt is confirmed by the camera once it sees the
     /// area again (the estimate turns crushed); seen still intact, the opening fails.
-    fn crush_unconfirmed(&mut self, tool: Tool, w: &World<'_>) -> Option<String> {
+    fn crush_unconfirmed(&mut self, tool: Tool, w: &Now<'_>) -> Option<String> {
         if w.est.opening_state >= opening_state::CRUSHED {
             self.crush_felt = false;
         }
@@ -334,13 +334,13 @@ impl Sequencer {
 
     /// How far the commanded thumb tip is from the flap's hinge (at least 1 cm), m: the radius of
     /// its circle in the lift.
-    fn lift_radius(&mut self, w: &World<'_>) -> f64 {
+    fn lift_radius(&mut self, w: &Now<'_>) -> f64 {
         self.thumb_about_hinge(w).2
     }
 
     /// The flap, the commanded thumb tip seen from its hinge, and the radius of the tip's circle
     /// about the hinge (at least 1 cm), m.
-    fn thumb_about_hinge(&mut self, w: &World<'_>) -> (WorldFlap, Vector3<f64>, f64) {
+    fn thumb_about_hinge(&mut self, w: &Now<'_>) -> (WorldFlap, Vector3<f64>, f64) {
         let f = self.flap(&w.box_pose);
         let model = &self.models[RIGHT];
         model.forward(&self.base[RIGHT], &self.q[RIGHT], &mut self.scratch);
@@ -352,7 +352,7 @@ impl Sequencer {
     /// One tick of the opening's lift: the commanded hand moved (not turned, so that it swings
     /// into nothing) so that its thumb tip goes out along its circle about the flap's hinge at the
     /// pull's speed; returns the turn about the hinge, rad.
-    fn lift_flap(&mut self, w: &World<'_>) -> f64 {
+    fn lift_flap(&mut self, w: &Now<'_>) -> f64 {
         let (f, tip, radius) = self.thumb_about_hinge(w);
         let step = self.options.press_speed_m_s * w.dt;
         let turn = nalgebra::UnitQuaternion::from_axis_angle(&f.axis, step / radius);
@@ -368,23 +368,27 @@ impl Sequencer {
     /// the approach point. The crush and the opening try one turn per tick and take the clearest,
     /// the smallest turn from the hand's present orientation among equals. No allocation (scratch
     /// kinematics).
-    fn pose_at_turn(&mut self, k: usize, t: &TurnQuery<'_>, w: &World<'_>) -> (f64, Isometry3<f64>, Isometry3<f64>) {
+    fn pose_at_turn(&mut self, k: usize, t: &TurnQuery<'_>, w: &Now<'_>) -> (f64, Isometry3<f64>, Isometry3<f64>) {
         // The box (and the standing flap), then what does not move (the other hand is measured
         // on its own).
         let object = self.fill_object_and_fixed(w, self.standing_flap(t.tool, w));
         let obstacles = &self.obstacles;
         let model = &self.models[RIGHT];
-        let (pre, via) =
-            t.pose.at_turn(model, &mut self.scratch, &mut self.scratch_shapes, &self.base[RIGHT].rotation, t.q, k, &obstacles[0]);
+        let the_box = Obstacle::new(&w.box_size, &w.box_pose);
+        let (pre, via) = t.pose.at_turn(model, &mut self.scratch, &mut self.scratch_shapes, &self.base[RIGHT].rotation, t.q, k, &the_box);
         let mut clear = f64::INFINITY;
         for pose in [&pre, &via] {
             model.forward(pose, t.q, &mut self.scratch);
             self.scratch_shapes.update(model, &self.scratch);
             // The working fingertip is at the box by design; the box counts for the others.
-            let d = crate::motion::distance::GroupDistances::measure(&self.scratch_shapes, obstacles, Some(&self.shapes[LEFT])).0;
+            let d = crate::motion::distance::GroupDistances::measure(&self.scratch_shapes, obstacles, Some(&w.obs.hands.shapes()[LEFT])).0;
             let to_box = t.tool.clear_of_box(&d);
-            let others =
-                crate::motion::distance::GroupDistances::measure(&self.scratch_shapes, &obstacles[object..], Some(&self.shapes[LEFT])).0;
+            let others = crate::motion::distance::GroupDistances::measure(
+                &self.scratch_shapes,
+                &obstacles[object..],
+                Some(&w.obs.hands.shapes()[LEFT]),
+            )
+            .0;
             clear = clear.min(to_box).min(others.iter().fold(f64::INFINITY, |a, &b| a.min(b)));
         }
         // Clearance beyond 5 cm buys nothing.
@@ -394,7 +398,7 @@ impl Sequencer {
     /// What the work of `tool` tries: the crush's middle fingertip 3 cm in front of the area's
     /// centre, pointing at it, the approach from 10 cm out; the opening's thumb laid along the
     /// face under the crushed flap ([`FingertipPose::thumb_under`]).
-    fn turn_query<'q>(&self, tool: Tool, q: &'q [f64; NQ], w: &World<'_>) -> TurnQuery<'q> {
+    fn turn_query<'q>(&self, tool: Tool, q: &'q [f64; NQ], w: &Now<'_>) -> TurnQuery<'q> {
         let (c, n) = w.area;
         let pose = match tool {
             Tool::Crush => {
@@ -410,7 +414,7 @@ impl Sequencer {
     /// The crushed flap where the opening expects it, once the camera has reported the area
     /// crushed: turned `scene.box.crushed_flap_rad` out of its face (what the crush leaves; a thin
     /// slab, [`FLAP_SLAB_M`]). The fingers that curl out of the thumb's way keep clear of it.
-    pub(super) fn standing_flap(&self, tool: Tool, w: &World<'_>) -> Option<Obstacle> {
+    pub(super) fn standing_flap(&self, tool: Tool, w: &Now<'_>) -> Option<Obstacle> {
         (tool == Tool::Open
             && (w.est.opening_state == opening_state::CRUSHED || (self.crush_felt && w.est.opening_state < opening_state::OPEN)))
             .then(|| self.flap(&w.box_pose).standing(self.box_config.crushed_flap_rad, FLAP_SLAB_M))
