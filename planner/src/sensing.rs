@@ -354,43 +354,42 @@ mod tests {
     fn a_hand_holds_the_box_when_its_thumb_and_fingers_press_on_it() {
         let setup = setup();
         let fixed = crate::motion::distance::FixedObstacles::of(&setup.config);
-        let fixed = fixed.all();
         let mut m = MeasuredHands::new(&setup.hands);
         let mut e = Estimator::new(&setup, SensingOptions::default());
         let (mut js, bases, o) = at_start(&setup);
-        let far = *sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed);
+        let far = *sense(&mut e, &mut m, &js.hands, &bases, &o, fixed.all());
         assert_eq!(far.hands[RIGHT].touching, 0, "{far:?}");
         assert!(!far.hands[RIGHT].holds);
         // Pressing hard in the air: near nothing, so neither contact nor hold.
         js.hands[RIGHT].fingertip_force_n = [[0.0, 0.0, 3.0]; FINGERS];
         js.hands[RIGHT].torque_nm[2] = 1.0;
-        let air = sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed).hands[RIGHT];
+        let air = sense(&mut e, &mut m, &js.hands, &bases, &o, fixed.all()).hands[RIGHT];
         assert_eq!((air.touching, air.holds), (0, false), "{air:?}");
         assert!(air.pressing.iter().all(|&p| p));
 
         let o = box_in_the_hand(&setup, &js, &bases);
         js.hands[RIGHT].fingertip_force_n = [[0.0; 3]; FINGERS];
         js.hands[RIGHT].torque_nm = [0.0; preshape_model::NQ];
-        let resting = sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed).hands[RIGHT];
+        let resting = sense(&mut e, &mut m, &js.hands, &bases, &o, fixed.all()).hands[RIGHT];
         assert!(resting.to_box_m[Group::Thumb.index()] <= 0.01 && resting.to_box_m[Group::Fingers.index()] <= 0.01, "{resting:?}");
         assert!(!resting.holds, "fingertips on the box, pressing nothing: {resting:?}");
         // The thumb alone presses: not held.
         js.hands[RIGHT].fingertip_force_n[Finger::Thumb as usize] = [0.0, 0.0, 2.0];
-        assert!(!sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed).hands[RIGHT].holds);
+        assert!(!sense(&mut e, &mut m, &js.hands, &bases, &o, fixed.all()).hands[RIGHT].holds);
         // Thumb and index press (the index below its fingertip: by its torque): held, and both
         // groups touch.
         js.hands[RIGHT].torque_nm[FLEXING[Finger::Index as usize][1]] = 0.6;
-        let held = sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed).hands[RIGHT];
+        let held = sense(&mut e, &mut m, &js.hands, &bases, &o, fixed.all()).hands[RIGHT];
         assert!(held.holds, "{held:?}");
         assert!(held.touches(Group::Thumb) && held.touches(Group::Fingers), "{held:?}");
         // A torque that opens the finger is no press.
         js.hands[RIGHT].torque_nm[FLEXING[Finger::Index as usize][1]] = -0.6;
-        assert!(!sense(&mut e, &mut m, &js.hands, &bases, &o, &fixed).hands[RIGHT].holds);
+        assert!(!sense(&mut e, &mut m, &js.hands, &bases, &o, fixed.all()).hands[RIGHT].holds);
         // The camera losing the box loses the hold with it.
         js.hands[RIGHT].torque_nm[FLEXING[Finger::Index as usize][1]] = 0.6;
         let mut unseen = o;
         unseen.camera.box_visible = 0;
-        assert!(!sense(&mut e, &mut m, &js.hands, &bases, &unseen, &fixed).hands[RIGHT].holds);
+        assert!(!sense(&mut e, &mut m, &js.hands, &bases, &unseen, fixed.all()).hands[RIGHT].holds);
     }
 
     /// A hand with no camera (the SAH alone) is told where the box is: until the camera reports

@@ -91,12 +91,12 @@ enum PutDown {
     Choosing,
     /// The other hand opens its fingers and backs off 10 cm along `away` (to `other`), out of
     /// the way of the box going down; the holding hand holds (`base`, joints `q`).
-    Clear { hand: usize, base: Isometry3<f64>, q: [f64; NQ], other: Isometry3<f64>, away: Vector3<f64>, t: f64 },
+    Clear { held: Held, away: Vector3<f64>, t: f64 },
     /// The holding hand carries the box above where the configuration placed it (clear of the
     /// obstacles); the other stays clear.
-    Carry { hand: usize, base: Isometry3<f64>, q: [f64; NQ], other: Isometry3<f64>, t: f64 },
+    Carry { held: Held, t: f64 },
     /// The holding hand lowers the box; the other stays clear.
-    Lower { hand: usize, base: Isometry3<f64>, q: [f64; NQ], other: Isometry3<f64>, t: f64 },
+    Lower { held: Held, t: f64 },
     /// On the table, or as low as the hand can go (a hand that holds the box from below stops
     /// with its lowest link `HAND_CLEARANCE_M` above the table): the fingers open.
     Open { hand: usize, base: Isometry3<f64>, t: f64 },
@@ -111,6 +111,16 @@ enum PutDown {
     /// it was planned to start, with neither hand in the other's way; then it starts over
     /// (after `violation`, or after the box was put down).
     Home { bases: [Isometry3<f64>; 2], stage: [u8; 2], violation: Option<Violation>, t: f64 },
+}
+
+/// The box in one hand while it is put down: the holding `hand` at `base` with joints `q` (held
+/// there), the other hand's base `other` (open, out of the way).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Held {
+    hand: usize,
+    base: Isometry3<f64>,
+    q: [f64; NQ],
+    other: Isometry3<f64>,
 }
 
 /// Before the first grasp closes, a box this far (m) or this much turned (rad) from where the
@@ -416,18 +426,15 @@ impl Task {
         let next = match phase {
             PutDown::Withdraw { bases, violation, t } => self.withdraw_from_drop(bases, violation, t, obs, dt, cmd),
             PutDown::Choosing => self.choose_holding_hand(obs, fixed, dt, cmd)?,
-            PutDown::Clear { hand, base, q, other, away, t } => {
+            PutDown::Clear { mut held, away, t } => {
                 command_hold(cmd);
-                command_position(&mut cmd.hands[hand], &base, &q, 0.0);
-                let other = self.open_hand_at(1 - hand, other.translation.vector + away * (PUT_DOWN_SPEED_M_S * dt), &other, cmd);
-                if t > 0.1 / PUT_DOWN_SPEED_M_S {
-                    PutDown::Carry { hand, base, q, other, t: 0.0 }
-                } else {
-                    PutDown::Clear { hand, base, q, other, away, t: t + dt }
-                }
+                command_position(&mut cmd.hands[held.hand], &held.base, &held.q, 0.0);
+                let o = held.other;
+                held.other = self.open_hand_at(1 - held.hand, o.translation.vector + away * (PUT_DOWN_SPEED_M_S * dt), &o, cmd);
+                if t > 0.1 / PUT_DOWN_SPEED_M_S { PutDown::Carry { held, t: 0.0 } } else { PutDown::Clear { held, away, t: t + dt } }
             }
-            PutDown::Carry { hand, base, q, other, t } => self.carry(hand, base, q, other, t, obs, dt, cmd),
-            PutDown::Lower { hand, base, q, other, t } => self.lower(hand, base, q, other, t, obs, fixed, dt, cmd)?,
+            PutDown::Carry { held, t } => self.carry(held, t, obs, dt, cmd),
+            PutDown::Lower { held, t } => self.lower(held, t, obs, fixed, dt, cmd)?,
             PutDown::Open { hand, base, t } => {
                 command_hold(cmd);
                 self.open_hand_at(hand, base.translation.vector, &base, cmd);
@@ -520,57 +527,43 @@ impl Task {
         let other = measured_base(obs, 1 - hand).ok_or("the other hand's base pose is not a pose")?;
         let away = level_away(&other.translation.vector, &box_at_or(obs, &base.translation.vector));
         command_hold(cmd);
-        Ok(PutDown::Clear { hand, base, q: obs.joints.hands[hand].position_rad, other, away, t: 0.0 })
+        Ok(PutDown::Clear { held: Held { hand, base, q: obs.joints.hands[hand].position_rad, other }, away, t: 0.0 })
     }
 
     /// The holding hand carries the box above where the configuration placed it (clear of the
     /// scene's obstacles by the configuration's own check), at the height it has.
-    #[allow(clippy::too_many_arguments)]
-    fn carry(
-        &mut self,
-        hand: usize,
-        mut base: Isometry3<f64>,
-        q: [f64; NQ],
-        other: Isometry3<f64>,
-        t: f64,
-        obs: &Observed<'_>,
-        dt: f64,
-        cmd: &mut Command,
-    ) -> PutDown {
+    fn carry(&mut self, mut held: Held, t: f64, obs: &Observed<'_>, dt: f64, cmd: &mut Command) -> PutDown {
         command_hold(cmd);
-        self.open_hand_at(1 - hand, other.translation.vector, &other, cmd);
+        self.open_hand_at(1 - held.hand, held.other.translation.vector, &held.other, cmd);
         let [x, y] = self.setup.config.scene.box_.position_xy_m;
-        let at = box_at_or(obs, &base.translation.vector);
+        let at = box_at_or(obs, &held.base.translation.vector);
         let mut to = Vector3::new(x - at.x, y - at.y, 0.0);
         if to.norm() <= 0.005 || t > PUT_DOWN_S {
-            return PutDown::Lower { hand, base, q, other, t: 0.0 };
+            return PutDown::Lower { held, t: 0.0 };
         }
         to *= (PUT_DOWN_SPEED_M_S * dt / to.norm()).min(1.0);
-        base.translation.vector += to;
-        command_position(&mut cmd.hands[hand], &base, &q, 0.0);
-        PutDown::Carry { hand, base, q, other, t: t + dt }
+        held.base.translation.vector += to;
+        command_position(&mut cmd.hands[held.hand], &held.base, &held.q, 0.0);
+        PutDown::Carry { held, t: t + dt }
     }
 
     /// The holding hand lowers the box until it is on the table or the hand is just above it.
-    #[allow(clippy::too_many_arguments)]
     fn lower(
         &mut self,
-        hand: usize,
-        mut base: Isometry3<f64>,
-        q: [f64; NQ],
-        other: Isometry3<f64>,
+        mut held: Held,
         t: f64,
         obs: &Observed<'_>,
         fixed: &FixedObstacles,
         dt: f64,
         cmd: &mut Command,
     ) -> Result<PutDown, String> {
+        let Held { hand, q, other, .. } = held;
         command_hold(cmd);
         self.open_hand_at(1 - hand, other.translation.vector, &other, cmd);
         self.sequencer.sense(obs, fixed);
-        let hand_above = obs.hands.shapes()[hand].lowest_z() - self.table_top_z();
+        let hand_above = obs.hands.shapes()[hand].lowest_z() - fixed.table_top_z();
         if self.box_above_table(obs) <= PUT_DOWN_M || hand_above <= HAND_CLEARANCE_M {
-            return Ok(PutDown::Open { hand, base, t: 0.0 });
+            return Ok(PutDown::Open { hand, base: held.base, t: 0.0 });
         }
         if t > PUT_DOWN_S {
             return Err(format!(
@@ -578,9 +571,9 @@ impl Task {
                 self.box_above_table(obs) * 1e3
             ));
         }
-        base.translation.vector.z -= PUT_DOWN_SPEED_M_S * dt;
-        command_position(&mut cmd.hands[hand], &base, &q, 0.0);
-        Ok(PutDown::Lower { hand, base, q, other, t: t + dt })
+        held.base.translation.vector.z -= PUT_DOWN_SPEED_M_S * dt;
+        command_position(&mut cmd.hands[hand], &held.base, &q, 0.0);
+        Ok(PutDown::Lower { held, t: t + dt })
     }
 
     /// Both hands, open, back to where the configuration starts them (up to the higher of the
