@@ -36,6 +36,15 @@ impl StateFrame {
         f.objects.camera.opening_face = -1;
         f
     }
+
+    /// Stamps the three messages of a cycle as the bridge sends them: one `seq`, the cycle's
+    /// time (the clock the camera's `stamp_ns` counts in).
+    pub fn stamp(&mut self, seq: u64, now_ns: u64) {
+        let header = preshape_interfaces::Header::new(seq, now_ns);
+        self.joints.header = header;
+        self.bases.header = header;
+        self.objects.header = header;
+    }
 }
 
 /// A robot (or a simulation of one) driven by the bridge.

@@ -351,6 +351,9 @@ fn poisoned() -> StateFrame {
     o.camera.opening_face = SENTINEL_U32 as i32;
     o.camera.opening_state = SENTINEL_U32;
     o.camera.opening_center_box_m = [SENTINEL_F64; 3];
+    o.camera.box_pose = pose;
+    o.camera.stamp_ns = u64::from(SENTINEL_U32);
+    o.opening_state = SENTINEL_U32;
     f
 }
 
@@ -401,6 +404,11 @@ fn fields(f: &StateFrame, mut each: impl FnMut(String, Value)) {
     each("objects.camera.opening_face".into(), Value::U32(o.camera.opening_face as u32));
     each("objects.camera.opening_state".into(), Value::U32(o.camera.opening_state));
     floats("objects.camera.opening_center_box_m", &o.camera.opening_center_box_m, &mut each);
+    pose("objects.camera.box_pose", &o.camera.box_pose, &mut each);
+    // A stamp is written by the camera's first image: poisoned to the 32-bit sentinel, a stamp
+    // left there shows like any 32-bit field left unwritten.
+    each("objects.camera.stamp_ns".into(), Value::U32(u32::try_from(o.camera.stamp_ns).unwrap_or(0)));
+    each("objects.opening_state".into(), Value::U32(o.opening_state));
 }
 
 /// Runs a motion (toward a target, then a hold) and calls `each` on every frame, freshly
@@ -463,8 +471,14 @@ fn finite_values<B: Backend>(h: &mut Harness<B>) -> CheckResult {
                 o.held_by, o.on_table, c.box_visible, c.opening_visible
             ));
         }
-        if !(-1..=5).contains(&c.opening_face) || c.opening_state > 2 {
-            bad.push(format!("objects.camera: opening_face {}, opening_state {}", c.opening_face, c.opening_state));
+        if !(-1..=5).contains(&c.opening_face) || c.opening_state > 2 || o.opening_state > 2 {
+            bad.push(format!(
+                "objects: camera.opening_face {}, camera.opening_state {}, opening_state {}",
+                c.opening_face, c.opening_state, o.opening_state
+            ));
+        }
+        if !unit(&c.box_pose) {
+            bad.push("objects.camera.box_pose has a quaternion of norm != 1 (report the identity when the camera saw no box)".into());
         }
         if bad.is_empty() { Ok(()) } else { Err(format!("cycle {k}: {}", bad.join("; "))) }
     })?;

@@ -272,10 +272,7 @@ impl<B: Backend> BridgeLoop<B> {
         self.backend.read_state(now_ns, &mut self.frame).map_err(|e| BridgeError::Backend(Box::new(e)))?;
 
         let seq = self.stats.cycles + 1;
-        let header = Header::new(seq, now_ns);
-        self.frame.joints.header = header;
-        self.frame.bases.header = header;
-        self.frame.objects.header = header;
+        self.frame.stamp(seq, now_ns);
         self.joints.send_with_seq(&self.frame.joints, seq)?;
         self.bases.send_with_seq(&self.frame.bases, seq)?;
         self.objects.send_with_seq(&self.frame.objects, seq)?;

@@ -29,6 +29,7 @@
 #![warn(clippy::too_many_lines)]
 
 pub mod backend;
+pub mod camera;
 #[cfg(feature = "conformance")]
 pub mod conformance;
 pub mod daemon;

@@ -40,7 +40,8 @@ use preshape_model::{Finger, Group, HandModel, LinkJoint, NQ};
 /// them).
 const REFERENCE_SPEED: f64 = 0.8;
 
-use crate::backend::{Backend, CameraView, StateFrame, position_target};
+use crate::backend::{Backend, StateFrame, position_target};
+use crate::camera::{Camera, Sight};
 use crate::mjcf::{self, names};
 use crate::sensing::SensorNoise;
 use crate::sim::Opening;
@@ -120,7 +121,7 @@ pub struct Mujoco {
     opening_normal: Vector3<f64>,
     opening_area: preshape_config::OpeningArea,
     opening_face: i32,
-    camera: CameraView,
+    camera: Camera,
     /// `[limits]` base speed and angular speed.
     speed_limits: (f64, f64),
     /// The wire time of the first `read_state`, and of the last.
@@ -285,7 +286,7 @@ impl Mujoco {
             opening_normal: Vector3::from(area.normal),
             opening_area: area,
             opening_face: setup.config.scene.box_.opening_face.index(),
-            camera: CameraView::of(setup),
+            camera: Camera::of(setup),
             speed_limits: (setup.config.limits.base_speed_m_s, setup.config.limits.base_angular_speed_rad_s),
             t0_ns: None,
             last_ns: 0,
@@ -537,18 +538,41 @@ impl Mujoco {
         let pose = self.box_pose();
         let center = pose * (self.opening_center + self.opening_normal * mjcf::FLAP_THICKNESS_M);
         let normal = pose.rotation * self.opening_normal;
-        if !self.camera.in_view(&center, &normal) {
+        if !self.camera.view().in_view(&center, &normal) {
             return false;
         }
-        let from = self.camera.position;
+        let from = self.camera.view().position;
         let dir = center - from;
         let (hit, _) = self.data.ray(&[from.x, from.y, from.z], &[dir.x, dir.y, dir.z], None, true, None, None);
         hit.is_some_and(|g| matches!(self.owners[g], Owner::Flap | Owner::Box))
     }
 
-    fn fill(&mut self, out: &mut StateFrame) {
-        self.contacts();
+    /// The camera's image of now, when one is due: the box hidden where a ray from the camera
+    /// to a point of its surface first meets something else (a hand).
+    fn look(&mut self, now_ns: u64) {
+        if !self.camera.image_due(now_ns) {
+            return;
+        }
         let seen = self.opening_seen();
+        let sight = Sight {
+            box_pose: self.box_pose(),
+            box_size: Vector3::from(self.box_size),
+            opening_seen: seen,
+            opening_face: self.opening_face,
+            opening_center_box_m: self.opening_center.coords.into(),
+            opening_state: self.opening.wire(),
+        };
+        let (data, owners, from) = (&mut self.data, &self.owners, self.camera.view().position);
+        self.camera.take_image(now_ns, &sight, |p| {
+            let dir = p - from;
+            let (hit, _) = data.ray(&[from.x, from.y, from.z], &[dir.x, dir.y, dir.z], None, true, None, None);
+            hit.is_some_and(|g| !matches!(owners[g], Owner::Flap | Owner::Box))
+        });
+    }
+
+    fn fill(&mut self, now_ns: u64, out: &mut StateFrame) {
+        self.contacts();
+        self.look(now_ns);
         let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
         for (h, hand) in self.hands.iter().enumerate() {
             let js = &mut out.joints.hands[h];
@@ -587,11 +611,8 @@ impl Mujoco {
         o.box_size_m = self.box_size;
         o.held_by = self.held_by;
         o.on_table = u32::from(self.on_table);
-        o.camera.box_visible = 1;
-        o.camera.opening_visible = u32::from(seen);
-        o.camera.opening_face = if seen { self.opening_face } else { -1 };
-        o.camera.opening_center_box_m = if seen { self.opening_center.coords.into() } else { [0.0; 3] };
-        o.camera.opening_state = self.opening.wire();
+        o.opening_state = self.opening.wire();
+        o.camera = self.camera.report(now_ns);
     }
 }
 
@@ -645,7 +666,7 @@ impl Backend for Mujoco {
         while self.data.time() + 0.5 * dt < target_s {
             self.step()?;
         }
-        self.fill(out);
+        self.fill(now_ns, out);
         self.noise.apply(&mut out.joints);
         Ok(())
     }

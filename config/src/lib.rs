@@ -231,6 +231,81 @@ pub struct Camera {
     /// across it and up, m. The hands keep clear of it like of any obstacle; `[0, 0, 0]`: no body.
     #[serde(default = "Camera::default_body_size")]
     pub body_size_m: [f64; 3],
+    /// `[scene.camera.sensor]`: how its reports come (rate, latency, error, losses).
+    #[serde(default)]
+    pub sensor: CameraSensor,
+}
+
+/// `[scene.camera.sensor]`: the camera reports as a real one does: an image every `1 / rate_hz`
+/// s, delivered `latency_s` late; its measurement of the box off by a bias drawn once per run
+/// (uniformly within the bias bounds, per axis) plus white Gaussian noise per image; an image
+/// lost now and then (`dropout`, the detector failing); and the box lost while the hands hide
+/// more than `max_hidden` of what the camera would see of it. The simulating backends (sim,
+/// mujoco) report through it; [`CameraSensor::PERFECT`] is the camera of the first releases.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraSensor {
+    /// Images per second; 0: one every bridge cycle.
+    pub rate_hz: f64,
+    /// From an image to its report, s.
+    pub latency_s: f64,
+    /// Position: white noise's standard deviation per axis, and the bias's bound per axis, m.
+    pub position_sd_m: f64,
+    pub position_bias_m: f64,
+    /// Orientation: white noise's standard deviation per axis, and the bias's bound per axis,
+    /// degrees.
+    pub angle_sd_deg: f64,
+    pub angle_bias_deg: f64,
+    /// Chance that an image shows nothing (the detector fails), 0 to 1.
+    pub dropout: f64,
+    /// The largest share of the box's camera-facing surface the hands may hide with the box
+    /// still measured, 0 to 1 (1: never lost behind a hand).
+    pub max_hidden: f64,
+    /// Seed of the bias, the noise and the losses (a run is repeatable).
+    pub seed: u64,
+}
+
+impl CameraSensor {
+    /// Every cycle, at once, exact, never lost: the camera of the first releases (for comparison).
+    pub const PERFECT: Self = Self {
+        rate_hz: 0.0,
+        latency_s: 0.0,
+        position_sd_m: 0.0,
+        position_bias_m: 0.0,
+        angle_sd_deg: 0.0,
+        angle_bias_deg: 0.0,
+        dropout: 0.0,
+        max_hidden: 1.0,
+        seed: 1,
+    };
+
+    /// This camera with its error (noise and bias) scaled by `k`.
+    pub fn with_error_scaled(self, k: f64) -> Self {
+        Self {
+            position_sd_m: self.position_sd_m * k,
+            position_bias_m: self.position_bias_m * k,
+            angle_sd_deg: self.angle_sd_deg * k,
+            angle_bias_deg: self.angle_bias_deg * k,
+            ..self
+        }
+    }
+}
+
+impl Default for CameraSensor {
+    /// A depth camera at 30 Hz some 40 ms behind, a few millimetres and about a degree off.
+    fn default() -> Self {
+        Self {
+            rate_hz: 30.0,
+            latency_s: 0.04,
+            position_sd_m: 0.002,
+            position_bias_m: 0.003,
+            angle_sd_deg: 0.5,
+            angle_bias_deg: 1.0,
+            dropout: 0.02,
+            max_hidden: 0.6,
+            seed: 1,
+        }
+    }
 }
 
 impl Camera {
@@ -249,6 +324,7 @@ impl Default for Camera {
             range_m: 1.5,
             max_incidence_deg: 60.0,
             body_size_m: Self::default_body_size(),
+            sensor: CameraSensor::default(),
         }
     }
 }

@@ -507,6 +507,19 @@ impl Check<'_> {
                 format!("has edge {e}: each edge must be 0 to 2 m"),
             ));
         }
+        let sensor = &cam.sensor;
+        self.in_range("scene.camera.sensor.rate_hz", sensor.rate_hz, 0.0, 10_000.0)?;
+        self.in_range("scene.camera.sensor.latency_s", sensor.latency_s, 0.0, 1.0)?;
+        for (key, v, hi) in [
+            ("position_sd_m", sensor.position_sd_m, 0.1),
+            ("position_bias_m", sensor.position_bias_m, 0.1),
+            ("angle_sd_deg", sensor.angle_sd_deg, 30.0),
+            ("angle_bias_deg", sensor.angle_bias_deg, 30.0),
+            ("dropout", sensor.dropout, 0.99),
+            ("max_hidden", sensor.max_hidden, 1.0),
+        ] {
+            self.in_range(&format!("scene.camera.sensor.{key}"), v, 0.0, hi)?;
+        }
         Ok(())
     }
 

@@ -225,7 +225,7 @@ fn run() -> anyhow::Result<()> {
                 bases: [right, left],
                 box_pose,
                 box_size_m: ob.box_size_m,
-                opening_state: ob.camera.opening_state,
+                opening_state: ob.opening_state,
             });
         }
         if first_box.is_none() && objects.received() > 0 {
@@ -327,8 +327,8 @@ fn run() -> anyhow::Result<()> {
         bail!("the planner exited without reporting the target reached");
     }
     if args.task {
-        if ob.camera.opening_state != preshape_interfaces::opening_state::OPEN {
-            bail!("the planner reported done but the simulator's box is not open (state {})", ob.camera.opening_state);
+        if ob.opening_state != preshape_interfaces::opening_state::OPEN {
+            bail!("the planner reported done but the simulator's box is not open (state {})", ob.opening_state);
         }
         println!("timeline:");
         for (n, a, b) in &timeline {

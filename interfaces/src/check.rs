@@ -253,8 +253,8 @@ impl Check for HandBasePoses {
 }
 
 impl Check for ObjectPoses {
-    /// The box's pose, twist and size are checked while the camera sees it (a camera that does
-    /// not see the box may report anything there).
+    /// The box's poses (the camera's and the bridge's), twist and size are checked while the
+    /// camera sees it (a camera that does not see the box may report anything there).
     fn check(&self) -> Result<(), Invalid> {
         let c = &self.camera;
         flag("camera.box_visible", c.box_visible)?;
@@ -263,12 +263,15 @@ impl Check for ObjectPoses {
         if !(-1..=5).contains(&c.opening_face) {
             return Err(Invalid::new("camera.opening_face", [0; 2], f64::from(c.opening_face), Problem::Unknown));
         }
-        one_of("camera.opening_state", c.opening_state, &[opening_state::INTACT, opening_state::CRUSHED, opening_state::OPEN])?;
+        let states = [opening_state::INTACT, opening_state::CRUSHED, opening_state::OPEN];
+        one_of("camera.opening_state", c.opening_state, &states)?;
+        one_of("opening_state", self.opening_state, &states)?;
         if !(-1..=1).contains(&self.held_by) {
             return Err(Invalid::new("held_by", [0; 2], f64::from(self.held_by), Problem::Unknown));
         }
         finite("camera.opening_center_box_m[]", &c.opening_center_box_m, bounds::LENGTH_M)?;
         if c.box_visible == 1 {
+            pose("camera.box_pose.position_m[]", "camera.box_pose.orientation_xyzw", &c.box_pose)?;
             pose("box_pose.position_m[]", "box_pose.orientation_xyzw", &self.box_pose)?;
             twist("box_twist.linear_m_s[]", "box_twist.angular_rad_s[]", &self.box_twist)?;
             finite("box_size_m[]", &self.box_size_m, bounds::LENGTH_M)?;

@@ -9,7 +9,7 @@ use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the payload layouts below; bumped on any change of a field, size or meaning.
-pub const LAYOUT_VERSION: u32 = 2;
+pub const LAYOUT_VERSION: u32 = 3;
 /// Hands per robot: index 0 is the right hand, 1 the left.
 pub const HANDS: usize = 2;
 /// Index of the right hand in every per-hand array.
@@ -176,22 +176,31 @@ pub struct HandBasePoses {
     pub kind: [u32; HANDS],
 }
 
-/// What the camera reports about the box; valid only while `box_visible` is 1.
+/// The camera's latest report: what it saw in its latest image, delivered late. A camera reports
+/// at its own rate (tens of hertz, slower than the bridge's cycle); between images the bridge
+/// repeats the latest report, so a new image shows as a new `stamp_ns`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[repr(C)]
 pub struct CameraReport {
-    /// 1 while the box is in the camera's view.
+    /// 1 when the latest image showed the box (in view, not hidden by the hands, detected):
+    /// `box_pose` is then its measurement.
     pub box_visible: u32,
-    /// 1 while the opening area is in view and detected.
+    /// 1 when the latest image showed the opening area and detected it.
     pub opening_visible: u32,
     /// Face of the box (box frame) that carries the opening area when detected: 0 +x, 1 -x, 2 +y,
     /// 3 -y, 4 +z, 5 -z; -1 while unknown.
     pub opening_face: i32,
-    /// State of the opening area: [`opening_state`]. The planner reads it only while
-    /// `opening_visible` is 1 (what the camera sees); a simulator reports its truth at all times.
+    /// State of the opening area as the latest image showed it: [`opening_state`]; meaningful
+    /// only while `opening_visible` is 1.
     pub opening_state: u32,
     /// Centre of the detected opening area in the box frame, m.
     pub opening_center_box_m: [f64; 3],
+    /// The box's centre frame as measured in the latest image (with the camera's error); valid
+    /// while `box_visible` is 1.
+    pub box_pose: Pose,
+    /// When the latest image was taken, ns of the bridge's clock (the header's): the report
+    /// describes the world at this time, not at the header's.
+    pub stamp_ns: u64,
 }
 
 /// Values of [`CameraReport::opening_state`].
@@ -210,9 +219,11 @@ pub mod opening_state {
 #[repr(C)]
 pub struct ObjectPoses {
     pub header: Header,
-    /// Pose of the box's centre frame in the world.
+    /// Pose of the box's centre frame in the world now: a simulator's truth, for tests and
+    /// monitors (the planner reads the box only from `camera`; a real robot copies the camera's
+    /// latest measurement here).
     pub box_pose: Pose,
-    /// Velocity of the box's centre frame.
+    /// Velocity of the box's centre frame (truth like `box_pose`).
     pub box_twist: Twist,
     /// Full edge lengths of the box along its own x, y, z axes, m.
     pub box_size_m: [f64; 3],
@@ -222,6 +233,10 @@ pub struct ObjectPoses {
     /// Simulator truth like `held_by`: 1 while the box rests on the table.
     pub on_table: u32,
     pub camera: CameraReport,
+    /// Simulator truth like `held_by`: the opening area's state ([`opening_state`]), open once
+    /// the flap stands past its open angle (a real robot copies the camera's last seen state).
+    pub opening_state: u32,
+    pub reserved: u32,
 }
 
 /// How the bridge applies a [`HandCommand`].
@@ -413,8 +428,8 @@ const _: () = {
     assert!(size_of::<HandJointState>() == 512);
     assert!(size_of::<JointStates>() == 1048);
     assert!(size_of::<HandBasePoses>() == 240);
-    assert!(size_of::<CameraReport>() == 40);
-    assert!(size_of::<ObjectPoses>() == 200);
+    assert!(size_of::<CameraReport>() == 104);
+    assert!(size_of::<ObjectPoses>() == 272);
     assert!(size_of::<HandCommand>() == 392);
     assert!(size_of::<Command>() == 824);
     assert!(size_of::<PlannerStatus>() == 152);

@@ -49,7 +49,12 @@ fn object_poses() {
     assert_eq!(offset_of!(CameraReport, opening_face), 8);
     assert_eq!(offset_of!(CameraReport, opening_state), 12);
     assert_eq!(offset_of!(CameraReport, opening_center_box_m), 16);
-    assert_eq!(size_of::<ObjectPoses>(), 200);
+    assert_eq!(offset_of!(CameraReport, box_pose), 40);
+    assert_eq!(offset_of!(CameraReport, stamp_ns), 96);
+    assert_eq!(size_of::<CameraReport>(), 104);
+    assert_eq!(offset_of!(ObjectPoses, opening_state), 264);
+    assert_eq!(offset_of!(ObjectPoses, reserved), 268);
+    assert_eq!(size_of::<ObjectPoses>(), 272);
 }
 
 #[test]

@@ -20,11 +20,12 @@ pub fn iso_from_pose(p: &Pose) -> Option<Isometry3<f64>> {
     Some(Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_quaternion(q)))
 }
 
-/// The box where the camera sees it: `None` while the camera does not see the box (then
-/// `box_pose` is not a measurement) or when the pose is not one. Every reader of the box's pose
-/// goes through here.
+/// The box where the camera's latest image measured it: `None` when that image did not show
+/// the box (then `camera.box_pose` is not a measurement) or when the pose is not one. The
+/// planner's box estimate reads the camera through here; `ObjectPoses::box_pose` is a
+/// simulator's truth, never the planner's.
 pub fn seen_box(objects: &ObjectPoses) -> Option<Isometry3<f64>> {
-    if objects.camera.box_visible == 1 { iso_from_pose(&objects.box_pose) } else { None }
+    if objects.camera.box_visible == 1 { iso_from_pose(&objects.camera.box_pose) } else { None }
 }
 
 /// An isometry as a wire pose.

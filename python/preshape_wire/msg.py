@@ -9,7 +9,7 @@ per-hand arrays index 0 right, 1 left; per-group arrays 0 palm, 1 thumb, 2 other
 import ctypes
 from ctypes import c_double, c_int32, c_uint32, c_uint64
 
-LAYOUT_VERSION = 2
+LAYOUT_VERSION = 3
 HANDS = 2
 RIGHT = 0
 LEFT = 1
@@ -95,6 +95,8 @@ class CameraReport(ctypes.Structure):
         ("opening_face", c_int32),
         ("opening_state", c_uint32),
         ("opening_center_box_m", c_double * 3),
+        ("box_pose", Pose),
+        ("stamp_ns", c_uint64),
     ]
 
 
@@ -142,6 +144,8 @@ class ObjectPoses(_Message):
         ("held_by", c_int32),
         ("on_table", c_uint32),
         ("camera", CameraReport),
+        ("opening_state", c_uint32),
+        ("reserved", c_uint32),
     ]
 
 

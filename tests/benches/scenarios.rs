@@ -7,7 +7,9 @@
 //! `cargo bench -p preshape-tests --bench scenarios` (`-- 50` for another number of scenes; `--
 //! --backend mujoco` with `--features mujoco` runs them on MuJoCo;
 //! `-- --jobs 1` runs the scenes on one thread (default: one per core); `-- --noise 4` scales
-//! `[bridge.sensor_noise]` by 4 (0: perfect sensors); `-- --scene 6` runs scene 6 alone and traces it every 0.25 s of simulated time (`--every 0.02` for another interval); `-- --config
+//! `[bridge.sensor_noise]` by 4 (0: perfect sensors); `-- --camera perfect` gives the scenes the camera of
+//! the first releases (default: the configured, realistic one, its bias seeded per scene),
+//! `--camera-error 3` scales its noise and bias by 3, `--camera-latency-ms 100` sets its latency; `-- --scene 6` runs scene 6 alone and traces it every 0.25 s of simulated time (`--every 0.02` for another interval); `-- --config
 //! FILE` runs and traces the scene of a configuration file); `-- 40 --faults` (`--fault planner`: only the faults whose name has it) runs each of the first
 //! 40 scenes once with each fault of [`Fault::ALL`] injected at a random time in a random step
 //! (the embedded simulator), and prints per fault how many feasible scenes still opened.
@@ -63,6 +65,16 @@ struct Args {
     /// Scale `[bridge.sensor_noise]` by this (0: perfect sensors).
     #[arg(long, default_value_t = 1.0)]
     noise: f64,
+    /// The camera: the configured one (`realistic`, `[scene.camera.sensor]`) or `perfect`
+    /// (every cycle, at once, exact, never lost).
+    #[arg(long, default_value = "realistic", value_parser = ["realistic", "perfect"])]
+    camera: String,
+    /// The camera's error (noise and bias) scaled by this.
+    #[arg(long, default_value_t = 1.0)]
+    camera_error: f64,
+    /// The camera's latency, ms (default: the configured one).
+    #[arg(long)]
+    camera_latency_ms: Option<f64>,
     /// Threads the scenes run on (default: one per core).
     #[arg(long)]
     jobs: Option<usize>,
@@ -91,12 +103,14 @@ fn main() {
     let jobs = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let scenes = draw_scenes(n, args.scene);
     if args.faults {
-        faults(&scenes, jobs, args.noise, args.fault.as_deref());
+        faults(&scenes, jobs, &Senses::of(&args), args.fault.as_deref());
         return;
     }
     let started = Instant::now();
     let trace = args.scene.map(|_| args.every.unwrap_or(0.25));
-    let results = on_threads(&scenes, jobs, |(_, _, _, edits)| load_and(edits, args.noise, |setup| run(setup, backend, trace)));
+    let senses = Senses::of(&args);
+    println!("camera: {}", senses.describe());
+    let results = on_threads(&scenes, jobs, |(i, _, _, edits)| load_and(*i, edits, &senses, |setup| run(setup, backend, trace)));
     let mut summary = Summary::default();
     for ((i, scene, with_an_obstacle, _), r) in scenes.iter().zip(results) {
         summary.add(*i, scene, *with_an_obstacle, r, args.scene.is_some());
@@ -182,15 +196,70 @@ fn on_threads<T: Sync, R: Send>(items: &[T], jobs: usize, work: impl Fn(&T) -> R
 
 /// The shipped configuration with a scene's `edits`, its sensor noise scaled by `noise`, given to
 /// `run`; or why it was rejected.
-fn load_and(
-    edits: &[(String, String)],
+/// What the scenes' sensors are: the hands' noise scaled, the camera as the arguments say.
+#[derive(Debug, Clone, Copy)]
+struct Senses {
     noise: f64,
+    perfect: bool,
+    camera_error: f64,
+    camera_latency_ms: Option<f64>,
+}
+
+impl Senses {
+    fn of(args: &Args) -> Self {
+        Self {
+            noise: args.noise,
+            perfect: args.camera == "perfect",
+            camera_error: args.camera_error,
+            camera_latency_ms: args.camera_latency_ms,
+        }
+    }
+
+    /// Scene `i`'s camera: the configured one changed as asked, its seed the scene's (each scene
+    /// its own bias).
+    fn camera(&self, configured: preshape_config::CameraSensor, i: usize) -> preshape_config::CameraSensor {
+        if self.perfect {
+            return preshape_config::CameraSensor::PERFECT;
+        }
+        let mut c = configured.with_error_scaled(self.camera_error);
+        if let Some(ms) = self.camera_latency_ms {
+            c.latency_s = ms * 1e-3;
+        }
+        c.seed = i as u64 + 1;
+        c
+    }
+
+    fn describe(&self) -> String {
+        if self.perfect {
+            return "perfect (every cycle, at once, exact, never lost)".to_owned();
+        }
+        let c = self.camera(preshape_config::CameraSensor::default(), 0);
+        format!(
+            "{} Hz, {:.0} ms late, position sd {:.1} mm bias {:.1} mm, angle sd {:.2} deg bias {:.2} deg, {:.0}% of images lost, lost behind hands beyond {:.0}% hidden (error x{})",
+            c.rate_hz,
+            c.latency_s * 1e3,
+            c.position_sd_m * 1e3,
+            c.position_bias_m * 1e3,
+            c.angle_sd_deg,
+            c.angle_bias_deg,
+            c.dropout * 100.0,
+            c.max_hidden * 100.0,
+            self.camera_error
+        )
+    }
+}
+
+fn load_and(
+    i: usize,
+    edits: &[(String, String)],
+    senses: &Senses,
     run: impl FnOnce(&preshape_config::Setup) -> SequenceRun,
 ) -> Result<SequenceRun, String> {
     let edits: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
     let (_dir, path) = preshape_tests::config_with(&edits);
     preshape_config::Setup::load(&path).map_err(|e| e.to_string()).map(|mut setup| {
-        setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(noise);
+        setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(senses.noise);
+        setup.config.scene.camera.sensor = senses.camera(setup.config.scene.camera.sensor, i);
         run(&setup)
     })
 }
@@ -201,6 +270,9 @@ struct Summary {
     infeasible: Vec<(usize, Vec<Infeasibility>)>,
     reached: BTreeMap<&'static str, usize>,
     opened: usize,
+    /// Of the opened, the ones that started over at least once.
+    after_restart: usize,
+    box_error: preshape_tests::rig::BoxError,
     feasible: usize,
     failures: BTreeMap<String, usize>,
     /// Feasible scenes with an obstacle, and of those the ones opened.
@@ -243,13 +315,22 @@ impl Summary {
         self.feasible += 1;
         self.with_obstacle.0 += usize::from(with_an_obstacle);
         self.sim_s += run.steps.last().map_or(0.0, |s| s.1);
-        for (step, _) in &run.steps {
-            *self.reached.entry(step.name()).or_default() += 1;
+        // Each step once per scene (a scene that started over reaches some twice).
+        let reached: std::collections::BTreeSet<&'static str> = run.steps.iter().map(|(step, _)| step.name()).collect();
+        for step in reached {
+            *self.reached.entry(step).or_default() += 1;
         }
+        self.box_error.add(&run.box_error);
         match (&run.result, run.violations.is_empty()) {
-            (Ok(()), true) => {
+            (Ok(()), true) if run.opened() => {
                 self.opened += 1;
+                self.after_restart += usize::from(run.restarts > 0);
                 self.with_obstacle.1 += usize::from(with_an_obstacle);
+            }
+            (Ok(()), true) => {
+                let v = run.verdict.map_or("no state".to_owned(), |v| format!("{v:?}"));
+                *self.failures.entry("done, but the simulator's box is not open".to_owned()).or_default() += 1;
+                println!("scene {i} ({scene}): done, but the simulator's box is not open: {v}");
             }
             (Ok(()), false) => {
                 *self.failures.entry(format!("opened, but: {}", run.violations[0].split(" (first").next().unwrap_or(""))).or_default() += 1;
@@ -288,8 +369,10 @@ impl Summary {
             println!("  {:5.1}%  {}", 100.0 * c as f64 / feasible.max(1) as f64, s.name());
         }
         println!(
-            "end to end: {opened} of {feasible} feasible scenes opened with no broken invariant: {:.1}% (target 95%)",
-            100.0 * opened as f64 / feasible.max(1) as f64
+            "end to end (judged by the simulator): {opened} of {feasible} feasible scenes opened with no broken invariant: {:.1}% (target 95%); {} at the first attempt, {} after a restart",
+            100.0 * opened as f64 / feasible.max(1) as f64,
+            opened - self.after_restart,
+            self.after_restart
         );
         println!(
             "  with an obstacle: {} of {} ({:.1}%); without: {} of {} ({:.1}%)",
@@ -308,6 +391,7 @@ impl Summary {
 
     /// The planner decided from its estimate; how often that agreed with the simulator's truth.
     fn print_sensing(&self, noise: f64) {
+        println!("box estimate against the simulator's box: {}", self.box_error.line());
         let agreement = &self.agreement;
         let pct = |k: u64| 100.0 * k as f64 / agreement.ticks.max(1) as f64;
         println!(
@@ -338,7 +422,7 @@ type DrawnScene = (usize, String, bool, Vec<(String, String)>);
 
 /// The fault benchmark: every scene once per fault, each struck at a time and in a step drawn
 /// from the scene's own seed (the scenes are the same as without `--faults`).
-fn faults(scenes: &[DrawnScene], jobs: usize, noise: f64, only: Option<&str>) {
+fn faults(scenes: &[DrawnScene], jobs: usize, senses: &Senses, only: Option<&str>) {
     let started = Instant::now();
     let runs: Vec<(usize, FaultPlan)> = scenes
         .iter()
@@ -364,14 +448,26 @@ fn faults(scenes: &[DrawnScene], jobs: usize, noise: f64, only: Option<&str>) {
         .collect();
     let results = on_threads(&runs, jobs, |(i, plan)| {
         let (_, _, _, edits) = scenes.iter().find(|s| s.0 == *i).expect("the run's scene");
-        load_and(edits, noise, |setup| run_with_fault_in_sim(setup, 180.0, *plan))
+        load_and(*i, edits, senses, |setup| run_with_fault_in_sim(setup, 180.0, *plan))
     });
     print_faults(scenes.len(), &runs, results, started.elapsed().as_secs_f64());
 }
 
-/// Per fault: feasible scenes, struck, opened with no broken invariant, and what the others did.
+/// Per fault, of the feasible scenes: the runs it struck, and of those the ones opened (judged by
+/// the simulator) with no broken invariant; the runs it never struck are counted apart (they
+/// tell nothing of recovery).
+#[derive(Debug, Default)]
+struct FaultTally {
+    feasible: usize,
+    struck: usize,
+    opened: usize,
+    not_struck: usize,
+    not_struck_opened: usize,
+    failed: Vec<String>,
+}
+
 fn print_faults(scenes: usize, runs: &[(usize, FaultPlan)], results: Vec<Result<SequenceRun, String>>, wall_s: f64) {
-    let mut per: BTreeMap<Fault, (usize, usize, usize, Vec<String>)> = BTreeMap::new();
+    let mut per: BTreeMap<Fault, FaultTally> = BTreeMap::new();
     let mut restarts = 0u32;
     for ((i, plan), r) in runs.iter().zip(results) {
         let Ok(run) = r else { continue };
@@ -380,30 +476,45 @@ fn print_faults(scenes: usize, runs: &[(usize, FaultPlan)], results: Vec<Result<
         }
         restarts += run.restarts;
         let e = per.entry(plan.fault).or_default();
-        e.0 += 1;
-        e.1 += usize::from(run.fault_at_s.is_some());
-        let at = run.fault_at_s.map_or_else(|| "never struck".to_owned(), |t| format!("struck at {t:.1} s"));
-        match (&run.result, run.violations.is_empty()) {
-            (Ok(()), true) => e.2 += 1,
-            (Ok(()), false) => {
-                e.3.push(format!("scene {i} ({:?} +{:.1} s, {at}): opened, but {}", plan.step, plan.after_s, run.violations.join("; ")))
-            }
-            (Err(why), _) => e.3.push(format!("scene {i} ({:?} +{:.1} s, {at}): {why}", plan.step, plan.after_s)),
+        e.feasible += 1;
+        let Some(t) = run.fault_at_s else {
+            e.not_struck += 1;
+            e.not_struck_opened += usize::from(run.opened());
+            continue;
+        };
+        e.struck += 1;
+        let at = format!("struck at {t:.1} s");
+        if run.opened() {
+            e.opened += 1;
+        } else if let Err(why) = &run.result {
+            e.failed.push(format!("scene {i} ({:?} +{:.1} s, {at}): {why}", plan.step, plan.after_s));
+        } else if !run.violations.is_empty() {
+            e.failed.push(format!("scene {i} ({:?} +{:.1} s, {at}): opened, but {}", plan.step, plan.after_s, run.violations.join("; ")));
+        } else {
+            e.failed.push(format!("scene {i} ({:?} +{:.1} s, {at}): done, but the simulator's box is not open", plan.step, plan.after_s));
         }
     }
     println!("\nfault benchmark: {scenes} scenes x {} faults, {wall_s:.0} s wall, {restarts} task restarts", Fault::ALL.len());
-    let (mut all_opened, mut all_feasible) = (0, 0);
-    for (fault, (feasible, struck, opened, failed)) in &per {
-        all_opened += opened;
-        all_feasible += feasible;
+    let (mut all_opened, mut all_struck) = (0, 0);
+    for (fault, t) in &per {
+        all_opened += t.opened;
+        all_struck += t.struck;
         println!(
-            "  {:28} opened {opened} of {feasible} feasible scenes with no broken invariant: {:.1}% (struck in {struck}; target 90%)",
+            "  {:28} struck in {} of {} feasible scenes, opened after it (judged by the simulator) with no broken invariant in {}: {:.1}% (target 90%); never struck in {} ({} of them opened)",
             fault.name(),
-            100.0 * *opened as f64 / (*feasible).max(1) as f64
+            t.struck,
+            t.feasible,
+            t.opened,
+            100.0 * t.opened as f64 / t.struck.max(1) as f64,
+            t.not_struck,
+            t.not_struck_opened
         );
-        for f in failed {
+        for f in &t.failed {
             println!("      {f}");
         }
     }
-    println!("  all faults: {all_opened} of {all_feasible}: {:.1}%", 100.0 * all_opened as f64 / all_feasible.max(1) as f64);
+    println!(
+        "  all faults, of the runs they struck: {all_opened} of {all_struck}: {:.1}%",
+        100.0 * all_opened as f64 / all_struck.max(1) as f64
+    );
 }

@@ -180,7 +180,7 @@ impl SceneBuilder {
             let centre = b * Isometry3::translation(area.center[0], area.center[1], area.center[2]) * Isometry3::from(n * 0.001);
             let mut slab = V3::from(area.half) * 2.0;
             slab[face.axis()] = 0.002;
-            cubes.push(cube(&centre, &slab, opening_color(s.objects.camera.opening_state)));
+            cubes.push(cube(&centre, &slab, opening_color(s.objects.opening_state)));
             entities.push(entity("box", cubes, Vec::new()));
         }
         if let Some((table, rest)) = self.fixed.split_first() {

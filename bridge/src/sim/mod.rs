@@ -52,7 +52,8 @@ use preshape_model::parry::shape::Cuboid;
 use preshape_model::wire::{pose_from_iso, twist};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
 
-use crate::backend::{Backend, CameraView, StateFrame, StepClock, TimeWentBack, position_target};
+use crate::backend::{Backend, StateFrame, StepClock, TimeWentBack, position_target};
+use crate::camera::{Camera, Sight};
 
 mod contact;
 mod motion;
@@ -149,7 +150,7 @@ pub struct Sim {
     base_ang_speed: f64,
     clock: StepClock,
     jac_scratch: SMatrix<f64, 3, NX>,
-    camera: CameraView,
+    camera: Camera,
     opening_area: OpeningArea,
     flap: FlapEdge,
     opening_face: i32,
@@ -226,7 +227,7 @@ impl Sim {
             base_ang_speed: c.limits.base_angular_speed_rad_s,
             clock: StepClock::new(MAX_STEP_S),
             jac_scratch: SMatrix::zeros(),
-            camera: CameraView::of(setup),
+            camera: Camera::of(setup),
             opening_area: c.scene.box_.opening_area(),
             flap: c.scene.box_.opening_area().flap(),
             opening_face: c.scene.box_.opening_face.index(),
@@ -249,7 +250,30 @@ impl Sim {
         let a = &self.opening_area;
         let c = self.box_pose * Point3::from(a.center);
         let n = self.box_pose.rotation * Vector3::from(a.normal);
-        self.camera.in_view(&c, &n) && !segment_blocked(&[&self.hands[0].shapes, &self.hands[1].shapes], &self.camera.position, &c)
+        self.camera.view().in_view(&c, &n) && !self.hides(&c)
+    }
+
+    /// Whether a hand stands between the camera and `point`.
+    fn hides(&self, point: &Point3<f64>) -> bool {
+        segment_blocked(&[&self.hands[0].shapes, &self.hands[1].shapes], &self.camera.view().position, point)
+    }
+
+    /// The camera's image of now, when one is due.
+    fn look(&mut self, now_ns: u64) {
+        if !self.camera.image_due(now_ns) {
+            return;
+        }
+        let seen = self.opening_visible();
+        let sight = Sight {
+            box_pose: self.box_pose,
+            box_size: self.box_size,
+            opening_seen: seen,
+            opening_face: self.opening_face,
+            opening_center_box_m: self.opening_area.center,
+            opening_state: self.opening.wire(),
+        };
+        let (hands, from) = (&self.hands, self.camera.view().position);
+        self.camera.take_image(now_ns, &sight, |p| segment_blocked(&[&hands[0].shapes, &hands[1].shapes], &from, p));
     }
 
     /// Pose of the box centre.
@@ -296,7 +320,8 @@ impl Sim {
         self.step_opening();
     }
 
-    fn fill(&self, out: &mut StateFrame) {
+    fn fill(&mut self, now_ns: u64, out: &mut StateFrame) {
+        self.look(now_ns);
         for (h, hand) in self.hands.iter().enumerate() {
             let js = &mut out.joints.hands[h];
             js.position_rad = hand.q;
@@ -321,13 +346,10 @@ impl Sim {
         o.box_size_m = [self.box_size.x, self.box_size.y, self.box_size.z];
         o.held_by = self.held.map_or(-1, |(h, _)| h as i32);
         o.on_table = self.on_table as u32;
-        // The box pose is ground truth and always reported; the opening area only while seen.
-        o.camera.box_visible = 1;
-        let seen = self.opening_visible();
-        o.camera.opening_visible = u32::from(seen);
-        o.camera.opening_face = if seen { self.opening_face } else { -1 };
-        o.camera.opening_center_box_m = if seen { self.opening_area.center } else { [0.0; 3] };
-        o.camera.opening_state = self.opening.wire();
+        // The box's pose and the opening's state are the truth; the camera reports what its
+        // latest image showed.
+        o.opening_state = self.opening.wire();
+        o.camera = self.camera.report(now_ns);
     }
 }
 
@@ -338,7 +360,7 @@ impl Backend for Sim {
         let mut clock = self.clock;
         clock.advance_to(now_ns, |dt| self.step(dt))?;
         self.clock = clock;
-        self.fill(out);
+        self.fill(now_ns, out);
         self.noise.apply(&mut out.joints);
         Ok(())
     }

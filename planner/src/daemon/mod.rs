@@ -72,6 +72,8 @@ struct GraspMode {
     box_pose: nalgebra::Isometry3<f64>,
     /// What the hand senses: the closing's desired collision and "grasped" read it.
     estimator: crate::sensing::Estimator,
+    /// The box from the camera's reports.
+    tracker: crate::sensing::BoxTracker,
 }
 
 /// What surrounds the hands as the planner measures it each tick: both hands placed once
@@ -153,6 +155,7 @@ impl GraspMode {
             grasped: false,
             box_pose: c.scene.box_pose(),
             estimator: crate::sensing::Estimator::new(setup, c.planner.sensing),
+            tracker: crate::sensing::BoxTracker::default(),
         }))
     }
 
@@ -176,6 +179,8 @@ impl GraspMode {
             self.motion.reset(b, js.position_rad);
             self.started = true;
         }
+        let holds = std::array::from_fn(|h| self.estimator.estimate().hands[h].holds);
+        let objects = self.tracker.update(objects, &world.hands, joints.header.stamp_ns, holds);
         if let Some(bp) = seen_box(objects)
             && objects.header.seq != 0
         {

@@ -48,6 +48,7 @@ use preshape_model::wire::{command_hold, command_position, seen_box};
 
 use crate::motion::distance::FixedObstacles;
 use crate::motion::grasp_motion::Phase;
+use crate::sensing::BoxTracker;
 use crate::task::sequencer::{Observed, Sequencer, Step};
 
 /// A box tilted more than this from resting flat on one of its faces cannot be planned for, rad.
@@ -187,6 +188,8 @@ pub struct Task {
     planned_box: Isometry3<f64>,
     /// Putting down a box found held in the air at start, or backing off from a dropped one.
     put_down: Option<PutDown>,
+    /// The box from the camera's reports and the holding hand's motion.
+    tracker: BoxTracker,
     /// The step reported meanwhile (the one that ran when the violation was detected).
     paused: Option<Step>,
 }
@@ -206,6 +209,7 @@ impl Task {
             checked_start: false,
             planned_box: setup.config.scene.box_pose(),
             put_down: None,
+            tracker: BoxTracker::default(),
             paused: None,
         })
     }
@@ -255,7 +259,30 @@ impl Task {
 
     /// One tick. `world_restarted` is the planner loop's finding that the states come from a
     /// restarted bridge (with the last `seq` before it and the first after).
+    ///
+    /// The box is read from the camera through the [`BoxTracker`] (fed which hands hold it as
+    /// last sensed): everything below, the sequencer and recovery, sees the tracker's estimate
+    /// as the camera's report.
     pub fn tick(
+        &mut self,
+        obs: &Observed<'_>,
+        fixed: &FixedObstacles,
+        dt: f64,
+        world_restarted: Option<(u64, u64)>,
+        cmd: &mut Command,
+    ) -> Step {
+        let holds = std::array::from_fn(|h| self.sequencer.estimate().hands[h].holds);
+        let objects = *self.tracker.update(obs.objects, obs.hands, obs.joints.header.stamp_ns, holds);
+        let believed = Observed { objects: &objects, ..*obs };
+        self.tick_believed(&believed, fixed, dt, world_restarted, cmd)
+    }
+
+    /// The box as the planner believes it now (the tracker's estimate), when it is known.
+    pub fn box_estimate(&self) -> Option<Isometry3<f64>> {
+        self.tracker.estimate()
+    }
+
+    fn tick_believed(
         &mut self,
         obs: &Observed<'_>,
         fixed: &FixedObstacles,

@@ -36,7 +36,7 @@ impl Agreement {
         };
         let contacts_ok = (0..2).all(|h| est.hands[h].touching == f.joints.hands[h].contact_groups);
         let table_ok = est.on_table == (f.objects.on_table == 1);
-        let opening_ok = est.opening_state == f.objects.camera.opening_state;
+        let opening_ok = est.opening_state == f.objects.opening_state;
         let ok = [holds_ok, contacts_ok, table_ok, opening_ok];
         if f.objects.camera.opening_visible == 1 {
             self.seen += 1;
@@ -56,7 +56,7 @@ impl Agreement {
                         est.hands[0].touching, est.hands[1].touching, f.joints.hands[0].contact_groups, f.joints.hands[1].contact_groups
                     ),
                     2 => format!("on table: estimate {}, truth {}", est.on_table, f.objects.on_table),
-                    _ => format!("opening: estimate {}, truth {}", est.opening_state, f.objects.camera.opening_state),
+                    _ => format!("opening: estimate {}, truth {}", est.opening_state, f.objects.opening_state),
                 };
                 self.open[q] = Some((t, what));
             }
@@ -76,5 +76,71 @@ impl Agreement {
         for q in 0..4 {
             self.close(q, t);
         }
+    }
+}
+
+/// How far the planner's box estimate ([`preshape_planner::task::recovery::Task::box_estimate`])
+/// was from the simulator's box, tick by tick: position (um) and angle (urad) while a hand held
+/// the box and while it rested on the table, and the ticks on which the planner had no estimate.
+#[derive(Debug, Clone)]
+pub struct BoxError {
+    /// Position and angle errors while held, then while resting.
+    pub held: [hdrhistogram::Histogram<u64>; 2],
+    pub resting: [hdrhistogram::Histogram<u64>; 2],
+    pub unknown: u64,
+    pub ticks: u64,
+}
+
+impl Default for BoxError {
+    fn default() -> Self {
+        let h = || hdrhistogram::Histogram::new_with_bounds(1, 10_000_000, 3).expect("histogram bounds");
+        Self { held: [h(), h()], resting: [h(), h()], unknown: 0, ticks: 0 }
+    }
+}
+
+impl BoxError {
+    /// One tick: the planner's estimate against the truth in `f`.
+    pub fn record(&mut self, estimate: Option<nalgebra::Isometry3<f64>>, f: &preshape_bridge::StateFrame) {
+        let Some(truth) = preshape_model::wire::iso_from_pose(&f.objects.box_pose) else { return };
+        self.ticks += 1;
+        let Some(e) = estimate else {
+            self.unknown += 1;
+            return;
+        };
+        let into = if f.objects.held_by >= 0 {
+            &mut self.held
+        } else if f.objects.on_table == 1 {
+            &mut self.resting
+        } else {
+            return;
+        };
+        let dp = (e.translation.vector - truth.translation.vector).norm();
+        let da = e.rotation.angle_to(&truth.rotation);
+        into[0].saturating_record((dp * 1e6).round() as u64);
+        into[1].saturating_record((da * 1e6).round() as u64);
+    }
+
+    /// Adds `other`'s ticks.
+    pub fn add(&mut self, other: &Self) {
+        for (a, b) in self.held.iter_mut().chain(self.resting.iter_mut()).zip(other.held.iter().chain(other.resting.iter())) {
+            let _ = a.add(b);
+        }
+        self.unknown += other.unknown;
+        self.ticks += other.ticks;
+    }
+
+    /// `held: p50 1.2 mm 0.3 deg, p99 4.0 mm 1.1 deg; resting: ...; unknown on 0.1% of ticks`.
+    pub fn line(&self) -> String {
+        let part = |name: &str, h: &[hdrhistogram::Histogram<u64>; 2]| {
+            let at = |q: f64| (h[0].value_at_quantile(q) as f64 * 1e-3, (h[1].value_at_quantile(q) as f64 * 1e-6).to_degrees());
+            let ((p50, a50), (p99, a99)) = (at(0.5), at(0.99));
+            format!("{name} ({} ticks): p50 {p50:.1} mm {a50:.2} deg, p99 {p99:.1} mm {a99:.2} deg", h[0].len())
+        };
+        format!(
+            "{}; {}; no estimate on {:.2}% of ticks",
+            part("held", &self.held),
+            part("on the table", &self.resting),
+            100.0 * self.unknown as f64 / self.ticks.max(1) as f64
+        )
     }
 }

@@ -6,7 +6,9 @@ use std::collections::VecDeque;
 use preshape_bridge::StateFrame;
 
 /// `f` as a real robot would report it: no simulator truth (`held_by` -1, no `contact_groups`,
-/// `on_table` 0), and the opening's state only while the camera sees the area (intact otherwise).
+/// `on_table` 0, the box's pose and twist the camera's latest measurement and none, the opening's
+/// true state intact), and the camera's opening state only while it sees the area (intact
+/// otherwise).
 /// What the rig hands the sequencer: a planner that read the truth would fail on it.
 pub fn blind(f: &preshape_bridge::StateFrame) -> preshape_bridge::StateFrame {
     let mut b = *f;
@@ -15,6 +17,9 @@ pub fn blind(f: &preshape_bridge::StateFrame) -> preshape_bridge::StateFrame {
     }
     b.objects.held_by = -1;
     b.objects.on_table = 0;
+    b.objects.box_pose = b.objects.camera.box_pose;
+    b.objects.box_twist = preshape_interfaces::Twist::default();
+    b.objects.opening_state = preshape_interfaces::opening_state::INTACT;
     if b.objects.camera.opening_visible != 1 {
         b.objects.camera.opening_state = preshape_interfaces::opening_state::INTACT;
     }

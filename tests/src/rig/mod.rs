@@ -13,7 +13,7 @@ pub mod faults;
 mod invariants;
 mod trace;
 
-pub use agreement::Agreement;
+pub use agreement::{Agreement, BoxError};
 pub use blinding::blind;
 pub use faults::{Fault, FaultPlan, run_with_fault_in_sim};
 
@@ -115,6 +115,70 @@ pub struct SequenceRun {
     pub fault_at_s: Option<f64>,
     /// How often the task started over ([`preshape_planner::task::recovery`]).
     pub restarts: u32,
+    /// How far the planner's box estimate was from the simulator's box.
+    pub box_error: BoxError,
+    /// The simulator's truth at the run's end (none: the run never started).
+    pub verdict: Option<Verdict>,
+}
+
+/// What the simulator says of the box at a run's end: its own flap state, where the box is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Verdict {
+    /// The flap stands past its open angle ([`preshape_interfaces::opening_state::OPEN`]).
+    pub open: bool,
+    /// The hand that holds the box (-1 none), and whether it rests on the table.
+    pub held_by: i32,
+    pub on_table: bool,
+    /// The box's centre below the table's top: it fell off.
+    pub on_the_floor: bool,
+}
+
+impl Verdict {
+    /// The truth in `f`, the table's top at `table_top_z`.
+    pub fn of(f: &preshape_bridge::StateFrame, table_top_z: f64) -> Self {
+        let o = &f.objects;
+        Self {
+            open: o.opening_state == preshape_interfaces::opening_state::OPEN,
+            held_by: o.held_by,
+            on_table: o.on_table == 1,
+            on_the_floor: o.box_pose.position_m[2] < table_top_z,
+        }
+    }
+
+    /// Opened, the box in a hand or on the table.
+    pub fn opened(&self) -> bool {
+        self.open && !self.on_the_floor
+    }
+}
+
+impl SequenceRun {
+    /// Whether the run ends at `step` (done or failed); a planner done on a box the simulator
+    /// (`f`) does not see open failed.
+    fn ended(&mut self, step: Step, f: &preshape_bridge::StateFrame, task: &Task, table_top_z: f64) -> bool {
+        match step {
+            Step::Done => {
+                let v = Verdict::of(f, table_top_z);
+                if !v.opened() {
+                    self.result = Err(format!(
+                        "the planner said the box is open, but the simulator's is not (opening state {}, held by {}, on the floor: {})",
+                        f.objects.opening_state, v.held_by, v.on_the_floor
+                    ));
+                }
+                true
+            }
+            Step::Failed => {
+                self.result = Err(task.failure().unwrap_or("failed").to_owned());
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// Opened as the simulator judges it (its flap open, the box not on the floor), the planner
+    /// done, and no invariant broken.
+    pub fn opened(&self) -> bool {
+        self.result.is_ok() && self.violations.is_empty() && self.verdict.is_some_and(|v| v.opened())
+    }
 }
 
 /// Runs the sequencer against the embedded simulator until the box is open, the sequence failed,
@@ -202,6 +266,7 @@ pub fn run_with_fault<B: Backend>(
         }
         let seq = task.sequencer();
         run.agreement.record(seq.estimate(), &f, t);
+        run.box_error.record(task.box_estimate(), &f);
         last_t = t;
         measured.update(setup, &f);
         if let Some(tracer) = &tracer
@@ -210,13 +275,8 @@ pub fn run_with_fault<B: Backend>(
             println!("{}", tracer.line(&trace::Tick { f: &f, cmd: &cmd, step, seq, now: &measured.now, t }));
         }
         invariants.check(&mut run, &invariants::Tick { f: &f, step, seq, now: &measured.now, recovering: task.recovering(), t });
-        match step {
-            Step::Done => break,
-            Step::Failed => {
-                run.result = Err(task.failure().unwrap_or("failed").to_owned());
-                break;
-            }
-            _ => {}
+        if run.ended(step, &f, &task, setup.config.scene.table.top_center_m[2]) {
+            break;
         }
         t_ns += period_ns;
         let sent = faults.sent(&cmd, t);
@@ -228,11 +288,13 @@ pub fn run_with_fault<B: Backend>(
             run.result = Err(format!("the backend failed at {t:.3} s: {e}"));
             break;
         }
+        frame.stamp(tick as u64 + 2, t_ns);
         if tick + 1 == ticks {
             run.result = Err(format!("still at step {:?} after {max_s} s", task.step()));
         }
     }
     run.agreement.finish(last_t);
+    run.verdict = Some(Verdict::of(&frame, setup.config.scene.table.top_center_m[2]));
     run.found_face = task.sequencer().found_face().map(|f| f.index());
     run.restarts = task.restarts();
     let _ = backend.stop();
@@ -264,6 +326,7 @@ fn start<B: Backend>(
         run.result = Err(format!("the backend did not start: {e}"));
         return Err(Box::new(run));
     }
+    frame.stamp(1, t_ns);
     Ok((task, frame))
 }
 
@@ -279,6 +342,8 @@ impl SequenceRun {
             agreement: Agreement::default(),
             fault_at_s: None,
             restarts: 0,
+            box_error: BoxError::default(),
+            verdict: None,
         }
     }
 }

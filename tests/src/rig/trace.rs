@@ -56,7 +56,7 @@ impl<'a> Tracer<'a> {
             k.t,
             k.step,
             f.objects.held_by,
-            f.objects.camera.opening_state,
+            f.objects.opening_state,
             est.hands[0].holds,
             est.hands[1].holds,
             est.hands[0].touching,

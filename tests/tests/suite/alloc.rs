@@ -130,16 +130,18 @@ fn no_allocation_per_tick_in_the_grasp_motion() {
 #[test]
 fn no_allocation_in_any_tick_of_the_whole_box_opening() {
     use preshape_bridge::Backend;
-    use preshape_planner::task::sequencer::{Observed, Sequencer, Step};
+    use preshape_planner::task::recovery::Task;
+    use preshape_planner::task::sequencer::{Observed, Step};
 
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
-    let mut seq = Sequencer::new(&setup, setup.sequencer_options()).expect("the paper's task is feasible");
+    let mut seq = Task::new(&setup).expect("the paper's task is feasible");
     let mut sim = Sim::new(&setup);
     let fixed = preshape_planner::motion::distance::FixedObstacles::of(&setup.config);
     let mut hands = preshape_planner::sensing::MeasuredHands::new(&setup.hands);
     let (mut frame, mut cmd) = (preshape_bridge::StateFrame::default(), preshape_interfaces::Command::default());
     let mut t = 1_000_000u64;
     sim.read_state(t, &mut frame).expect("state");
+    frame.stamp(1, t);
     let (mut allocations, mut sim_allocations, mut ticks, mut steps) = (0u64, 0u64, 0u64, vec![seq.step()]);
     while !matches!(seq.step(), Step::Done | Step::Failed) {
         assert!(ticks < 200_000, "the box is not open after {ticks} ticks, at step {:?}", seq.step());
@@ -149,6 +151,7 @@ fn no_allocation_in_any_tick_of_the_whole_box_opening() {
                 &Observed { hands: &hands, joints: &frame.joints, bases: &frame.bases, objects: &frame.objects },
                 &fixed,
                 1e-3,
+                None,
                 &mut cmd,
             )
         });
@@ -160,6 +163,7 @@ fn no_allocation_in_any_tick_of_the_whole_box_opening() {
         t += 1_000_000;
         let (r, n) = counted(|| sim.write_command(&cmd).and_then(|()| sim.read_state(t, &mut frame)));
         r.expect("simulator step");
+        frame.stamp(ticks + 1, t);
         sim_allocations += n;
     }
     assert_eq!(seq.step(), Step::Done, "failed: {:?}", seq.failure());

@@ -22,7 +22,9 @@ use std::time::Duration;
 use preshape_config::Setup;
 use preshape_interfaces::status_flags::{TARGET_REACHED, TASK_FAILED};
 use preshape_interfaces::transport::Endpoint;
-use preshape_interfaces::{Command, CommandMode, HandBasePoses, JOINTS_PER_HAND, JointStates, PlannerStatus, services};
+use preshape_interfaces::{
+    Command, CommandMode, HandBasePoses, JOINTS_PER_HAND, JointStates, ObjectPoses, PlannerStatus, opening_state, services,
+};
 use preshape_runtime::clock::monotonic_ns;
 use preshape_tests::{Daemon, config_with, unique_domain, wait_until};
 
@@ -57,6 +59,8 @@ struct Log {
     bases: Vec<BaseRec>,
     commands: Vec<CmdRec>,
     status: PlannerStatus,
+    /// The newest objects: the simulator's truth of the box.
+    objects: ObjectPoses,
 }
 
 /// Reads every message of the domain on its own thread (an iceoryx2 node stays on the thread
@@ -79,6 +83,7 @@ impl Recorder {
             let mut bases = e.subscriber::<HandBasePoses>(services::HAND_BASE_POSES, stale).expect("subscriber");
             let mut commands = e.subscriber::<Command>(services::COMMAND, stale).expect("subscriber");
             let mut status = e.subscriber::<PlannerStatus>(services::PLANNER_STATUS, stale).expect("subscriber");
+            let mut objects = e.subscriber::<ObjectPoses>(services::OBJECT_POSES, stale).expect("subscriber");
             let (mut bridge, mut last_seq, mut bases_bridge, mut last_bases_seq) = (0u32, 0u64, 0u32, 0u64);
             while !s.load(Ordering::Relaxed) {
                 let mut g = l.lock().expect("log");
@@ -120,6 +125,9 @@ impl Recorder {
                 let mut st = g.status;
                 status.take_newest(&mut st).expect("read");
                 g.status = st;
+                let mut o = g.objects;
+                objects.take_newest(&mut o).expect("read");
+                g.objects = o;
                 drop(g);
                 std::thread::sleep(Duration::from_micros(300));
             }
@@ -292,8 +300,12 @@ fn matrix(kill_bridge: bool) {
         assert!(o.held_after_cycles <= 3.0, "{}: the other side held only after {:.1} cycles", o.what, o.held_after_cycles);
     }
     // The task went on after every kill: at most one failure (with its reason), and the box is
-    // open at the end of a run that did not fail.
+    // open at the end of a run that did not fail, by the simulator's truth.
     assert!(failures.len() <= 1, "the task failed after {} of 6 kills: {failures:?}", failures.len());
+    if s.flags & TASK_FAILED == 0 {
+        let truth = rec.log.lock().expect("log").objects;
+        assert_eq!(truth.opening_state, opening_state::OPEN, "the planner reported the task done; the simulator's box is not open");
+    }
     // Nothing lost outside the outages.
     assert_eq!(pair.planner.summary_u64("missed_states"), 0, "{}", pair.planner.stdout());
     assert_eq!(pair.bridge.summary_u64("missed_commands"), 0, "{}", pair.bridge.stdout());

@@ -206,7 +206,7 @@ fn the_task_opens_the_box_through_two_gateways_while_a_remote_monitor_watches() 
     // The monitor saw the same run: the bridge's states and the planner's commands and status.
     std::thread::sleep(Duration::from_millis(200));
     watcher.poll();
-    assert_eq!(watcher.objects.camera.opening_state, preshape_interfaces::opening_state::OPEN, "the monitor sees the box open");
+    assert_eq!(watcher.objects.opening_state, preshape_interfaces::opening_state::OPEN, "the monitor sees the box open");
     assert!(
         watcher.commands() > 1000 && watcher.statuses() > 1000,
         "the monitor got {} commands, {} statuses",

@@ -299,7 +299,7 @@ pub(crate) fn assert_task_opens_the_box(
     assert!(done, "no result: step {}; planner stderr:\n{}", m.status.task_step, planner.stderr());
     assert_eq!(m.status.flags & TASK_FAILED, 0, "the task failed; planner stderr:\n{}", planner.stderr());
     assert_eq!(steps, vec![1, 2, 3, 4, 5, 6, 7], "every step in order");
-    assert_eq!(m.objects.camera.opening_state, preshape_interfaces::opening_state::OPEN, "the box is open");
+    assert_eq!(m.objects.opening_state, preshape_interfaces::opening_state::OPEN, "the box is open (the simulator's truth)");
     assert_eq!(m.objects.held_by, 1, "the left hand holds the box");
     assert!(planner.wait_timeout(Duration::from_secs(10)).is_some_and(|s| s.success()), "the planner exits 0 when done");
     assert!(bridge.terminate().success());
@@ -524,7 +524,7 @@ fn a_bridge_restarted_mid_task_is_seen_and_the_task_starts_over_from_what_is_obs
     // After the restart the task ran again from the grasp to the end.
     let from = steps.iter().position(|&s| s == 1).unwrap_or_else(|| panic!("never back at step 1: {steps:?}"));
     assert_eq!(&steps[from..], &[1, 2, 3, 4, 5, 6, 7], "every step in order after the restart: {steps:?}");
-    assert_eq!(m.objects.camera.opening_state, preshape_interfaces::opening_state::OPEN, "the box is open");
+    assert_eq!(m.objects.opening_state, preshape_interfaces::opening_state::OPEN, "the box is open (the simulator's truth)");
     assert!(planner.wait_timeout(Duration::from_secs(10)).is_some_and(|s| s.success()), "the planner exits 0 when done:\n{err}");
     assert!(bridge.terminate().success());
     assert_eq!(planner.summary_u64("task_restarts"), 1, "{}", planner.stdout());

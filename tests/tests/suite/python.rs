@@ -41,11 +41,11 @@ fn rust_layouts() -> Vec<(&'static str, Layout)> {
         layout!(Pose { position_m, orientation_xyzw }),
         layout!(Twist { linear_m_s, angular_rad_s }),
         layout!(HandJointState { position_rad, velocity_rad_s, torque_nm, fingertip_force_n, contact_groups, valid }),
-        layout!(CameraReport { box_visible, opening_visible, opening_face, opening_state, opening_center_box_m }),
+        layout!(CameraReport { box_visible, opening_visible, opening_face, opening_state, opening_center_box_m, box_pose, stamp_ns }),
         layout!(HandCommand { joint_position_rad, joint_velocity_rad_s, base_target, base_twist, max_torque_nm, mode, reserved }),
         layout!(payload JointStates { header, hands }),
         layout!(payload HandBasePoses { header, poses, twists, kind }),
-        layout!(payload ObjectPoses { header, box_pose, box_twist, box_size_m, held_by, on_table, camera }),
+        layout!(payload ObjectPoses { header, box_pose, box_twist, box_size_m, held_by, on_table, camera, opening_state, reserved }),
         layout!(payload Command { header, state_seq, hands, task_step, motion_stage }),
         layout!(payload PlannerStatus {
             header, state_seq, min_distance_m, base_error_m, joint_error_rad, overruns, missed_states, compute_ns, task_step,

@@ -36,7 +36,7 @@ use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use preshape_config::Setup;
 use preshape_interfaces::{Command, CommandMode, HANDS, HandBasePoses, JointStates, LEFT, ObjectPoses, RIGHT, opening_state};
 use preshape_model::geometry::{HandShapes, lowest_z};
-use preshape_model::wire::{iso_from_pose, pose_from_iso, seen_box};
+use preshape_model::wire::{command_hold, iso_from_pose, pose_from_iso, seen_box};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ};
 
 use crate::daemon::worker::{PlanningWorker, RegraspRequest};
@@ -497,8 +497,20 @@ impl Sequencer {
     ///
     /// `fixed` is what does not move ([`FixedObstacles::of`] the configuration).
     pub fn tick(&mut self, obs: &Observed<'_>, fixed: &FixedObstacles, dt: f64, cmd: &mut Command) -> Step {
-        // The box's pose is the camera's report, meaningful only while it sees the box.
-        let Some(box_pose) = seen_box(obs.objects) else { return self.step() };
+        // The box's pose is the camera's report (the tracker's estimate), meaningful only while
+        // it is known: while it is not, the hands keep their last commands and the step's time
+        // runs on.
+        let Some(box_pose) = seen_box(obs.objects) else {
+            self.step_s += dt;
+            let step = self.step();
+            if !matches!(self.state, State::Done | State::Failed) && self.step_s > step.timeout_s(&self.options.timeouts) + self.allowance_s
+            {
+                let s = self.step_s;
+                self.state = self.fail(step, format!("timed out after {s:.1} s, the box unseen by the camera"));
+                command_hold(cmd);
+            }
+            return self.step();
+        };
         self.measure(obs);
         let est = *self.estimator.update(obs.hands, &obs.joints.hands, obs.objects, fixed.all());
         let w = Now { obs, box_pose, box_size: Vector3::from(obs.objects.box_size_m), area: self.opening_area(&box_pose), fixed, est, dt };

@@ -276,8 +276,16 @@ impl Sequencer {
         // turn), for at most `PRESENT_S`.
         let out_of_sight = !hides(&w.obs.hands.shapes()[RIGHT]);
         let presented = out_of_sight && (self.present_s >= PRESENT_S || self.present_face(w));
-        if presented {
+        // The planner's own picture of the line of sight rests on its estimate of the box (the
+        // camera's error in it): while the camera reports the area unseen, the hand withdraws on,
+        // and the look starts once the camera sees the area or the hand is all the way out.
+        let camera_sees_area = w.obs.objects.camera.opening_visible == 1;
+        if presented && (camera_sees_area || o.progress >= WITHDRAW_M) {
             self.look_s += w.dt;
+        } else if presented {
+            let step = WITHDRAW_SPEED_M_S * w.dt;
+            self.base[RIGHT].translation.vector += self.withdraw_dir * step;
+            o.progress += step;
         } else {
             if out_of_sight {
                 self.present_s += w.dt;

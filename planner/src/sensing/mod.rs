@@ -42,6 +42,9 @@ use preshape_model::wire::iso_from_pose;
 use preshape_model::{Finger, Frames, Group, HandModel};
 
 use crate::motion::distance::{GroupDistances, Obstacle};
+pub use tracker::{BoxTracker, TrackerOptions};
+
+mod tracker;
 pub use preshape_config::tunables::SensingOptions;
 
 /// What the estimator believes of one hand.
@@ -295,6 +298,7 @@ mod tests {
         }
         let mut o = ObjectPoses { box_pose: pose_from_iso(&c.scene.box_pose()), box_size_m: c.scene.box_.size_m, ..Default::default() };
         o.camera.box_visible = 1;
+        o.camera.box_pose = o.box_pose;
         (js, bases, o)
     }
 
@@ -310,6 +314,7 @@ mod tests {
         let pose = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(nalgebra::center(&t, &i).coords), frame.into());
         let mut o = ObjectPoses { box_pose: pose_from_iso(&pose), box_size_m: [(i - t).norm(), 0.02, 0.02], ..Default::default() };
         o.camera.box_visible = 1;
+        o.camera.box_pose = o.box_pose;
         o
     }
 
@@ -344,7 +349,7 @@ mod tests {
         let mut e = Estimator::new(&setup, SensingOptions::default());
         let (js, bases, mut o) = at_start(&setup);
         assert!(sense(&mut e, &mut m, &js.hands, &bases, &o, &[]).on_table);
-        o.box_pose.position_m[2] += 0.05;
+        o.camera.box_pose.position_m[2] += 0.05;
         assert!(!sense(&mut e, &mut m, &js.hands, &bases, &o, &[]).on_table);
     }
 
