@@ -201,11 +201,14 @@ pub struct SensingOptions {
     pub press_force_n: f64,
     /// A finger presses when its flexing joints exert more than this toward closing, N m.
     pub press_torque_nm: f64,
+    /// How far the camera's box may be off (its bias, which no filter removes), m: the hands'
+    /// motion keeps this much more clearance from the box it believes than from a known body.
+    pub box_margin_m: f64,
 }
 
 impl Default for SensingOptions {
     fn default() -> Self {
-        Self { touch_m: 1e-3, sense_radius_m: 0.01, press_force_n: 0.5, press_torque_nm: 0.3 }
+        Self { touch_m: 1e-3, sense_radius_m: 0.01, press_force_n: 0.5, press_torque_nm: 0.3, box_margin_m: 0.003 }
     }
 }
 

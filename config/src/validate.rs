@@ -292,6 +292,7 @@ impl Check<'_> {
         ] {
             self.positive(&format!("planner.sensing.{key}"), v)?;
         }
+        self.in_range("planner.sensing.box_margin_m", sn.box_margin_m, 0.0, 0.05)?;
         if sn.sense_radius_m < sn.touch_m {
             return Err(self.fail("planner.sensing.sense_radius_m", sn.sense_radius_m, "must be at least planner.sensing.touch_m"));
         }

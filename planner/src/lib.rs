@@ -16,8 +16,10 @@
 //! - [`task`], Table I, the box opening: [`task::sequencer`] (the steps), [`task::search`] (the
 //!   camera search), [`task::opening`] (the opening area's geometry), [`task::recovery`]
 //!   (task-level recovery).
-//! - [`sensing`]: what touches what, who holds the box and the opening area's state, estimated
-//!   from joint torques, fingertip forces and the camera (never from a simulator's truth).
+//! - [`sensing`]: both hands placed once a tick ([`sensing::MeasuredHands`]); what touches what,
+//!   who holds the box and the opening area's state, estimated from joint torques, fingertip
+//!   forces and the camera; the box between the camera's late, noisy reports
+//!   ([`sensing::BoxTracker`]) (never from a simulator's truth).
 //! - [`daemon`], the loop: the planner daemon's modes (reach, grasp, task) on each state, and
 //!   [`daemon::worker`], the planning thread the task hands replans to.
 //!

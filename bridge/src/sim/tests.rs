@@ -270,33 +270,53 @@ fn the_camera_sees_the_opening_area_only_when_it_can() {
     let mut f = StateFrame::default();
     // The default scene: the opening face +x looks at the camera in front of the table.
     let setup = scene_with(&[]);
-    let mut sim = Sim::new(&setup);
+    let mut sim = perfect(&setup);
     sim.read_state(1, &mut f).expect("state");
     assert_eq!((f.objects.camera.opening_visible, f.objects.camera.opening_face), (1, 0));
     let a = setup.config.scene.box_.opening_area();
     assert_eq!(f.objects.camera.opening_center_box_m, a.center);
     assert_eq!(f.objects.camera.opening_state, opening_state::INTACT);
     // The opening area on the face turned away from the camera.
-    let mut sim = Sim::new(&scene_with(&[("opening_face = \"+x\"", "opening_face = \"-x\"")]));
+    let mut sim = perfect(&scene_with(&[("opening_face = \"+x\"", "opening_face = \"-x\"")]));
     sim.read_state(1, &mut f).expect("state");
     assert_eq!((f.objects.camera.opening_visible, f.objects.camera.opening_face), (0, -1));
     // Out of range.
-    let mut sim = Sim::new(&scene_with(&[("range_m = 1.5", "range_m = 0.5")]));
+    let mut sim = perfect(&scene_with(&[("range_m = 1.5", "range_m = 0.5")]));
     sim.read_state(1, &mut f).expect("state");
     assert_eq!(f.objects.camera.opening_visible, 0);
     // Outside the view cone.
-    let mut sim = Sim::new(&scene_with(&[("look_at_m = [0.5, 0.0, 0.2]", "look_at_m = [0.5, 1.0, 0.2]")]));
+    let mut sim = perfect(&scene_with(&[("look_at_m = [0.5, 0.0, 0.2]", "look_at_m = [0.5, 1.0, 0.2]")]));
     sim.read_state(1, &mut f).expect("state");
     assert_eq!(f.objects.camera.opening_visible, 0);
     // A hand in the line of sight.
     let setup = scene_with(&[]);
-    let mut sim = Sim::new(&setup);
+    let mut sim = perfect(&setup);
     let (cam, area) = (Point3::from(setup.config.scene.camera.position_m), setup.config.scene.box_pose() * Point3::from(a.center));
     let mid = Point3::from((cam.coords + area.coords) * 0.5);
     let base = Isometry3::from_parts(Translation3::from(mid.coords), setup.config.hands.right.base_pose.to_isometry().rotation);
     let mut t = 1;
     let f = run(&mut sim, &command(RIGHT, &setup.hands[RIGHT].open(), &base), &mut t, 4000);
     assert_eq!(f.objects.camera.opening_visible, 0, "the right hand's palm blocks the view");
+
+    // The configured camera: its first report 40 ms late; the box's measurement off by a few
+    // millimetres, the truth exact beside it.
+    let mut sim = Sim::new(&setup);
+    let mut t = 1;
+    let f = run(&mut sim, &command(RIGHT, &setup.hands[RIGHT].open(), &setup.config.hands.right.base_pose.to_isometry()), &mut t, 39);
+    assert_eq!(f.objects.camera.box_visible, 0, "no image delivered before its latency");
+    let f = run(&mut sim, &command(RIGHT, &setup.hands[RIGHT].open(), &setup.config.hands.right.base_pose.to_isometry()), &mut t, 100);
+    assert_eq!(f.objects.camera.box_visible, 1);
+    assert_eq!(iso_from_pose(&f.objects.box_pose), Some(setup.config.scene.box_pose()), "the truth");
+    let seen = iso_from_pose(&f.objects.camera.box_pose).expect("a pose");
+    let off = (seen.translation.vector - setup.config.scene.box_pose().translation.vector).norm();
+    assert!(off > 1e-5 && off < 0.02, "the camera's box is {off} m off");
+}
+
+/// The simulator with the camera of the first releases (every cycle, at once, exact).
+fn perfect(setup: &Setup) -> Sim {
+    let mut setup = setup.clone();
+    setup.config.scene.camera.sensor = preshape_config::CameraSensor::PERFECT;
+    Sim::new(&setup)
 }
 
 /// Pressing on the opening area crushes it, pressing elsewhere does not; the thumb then drags

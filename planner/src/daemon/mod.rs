@@ -191,6 +191,9 @@ impl GraspMode {
         if !self.started {
             return TickReport::default();
         }
+        if let Some(bp) = seen_box(objects) {
+            world.the_box = Obstacle::new(&Vector3::from(objects.box_size_m), &bp);
+        }
         let sensed = self.estimator.update(&world.hands, &joints.hands, objects, world.fixed.all()).hands[0];
         let thumb = sensed.touches(preshape_model::Group::Thumb);
         world.fill_field_for(0);
@@ -562,13 +565,20 @@ impl PlannerLoop {
     }
 
     fn tick(&mut self, start_ns: u64) -> Result<(), PlannerError> {
-        // World model from the measured state: per-group distances to box, table and other hand.
+        // World model from the measured state (the box where the camera saw it; the task and
+        // the grasp put it where their trackers believe it): per-group distances to box, table
+        // and other hand.
         self.world.update(&self.joints, &self.bases, &self.objects);
+        let restarted = self.world_restarted();
+        let mut report = self.run_mode(restarted);
+        if let Mode::Task { task, .. } = &self.mode
+            && let Some(bp) = task.box_estimate()
+        {
+            self.world.the_box = Obstacle::new(&Vector3::from(self.objects.box_size_m), &bp);
+        }
         for h in 0..HANDS {
             self.status.min_distance_m[h] = self.world.distances(h);
         }
-        let restarted = self.world_restarted();
-        let mut report = self.run_mode(restarted);
         self.hold_lost_hands(&mut report);
         let progress = report.progress;
         let stage = report.stage.unwrap_or(if progress.reached { MotionStage::Done } else { MotionStage::Approach });

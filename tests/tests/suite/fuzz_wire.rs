@@ -142,12 +142,14 @@ proptest! {
     }
 }
 
-/// The embedded simulator's first state of the configuration's scene (the camera sees the box).
+/// The embedded simulator's state of the configuration's scene once the camera's first image is
+/// reported (the camera sees the box).
 fn first_state(setup: &Setup) -> StateFrame {
     let mut sim = Sim::new(setup);
     let mut frame = StateFrame::default();
     sim.start().expect("start");
     sim.read_state(1_000_000, &mut frame).expect("state");
+    sim.read_state(100_000_000, &mut frame).expect("state");
     assert_eq!(frame.objects.camera.box_visible, 1, "the camera does not see the box at start");
     frame
 }

@@ -400,7 +400,7 @@ fn the_planner_drops_states_of_another_wire_layout_counting_and_saying_why() {
     });
     assert!(seen, "no log line for the foreign layout; planner stderr:\n{}", planner.stderr());
     let err = planner.stderr();
-    assert!(err.contains("this planner reads version 2"), "{err}");
+    assert!(err.contains(&format!("this planner reads version {}", preshape_interfaces::LAYOUT_VERSION)), "{err}");
     assert!(!err.contains("first state received"), "the planner took a foreign state:\n{err}");
     assert_eq!(err.matches("dropping states").count(), 1, "logged once:\n{err}");
     assert!(planner.terminate().success());
@@ -419,8 +419,8 @@ fn the_bridge_drops_commands_of_another_wire_layout_counting_and_saying_why() {
     let e = Endpoint::new(&domain, "old-planner").expect("endpoint");
     let mut commands = e.publisher::<Command>(services::COMMAND).expect("publisher");
     let seen = wait_until(Duration::from_secs(20), || {
-        commands.send_as_layout(&Command::default(), 3).expect("send");
-        bridge.stderr().contains("dropping commands written in wire layout version 3")
+        commands.send_as_layout(&Command::default(), preshape_interfaces::LAYOUT_VERSION + 1).expect("send");
+        bridge.stderr().contains(&format!("dropping commands written in wire layout version {}", preshape_interfaces::LAYOUT_VERSION + 1))
     });
     assert!(seen, "no log line for the foreign layout; bridge stderr:\n{}", bridge.stderr());
     assert!(bridge.terminate().success());

@@ -313,6 +313,9 @@ pub struct Sequencer {
     /// Half the right thumb's last link's thickness, m: how far the thumb tip laid along a face
     /// stands off it.
     thumb_half_thickness_m: f64,
+    /// How far the camera's box may be off: the approaching hands keep this much more clearance
+    /// from it (`planner.sensing.box_margin_m`).
+    box_margin_m: f64,
 }
 
 /// Why the box opening cannot start.
@@ -360,6 +363,7 @@ impl Sequencer {
         let thumb_half_thickness_m = thumb_half_thickness(&models[RIGHT]);
         Ok(Self {
             thumb_half_thickness_m,
+            box_margin_m: c.planner.sensing.box_margin_m,
             scratch: models[RIGHT].new_frames(),
             scratch_shapes: HandShapes::new(&models[RIGHT]),
             scratch_left: (models[LEFT].new_frames(), HandShapes::new(&models[LEFT])),
@@ -476,17 +480,21 @@ impl Sequencer {
     /// [`Sequencer::fill_obstacles`] with `flap` (the crushed flap) right after the box; returns
     /// how many obstacles the object is (the box, and the flap).
     fn fill_obstacles_with(&mut self, hand: usize, w: &Now<'_>, flap: Option<Obstacle>) -> usize {
-        self.fill_object(w, flap, Some(&w.obs.hands.shapes()[1 - hand]))
+        // Until the fingers close on it, the hand keeps the camera's error clear of the box.
+        let closing = self.status[hand].is_some_and(|st| st.phase == Phase::Grasp);
+        let margin = if closing { 0.0 } else { self.box_margin_m };
+        self.fill_object(w, flap, Some(&w.obs.hands.shapes()[1 - hand]), margin)
     }
 
     /// The box and `flap` (the crushed flap) right after it, then what does not move: the table
     /// and the scene's obstacles. Returns how many obstacles the object is.
     fn fill_object_and_fixed(&mut self, w: &Now<'_>, flap: Option<Obstacle>) -> usize {
-        self.fill_object(w, flap, None)
+        self.fill_object(w, flap, None, self.box_margin_m)
     }
 
-    fn fill_object(&mut self, w: &Now<'_>, flap: Option<Obstacle>, other: Option<&HandShapes>) -> usize {
-        let the_box = Obstacle::new(&w.box_size, &w.box_pose);
+    /// The box (grown by `margin` on every side), `flap`, the fixed bodies, `other`'s links.
+    fn fill_object(&mut self, w: &Now<'_>, flap: Option<Obstacle>, other: Option<&HandShapes>, margin: f64) -> usize {
+        let the_box = Obstacle::new(&(w.box_size + Vector3::repeat(2.0 * margin)), &w.box_pose);
         match flap {
             Some(f) => fill_field(&mut self.obstacles, &[the_box, f], w.fixed, other),
             None => fill_field(&mut self.obstacles, &[the_box], w.fixed, other),
