@@ -292,15 +292,17 @@ impl CameraSensor {
 }
 
 impl Default for CameraSensor {
-    /// A depth camera at 30 Hz some 40 ms behind, a few millimetres and about a degree off.
+    /// A calibrated depth camera at 30 Hz some 40 ms behind, a few millimetres and about a
+    /// degree off in each image (2 mm and 0.5 degrees of noise per axis on a bias within 2 mm and
+    /// 0.5 degrees per axis).
     fn default() -> Self {
         Self {
             rate_hz: 30.0,
             latency_s: 0.04,
             position_sd_m: 0.002,
-            position_bias_m: 0.003,
+            position_bias_m: 0.002,
             angle_sd_deg: 0.5,
-            angle_bias_deg: 1.0,
+            angle_bias_deg: 0.5,
             dropout: 0.02,
             max_hidden: 0.6,
             seed: 1,

@@ -179,8 +179,11 @@ impl GraspMode {
             self.motion.reset(b, js.position_rad);
             self.started = true;
         }
-        let holds = std::array::from_fn(|h| self.estimator.estimate().hands[h].holds);
-        let objects = self.tracker.update(objects, &world.hands, joints.header.stamp_ns, holds);
+        let est = self.estimator.estimate();
+        let holds = std::array::from_fn(|h| est.hands[h].holds);
+        // A hand pressing within the sensing radius of the box may be moving it.
+        let near = est.hands.iter().any(|e| e.pressing.iter().any(|&p| p) && e.to_box_m.iter().any(|d| d.is_finite()));
+        let objects = self.tracker.update(objects, &world.hands, joints.header.stamp_ns, holds, near);
         if let Some(bp) = seen_box(objects)
             && objects.header.seq != 0
         {

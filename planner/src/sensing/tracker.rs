@@ -18,8 +18,9 @@
 //!   having really moved (dropped, knocked): the estimate starts over from it.
 //! - Without reports (dropouts, the box behind a hand) the estimate coasts: held, with the hand;
 //!   free, where it was. After [`TrackerOptions::coast_held_s`] (held) or
-//!   [`TrackerOptions::coast_free_s`] (free) without a report it is unknown: the planner then
-//!   reads the box as not seen, and waits.
+//!   [`TrackerOptions::coast_free_s`] (free, a hand pressing near it) without a report it is
+//!   unknown: the planner then reads the box as not seen, and waits. A free box no hand presses
+//!   near stays where it was seen, however long it is hidden (nothing moves it).
 //!
 //! Its output is the wire's [`ObjectPoses`] as the camera would have reported the estimate now
 //! (`camera.box_pose` the estimate, `camera.box_visible` whether it is known), so every reader of
@@ -95,9 +96,9 @@ impl BoxTracker {
     }
 
     /// This tick (`now_ns`, the bridge's clock): the bridge's `objects`, both hands as measured,
-    /// and which hands hold the box as the estimator last sensed it. Returns the objects as the
-    /// planner believes them.
-    pub fn update(&mut self, objects: &ObjectPoses, hands: &MeasuredHands, now_ns: u64, holds: [bool; HANDS]) -> &ObjectPoses {
+    /// which hands hold the box and whether any hand is near it pressing (so may move it), as the
+    /// estimator last sensed them. Returns the objects as the planner believes them.
+    pub fn update(&mut self, objects: &ObjectPoses, hands: &MeasuredHands, now_ns: u64, holds: [bool; HANDS], near: bool) -> &ObjectPoses {
         let bases: [Isometry3<f64>; HANDS] = std::array::from_fn(|h| *hands.base(h));
         self.history[self.next] = (now_ns, bases);
         self.next = (self.next + 1) % HISTORY;
@@ -109,7 +110,11 @@ impl BoxTracker {
             self.blend(seen, cam.stamp_ns, &bases);
             self.last_stamp_ns = Some(cam.stamp_ns);
         }
-        let coast_s = if self.holder.is_some() { self.options.coast_held_s } else { self.options.coast_free_s };
+        let coast_s = match (self.holder, near) {
+            (Some(_), _) => self.options.coast_held_s,
+            (None, true) => self.options.coast_free_s,
+            (None, false) => f64::INFINITY,
+        };
         let fresh = self.last_stamp_ns.is_some_and(|s| now_ns.saturating_sub(s) as f64 * 1e-9 <= coast_s);
         self.out = *objects;
         let world = self.world(&bases);
@@ -237,7 +242,7 @@ mod tests {
             if ms >= 40 {
                 latest = report(&(base_at(taken as f64 * 1e-3) * in_hand), taken * 1_000_000);
             }
-            let out = *tracker.update(&latest, &w.hands, ms * 1_000_000, [ms >= 40, false]);
+            let out = *tracker.update(&latest, &w.hands, ms * 1_000_000, [ms >= 40, false], true);
             if ms >= 200 {
                 let truth = (base_at(t) * in_hand).translation.vector;
                 let est = iso_from_pose(&out.camera.box_pose).expect("a pose").translation.vector;
@@ -270,7 +275,7 @@ mod tests {
         for k in 0..300u64 {
             let off = Vector3::new(normal(), normal(), normal());
             let seen = Isometry3::translation(off.x, off.y, off.z) * truth;
-            let out = *tracker.update(&report(&seen, k * 33_000_000), &w.hands, k * 33_000_000, [false; HANDS]);
+            let out = *tracker.update(&report(&seen, k * 33_000_000), &w.hands, k * 33_000_000, [false; HANDS], true);
             if k >= 30 {
                 let e = iso_from_pose(&out.camera.box_pose).expect("pose").translation.vector - truth.translation.vector;
                 (sq, n) = (sq + e.norm_squared() / 3.0, n + 1);
@@ -287,14 +292,19 @@ mod tests {
         w.hands.update(&w.joints.hands, &w.bases.poses);
         let mut tracker = BoxTracker::default();
         let at = Isometry3::translation(0.5, 0.0, 0.1);
-        tracker.update(&report(&at, 0), &w.hands, 0, [false; HANDS]);
+        tracker.update(&report(&at, 0), &w.hands, 0, [false; HANDS], true);
         let mut lost = report(&at, 0);
         lost.camera.box_visible = 0;
         lost.camera.stamp_ns = 500_000_000;
-        assert_eq!(tracker.update(&lost, &w.hands, 900_000_000, [false; HANDS]).camera.box_visible, 1, "coasting");
-        assert_eq!(tracker.update(&lost, &w.hands, 1_100_000_000, [false; HANDS]).camera.box_visible, 0, "unknown after 1 s");
+        assert_eq!(tracker.update(&lost, &w.hands, 900_000_000, [false; HANDS], true).camera.box_visible, 1, "coasting");
+        assert_eq!(tracker.update(&lost, &w.hands, 1_100_000_000, [false; HANDS], true).camera.box_visible, 0, "unknown after 1 s");
+        assert_eq!(
+            tracker.update(&lost, &w.hands, 1_100_000_000, [false; HANDS], false).camera.box_visible,
+            1,
+            "no hand near it: it stays where it was seen"
+        );
         let moved = Isometry3::translation(0.6, 0.1, 0.1);
-        let out = *tracker.update(&report(&moved, 1_200_000_000), &w.hands, 1_200_000_000, [false; HANDS]);
+        let out = *tracker.update(&report(&moved, 1_200_000_000), &w.hands, 1_200_000_000, [false; HANDS], true);
         assert_eq!(iso_from_pose(&out.camera.box_pose), Some(moved), "the box was moved: the estimate starts over");
     }
 }

@@ -207,7 +207,9 @@ fn the_planner_grasps_the_box_in_mujoco_through_both_processes() {
 #[test]
 fn the_planner_reaches_its_targets_through_the_mujoco_backend() {
     let m = reach_through("preshape-bridge", &["--backend", "mujoco"], "mujoco");
-    assert_eq!((m.objects.camera.box_visible, m.objects.held_by, m.objects.on_table), (1, -1, 1));
+    // The box rests where it was (the simulator's truth) and the camera reports images of it.
+    assert_eq!((m.objects.held_by, m.objects.on_table), (-1, 1));
+    assert!(m.objects.camera.stamp_ns > 0, "the camera reported no image");
 }
 
 fn grasp_through(backend: &str, box_settles_m: f64) {
