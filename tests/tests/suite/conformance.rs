@@ -10,8 +10,139 @@ fn conforms<B: preshape_bridge::Backend>(name: &str, make: impl FnMut(&Setup) ->
     // Printed for the record (the call time is a measurement, not a verdict, on a shared machine).
     println!("{report}");
     report.assert_passed();
-    assert_eq!(report.checks.len(), 10, "every check ran");
-    assert!(report.checks.iter().all(|c| !matches!(&c.outcome, Outcome::Fail(_))));
+    let ran: Vec<&str> = report.checks.iter().map(|c| c.name).collect();
+    assert_eq!(ran, CHECKS, "every check ran, in order");
+}
+
+/// The suite's checks, each of which a backend broken in its way fails
+/// ([`each_check_fails_on_a_backend_broken_in_its_way`]).
+const CHECKS: [&str; 10] = [
+    "start_stop",
+    "complete_frame",
+    "finite_values",
+    "valid_hands",
+    "follows_position_command",
+    "coupled_joints",
+    "hold_keeps_pose",
+    "stop_holds",
+    "no_allocation",
+    "call_time",
+];
+
+/// One way to break the contract, on the mirror.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Breach {
+    /// `start` after a `stop` fails.
+    NoRestart,
+    /// A torque is not a number.
+    NotFinite,
+    /// The left hand reports itself absent.
+    LosesAHand,
+    /// Each joint runs ahead of its (rate-limited) target by twice the last step: faster than
+    /// the commands allow.
+    Overshoots,
+    /// Holding, the joints creep on.
+    Creeps,
+    /// Started again after a stop, the joints jump (a homing the contract does not allow).
+    JumpsOnRestart,
+    /// Every read takes 1 ms (five times the budget).
+    Slow,
+}
+
+/// The mirror broken in one way ([`Breach`]).
+#[derive(Debug)]
+struct Breached {
+    inner: preshape_bridge::mirror::Mirror,
+    breach: Breach,
+    stopped: bool,
+    holding: bool,
+    creep: f64,
+    jump: f64,
+    last_target: Option<[f64; preshape_model::NQ]>,
+    lead: [f64; preshape_model::NQ],
+}
+
+impl preshape_bridge::Backend for Breached {
+    type Error = std::io::Error;
+    fn start(&mut self) -> Result<(), std::io::Error> {
+        if self.stopped && self.breach == Breach::NoRestart {
+            return Err(std::io::Error::other("the device did not come back"));
+        }
+        if self.stopped && self.breach == Breach::JumpsOnRestart {
+            self.jump = 0.2;
+        }
+        self.inner.start().map_err(|e| std::io::Error::other(e.to_string()))
+    }
+    fn stop(&mut self) -> Result<(), std::io::Error> {
+        self.stopped = true;
+        self.inner.stop().map_err(|e| std::io::Error::other(e.to_string()))
+    }
+    fn read_state(&mut self, now_ns: u64, out: &mut preshape_bridge::StateFrame) -> Result<(), std::io::Error> {
+        self.inner.read_state(now_ns, out).map_err(|e| std::io::Error::other(e.to_string()))?;
+        let right = &mut out.joints.hands[0];
+        match self.breach {
+            Breach::NotFinite => right.torque_nm[3] = f64::NAN,
+            Breach::LosesAHand => out.joints.hands[1].valid = 0,
+            Breach::Overshoots => right.position_rad[6] += self.lead[6],
+            Breach::Creeps if self.holding => {
+                self.creep += 1e-3;
+                right.position_rad[6] += self.creep;
+            }
+            Breach::JumpsOnRestart => right.position_rad[6] += self.jump,
+            Breach::Slow => std::thread::sleep(std::time::Duration::from_millis(1)),
+            _ => {}
+        }
+        Ok(())
+    }
+    fn write_command(&mut self, cmd: &preshape_interfaces::Command) -> Result<(), std::io::Error> {
+        let hc = &cmd.hands[0];
+        self.holding = hc.mode == preshape_interfaces::CommandMode::Hold as u32;
+        if !self.holding {
+            let q = hc.joint_position_rad;
+            if let Some(last) = self.last_target {
+                self.lead = std::array::from_fn(|i| 2.0 * (q[i] - last[i]));
+            }
+            self.last_target = Some(q);
+        }
+        self.inner.write_command(cmd).map_err(|e| std::io::Error::other(e.to_string()))
+    }
+}
+
+/// Every check of the suite fails on a backend broken in just its way, saying why; the other
+/// checks that backend passes are not blamed for it.
+#[test]
+fn each_check_fails_on_a_backend_broken_in_its_way() {
+    let setup = Setup::load(DEFAULT_CONFIG).expect("default config");
+    let cases = [
+        (Breach::NoRestart, "start_stop", "start after stop failed"),
+        (Breach::NotFinite, "finite_values", "torque_nm[3]"),
+        (Breach::LosesAHand, "valid_hands", "hand 1 is present but reported valid = 0"),
+        (Breach::Overshoots, "follows_position_command", "moved at"),
+        (Breach::Creeps, "hold_keeps_pose", "in 0.5 s of hold the joints moved"),
+        (Breach::JumpsOnRestart, "stop_holds", "stopped in mid-motion, then 0.3 s later"),
+        (Breach::Slow, "call_time", "p99"),
+    ];
+    let strict = Options { strict_timing: true, ..Options::default() };
+    for (breach, check, why) in cases {
+        let make = |s: &Setup| Breached {
+            inner: preshape_bridge::mirror::Mirror::new(s),
+            breach,
+            stopped: false,
+            holding: false,
+            creep: 0.0,
+            jump: 0.0,
+            last_target: None,
+            lead: [0.0; preshape_model::NQ],
+        };
+        let report = conformance::run(&format!("{breach:?}"), &setup, &strict, make);
+        let failed = report.checks.iter().find(|c| c.name == check).expect("the check ran");
+        match &failed.outcome {
+            Outcome::Fail(text) => assert!(text.contains(why), "{breach:?}: {check} fails, but says {text:?}, not {why:?}"),
+            other => panic!("{breach:?} should fail {check}, got {other:?}:\n{report}"),
+        }
+    }
+    // The ways the contract broken in the older test below: an unwritten field, uncoupled
+    // joints, an allocation (complete_frame, coupled_joints, no_allocation).
 }
 
 #[test]
