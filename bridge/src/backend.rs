@@ -180,11 +180,10 @@ pub struct CameraView {
 impl CameraView {
     pub fn of(setup: &Setup) -> Self {
         let cam = &setup.config.scene.camera;
-        let position = Point3::from(cam.position_m);
         Self {
-            position,
-            axis: (Point3::from(cam.look_at_m) - position).normalize(),
-            cos_half_fov: (0.5 * cam.fov_deg).to_radians().cos(),
+            position: Point3::from(cam.position_m),
+            axis: cam.axis(),
+            cos_half_fov: cam.half_fov_rad().cos(),
             range: cam.range_m,
             cos_max_incidence: cam.max_incidence_deg.to_radians().cos(),
         }

@@ -21,7 +21,7 @@ mod setup;
 pub mod tunables;
 mod validate;
 
-pub use scene::{Face, FlapEdge, OpeningArea};
+pub use scene::{Face, FlapEdge, OpeningArea, Sighting};
 pub use setup::{Overrides, Setup};
 
 use std::path::PathBuf;

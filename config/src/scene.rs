@@ -2,7 +2,7 @@
 //! obstacles and the camera's body stand, the box's faces, and the opening area with its flap's
 //! hinge. The schema (what the file says) is in the crate root; this is what it means in space.
 
-use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 
 use crate::{BoxConfig, Camera, ObstacleConfig, Scene, Table};
@@ -12,7 +12,7 @@ impl Camera {
     /// the axis allows; the body's front face holds the optical centre.
     pub fn body_pose(&self) -> Isometry3<f64> {
         let at = Vector3::from(self.position_m);
-        let x = (Vector3::from(self.look_at_m) - at).try_normalize(1e-12).unwrap_or_else(Vector3::x);
+        let x = self.axis();
         let up = if x.z.abs() > 0.99 { Vector3::x() } else { Vector3::z() };
         let y = up.cross(&x).normalize();
         let z = x.cross(&y);
@@ -23,6 +23,62 @@ impl Camera {
     /// The body as a box (edges, centre pose), if it has one.
     pub fn body(&self) -> Option<(Vector3<f64>, Isometry3<f64>)> {
         self.body_size_m.iter().any(|&e| e > 0.0).then(|| (Vector3::from(self.body_size_m), self.body_pose()))
+    }
+
+    /// The unit optical axis (`+x` when `look_at_m` is the optical centre itself).
+    pub fn axis(&self) -> Vector3<f64> {
+        (Vector3::from(self.look_at_m) - Vector3::from(self.position_m)).try_normalize(1e-12).unwrap_or_else(Vector3::x)
+    }
+
+    /// Half the view cone's opening angle, rad.
+    pub fn half_fov_rad(&self) -> f64 {
+        (0.5 * self.fov_deg).to_radians()
+    }
+
+    /// Where `point` lies in the camera's view: how far off the optical axis and how far away.
+    pub fn sighting(&self, point: &Point3<f64>) -> Sighting {
+        let to_point = point.coords - Vector3::from(self.position_m);
+        let distance_m = to_point.norm();
+        let off_axis_rad = if distance_m > 1e-12 { (to_point.dot(&self.axis()) / distance_m).clamp(-1.0, 1.0).acos() } else { 0.0 };
+        Sighting { off_axis_rad, distance_m }
+    }
+
+    /// `point` moved, if it must be, into the inner part of the view where a box of diameter
+    /// `diameter_m` is seen whole and well: at least `min_distance_m` away and as far as the half
+    /// field of view spans `diameter_m`, at most 80% of the range (along the axis), and at most
+    /// `share` of the half field of view off the axis (across it, level: never lower, so a box
+    /// lifted clear of the table stays clear of it; the camera looks down at the table).
+    pub fn into_view(&self, point: &Point3<f64>, share: f64, diameter_m: f64, min_distance_m: f64) -> Point3<f64> {
+        let (camera, axis) = (Point3::from(self.position_m), self.axis());
+        let v = point - camera;
+        let far = 0.8 * self.range_m;
+        let near = (diameter_m / self.half_fov_rad().tan()).max(min_distance_m).min(far);
+        let along = v.dot(&axis).clamp(near, far);
+        // Off the axis: level across it, and in the vertical plane through it.
+        let across = axis.cross(&Vector3::z()).try_normalize(1e-9).unwrap_or_else(Vector3::y);
+        let up = across.cross(&axis);
+        let (a, u) = (v.dot(&across), v.dot(&up));
+        let widest = along * (share * self.half_fov_rad()).tan();
+        let a_max = (widest * widest - u * u).max(0.0).sqrt();
+        let mut at = camera + axis * along + across * a.clamp(-a_max, a_max) + up * u;
+        at.z = at.z.max(point.z);
+        at
+    }
+}
+
+/// Where a point lies in the camera's view ([`Camera::sighting`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sighting {
+    /// The angle between the optical axis and the line from the camera to the point, rad.
+    pub off_axis_rad: f64,
+    /// From the optical centre, m.
+    pub distance_m: f64,
+}
+
+impl Sighting {
+    /// Whether the point lies inside the view cone and the range of `camera`.
+    pub fn in_view(&self, camera: &Camera) -> bool {
+        self.off_axis_rad <= camera.half_fov_rad() && self.distance_m <= camera.range_m
     }
 }
 

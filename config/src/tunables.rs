@@ -178,11 +178,14 @@ pub struct SearchOptions {
     pub angular_speed_rad_s: f64,
     /// How long to look at each view after the commanded base arrived, s (covers the hand's lag).
     pub look_s: f64,
+    /// The box is turned (and later crushed and opened) at least this far from the camera, m:
+    /// the hands work on the face toward the camera, between the box and it.
+    pub camera_distance_m: f64,
 }
 
 impl Default for SearchOptions {
     fn default() -> Self {
-        Self { lift_m: 0.25, speed_m_s: 0.15, angular_speed_rad_s: 0.8, look_s: 0.4 }
+        Self { lift_m: 0.25, speed_m_s: 0.15, angular_speed_rad_s: 0.8, look_s: 0.4, camera_distance_m: 0.55 }
     }
 }
 

@@ -259,9 +259,13 @@ impl Check<'_> {
     /// `[planner.sensing]`.
     fn task_tunables(&self, p: &crate::Planner) -> Result<(), ConfigError> {
         let se = &p.search;
-        for (key, v) in
-            [("lift_m", se.lift_m), ("speed_m_s", se.speed_m_s), ("angular_speed_rad_s", se.angular_speed_rad_s), ("look_s", se.look_s)]
-        {
+        for (key, v) in [
+            ("lift_m", se.lift_m),
+            ("speed_m_s", se.speed_m_s),
+            ("angular_speed_rad_s", se.angular_speed_rad_s),
+            ("look_s", se.look_s),
+            ("camera_distance_m", se.camera_distance_m),
+        ] {
             self.positive(&format!("planner.search.{key}"), v)?;
         }
         let q = &p.sequencer;

@@ -17,10 +17,11 @@
 //!   [`TrackerOptions::jump_m`] or [`TrackerOptions::jump_rad`] from the estimate is the box
 //!   having really moved (dropped, knocked): the estimate starts over from it.
 //! - Without reports (dropouts, the box behind a hand) the estimate coasts: held, with the hand;
-//!   free, where it was. After [`TrackerOptions::coast_held_s`] (held) or
-//!   [`TrackerOptions::coast_free_s`] (free, a hand pressing near it) without a report it is
-//!   unknown: the planner then reads the box as not seen, and waits. A free box no hand presses
-//!   near stays where it was seen, however long it is hidden (nothing moves it).
+//!   free, where it was. After [`TrackerOptions::coast_held_s`] without a report (held), or
+//!   [`TrackerOptions::coast_free_s`] of a hand pressing near it unseen (free: the hand may have
+//!   pushed it), it is unknown: the planner then reads the box as not seen, and waits. A free box
+//!   no hand presses near stays where it was seen, however long it is hidden (nothing moves it):
+//!   a hand that hides the box as it reaches for it has the whole closing to grasp it.
 //!
 //! Its output is the wire's [`ObjectPoses`] as the camera would have reported the estimate now
 //! (`camera.box_pose` the estimate, `camera.box_visible` whether it is known), so every reader of
@@ -71,6 +72,8 @@ pub struct BoxTracker {
     /// Reports blended since the estimate (re)started; the stamp of the last one.
     reports: u32,
     last_stamp_ns: Option<u64>,
+    /// Since when a hand presses near the box (none while none does).
+    pressed_since_ns: Option<u64>,
     out: ObjectPoses,
 }
 
@@ -91,6 +94,7 @@ impl BoxTracker {
             holder: None,
             reports: 0,
             last_stamp_ns: None,
+            pressed_since_ns: None,
             out: ObjectPoses::default(),
         }
     }
@@ -110,12 +114,18 @@ impl BoxTracker {
             self.blend(seen, cam.stamp_ns, &bases);
             self.last_stamp_ns = Some(cam.stamp_ns);
         }
-        let coast_s = match (self.holder, near) {
+        self.pressed_since_ns = if near { self.pressed_since_ns.or(Some(now_ns)) } else { None };
+        // Unseen for how long: held, since the last report; free, since the last report or since
+        // a hand began to press near it, whichever came later (unpressed, nothing moves it).
+        let coast_s = match (self.holder, self.pressed_since_ns) {
             (Some(_), _) => self.options.coast_held_s,
-            (None, true) => self.options.coast_free_s,
-            (None, false) => f64::INFINITY,
+            (None, Some(_)) => self.options.coast_free_s,
+            (None, None) => f64::INFINITY,
         };
-        let fresh = self.last_stamp_ns.is_some_and(|s| now_ns.saturating_sub(s) as f64 * 1e-9 <= coast_s);
+        let fresh = self.last_stamp_ns.is_some_and(|s| {
+            let since = if self.holder.is_none() { s.max(self.pressed_since_ns.unwrap_or(0)) } else { s };
+            now_ns.saturating_sub(since) as f64 * 1e-9 <= coast_s
+        });
         self.out = *objects;
         let world = self.world(&bases);
         match world.filter(|_| fresh) {
@@ -130,8 +140,7 @@ impl BoxTracker {
 
     /// The estimate in the world now, if there is one.
     pub fn estimate(&self) -> Option<Isometry3<f64>> {
-        let bases: [Isometry3<f64>; HANDS] = std::array::from_fn(|h| self.latest_bases()[h]);
-        self.world(&bases)
+        self.world(&self.latest_bases())
     }
 
     fn latest_bases(&self) -> [Isometry3<f64>; HANDS] {
@@ -306,5 +315,14 @@ mod tests {
         let moved = Isometry3::translation(0.6, 0.1, 0.1);
         let out = *tracker.update(&report(&moved, 1_200_000_000), &w.hands, 1_200_000_000, [false; HANDS], true);
         assert_eq!(iso_from_pose(&out.camera.box_pose), Some(moved), "the box was moved: the estimate starts over");
+        // Hidden by a hand that reaches for it (3 s, not pressing), then pressed as the fingers
+        // close: it coasts for the closing, counted from the first press.
+        let mut hidden = report(&moved, 1_200_000_000);
+        hidden.camera.box_visible = 0;
+        let s = |t: f64| (t * 1e9) as u64;
+        assert_eq!(tracker.update(&hidden, &w.hands, s(4.2), [false; HANDS], false).camera.box_visible, 1, "reached for, unseen");
+        assert_eq!(tracker.update(&hidden, &w.hands, s(4.3), [false; HANDS], true).camera.box_visible, 1, "the first press");
+        assert_eq!(tracker.update(&hidden, &w.hands, s(5.2), [false; HANDS], true).camera.box_visible, 1, "pressed 0.9 s");
+        assert_eq!(tracker.update(&hidden, &w.hands, s(5.4), [false; HANDS], true).camera.box_visible, 0, "pressed 1.1 s unseen");
     }
 }

@@ -1,8 +1,10 @@
 //! The camera's search for the opening area (the paper's task 2, "find the opening area with the
 //! camera while rotating the box"): the hand that holds the box lifts it straight up (turning it
-//! near the table would sweep its corners into the table or a nearby obstacle), turns it about the
-//! vertical so that its longest edge lies across the camera's line of sight, then turns it about
-//! that edge a quarter turn at a time, so each face containing the longest edge (the search area
+//! near the table would sweep its corners into the table or a nearby obstacle), carries it into
+//! the inner part of the camera's view if it is not there already (a box at the table's edge, or
+//! right under the camera, would be turned where the camera cannot see it: [`VIEW_SHARE`]),
+//! turns it about the vertical so that its longest edge lies across the camera's line of sight,
+//! then turns it about that edge a quarter turn at a time, so each face containing the longest edge (the search area
 //! `G_c`) faces the camera in turn (straight on and turned aside, to look past the holding hand),
 //! until the camera reports the opening area.
 //!
@@ -27,6 +29,10 @@ pub const VIEWS: usize = 12;
 
 /// Turns about the vertical tried at each quarter turn, rad.
 const ASIDE: [f64; 3] = [0.0, 0.7, -0.7];
+
+/// The views are turned at most this share of the camera's half field of view off its optical
+/// axis (a box at the edge of the view drops out of it as it turns, or hides behind its corner).
+pub const VIEW_SHARE: f64 = 0.5;
 
 /// Where the search is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -60,6 +66,8 @@ pub struct CameraSearch {
     box_in_base: Isometry3<f64>,
     half: Vector3<f64>,
     camera: Point3<f64>,
+    /// The box's centre in the views (in the camera's view).
+    centre: Point3<f64>,
     /// Hand base pose with the found face toward the camera.
     facing: Isometry3<f64>,
     phase: SearchPhase,
@@ -69,17 +77,19 @@ pub struct CameraSearch {
 }
 
 impl CameraSearch {
-    /// A search by the hand at `base` holding the box at `box_pose` (edges `box_size`, m), for a
-    /// camera at `camera`.
+    /// A search by the hand at `base` holding the box at `box_pose` (edges `box_size`, m), for
+    /// the scene's `camera`.
     pub fn new(
         base: Isometry3<f64>,
         box_pose: Isometry3<f64>,
         box_size: &Vector3<f64>,
-        camera: &Point3<f64>,
+        view: &preshape_config::Camera,
         options: SearchOptions,
     ) -> Self {
+        let camera = &Point3::from(view.position_m);
         let longest = (1..3).fold(0, |m, i| if box_size[i] > box_size[m] { i } else { m });
-        let centre = box_pose.translation.vector + Vector3::z() * options.lift_m;
+        let lifted_centre = Point3::from(box_pose.translation.vector + Vector3::z() * options.lift_m);
+        let centre = view.into_view(&lifted_centre, VIEW_SHARE, box_size.norm(), options.camera_distance_m).coords;
         let edge = box_pose.rotation * Vector3::ith(longest, 1.0);
         // The longest edge across the line of sight, horizontal: the turns about it then show
         // each long face to the camera.
@@ -106,6 +116,7 @@ impl CameraSearch {
             box_in_base: grip.inverse(),
             half: box_size * 0.5,
             camera: *camera,
+            centre: Point3::from(centre),
             facing: base,
             phase: SearchPhase::Lifting,
             looked_s: 0.0,
@@ -120,6 +131,11 @@ impl CameraSearch {
     /// The hand base pose of view `n`.
     pub fn view(&self, n: usize) -> Isometry3<f64> {
         self.views[n.min(VIEWS - 1)]
+    }
+
+    /// Where the box's centre is turned in the views (before any view is raised).
+    pub fn view_centre(&self) -> Point3<f64> {
+        self.centre
     }
 
     /// The hand base pose with the box lifted, before the first view.
@@ -234,7 +250,7 @@ mod tests {
     fn search() -> CameraSearch {
         let box_pose = Isometry3::translation(0.5, 0.0, 0.05);
         let base = Isometry3::translation(0.5, -0.1, 0.2);
-        CameraSearch::new(base, box_pose, &Vector3::new(0.06, 0.16, 0.10), &Point3::new(1.3, 0.0, 0.45), SearchOptions::default())
+        CameraSearch::new(base, box_pose, &Vector3::new(0.06, 0.16, 0.10), &preshape_config::Camera::default(), SearchOptions::default())
     }
 
     #[test]
@@ -274,6 +290,28 @@ mod tests {
             let grip: f64 = Vector3::new(0.0, -0.1, 0.15).norm();
             assert!((d - grip).abs() < 1e-9, "view {n}: {d}");
         }
+    }
+
+    /// A box lifted beside the view cone (at the table's side) is turned well inside it; one
+    /// lifted inside it is turned where it was lifted to.
+    #[test]
+    fn a_box_beside_the_view_is_carried_into_it() {
+        let camera = preshape_config::Camera::default();
+        let size = Vector3::new(0.06, 0.16, 0.10);
+        let box_pose = Isometry3::translation(0.5, 0.6, 0.05);
+        let lifted = Point3::new(0.5, 0.6, 0.3);
+        assert!(camera.sighting(&lifted).off_axis_rad > camera.half_fov_rad(), "the lifted box is out of view");
+        let s = CameraSearch::new(Isometry3::translation(0.5, 0.5, 0.2), box_pose, &size, &camera, SearchOptions::default());
+        for n in 0..VIEWS {
+            let centre = Point3::from(s.box_at(&s.view(n)).translation.vector);
+            let off = camera.sighting(&centre).off_axis_rad;
+            assert!(off <= VIEW_SHARE * camera.half_fov_rad() + 1e-6, "view {n}: {:.1} degrees off the axis", off.to_degrees());
+        }
+        let centre = s.box_at(&s.view(0)).translation.vector;
+        assert!(centre.y < 0.6 && centre.y > 0.1, "carried toward the axis, not past it: {centre:?}");
+        assert!(centre.z >= 0.3 - 1e-9, "never lower than lifted: {centre:?}");
+        let s = search();
+        assert!((s.box_at(&s.view(0)).translation.vector - Vector3::new(0.5, 0.0, 0.3)).norm() < 1e-9, "in view: turned where lifted");
     }
 
     #[test]

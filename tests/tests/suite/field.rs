@@ -518,9 +518,8 @@ fn the_camera_search_finds_the_opening_area_on_any_candidate_face() {
         let grasp = grasp_and_close(&setup, &mut rig, &obstacles, 0.4);
         assert_eq!(rig.frame.objects.held_by, RIGHT as i32, "{to}: the right hand holds the box");
         let box_pose = iso_from_pose(&rig.frame.objects.box_pose).expect("box pose");
-        let camera = nalgebra::Point3::from(setup.config.scene.camera.position_m);
         let size = Vector3::from(rig.frame.objects.box_size_m);
-        let mut search = CameraSearch::new(grasp.base, box_pose, &size, &camera, SearchOptions::default());
+        let mut search = CameraSearch::new(grasp.base, box_pose, &size, &setup.config.scene.camera, SearchOptions::default());
         let mut found = None;
         for _ in 0..30_000 {
             let phase = search.tick(&rig.frame.objects.camera, 1e-3);
@@ -545,7 +544,7 @@ fn the_papers_box_is_opened_by_the_sequencer_in_the_simulator() {
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
     let run = run_sequence(&setup, 120.0);
     eprintln!("{:?}", run.steps);
-    assert!(run.result.is_ok(), "{:?}; steps {:?}", run.result, run.steps);
+    assert!(run.opened(), "{:?} {:?}; steps {:?}", run.result, run.verdict, run.steps);
     assert!(run.violations.is_empty(), "{:#?}", run.violations);
     assert_eq!(run.found_face, Some(0), "the camera found the opening area on +x");
     // The sequencer saw no simulator truth (the rig blinds it); its estimate matched the truth.
@@ -594,8 +593,8 @@ fn variants_of_the_scene_are_opened_or_reported_infeasible() {
         let (_dir, path) = preshape_tests::config_with(edits);
         let setup = preshape_config::Setup::load(&path).expect("scene");
         let run = run_sequence(&setup, 150.0);
-        if run.result.is_err() || !run.violations.is_empty() {
-            failures.push(format!("{name}: {:?} {:?}; steps {:?}", run.result, run.violations, run.steps));
+        if !run.opened() {
+            failures.push(format!("{name}: {:?} {:?} {:?}; steps {:?}", run.result, run.verdict, run.violations, run.steps));
         }
         if name == "a post beside the box" {
             // The post was in the way: the right hand passed within 5 cm of it (and, the
@@ -615,6 +614,48 @@ fn variants_of_the_scene_are_opened_or_reported_infeasible() {
     assert!(run.steps.is_empty(), "nothing moved: {:?}", run.steps);
 }
 
+/// Boxes at every edge of the table and next to the camera, with the shipped (realistic) camera:
+/// each one the camera can see is opened, judged by the simulator (the search carries a box
+/// lifted out of the camera's view, or too near it, into its view first); each one outside the
+/// camera's view is reported infeasible before anything moves, naming the view.
+#[test]
+fn boxes_at_every_edge_of_the_table_and_next_to_the_camera_are_opened_or_reported_out_of_view() {
+    let text = std::fs::read_to_string(preshape_config::DEFAULT_CONFIG).expect("config");
+    // (x, y) on the table (it spans x 0 to 1 m, y -0.7 to 0.7 m; the camera stands at x 1.3 m),
+    // the opening face, and whether the camera can see the box there.
+    let cases = [
+        ("the far edge, the opening area on top", [0.08, 0.0], "+z", true),
+        ("the far edge's corner", [0.1, -0.6], "+z", true),
+        ("next to the camera, the opening area on top", [0.92, 0.0], "+z", true),
+        ("next to the camera", [0.92, 0.0], "+x", true),
+        ("the left side, far", [0.15, 0.45], "-x", true),
+        ("the right side, far", [0.05, -0.3], "+x", true),
+        ("near the camera, aside", [0.8, -0.15], "-x", true),
+        ("the left edge, out of the view cone", [0.5, 0.6], "+x", false),
+        ("the near corner, out of the view cone", [0.9, -0.6], "+z", false),
+    ];
+    let mut failures = Vec::new();
+    for (name, [x, y], face, seen) in cases {
+        let scene = text
+            .replace("position_xy_m = [0.5, 0.0]", &format!("position_xy_m = [{x}, {y}]"))
+            .replace("opening_face = \"+x\"", &format!("opening_face = \"{face}\""));
+        let setup = preshape_config::Setup::from_str(&scene, std::path::Path::new(preshape_config::DEFAULT_CONFIG)).expect("scene");
+        let run = run_sequence(&setup, 150.0);
+        let ok = if seen {
+            run.opened()
+        } else {
+            run.steps.is_empty()
+                && matches!(run.infeasible.as_slice(), [preshape_planner::grasp::plan::Infeasibility::BoxOutOfView { .. }])
+                && run.result.as_ref().is_err_and(|e| e.contains("the camera cannot see the box") && e.contains("scene.camera.fov_deg"))
+        };
+        if !ok {
+            failures
+                .push(format!("{name} ({x}, {y}, {face}): {:?} {:?} {:?}; steps {:?}", run.result, run.verdict, run.violations, run.steps));
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
 /// The control rate is configuration (`loop.rate_hz`): the sequencer opens the paper's box at
 /// 500 Hz and at 2 kHz as it does at 1 kHz (every window of the motion is in seconds, not ticks).
 #[test]
@@ -622,7 +663,7 @@ fn the_papers_box_is_opened_at_500_hz_and_at_2_khz() {
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
     for rate_hz in [500.0, 2000.0] {
         let run = preshape_tests::rig::run_sequence_at(&setup, 120.0, None, 1.0 / rate_hz);
-        assert!(run.result.is_ok(), "at {rate_hz} Hz: {:?}; steps {:?}", run.result, run.steps);
+        assert!(run.opened(), "at {rate_hz} Hz: {:?} {:?}; steps {:?}", run.result, run.verdict, run.steps);
         assert!(run.violations.is_empty(), "at {rate_hz} Hz: {:#?}", run.violations);
         assert_eq!(run.found_face, Some(0), "at {rate_hz} Hz the camera found the opening area on +x");
     }

@@ -19,6 +19,10 @@ pub enum Infeasibility {
     PrioritiesConflict { after_regrasp: bool, conflict: String },
     /// The hand `actor` has no usable grasp for the chain of `tasks` (1-based).
     Grasp { actor: Actor, tasks: Vec<usize>, failure: GraspFailure },
+    /// The camera cannot see the box where the configuration puts it (its centre `at_m` lies
+    /// outside the view cone or beyond the range): the task decides from the camera's report and
+    /// would wait for it in vain.
+    BoxOutOfView { at_m: [f64; 3], off_axis_deg: f64, half_fov_deg: f64, distance_m: f64, range_m: f64 },
 }
 
 /// `reasons` in one line, `; ` between them.
@@ -40,6 +44,12 @@ impl fmt::Display for Infeasibility {
                 write!(f, "after inserting a regrasp the priorities conflict: {conflict}")
             }
             Self::Grasp { actor, tasks, failure } => write!(f, "{} hand, tasks {tasks:?}: {failure}", actor.name()),
+            Self::BoxOutOfView { at_m: [x, y, z], off_axis_deg, half_fov_deg, distance_m, range_m } => write!(
+                f,
+                "the camera cannot see the box where the configuration puts it ([{x:.3}, {y:.3}, {z:.3}] m): \
+                 {off_axis_deg:.1} degrees off its optical axis (scene.camera.fov_deg reaches {half_fov_deg:.1} either side), \
+                 {distance_m:.2} m away (scene.camera.range_m {range_m:.2})"
+            ),
         }
     }
 }

@@ -291,7 +291,8 @@ pub struct Sequencer {
     started: bool,
     obstacles: Vec<Obstacle>,
     box_config: preshape_config::BoxConfig,
-    camera: [f64; 3],
+    /// The scene's camera: where it stands and what it sees.
+    camera: preshape_config::Camera,
     search_options: SearchOptions,
     /// What each hand's motion reported last.
     status: [Option<crate::motion::grasp_motion::MotionStatus>; HANDS],
@@ -339,6 +340,18 @@ impl Sequencer {
         let procedure = Procedure::load(setup.procedure_file())?;
         let planner = GraspPlanner::new(setup);
         let scene = Scene::from_setup(setup);
+        let camera = &setup.config.scene.camera;
+        let centre = nalgebra::Point3::from(scene.box_pose.translation.vector);
+        let sighting = camera.sighting(&centre);
+        if !sighting.in_view(camera) {
+            return Err(TaskError::Infeasible(vec![crate::grasp::plan::Infeasibility::BoxOutOfView {
+                at_m: centre.coords.into(),
+                off_axis_deg: sighting.off_axis_rad.to_degrees(),
+                half_fov_deg: camera.half_fov_rad().to_degrees(),
+                distance_m: sighting.distance_m,
+                range_m: camera.range_m,
+            }]));
+        }
         let p = plan(&procedure, &scene, &planner);
         if let crate::grasp::plan::PlanStatus::Infeasible { reasons } = p.status {
             return Err(TaskError::Infeasible(reasons));
@@ -394,7 +407,7 @@ impl Sequencer {
             started: false,
             obstacles: Vec::with_capacity(field_capacity(2, &FixedObstacles::of(c), links)),
             box_config: c.scene.box_.clone(),
-            camera: c.scene.camera.position_m,
+            camera: c.scene.camera.clone(),
             search_options: c.planner.search,
             status: [None; HANDS],
             estimator: Estimator::new(setup, c.planner.sensing),
@@ -690,7 +703,7 @@ impl Sequencer {
     /// (scratch kinematics). It waits while the right hand is within 2 cm of the box.
     fn present_face(&mut self, w: &Now<'_>) -> bool {
         let (c, n) = w.area;
-        let Some(to_cam) = (Point3::from(self.camera) - c).try_normalize(1e-9) else { return true };
+        let Some(to_cam) = (Point3::from(self.camera.position_m) - c).try_normalize(1e-9) else { return true };
         let excess = n.dot(&to_cam).clamp(-1.0, 1.0).acos() - self.options.present_within_rad;
         if excess <= 0.0 {
             return true;

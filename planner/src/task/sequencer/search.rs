@@ -14,9 +14,14 @@ impl Sequencer {
         w: &Now<'_>,
     ) -> State {
         let dt = w.dt;
-        // The waiting left hand backs off 15 cm from the box (horizontally), out of the way of the
-        // box the right hand lifts and turns.
-        let mut away = self.base[LEFT].translation.vector - w.box_pose.translation.vector;
+        // The waiting left hand backs off 15 cm (horizontally) from the camera's line of sight to
+        // the box the right hand lifts and turns (from the box itself when it stands beyond it),
+        // out of the way of the box and out of the camera's view of it.
+        let (camera, view) = (Point3::from(self.camera.position_m), search.view_centre());
+        let at = Point3::from(self.base[LEFT].translation.vector);
+        let sight = view - camera;
+        let nearest = camera + sight * ((at - camera).dot(&sight) / sight.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+        let mut away = at - nearest;
         away.z = 0.0;
         if self.step_s <= 1.0
             && let Some(u) = away.try_normalize(1e-9)
@@ -74,17 +79,18 @@ impl Sequencer {
 
     /// Raises the search's view `n` when the hand or the box would come within
     /// [`SEARCH_FLOOR_CLEARANCE_M`] of what lies below on the way to it or at it: the table, or
-    /// the top of an obstacle near the box (a box turned upside down swings the hand that holds
-    /// it under it). No allocation (scratch kinematics); some 60 hand poses (a tenth of a
-    /// millisecond).
+    /// the top of an obstacle near the view below the box (a box turned upside down swings the
+    /// hand that holds it under it; what stands higher than the box, like the camera's body, is
+    /// beside it, not below). No allocation (scratch kinematics); some 60 hand poses (a tenth of
+    /// a millisecond).
     fn keep_view_above(&mut self, search: &mut CameraSearch, n: usize, box_size: &Vector3<f64>, fixed: &FixedObstacles) {
         let reach = 0.5 * box_size.norm() + 0.3;
-        let box_pose = search.box_at(&search.lifted());
+        let box_pose = search.box_at(&search.view(n));
         let floor = fixed.around().iter().fold(fixed.table_top_z(), |floor, o| {
             let mut apart = o.center - box_pose.translation.vector;
             apart.z = 0.0;
             let top = o.center.z + o.shape.half_extents.z;
-            if apart.norm() < reach + o.radius { floor.max(top) } else { floor }
+            if apart.norm() < reach + o.radius && top < box_pose.translation.vector.z { floor.max(top) } else { floor }
         });
         let model = &self.models[RIGHT];
         let half_box = box_size * 0.5;

@@ -268,7 +268,7 @@ impl Sequencer {
         if w.est.opening_state == opening_state::OPEN {
             return Some(self.enter(State::Done));
         }
-        let cam = Point3::from(self.camera);
+        let cam = Point3::from(self.camera.position_m);
         let hides = |shapes: &HandShapes| preshape_model::geometry::segment_blocked(&[shapes], &cam, &w.area.0);
         // Out of it, the opening area turned back to the camera first: a touch of the thumb may
         // have turned the box in the left hand's fingertips past where the camera sees the area
@@ -320,7 +320,7 @@ impl Sequencer {
     /// little away from the face (so as not to drag over the box).
     fn out_of_sight(&self, w: &Now<'_>) -> Vector3<f64> {
         let (c, n) = w.area;
-        let ray = (Point3::from(self.camera) - c).try_normalize(1e-9).unwrap_or(n);
+        let ray = (Point3::from(self.camera.position_m) - c).try_normalize(1e-9).unwrap_or(n);
         let links = &w.obs.hands.shapes()[RIGHT].poses;
         let mean = links.iter().map(|p| p.translation.vector).sum::<Vector3<f64>>() / links.len().max(1) as f64;
         let off = mean - c.coords;
