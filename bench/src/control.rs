@@ -5,7 +5,10 @@
 //! its status message, so the transport's share is the round trip minus the compute.
 //!
 //! The states are the embedded simulator's first state of the default scene, re-stamped each
-//! cycle, so the planner does its real work (kinematics, per-group distances, the reach field).
+//! cycle, so the planner does its real work (kinematics, per-group distances, the reach field);
+//! or, in task mode ([`FakeBridge::stepping`]), the embedded simulator's states as it carries out
+//! the planner's commands through the box opening, so every step's ticks are measured (the
+//! simulator steps outside the timed part, after each command came back).
 
 use std::time::Duration;
 
@@ -41,12 +44,25 @@ pub struct FakeBridge {
     frame: StateFrame,
     cmd: Command,
     st: PlannerStatus,
+    /// The simulator the commands drive (task mode); none: the first state over and over.
+    sim: Option<preshape_bridge::sim::Sim>,
 }
 
 impl FakeBridge {
     pub fn new(endpoint: &Endpoint, setup: &preshape_config::Setup, wake: WakeMode) -> Result<Self> {
+        Self::with_sim(endpoint, setup, wake, false)
+    }
+
+    /// A bridge whose states come from the embedded simulator carrying out the planner's
+    /// commands (for the planner in task mode).
+    pub fn stepping(endpoint: &Endpoint, setup: &preshape_config::Setup, wake: WakeMode) -> Result<Self> {
+        Self::with_sim(endpoint, setup, wake, true)
+    }
+
+    fn with_sim(endpoint: &Endpoint, setup: &preshape_config::Setup, wake: WakeMode, stepping: bool) -> Result<Self> {
         let mut sim = preshape_bridge::sim::Sim::new(setup);
         let mut frame = StateFrame::default();
+        sim.start()?;
         sim.read_state(monotonic_ns(), &mut frame)?;
         Ok(Self {
             wake,
@@ -62,7 +78,15 @@ impl FakeBridge {
             frame,
             cmd: Command::default(),
             st: PlannerStatus::default(),
+            sim: stepping.then_some(sim),
         })
+    }
+
+    /// The planner's task step from its newest status (1-based, 0 before the first or failed)
+    /// and whether the task ended (done or failed).
+    pub fn task_step(&self) -> (u32, bool) {
+        let failed = self.st.flags & preshape_interfaces::status_flags::TASK_FAILED != 0;
+        (self.st.task_step, failed || self.st.task_step == 7)
     }
 
     /// The planner's count of states it never answered, from its newest status.
@@ -96,6 +120,12 @@ impl FakeBridge {
         };
         // The planner notifies each command; while spinning nobody waited on them.
         self.command_ready.drain()?;
+        // Task mode: the simulator carries the command out and reports the next state (after
+        // the timed part).
+        if let Some(sim) = &mut self.sim {
+            sim.write_command(&self.cmd)?;
+            sim.read_state(monotonic_ns(), &mut self.frame)?;
+        }
         let status_until = monotonic_ns() + 1_000_000;
         let mut compute_ns = None;
         while monotonic_ns() < status_until {

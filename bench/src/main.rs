@@ -271,6 +271,8 @@ struct Plan {
     iterations: u64,
     rounds: u64,
     control_iterations: u64,
+    /// Cycles of the task-mode round trip at most (it ends with the task).
+    task_cycles: u64,
     warmup: u64,
     rate_seconds: f64,
 }
@@ -296,6 +298,8 @@ fn run(mut a: RunArgs) -> Result<()> {
         iterations: a.iterations,
         rounds: a.rounds.max(1),
         control_iterations: a.control_iterations,
+        // The whole box opening (some 40 s at 1 kHz), or in the short mode its first 2 s.
+        task_cycles: if a.short { a.control_iterations } else { 120_000 },
         warmup: a.warmup,
         rate_seconds: a.rate_seconds,
     };
@@ -344,12 +348,13 @@ fn run(mut a: RunArgs) -> Result<()> {
         // The control round trip alone, then with a viewer recording and serving the run (its
         // cost), then across two hosts' gateways (what the network adds).
         let recording = a.out.join(format!("viewer-{}.mcap", wake_name(wake)));
-        let mut ways = vec![Way::Shared, Way::Viewer(recording.as_path())];
+        let mut ways = vec![Way::Shared, Way::Viewer(recording.as_path()), Way::Task];
         if a.gateways {
             ways.extend([Way::Gateways(GatewayLink::Loopback), Way::Gateways(GatewayLink::Veth)]);
         }
         for way in ways {
-            let c = match control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, plan.control_iterations, 0.0, way) {
+            let n = if matches!(way, Way::Task) { plan.task_cycles } else { plan.control_iterations };
+            let c = match control_round_trip(&planner, &a.config, &setup, &domain, wake, &plan, a.fifo, n, 0.0, way) {
                 Ok(c) => c,
                 Err(e) if matches!(way, Way::Gateways(_)) => {
                     println!("{:<22} {:<5} not measured: {e:#}", "control, 2 gateways", wake_name(wake));
@@ -361,6 +366,7 @@ fn run(mut a: RunArgs) -> Result<()> {
                 VIA_VIEWER => "control, viewer on",
                 VIA_LOOPBACK => "control, 2 gw loopback",
                 VIA_VETH => "control, 2 gw veth",
+                VIA_TASK => "control, task mode",
                 _ => "control round trip",
             };
             println!(
@@ -371,6 +377,14 @@ fn run(mut a: RunArgs) -> Result<()> {
                 c.planner_missed_states
             );
             println!("{:<22} {:<5} {}", "  planner compute", wake_name(wake), c.compute.line());
+            if c.via == VIA_TASK {
+                let step = match (c.task_step, c.task_ended) {
+                    (7, true) => "the box opened".to_owned(),
+                    (_, true) => "the task failed".to_owned(),
+                    (s, false) => format!("stopped in step {s} after {} cycles", c.cycles),
+                };
+                println!("{:<22} {:<5} over the box opening: {step}", "", wake_name(wake));
+            }
             println!("{:<22} {:<5} {}", "  transport share", wake_name(wake), c.transport_share.line());
             report.control.push(c);
         }
@@ -577,6 +591,9 @@ enum Way<'a> {
     Viewer(&'a Path),
     /// Two domains, each with its gateway, the gateways joined by Zenoh.
     Gateways(GatewayLink),
+    /// One domain, shared memory, the planner in task mode driving the embedded simulator
+    /// through the box opening (every step's ticks, the heaviest among them).
+    Task,
 }
 
 /// Where the two gateways' Zenoh link runs.
@@ -587,7 +604,7 @@ enum GatewayLink {
     Veth,
 }
 
-use crate::report::{VIA_LOOPBACK, VIA_SHARED, VIA_VETH, VIA_VIEWER};
+use crate::report::{VIA_LOOPBACK, VIA_SHARED, VIA_TASK, VIA_VETH, VIA_VIEWER};
 
 /// The two gateways of a control round trip across hosts: the bridge side in `domain` (where this
 /// process plays the bridge), the planner side in the planner's domain; in two namespaces for
@@ -677,6 +694,7 @@ fn control_round_trip(
         Way::Viewer(_) => "-viewer",
         Way::Gateways(GatewayLink::Loopback) => "-gw-lo",
         Way::Gateways(GatewayLink::Veth) => "-gw-veth",
+        Way::Task => "-task",
         Way::Shared => "",
     };
     let domain = format!("{domain}-control-{}{tag}", wake_name(wake));
@@ -694,6 +712,10 @@ fn control_round_trip(
     if let Some(p) = fifo {
         args.extend(["--fifo".to_owned(), p.to_string()]);
     }
+    let task = matches!(way, Way::Task);
+    if task {
+        args.extend(["--mode".to_owned(), "task".to_owned()]);
+    }
     let mut peer = Peer::spawn(planner, &args, &format!("preshape-planner ({})", wake_name(wake)))?;
     let gateways = match way {
         Way::Gateways(link) => Some(Gateways::start(planner, config, [&domain, &planner_domain], link)?),
@@ -702,6 +724,7 @@ fn control_round_trip(
     let via = match (&gateways, way) {
         (Some(g), _) => g.via,
         (None, Way::Viewer(_)) => VIA_VIEWER,
+        (None, Way::Task) => VIA_TASK,
         _ => VIA_SHARED,
     };
     let mut view = match viewer {
@@ -725,7 +748,8 @@ fn control_round_trip(
         None => None,
     };
     let endpoint = Endpoint::new(&domain, "latency-bridge")?;
-    let mut bridge = control::FakeBridge::new(&endpoint, setup, wake)?;
+    let mut bridge =
+        if task { control::FakeBridge::stepping(&endpoint, setup, wake)? } else { control::FakeBridge::new(&endpoint, setup, wake)? };
     let period = setup.period_ns();
     // Until the planner answers (it may still be starting).
     let until = monotonic_ns() + 10_000_000_000;
@@ -777,7 +801,11 @@ fn control_round_trip(
             }
             None => no_status += 1,
         }
+        if task && bridge.task_step().1 {
+            break;
+        }
     }
+    let (task_step, task_ended) = if task { bridge.task_step() } else { (0, false) };
     peer.check_alive()?;
     if let Some(v) = &mut view {
         v.check_alive()?;
@@ -794,6 +822,8 @@ fn control_round_trip(
         without_status: no_status,
         pacing_overruns: rate.overruns(),
         cycles: rate.cycles(),
+        task_step,
+        task_ended,
         cdf: rt.cdf(),
     })
 }

@@ -61,6 +61,8 @@ pub const VIA_VIEWER: &str = "viewer attached";
 pub const VIA_LOOPBACK: &str = "2 gateways on loopback";
 /// The same between two network namespaces joined by a veth pair.
 pub const VIA_VETH: &str = "2 gateways over veth";
+/// One domain, the planner in task mode over the embedded simulator's box opening.
+pub const VIA_TASK: &str = "task mode";
 
 /// The control round trip through the planner.
 #[derive(Debug, Clone, Serialize)]
@@ -85,6 +87,10 @@ pub struct ControlResult {
     /// Cycles of the pacing loop that woke a period or more late.
     pub pacing_overruns: u64,
     pub cycles: u64,
+    /// In task mode, the last task step the planner reported (1-based; 7 done, 0 failed) and
+    /// whether the task ended within the measured cycles; 0 and false otherwise.
+    pub task_step: u32,
+    pub task_ended: bool,
     #[serde(skip)]
     pub cdf: Vec<(f64, f64)>,
 }
@@ -284,6 +290,24 @@ impl Report {
                 "",
                 Some(("0", c.planner_missed_states == 0)),
             ));
+        }
+        // The task's ticks (the planner in task mode through the box opening) against the reach
+        // tick's: the heaviest ticks of the product, not of the harness.
+        for t in self.control.iter().filter(|c| c.via == VIA_TASK) {
+            let frac = t.compute.p99_us * 1e3 / period_ns as f64 * 100.0;
+            out.push(ratio(
+                "planner compute p99 in task mode, share of the period".to_owned(),
+                t.wake,
+                frac,
+                "%",
+                Some(("< 10%", frac < 10.0)),
+            ));
+            let late = t.late as f64 / t.cycles.max(1) as f64 * 100.0;
+            out.push(ratio("task-mode commands back after the period".to_owned(), t.wake, late, "%", Some(("< 0.1%", late < 0.1))));
+            if let Some(reach) = self.control.iter().find(|c| c.via == VIA_SHARED && c.wake == t.wake) {
+                let r = t.compute.p99_us / reach.compute.p99_us;
+                out.push(ratio("planner compute p99, task mode / reach".to_owned(), t.wake, r, "x", None));
+            }
         }
         // What a viewer costs the loop: the same measurement with `preshape-view` attached.
         for with in self.control.iter().filter(|c| c.via == VIA_VIEWER) {

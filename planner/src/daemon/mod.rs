@@ -180,10 +180,8 @@ impl GraspMode {
             self.started = true;
         }
         let est = self.estimator.estimate();
-        let holds = std::array::from_fn(|h| est.hands[h].holds);
-        // A hand pressing within the sensing radius of the box may be moving it.
-        let near = est.hands.iter().any(|e| e.pressing.iter().any(|&p| p) && e.to_box_m.iter().any(|d| d.is_finite()));
-        let objects = self.tracker.update(objects, &world.hands, joints.header.stamp_ns, holds, near);
+        let (holds, pressing) = (est.holds(), est.pressing_near_box());
+        let objects = self.tracker.update(objects, &world.hands, joints.header.stamp_ns, holds, pressing);
         if let Some(bp) = seen_box(objects)
             && objects.header.seq != 0
         {

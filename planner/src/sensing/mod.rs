@@ -89,6 +89,22 @@ impl Default for Estimate {
     }
 }
 
+impl Estimate {
+    /// Which hands hold the box.
+    pub fn holds(&self) -> [bool; HANDS] {
+        std::array::from_fn(|h| self.hands[h].holds)
+    }
+
+    /// Which hands press within the sensing radius of the box (so may be moving it): what
+    /// [`BoxTracker::update`] asks.
+    pub fn pressing_near_box(&self) -> [bool; HANDS] {
+        std::array::from_fn(|h| {
+            let e = &self.hands[h];
+            e.pressing.iter().any(|&p| p) && e.to_box_m.iter().any(|d| d.is_finite())
+        })
+    }
+}
+
 /// The wire joints that flex each finger (closing positive): the thumb's flex and PIP, each other
 /// finger's flex and PIP (the DIPs follow the PIPs and the SAH measures no torque of their own).
 pub const FLEXING: [[usize; 2]; FINGERS] = [[2, 3], [6, 7], [10, 11], [14, 15]];

@@ -100,14 +100,22 @@ impl BoxTracker {
     }
 
     /// This tick (`now_ns`, the bridge's clock): the bridge's `objects`, both hands as measured,
-    /// which hands hold the box and whether any hand is near it pressing (so may move it), as the
-    /// estimator last sensed them. Returns the objects as the planner believes them.
-    pub fn update(&mut self, objects: &ObjectPoses, hands: &MeasuredHands, now_ns: u64, holds: [bool; HANDS], near: bool) -> &ObjectPoses {
+    /// which hands hold the box and which press near it (so may move it), as the estimator last
+    /// sensed them. Returns the objects as the planner believes them.
+    pub fn update(
+        &mut self,
+        objects: &ObjectPoses,
+        hands: &MeasuredHands,
+        now_ns: u64,
+        holds: [bool; HANDS],
+        pressing: [bool; HANDS],
+    ) -> &ObjectPoses {
         let bases: [Isometry3<f64>; HANDS] = std::array::from_fn(|h| *hands.base(h));
         self.history[self.next] = (now_ns, bases);
         self.next = (self.next + 1) % HISTORY;
         self.len = (self.len + 1).min(HISTORY);
-        self.hand_over(holds, &bases);
+        self.hand_over(holds, pressing, &bases);
+        let near = pressing.iter().any(|&p| p);
         let cam = &objects.camera;
         let new_report = self.last_stamp_ns != Some(cam.stamp_ns) && cam.stamp_ns <= now_ns;
         if new_report && let Some(seen) = seen_box(objects) {
@@ -155,10 +163,14 @@ impl BoxTracker {
     }
 
     /// A new holder (or none): the estimate re-expressed where it is now. While both hands hold
-    /// (the hand-over), the one that held it first keeps it.
-    fn hand_over(&mut self, holds: [bool; HANDS], bases: &[Isometry3<f64>; HANDS]) {
+    /// (the hand-over), the one that held it first keeps it; a holder whose grip is no longer
+    /// sensed as holding but still presses near the box keeps it while no other hand holds (the
+    /// evidence of a grip on a box that slips or is hidden comes and goes; its fingers still
+    /// carry it).
+    fn hand_over(&mut self, holds: [bool; HANDS], pressing: [bool; HANDS], bases: &[Isometry3<f64>; HANDS]) {
         let holder = match self.holder {
             Some(h) if holds[h] => Some(h),
+            Some(h) if pressing[h] && !holds.iter().any(|&x| x) => Some(h),
             _ => (0..HANDS).find(|&h| holds[h]),
         };
         if holder == self.holder {
@@ -251,7 +263,7 @@ mod tests {
             if ms >= 40 {
                 latest = report(&(base_at(taken as f64 * 1e-3) * in_hand), taken * 1_000_000);
             }
-            let out = *tracker.update(&latest, &w.hands, ms * 1_000_000, [ms >= 40, false], true);
+            let out = *tracker.update(&latest, &w.hands, ms * 1_000_000, [ms >= 40, false], [true, false]);
             if ms >= 200 {
                 let truth = (base_at(t) * in_hand).translation.vector;
                 let est = iso_from_pose(&out.camera.box_pose).expect("a pose").translation.vector;
@@ -262,6 +274,40 @@ mod tests {
         }
         assert!(worst < 1e-3, "the estimate is {:.1} mm off", worst * 1e3);
         assert!(lag > 0.012, "the late report lags {:.1} mm", lag * 1e3);
+    }
+
+    /// A held box hidden from the camera whose grip is, for a while, not sensed as holding (a
+    /// slipping box) while the hand still presses: it goes on following the hand for the held
+    /// coasting time; a hand that neither holds nor presses lets it be a free box.
+    #[test]
+    fn a_holder_that_still_presses_keeps_the_box_while_its_grip_is_not_sensed() {
+        let mut w = world();
+        let mut tracker = BoxTracker::default();
+        let in_hand = Isometry3::translation(0.0, 0.0, 0.08);
+        let base_at = |t: f64| Isometry3::translation(0.3 + 0.1 * t, 0.0, 0.3);
+        let mut hidden = report(&(base_at(0.0) * in_hand), 0);
+        for ms in (0..4000u64).step_by(10) {
+            let t = ms as f64 * 1e-3;
+            w.bases.poses[RIGHT] = pose_from_iso(&base_at(t));
+            w.hands.update(&w.joints.hands, &w.bases.poses);
+            let seen = report(&(base_at(t) * in_hand), ms * 1_000_000);
+            let (objects, holds) = if ms < 500 { (&seen, [true, false]) } else { (&hidden, [false; HANDS]) };
+            let out = *tracker.update(objects, &w.hands, ms * 1_000_000, holds, [true, false]);
+            if ms >= 500 {
+                assert_eq!(out.camera.box_visible, 1, "at {ms} ms, pressed unseen: still with the hand");
+                let e = iso_from_pose(&out.camera.box_pose).expect("pose").translation.vector - (base_at(t) * in_hand).translation.vector;
+                assert!(e.norm() < 1e-9, "at {ms} ms the box is {:.1} mm off the hand", e.norm() * 1e3);
+            }
+            hidden.camera.stamp_ns = 490_000_000;
+            hidden.camera.box_visible = 0;
+        }
+        // Let go: nothing holds nor presses; the box stays where the hand left it.
+        let left = *tracker.update(&hidden, &w.hands, 4_000_000_000, [false; HANDS], [false; HANDS]);
+        let at = iso_from_pose(&left.camera.box_pose).expect("pose");
+        w.bases.poses[RIGHT] = pose_from_iso(&base_at(5.0));
+        w.hands.update(&w.joints.hands, &w.bases.poses);
+        let later = *tracker.update(&hidden, &w.hands, 5_000_000_000, [false; HANDS], [false; HANDS]);
+        assert_eq!(iso_from_pose(&later.camera.box_pose), Some(at), "a free box does not follow the hand");
     }
 
     /// A box at rest seen with 2 mm of white noise: the estimate wanders far less than a report.
@@ -284,7 +330,7 @@ mod tests {
         for k in 0..300u64 {
             let off = Vector3::new(normal(), normal(), normal());
             let seen = Isometry3::translation(off.x, off.y, off.z) * truth;
-            let out = *tracker.update(&report(&seen, k * 33_000_000), &w.hands, k * 33_000_000, [false; HANDS], true);
+            let out = *tracker.update(&report(&seen, k * 33_000_000), &w.hands, k * 33_000_000, [false; HANDS], [true, false]);
             if k >= 30 {
                 let e = iso_from_pose(&out.camera.box_pose).expect("pose").translation.vector - truth.translation.vector;
                 (sq, n) = (sq + e.norm_squared() / 3.0, n + 1);
@@ -301,28 +347,32 @@ mod tests {
         w.hands.update(&w.joints.hands, &w.bases.poses);
         let mut tracker = BoxTracker::default();
         let at = Isometry3::translation(0.5, 0.0, 0.1);
-        tracker.update(&report(&at, 0), &w.hands, 0, [false; HANDS], true);
+        tracker.update(&report(&at, 0), &w.hands, 0, [false; HANDS], [true, false]);
         let mut lost = report(&at, 0);
         lost.camera.box_visible = 0;
         lost.camera.stamp_ns = 500_000_000;
-        assert_eq!(tracker.update(&lost, &w.hands, 900_000_000, [false; HANDS], true).camera.box_visible, 1, "coasting");
-        assert_eq!(tracker.update(&lost, &w.hands, 1_100_000_000, [false; HANDS], true).camera.box_visible, 0, "unknown after 1 s");
+        assert_eq!(tracker.update(&lost, &w.hands, 900_000_000, [false; HANDS], [true, false]).camera.box_visible, 1, "coasting");
         assert_eq!(
-            tracker.update(&lost, &w.hands, 1_100_000_000, [false; HANDS], false).camera.box_visible,
+            tracker.update(&lost, &w.hands, 1_100_000_000, [false; HANDS], [true, false]).camera.box_visible,
+            0,
+            "unknown after 1 s"
+        );
+        assert_eq!(
+            tracker.update(&lost, &w.hands, 1_100_000_000, [false; HANDS], [false; HANDS]).camera.box_visible,
             1,
             "no hand near it: it stays where it was seen"
         );
         let moved = Isometry3::translation(0.6, 0.1, 0.1);
-        let out = *tracker.update(&report(&moved, 1_200_000_000), &w.hands, 1_200_000_000, [false; HANDS], true);
+        let out = *tracker.update(&report(&moved, 1_200_000_000), &w.hands, 1_200_000_000, [false; HANDS], [true, false]);
         assert_eq!(iso_from_pose(&out.camera.box_pose), Some(moved), "the box was moved: the estimate starts over");
         // Hidden by a hand that reaches for it (3 s, not pressing), then pressed as the fingers
         // close: it coasts for the closing, counted from the first press.
         let mut hidden = report(&moved, 1_200_000_000);
         hidden.camera.box_visible = 0;
         let s = |t: f64| (t * 1e9) as u64;
-        assert_eq!(tracker.update(&hidden, &w.hands, s(4.2), [false; HANDS], false).camera.box_visible, 1, "reached for, unseen");
-        assert_eq!(tracker.update(&hidden, &w.hands, s(4.3), [false; HANDS], true).camera.box_visible, 1, "the first press");
-        assert_eq!(tracker.update(&hidden, &w.hands, s(5.2), [false; HANDS], true).camera.box_visible, 1, "pressed 0.9 s");
-        assert_eq!(tracker.update(&hidden, &w.hands, s(5.4), [false; HANDS], true).camera.box_visible, 0, "pressed 1.1 s unseen");
+        assert_eq!(tracker.update(&hidden, &w.hands, s(4.2), [false; HANDS], [false; HANDS]).camera.box_visible, 1, "reached for, unseen");
+        assert_eq!(tracker.update(&hidden, &w.hands, s(4.3), [false; HANDS], [true, false]).camera.box_visible, 1, "the first press");
+        assert_eq!(tracker.update(&hidden, &w.hands, s(5.2), [false; HANDS], [true, false]).camera.box_visible, 1, "pressed 0.9 s");
+        assert_eq!(tracker.update(&hidden, &w.hands, s(5.4), [false; HANDS], [true, false]).camera.box_visible, 0, "pressed 1.1 s unseen");
     }
 }

@@ -272,10 +272,8 @@ impl Task {
         cmd: &mut Command,
     ) -> Step {
         let est = self.sequencer.estimate();
-        let holds = std::array::from_fn(|h| est.hands[h].holds);
-        // A hand pressing within the sensing radius of the box may be moving it.
-        let near = est.hands.iter().any(|e| e.pressing.iter().any(|&p| p) && e.to_box_m.iter().any(|d| d.is_finite()));
-        let objects = *self.tracker.update(obs.objects, obs.hands, obs.joints.header.stamp_ns, holds, near);
+        let (holds, pressing) = (est.holds(), est.pressing_near_box());
+        let objects = *self.tracker.update(obs.objects, obs.hands, obs.joints.header.stamp_ns, holds, pressing);
         let believed = Observed { objects: &objects, ..*obs };
         self.tick_believed(&believed, fixed, dt, world_restarted, cmd)
     }

@@ -614,33 +614,36 @@ fn variants_of_the_scene_are_opened_or_reported_infeasible() {
     assert!(run.steps.is_empty(), "nothing moved: {:?}", run.steps);
 }
 
-/// Boxes at every edge of the table and next to the camera, with the shipped (realistic) camera:
-/// each one the camera can see is opened, judged by the simulator (the search carries a box
-/// lifted out of the camera's view, or too near it, into its view first); each one outside the
-/// camera's view is reported infeasible before anything moves, naming the view.
-#[test]
-fn boxes_at_every_edge_of_the_table_and_next_to_the_camera_are_opened_or_reported_out_of_view() {
+/// Boxes at every edge of the table and next to the camera: (name, (x, y) on the table (it spans
+/// x 0 to 1 m, y -0.7 to 0.7 m; the camera stands at x 1.3 m), the opening face, whether the camera
+/// can see the box there).
+const AT_THE_EDGES: [(&str, [f64; 2], &str, bool); 9] = [
+    ("the far edge, the opening area on top", [0.08, 0.0], "+z", true),
+    ("the far edge's corner", [0.1, -0.6], "+z", true),
+    ("next to the camera, the opening area on top", [0.92, 0.0], "+z", true),
+    ("next to the camera", [0.92, 0.0], "+x", true),
+    ("the left side, far", [0.15, 0.45], "-x", true),
+    ("the right side, far", [0.05, -0.3], "+x", true),
+    ("near the camera, aside", [0.8, -0.15], "-x", true),
+    ("the left edge, out of the view cone", [0.5, 0.6], "+x", false),
+    ("the near corner, out of the view cone", [0.9, -0.6], "+z", false),
+];
+
+/// Runs `cases` of [`AT_THE_EDGES`] with `run`: each box the camera can see is opened, judged by
+/// the simulator; each one outside the camera's view is reported infeasible before anything
+/// moves, naming the view. Returns what failed.
+fn at_the_edges(
+    cases: &[(&str, [f64; 2], &str, bool)],
+    run: impl Fn(&preshape_config::Setup) -> preshape_tests::rig::SequenceRun,
+) -> Vec<String> {
     let text = std::fs::read_to_string(preshape_config::DEFAULT_CONFIG).expect("config");
-    // (x, y) on the table (it spans x 0 to 1 m, y -0.7 to 0.7 m; the camera stands at x 1.3 m),
-    // the opening face, and whether the camera can see the box there.
-    let cases = [
-        ("the far edge, the opening area on top", [0.08, 0.0], "+z", true),
-        ("the far edge's corner", [0.1, -0.6], "+z", true),
-        ("next to the camera, the opening area on top", [0.92, 0.0], "+z", true),
-        ("next to the camera", [0.92, 0.0], "+x", true),
-        ("the left side, far", [0.15, 0.45], "-x", true),
-        ("the right side, far", [0.05, -0.3], "+x", true),
-        ("near the camera, aside", [0.8, -0.15], "-x", true),
-        ("the left edge, out of the view cone", [0.5, 0.6], "+x", false),
-        ("the near corner, out of the view cone", [0.9, -0.6], "+z", false),
-    ];
     let mut failures = Vec::new();
-    for (name, [x, y], face, seen) in cases {
+    for &(name, [x, y], face, seen) in cases {
         let scene = text
             .replace("position_xy_m = [0.5, 0.0]", &format!("position_xy_m = [{x}, {y}]"))
             .replace("opening_face = \"+x\"", &format!("opening_face = \"{face}\""));
         let setup = preshape_config::Setup::from_str(&scene, std::path::Path::new(preshape_config::DEFAULT_CONFIG)).expect("scene");
-        let run = run_sequence(&setup, 150.0);
+        let run = run(&setup);
         let ok = if seen {
             run.opened()
         } else {
@@ -653,6 +656,29 @@ fn boxes_at_every_edge_of_the_table_and_next_to_the_camera_are_opened_or_reporte
                 .push(format!("{name} ({x}, {y}, {face}): {:?} {:?} {:?}; steps {:?}", run.result, run.verdict, run.violations, run.steps));
         }
     }
+    failures
+}
+
+/// Boxes at every edge of the table and next to the camera, with the shipped (realistic) camera:
+/// each one the camera can see is opened, judged by the simulator (the search carries a box
+/// lifted out of the camera's view, or too near it, into its view first); each one outside the
+/// camera's view is reported infeasible before anything moves, naming the view.
+#[test]
+fn boxes_at_every_edge_of_the_table_and_next_to_the_camera_are_opened_or_reported_out_of_view() {
+    let failures = at_the_edges(&AT_THE_EDGES, |setup| run_sequence(setup, 150.0));
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+/// The same on MuJoCo's contact physics, for the boxes the camera can see at the far edge (the
+/// held-out scene that once failed the search on both simulators) and next to the camera.
+#[cfg(feature = "mujoco")]
+#[test]
+fn boxes_at_the_far_edge_and_next_to_the_camera_are_opened_on_mujoco() {
+    let cases: Vec<_> = AT_THE_EDGES.iter().copied().filter(|c| c.1[1] == 0.0).collect();
+    let failures = at_the_edges(&cases, |setup| {
+        let mj = preshape_bridge::mujoco::Mujoco::new(setup).expect("the MuJoCo scene");
+        preshape_tests::rig::run_sequence_on(setup, 150.0, None, 1e-3, mj)
+    });
     assert!(failures.is_empty(), "{failures:#?}");
 }
 

@@ -51,9 +51,10 @@ fn the_harness_measures_everything_in_short_mode() {
             let p = &m["summary"];
             assert!(p["p50_us"].as_f64() <= p["p99_us"].as_f64() && p["p99_us"].as_f64() <= p["max_us"].as_f64());
         }
-        // The control round trip through the planner daemon, alone and with a viewer attached:
-        // samples, compute and transport share.
-        for via in ["shared memory", "viewer attached"] {
+        // The control round trip through the planner daemon, alone, with a viewer attached, and
+        // in task mode driving the simulator (its first 2 s in the short mode): samples, compute
+        // and transport share.
+        for via in ["shared memory", "viewer attached", "task mode"] {
             let c = field(&r, "control")
                 .as_array()
                 .expect("control")
@@ -85,6 +86,8 @@ fn the_harness_measures_everything_in_short_mode() {
         "tcp loopback / project round trip, p99",
         "transport share of the control round trip, p99",
         "planner compute p99, viewer attached / without",
+        "planner compute p99 in task mode, share of the period",
+        "planner compute p99, task mode / reach",
     ] {
         assert!(ratios.iter().any(|x| x["name"] == name && x["value"].as_f64().is_some()), "ratio {name:?} missing");
         assert!(stdout.contains(name), "ratio {name:?} not printed");

@@ -514,6 +514,11 @@ impl Sequencer {
         }
     }
 
+    /// Whether `step` has run past its timeout (and the allowance its bounds earned).
+    fn timed_out(&self, step: Step) -> bool {
+        self.step_s > step.timeout_s(&self.options.timeouts) + self.allowance_s
+    }
+
     /// One control tick of `dt` s: reads `obs`, writes both hands' commands into `cmd`.
     ///
     /// `fixed` is what does not move ([`FixedObstacles::of`] the configuration).
@@ -524,8 +529,7 @@ impl Sequencer {
         let Some(box_pose) = seen_box(obs.objects) else {
             self.step_s += dt;
             let step = self.step();
-            if !matches!(self.state, State::Done | State::Failed) && self.step_s > step.timeout_s(&self.options.timeouts) + self.allowance_s
-            {
+            if !matches!(self.state, State::Done | State::Failed) && self.timed_out(step) {
                 let s = self.step_s;
                 self.state = self.fail(step, format!("timed out after {s:.1} s, the box unseen by the camera"));
                 command_hold(cmd);
@@ -538,7 +542,7 @@ impl Sequencer {
         self.step_s += dt;
         let step = self.step();
         let state = std::mem::replace(&mut self.state, State::Failed);
-        let state = if self.step_s > step.timeout_s(&self.options.timeouts) + self.allowance_s {
+        let state = if self.timed_out(step) {
             let s = self.step_s;
             self.fail(step, format!("timed out after {s:.1} s"))
         } else {
