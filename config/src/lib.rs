@@ -13,7 +13,8 @@
 //! ```
 //!
 //! The shipped files live beside this crate: `preshape.toml` (the default configuration, the
-//! paper's scene) and `robots/` (the SAH right and left hand URDFs).
+//! paper's scene) and `robots/` (the SAH right and left hand URDFs, and two arms generated from their
+//! makers' kinematic parameters: `ur5.urdf`, `panda.urdf`, by `gen_arm_urdf.py`).
 
 pub mod sah;
 mod scene;

@@ -1,7 +1,8 @@
 //! The robot model shared by the planner and the simulator: a hand's kinematic tree read from
 //! URDF, with the coupled (mimic) joints, one collision box per link in the paper's three motion
 //! groups, forward kinematics of every link and fingertip, and point Jacobians with respect to the
-//! hand base (6 DoF) and the joints.
+//! hand base (6 DoF) and the joints. [`arm`] holds the arm a hand may be mounted on: a serial chain
+//! of 6 or 7 joints from URDF, its Jacobians and collision shapes.
 //!
 //! ```
 //! use preshape_model::{HandModel, Finger};
@@ -18,6 +19,7 @@
 //! hand-base displacement is `[dp; dphi]`, a translation of the base and a small rotation about
 //! world axes through the base origin.
 
+pub mod arm;
 pub mod geometry;
 mod kinematics;
 pub mod motion;

@@ -51,6 +51,14 @@ pub enum ModelError {
     BadMimic { file: String, joint: String, master: String, reason: &'static str },
     #[error("{file}: fingertip frame link {link:?} is missing")]
     MissingTip { file: String, link: String },
+    #[error("{file}: arm link {link:?} does not exist")]
+    MissingArmLink { file: String, link: String },
+    #[error("{file}: link {flange:?} does not hang below link {base:?}: no chain of joints joins them")]
+    NotAChain { file: String, base: String, flange: String },
+    #[error("{file}: the chain from {base:?} to {flange:?} has {count} revolute joints; an arm needs 6 or 7")]
+    ArmJointCount { file: String, base: String, flange: String, count: usize },
+    #[error("{file}: arm link {link:?}: collision <mesh filename={mesh:?}> is not supported; give boxes, cylinders or spheres")]
+    ArmMesh { file: String, link: String, mesh: String },
 }
 
 fn geometry_name(g: &urdf_rs::Geometry) -> &'static str {
@@ -63,7 +71,7 @@ fn geometry_name(g: &urdf_rs::Geometry) -> &'static str {
     }
 }
 
-fn iso(file: &str, joint: &str, pose: &urdf_rs::Pose) -> Result<Isometry3<f64>, ModelError> {
+pub(crate) fn iso(file: &str, joint: &str, pose: &urdf_rs::Pose) -> Result<Isometry3<f64>, ModelError> {
     let xyz = pose.xyz.0;
     let rpy = pose.rpy.0;
     for (what, v) in [("xyz", xyz), ("rpy", rpy)] {

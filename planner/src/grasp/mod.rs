@@ -16,9 +16,12 @@
 //! - [`plan`]: the whole plan: areas in priority order, remedies (a priority change, an inserted
 //!   regrasp), a preshape per grasp and the checks it passes, and the report; [`plan::outcome`]:
 //!   why a task is infeasible, as typed reasons.
+//! - [`reachability`]: whether an arm puts its hand's base at a preshape's pose, within its joint
+//!   limits and clear of the scene (an IK at plan time).
 
 pub mod area;
 pub mod plan;
 pub mod preshape;
 pub mod preshaping_box;
 pub mod priority;
+pub mod reachability;

@@ -7,9 +7,12 @@
 //!   forces; stall detection.
 //! - [`grasp_motion`]: a hand's motion to a grasp through the stages, with stall escapes,
 //!   following a moving object.
+//! - [`arm_ik`]: differential IK, the hand base's motion as an arm's joint speeds by a small QP
+//!   with joint, speed, acceleration and clearance limits, solved exactly by an active set.
 //! - [`reach`]: the plain reach (hand base and fingers to a configured target within the speed
 //!   and joint limits), the planner's default mode.
 
+pub mod arm_ik;
 pub mod distance;
 pub mod grasp_motion;
 pub mod reach;

@@ -123,6 +123,50 @@ fn no_allocation_per_tick_in_the_grasp_motion() {
     assert_eq!(allocations, 0, "allocations in 3000 ticks of the grasp motion");
 }
 
+/// An arm's differential IK tick (forward kinematics, the Jacobian, the QP with clearance rows,
+/// the shapes placed for the next distance query), 3000 ticks of tracking a moving goal.
+#[test]
+fn no_allocation_per_tick_in_the_arm_ik() {
+    use nalgebra::{Isometry3, Point3, Vector3, Vector6};
+    use preshape_model::arm::{ArmFrames, ArmModel, ArmShapes, MAX_ARM_JOINTS};
+    use preshape_planner::motion::arm_ik::{Clearance, DiffIk, DiffIkSettings};
+
+    for name in ["ur5", "panda"] {
+        let file = format!("{}/../config/robots/{name}.urdf", env!("CARGO_MANIFEST_DIR"));
+        let arm = ArmModel::from_urdf_file(file, &format!("{name}_base"), &format!("{name}_flange")).expect("shipped arm");
+        let ik = DiffIk::new(DiffIkSettings::default());
+        let home: &[f64] = if arm.dof() == 6 { &[0.3, -1.2, 1.4, -1.77, -1.57, 0.2] } else { &[0.0, -0.4, 0.0, -2.2, 0.0, 1.8, 0.8] };
+        let (mut q, mut v) = ([0.0; MAX_ARM_JOINTS], [0.0; MAX_ARM_JOINTS]);
+        q[..home.len()].copy_from_slice(home);
+        let posture = q;
+        let mut frames = ArmFrames::default();
+        let mut shapes = ArmShapes::new(&arm);
+        arm.forward(&Isometry3::identity(), &q, &mut frames);
+        let start = frames.flange.translation.vector;
+        let mut rows = [Clearance { frame: 2, point: Point3::origin(), normal: Vector3::z(), distance_m: 0.02 }; 16];
+        let (moved, allocations) = counted(|| {
+            let mut slowed = 0;
+            for t in 0..3000 {
+                shapes.update(&arm, &frames);
+                for (r, iso) in rows.iter_mut().zip(shapes.isometries.iter().cycle()) {
+                    r.point = Point3::from(iso.translation.vector);
+                }
+                let phase = f64::from(t) * 2e-3;
+                let goal = start + Vector3::new(0.1 * phase.cos() - 0.1, 0.1 * phase.sin(), 0.0);
+                let dp = (goal - frames.flange.translation.vector) * 5.0;
+                let twist = Vector6::new(dp.x, dp.y, dp.z, 0.0, 0.0, 0.0);
+                let step = ik.step(&arm, &frames, &q, &v, &posture, &Point3::from(frames.flange.translation.vector), &twist, &rows);
+                slowed += usize::from(step.alpha < 1.0);
+                (q, v) = (step.position, step.velocity);
+                arm.forward(&Isometry3::identity(), &q, &mut frames);
+            }
+            ((frames.flange.translation.vector - start).norm(), slowed)
+        });
+        assert!(moved.0 > 0.01, "{name}: the arm followed its goal ({} m)", moved.0);
+        assert_eq!(allocations, 0, "{name}: allocations in 3000 ticks of the arm's IK");
+    }
+}
+
 /// The sequencer's every tick, from the first grasp to the open box, and every step of the
 /// embedded simulator it drives (in this thread, one millisecond a step): no allocation, the
 /// regrasp plan included (the planning thread makes it; its allocations are on its own thread),

@@ -246,8 +246,10 @@ fn matrix(kill_bridge: bool) {
             // Motion commands after the last state: none beyond its answer.
             0.0
         } else {
-            // The killed planner's last command, and the bridge's states from the cycle that
-            // applied it until the new planner's first command.
+            // The killed planner's last command, and the bridge's states published after it was
+            // written until the new planner's first command. Counted from the command, not from
+            // the state it answered: a planner a few cycles behind on a loaded machine answers an
+            // older state, and those cycles are its lag, not the bridge's hold.
             let last = log.commands.iter().rfind(|c| c.writer_pid == victim_pid).expect("a command of the killed planner");
             let bridge = log.states.iter().rfind(|r| r.seq == last.state_seq).map_or(0, |r| r.bridge);
             let first_new =
@@ -255,7 +257,7 @@ fn matrix(kill_bridge: bool) {
             let after: Vec<&StateRec> = log
                 .states
                 .iter()
-                .filter(|r| r.bridge == bridge && r.seq > last.state_seq && r.stamp_ns < first_new && r.stamp_ns < restarted_at)
+                .filter(|r| r.bridge == bridge && r.stamp_ns > last.stamp_ns && r.stamp_ns < first_new && r.stamp_ns < restarted_at)
                 .collect();
             assert!(after.len() > 10, "step {step}: only {} states recorded after the planner's last command", after.len());
             // The first state from which the hands stay where they are.
@@ -263,7 +265,7 @@ fn matrix(kill_bridge: bool) {
             let end = after.last().expect("states");
             let from =
                 after.iter().position(|r| after.iter().skip_while(|x| x.seq < r.seq).all(|x| still(x, end))).expect("the last state");
-            let moved_cycles = after[from].seq - last.state_seq - 1;
+            let moved_cycles = after[from].seq - after[0].seq;
             moved_cycles as f64
         };
         outcomes.push(Outcome {
