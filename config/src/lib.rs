@@ -23,7 +23,7 @@ pub mod tunables;
 mod validate;
 
 pub use scene::{Face, FlapEdge, OpeningArea, Sighting};
-pub use setup::{Overrides, Setup};
+pub use setup::{Arm, Overrides, Setup};
 
 use std::path::PathBuf;
 
@@ -155,6 +155,28 @@ pub struct HandConfig {
     pub prefix: String,
     /// Hand base pose at start (the simulator places the hand there).
     pub base_pose: PoseConfig,
+    /// The arm the hand is mounted on; without one the hand's base floats.
+    #[serde(default)]
+    pub arm: Option<ArmConfig>,
+}
+
+/// `[hands.right.arm]`, `[hands.left.arm]`: the arm a hand is mounted on (docs/arms.md).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmConfig {
+    /// URDF file, relative to the configuration file.
+    pub urdf: PathBuf,
+    /// The chain's first link, placed at `base_pose`.
+    pub base_link: String,
+    /// The chain's last link, the flange the hand is mounted on.
+    pub flange_link: String,
+    /// Where the arm's base link stands in the world.
+    pub base_pose: PoseConfig,
+    /// The hand's base (its URDF root) in the flange's frame.
+    pub mount: PoseConfig,
+    /// The arm's joint angles the IK returns to where the arm is redundant, and the reachability
+    /// check's first start, rad (one per joint of the chain).
+    pub posture_rad: Vec<f64>,
 }
 
 /// `[limits]`

@@ -3,7 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
+use nalgebra::Isometry3;
 use preshape_model::HandModel;
+use preshape_model::arm::ArmModel;
 
 use crate::{BackendKind, Config, ConfigError, HandConfig, Wake, tunables, validate};
 
@@ -15,6 +17,27 @@ pub struct Setup {
     pub config: Config,
     /// Hand models in wire order (right, left), limits narrowed to the configuration's.
     pub hands: [HandModel; 2],
+    /// The arm each hand is mounted on, in wire order; `None` for a floating base.
+    pub arms: [Option<Arm>; 2],
+}
+
+/// A hand's arm as configured (`[hands.<side>.arm]`).
+#[derive(Debug, Clone)]
+pub struct Arm {
+    pub model: ArmModel,
+    /// Where the arm's base link stands in the world.
+    pub base: Isometry3<f64>,
+    /// The hand's base in the flange's frame.
+    pub mount: Isometry3<f64>,
+    /// One angle per joint of the chain, rad.
+    pub posture: Vec<f64>,
+}
+
+impl Arm {
+    /// The flange pose that puts the hand's base at `hand_base`.
+    pub fn flange_for(&self, hand_base: &Isometry3<f64>) -> Isometry3<f64> {
+        hand_base * self.mount.inverse()
+    }
 }
 
 impl Setup {
@@ -43,7 +66,20 @@ impl Setup {
         };
         let hands = [load("right", &config.hands.right)?, load("left", &config.hands.left)?];
         validate::check_reach(&config, file, &hands)?;
-        Ok(Self { file: file.to_path_buf(), config, hands })
+        let arm = |side: &str, h: &HandConfig| -> Result<Option<Arm>, ConfigError> {
+            let Some(a) = &h.arm else { return Ok(None) };
+            let key =
+                format!("hands.{side}.arm.urdf (from hands.{side}.arm.base_link = {:?} to flange_link = {:?})", a.base_link, a.flange_link);
+            let model = ArmModel::from_urdf_file(dir.join(&a.urdf), &a.base_link, &a.flange_link).map_err(|e| ConfigError::Model {
+                file: file.to_path_buf(),
+                key,
+                source: Box::new(e),
+            })?;
+            validate::check_posture(file, side, a, &model)?;
+            Ok(Some(Arm { model, base: a.base_pose.to_isometry(), mount: a.mount.to_isometry(), posture: a.posture_rad.clone() }))
+        };
+        let arms = [arm("right", &config.hands.right)?, arm("left", &config.hands.left)?];
+        Ok(Self { file: file.to_path_buf(), config, hands, arms })
     }
 
     /// The task procedure's file (`planner.procedure`, relative to the configuration file).

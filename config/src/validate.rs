@@ -4,8 +4,9 @@ use std::path::Path;
 
 use preshape_interfaces::JOINT_NAMES;
 use preshape_model::HandModel;
+use preshape_model::arm::ArmModel;
 
-use crate::{Config, ConfigError, PoseConfig};
+use crate::{ArmConfig, Config, ConfigError, PoseConfig};
 
 struct Check<'a> {
     file: &'a Path,
@@ -56,6 +57,25 @@ impl Check<'_> {
     fn pose(&self, key: &str, p: &PoseConfig) -> Result<(), ConfigError> {
         self.finite3(&format!("{key}.position_m"), &p.position_m)?;
         self.finite3(&format!("{key}.rpy_rad"), &p.rpy_rad)
+    }
+
+    /// `[hands.<side>.arm]` before its URDF is read: names and poses.
+    fn arm(&self, side: &str, a: &ArmConfig) -> Result<(), ConfigError> {
+        let key = format!("hands.{side}.arm");
+        if a.urdf.as_os_str().is_empty() {
+            return Err(self.fail(format!("{key}.urdf"), "\"\"", "must name a URDF file"));
+        }
+        for (what, link) in [("base_link", &a.base_link), ("flange_link", &a.flange_link)] {
+            if link.is_empty() {
+                return Err(self.fail(format!("{key}.{what}"), "\"\"", "must name a link of the arm's URDF"));
+            }
+        }
+        self.pose(&format!("{key}.base_pose"), &a.base_pose)?;
+        self.pose(&format!("{key}.mount"), &a.mount)?;
+        for (i, q) in a.posture_rad.iter().enumerate() {
+            self.finite(&format!("{key}.posture_rad[{i}]"), *q)?;
+        }
+        Ok(())
     }
 
     fn wire_joint(&self, key: &str, name: &str) -> Result<usize, ConfigError> {
@@ -353,6 +373,9 @@ impl Check<'_> {
             if h.urdf.as_os_str().is_empty() {
                 return Err(self.fail(format!("hands.{side}.urdf"), "\"\"", "must name a URDF file"));
             }
+            if let Some(a) = &h.arm {
+                self.arm(side, a)?;
+            }
         }
         self.positive("limits.joint_speed_rad_s", cfg.limits.joint_speed_rad_s)?;
         self.positive("limits.base_speed_m_s", cfg.limits.base_speed_m_s)?;
@@ -579,6 +602,34 @@ pub(crate) fn apply_limits(config: &Config, file: &Path, side: &str, model: &mut
         model.narrow_joint_limits(w, j.lower_rad, j.upper_rad);
     }
     model.cap_joint_speed(config.limits.joint_speed_rad_s);
+    Ok(())
+}
+
+/// An arm's posture: one angle per joint of its chain, each within the URDF's range.
+pub(crate) fn check_posture(file: &Path, side: &str, a: &ArmConfig, model: &ArmModel) -> Result<(), ConfigError> {
+    let c = Check { file };
+    let key = format!("hands.{side}.arm.posture_rad");
+    if a.posture_rad.len() != model.dof() {
+        return Err(c.fail(
+            key,
+            format!("{:?}", a.posture_rad),
+            format!(
+                "has {} angles; the arm's chain from {:?} to {:?} has {} joints",
+                a.posture_rad.len(),
+                a.base_link,
+                a.flange_link,
+                model.dof()
+            ),
+        ));
+    }
+    if let Some((k, q)) = model.limit_violation(&a.posture_rad, 0.0) {
+        let j = &model.joints()[k];
+        return Err(c.fail(
+            format!("{key}[{k}]"),
+            q,
+            format!("is outside {}'s range [{}, {}] rad in the URDF", j.name, j.lower_rad, j.upper_rad),
+        ));
+    }
     Ok(())
 }
 

@@ -12,8 +12,10 @@
 //!
 //! Allocation-free but not for the tick: milliseconds at worst, at plan time.
 
-use nalgebra::{Cholesky, Isometry3, SMatrix, SVector, Vector6};
-use preshape_model::arm::{ArmFrames, ArmModel, MAX_ARM_JOINTS};
+use nalgebra::{Cholesky, Isometry3, SMatrix, SVector, Vector3, Vector6};
+use preshape_model::arm::{ArmFrames, ArmGeometry, ArmModel, ArmShapes, MAX_ARM_JOINTS};
+use preshape_model::geometry::{cuboid, to_pose};
+use preshape_model::parry::query;
 
 /// How hard the solver tries and what counts as reached.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,7 +41,8 @@ impl Default for ReachSettings {
 }
 
 /// Why a pose was not reached.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Unreached {
     /// No start came within the tolerance: the nearest it came, m and rad.
     OutOfReach { position_m: f64, orientation_rad: f64 },
@@ -162,6 +165,55 @@ impl Reachability {
     }
 }
 
+/// A hand's arm as the grasp planner checks it: the configured arm and the solver.
+#[derive(Debug, Clone)]
+pub struct ArmReach {
+    /// `"right"` or `"left"`.
+    pub side: &'static str,
+    pub arm: preshape_config::Arm,
+    pub solver: Reachability,
+}
+
+impl ArmReach {
+    /// The arm of hand `hand` (wire order) in `setup`, if it has one.
+    pub fn of(setup: &preshape_config::Setup, hand: usize) -> Option<Self> {
+        let arm = setup.arms[hand].clone()?;
+        Some(Self { side: ["right", "left"][hand], arm, solver: Reachability::new(ReachSettings::default()) })
+    }
+
+    /// "the right arm (ur5)".
+    pub fn describe(&self) -> String {
+        format!("the {} arm ({})", self.side, self.arm.model.name())
+    }
+
+    /// Joint angles that put the hand's base at `hand_base` with every arm shape past the first
+    /// joint (those that move other than by turning in place about the base) at least
+    /// `clearance_m` from each of `cuboids` (full edge lengths, pose of the centre).
+    pub fn reach(
+        &self,
+        hand_base: &Isometry3<f64>,
+        cuboids: &[(Vector3<f64>, Isometry3<f64>)],
+        clearance_m: f64,
+    ) -> Result<Reached, Unreached> {
+        let model = &self.arm.model;
+        let mut shapes = ArmShapes::new(model);
+        let solids: Vec<_> = cuboids.iter().map(|(size, pose)| (cuboid(size), to_pose(pose))).collect();
+        let clear = |frames: &ArmFrames| {
+            shapes.update(model, frames);
+            model.shapes().iter().zip(&shapes.poses).filter(|(s, _)| s.frame > 1).all(|(s, pose)| {
+                solids.iter().all(|(c, at)| {
+                    let d = match &s.geometry {
+                        ArmGeometry::Cuboid(b) => query::distance(pose, b, at, c),
+                        ArmGeometry::Capsule(k) => query::distance(pose, k, at, c),
+                    };
+                    d.is_ok_and(|d| d.distance >= clearance_m)
+                })
+            })
+        };
+        self.solver.solve(model, &self.arm.base, &self.arm.flange_for(hand_base), &self.arm.posture, clear)
+    }
+}
+
 /// Start `start`: 0 the posture, then points of a Halton sequence (bases 2, 3, 5, ...) over the
 /// joint ranges, kept off their ends.
 fn seed(arm: &ArmModel, posture: &[f64], start: usize, q: &mut [f64; MAX_ARM_JOINTS]) {
@@ -222,6 +274,62 @@ mod tests {
         }
     }
 
+    /// The shipped configuration with a UR5 under the right hand, its base at `base_xyz`.
+    fn with_right_arm(base_xyz: &str, posture: &str) -> Result<preshape_config::Setup, preshape_config::ConfigError> {
+        let text = std::fs::read_to_string(preshape_config::DEFAULT_CONFIG).expect("shipped configuration");
+        let arm = format!(
+            "\n[hands.right.arm]\nurdf = \"robots/ur5.urdf\"\nbase_link = \"ur5_base\"\nflange_link = \"ur5_flange\"\n\
+             base_pose = {{ position_m = {base_xyz}, rpy_rad = [0.0, 0.0, 1.5707963267949] }}\n\
+             mount = {{ position_m = [0.0, 0.0, 0.01] }}\nposture_rad = {posture}\n"
+        );
+        preshape_config::Setup::from_str(&(text + &arm), std::path::Path::new(preshape_config::DEFAULT_CONFIG))
+    }
+
+    const POSTURE: &str = "[0.3, -1.2, 1.4, -1.77, -1.57, 0.2]";
+
+    fn paper_plan(setup: &preshape_config::Setup) -> crate::grasp::plan::Plan {
+        use crate::grasp::plan::{GraspPlanner, Scene, plan};
+        use crate::grasp::priority::{DEFAULT_PROCEDURE, Procedure};
+        plan(&Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), &Scene::from_setup(setup), &GraspPlanner::new(setup))
+    }
+
+    #[test]
+    fn an_arm_loads_by_configuration_and_its_errors_name_the_key() {
+        let setup = with_right_arm("[0.45, -0.8, 0.0]", POSTURE).expect("a UR5 under the right hand loads");
+        let arm = setup.arms[0].as_ref().expect("the right hand's arm");
+        assert_eq!((arm.model.dof(), arm.posture.len()), (6, 6));
+        assert!(setup.arms[1].is_none(), "the left hand floats");
+        let e = with_right_arm("[0.45, -0.8, 0.0]", "[0.3, -1.2, 1.4]").expect_err("three angles for six joints").to_string();
+        assert!(e.contains("hands.right.arm.posture_rad") && e.contains("has 3 angles") && e.contains("6 joints"), "{e}");
+        let e = with_right_arm("[0.45, -0.8, 0.0]", "[0.3, -1.2, 4.0, -1.77, -1.57, 0.2]").expect_err("elbow beyond pi").to_string();
+        assert!(e.contains("hands.right.arm.posture_rad[2]") && e.contains("ur5_joint3"), "{e}");
+        let e = with_right_arm("[0.45, nan, 0.0]", POSTURE).expect_err("a NaN base").to_string();
+        assert!(e.contains("hands.right.arm.base_pose.position_m[1]"), "{e}");
+    }
+
+    #[test]
+    fn a_plan_with_an_arm_keeps_to_what_the_arm_reaches_and_names_it_when_nothing_is() {
+        let floating = paper_plan(&preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("shipped"));
+        assert_eq!(floating.status, crate::grasp::plan::PlanStatus::Feasible);
+        // Beside the table's right edge, under the hand's start: the grasps are within its reach.
+        let setup = with_right_arm("[0.45, -0.85, 0.0]", POSTURE).expect("loads");
+        let near = paper_plan(&setup);
+        assert_eq!(near.status, crate::grasp::plan::PlanStatus::Feasible, "{}", near.status.reasons_text());
+        let arm = ArmReach::of(&setup, 0).expect("the right arm");
+        let mut right = 0;
+        for (g, chosen) in near.grasps.iter().zip(&near.preshapes).filter(|(g, _)| g.actor.index() == 0) {
+            let (_, pre) = chosen.as_ref().unwrap_or_else(|| panic!("tasks {:?}: no grasp", g.tasks));
+            assert!(arm.reach(&pre.base, &[], 0.0).is_ok(), "tasks {:?}: the right arm reaches its chosen grasp", g.tasks);
+            right += 1;
+        }
+        assert!(right >= 1, "the right hand has no grasp");
+        // Two metres off: nothing the right hand could grasp is within a UR5's 0.85 m.
+        let far = paper_plan(&with_right_arm("[0.45, -2.5, 0.0]", POSTURE).expect("loads"));
+        let why = far.status.reasons_text();
+        assert!(why.contains("right hand") && why.contains("the right arm (ur5) cannot put the hand's base at"), "{why}");
+        assert!(why.contains("out of its reach"), "{why}");
+        eprintln!("{why}");
+    }
     #[test]
     fn a_pose_beyond_the_arm_is_out_of_reach_and_a_blocked_one_named() {
         let arm = arm("ur5");

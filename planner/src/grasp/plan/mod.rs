@@ -39,6 +39,7 @@ use crate::grasp::area::{Area, BoxShape, Component, Face, opening_cell, search_a
 use crate::grasp::preshape::{HandGeometry, KeepOut, PreshapeOptions, PreshapeStatus};
 use crate::grasp::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
 use crate::grasp::priority::{Actor, Chain, HandRole, Procedure, Task, chains, derive_for, table};
+use crate::grasp::reachability::ArmReach;
 use crate::task::opening::ThumbTurns;
 
 /// The scene a plan is made for.
@@ -99,6 +100,9 @@ pub struct GraspPlanner {
     /// both hold the box in the same task, m (the vector field's influence distance: closer, the
     /// other hand would repel the preshape away).
     pub hand_clearance_m: f64,
+    /// Each hand's arm (wire order), when it is mounted on one: every chosen preshape's base pose
+    /// must be one it reaches, clear of the table, the obstacles and the box.
+    pub arms: [Option<ArmReach>; 2],
 }
 
 impl GraspPlanner {
@@ -112,6 +116,7 @@ impl GraspPlanner {
             max_candidates: p.grasp.max_candidates,
             approach_m: p.grasp.approach_m,
             hand_clearance_m: p.field.influence_m,
+            arms: [ArmReach::of(setup, 0), ArmReach::of(setup, 1)],
         }
     }
 }
@@ -315,6 +320,8 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
         } else if let Some((clash, with)) = checks.clash(cx, geo, &pre, &world, (hand, pb.component, bottom)) {
             clashed = clashed.or(with);
             Rejection::Clash { clash }
+        } else if let Some(unreached) = unreachable(planner, scene, hand, &pre.base) {
+            unreached
         } else {
             report.chosen = Some(ChosenGrasp::of(pb, &world, n, &pre));
             return (Planned { chain: i, report, chosen: Some((*pb, pre)) }, clashed);
@@ -324,6 +331,21 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
     report.failure = Some(pool.failure(area, &scene.box_shape, &failures, planner.max_candidates));
     (Planned { chain: i, report, chosen: None }, clashed)
 }
+
+/// Why hand `hand`'s arm, if it has one, cannot put the hand's base at `base` clear of the table,
+/// the obstacles and the box (by [`ARM_CLEARANCE_M`]).
+fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isometry3<f64>) -> Option<Rejection> {
+    let arm = planner.arms[hand].as_ref()?;
+    let mut solids: Vec<(Vector3<f64>, Isometry3<f64>)> = scene.table.iter().chain(&scene.obstacles).copied().collect();
+    solids.push((scene.box_shape.size, scene.box_pose));
+    let why = arm.reach(base, &solids, ARM_CLEARANCE_M).err()?;
+    let p = base.translation.vector;
+    Some(Rejection::Unreachable { arm: arm.describe(), at_m: [p.x, p.y, p.z], why })
+}
+
+/// The least distance an arm's links keep from the table, the obstacles and the box at a chosen
+/// preshape, m (the differential IK's least clearance).
+pub const ARM_CLEARANCE_M: f64 = 0.005;
 
 /// The components inside a grasp chain's area: the available ones' preshaping boxes, nearest
 /// first (by the palm face's distance from the hand's base), and the others with why.

@@ -9,6 +9,7 @@ use serde::Serialize;
 use crate::grasp::preshape::{PreshapeFailure, PreshapeStatus};
 use crate::grasp::preshaping_box::Unavailable;
 use crate::grasp::priority::{Actor, PriorityConflict};
+use crate::grasp::reachability::Unreached;
 
 /// Why a task procedure cannot be done for a scene (one entry per cause).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -117,6 +118,8 @@ pub enum Rejection {
     Clash { clash: Clash },
     /// Its preshape did not solve.
     Preshape { status: PreshapeStatus, failure: Option<PreshapeFailure> },
+    /// The hand's arm cannot put the hand's base at the preshape (`arm`: "the right arm (ur5)").
+    Unreachable { arm: String, at_m: [f64; 3], why: Unreached },
 }
 
 impl Rejection {
@@ -130,6 +133,8 @@ impl Rejection {
             Self::Preshape { status: PreshapeStatus::Infeasible, .. } => "targets out of reach within the joint limits",
             Self::Preshape { status: PreshapeStatus::IterationLimit, .. } => "the preshape iterations did not converge",
             Self::Preshape { .. } => "the QP solver failed",
+            Self::Unreachable { why: Unreached::OutOfReach { .. }, .. } => "out of the arm's reach",
+            Self::Unreachable { why: Unreached::Blocked { .. }, .. } => "the arm would touch the scene",
         }
     }
 }
@@ -142,6 +147,9 @@ impl fmt::Display for Rejection {
             Self::Clash { clash } => write!(f, "the preshape would put link {clash}"),
             Self::Preshape { status, failure: Some(why) } => write!(f, "preshape {status:?}: {why}"),
             Self::Preshape { status, failure: None } => write!(f, "preshape {status:?}"),
+            Self::Unreachable { arm, at_m: [x, y, z], why } => {
+                write!(f, "{arm} cannot put the hand's base at [{x:.3}, {y:.3}, {z:.3}] m: {why}")
+            }
         }
     }
 }
