@@ -19,8 +19,7 @@
 //! slows down (`alpha < 1`) where the limits or a near-singular pose would need the joints to go
 //! faster than they may, instead of turning the hand off its path; `lambda` grows as the smallest
 //! singular value of `W J` falls below [`DiffIkSettings::singular_value`] (damped least squares),
-//! so no joint speed blows up near a singularity, and the motion never stops as long as the command
-//! lies in the arm's reach. `W` weighs a rotation of one radian as [`DiffIkSettings::rotation_scale_m`]
+//! so no joint speed blows up near a singularity and the hand slows there rather than stops. `W` weighs a rotation of one radian as [`DiffIkSettings::rotation_scale_m`]
 //! metres. `v_posture` pulls toward a configured posture, weighed only in the null space of `J`
 //! (`w` is `w N`, `N = I - J^+ J`), so that it turns the arm's redundant joints (the seventh) and
 //! nothing the hand would feel.
@@ -155,7 +154,8 @@ impl Qp {
     }
 }
 
-/// The differential IK of one arm, with its scratch.
+/// The differential IK of one arm: its settings (the step keeps no state between ticks; the caller
+/// hands it the speeds it commanded last).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DiffIk {
     settings: DiffIkSettings,
