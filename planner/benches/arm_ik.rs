@@ -11,8 +11,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
-use preshape_model::arm::{ArmFrames, ArmGeometry, ArmModel, ArmShapes, MAX_ARM_JOINTS};
-use preshape_model::geometry::from_vector;
+use preshape_model::arm::{ArmFrames, ArmModel, ArmShapes, MAX_ARM_JOINTS};
 use preshape_planner::grasp::reachability::{ReachSettings, Reachability};
 use preshape_planner::motion::arm_ik::{Clearance, DiffIk, DiffIkSettings, IkEnd, MAX_CLEARANCE_ROWS};
 
@@ -31,12 +30,10 @@ fn arm(name: &str) -> ArmModel {
 /// `rows` of them (repeated when the arm has fewer shapes).
 fn rows_above(arm: &ArmModel, shapes: &ArmShapes, top: f64, rows: usize, out: &mut Vec<Clearance>) {
     out.clear();
-    let moving = arm.shapes().iter().zip(&shapes.isometries).filter(|(s, _)| s.frame > 0);
-    for (s, iso) in moving.cycle().take(if rows == 0 { 0 } else { rows.max(arm.shapes().len()) }) {
-        let ArmGeometry::Capsule(c) = s.geometry else { continue };
-        let (a, b) = (iso * Point3::from(from_vector(c.segment.a)), iso * Point3::from(from_vector(c.segment.b)));
-        let point = if a.z < b.z { a } else { b } - Vector3::z() * c.radius;
-        out.push(Clearance { frame: s.frame, point, normal: Vector3::z(), distance_m: point.z - top });
+    let moving: Vec<usize> = (0..arm.shapes().len()).filter(|&i| arm.shapes()[i].frame > 0).collect();
+    for &i in moving.iter().cycle().take(if rows == 0 { 0 } else { rows.max(moving.len()) }) {
+        let point = shapes.lowest_point(arm, i);
+        out.push(Clearance { frame: arm.shapes()[i].frame, point, normal: Vector3::z(), distance_m: point.z - top });
     }
     out.sort_by(|a, b| a.distance_m.total_cmp(&b.distance_m));
     out.truncate(rows.min(MAX_CLEARANCE_ROWS));

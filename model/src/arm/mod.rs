@@ -336,24 +336,30 @@ impl ArmShapes {
         }
     }
 
+    /// The lowest point of shape `i` (world frame): a capsule's lower end less its radius, a
+    /// cuboid's lowest corner. What a clearance row from a floor or a table top is taken at.
+    pub fn lowest_point(&self, arm: &ArmModel, i: usize) -> Point3<f64> {
+        let iso = &self.isometries[i];
+        match arm.shapes()[i].geometry {
+            ArmGeometry::Cuboid(c) => {
+                let m = iso.rotation.to_rotation_matrix();
+                let h = [c.half_extents.x, c.half_extents.y, c.half_extents.z];
+                let corner = (0..3).fold(Vector3::zeros(), |v, k| v - m.matrix().column(k) * (h[k] * m[(2, k)].signum()));
+                Point3::from(iso.translation.vector + corner)
+            }
+            ArmGeometry::Capsule(c) => {
+                let (a, b) = (
+                    iso * Point3::from(crate::geometry::from_vector(c.segment.a)),
+                    iso * Point3::from(crate::geometry::from_vector(c.segment.b)),
+                );
+                (if a.z < b.z { a } else { b }) - Vector3::z() * c.radius
+            }
+        }
+    }
+
     /// The lowest point of any shape (how far the arm is above a floor or a table top).
     pub fn lowest_z(&self, arm: &ArmModel) -> f64 {
-        arm.shapes().iter().zip(&self.isometries).fold(f64::INFINITY, |low, (s, iso)| {
-            let z = match s.geometry {
-                ArmGeometry::Cuboid(c) => {
-                    let h = c.half_extents;
-                    crate::geometry::lowest_z(iso, &Vector3::new(h.x, h.y, h.z))
-                }
-                ArmGeometry::Capsule(c) => {
-                    let (a, b) = (
-                        iso * Point3::from(crate::geometry::from_vector(c.segment.a)),
-                        iso * Point3::from(crate::geometry::from_vector(c.segment.b)),
-                    );
-                    a.z.min(b.z) - c.radius
-                }
-            };
-            low.min(z)
-        })
+        (0..self.isometries.len()).fold(f64::INFINITY, |low, i| low.min(self.lowest_point(arm, i).z))
     }
 }
 

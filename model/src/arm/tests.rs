@@ -175,3 +175,27 @@ fn limits_narrow_and_violations_are_found() {
     arm.narrow_joint_limits(3, -1.2, -0.5);
     assert_eq!(arm.limit_violation(&q, 0.0), Some((3, -1.5)));
 }
+
+#[test]
+fn a_boxes_lowest_point_is_its_lowest_corner() {
+    let text = std::fs::read_to_string(format!("{}/../config/robots/ur5.urdf", env!("CARGO_MANIFEST_DIR"))).expect("read");
+    let boxed = text.replacen("<sphere radius=\"0.04\"/>", "<box size=\"0.08 0.05 0.12\"/>", 1);
+    let arm = ArmModel::from_urdf_str(&boxed, "ur5_base", "ur5_flange", "boxed.urdf").expect("a box is a shape an arm may have");
+    let i = arm.shapes().iter().position(|s| matches!(s.geometry, ArmGeometry::Cuboid(_))).expect("the box");
+    let mut f = ArmFrames::default();
+    let mut shapes = ArmShapes::new(&arm);
+    for seed in 0..10 {
+        arm.forward(&pose([0.0, 0.0, 0.7], [0.2, -0.1, 0.4]), &spread(&arm, seed), &mut f);
+        shapes.update(&arm, &f);
+        let iso = shapes.isometries[i];
+        let corners = (0..8).map(|c| {
+            iso * Point3::new(
+                if c & 1 == 0 { -0.04 } else { 0.04 },
+                if c & 2 == 0 { -0.025 } else { 0.025 },
+                if c & 4 == 0 { -0.06 } else { 0.06 },
+            )
+        });
+        let lowest = corners.min_by(|a, b| a.z.total_cmp(&b.z)).expect("eight corners");
+        assert!((shapes.lowest_point(&arm, i) - lowest).norm() < 1e-12, "seed {seed}");
+    }
+}

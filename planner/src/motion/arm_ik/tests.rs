@@ -1,7 +1,6 @@
 use super::*;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use preshape_model::arm::{ArmGeometry, ArmShapes};
-use preshape_model::geometry::from_vector;
+use preshape_model::arm::ArmShapes;
 
 fn arm(name: &str) -> ArmModel {
     let file = format!("{}/../config/robots/{name}.urdf", env!("CARGO_MANIFEST_DIR"));
@@ -170,17 +169,12 @@ fn a_redundant_arm_turns_toward_its_posture_without_moving_the_hand() {
     assert!(gap(&run) < 0.8 * before, "posture gap {} of {before}", gap(&run));
 }
 
-/// Clearance rows of every moving shape against a table top at `top`: the shape's lowest point.
+/// Clearance rows of every shape past the first joint within `within` of a table top at `top`,
+/// at the shape's lowest point.
 fn above_table(arm: &ArmModel, shapes: &ArmShapes, top: f64, within: f64, out: &mut Vec<Clearance>) {
     out.clear();
-    for (s, iso) in arm.shapes().iter().zip(&shapes.isometries) {
-        let ArmGeometry::Capsule(c) = s.geometry else { continue };
-        if s.frame < 2 {
-            continue;
-        }
-        let (a, b) = (iso * Point3::from(from_vector(c.segment.a)), iso * Point3::from(from_vector(c.segment.b)));
-        let low = if a.z < b.z { a } else { b };
-        let point = low - Vector3::z() * c.radius;
+    for (i, s) in arm.shapes().iter().enumerate().filter(|(_, s)| s.frame >= 2) {
+        let point = shapes.lowest_point(arm, i);
         if point.z - top < within {
             out.push(Clearance { frame: s.frame, point, normal: Vector3::z(), distance_m: point.z - top });
         }
