@@ -2,7 +2,7 @@
 //! own (iceoryx2 blackboard rings with iceoryx2 events, [`preshape_interfaces::transport`]), raw
 //! iceoryx2 publish-subscribe (with iceoryx2 events), a Unix domain socket and TCP on loopback.
 //!
-//! The ping is a [`JointStates`] (856 bytes), the pong a [`Command`] (824 bytes), the two messages
+//! The ping is a [`JointStates`] (1400 bytes), the pong a [`Command`] (1064 bytes), the two messages
 //! of the control round trip. Socket baselines send the same number of bytes. With
 //! [`WakeMode::Spin`] both sides busy-poll (non-blocking sockets); with [`WakeMode::Event`] both
 //! block (iceoryx2 event listeners, blocking socket reads).

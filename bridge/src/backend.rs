@@ -21,7 +21,8 @@ impl StateFrame {
     /// base, at rest) with the fingers open (each joint at the angle of its range nearest 0, the
     /// coupled joints following their masters: always within the limits); no contacts, no
     /// torques; no box (`camera.box_visible = 0`, `held_by = -1`,
-    /// `camera.opening_face = -1`, an identity box pose of zero size). A backend that sees a box
+    /// `camera.opening_face = -1`, an identity box pose of zero size). A hand on an arm has the
+    /// arm at its start angles (which put the hand at its base pose). A backend that sees a box
     /// writes it over.
     pub fn at_start(setup: &Setup) -> Self {
         let mut f = StateFrame::default();
@@ -31,6 +32,12 @@ impl StateFrame {
             js.valid = 1;
             f.bases.poses[h] = pose_from_iso(&hand.base_pose.to_isometry());
             f.bases.kind[h] = BaseKind::Floating as u32;
+            if let Some(arm) = &setup.arms[h] {
+                let a = &mut f.joints.arms[h];
+                a.position_rad = arm.start;
+                (a.joints, a.valid) = (arm.model.dof() as u32, 1);
+                f.bases.kind[h] = BaseKind::ArmFlange as u32;
+            }
         }
         f.objects.held_by = -1;
         f.objects.camera.opening_face = -1;

@@ -38,6 +38,7 @@ use std::fmt;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use preshape_config::Setup;
 use preshape_interfaces::{Command, CommandMode, HANDS, ObjectPoses, Pose, Twist};
+use preshape_model::arm::ArmFrames;
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
 use preshape_model::{HandModel, NQ};
 use preshape_runtime::clock::{Clock, Monotonic, WakeMode, monotonic_ns};
@@ -69,6 +70,9 @@ pub struct Options {
     /// readings is no speed (the SAH's thumb base reports whole degrees).
     pub resolution_rad: f64,
 }
+
+/// How far the suite moves each arm joint at a target of share 1, rad.
+const ARM_STEP_RAD: f64 = 0.25;
 
 /// A device's joint speeds are judged over this many cycles (its samples jitter against the
 /// loop's cycles).
@@ -299,6 +303,21 @@ impl<'a, B: Backend> Harness<'a, B> {
             hc.mode = CommandMode::Position as u32;
             hc.joint_position_rad = q;
             hc.base_target = pose_from_iso(&goal);
+            if let Some(arm) = &self.setup.arms[h] {
+                // The arm's joints a little way from where they are (toward the middle of each
+                // range), and the hand's base where they put it.
+                let ac = &mut cmd.arms[h];
+                let at = &self.frame.joints.arms[h];
+                if at.valid != 1 || at.joints as usize != arm.model.dof() {
+                    return Err(format!("hand {h}: its arm is configured but reported valid = {}, joints = {}", at.valid, at.joints));
+                }
+                for (k, j) in arm.model.joints().iter().enumerate() {
+                    let toward = if at.position_rad[k] < 0.5 * (j.lower_rad + j.upper_rad) { 1.0 } else { -1.0 };
+                    ac.position_rad[k] = at.position_rad[k] + toward * ARM_STEP_RAD * share;
+                }
+                (ac.joints, ac.mode) = (arm.model.dof() as u32, CommandMode::Position as u32);
+                hc.base_target = pose_from_iso(&arm.hand_base(&ac.position_rad, &mut ArmFrames::default()));
+            }
         }
         Ok(cmd)
     }
@@ -517,7 +536,8 @@ fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     let (base_step, turn_step) = (c.base_speed_m_s * dt, c.base_angular_speed_rad_s * dt);
     let present: Vec<usize> = h.present().collect();
     let moves_bases = h.options.moves_bases;
-    let (mut fastest_joint, mut fastest_base) = (0.0f64, 0.0f64);
+    let (mut fastest_joint, mut fastest_base, mut fastest_arm) = (0.0f64, 0.0f64, 0.0f64);
+    let setups_arms = &h.setup.arms;
     // A simulator's joints are judged cycle by cycle; a device's over a window (its samples
     // jitter against the loop's cycles), less its sensors' resolution.
     let window = if h.options.virtual_time { 1 } else { DEVICE_SPEED_WINDOW };
@@ -555,6 +575,10 @@ fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> CheckResult {
                     ));
                 }
             }
+            if let Some(arm) = &setups_arms[hnd] {
+                arm_within_limits(arm, &before.joints.arms[hnd], &now.joints.arms[hnd], dt, k, hnd, &mut fastest_arm)?;
+                continue;
+            }
             if moves_bases && let (Some(b0), Some(b1)) = (iso_from_pose(&before.bases.poses[hnd]), iso_from_pose(&now.bases.poses[hnd])) {
                 let d = (b1.translation.vector - b0.translation.vector).norm();
                 let r = (b1.rotation * b0.rotation.inverse()).angle();
@@ -570,11 +594,40 @@ fn follows_position_command<B: Backend>(h: &mut Harness<B>) -> CheckResult {
     })?;
     reached_target(h, &target, &present)?;
     let (jt, bt) = (h.options.joint_tolerance_rad, h.options.base_tolerance_m);
+    let arms =
+        if setups_arms.iter().any(Option::is_some) { format!(", fastest arm joint at {:.0}%", 100.0 * fastest_arm) } else { String::new() };
     Ok(format!(
-        "reached within {jt} rad and {bt} m; fastest joint at {:.0}% of its limit, fastest base at {:.0}%",
+        "reached within {jt} rad and {bt} m; fastest joint at {:.0}% of its limit, fastest base at {:.0}%{arms}",
         100.0 * fastest_joint,
         100.0 * fastest_base
     ))
+}
+
+/// An arm's joints between two states: within their ranges and speeds (5% over for a
+/// discretization's rounding), the fastest share of a limit kept in `fastest`.
+fn arm_within_limits(
+    arm: &preshape_config::Arm,
+    before: &preshape_interfaces::ArmJointState,
+    now: &preshape_interfaces::ArmJointState,
+    dt: f64,
+    k: u64,
+    hnd: usize,
+    fastest: &mut f64,
+) -> Result<(), String> {
+    if now.valid != 1 || now.joints as usize != arm.model.dof() {
+        return Err(format!("cycle {k}: hand {hnd}'s arm reported valid = {}, joints = {}", now.valid, now.joints));
+    }
+    if let Some((i, v)) = arm.model.limit_violation(&now.position_rad[..arm.model.dof()], 1e-6) {
+        return Err(format!("cycle {k}: hand {hnd}'s arm joint {} at {v} rad, outside its limits", arm.model.joints()[i].name));
+    }
+    for (i, j) in arm.model.joints().iter().enumerate() {
+        let speed = (now.position_rad[i] - before.position_rad[i]).abs() / dt;
+        *fastest = fastest.max(speed / j.max_speed_rad_s);
+        if speed > j.max_speed_rad_s * 1.05 + 1e-6 {
+            return Err(format!("cycle {k}: hand {hnd}'s arm joint {} moved at {speed:.3} rad/s, limit {}", j.name, j.max_speed_rad_s));
+        }
+    }
+    Ok(())
 }
 
 /// After the settle time every present hand's joints (and its base, where the backend moves
@@ -594,7 +647,19 @@ fn reached_target<B: Backend>(h: &Harness<B>, target: &Command, present: &[usize
                 goal[i]
             )));
         }
-        if h.options.moves_bases {
+        if let Some(arm) = &h.setup.arms[hnd] {
+            let (q, goal) = (&h.frame.joints.arms[hnd].position_rad, &target.arms[hnd].position_rad);
+            if let Some(i) = (0..arm.model.dof()).find(|&i| (q[i] - goal[i]).abs() > jt) {
+                return Err(Failure::Broken(format!(
+                    "hand {hnd}'s arm joint {} at {:.4} rad after {} s, commanded {:.4}",
+                    arm.model.joints()[i].name,
+                    q[i],
+                    h.options.settle_s,
+                    goal[i]
+                )));
+            }
+        }
+        if h.options.moves_bases || h.setup.arms[hnd].is_some() {
             let got = iso_from_pose(&h.frame.bases.poses[hnd]).ok_or("the base pose is not a valid pose")?;
             let want = iso_from_pose(&target.hands[hnd].base_target).ok_or("the target is not a valid pose")?;
             let e = (got.translation.vector - want.translation.vector).norm();
@@ -639,6 +704,9 @@ fn moved(a: &StateFrame, b: &StateFrame, hands: &[usize]) -> (f64, f64) {
     let mut base = 0.0f64;
     for &h in hands {
         for (x, y) in a.joints.hands[h].position_rad.iter().zip(&b.joints.hands[h].position_rad) {
+            joint = joint.max((x - y).abs());
+        }
+        for (x, y) in a.joints.arms[h].position_rad.iter().zip(&b.joints.arms[h].position_rad) {
             joint = joint.max((x - y).abs());
         }
         let p = |f: &StateFrame| Vector3::from(f.bases.poses[h].position_m);

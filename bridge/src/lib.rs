@@ -28,6 +28,7 @@
 // Short functions (clippy.toml sets the threshold); tests' own bodies aside.
 #![warn(clippy::too_many_lines)]
 
+pub mod arm;
 pub mod backend;
 pub mod camera;
 #[cfg(feature = "conformance")]

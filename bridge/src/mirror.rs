@@ -4,6 +4,8 @@
 //!   (`bridge.mirror.joint_time_constant_s`) within its speed limit and range; coupled joints
 //!   follow their masters; each hand base follows its target likewise
 //!   (`bridge.mirror.base_time_constant_s`, within `[limits]`' base speeds). Hold keeps the pose.
+//!   A hand on an arm has its base where the arm's joints put it, the joints lagging the arm's
+//!   command ([`crate::arm`]).
 //! - No physics: no contacts, no torques, nothing held. No box: the objects report none
 //!   (`camera.box_visible = 0`, `held_by = -1`, an identity pose and zero size).
 //!
@@ -15,11 +17,12 @@
 
 use nalgebra::{Isometry3, Vector3};
 use preshape_config::Setup;
-use preshape_interfaces::{BaseKind, Command, CommandMode, HANDS, ObjectPoses};
+use preshape_interfaces::{Command, CommandMode, HANDS, ObjectPoses};
 use preshape_model::motion::{lag_joints_toward, lag_pose_toward};
 use preshape_model::wire::{pose_from_iso, twist};
 use preshape_model::{HandModel, NQ};
 
+use crate::arm::ArmDrive;
 use crate::backend::{Backend, StateFrame, StepClock, TimeWentBack, position_target};
 
 /// Why the mirror refused a call.
@@ -40,6 +43,8 @@ struct MirrorHand {
     mode: CommandMode,
     q_cmd: [f64; NQ],
     base_cmd: Isometry3<f64>,
+    /// The arm the hand is mounted on (its base then goes where the arm puts it).
+    arm: Option<ArmDrive>,
 }
 
 /// Commanded joints and bases become measured ones after a lag; see the module docs.
@@ -64,7 +69,10 @@ impl Mirror {
         let hand = |i: usize, base: Isometry3<f64>| {
             let model = setup.hands[i].clone();
             let q = model.open();
+            let arm = ArmDrive::of(setup, i, c.bridge.mirror.joint_time_constant_s);
+            let base = arm.as_ref().map_or(base, ArmDrive::hand_base);
             MirrorHand {
+                arm,
                 q,
                 qd: [0.0; NQ],
                 base,
@@ -89,7 +97,15 @@ impl Mirror {
     fn step(&mut self, dt: f64) {
         for hand in &mut self.hands {
             let q_prev = hand.q;
-            if hand.mode == CommandMode::Position {
+            if let Some(arm) = &mut hand.arm {
+                let before = hand.base;
+                hand.base = arm.step(dt);
+                hand.lin = (hand.base.translation.vector - before.translation.vector) / dt;
+                hand.ang = (hand.base.rotation * before.rotation.inverse()).scaled_axis() / dt;
+                if hand.mode == CommandMode::Position {
+                    lag_joints_toward(&hand.model, &mut hand.q, &hand.q_cmd, self.joint_tau_s, dt);
+                }
+            } else if hand.mode == CommandMode::Position {
                 lag_joints_toward(&hand.model, &mut hand.q, &hand.q_cmd, self.joint_tau_s, dt);
                 let (base, lin, ang) =
                     lag_pose_toward(&hand.base, &hand.base_cmd, self.base_tau_s, self.base_speed_m_s, self.base_angular_speed_rad_s, dt);
@@ -122,7 +138,7 @@ impl Backend for Mirror {
             js.valid = 1;
             out.bases.poses[h] = pose_from_iso(&hand.base);
             out.bases.twists[h] = twist(&hand.lin, &hand.ang);
-            out.bases.kind[h] = BaseKind::Floating as u32;
+            crate::arm::report_base(hand.arm.as_ref(), h, out);
         }
         // No box: nothing seen, nothing held, nothing on the table.
         let header = out.objects.header;
@@ -132,6 +148,7 @@ impl Backend for Mirror {
     }
 
     fn write_command(&mut self, cmd: &Command) -> Result<(), MirrorError> {
+        crate::arm::command_each(self.hands.iter_mut().map(|h| h.arm.as_mut()), cmd);
         for (hand, hc) in self.hands.iter_mut().zip(&cmd.hands) {
             hand.mode = match position_target(&hand.model, hc) {
                 Some((base, q)) => {

@@ -9,12 +9,17 @@
 //!   limit times the period, a base target at most the base speed limits times the period. A
 //!   planner that jumps its target therefore still produces a motion within limits.
 //!
+//! - an arm's command likewise: a bad value, or a joint count other than the configured arm's,
+//!   holds that arm and its hand; its targets are clamped into the arm's joint ranges and
+//!   rate-limited by its joints' speed limits.
+//!
 //! The command watchdog (hold when no fresh command arrives) lives in the bridge loop, which knows
 //! when commands arrive.
 
 use nalgebra::Isometry3;
 use preshape_config::Setup;
-use preshape_interfaces::{Check, Command, CommandMode, HANDS, Invalid, Problem};
+use preshape_interfaces::{ARM_JOINTS, Check, Command, CommandMode, HANDS, Invalid, Problem};
+use preshape_model::arm::ArmModel;
 use preshape_model::motion::{step_joints_toward, step_pose_toward};
 use preshape_model::wire::{iso_from_pose, pose_from_iso};
 use preshape_model::{HandModel, NQ};
@@ -41,6 +46,8 @@ pub struct SafetyCounters {
 pub struct SafetyLimits {
     /// Hand models in wire order; their joint limits and speeds are used.
     pub hands: [HandModel; HANDS],
+    /// The arm of each hand, if it has one; its joint limits and speeds are used.
+    pub arms: [Option<ArmModel>; HANDS],
     pub base_speed_m_s: f64,
     pub base_angular_speed_rad_s: f64,
     /// Bridge period, s.
@@ -56,6 +63,8 @@ pub struct Safety<B> {
     have_state: bool,
     /// The last command passed on, per hand: `Some((q, base))` while in position mode.
     last: [Option<([f64; NQ], Isometry3<f64>)>; HANDS],
+    /// The last arm targets passed on, per arm, while in position mode.
+    last_arm: [Option<[f64; ARM_JOINTS]>; HANDS],
     out: Command,
     counters: SafetyCounters,
 }
@@ -67,6 +76,7 @@ impl SafetyLimits {
         let c = &setup.config;
         Self {
             hands: setup.hands.clone(),
+            arms: [0, 1].map(|h| setup.arms[h].as_ref().map(|a| a.model.clone())),
             base_speed_m_s: c.limits.base_speed_m_s,
             base_angular_speed_rad_s: c.limits.base_angular_speed_rad_s,
             period_s: setup.period_ns() as f64 * 1e-9,
@@ -87,6 +97,7 @@ impl<B: Backend> Safety<B> {
             state: StateFrame::default(),
             have_state: false,
             last: [None; HANDS],
+            last_arm: [None; HANDS],
             out: Command::default(),
             counters: SafetyCounters::default(),
         }
@@ -124,6 +135,7 @@ impl<B: Backend> Backend for Safety<B> {
         self.out = *cmd;
         let mut limited = false;
         for h in 0..HANDS {
+            limited |= self.arm_command(h);
             let hc = &mut self.out.hands[h];
             let model = &self.limits.hands[h];
             let target = match hc.check() {
@@ -176,6 +188,60 @@ impl<B: Backend> Backend for Safety<B> {
             self.counters.rate_limited += 1;
         }
         self.inner.write_command(&self.out)
+    }
+}
+
+impl<B: Backend> Safety<B> {
+    /// Checks, clamps and rate-limits the command of hand `h`'s arm in `self.out`; a bad one
+    /// holds the arm and its hand. Returns whether a target was rate-limited.
+    fn arm_command(&mut self, h: usize) -> bool {
+        let ac = &mut self.out.arms[h];
+        let Some(model) = &self.limits.arms[h] else {
+            // No arm: nothing to command (a stray arm command is ignored).
+            ac.mode = CommandMode::Hold as u32;
+            return false;
+        };
+        let refused = match ac.check() {
+            Err(why) => Some(why.under("arms", h)),
+            Ok(()) if ac.mode == CommandMode::Position as u32 && ac.joints as usize != model.dof() => {
+                Some(Invalid { field: "arms[].joints", index: [h as u16, 0], value: f64::from(ac.joints), problem: Problem::Unknown })
+            }
+            Ok(()) => None,
+        };
+        if let Some(why) = refused {
+            if why.problem == Problem::Unknown {
+                self.counters.rejected_mode += 1;
+            } else {
+                self.counters.rejected_non_finite += 1;
+            }
+            self.counters.last_rejected = Some(why);
+            self.out.hands[h].mode = CommandMode::Hold as u32;
+        }
+        if refused.is_some() || ac.mode == CommandMode::Hold as u32 {
+            ac.mode = CommandMode::Hold as u32;
+            self.last_arm[h] = None;
+            return false;
+        }
+        let measured = &self.state.joints.arms[h];
+        let prev = match self.last_arm[h] {
+            Some(q) => q,
+            None if self.have_state && measured.valid == 1 => measured.position_rad,
+            None => ac.position_rad,
+        };
+        let dt = self.limits.period_s;
+        let mut limited = false;
+        for (k, j) in model.joints().iter().enumerate() {
+            let clamped = ac.position_rad[k].clamp(j.lower_rad, j.upper_rad);
+            if clamped != ac.position_rad[k] {
+                self.counters.clamped_joints += 1;
+            }
+            let step = j.max_speed_rad_s * dt;
+            let q = clamped.clamp(prev[k] - step, prev[k] + step);
+            limited |= q != clamped;
+            ac.position_rad[k] = q;
+        }
+        self.last_arm[h] = Some(ac.position_rad);
+        limited
     }
 }
 

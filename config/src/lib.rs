@@ -33,6 +33,8 @@ use serde::Deserialize;
 
 /// Path of the shipped default configuration.
 pub const DEFAULT_CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/preshape.toml");
+/// The shipped configuration with both hands on UR5 arms (6 joints): `preshape.toml` extended.
+pub const UR5_ARMS_CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/arms-ur5.toml");
 
 /// Why a configuration was rejected.
 #[derive(Debug, thiserror::Error)]
@@ -1110,5 +1112,55 @@ mod tests {
         let setup = Setup::load(DEFAULT_CONFIG).expect("setup");
         assert_eq!(setup.procedure_file(), Path::new(DEFAULT_CONFIG).parent().expect("dir").join("procedure.toml"));
         assert!(setup.procedure_file().exists());
+    }
+
+    /// A file that `extends` another is the other with its keys laid over it: the shipped arms'
+    /// configuration is the default one with an arm under each hand, its relative paths still
+    /// meaning what they meant in the file they came from.
+    #[test]
+    fn a_configuration_extends_another_and_keeps_its_paths() {
+        let arms = Setup::load(UR5_ARMS_CONFIG).expect("the UR5 arms' configuration");
+        let plain = Setup::load(DEFAULT_CONFIG).expect("default");
+        assert!(arms.arms.iter().all(Option::is_some) && plain.arms.iter().all(Option::is_none));
+        assert_eq!(arms.config.scene, plain.config.scene, "what it does not say is the default's");
+        assert_eq!(arms.hands[0].name(), plain.hands[0].name());
+        // Each arm starts with the hand at its base pose.
+        for (h, side) in arms.config.hands.iter().into_iter().enumerate().take(2) {
+            let arm = arms.arms[h].as_ref().expect("an arm");
+            let at = arm.hand_base(&arm.start, &mut preshape_model::arm::ArmFrames::default());
+            let want = side.1.base_pose.to_isometry();
+            assert!((at.translation.vector - want.translation.vector).norm() < 1e-3, "{}: starts at its base pose", side.0);
+        }
+        // From another folder, the extended file's relative paths are its own.
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mine = dir.path().join("mine.toml");
+        let base = Path::new(DEFAULT_CONFIG).display().to_string();
+        std::fs::write(&mine, format!("extends = {base:?}\n[loop]\nrate_hz = 500.0\n")).expect("write");
+        let setup = Setup::load(&mine).expect("extends the shipped file from elsewhere");
+        assert_eq!(setup.config.r#loop.rate_hz, 500.0);
+        assert_eq!(setup.procedure_file(), Path::new(DEFAULT_CONFIG).parent().expect("dir").join("procedure.toml"));
+        // A loop, a missing file and a key the schema lacks are refused, naming them.
+        std::fs::write(&mine, "extends = \"mine.toml\"\n").expect("write");
+        let e = Setup::load(&mine).expect_err("a loop").to_string();
+        assert!(e.contains("extends") && e.contains("a loop"), "{e}");
+        std::fs::write(&mine, "extends = \"nowhere.toml\"\n").expect("write");
+        let e = Setup::load(&mine).expect_err("no such file").to_string();
+        assert!(e.contains("nowhere.toml"), "{e}");
+        std::fs::write(&mine, format!("extends = {base:?}\n[loop]\nrate = 5.0\n")).expect("write");
+        let e = Setup::load(&mine).expect_err("an unknown key").to_string();
+        assert!(e.contains("rate") && e.contains("mine.toml"), "{e}");
+    }
+
+    /// An arm that cannot hold the hand at its start pose (a base 3 m away) is refused at load,
+    /// naming the key and how near the arm came.
+    #[test]
+    fn an_arm_that_cannot_start_the_hand_at_its_base_pose_is_refused() {
+        let text = std::fs::read_to_string(UR5_ARMS_CONFIG).expect("arms config").replacen(
+            "position_m = [0.45, -0.6, 0.0]",
+            "position_m = [0.45, -3.6, 0.0]",
+            1,
+        );
+        let e = Setup::from_str(&text, Path::new(UR5_ARMS_CONFIG)).expect_err("out of reach").to_string();
+        assert!(e.contains("hands.right.base_pose") && e.contains("ur5") && e.contains("out of its reach"), "{e}");
     }
 }

@@ -5,7 +5,11 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Isometry3;
 use preshape_model::HandModel;
-use preshape_model::arm::ArmModel;
+use preshape_model::arm::solve::{ReachSettings, Reachability};
+use preshape_model::arm::{ArmFrames, ArmModel, ArmShapes, MAX_ARM_JOINTS};
+
+/// How far above the table's top an arm starts, m.
+const START_CLEARANCE_M: f64 = 0.01;
 
 use crate::{BackendKind, Config, ConfigError, HandConfig, Wake, tunables, validate};
 
@@ -31,12 +35,55 @@ pub struct Arm {
     pub mount: Isometry3<f64>,
     /// One angle per joint of the chain, rad.
     pub posture: Vec<f64>,
+    /// The joint angles the arm starts at: those that put the hand at its configured
+    /// `base_pose` (solved at load from the posture; entries past the chain's joints are 0).
+    pub start: [f64; MAX_ARM_JOINTS],
 }
 
 impl Arm {
     /// The flange pose that puts the hand's base at `hand_base`.
     pub fn flange_for(&self, hand_base: &Isometry3<f64>) -> Isometry3<f64> {
         hand_base * self.mount.inverse()
+    }
+
+    /// The hand's base where the arm's joints `q` put it (the flange's pose times the mount);
+    /// `frames` receives the arm's frames.
+    pub fn hand_base(&self, q: &[f64], frames: &mut ArmFrames) -> Isometry3<f64> {
+        self.model.forward(&self.base, q, frames);
+        frames.flange * self.mount
+    }
+
+    /// The joint angles that put the hand at `hand_base` (its configured start), nearest the
+    /// posture, with the arm above the table's top (at `table_top_z`); an error names the key and
+    /// says how near the arm came.
+    fn solve_start(
+        &self,
+        file: &Path,
+        side: &str,
+        hand_base: &Isometry3<f64>,
+        table_top_z: f64,
+    ) -> Result<[f64; MAX_ARM_JOINTS], ConfigError> {
+        let solver = Reachability::new(ReachSettings::default());
+        // Above the table's top: every shape that moves other than by turning about the base.
+        let mut shapes = ArmShapes::new(&self.model);
+        let above = |frames: &ArmFrames| {
+            shapes.update(&self.model, frames);
+            (0..self.model.shapes().len())
+                .filter(|&i| self.model.shapes()[i].frame > 1)
+                .all(|i| shapes.lowest_point(&self.model, i).z >= table_top_z + START_CLEARANCE_M)
+        };
+        match solver.solve(&self.model, &self.base, &self.flange_for(hand_base), &self.posture, above) {
+            Ok(reached) => Ok(reached.q),
+            Err(why) => {
+                let t = hand_base.translation.vector;
+                Err(ConfigError::Invalid {
+                    file: file.to_path_buf(),
+                    key: format!("hands.{side}.base_pose"),
+                    value: format!("[{:.3}, {:.3}, {:.3}] m", t.x, t.y, t.z),
+                    reason: format!("the {side} arm ({}) cannot start the hand there: {why}", self.model.name()),
+                })
+            }
+        }
     }
 }
 
@@ -76,7 +123,15 @@ impl Setup {
                 source: Box::new(e),
             })?;
             validate::check_posture(file, side, a, &model)?;
-            Ok(Some(Arm { model, base: a.base_pose.to_isometry(), mount: a.mount.to_isometry(), posture: a.posture_rad.clone() }))
+            let mut arm = Arm {
+                model,
+                base: a.base_pose.to_isometry(),
+                mount: a.mount.to_isometry(),
+                posture: a.posture_rad.clone(),
+                start: [0.0; MAX_ARM_JOINTS],
+            };
+            arm.start = arm.solve_start(file, side, &h.base_pose.to_isometry(), config.scene.table.top_center_m[2])?;
+            Ok(Some(arm))
         };
         let arms = [arm("right", &config.hands.right)?, arm("left", &config.hands.left)?];
         Ok(Self { file: file.to_path_buf(), config, hands, arms })
@@ -126,9 +181,61 @@ impl Setup {
     }
 }
 
+/// The most files a chain of `extends` may hold (a loop is refused by this too).
+const MAX_EXTENDS: usize = 8;
+
+/// The keys holding a path relative to their file: a file that is extended gives them as
+/// absolute paths, so they keep meaning what they meant in it.
+const PATH_KEYS: [&[&str]; 6] = [
+    &["hands", "right", "urdf"],
+    &["hands", "left", "urdf"],
+    &["hands", "right", "arm", "urdf"],
+    &["hands", "left", "arm", "urdf"],
+    &["planner", "procedure"],
+    &["bridge", "sah", "library"],
+];
+
 impl Config {
-    /// Parses TOML text (no validation); errors carry the line and column.
+    /// Parses TOML text (no validation); errors carry the line and column. A file whose first
+    /// key is `extends = "other.toml"` (relative to the file) is that file with this one's keys
+    /// laid over it, table by table (a key given here replaces the other file's, arrays whole).
     pub fn parse(text: &str, file: &Path) -> Result<Self, ConfigError> {
+        let table: toml::Table = Self::parse_as(text, file)?;
+        if !table.contains_key("extends") {
+            return Self::parse_as(text, file);
+        }
+        let merged = Self::extended(table, file, 0)?;
+        merged.try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
+            file: file.to_path_buf(),
+            line: 0,
+            column: 0,
+            message: format!("{} (in this file laid over the files it extends)", e.message().trim()),
+        })
+    }
+
+    /// `table` (of `file`) laid over the file its `extends` names, recursively.
+    fn extended(mut table: toml::Table, file: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
+        let Some(base) = table.remove("extends") else { return Ok(table) };
+        let invalid = |value: String, reason: &str| ConfigError::Invalid {
+            file: file.to_path_buf(),
+            key: "extends".to_owned(),
+            value,
+            reason: reason.to_owned(),
+        };
+        let toml::Value::String(name) = base else { return Err(invalid(base.to_string(), "must be a file name")) };
+        if depth >= MAX_EXTENDS {
+            return Err(invalid(format!("{name:?}"), "too many files extend each other (a loop?)"));
+        }
+        let dir = file.parent().unwrap_or(Path::new("."));
+        let base_file = std::path::absolute(dir.join(&name)).unwrap_or_else(|_| dir.join(&name));
+        let text = std::fs::read_to_string(&base_file).map_err(|source| ConfigError::Read { file: base_file.clone(), source })?;
+        let mut under = Self::extended(Self::parse_as(&text, &base_file)?, &base_file, depth + 1)?;
+        absolutize(&mut under, base_file.parent().unwrap_or(Path::new(".")));
+        merge(&mut under, table);
+        Ok(under)
+    }
+
+    fn parse_as<T: serde::de::DeserializeOwned>(text: &str, file: &Path) -> Result<T, ConfigError> {
         toml::from_str(text).map_err(|e: toml::de::Error| {
             let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
             // The line itself, so that the message names the key (toml's says only what it
@@ -140,6 +247,39 @@ impl Config {
             };
             ConfigError::Parse { file: file.to_path_buf(), line, column, message }
         })
+    }
+}
+
+/// `over`'s keys laid over `under`: tables merged key by key, anything else replaced.
+fn merge(under: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (under.get_mut(&key), value) {
+            (Some(toml::Value::Table(u)), toml::Value::Table(o)) => merge(u, o),
+            (_, value) => {
+                under.insert(key, value);
+            }
+        }
+    }
+}
+
+/// The relative paths of [`PATH_KEYS`] in `table` made absolute under `dir`.
+fn absolutize(table: &mut toml::Table, dir: &Path) {
+    for path in PATH_KEYS {
+        if let Some(p) = string_at(table, path)
+            && !p.is_empty()
+            && Path::new(p.as_str()).is_relative()
+        {
+            *p = dir.join(p.as_str()).display().to_string();
+        }
+    }
+}
+
+/// The string at `path` of nested tables, if there is one.
+fn string_at<'t>(table: &'t mut toml::Table, path: &[&str]) -> Option<&'t mut String> {
+    match (path, table.get_mut(*path.first()?)?) {
+        ([_], toml::Value::String(s)) => Some(s),
+        ([_, rest @ ..], toml::Value::Table(inner)) => string_at(inner, rest),
+        _ => None,
     }
 }
 

@@ -19,8 +19,8 @@
 use core::fmt;
 
 use crate::msg::{
-    BaseKind, Command, CommandMode, HandBasePoses, HandCommand, HandJointState, Heartbeat, JointStates, LifeState, MotionStage,
-    ObjectPoses, PlannerStatus, Pose, Role, Twist, opening_state,
+    ARM_JOINTS, ArmCommand, ArmJointState, BaseKind, Command, CommandMode, HandBasePoses, HandCommand, HandJointState, Heartbeat,
+    JointStates, LifeState, MotionStage, ObjectPoses, PlannerStatus, Pose, Role, Twist, opening_state,
 };
 
 /// The largest deviation of a wire quaternion's norm from 1 that a reader accepts (the same
@@ -101,13 +101,14 @@ impl Invalid {
 
     /// The same with the path put under `outer[i].` (filling the first index with `i` and moving
     /// the others on).
-    fn under(mut self, outer: &'static str, i: usize) -> Self {
+    pub fn under(mut self, outer: &'static str, i: usize) -> Self {
         // The paths are static: the outer path is prefixed where the value is displayed.
         self.index = [i as u16, self.index[0]];
         self.field = match (outer, self.field) {
             ("hands", f) => prefixed_hands(f),
             ("poses", f) => prefixed_poses(f),
             ("twists", f) => prefixed_twists(f),
+            ("arms", f) => prefixed_arms(f),
             (_, f) => f,
         };
         self
@@ -162,6 +163,7 @@ prefix_table!(
         "mode",
     ]
 );
+prefix_table!(prefixed_arms, "arms", ["position_rad[]", "velocity_rad_s[]", "effort_nm[]", "joints", "valid", "mode"]);
 prefix_table!(prefixed_poses, "poses", ["position_m[]", "orientation_xyzw"]);
 prefix_table!(prefixed_twists, "twists", ["linear_m_s[]", "angular_rad_s[]"]);
 
@@ -226,6 +228,47 @@ impl Check for HandJointState {
     }
 }
 
+/// An arm's joint count: 0 (no arm) or what an arm has (at most [`ARM_JOINTS`]).
+fn arm_joints(joints: u32) -> Result<(), Invalid> {
+    if joints as usize > ARM_JOINTS || (1..6).contains(&joints) {
+        return Err(Invalid::new("joints", [0; 2], f64::from(joints), Problem::Unknown));
+    }
+    Ok(())
+}
+
+impl Check for ArmJointState {
+    fn check(&self) -> Result<(), Invalid> {
+        flag("valid", self.valid)?;
+        arm_joints(self.joints)?;
+        finite("position_rad[]", &self.position_rad, bounds::ANGLE_RAD)?;
+        finite("velocity_rad_s[]", &self.velocity_rad_s, bounds::SPEED_RAD_S)?;
+        finite("effort_nm[]", &self.effort_nm, bounds::TORQUE_NM)
+    }
+}
+
+impl Check for ArmCommand {
+    /// Like a hand's: a held arm's targets are ignored.
+    fn check(&self) -> Result<(), Invalid> {
+        arm_joints(self.joints)?;
+        match CommandMode::from_wire(self.mode) {
+            None => Err(Invalid::new("mode", [0; 2], f64::from(self.mode), Problem::Unknown)),
+            Some(CommandMode::Hold) => Ok(()),
+            Some(CommandMode::Position) => {
+                finite("position_rad[]", &self.position_rad, bounds::ANGLE_RAD)?;
+                finite("velocity_rad_s[]", &self.velocity_rad_s, bounds::SPEED_RAD_S)
+            }
+        }
+    }
+}
+
+/// Each arm's check, its finding put under `arms[h].`.
+fn each_arm<A: Check>(arms: &[A]) -> Result<(), Invalid> {
+    for (h, arm) in arms.iter().enumerate() {
+        arm.check().map_err(|e| e.under("arms", h))?;
+    }
+    Ok(())
+}
+
 /// Each hand's check, its finding put under `hands[h].`.
 fn each_hand<H: Check>(hands: &[H]) -> Result<(), Invalid> {
     for (h, hand) in hands.iter().enumerate() {
@@ -236,7 +279,8 @@ fn each_hand<H: Check>(hands: &[H]) -> Result<(), Invalid> {
 
 impl Check for JointStates {
     fn check(&self) -> Result<(), Invalid> {
-        each_hand(&self.hands)
+        each_hand(&self.hands)?;
+        each_arm(&self.arms)
     }
 }
 
@@ -308,7 +352,8 @@ impl Check for HandCommand {
 
 impl Check for Command {
     fn check(&self) -> Result<(), Invalid> {
-        each_hand(&self.hands)
+        each_hand(&self.hands)?;
+        each_arm(&self.arms)
     }
 }
 
@@ -369,6 +414,13 @@ mod tests {
             cmd.check().expect_err("a bad field").to_string(),
             "hands[0].base_target.orientation_xyzw = 0: not a unit quaternion (its norm is the value)"
         );
+        let mut js = JointStates::default();
+        js.arms[0].joints = 6;
+        js.arms[0].effort_nm[5] = f64::INFINITY;
+        assert_eq!(js.check().expect_err("a bad field").to_string(), "arms[0].effort_nm[5] = inf: not finite");
+        let mut cmd = Command::default();
+        cmd.arms[1].joints = 3;
+        assert_eq!(cmd.check().expect_err("a bad field").to_string(), "arms[1].joints = 3: not a value this field takes");
         let mut bases = HandBasePoses::default();
         bases.kind[1] = 7;
         assert_eq!(bases.check().expect_err("a bad field").to_string(), "kind[1] = 7: not a value this field takes");

@@ -14,7 +14,7 @@
 //! let mut s = JointStates::default();
 //! s.header = Header::new(7, 1_000_000);
 //! assert_eq!(s.header.layout_version, LAYOUT_VERSION);
-//! assert_eq!(core::mem::size_of::<JointStates>(), 1048);
+//! assert_eq!(core::mem::size_of::<JointStates>(), 1400);
 //! ```
 #![deny(unsafe_code)]
 

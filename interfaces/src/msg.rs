@@ -9,7 +9,7 @@ use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the payload layouts below; bumped on any change of a field, size or meaning.
-pub const LAYOUT_VERSION: u32 = 3;
+pub const LAYOUT_VERSION: u32 = 4;
 /// Hands per robot: index 0 is the right hand, 1 the left.
 pub const HANDS: usize = 2;
 /// Index of the right hand in every per-hand array.
@@ -24,6 +24,9 @@ pub const GROUPS: usize = 3;
 /// Fingers of a hand with a fingertip force sensor, in wire order: thumb, index, middle, ring
 /// (the order of their joints in [`JOINT_NAMES`]).
 pub const FINGERS: usize = 4;
+/// Joints per arm on the wire: room for a 7-joint arm; an arm of fewer joints fills the first
+/// `joints` entries (in the chain's order from base to flange) and leaves the rest zero.
+pub const ARM_JOINTS: usize = 7;
 /// The finger names of [`HandJointState::fingertip_force_n`]'s rows.
 pub const FINGER_NAMES: [&str; FINGERS] = ["thumb", "index", "middle", "ring"];
 
@@ -142,23 +145,42 @@ impl Default for HandJointState {
     }
 }
 
+/// Joint state of the arm a hand is mounted on, joints in the arm's chain order (base to flange).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
+#[repr(C)]
+pub struct ArmJointState {
+    /// Joint angles, rad.
+    pub position_rad: [f64; ARM_JOINTS],
+    /// Joint speeds, rad/s.
+    pub velocity_rad_s: [f64; ARM_JOINTS],
+    /// Measured joint torques, N m (what each joint's drive exerts; MuJoCo's servo torques).
+    pub effort_nm: [f64; ARM_JOINTS],
+    /// Joints of this arm (6 or 7); 0 when the hand has no arm (its base floats).
+    pub joints: u32,
+    /// 1 when this arm is present and its values are meaningful, 0 otherwise.
+    pub valid: u32,
+}
+
 /// Service `state/joints`, bridge -> planner, once per bridge cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
-#[type_name("preshape::JointStates::v2")]
+#[type_name("preshape::JointStates::v3")]
 #[repr(C)]
 pub struct JointStates {
     pub header: Header,
     /// Per hand, index [`RIGHT`] then [`LEFT`].
     pub hands: [HandJointState; HANDS],
+    /// The arm each hand is mounted on, same index as `hands`.
+    pub arms: [ArmJointState; HANDS],
 }
 
 /// What a hand base is mounted on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
 pub enum BaseKind {
-    /// A free-floating base (the embedded simulator, MuJoCo with a free joint).
+    /// A free-floating base (no arm configured: the backend moves the base as a free pose).
     Floating = 0,
-    /// The flange of an arm; the pose is the flange pose from the arm's own kinematics.
+    /// Carried by an arm's flange: the pose is the hand base the arm's forward kinematics puts
+    /// there (flange pose times the configured mount).
     ArmFlange = 1,
 }
 
@@ -294,9 +316,30 @@ impl Default for HandCommand {
     }
 }
 
+/// Command for the arm a hand is mounted on, joints in the arm's chain order.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Pod, Zeroable)]
+#[repr(C)]
+pub struct ArmCommand {
+    /// Joint angle targets, rad.
+    pub position_rad: [f64; ARM_JOINTS],
+    /// Feed-forward joint speeds, rad/s (the speeds the targets were integrated with).
+    pub velocity_rad_s: [f64; ARM_JOINTS],
+    /// Joints the command carries (the arm's count; 0 when the hand has no arm, and then the
+    /// hand's `base_target` moves its floating base).
+    pub joints: u32,
+    /// [`CommandMode`] as `u32`: hold keeps the arm's current angles.
+    pub mode: u32,
+}
+
+impl Default for ArmCommand {
+    fn default() -> Self {
+        Self { position_rad: [0.0; ARM_JOINTS], velocity_rad_s: [0.0; ARM_JOINTS], joints: 0, mode: CommandMode::Hold as u32 }
+    }
+}
+
 /// Service `command`, planner -> bridge, once per planner tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
-#[type_name("preshape::Command::v1")]
+#[type_name("preshape::Command::v2")]
 #[repr(C)]
 pub struct Command {
     pub header: Header,
@@ -307,6 +350,9 @@ pub struct Command {
     pub task_step: u32,
     /// [`MotionStage`] as `u32`.
     pub motion_stage: u32,
+    /// The arm of each hand, same index as `hands`; an arm-mounted hand's base goes where its
+    /// arm's joints put it (its `base_target` is then what the arm's targets aim at).
+    pub arms: [ArmCommand; HANDS],
 }
 
 /// Stage of the motion of the current task step (paper section IV).
@@ -426,12 +472,14 @@ const _: () = {
     assert!(size_of::<Pose>() == 56);
     assert!(size_of::<Twist>() == 48);
     assert!(size_of::<HandJointState>() == 512);
-    assert!(size_of::<JointStates>() == 1048);
+    assert!(size_of::<ArmJointState>() == 176);
+    assert!(size_of::<JointStates>() == 1400);
     assert!(size_of::<HandBasePoses>() == 240);
     assert!(size_of::<CameraReport>() == 104);
     assert!(size_of::<ObjectPoses>() == 272);
     assert!(size_of::<HandCommand>() == 392);
-    assert!(size_of::<Command>() == 824);
+    assert!(size_of::<ArmCommand>() == 120);
+    assert!(size_of::<Command>() == 1064);
     assert!(size_of::<PlannerStatus>() == 152);
     assert!(size_of::<Heartbeat>() == 64);
     assert!(align_of::<JointStates>() == 8 && align_of::<Command>() == 8);

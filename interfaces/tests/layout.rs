@@ -24,8 +24,14 @@ fn joint_states() {
     assert_eq!(offset_of!(HandJointState, contact_groups), 504);
     assert_eq!(offset_of!(HandJointState, valid), 508);
     assert_eq!(size_of::<HandJointState>(), 512);
-    assert_eq!((offset_of!(JointStates, header), offset_of!(JointStates, hands)), (0, 24));
-    assert_eq!((size_of::<JointStates>(), align_of::<JointStates>()), (1048, 8));
+    assert_eq!((offset_of!(JointStates, header), offset_of!(JointStates, hands), offset_of!(JointStates, arms)), (0, 24, 1048));
+    assert_eq!(offset_of!(ArmJointState, position_rad), 0);
+    assert_eq!(offset_of!(ArmJointState, velocity_rad_s), 56);
+    assert_eq!(offset_of!(ArmJointState, effort_nm), 112);
+    assert_eq!(offset_of!(ArmJointState, joints), 168);
+    assert_eq!(offset_of!(ArmJointState, valid), 172);
+    assert_eq!(size_of::<ArmJointState>(), 176);
+    assert_eq!((size_of::<JointStates>(), align_of::<JointStates>()), (1400, 8));
 }
 
 #[test]
@@ -70,7 +76,13 @@ fn command() {
     assert_eq!(offset_of!(Command, hands), 32);
     assert_eq!(offset_of!(Command, task_step), 816);
     assert_eq!(offset_of!(Command, motion_stage), 820);
-    assert_eq!(size_of::<Command>(), 824);
+    assert_eq!(offset_of!(Command, arms), 824);
+    assert_eq!(offset_of!(ArmCommand, position_rad), 0);
+    assert_eq!(offset_of!(ArmCommand, velocity_rad_s), 56);
+    assert_eq!(offset_of!(ArmCommand, joints), 112);
+    assert_eq!(offset_of!(ArmCommand, mode), 116);
+    assert_eq!(size_of::<ArmCommand>(), 120);
+    assert_eq!(size_of::<Command>(), 1064);
 }
 
 #[test]
@@ -113,10 +125,10 @@ fn type_names_are_explicit_and_versioned() {
     assert_eq!(
         names,
         [
-            "preshape::JointStates::v2",
+            "preshape::JointStates::v3",
             "preshape::HandBasePoses::v1",
             "preshape::ObjectPoses::v1",
-            "preshape::Command::v1",
+            "preshape::Command::v2",
             "preshape::PlannerStatus::v1",
             "preshape::Heartbeat::v1"
         ]

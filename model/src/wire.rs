@@ -49,9 +49,13 @@ pub fn command_position(hc: &mut HandCommand, base: &Isometry3<f64>, q: &[f64; N
     hc.max_torque_nm = max_torque_nm;
 }
 
-/// Both hands hold where they are (the bridge keeps each hand's last safe targets).
+/// Both hands and their arms hold where they are (the bridge keeps each hand's last safe
+/// targets).
 pub fn command_hold(cmd: &mut Command) {
     for hc in &mut cmd.hands {
         hc.mode = CommandMode::Hold as u32;
+    }
+    for ac in &mut cmd.arms {
+        ac.mode = CommandMode::Hold as u32;
     }
 }

@@ -299,4 +299,13 @@ fn print_summary(planner: &PlannerLoop) {
         st.joint_error_rad[1],
         st.min_distance_m.iter().flatten().map(|d| format!("{d:.4}")).collect::<Vec<_>>().join(", "),
     );
+    let arms = planner.arm_ticks();
+    for (side, (tick, has)) in ["right", "left"].iter().zip(arms.iter().zip(planner.has_arms())) {
+        if has {
+            println!(
+                "planner {side} arm, last moving tick: error_m={:.4} alpha={:.3} min_clearance_m={:.4} nearest=frame {} to {:?}",
+                tick.error_m, tick.alpha, tick.min_clearance_m, tick.nearest.0, tick.nearest.1
+            );
+        }
+    }
 }

@@ -9,7 +9,7 @@ per-hand arrays index 0 right, 1 left; per-group arrays 0 palm, 1 thumb, 2 other
 import ctypes
 from ctypes import c_double, c_int32, c_uint32, c_uint64
 
-LAYOUT_VERSION = 3
+LAYOUT_VERSION = 4
 HANDS = 2
 RIGHT = 0
 LEFT = 1
@@ -17,6 +17,7 @@ JOINTS_PER_HAND = 17
 GROUPS = 3
 FINGERS = 4
 FINGER_NAMES = ("thumb", "index", "middle", "ring")
+ARM_JOINTS = 7
 
 JOINT_NAMES = (
     "thumb_palm_joint",
@@ -63,6 +64,7 @@ TASK_FAILED = 1 << 7
 HAND_LOST = 1 << 8
 
 F64_JOINTS = c_double * JOINTS_PER_HAND
+F64_ARM = c_double * ARM_JOINTS
 
 
 class Header(ctypes.Structure):
@@ -85,6 +87,25 @@ class HandJointState(ctypes.Structure):
         ("fingertip_force_n", (c_double * 3) * FINGERS),
         ("contact_groups", c_uint32),
         ("valid", c_uint32),
+    ]
+
+
+class ArmJointState(ctypes.Structure):
+    _fields_ = [
+        ("position_rad", F64_ARM),
+        ("velocity_rad_s", F64_ARM),
+        ("effort_nm", F64_ARM),
+        ("joints", c_uint32),
+        ("valid", c_uint32),
+    ]
+
+
+class ArmCommand(ctypes.Structure):
+    _fields_ = [
+        ("position_rad", F64_ARM),
+        ("velocity_rad_s", F64_ARM),
+        ("joints", c_uint32),
+        ("mode", c_uint32),
     ]
 
 
@@ -125,8 +146,8 @@ class _Message(ctypes.Structure):
 
 
 class JointStates(_Message):
-    TYPE_NAME = "preshape::JointStates::v2"
-    _fields_ = [("header", Header), ("hands", HandJointState * HANDS)]
+    TYPE_NAME = "preshape::JointStates::v3"
+    _fields_ = [("header", Header), ("hands", HandJointState * HANDS), ("arms", ArmJointState * HANDS)]
 
 
 class HandBasePoses(_Message):
@@ -150,13 +171,14 @@ class ObjectPoses(_Message):
 
 
 class Command(_Message):
-    TYPE_NAME = "preshape::Command::v1"
+    TYPE_NAME = "preshape::Command::v2"
     _fields_ = [
         ("header", Header),
         ("state_seq", c_uint64),
         ("hands", HandCommand * HANDS),
         ("task_step", c_uint32),
         ("motion_stage", c_uint32),
+        ("arms", ArmCommand * HANDS),
     ]
 
 
@@ -217,4 +239,4 @@ def default(cls):
 
 
 PAYLOADS = (JointStates, HandBasePoses, ObjectPoses, Command, PlannerStatus, Heartbeat)
-STRUCTURES = (Header, Pose, Twist, HandJointState, CameraReport, HandCommand) + PAYLOADS
+STRUCTURES = (Header, Pose, Twist, HandJointState, ArmJointState, CameraReport, HandCommand, ArmCommand) + PAYLOADS

@@ -275,7 +275,9 @@ impl Backend for Sah {
             }
             Bases::Mirror(mirror, scratch) => {
                 mirror.read_state(now_ns, scratch)?;
+                // The mirror's arms too, when the hands are on arms: the SAH moves no base.
                 out.bases = scratch.bases;
+                out.joints.arms = scratch.joints.arms;
             }
         }
         let fresh_after = monotonic_ns().saturating_sub(self.answer_timeout_ns);

@@ -35,12 +35,16 @@ impl Sim {
         let pen_before = self.table_penetration(h);
         let hand = &mut self.hands[h];
         let (q_prev, base_prev) = (hand.q, hand.base);
+        let arm_prev = hand.arm.as_ref().map(|a| *a.q());
         let (q_des, base_des) = match hand.mode {
             CommandMode::Hold => (hand.q, hand.base),
             CommandMode::Position => (hand.q_cmd, hand.base_cmd),
         };
         lag_joints_toward(&hand.model, &mut hand.q, &q_des, self.joint_tau, dt);
-        hand.base = lag_pose_toward(&hand.base, &base_des, self.base_tau, self.base_speed, self.base_ang_speed, dt).0;
+        hand.base = match &mut hand.arm {
+            Some(arm) => arm.step(dt),
+            None => lag_pose_toward(&hand.base, &base_des, self.base_tau, self.base_speed, self.base_ang_speed, dt).0,
+        };
         hand.model.forward(&hand.base, &hand.q, &mut hand.frames);
         hand.shapes.update(&hand.model, &hand.frames);
         let mut pen = self.table_penetration(h);
@@ -66,6 +70,9 @@ impl Sim {
         let hand = &mut self.hands[h];
         if (pen > TABLE_TOLERANCE && pen > pen_before) || carried {
             hand.base = base_prev;
+            if let (Some(arm), Some(q)) = (&mut hand.arm, &arm_prev) {
+                arm.restore(q);
+            }
             hand.model.forward(&hand.base, &hand.q, &mut hand.frames);
             hand.shapes.update(&hand.model, &hand.frames);
         }

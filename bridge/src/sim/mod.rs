@@ -3,7 +3,8 @@
 //!
 //! - Joints follow their targets through a first-order lag (time constant
 //!   `bridge.sim.joint_time_constant_s`) within each joint's speed limit; hand bases (floating) likewise
-//!   within the base speed limits.
+//!   within the base speed limits. A hand on an arm (`[hands.<side>.arm]`) has its base where the
+//!   arm's joints put it, the joints following the arm's command like the hand's ([`crate::arm`]).
 //! - The table and the box are parry cuboids; every link's collision box is checked against both,
 //!   and the two hands' links against each other.
 //! - The table is rigid: a hand step that would push a link more than 2 mm deep, and deeper than
@@ -43,7 +44,7 @@
 use nalgebra::Point3;
 use nalgebra::{Isometry3, SMatrix, Vector3};
 use preshape_config::{FlapEdge, OpeningArea, Setup};
-use preshape_interfaces::{BaseKind, Command, CommandMode, FINGERS, HANDS, JOINTS_PER_HAND, opening_state};
+use preshape_interfaces::{Command, CommandMode, FINGERS, HANDS, JOINTS_PER_HAND, opening_state};
 
 use crate::sensing::SensorNoise;
 use preshape_model::geometry::{HandShapes, cuboid, cuboid_contact, from_point, from_vector, lowest_z, segment_blocked, to_pose};
@@ -52,6 +53,7 @@ use preshape_model::parry::shape::Cuboid;
 use preshape_model::wire::{pose_from_iso, twist};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ, NX};
 
+use crate::arm::ArmDrive;
 use crate::backend::{Backend, StateFrame, StepClock, TimeWentBack, position_target};
 use crate::camera::{Camera, Sight};
 
@@ -104,6 +106,8 @@ struct SimHand {
     sensor_of: Vec<Option<usize>>,
     /// Contact force on each fingertip (world), N.
     tip_force: [Vector3<f64>; FINGERS],
+    /// The arm the hand is mounted on (its base then goes where the arm puts it).
+    arm: Option<ArmDrive>,
 }
 
 /// State of the opening area (the wire's [`preshape_interfaces::opening_state`]).
@@ -174,6 +178,8 @@ impl Sim {
         let hand = |i: usize, base: Isometry3<f64>| {
             let model = setup.hands[i].clone();
             let q = model.open();
+            let arm = ArmDrive::of(setup, i, c.bridge.sim.joint_time_constant_s);
+            let base = arm.as_ref().map_or(base, ArmDrive::hand_base);
             let mut frames = model.new_frames();
             model.forward(&base, &q, &mut frames);
             let mut shapes = HandShapes::new(&model);
@@ -201,6 +207,7 @@ impl Sim {
                 box_contacts: vec![None; n],
                 sensor_of,
                 tip_force: [Vector3::zeros(); FINGERS],
+                arm,
                 model,
             }
         };
@@ -338,7 +345,7 @@ impl Sim {
             js.valid = 1;
             out.bases.poses[h] = pose_from_iso(&hand.base);
             out.bases.twists[h] = twist(&hand.base_lin, &hand.base_ang);
-            out.bases.kind[h] = BaseKind::Floating as u32;
+            crate::arm::report_base(hand.arm.as_ref(), h, out);
         }
         let o = &mut out.objects;
         o.box_pose = pose_from_iso(&self.box_pose);
@@ -366,6 +373,7 @@ impl Backend for Sim {
     }
 
     fn write_command(&mut self, cmd: &Command) -> Result<(), SimError> {
+        crate::arm::command_each(self.hands.iter_mut().map(|h| h.arm.as_mut()), cmd);
         for (hand, hc) in self.hands.iter_mut().zip(&cmd.hands) {
             hand.mode = match position_target(&hand.model, hc) {
                 Some((base, q)) => {

@@ -29,6 +29,8 @@
 //! [`ArmModel::forward`], [`ArmModel::jacobian`], [`ArmModel::point_jacobian`] and
 //! [`ArmShapes::update`] write into caller-owned buffers and do not allocate.
 
+pub mod solve;
+
 use std::collections::HashMap;
 use std::path::Path;
 

@@ -24,7 +24,8 @@ use preshape_interfaces::{
 use preshape_model::wire::{command_hold, iso_from_pose, seen_box};
 use preshape_runtime::clock::{WakeMode, monotonic_ns};
 
-use crate::motion::distance::{FixedObstacles, GroupDistances, Obstacle, field_capacity, fill_field};
+use crate::motion::arm_motion::{ArmTick, Arms};
+use crate::motion::distance::{FixedObstacles, GroupDistances, Obstacle, arm_shapes, field_capacity, fill_field};
 use crate::motion::grasp_motion::{GraspGoal, GraspMotion, Phase};
 use crate::motion::reach::Reach;
 use crate::sensing::MeasuredHands;
@@ -96,9 +97,9 @@ impl Surroundings {
         let fixed = FixedObstacles::of(c);
         let links = setup.hands.iter().map(|m| m.collision_links().len()).max().unwrap_or(0);
         Self {
-            hands: MeasuredHands::new(&setup.hands),
+            hands: MeasuredHands::new(&setup.hands).with_arms(setup),
             the_box: Obstacle::new(&Vector3::from(c.scene.box_.size_m), &c.scene.box_pose()),
-            field: Vec::with_capacity(field_capacity(1, &fixed, links)),
+            field: Vec::with_capacity(field_capacity(1, &fixed, links, arm_shapes(setup))),
             fixed,
         }
     }
@@ -109,6 +110,7 @@ impl Surroundings {
             self.the_box = Obstacle::new(&Vector3::from(objects.box_size_m), &bp);
         }
         self.hands.update(&joints.hands, &bases.poses);
+        self.hands.update_arms(&joints.arms);
     }
 
     /// Each group's minimum distance of hand `h` to the box, the fixed bodies and the other
@@ -122,7 +124,13 @@ impl Surroundings {
 
     /// The grasp mode's field for hand `h`: the box, the fixed bodies, the other hand's links.
     fn fill_field_for(&mut self, h: usize) {
-        fill_field(&mut self.field, std::slice::from_ref(&self.the_box), &self.fixed, Some(&self.hands.shapes()[1 - h]));
+        fill_field(
+            &mut self.field,
+            std::slice::from_ref(&self.the_box),
+            &self.fixed,
+            Some(&self.hands.shapes()[1 - h]),
+            self.hands.arm_obstacles(1 - h),
+        );
     }
 }
 
@@ -301,6 +309,9 @@ pub struct PlannerLoop {
     reach: Reach,
     mode: Mode,
     world: Surroundings,
+    /// The arm under each hand (none for a floating hand): the modes' base targets become arm
+    /// joint commands here.
+    arms: Arms,
     period_ns: u64,
     peer_timeout_ns: u64,
     /// Our heartbeat goes out every `heartbeat_every` ticks (100 ms of them at the loop's rate: a
@@ -376,6 +387,7 @@ impl PlannerLoop {
             reach: Reach::new(setup),
             mode,
             world: Surroundings::new(setup),
+            arms: Arms::new(setup),
             period_ns,
             peer_timeout_ns: (c.r#loop.peer_timeout_ms * 1e6) as u64,
             heartbeat_every: (100_000_000 / period_ns.max(1)).max(1),
@@ -570,6 +582,7 @@ impl PlannerLoop {
         // the grasp put it where their trackers believe it): per-group distances to box, table
         // and other hand.
         self.world.update(&self.joints, &self.bases, &self.objects);
+        self.arms.measure(&self.joints);
         let restarted = self.world_restarted();
         let mut report = self.run_mode(restarted);
         if let Mode::Task { task, .. } = &self.mode
@@ -581,6 +594,7 @@ impl PlannerLoop {
             self.status.min_distance_m[h] = self.world.distances(h);
         }
         self.hold_lost_hands(&mut report);
+        self.arms.drive(&self.joints, self.world.fixed.all(), &self.world.the_box, self.world.hands.shapes(), &mut self.cmd);
         let progress = report.progress;
         let stage = report.stage.unwrap_or(if progress.reached { MotionStage::Done } else { MotionStage::Approach });
         let task_step = if let Mode::Task { step, .. } = &self.mode { *step } else { 0 };
@@ -613,6 +627,16 @@ impl PlannerLoop {
             command_hold(&mut self.cmd);
             report.flags |= status_flags::HAND_LOST;
         }
+    }
+
+    /// Which hands are on an arm.
+    pub fn has_arms(&self) -> [bool; HANDS] {
+        self.arms.present()
+    }
+
+    /// What each arm's last moving tick did (a default for a floating hand).
+    pub fn arm_ticks(&self) -> [ArmTick; HANDS] {
+        self.arms.ticks()
     }
 
     /// The tick's counters: its compute time (returned, ns), overruns, missed states, whether the
@@ -769,5 +793,40 @@ mod tests {
         let last = world.field.last().expect("a field");
         let shapes = &world.hands.shapes()[1];
         assert_eq!(last.center, shapes.poses[links - 1].translation.vector, "the left hand's last link is in the field");
+    }
+
+    /// With the hands on arms the field also holds the other arm's shapes beyond its shoulder,
+    /// where its reported joints put them.
+    #[test]
+    fn the_grasp_field_holds_the_other_arm_too() {
+        let setup = Setup::load(preshape_config::UR5_ARMS_CONFIG).expect("the arms' configuration");
+        let mut world = Surroundings::new(&setup);
+        let start = start_state(&setup);
+        world.update(&start.0, &start.1, &ObjectPoses::default());
+        world.fill_field_for(0);
+        let (fixed, links) = (world.fixed.all().len(), setup.hands[1].collision_links().len());
+        let arm = world.hands.arm_obstacles(1);
+        let beyond = setup.arms[1].as_ref().expect("a left arm").model.shapes().iter().filter(|s| s.frame > 1).count();
+        assert_eq!(arm.len(), beyond, "every left arm shape beyond the shoulder");
+        assert_eq!(world.field.len(), 1 + fixed + links + beyond, "box, fixed bodies, the left hand's links and its arm's shapes");
+        let last = world.field.last().expect("a field");
+        assert_eq!(last.center, arm[beyond - 1].center);
+        // Placed at the arm's start: the shapes are above the table, beside the left hand's start.
+        assert!(arm.iter().all(|o| o.center.z > 0.0), "above the table");
+    }
+
+    /// Both hands open at their configured starts, each arm at its start angles.
+    fn start_state(setup: &Setup) -> (JointStates, HandBasePoses) {
+        let (mut js, mut bases) = (JointStates::default(), HandBasePoses::default());
+        for (h, hand) in [&setup.config.hands.right, &setup.config.hands.left].into_iter().enumerate() {
+            js.hands[h].valid = 1;
+            js.hands[h].position_rad = setup.hands[h].open();
+            bases.poses[h] = preshape_model::wire::pose_from_iso(&hand.base_pose.to_isometry());
+            if let Some(arm) = &setup.arms[h] {
+                let a = &mut js.arms[h];
+                (a.position_rad, a.joints, a.valid) = (arm.start, arm.model.dof() as u32, 1);
+            }
+        }
+        (js, bases)
     }
 }

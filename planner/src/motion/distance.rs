@@ -96,10 +96,16 @@ impl FixedObstacles {
 }
 
 /// Fills `field` with what a hand's vector field avoids: `object` (the box, and a crushed flap
-/// standing from it), the `fixed` bodies, then the links of `other` (the other hand) as far as
-/// `field`'s capacity reaches. Returns how many of the entries are the object. No allocation
+/// standing from it), the `fixed` bodies, then the links of `other` (the other hand) and the
+/// shapes of `other_arm` (the arm the other hand is on) as far as `field`'s capacity reaches. Returns how many of the entries are the object. No allocation
 /// when `field` was made with [`field_capacity`].
-pub fn fill_field(field: &mut Vec<Obstacle>, object: &[Obstacle], fixed: &FixedObstacles, other: Option<&HandShapes>) -> usize {
+pub fn fill_field(
+    field: &mut Vec<Obstacle>,
+    object: &[Obstacle],
+    fixed: &FixedObstacles,
+    other: Option<&HandShapes>,
+    other_arm: &[Obstacle],
+) -> usize {
     field.clear();
     for o in object.iter().chain(fixed.all()) {
         if field.len() < field.capacity() {
@@ -113,13 +119,24 @@ pub fn fill_field(field: &mut Vec<Obstacle>, object: &[Obstacle], fixed: &FixedO
             }
         }
     }
+    for o in other_arm {
+        if field.len() < field.capacity() {
+            field.push(*o);
+        }
+    }
     object.len()
 }
 
-/// The room [`fill_field`] needs: `objects` object bodies, the fixed ones, and every collision
-/// link of the other hand (`other_links`).
-pub fn field_capacity(objects: usize, fixed: &FixedObstacles, other_links: usize) -> usize {
-    objects + fixed.all().len() + other_links
+/// The most arm shapes beyond the shoulder of either arm in `setup` (the room a field keeps for
+/// the other arm's).
+pub fn arm_shapes(setup: &preshape_config::Setup) -> usize {
+    setup.arms.iter().flatten().map(|a| a.model.shapes().iter().filter(|s| s.frame > 1).count()).max().unwrap_or(0)
+}
+
+/// The room [`fill_field`] needs: `objects` object bodies, the fixed ones, every collision
+/// link of the other hand (`other_links`) and of the other arm (`arm_shapes`).
+pub fn field_capacity(objects: usize, fixed: &FixedObstacles, other_links: usize, arm_shapes: usize) -> usize {
+    objects + fixed.all().len() + other_links + arm_shapes
 }
 
 /// Minimum distance of each motion group (palm, thumb, other fingers), m.

@@ -122,6 +122,59 @@ pub struct MeasuredHands {
     shapes: [HandShapes; HANDS],
     bases: [Isometry3<f64>; HANDS],
     placed: [bool; HANDS],
+    arms: [Option<MeasuredArm>; HANDS],
+}
+
+/// An arm under a hand, placed from its reported joints: its shapes beyond the shoulder, each as
+/// the cuboid that holds it (what the other hand's vector field keeps clear of).
+#[derive(Debug, Clone)]
+struct MeasuredArm {
+    arm: preshape_config::Arm,
+    frames: preshape_model::arm::ArmFrames,
+    /// Per shape kept: its frame, its cuboid's full edge lengths and its pose in that frame.
+    boxes: Vec<(usize, nalgebra::Vector3<f64>, Isometry3<f64>)>,
+    obstacles: Vec<crate::motion::distance::Obstacle>,
+}
+
+impl MeasuredArm {
+    fn new(arm: &preshape_config::Arm) -> Self {
+        use preshape_model::arm::ArmGeometry;
+        use preshape_model::geometry::from_vector;
+        let boxes: Vec<_> = arm
+            .model
+            .shapes()
+            .iter()
+            .filter(|s| s.frame > 1)
+            .map(|s| match &s.geometry {
+                ArmGeometry::Cuboid(c) => (s.frame, from_vector(c.half_extents) * 2.0, s.origin),
+                ArmGeometry::Capsule(c) => {
+                    let (a, b) = (from_vector(c.segment.a), from_vector(c.segment.b));
+                    let axis = b - a;
+                    let turn = nalgebra::UnitQuaternion::rotation_between(&nalgebra::Vector3::z(), &axis)
+                        .unwrap_or_else(nalgebra::UnitQuaternion::identity);
+                    let r = c.radius;
+                    (
+                        s.frame,
+                        nalgebra::Vector3::new(2.0 * r, 2.0 * r, axis.norm() + 2.0 * r),
+                        s.origin * Isometry3::from_parts(((a + b) * 0.5).into(), turn),
+                    )
+                }
+            })
+            .collect();
+        let obstacles = boxes.iter().map(|(_, size, _)| crate::motion::distance::Obstacle::new(size, &Isometry3::identity())).collect();
+        Self { arm: arm.clone(), frames: preshape_model::arm::ArmFrames::default(), boxes, obstacles }
+    }
+
+    fn update(&mut self, state: &preshape_interfaces::ArmJointState) {
+        let n = self.arm.model.dof();
+        if state.valid != 1 || state.joints as usize != n || !state.position_rad.iter().all(|q| q.is_finite()) {
+            return;
+        }
+        self.arm.model.forward(&self.arm.base, &state.position_rad, &mut self.frames);
+        for ((frame, size, local), o) in self.boxes.iter().zip(&mut self.obstacles) {
+            *o = crate::motion::distance::Obstacle::new(size, &(self.frames.frames[*frame] * local));
+        }
+    }
 }
 
 impl MeasuredHands {
@@ -133,7 +186,31 @@ impl MeasuredHands {
             models: models.clone(),
             bases: [Isometry3::identity(); HANDS],
             placed: [false; HANDS],
+            arms: [None, None],
         }
+    }
+
+    /// The same with the arms `setup` configures placed too ([`Self::update_arms`]; allocates,
+    /// setup only).
+    pub fn with_arms(mut self, setup: &preshape_config::Setup) -> Self {
+        self.arms = [0, 1].map(|h| setup.arms[h].as_ref().map(MeasuredArm::new));
+        self
+    }
+
+    /// Places the arms from this tick's arm joint states (an arm whose report is unusable keeps
+    /// its last placement; no allocation).
+    pub fn update_arms(&mut self, arms: &[preshape_interfaces::ArmJointState; HANDS]) {
+        for (arm, state) in self.arms.iter_mut().zip(arms) {
+            if let Some(arm) = arm {
+                arm.update(state);
+            }
+        }
+    }
+
+    /// The shapes of hand `h`'s arm beyond its shoulder as cuboids, where last placed (empty for
+    /// a floating hand).
+    pub fn arm_obstacles(&self, h: usize) -> &[crate::motion::distance::Obstacle] {
+        self.arms[h].as_ref().map_or(&[], |a| &a.obstacles)
     }
 
     /// Places both hands from this tick's joint states and base poses (no allocation).

@@ -141,6 +141,7 @@ impl<'a> Faults<'a> {
         if let Some((h, until)) = self.frozen {
             if t < until {
                 sent.hands[h].mode = CommandMode::Hold as u32;
+                sent.arms[h].mode = CommandMode::Hold as u32;
             } else {
                 self.frozen = None;
             }

@@ -23,6 +23,7 @@ use preshape_bridge::sim::Sim;
 use preshape_interfaces::{Command, LEFT, RIGHT};
 use preshape_model::geometry::HandShapes;
 use preshape_model::wire::{command_position, iso_from_pose};
+use preshape_planner::motion::arm_motion::Arms;
 use preshape_planner::motion::distance::{FixedObstacles, Obstacle};
 use preshape_planner::motion::grasp_motion::GraspMotion;
 use preshape_planner::sensing::MeasuredHands;
@@ -237,7 +238,9 @@ pub fn run_with_fault<B: Backend>(
     };
     let period_ns = (period_s * 1e9).round() as u64;
     let fixed = FixedObstacles::of(&setup.config);
-    let mut hands = MeasuredHands::new(&setup.hands);
+    let mut hands = MeasuredHands::new(&setup.hands).with_arms(setup);
+    let mut arms = Arms::new(setup);
+    let box_size = Vector3::from(setup.config.scene.box_.size_m);
     let mut cmd = Command::default();
     run.steps.push((task.step(), 0.0));
     let mut faults = Faults::new(setup, plan, task.step());
@@ -252,8 +255,12 @@ pub fn run_with_fault<B: Backend>(
         let f = frame;
         let seen = blinding.see(&f, t);
         hands.update(&seen.joints.hands, &seen.bases.poses);
+        hands.update_arms(&seen.joints.arms);
         let obs = Observed { hands: &hands, joints: &seen.joints, bases: &seen.bases, objects: &seen.objects };
+        arms.measure(&seen.joints);
         let step = task.tick(&obs, &fixed, period_s, faults.restarted.take(), &mut cmd);
+        let the_box = Obstacle::new(&box_size, &task.box_estimate().unwrap_or_else(|| setup.config.scene.box_pose()));
+        arms.drive(&seen.joints, fixed.all(), &the_box, hands.shapes(), &mut cmd);
         match faults.strike(step, t, &mut backend, &mut inject, &mut task, &mut blinding) {
             Ok(struck) => run.fault_at_s = struck.or(run.fault_at_s),
             Err(why) => {

@@ -33,8 +33,19 @@ fn no_allocation_per_tick_in_either_loop_in_task_mode() {
     loops_do_not_allocate(preshape_config::PlannerMode::Task);
 }
 
+/// Both hands on arms, in task mode: the arms' IK and clearance queries every tick, the sim
+/// moving the arms' joints.
+#[test]
+fn no_allocation_per_tick_in_either_loop_with_arms() {
+    loops_do_not_allocate_with(preshape_config::UR5_ARMS_CONFIG, preshape_config::PlannerMode::Task);
+}
+
 fn loops_do_not_allocate(mode: preshape_config::PlannerMode) {
-    let mut setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
+    loops_do_not_allocate_with(preshape_config::DEFAULT_CONFIG, mode);
+}
+
+fn loops_do_not_allocate_with(config: &str, mode: preshape_config::PlannerMode) {
+    let mut setup = preshape_config::Setup::load(config).expect("shipped config");
     setup.config.planner.mode = mode;
     let domain = unique_domain("alloc");
     let mut bridge = BridgeLoop::new(

@@ -5,7 +5,11 @@ use preshape_bridge::conformance::{self, Options, Outcome};
 use preshape_config::{DEFAULT_CONFIG, Setup};
 
 fn conforms<B: preshape_bridge::Backend>(name: &str, make: impl FnMut(&Setup) -> B) {
-    let setup = Setup::load(DEFAULT_CONFIG).expect("default config");
+    conforms_with(DEFAULT_CONFIG, name, make);
+}
+
+fn conforms_with<B: preshape_bridge::Backend>(config: &str, name: &str, make: impl FnMut(&Setup) -> B) {
+    let setup = Setup::load(config).expect("shipped config");
     let report = conformance::run(name, &setup, &Options::default(), make);
     // Printed for the record (the call time is a measurement, not a verdict, on a shared machine).
     println!("{report}");
@@ -153,6 +157,15 @@ fn the_embedded_simulator_conforms() {
 #[test]
 fn the_mirror_conforms() {
     conforms("mirror", preshape_bridge::mirror::Mirror::new);
+}
+
+/// With both hands on arms the same checks hold, the arms' joints judged like the hands' (within
+/// their ranges and speeds, at their targets, still in a hold, still across a stop) and the hands'
+/// bases where the arms put them.
+#[test]
+fn the_embedded_simulator_and_the_mirror_conform_with_arms() {
+    conforms_with(preshape_config::UR5_ARMS_CONFIG, "sim with arms", preshape_bridge::sim::Sim::new);
+    conforms_with(preshape_config::UR5_ARMS_CONFIG, "mirror with arms", preshape_bridge::mirror::Mirror::new);
 }
 
 /// The suite is not a rubber stamp: a backend that breaks the contract fails the checks it

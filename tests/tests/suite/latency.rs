@@ -43,7 +43,10 @@ fn the_harness_measures_everything_in_short_mode() {
             assert_eq!(count(&m["summary"]), 3000, "{transport} {wake}: samples");
             assert_eq!(
                 (m["ping_bytes"].as_u64(), m["pong_bytes"].as_u64()),
-                (Some(std::mem::size_of::<preshape_interfaces::JointStates>() as u64), Some(824))
+                (
+                    Some(std::mem::size_of::<preshape_interfaces::JointStates>() as u64),
+                    Some(std::mem::size_of::<preshape_interfaces::Command>() as u64)
+                )
             );
             for q in ["p50_us", "p90_us", "p99_us", "p999_us", "max_us"] {
                 assert!(m["summary"][q].as_f64().is_some_and(|v| v > 0.0), "{transport} {wake}: {q}");

@@ -100,9 +100,13 @@ pub struct GraspPlanner {
     /// both hold the box in the same task, m (the vector field's influence distance: closer, the
     /// other hand would repel the preshape away).
     pub hand_clearance_m: f64,
-    /// Each hand's arm (wire order), when it is mounted on one: every chosen preshape's base pose
-    /// must be one it reaches, clear of the table, the obstacles and the box.
+    /// Each hand's arm (wire order), when it is mounted on one: every chosen preshape's base pose,
+    /// and the point its motion approaches from, must be ones it reaches, clear of the table, the
+    /// obstacles and the box.
     pub arms: [Option<ArmReach>; 2],
+    /// How far the motion backs off from the preshape for its approach (`[planner.motion]
+    /// approach_back_off_m`), m: where the arm must reach first.
+    pub back_off_m: f64,
 }
 
 impl GraspPlanner {
@@ -117,6 +121,7 @@ impl GraspPlanner {
             approach_m: p.grasp.approach_m,
             hand_clearance_m: p.field.influence_m,
             arms: [ArmReach::of(setup, 0), ArmReach::of(setup, 1)],
+            back_off_m: p.motion.approach_back_off_m,
         }
     }
 }
@@ -320,7 +325,7 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
         } else if let Some((clash, with)) = checks.clash(cx, geo, &pre, &world, (hand, pb.component, bottom)) {
             clashed = clashed.or(with);
             Rejection::Clash { clash }
-        } else if let Some(unreached) = unreachable(planner, scene, hand, &pre.base) {
+        } else if let Some(unreached) = unreachable(planner, scene, hand, &pre.base, &(scene.box_pose * pb.in_object)) {
             unreached
         } else {
             report.chosen = Some(ChosenGrasp::of(pb, &world, n, &pre));
@@ -332,15 +337,19 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
     (Planned { chain: i, report, chosen: None }, clashed)
 }
 
-/// Why hand `hand`'s arm, if it has one, cannot put the hand's base at `base` clear of the table,
-/// the obstacles and the box (by [`ARM_CLEARANCE_M`]).
-fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isometry3<f64>) -> Option<Rejection> {
+/// Why hand `hand`'s arm, if it has one, cannot put the hand's base at `base`, or where the
+/// motion approaches it from (backed off along the preshaping box `pb_world`'s -z), clear of the
+/// table, the obstacles and the box (by [`ARM_CLEARANCE_M`]).
+fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isometry3<f64>, pb_world: &Isometry3<f64>) -> Option<Rejection> {
     let arm = planner.arms[hand].as_ref()?;
     let mut solids: Vec<(Vector3<f64>, Isometry3<f64>)> = scene.table.iter().chain(&scene.obstacles).copied().collect();
     solids.push((scene.box_shape.size, scene.box_pose));
-    let why = arm.reach(base, &solids, ARM_CLEARANCE_M).err()?;
-    let p = base.translation.vector;
-    Some(Rejection::Unreachable { arm: arm.describe(), at_m: [p.x, p.y, p.z], why })
+    let via = crate::motion::grasp_motion::GraspGoal::new(*base, [0.0; preshape_model::NQ], pb_world, planner.back_off_m).via;
+    [*base, via].into_iter().find_map(|pose| {
+        let why = arm.reach(&pose, &solids, ARM_CLEARANCE_M).err()?;
+        let p = pose.translation.vector;
+        Some(Rejection::Unreachable { arm: arm.describe(), at_m: [p.x, p.y, p.z], why })
+    })
 }
 
 /// The least distance an arm's links keep from the table, the obstacles and the box at a chosen

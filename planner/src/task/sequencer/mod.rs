@@ -43,7 +43,7 @@ use crate::daemon::worker::{PlanningWorker, RegraspRequest};
 use crate::grasp::area::Face;
 use crate::grasp::plan::{GraspPlanner, Scene, plan};
 use crate::grasp::priority::{Actor, Procedure};
-use crate::motion::distance::{FixedObstacles, Obstacle, field_capacity, fill_field};
+use crate::motion::distance::{FixedObstacles, Obstacle, arm_shapes, field_capacity, fill_field};
 use crate::motion::grasp_motion::{GraspGoal, GraspMotion, Lead, Phase};
 use crate::motion::vector_field::Contact;
 use crate::task::opening::{FLAP_SLAB_M, FingertipPose, OPENING_FLEX, TURNS, WorldFlap, open_with, thumb_half_thickness, wire_joint};
@@ -405,7 +405,7 @@ impl Sequencer {
             found: None,
             torque: [0.0; HANDS],
             started: false,
-            obstacles: Vec::with_capacity(field_capacity(2, &FixedObstacles::of(c), links)),
+            obstacles: Vec::with_capacity(field_capacity(2, &FixedObstacles::of(c), links, arm_shapes(setup))),
             box_config: c.scene.box_.clone(),
             camera: c.scene.camera.clone(),
             search_options: c.planner.search,
@@ -496,7 +496,7 @@ impl Sequencer {
         // Until the fingers close on it, the hand keeps the camera's error clear of the box.
         let closing = self.status[hand].is_some_and(|st| st.phase == Phase::Grasp);
         let margin = if closing { 0.0 } else { self.box_margin_m };
-        self.fill_object(w, flap, Some(&w.obs.hands.shapes()[1 - hand]), margin)
+        self.fill_object(w, flap, Some(1 - hand), margin)
     }
 
     /// The box and `flap` (the crushed flap) right after it, then what does not move: the table
@@ -505,12 +505,17 @@ impl Sequencer {
         self.fill_object(w, flap, None, self.box_margin_m)
     }
 
-    /// The box (grown by `margin` on every side), `flap`, the fixed bodies, `other`'s links.
-    fn fill_object(&mut self, w: &Now<'_>, flap: Option<Obstacle>, other: Option<&HandShapes>, margin: f64) -> usize {
+    /// The box (grown by `margin` on every side), `flap`, the fixed bodies, the links of hand
+    /// `other` and the shapes of its arm.
+    fn fill_object(&mut self, w: &Now<'_>, flap: Option<Obstacle>, other: Option<usize>, margin: f64) -> usize {
         let the_box = Obstacle::new(&(w.box_size + Vector3::repeat(2.0 * margin)), &w.box_pose);
+        let (other, arm) = match other {
+            Some(h) => (Some(&w.obs.hands.shapes()[h]), w.obs.hands.arm_obstacles(h)),
+            None => (None, &[][..]),
+        };
         match flap {
-            Some(f) => fill_field(&mut self.obstacles, &[the_box, f], w.fixed, other),
-            None => fill_field(&mut self.obstacles, &[the_box], w.fixed, other),
+            Some(f) => fill_field(&mut self.obstacles, &[the_box, f], w.fixed, other, arm),
+            None => fill_field(&mut self.obstacles, &[the_box], w.fixed, other, arm),
         }
     }
 
