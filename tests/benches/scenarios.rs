@@ -78,6 +78,10 @@ struct Args {
     /// Threads the scenes run on (default: one per core).
     #[arg(long)]
     jobs: Option<usize>,
+    /// Each hand on a UR5 arm: `config/arms-ur5.toml`'s arms (and hand start poses) laid over
+    /// every scene.
+    #[arg(long)]
+    arms: bool,
     /// Run each scene once per fault instead.
     #[arg(long)]
     faults: bool,
@@ -103,14 +107,15 @@ fn main() {
     let jobs = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let scenes = draw_scenes(n, args.scene);
     if args.faults {
-        faults(&scenes, jobs, &Senses::of(&args), args.fault.as_deref());
+        faults(&scenes, jobs, &Variation::of(&args), args.fault.as_deref());
         return;
     }
     let started = Instant::now();
     let trace = args.scene.map(|_| args.every.unwrap_or(0.25));
-    let senses = Senses::of(&args);
-    println!("camera: {}", senses.describe());
-    let results = on_threads(&scenes, jobs, |(i, _, _, edits)| load_and(*i, edits, &senses, |setup| run(setup, backend, trace)));
+    let variation = Variation::of(&args);
+    println!("camera: {}", variation.describe());
+    println!("hands: {}", if variation.arms { "on UR5 arms (config/arms-ur5.toml)" } else { "floating" });
+    let results = on_threads(&scenes, jobs, |(i, _, _, edits)| load_and(*i, edits, &variation, |setup| run(setup, backend, trace)));
     let mut summary = Summary::default();
     for ((i, scene, with_an_obstacle, _), r) in scenes.iter().zip(results) {
         summary.add(*i, scene, *with_an_obstacle, r, args.scene.is_some());
@@ -196,22 +201,26 @@ fn on_threads<T: Sync, R: Send>(items: &[T], jobs: usize, work: impl Fn(&T) -> R
 
 /// The shipped configuration with a scene's `edits`, its sensor noise scaled by `noise`, given to
 /// `run`; or why it was rejected.
-/// What the scenes' sensors are: the hands' noise scaled, the camera as the arguments say.
+/// What the scenes' sensors and robot are: the hands' noise scaled, the camera as the arguments
+/// say, the hands floating or on the shipped arms.
 #[derive(Debug, Clone, Copy)]
-struct Senses {
+struct Variation {
     noise: f64,
     perfect: bool,
     camera_error: f64,
     camera_latency_ms: Option<f64>,
+    /// Each hand on a UR5 (`config/arms-ur5.toml`'s arms laid over the scene).
+    arms: bool,
 }
 
-impl Senses {
+impl Variation {
     fn of(args: &Args) -> Self {
         Self {
             noise: args.noise,
             perfect: args.camera == "perfect",
             camera_error: args.camera_error,
             camera_latency_ms: args.camera_latency_ms,
+            arms: args.arms,
         }
     }
 
@@ -252,14 +261,18 @@ impl Senses {
 fn load_and(
     i: usize,
     edits: &[(String, String)],
-    senses: &Senses,
+    variation: &Variation,
     run: impl FnOnce(&preshape_config::Setup) -> SequenceRun,
 ) -> Result<SequenceRun, String> {
     let edits: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
-    let (_dir, path) = preshape_tests::config_with(&edits);
+    let (_dir, path) = if variation.arms {
+        preshape_tests::config_with_arms(&edits, preshape_config::UR5_ARMS_CONFIG)
+    } else {
+        preshape_tests::config_with(&edits)
+    };
     preshape_config::Setup::load(&path).map_err(|e| e.to_string()).map(|mut setup| {
-        setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(senses.noise);
-        setup.config.scene.camera.sensor = senses.camera(setup.config.scene.camera.sensor, i);
+        setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(variation.noise);
+        setup.config.scene.camera.sensor = variation.camera(setup.config.scene.camera.sensor, i);
         run(&setup)
     })
 }
@@ -422,7 +435,7 @@ type DrawnScene = (usize, String, bool, Vec<(String, String)>);
 
 /// The fault benchmark: every scene once per fault, each struck at a time and in a step drawn
 /// from the scene's own seed (the scenes are the same as without `--faults`).
-fn faults(scenes: &[DrawnScene], jobs: usize, senses: &Senses, only: Option<&str>) {
+fn faults(scenes: &[DrawnScene], jobs: usize, variation: &Variation, only: Option<&str>) {
     let started = Instant::now();
     let runs: Vec<(usize, FaultPlan)> = scenes
         .iter()
@@ -448,7 +461,7 @@ fn faults(scenes: &[DrawnScene], jobs: usize, senses: &Senses, only: Option<&str
         .collect();
     let results = on_threads(&runs, jobs, |(i, plan)| {
         let (_, _, _, edits) = scenes.iter().find(|s| s.0 == *i).expect("the run's scene");
-        load_and(*i, edits, senses, |setup| run_with_fault_in_sim(setup, 180.0, *plan))
+        load_and(*i, edits, variation, |setup| run_with_fault_in_sim(setup, 180.0, *plan))
     });
     print_faults(scenes.len(), &runs, results, started.elapsed().as_secs_f64());
 }

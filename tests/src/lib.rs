@@ -79,6 +79,19 @@ pub fn config_with(edits: &[(&str, &str)]) -> (tempfile::TempDir, PathBuf) {
     (dir, path)
 }
 
+/// [`config_with`], and beside it the arms file `arms` (a configuration that `extends` the
+/// default one, as `config/arms-ur5.toml` does) with its URDF paths made absolute: the path
+/// returned is the arms file's, which lays its arms over the edited default.
+pub fn config_with_arms(edits: &[(&str, &str)], arms: &str) -> (tempfile::TempDir, PathBuf) {
+    let (dir, _) = config_with(edits);
+    let robots = Path::new(arms).parent().expect("config dir").join("robots");
+    let text = std::fs::read_to_string(arms).unwrap_or_else(|e| panic!("{arms}: {e}"));
+    assert!(text.contains("extends = \"preshape.toml\""), "{arms} extends the default configuration");
+    let path = dir.path().join("arms.toml");
+    std::fs::write(&path, text.replace("\"robots/", &format!("\"{}/", robots.display()))).expect("write config");
+    (dir, path)
+}
+
 /// A child process that is killed when dropped, with its output collected.
 #[derive(Debug)]
 pub struct Daemon {

@@ -19,7 +19,7 @@ use crossbeam_queue::ArrayQueue;
 use nalgebra::Isometry3;
 
 use crate::grasp::area::Face;
-use crate::grasp::plan::{GraspPlanner, PlanStatus, Scene, plan};
+use crate::grasp::plan::{ArmsNow, GraspPlanner, PlanStatus, Scene, plan};
 use crate::grasp::priority::{Actor, Procedure};
 use crate::motion::grasp_motion::GraspGoal;
 
@@ -30,6 +30,9 @@ pub struct RegraspRequest {
     pub face: Face,
     /// Where the box is now.
     pub box_now: Isometry3<f64>,
+    /// Each arm's joint angles now (wire order), where the hand has an arm: the left arm's reach
+    /// starts from its own, and keeps clear of the right arm holding the box.
+    pub arms_q: [Option<[f64; preshape_model::arm::MAX_ARM_JOINTS]>; 2],
 }
 
 /// The answer: the left hand's goal on the box where it is now, or why there is none.
@@ -124,6 +127,10 @@ fn yield_to_the_control_thread() {
 pub fn regrasp(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner, r: &RegraspRequest) -> RegraspAnswer {
     let mut scene = scene.clone();
     scene.opening_face = r.face;
+    let delta = r.box_now * scene.box_pose.inverse();
+    // Planned on the box as it stood (the right hand's grasps where they are on it), each arm
+    // judged on the box where it is, the right arm holding it in the left arm's way.
+    scene.arms_now = ArmsNow { box_moved: delta, q: r.arms_q, judged: [false, true] };
     let p = plan(procedure, &scene, planner);
     let (pb, pre) =
         p.grasps.iter().zip(&p.preshapes).find_map(|(g, c)| (g.actor == Actor::Left).then_some(c.clone()).flatten()).ok_or_else(|| {
@@ -133,7 +140,6 @@ pub fn regrasp(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner, r: 
             };
             format!("with the opening area on face {} the left hand has no grasp: {why}", r.face.name())
         })?;
-    let delta = r.box_now * scene.box_pose.inverse();
     Ok(GraspGoal::new(pre.base, pre.q, &(scene.box_pose * pb.in_object), planner.approach_m).with_fingers(&pre.fingers).moved(&delta))
 }
 
@@ -149,7 +155,11 @@ mod tests {
             (Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), Scene::from_setup(&setup), GraspPlanner::new(&setup));
         let worker = PlanningWorker::start(procedure.clone(), scene.clone(), planner.clone()).expect("thread");
         assert!(worker.poll().is_none(), "no answer before a request");
-        let r = RegraspRequest { face: Face::from_index(1), box_now: Isometry3::translation(0.0, 0.0, 0.25) * scene.box_pose };
+        let r = RegraspRequest {
+            face: Face::from_index(1),
+            box_now: Isometry3::translation(0.0, 0.0, 0.25) * scene.box_pose,
+            arms_q: [None; 2],
+        };
         worker.request(r);
         let start = std::time::Instant::now();
         let answer = loop {
@@ -166,5 +176,40 @@ mod tests {
         let planned = regrasp(&procedure, &scene, &planner, &RegraspRequest { box_now: scene.box_pose, ..r }).expect("left grasp");
         assert!((goal.base.translation.vector - planned.base.translation.vector - nalgebra::Vector3::z() * 0.25).norm() < 1e-9);
         drop(worker);
+    }
+
+    /// With both hands on arms the regrasp is judged where the box is, the left arm clear of the
+    /// right arm that holds it there.
+    #[test]
+    fn the_regrasp_on_arms_is_reached_on_the_moved_box_clear_of_the_holding_arm() {
+        use crate::grasp::plan::ARM_ARM_CLEARANCE_M;
+        use crate::grasp::reachability::{ArmReach, Solid};
+        let setup = preshape_config::Setup::load(preshape_config::UR5_ARMS_CONFIG).expect("the arms' configuration");
+        let (procedure, scene, planner) =
+            (Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), Scene::from_setup(&setup), GraspPlanner::new(&setup));
+        let (right, left) = (ArmReach::of(&setup, 0).expect("a right arm"), ArmReach::of(&setup, 1).expect("a left arm"));
+        // The right hand holds the box 20 cm up and turned 0.4 rad about the vertical, where its
+        // first grasp put it.
+        let first = plan(&procedure, &scene, &planner);
+        let (_, held) = first
+            .grasps
+            .iter()
+            .zip(&first.preshapes)
+            .find_map(|(g, c)| (g.actor == Actor::Right).then(|| c.clone()).flatten())
+            .expect("a right grasp");
+        let c = scene.box_pose.translation.vector;
+        let delta = Isometry3::translation(c.x, c.y, c.z + 0.2)
+            * Isometry3::rotation(nalgebra::Vector3::z() * 0.4)
+            * Isometry3::translation(-c.x, -c.y, -c.z);
+        let q_right = right.reach(&(delta * held.base), &[], None).expect("the right arm holds the box up there").q;
+        let r = RegraspRequest { face: Face::from_index(1), box_now: delta * scene.box_pose, arms_q: [Some(q_right), None] };
+        let goal = regrasp(&procedure, &scene, &planner, &r).expect("a left grasp on the lifted box");
+        // Carried out where the box is: the left arm reaches it and its via clear of the right arm
+        // and of the box, as the plan judged.
+        let mut solids = right.solids_at(&q_right[..6], ARM_ARM_CLEARANCE_M);
+        solids.push(Solid::cuboid("the box", &scene.box_shape.size, &r.box_now, 0.005));
+        for pose in [goal.base, goal.via] {
+            left.reach(&pose, &solids, None).unwrap_or_else(|e| panic!("the left arm reaches {pose}: {e}"));
+        }
     }
 }

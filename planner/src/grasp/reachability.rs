@@ -9,7 +9,45 @@ use nalgebra::{Isometry3, Vector3};
 pub use preshape_model::arm::solve::{ReachSettings, Reachability, Reached, Unreached};
 use preshape_model::arm::{ArmFrames, ArmGeometry, ArmShapes};
 use preshape_model::geometry::{cuboid, to_pose};
+use preshape_model::parry::math::Pose;
 use preshape_model::parry::query;
+use preshape_model::parry::shape::SharedShape;
+
+/// Something an arm must keep clear of at plan time, placed in the world: a cuboid of the scene
+/// or another arm's link.
+#[derive(Debug, Clone)]
+pub struct Solid {
+    /// What it is, as a failure names it: "the table", "the box", "the right arm (ur5)".
+    pub what: String,
+    shape: SharedShape,
+    pose: Pose,
+    /// How near the arm's shapes may come, m.
+    pub clearance_m: f64,
+}
+
+impl Solid {
+    /// A cuboid of full edge lengths `size`, its centre at `pose`.
+    pub fn cuboid(what: &str, size: &Vector3<f64>, pose: &Isometry3<f64>, clearance_m: f64) -> Self {
+        Self { what: what.to_owned(), shape: SharedShape::new(cuboid(size)), pose: to_pose(pose), clearance_m }
+    }
+}
+
+/// Why an arm does not reach a hand base pose: the solver's answer, and, when every solution
+/// touched something, what the last one touched.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct NotReached {
+    pub why: Unreached,
+    pub touching: Option<String>,
+}
+
+impl std::fmt::Display for NotReached {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.touching {
+            Some(what) => write!(f, "{} (the last within the clearance of {what})", self.why),
+            None => write!(f, "{}", self.why),
+        }
+    }
+}
 
 /// A hand's arm as the grasp planner checks it: the configured arm and the solver.
 #[derive(Debug, Clone)]
@@ -33,30 +71,57 @@ impl ArmReach {
     }
 
     /// Joint angles that put the hand's base at `hand_base` with every arm shape past the first
-    /// joint (those that move other than by turning in place about the base) at least
-    /// `clearance_m` from each of `cuboids` (full edge lengths, pose of the centre).
-    pub fn reach(
-        &self,
-        hand_base: &Isometry3<f64>,
-        cuboids: &[(Vector3<f64>, Isometry3<f64>)],
-        clearance_m: f64,
-    ) -> Result<Reached, Unreached> {
+    /// joint (those that move other than by turning in place about the base) at least each
+    /// solid's clearance from it, trying `from` first (the arm's joints where it stands, when
+    /// known; its configured posture otherwise).
+    pub fn reach(&self, hand_base: &Isometry3<f64>, solids: &[Solid], from: Option<&[f64]>) -> Result<Reached, NotReached> {
         let model = &self.arm.model;
         let mut shapes = ArmShapes::new(model);
-        let solids: Vec<_> = cuboids.iter().map(|(size, pose)| (cuboid(size), to_pose(pose))).collect();
+        let mut touching = None;
         let clear = |frames: &ArmFrames| {
             shapes.update(model, frames);
-            model.shapes().iter().zip(&shapes.poses).filter(|(s, _)| s.frame > 1).all(|(s, pose)| {
-                solids.iter().all(|(c, at)| {
+            let hit = model.shapes().iter().zip(&shapes.poses).filter(|(s, _)| s.frame > 1).find_map(|(s, pose)| {
+                solids.iter().position(|o| {
                     let d = match &s.geometry {
-                        ArmGeometry::Cuboid(b) => query::distance(pose, b, at, c),
-                        ArmGeometry::Capsule(k) => query::distance(pose, k, at, c),
+                        ArmGeometry::Cuboid(b) => query::distance(pose, b, &o.pose, o.shape.as_ref()),
+                        ArmGeometry::Capsule(k) => query::distance(pose, k, &o.pose, o.shape.as_ref()),
                     };
-                    d.is_ok_and(|d| d.distance >= clearance_m)
+                    !d.is_ok_and(|d| d.distance >= o.clearance_m)
                 })
-            })
+            });
+            touching = hit.or(touching);
+            hit.is_none()
         };
-        self.solver.solve(model, &self.arm.base, &self.arm.flange_for(hand_base), &self.arm.posture, clear)
+        let posture = from.unwrap_or(&self.arm.posture);
+        self.solver
+            .solve(model, &self.arm.base, &self.arm.flange_for(hand_base), posture, clear)
+            .map_err(|why| NotReached { why, touching: touching.map(|i| solids[i].what.clone()) })
+    }
+
+    /// The arm's shapes past its first joint at joint angles `q`, as solids another arm keeps
+    /// `clearance_m` from.
+    pub fn solids_at(&self, q: &[f64], clearance_m: f64) -> Vec<Solid> {
+        let model = &self.arm.model;
+        let mut frames = ArmFrames::default();
+        model.forward(&self.arm.base, q, &mut frames);
+        let mut shapes = ArmShapes::new(model);
+        shapes.update(model, &frames);
+        let what = self.describe();
+        model
+            .shapes()
+            .iter()
+            .zip(&shapes.poses)
+            .filter(|(s, _)| s.frame > 1)
+            .map(|(s, pose)| Solid {
+                what: what.clone(),
+                shape: match &s.geometry {
+                    ArmGeometry::Cuboid(b) => SharedShape::new(*b),
+                    ArmGeometry::Capsule(k) => SharedShape::new(*k),
+                },
+                pose: *pose,
+                clearance_m,
+            })
+            .collect()
     }
 }
 
@@ -142,7 +207,7 @@ mod tests {
         let mut right = 0;
         for (g, chosen) in near.grasps.iter().zip(&near.preshapes).filter(|(g, _)| g.actor.index() == 0) {
             let (_, pre) = chosen.as_ref().unwrap_or_else(|| panic!("tasks {:?}: no grasp", g.tasks));
-            assert!(arm.reach(&pre.base, &[], 0.0).is_ok(), "tasks {:?}: the right arm reaches its chosen grasp", g.tasks);
+            assert!(arm.reach(&pre.base, &[], None).is_ok(), "tasks {:?}: the right arm reaches its chosen grasp", g.tasks);
             right += 1;
         }
         assert!(right >= 1, "the right hand has no grasp");
@@ -171,5 +236,23 @@ mod tests {
         let near = pose([-0.4, -0.2, 0.4], [std::f64::consts::PI, 0.0, 0.0]);
         let e = solver.solve(&arm, &base, &near, &[0.3, -1.2, 1.4, -1.77, -1.57, 0.2], |_| false).expect_err("everything is blocked");
         assert!(matches!(e, Unreached::Blocked { solutions } if solutions > 0), "{e:?}");
+    }
+
+    /// An arm's links where it stands are solids another arm keeps clear of, and a pose every
+    /// solution of which comes too near them names the arm.
+    #[test]
+    fn a_pose_blocked_by_the_other_arm_names_it() {
+        let setup = preshape_config::Setup::load(preshape_config::UR5_ARMS_CONFIG).expect("the arms' configuration");
+        let (right, left) = (ArmReach::of(&setup, 0).expect("right"), ArmReach::of(&setup, 1).expect("left"));
+        let start = setup.config.hands.left.base_pose.to_isometry();
+        let q_right = setup.arms[0].as_ref().expect("right").start;
+        let standing = right.solids_at(&q_right[..6], 0.03);
+        assert_eq!(standing.len(), setup.arms[0].as_ref().expect("right").model.shapes().iter().filter(|s| s.frame > 1).count());
+        assert!(standing.iter().all(|s| s.what == "the right arm (ur5)"));
+        left.reach(&start, &standing, None).expect("at the starts the arms are 70 cm apart");
+        // Kept 1.2 m from: nothing within the left arm's reach is.
+        let e = left.reach(&start, &right.solids_at(&q_right[..6], 1.2), None).expect_err("blocked by the right arm");
+        assert_eq!(e.touching.as_deref(), Some("the right arm (ur5)"), "{e}");
+        assert!(e.to_string().contains("the last within the clearance of the right arm (ur5)"), "{e}");
     }
 }

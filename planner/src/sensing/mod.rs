@@ -134,6 +134,8 @@ struct MeasuredArm {
     /// Per shape kept: its frame, its cuboid's full edge lengths and its pose in that frame.
     boxes: Vec<(usize, nalgebra::Vector3<f64>, Isometry3<f64>)>,
     obstacles: Vec<crate::motion::distance::Obstacle>,
+    /// The joint angles last placed from, if any.
+    q: Option<[f64; preshape_model::arm::MAX_ARM_JOINTS]>,
 }
 
 impl MeasuredArm {
@@ -162,7 +164,7 @@ impl MeasuredArm {
             })
             .collect();
         let obstacles = boxes.iter().map(|(_, size, _)| crate::motion::distance::Obstacle::new(size, &Isometry3::identity())).collect();
-        Self { arm: arm.clone(), frames: preshape_model::arm::ArmFrames::default(), boxes, obstacles }
+        Self { arm: arm.clone(), frames: preshape_model::arm::ArmFrames::default(), boxes, obstacles, q: None }
     }
 
     fn update(&mut self, state: &preshape_interfaces::ArmJointState) {
@@ -171,6 +173,7 @@ impl MeasuredArm {
             return;
         }
         self.arm.model.forward(&self.arm.base, &state.position_rad, &mut self.frames);
+        self.q = Some(state.position_rad);
         for ((frame, size, local), o) in self.boxes.iter().zip(&mut self.obstacles) {
             *o = crate::motion::distance::Obstacle::new(size, &(self.frames.frames[*frame] * local));
         }
@@ -211,6 +214,12 @@ impl MeasuredHands {
     /// a floating hand).
     pub fn arm_obstacles(&self, h: usize) -> &[crate::motion::distance::Obstacle] {
         self.arms[h].as_ref().map_or(&[], |a| &a.obstacles)
+    }
+
+    /// Hand `h`'s arm's joint angles as last placed (`None` for a floating hand or an arm not
+    /// reported yet).
+    pub fn arm_q(&self, h: usize) -> Option<[f64; preshape_model::arm::MAX_ARM_JOINTS]> {
+        self.arms[h].as_ref().and_then(|a| a.q)
     }
 
     /// Places both hands from this tick's joint states and base poses (no allocation).

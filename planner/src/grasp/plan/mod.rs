@@ -31,6 +31,7 @@ use std::time::Instant;
 
 use nalgebra::{Isometry3, Vector3};
 use preshape_model::NQ;
+use preshape_model::arm::MAX_ARM_JOINTS;
 
 use self::clash::{BOX_CLEARANCE_M, OBSTACLE_CLEARANCE_M, OtherGrasp, TABLE_CLEARANCE_M};
 pub use self::outcome::{Along, Change, Clash, Counted, GraspFailure, Infeasibility, Rejected, Rejection};
@@ -39,7 +40,7 @@ use crate::grasp::area::{Area, BoxShape, Component, Face, opening_cell, search_a
 use crate::grasp::preshape::{HandGeometry, KeepOut, PreshapeOptions, PreshapeStatus};
 use crate::grasp::preshaping_box::{PreshapingBox, PreshapingBoxOptions};
 use crate::grasp::priority::{Actor, Chain, HandRole, Procedure, Task, chains, derive_for, table};
-use crate::grasp::reachability::ArmReach;
+use crate::grasp::reachability::{ArmReach, Solid};
 use crate::task::opening::ThumbTurns;
 
 /// The scene a plan is made for.
@@ -60,6 +61,32 @@ pub struct Scene {
     /// How far the crush leaves the opening area's flap standing out of its face, rad
     /// (`scene.box.crushed_flap_rad`): the opening hand's thumb goes under it.
     pub crushed_flap_rad: f64,
+    /// Where the arms stand and where the plan is carried out, when it is made on a box that has
+    /// moved since `box_pose` (the regrasp's); nothing moved and no arm known by default.
+    pub arms_now: ArmsNow,
+}
+
+/// The arms as they stand when a plan is made on a box that has moved since the scene's pose:
+/// the plan's areas and grasps are those of the box as it stood (the right hand's grasp kept
+/// where it is on the box), each arm is judged on the box where it is now.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmsNow {
+    /// The box's motion from the scene's `box_pose` to where the plan is carried out (world,
+    /// left-multiplied): every chosen base pose is reached on the box moved by it.
+    pub box_moved: Isometry3<f64>,
+    /// Each arm's measured joint angles (wire order), where known: an arm's reach starts from
+    /// its own.
+    pub q: [Option<[f64; MAX_ARM_JOINTS]>; 2],
+    /// The arms whose reach this plan judges (both by default). An arm not judged stays where it
+    /// stands (the right arm holding the box in the regrasp): a judged arm keeps
+    /// [`ARM_ARM_CLEARANCE_M`] from its links, where its joints are known.
+    pub judged: [bool; 2],
+}
+
+impl Default for ArmsNow {
+    fn default() -> Self {
+        Self { box_moved: Isometry3::identity(), q: [None; 2], judged: [true; 2] }
+    }
 }
 
 impl Scene {
@@ -81,6 +108,7 @@ impl Scene {
             table: Some((Vector3::from(c.scene.table.size_m), c.scene.table.center_pose())),
             obstacles: c.scene.obstacles.iter().map(|o| (Vector3::from(o.size_m), o.pose(&c.scene.table))).collect(),
             crushed_flap_rad: c.scene.box_.crushed_flap_rad,
+            arms_now: ArmsNow::default(),
         }
     }
 }
@@ -339,14 +367,24 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
 
 /// Why hand `hand`'s arm, if it has one, cannot put the hand's base at `base`, or where the
 /// motion approaches it from (backed off along the preshaping box `pb_world`'s -z), clear of the
-/// table, the obstacles and the box (by [`ARM_CLEARANCE_M`]).
+/// table, the obstacles and the box (by [`ARM_CLEARANCE_M`]) and of the other arm where it stands
+/// where it stands (by [`ARM_ARM_CLEARANCE_M`]); all of it on the box where the plan is carried out
+/// ([`ArmsNow::box_moved`]).
 fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isometry3<f64>, pb_world: &Isometry3<f64>) -> Option<Rejection> {
-    let arm = planner.arms[hand].as_ref()?;
-    let mut solids: Vec<(Vector3<f64>, Isometry3<f64>)> = scene.table.iter().chain(&scene.obstacles).copied().collect();
-    solids.push((scene.box_shape.size, scene.box_pose));
-    let via = crate::motion::grasp_motion::GraspGoal::new(*base, [0.0; preshape_model::NQ], pb_world, planner.back_off_m).via;
-    [*base, via].into_iter().find_map(|pose| {
-        let why = arm.reach(&pose, &solids, ARM_CLEARANCE_M).err()?;
+    let now = &scene.arms_now;
+    let arm = planner.arms[hand].as_ref().filter(|_| now.judged[hand])?;
+    let mut solids: Vec<Solid> = scene.table.iter().map(|(size, pose)| Solid::cuboid("the table", size, pose, ARM_CLEARANCE_M)).collect();
+    solids.extend(scene.obstacles.iter().map(|(size, pose)| Solid::cuboid("an obstacle", size, pose, ARM_CLEARANCE_M)));
+    solids.push(Solid::cuboid("the box", &scene.box_shape.size, &(now.box_moved * scene.box_pose), ARM_CLEARANCE_M));
+    let other = 1 - hand;
+    if let (false, Some(q), Some(standing)) = (now.judged[other], &now.q[other], &planner.arms[other]) {
+        solids.extend(standing.solids_at(&q[..standing.arm.model.dof()], ARM_ARM_CLEARANCE_M));
+    }
+    let (base, pb_world) = (now.box_moved * base, now.box_moved * pb_world);
+    let via = crate::motion::grasp_motion::GraspGoal::new(base, [0.0; preshape_model::NQ], &pb_world, planner.back_off_m).via;
+    let from = now.q[hand].as_ref().map(|q| &q[..arm.arm.model.dof()]);
+    [base, via].into_iter().find_map(|pose| {
+        let why = arm.reach(&pose, &solids, from).err()?;
         let p = pose.translation.vector;
         Some(Rejection::Unreachable { arm: arm.describe(), at_m: [p.x, p.y, p.z], why })
     })
@@ -355,6 +393,11 @@ fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isomet
 /// The least distance an arm's links keep from the table, the obstacles and the box at a chosen
 /// preshape, m (the differential IK's least clearance).
 pub const ARM_CLEARANCE_M: f64 = 0.005;
+
+/// The least distance an arm's links keep at a chosen preshape from the other arm's where it
+/// stands in the way, m: the differential IK slows an arm within 5 cm of the other, and a grasp
+/// whose arm would have to come nearer is one its motion stalls short of.
+pub const ARM_ARM_CLEARANCE_M: f64 = 0.03;
 
 /// The components inside a grasp chain's area: the available ones' preshaping boxes, nearest
 /// first (by the palm face's distance from the hand's base), and the others with why.

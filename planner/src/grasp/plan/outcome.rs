@@ -9,7 +9,7 @@ use serde::Serialize;
 use crate::grasp::preshape::{PreshapeFailure, PreshapeStatus};
 use crate::grasp::preshaping_box::Unavailable;
 use crate::grasp::priority::{Actor, PriorityConflict};
-use crate::grasp::reachability::Unreached;
+use crate::grasp::reachability::{NotReached, Unreached};
 
 /// Why a task procedure cannot be done for a scene (one entry per cause).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -119,7 +119,7 @@ pub enum Rejection {
     /// Its preshape did not solve.
     Preshape { status: PreshapeStatus, failure: Option<PreshapeFailure> },
     /// The hand's arm cannot put the hand's base at the preshape (`arm`: "the right arm (ur5)").
-    Unreachable { arm: String, at_m: [f64; 3], why: Unreached },
+    Unreachable { arm: String, at_m: [f64; 3], why: NotReached },
 }
 
 impl Rejection {
@@ -133,8 +133,8 @@ impl Rejection {
             Self::Preshape { status: PreshapeStatus::Infeasible, .. } => "targets out of reach within the joint limits",
             Self::Preshape { status: PreshapeStatus::IterationLimit, .. } => "the preshape iterations did not converge",
             Self::Preshape { .. } => "the QP solver failed",
-            Self::Unreachable { why: Unreached::OutOfReach { .. }, .. } => "out of the arm's reach",
-            Self::Unreachable { why: Unreached::Blocked { .. }, .. } => "the arm would touch the scene",
+            Self::Unreachable { why: NotReached { why: Unreached::OutOfReach { .. }, .. }, .. } => "out of the arm's reach",
+            Self::Unreachable { why: NotReached { why: Unreached::Blocked { .. }, .. }, .. } => "the arm would touch the scene",
         }
     }
 }

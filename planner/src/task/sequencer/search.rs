@@ -60,7 +60,11 @@ impl Sequencer {
                 SearchPhase::Found(f) => {
                     self.base[RIGHT] = search.base;
                     self.found = Some(Face::from_index(f as u8));
-                    self.worker.request(RegraspRequest { face: Face::from_index(f as u8), box_now: w.box_pose });
+                    self.worker.request(RegraspRequest {
+                        face: Face::from_index(f as u8),
+                        box_now: w.box_pose,
+                        arms_q: [w.obs.hands.arm_q(RIGHT), w.obs.hands.arm_q(LEFT)],
+                    });
                     self.goal_box = w.box_pose;
                     awaiting_plan = Some(0.0);
                 }
