@@ -249,7 +249,7 @@ impl<B: Backend> Safety<B> {
 mod tests {
     use super::*;
     use preshape_config::{DEFAULT_CONFIG, Setup};
-    use preshape_interfaces::{LEFT, RIGHT};
+    use preshape_interfaces::{ArmCommand, LEFT, RIGHT};
 
     /// Records what the wrapper passed on; reports the start state.
     #[derive(Debug)]
@@ -382,5 +382,84 @@ mod tests {
         let got = s.inner().got.hands[RIGHT].joint_position_rad[6];
         let step = model.joints()[6].max_speed_rad_s * dt;
         assert!((got - (model.open()[6] + step)).abs() < 1e-12, "index flex at {got}, one step from the measured start");
+    }
+
+    /// An arm's command: a bad value or the wrong joint count holds the arm and its hand; a good
+    /// one is clamped into the URDF's ranges and stepped from the measured joints at most each
+    /// joint's speed a cycle; a hand with no arm ignores a stray arm command.
+    #[test]
+    fn an_arm_command_is_checked_clamped_and_rate_limited_like_a_hands() {
+        let setup = Setup::load(preshape_config::UR5_ARMS_CONFIG).expect("the UR5 arms' configuration");
+        let start = StateFrame::at_start(&setup);
+        let mut s = Safety::from_setup(Recorder { got: Command::default(), start }, &setup);
+        let mut f = StateFrame::default();
+        s.read_state(0, &mut f).expect("state");
+        let arm = setup.arms[RIGHT].as_ref().expect("a right arm").model.clone();
+        let n = arm.dof();
+        let dt = setup.period_ns() as f64 * 1e-9;
+        let command = |q: [f64; ARM_JOINTS]| {
+            let mut c = position(&setup, setup.hands[RIGHT].open());
+            c.arms[RIGHT] =
+                ArmCommand { position_rad: q, velocity_rad_s: [0.0; ARM_JOINTS], joints: n as u32, mode: CommandMode::Position as u32 };
+            c
+        };
+        let measured = start.joints.arms[RIGHT].position_rad;
+
+        for bad in [
+            |c: &mut Command| c.arms[RIGHT].position_rad[2] = f64::NAN,
+            |c: &mut Command| c.arms[RIGHT].velocity_rad_s[0] = f64::INFINITY,
+            |c: &mut Command| c.arms[RIGHT].joints = 7,
+            |c: &mut Command| c.arms[RIGHT].mode = 9,
+        ] {
+            let mut c = command(measured);
+            bad(&mut c);
+            s.write_command(&c).expect("write");
+            let got = s.inner().got;
+            assert_eq!(
+                (got.arms[RIGHT].mode, got.hands[RIGHT].mode),
+                (CommandMode::Hold as u32, CommandMode::Hold as u32),
+                "{:?}",
+                c.arms[RIGHT]
+            );
+            let why = s.counters().last_rejected.expect("the refusal is kept");
+            assert!(why.to_string().contains("arms"), "{why}");
+        }
+
+        // Every joint asked 10 rad past its upper limit: one speed step a cycle from the measured
+        // joints, ending at the limit.
+        let mut far = [0.0; ARM_JOINTS];
+        for (k, j) in arm.joints().iter().enumerate() {
+            far[k] = j.upper_rad + 10.0;
+        }
+        let mut prev = measured;
+        for cycle in 0..20_000 {
+            s.write_command(&command(far)).expect("write");
+            let got = s.inner().got.arms[RIGHT];
+            assert_eq!(got.mode, CommandMode::Position as u32);
+            for (k, j) in arm.joints().iter().enumerate() {
+                assert!(got.position_rad[k] <= j.upper_rad, "cycle {cycle}: joint {k} past its range");
+                assert!((got.position_rad[k] - prev[k]).abs() <= j.max_speed_rad_s * dt + 1e-12, "cycle {cycle}: joint {k} too fast");
+            }
+            prev = got.position_rad;
+        }
+        for (k, j) in arm.joints().iter().enumerate() {
+            assert_eq!(prev[k], j.upper_rad, "joint {k} ends at its upper limit");
+        }
+        assert!(s.counters().clamped_joints >= 20_000 && s.counters().rate_limited > 0);
+
+        // No arm under the hand: a stray arm command is passed on as a hold.
+        let (setup, mut s) = wrapped();
+        let mut c = position(&setup, setup.hands[RIGHT].open());
+        c.arms[RIGHT] = ArmCommand {
+            position_rad: [0.1; ARM_JOINTS],
+            velocity_rad_s: [0.0; ARM_JOINTS],
+            joints: 6,
+            mode: CommandMode::Position as u32,
+        };
+        s.write_command(&c).expect("write");
+        assert_eq!(
+            (s.inner().got.arms[RIGHT].mode, s.inner().got.hands[RIGHT].mode),
+            (CommandMode::Hold as u32, CommandMode::Position as u32)
+        );
     }
 }

@@ -99,6 +99,55 @@ impl HandModel {
     }
 }
 
+/// What a revolute joint's effort limit may be: a hand's joint may give 0 (a coupled joint the
+/// motors do not drive); an arm's joint carries the hand and must give its torque.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Effort {
+    MayBeZero,
+    Positive,
+}
+
+/// A revolute joint's `<limit>` and `<axis>` checked, naming the file, the joint and the bad
+/// value; its unit axis.
+pub(crate) fn checked_revolute(
+    j: &urdf_rs::Joint,
+    file: &str,
+    effort: Effort,
+) -> Result<nalgebra::Unit<nalgebra::Vector3<f64>>, ModelError> {
+    let l = &j.limit;
+    let bad = |what, value, reason| ModelError::BadLimit { file: file.into(), joint: j.name.clone(), what, value, reason };
+    if l.lower == 0.0 && l.upper == 0.0 && l.velocity == 0.0 {
+        return Err(ModelError::MissingLimits { file: file.into(), joint: j.name.clone() });
+    }
+    if !l.lower.is_finite() {
+        return Err(bad("lower", l.lower, "must be finite"));
+    }
+    if !l.upper.is_finite() {
+        return Err(bad("upper", l.upper, "must be finite"));
+    }
+    if l.upper.partial_cmp(&l.lower) != Some(std::cmp::Ordering::Greater) {
+        return Err(bad("upper", l.upper, "must exceed lower"));
+    }
+    if !(l.velocity.is_finite() && l.velocity > 0.0) {
+        return Err(bad("velocity", l.velocity, "must be finite and positive"));
+    }
+    match effort {
+        Effort::MayBeZero if !(l.effort.is_finite() && l.effort >= 0.0) => {
+            return Err(bad("effort", l.effort, "must be finite and not negative"));
+        }
+        Effort::Positive if !(l.effort.is_finite() && l.effort > 0.0) => {
+            return Err(bad("effort", l.effort, "must be finite and positive (an arm joint carries the hand)"));
+        }
+        _ => {}
+    }
+    let a = j.axis.xyz.0;
+    let axis = nalgebra::Vector3::new(a[0], a[1], a[2]);
+    if !(axis.norm().is_finite() && axis.norm() > 1e-9) {
+        return Err(ModelError::BadAxis { file: file.into(), joint: j.name.clone(), axis: a });
+    }
+    Ok(nalgebra::Unit::new_normalize(axis))
+}
+
 fn build(robot: &urdf_rs::Robot, prefix: &str, file: &str) -> Result<HandModel, ModelError> {
     let f = || file.to_owned();
     let link_idx: HashMap<&str, usize> = robot.links.iter().enumerate().map(|(i, l)| (l.name.as_str(), i)).collect();
@@ -137,31 +186,7 @@ fn build(robot: &urdf_rs::Robot, prefix: &str, file: &str) -> Result<HandModel, 
                 if !wire_of_joint.contains_key(j.name.as_str()) {
                     return Err(ModelError::UnknownJoint { file: f(), joint: j.name.clone(), prefix: prefix.into() });
                 }
-                let l = &j.limit;
-                let bad = |what, value, reason| ModelError::BadLimit { file: f(), joint: j.name.clone(), what, value, reason };
-                if l.lower == 0.0 && l.upper == 0.0 && l.velocity == 0.0 {
-                    return Err(ModelError::MissingLimits { file: f(), joint: j.name.clone() });
-                }
-                if !l.lower.is_finite() {
-                    return Err(bad("lower", l.lower, "must be finite"));
-                }
-                if !l.upper.is_finite() {
-                    return Err(bad("upper", l.upper, "must be finite"));
-                }
-                if l.upper.partial_cmp(&l.lower) != Some(std::cmp::Ordering::Greater) {
-                    return Err(bad("upper", l.upper, "must exceed lower"));
-                }
-                if !(l.velocity.is_finite() && l.velocity > 0.0) {
-                    return Err(bad("velocity", l.velocity, "must be finite and positive"));
-                }
-                if !(l.effort.is_finite() && l.effort >= 0.0) {
-                    return Err(bad("effort", l.effort, "must be finite and not negative"));
-                }
-                let a = j.axis.xyz.0;
-                let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-                if !(n.is_finite() && n > 1e-9) {
-                    return Err(ModelError::BadAxis { file: f(), joint: j.name.clone(), axis: a });
-                }
+                checked_revolute(j, file, Effort::MayBeZero)?;
             }
             ref other => {
                 return Err(ModelError::UnsupportedJoint { file: f(), joint: j.name.clone(), kind: format!("{other:?}").to_lowercase() });

@@ -303,8 +303,15 @@ fn print_summary(planner: &PlannerLoop) {
     for (side, (tick, has)) in ["right", "left"].iter().zip(arms.iter().zip(planner.has_arms())) {
         if has {
             println!(
-                "planner {side} arm, last moving tick: error_m={:.4} alpha={:.3} min_clearance_m={:.4} nearest=frame {} to {:?}",
-                tick.error_m, tick.alpha, tick.min_clearance_m, tick.nearest.0, tick.nearest.1
+                "planner {side} arm, last moving tick: error_m={:.4} alpha={:.3} min_clearance_m={:.4} nearest=frame {} to {:?} \
+                 held_by={} min_singular_value_m={:.3}",
+                tick.error_m,
+                tick.alpha,
+                tick.min_clearance_m,
+                tick.nearest.0,
+                tick.nearest.1,
+                tick.held_by.map_or("none".to_owned(), |(f, b)| format!("frame {f} by {b:?}")),
+                tick.min_singular_value_m
             );
         }
     }

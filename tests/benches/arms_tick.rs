@@ -8,46 +8,18 @@
 //! and the rounds' p99 median with its interquartile spread, and the ratio to the baseline.
 //! Run: `cargo bench -p preshape-tests --bench arms_tick`.
 
-use preshape_bridge::sim::Sim;
-use preshape_bridge::{BridgeLoop, BridgeOptions, Safety};
-use preshape_interfaces::transport::Endpoint;
-use preshape_planner::PlannerLoop;
-use preshape_tests::unique_domain;
+use preshape_tests::rig::LoopPair;
 
 /// Ticks per round, from the task's start (the first grasp's approach, where both arms move).
 const TICKS: usize = 3000;
 
 /// One round: the loops connected, then `TICKS` ticks; the planner's compute time of each, µs.
 fn round(config: &str) -> Vec<f64> {
-    let mut setup = preshape_config::Setup::load(config).expect("shipped config");
-    setup.config.planner.mode = preshape_config::PlannerMode::Task;
-    let domain = unique_domain("arms-tick");
-    let mut bridge = BridgeLoop::new(
-        Endpoint::new(&domain, "bench-bridge").expect("endpoint"),
-        Safety::from_setup(Sim::new(&setup), &setup),
-        BridgeOptions::from_setup(&setup),
-    )
-    .expect("bridge");
-    let mut planner = PlannerLoop::new(Endpoint::new(&domain, "bench-planner").expect("endpoint"), &setup).expect("planner");
-    let period = setup.period_ns();
-    let mut now = 1_000_000_000u64;
-    bridge.start(now).expect("start");
-    planner.start().expect("start");
-    let mut step = |bridge: &mut BridgeLoop<_>, planner: &mut PlannerLoop| {
-        now += period;
-        bridge.tick(now).expect("bridge tick");
-        planner.poll().expect("planner tick")
-    };
-    let started = std::time::Instant::now();
-    while !(bridge.stats().planner_alive && planner.stats().bridge_alive) {
-        assert!(started.elapsed().as_secs() < 10, "the loops did not connect");
-        step(&mut bridge, &mut planner);
-        std::thread::sleep(std::time::Duration::from_micros(300));
-    }
+    let mut pair = LoopPair::connect(config, preshape_config::PlannerMode::Task, "arms-tick", 0);
     let mut us = Vec::with_capacity(TICKS);
     for _ in 0..TICKS {
-        if step(&mut bridge, &mut planner) {
-            us.push(planner.stats().last_compute_ns as f64 * 1e-3);
+        if pair.step() {
+            us.push(pair.planner.stats().last_compute_ns as f64 * 1e-3);
         }
     }
     us

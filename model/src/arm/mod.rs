@@ -36,7 +36,7 @@ use std::path::Path;
 
 use nalgebra::{Isometry3, Point3, SMatrix, Translation3, Unit, UnitQuaternion, Vector3};
 use parry3d_f64::math::{Pose, Vector};
-use parry3d_f64::shape::{Capsule, Cuboid};
+use parry3d_f64::shape::{Capsule, Cuboid, Shape, SharedShape};
 
 use crate::ModelError;
 use crate::geometry::to_pose;
@@ -69,6 +69,47 @@ pub enum ArmGeometry {
     Cuboid(Cuboid),
     /// A URDF cylinder (as a capsule along its axis) or sphere (a capsule of no length).
     Capsule(Capsule),
+}
+
+impl ArmGeometry {
+    /// The shape, for parry's queries.
+    pub fn shape(&self) -> &dyn Shape {
+        match self {
+            Self::Cuboid(c) => c,
+            Self::Capsule(c) => c,
+        }
+    }
+
+    /// The shape as a shared one, for a scene that owns its solids.
+    pub fn shared(&self) -> SharedShape {
+        match self {
+            Self::Cuboid(c) => SharedShape::new(*c),
+            Self::Capsule(c) => SharedShape::new(*c),
+        }
+    }
+
+    /// The radius of a ball about the shape's centre (its frame's origin) that holds it, m.
+    pub fn bounding_radius(&self) -> f64 {
+        match self {
+            Self::Cuboid(c) => c.half_extents.length(),
+            Self::Capsule(c) => 0.5 * (c.segment.b - c.segment.a).length() + c.radius,
+        }
+    }
+
+    /// The least box about the shape: its full edge lengths and its pose in the shape's frame (a
+    /// capsule's along its axis, its caps inside).
+    pub fn bounding_cuboid(&self) -> (Vector3<f64>, Isometry3<f64>) {
+        match self {
+            Self::Cuboid(c) => (crate::geometry::from_vector(c.half_extents) * 2.0, Isometry3::identity()),
+            Self::Capsule(c) => {
+                let (a, b) = (crate::geometry::from_vector(c.segment.a), crate::geometry::from_vector(c.segment.b));
+                let axis = b - a;
+                let turn = UnitQuaternion::rotation_between(&Vector3::z(), &axis).unwrap_or_else(UnitQuaternion::identity);
+                let r = c.radius;
+                (Vector3::new(2.0 * r, 2.0 * r, axis.norm() + 2.0 * r), Isometry3::from_parts(((a + b) * 0.5).into(), turn))
+            }
+        }
+    }
 }
 
 /// One collision shape, fixed to a frame of the chain.
@@ -214,32 +255,12 @@ fn chain<'a>(robot: &'a urdf_rs::Robot, base: &str, flange: &str, file: &str) ->
 
 /// Checks one revolute joint's limits and axis.
 fn checked_joint(j: &urdf_rs::Joint, origin: Isometry3<f64>, file: &str) -> Result<ArmJoint, ModelError> {
+    let axis = crate::urdf::checked_revolute(j, file, crate::urdf::Effort::Positive)?;
     let l = &j.limit;
-    let bad = |what, value, reason| ModelError::BadLimit { file: file.into(), joint: j.name.clone(), what, value, reason };
-    if l.lower == 0.0 && l.upper == 0.0 && l.velocity == 0.0 {
-        return Err(ModelError::MissingLimits { file: file.into(), joint: j.name.clone() });
-    }
-    if !l.lower.is_finite() {
-        return Err(bad("lower", l.lower, "must be finite"));
-    }
-    if !(l.upper.is_finite() && l.upper > l.lower) {
-        return Err(bad("upper", l.upper, "must be finite and exceed lower"));
-    }
-    if !(l.velocity.is_finite() && l.velocity > 0.0) {
-        return Err(bad("velocity", l.velocity, "must be finite and positive"));
-    }
-    if !(l.effort.is_finite() && l.effort > 0.0) {
-        return Err(bad("effort", l.effort, "must be finite and positive (an arm joint carries the hand)"));
-    }
-    let a = j.axis.xyz.0;
-    let axis = Vector3::new(a[0], a[1], a[2]);
-    if !(axis.norm().is_finite() && axis.norm() > 1e-9) {
-        return Err(ModelError::BadAxis { file: file.into(), joint: j.name.clone(), axis: a });
-    }
     Ok(ArmJoint {
         name: j.name.clone(),
         origin,
-        axis: Unit::new_normalize(axis),
+        axis,
         lower_rad: l.lower,
         upper_rad: l.upper,
         max_speed_rad_s: l.velocity,

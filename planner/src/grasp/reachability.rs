@@ -4,10 +4,22 @@
 //! that pose is only a grasp if the arm can put its flange there within its joint limits and clear of
 //! the scene. The solver is the model's ([`preshape_model::arm::solve`]); [`ArmReach`] gives it the
 //! flange pose of a hand base and the scene's clearance check.
+//!
+//! A pose the solver reaches may lie on another branch of the arm's inverse kinematics than the
+//! one the arm stands on (a shoulder turned the other way, an elbow below), which the tick's
+//! differential IK, moving continuously and clear of the table, never gets to. Where the arm's joints
+//! are known (the regrasp's), [`ArmReach::follow`] rehearses the tick's own arm motion
+//! ([`ArmMotion`], at [`FOLLOW_DT_S`] a step) from where the arm stands through the approach point
+//! to the preshape, and a pose it does not bring the hand to is no grasp.
 
 use nalgebra::{Isometry3, Vector3};
+use preshape_interfaces::{ArmCommand, ArmJointState, CommandMode, HandCommand};
+use preshape_model::wire::pose_from_iso;
+
+use crate::motion::arm_motion::{ArmMotion, ArmSurroundings, ArmTick, Body};
+use crate::motion::distance::Obstacle;
 pub use preshape_model::arm::solve::{ReachSettings, Reachability, Reached, Unreached};
-use preshape_model::arm::{ArmFrames, ArmGeometry, ArmShapes};
+use preshape_model::arm::{ArmFrames, ArmShapes};
 use preshape_model::geometry::{cuboid, to_pose};
 use preshape_model::parry::math::Pose;
 use preshape_model::parry::query;
@@ -49,20 +61,127 @@ impl std::fmt::Display for NotReached {
     }
 }
 
-/// A hand's arm as the grasp planner checks it: the configured arm and the solver.
+/// The step of a rehearsal of the arm's motion, s.
+pub const FOLLOW_DT_S: f64 = 0.01;
+/// The longest a rehearsal may take to each waypoint, s.
+pub const FOLLOW_S: f64 = 15.0;
+/// A rehearsal that gets less than [`FOLLOW_PROGRESS_M`] nearer its waypoint in this long has
+/// stalled, s.
+pub const FOLLOW_WINDOW_S: f64 = 1.0;
+/// The least progress over [`FOLLOW_WINDOW_S`], m (a radian counted as 0.1 m).
+pub const FOLLOW_PROGRESS_M: f64 = 0.005;
+/// How near a rehearsal must come to a waypoint, m and rad.
+const FOLLOW_TOLERANCE: (f64, f64) = (1e-3, 0.01);
+
+/// Why the arm's own motion does not bring the hand's base to a pose from where the arm stands.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Unfollowed {
+    /// The waypoint not reached (0 the first: the approach point).
+    pub waypoint: usize,
+    /// How far short the motion stalled, m and rad.
+    pub short_m: f64,
+    pub short_rad: f64,
+    /// The share of the asked motion its last step did.
+    pub alpha: f64,
+    /// What held it back at its last step: the arm's frame and the body its clearance row kept
+    /// it from; `None` when no clearance row did (a joint's limit or a near-singular pose).
+    pub held_by: Option<(usize, Body)>,
+    /// The smallest singular value of the arm's weighted Jacobian there, m per rad.
+    pub min_singular_value_m: f64,
+}
+
+impl std::fmt::Display for Unfollowed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let goal = if self.waypoint == 0 { "the approach point" } else { "the preshape" };
+        write!(
+            f,
+            "its motion from where it stands stalls {:.0} mm and {:.1} degrees short of {goal} (at {:.0}% of the asked speed, ",
+            self.short_m * 1e3,
+            self.short_rad.to_degrees(),
+            self.alpha * 100.0
+        )?;
+        match self.held_by {
+            Some((frame, body)) => write!(f, "its frame {frame} held back by {})", body.name()),
+            None => {
+                write!(f, "held back by a joint's limits or a near-singular pose: least singular value {:.3} m)", self.min_singular_value_m)
+            }
+        }
+    }
+}
+
+/// A hand's arm as the grasp planner checks it: the configured arm, the solver, and the tick's
+/// arm motion for rehearsals.
 #[derive(Debug, Clone)]
 pub struct ArmReach {
     /// `"right"` or `"left"`.
     pub side: &'static str,
     pub arm: preshape_config::Arm,
     pub solver: Reachability,
+    motion: ArmMotion,
 }
 
 impl ArmReach {
     /// The arm of hand `hand` (wire order) in `setup`, if it has one.
     pub fn of(setup: &preshape_config::Setup, hand: usize) -> Option<Self> {
         let arm = setup.arms[hand].clone()?;
-        Some(Self { side: ["right", "left"][hand], arm, solver: Reachability::new(ReachSettings::default()) })
+        let motion = ArmMotion::with_period(setup, hand, FOLLOW_DT_S)?;
+        Some(Self { side: ["right", "left"][hand], arm, solver: Reachability::new(ReachSettings::default()), motion })
+    }
+
+    /// The tick's motion of this arm standing at joint angles `q` (another arm's rehearsal keeps
+    /// clear of it).
+    pub fn standing_at(&self, q: &[f64]) -> ArmMotion {
+        let mut motion = self.motion.clone();
+        motion.measure(&joint_state(&self.arm, q));
+        motion
+    }
+
+    /// Whether the tick's arm motion, from joint angles `from`, brings the hand's base to each of
+    /// `waypoints` in turn (within 1 mm and 0.01 rad, in at most [`FOLLOW_S`] s each, never
+    /// stalling: [`FOLLOW_PROGRESS_M`] nearer every [`FOLLOW_WINDOW_S`]), kept clear of `fixed`
+    /// (the table first), `the_box` and `other_arm` as on the tick. Some hundred steps of the IK
+    /// a waypoint; allocates (plan time).
+    pub fn follow(
+        &self,
+        from: &[f64],
+        waypoints: &[Isometry3<f64>],
+        fixed: &[Obstacle],
+        the_box: &Obstacle,
+        other_arm: Option<&ArmMotion>,
+    ) -> Result<(), Unfollowed> {
+        let mut motion = self.motion.clone();
+        let mut state = joint_state(&self.arm, from);
+        let mut hc = HandCommand { mode: CommandMode::Position as u32, ..HandCommand::default() };
+        let mut ac = ArmCommand::default();
+        let mut frames = ArmFrames::default();
+        let around = ArmSurroundings { fixed, the_box, other_hand: None, other_arm };
+        let steps = (FOLLOW_S / FOLLOW_DT_S).ceil() as usize;
+        let window = (FOLLOW_WINDOW_S / FOLLOW_DT_S).ceil() as usize;
+        for (waypoint, target) in waypoints.iter().enumerate() {
+            hc.base_target = pose_from_iso(target);
+            let mut last = ArmTick::default();
+            let mut before = f64::INFINITY;
+            for step in 0..=steps {
+                let base = self.arm.hand_base(&state.position_rad, &mut frames);
+                let short_m = (target.translation.vector - base.translation.vector).norm();
+                let short_rad = target.rotation.angle_to(&base.rotation);
+                if short_m <= FOLLOW_TOLERANCE.0 && short_rad <= FOLLOW_TOLERANCE.1 {
+                    break;
+                }
+                let short = short_m + 0.1 * short_rad;
+                let stalled = step % window == 0 && before - short < FOLLOW_PROGRESS_M;
+                if step % window == 0 {
+                    before = short;
+                }
+                if step == steps || (step > 0 && stalled) {
+                    let (alpha, held_by, min_singular_value_m) = (last.alpha, last.held_by, last.min_singular_value_m);
+                    return Err(Unfollowed { waypoint, short_m, short_rad, alpha, held_by, min_singular_value_m });
+                }
+                last = motion.tick(&state, &hc, &around, &mut ac);
+                (state.position_rad, state.velocity_rad_s) = (ac.position_rad, ac.velocity_rad_s);
+            }
+        }
+        Ok(())
     }
 
     /// "the right arm (ur5)".
@@ -82,10 +201,7 @@ impl ArmReach {
             shapes.update(model, frames);
             let hit = model.shapes().iter().zip(&shapes.poses).filter(|(s, _)| s.frame > 1).find_map(|(s, pose)| {
                 solids.iter().position(|o| {
-                    let d = match &s.geometry {
-                        ArmGeometry::Cuboid(b) => query::distance(pose, b, &o.pose, o.shape.as_ref()),
-                        ArmGeometry::Capsule(k) => query::distance(pose, k, &o.pose, o.shape.as_ref()),
-                    };
+                    let d = query::distance(pose, s.geometry.shape(), &o.pose, o.shape.as_ref());
                     !d.is_ok_and(|d| d.distance >= o.clearance_m)
                 })
             });
@@ -112,17 +228,17 @@ impl ArmReach {
             .iter()
             .zip(&shapes.poses)
             .filter(|(s, _)| s.frame > 1)
-            .map(|(s, pose)| Solid {
-                what: what.clone(),
-                shape: match &s.geometry {
-                    ArmGeometry::Cuboid(b) => SharedShape::new(*b),
-                    ArmGeometry::Capsule(k) => SharedShape::new(*k),
-                },
-                pose: *pose,
-                clearance_m,
-            })
+            .map(|(s, pose)| Solid { what: what.clone(), shape: s.geometry.shared(), pose: *pose, clearance_m })
             .collect()
     }
+}
+
+/// An arm's joint state at `q` (at rest).
+fn joint_state(arm: &preshape_config::Arm, q: &[f64]) -> ArmJointState {
+    let n = arm.model.dof();
+    let mut state = ArmJointState { joints: n as u32, valid: 1, ..ArmJointState::default() };
+    state.position_rad[..n].copy_from_slice(&q[..n]);
+    state
 }
 
 #[cfg(test)]
@@ -254,5 +370,44 @@ mod tests {
         let e = left.reach(&start, &right.solids_at(&q_right[..6], 1.2), None).expect_err("blocked by the right arm");
         assert_eq!(e.touching.as_deref(), Some("the right arm (ur5)"), "{e}");
         assert!(e.to_string().contains("the last within the clearance of the right arm (ur5)"), "{e}");
+    }
+
+    /// The rehearsal of the tick's arm motion: from the arm's start, a pose 10 cm over is got
+    /// to; one under the table's top stalls with the arm at the table, named; the right arm
+    /// standing in the way of the left holds the left back, named.
+    #[test]
+    fn the_arms_own_motion_is_rehearsed_and_a_stall_is_named() {
+        use crate::motion::distance::Obstacle;
+        let setup = preshape_config::Setup::load(preshape_config::UR5_ARMS_CONFIG).expect("the arms' configuration");
+        let right = ArmReach::of(&setup, 0).expect("right");
+        let q = setup.arms[0].as_ref().expect("right").start;
+        let start = setup.config.hands.right.base_pose.to_isometry();
+        let c = &setup.config.scene;
+        let table = Obstacle::new(&Vector3::from(c.table.size_m), &c.table.center_pose());
+        let far_box = Obstacle::new(&Vector3::new(0.1, 0.1, 0.1), &Isometry3::translation(5.0, 5.0, 5.0));
+        let over = Isometry3::translation(0.1, 0.0, 0.0) * start;
+        right.follow(&q[..6], &[over, start], std::slice::from_ref(&table), &far_box, None).expect("10 cm over and back");
+
+        let under = Isometry3::translation(0.0, 0.0, -0.45) * start;
+        let e = right.follow(&q[..6], &[over, under], std::slice::from_ref(&table), &far_box, None).expect_err("under the table");
+        assert_eq!(e.waypoint, 1, "{e}");
+        assert!(matches!(e.held_by, Some((_, Body::Table))), "{e}");
+        assert!(e.short_m > 0.05, "{e}");
+        assert!(e.to_string().starts_with("its motion from where it stands stalls"), "{e}");
+
+        // The right arm standing with its hand in the middle of the table: the left hand sent
+        // next to it gets there without it, and is held back by it with it.
+        let left = ArmReach::of(&setup, 1).expect("left");
+        let q_left = setup.arms[1].as_ref().expect("left").start;
+        let left_start = setup.config.hands.left.base_pose.to_isometry();
+        let meet = Isometry3::from_parts(nalgebra::Translation3::new(0.45, 0.1, 0.35), start.rotation);
+        let q_meet = right.reach(&meet, &[], None).expect("the right arm reaches the middle").q;
+        let standing = right.standing_at(&q_meet[..6]);
+        let there = Isometry3::from_parts(nalgebra::Translation3::new(0.45, 0.05, 0.35), left_start.rotation);
+        left.follow(&q_left[..6], &[there], std::slice::from_ref(&table), &far_box, None).expect("the left hand gets there alone");
+        let e = left
+            .follow(&q_left[..6], &[there], std::slice::from_ref(&table), &far_box, Some(&standing))
+            .expect_err("the right arm in the way");
+        assert!(matches!(e.held_by, Some((_, Body::OtherArm))), "{e}");
     }
 }

@@ -20,7 +20,7 @@
 use nalgebra::{Isometry3, Point3, Vector3, Vector6};
 use preshape_config::{Arm, Setup};
 use preshape_interfaces::{ARM_JOINTS, ArmCommand, ArmJointState, Command, CommandMode, HANDS, HandCommand, JointStates};
-use preshape_model::arm::{ArmFrames, ArmGeometry, ArmShapes, MAX_ARM_JOINTS};
+use preshape_model::arm::{ArmFrames, ArmShapes, MAX_ARM_JOINTS};
 use preshape_model::geometry::HandShapes;
 use preshape_model::parry::math::Pose;
 use preshape_model::parry::query;
@@ -31,7 +31,8 @@ use super::arm_ik::{Clearance, DiffIk, DiffIkSettings, IkStep, MAX_CLEARANCE_ROW
 use super::distance::Obstacle;
 
 /// What an arm keeps clear of.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Body {
     #[default]
     Table,
@@ -40,6 +41,19 @@ pub enum Body {
     Box,
     OtherHand,
     OtherArm,
+}
+
+impl Body {
+    /// In a sentence: "the table", "the other arm".
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Table => "the table",
+            Self::Fixed => "an obstacle",
+            Self::Box => "the box",
+            Self::OtherHand => "the other hand",
+            Self::OtherArm => "the other arm",
+        }
+    }
 }
 
 /// What one arm's tick did.
@@ -53,6 +67,10 @@ pub struct ArmTick {
     pub alpha: f64,
     /// The nearest clearance of any arm shape to anything it keeps clear of, m.
     pub min_clearance_m: f64,
+    /// The arm frame and the body of the clearance row that held the motion back, if one did.
+    pub held_by: Option<(usize, Body)>,
+    /// The smallest singular value of the weighted Jacobian, m per rad (small near a singularity).
+    pub min_singular_value_m: f64,
 }
 
 /// The bodies an arm keeps clear of, as the planner measures them this tick.
@@ -62,8 +80,8 @@ pub struct ArmSurroundings<'a> {
     pub fixed: &'a [Obstacle],
     /// The box where the planner believes it.
     pub the_box: &'a Obstacle,
-    /// The other hand's links.
-    pub other_hand: &'a HandShapes,
+    /// The other hand's links, where known (a plan-time rehearsal of the motion may not know them).
+    pub other_hand: Option<&'a HandShapes>,
     /// The other arm, if the other hand has one (its shapes where its last tick put them).
     pub other_arm: Option<&'a ArmMotion>,
 }
@@ -93,19 +111,18 @@ impl ArmMotion {
     /// Commanded and measured joints further apart than this restart the IK from the measured, rad.
     pub const RESYNC_RAD: f64 = 0.05;
 
-    /// The arm of hand `h` in `setup` (`None` for a floating hand); allocates, at setup.
+    /// The arm of hand `h` in `setup` (`None` for a floating hand), ticking at the setup's
+    /// period; allocates, at setup.
     pub fn new(setup: &Setup, h: usize) -> Option<Self> {
+        Self::with_period(setup, h, setup.period_ns() as f64 * 1e-9)
+    }
+
+    /// The same arm ticking every `dt_s` s (a plan-time rehearsal of the motion takes longer
+    /// steps).
+    pub fn with_period(setup: &Setup, h: usize, dt_s: f64) -> Option<Self> {
         let arm = setup.arms[h].clone()?;
-        let settings = DiffIkSettings { dt_s: setup.period_ns() as f64 * 1e-9, ..DiffIkSettings::default() };
-        let radii = arm
-            .model
-            .shapes()
-            .iter()
-            .map(|s| match &s.geometry {
-                ArmGeometry::Cuboid(c) => c.half_extents.length(),
-                ArmGeometry::Capsule(c) => 0.5 * (c.segment.b - c.segment.a).length() + c.radius,
-            })
-            .collect();
+        let settings = DiffIkSettings { dt_s, ..DiffIkSettings::default() };
+        let radii = arm.model.shapes().iter().map(|s| s.geometry.bounding_radius()).collect();
         let c = &setup.config.limits;
         let empty = Clearance { frame: 0, point: Point3::origin(), normal: Vector3::z(), distance_m: f64::INFINITY };
         Some(Self {
@@ -186,6 +203,8 @@ impl ArmMotion {
             error_m: (target.translation.vector - base.translation.vector).norm(),
             alpha: step.alpha,
             min_clearance_m: nearest.map_or(f64::INFINITY, |i| self.clearances[i].distance_m),
+            held_by: step.held_by.map(|i| (self.clearances[i].frame, self.bodies[i])),
+            min_singular_value_m: step.min_singular_value,
         }
     }
 
@@ -209,11 +228,9 @@ impl ArmMotion {
         for i in 0..self.arm.model.shapes().len() {
             let frame = self.arm.model.shapes()[i].frame;
             let (pose, centre, radius) = (self.shapes.poses[i], self.shapes.isometries[i].translation.vector, self.radii[i]);
+            // A copy (a few numbers): `consider` needs `self` while the shape is in use.
             let own = self.arm.model.shapes()[i].geometry;
-            let geometry: &dyn Shape = match &own {
-                ArmGeometry::Cuboid(c) => c,
-                ArmGeometry::Capsule(c) => c,
-            };
+            let geometry = own.shape();
             for (k, o) in around.fixed.iter().enumerate() {
                 if (k > 0 || frame > 1) && (o.center - centre).norm() - o.radius - radius <= reach {
                     let body = if k == 0 { Body::Table } else { Body::Fixed };
@@ -224,20 +241,17 @@ impl ArmMotion {
             if frame < wrist && (b.center - centre).norm() - b.radius - radius <= reach {
                 self.consider(frame, Body::Box, &pose, geometry, &b.pose, &b.shape, reach);
             }
-            let other = around.other_hand;
-            for (p, c) in other.parry_poses.iter().zip(&other.cuboids) {
-                if (from_parry(p) - centre).norm() - c.half_extents.length() - radius <= reach {
-                    self.consider(frame, Body::OtherHand, &pose, geometry, p, c, reach);
+            if let Some(other) = around.other_hand {
+                for (p, c) in other.parry_poses.iter().zip(&other.cuboids) {
+                    if (from_parry(p) - centre).norm() - c.half_extents.length() - radius <= reach {
+                        self.consider(frame, Body::OtherHand, &pose, geometry, p, c, reach);
+                    }
                 }
             }
             if let Some(arm) = around.other_arm {
                 for (j, s) in arm.arm.model.shapes().iter().enumerate() {
-                    let other: &dyn Shape = match &s.geometry {
-                        ArmGeometry::Cuboid(c) => c,
-                        ArmGeometry::Capsule(c) => c,
-                    };
                     if (arm.shapes.isometries[j].translation.vector - centre).norm() - radius - arm.radii[j] <= reach {
-                        self.consider(frame, Body::OtherArm, &pose, geometry, &arm.shapes.poses[j], other, reach);
+                        self.consider(frame, Body::OtherArm, &pose, geometry, &arm.shapes.poses[j], s.geometry.shape(), reach);
                     }
                 }
             }
@@ -308,7 +322,7 @@ impl Arms {
         for h in 0..HANDS {
             let (mine, other) = if h == 0 { (&mut right[0], &left[0]) } else { (&mut left[0], &right[0]) };
             let Some(arm) = mine else { continue };
-            let around = ArmSurroundings { fixed, the_box, other_hand: &hands[1 - h], other_arm: other.as_ref() };
+            let around = ArmSurroundings { fixed, the_box, other_hand: Some(&hands[1 - h]), other_arm: other.as_ref() };
             let tick = arm.tick(&joints.arms[h], &cmd.hands[h], &around, &mut cmd.arms[h]);
             // What the arm last did while it moved (a hold says nothing new).
             if cmd.arms[h].mode == CommandMode::Position as u32 {
@@ -357,7 +371,7 @@ mod tests {
         let n = arm.model.dof();
         let mut measured = ArmJointState { position_rad: arm.start, joints: n as u32, valid: 1, ..ArmJointState::default() };
         let hc = HandCommand { base_target: pose_from_iso(target), mode: CommandMode::Position as u32, ..HandCommand::default() };
-        let around = ArmSurroundings { fixed: r.fixed.all(), the_box: &r.the_box, other_hand: &r.left, other_arm: None };
+        let around = ArmSurroundings { fixed: r.fixed.all(), the_box: &r.the_box, other_hand: Some(&r.left), other_arm: None };
         let (mut ac, mut last) = (ArmCommand::default(), ArmTick::default());
         for _ in 0..ticks {
             last = motion.tick(&measured, &hc, &around, &mut ac);
@@ -407,7 +421,7 @@ mod tests {
         let mut motion = ArmMotion::new(&r.setup, 0).expect("an arm");
         let n = motion.arm().model.dof();
         let measured = ArmJointState { position_rad: motion.arm().start, joints: n as u32, valid: 1, ..ArmJointState::default() };
-        let around = ArmSurroundings { fixed: r.fixed.all(), the_box: &r.the_box, other_hand: &r.left, other_arm: None };
+        let around = ArmSurroundings { fixed: r.fixed.all(), the_box: &r.the_box, other_hand: Some(&r.left), other_arm: None };
         let mut ac = ArmCommand::default();
         motion.tick(&measured, &HandCommand::default(), &around, &mut ac);
         assert_eq!(ac.mode, CommandMode::Hold as u32);

@@ -140,27 +140,14 @@ struct MeasuredArm {
 
 impl MeasuredArm {
     fn new(arm: &preshape_config::Arm) -> Self {
-        use preshape_model::arm::ArmGeometry;
-        use preshape_model::geometry::from_vector;
         let boxes: Vec<_> = arm
             .model
             .shapes()
             .iter()
             .filter(|s| s.frame > 1)
-            .map(|s| match &s.geometry {
-                ArmGeometry::Cuboid(c) => (s.frame, from_vector(c.half_extents) * 2.0, s.origin),
-                ArmGeometry::Capsule(c) => {
-                    let (a, b) = (from_vector(c.segment.a), from_vector(c.segment.b));
-                    let axis = b - a;
-                    let turn = nalgebra::UnitQuaternion::rotation_between(&nalgebra::Vector3::z(), &axis)
-                        .unwrap_or_else(nalgebra::UnitQuaternion::identity);
-                    let r = c.radius;
-                    (
-                        s.frame,
-                        nalgebra::Vector3::new(2.0 * r, 2.0 * r, axis.norm() + 2.0 * r),
-                        s.origin * Isometry3::from_parts(((a + b) * 0.5).into(), turn),
-                    )
-                }
+            .map(|s| {
+                let (size, pose) = s.geometry.bounding_cuboid();
+                (s.frame, size, s.origin * pose)
             })
             .collect();
         let obstacles = boxes.iter().map(|(_, size, _)| crate::motion::distance::Obstacle::new(size, &Isometry3::identity())).collect();

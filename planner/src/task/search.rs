@@ -72,6 +72,8 @@ pub struct CameraSearch {
     facing: Isometry3<f64>,
     phase: SearchPhase,
     looked_s: f64,
+    /// The views left out (those the holding arm cannot reach).
+    left_out: [bool; VIEWS],
     /// The commanded hand base.
     pub base: Isometry3<f64>,
 }
@@ -120,8 +122,27 @@ impl CameraSearch {
             facing: base,
             phase: SearchPhase::Lifting,
             looked_s: 0.0,
+            left_out: [false; VIEWS],
             base,
         }
+    }
+
+    /// The search with the views `left_out` marks left out (those the holding arm cannot reach,
+    /// [`crate::task::sequencer`] finds which when it plans the first grasp): it goes from view to
+    /// view past them, and gives up after the last it may show.
+    pub fn leaving_out(mut self, left_out: [bool; VIEWS]) -> Self {
+        self.left_out = left_out;
+        self
+    }
+
+    /// How many views are left out.
+    pub fn views_left_out(&self) -> usize {
+        self.left_out.iter().filter(|&&out| out).count()
+    }
+
+    /// The first view from `n` on that is not left out; `NotFound` past the last.
+    fn turn_to(&self, n: usize) -> SearchPhase {
+        (n..VIEWS).find(|&v| !self.left_out[v]).map_or(SearchPhase::NotFound, SearchPhase::Turning)
     }
 
     pub fn phase(&self) -> SearchPhase {
@@ -183,7 +204,7 @@ impl CameraSearch {
         match self.phase {
             SearchPhase::Lifting => {
                 if self.move_toward(self.lifted, dt) {
-                    self.phase = SearchPhase::Turning(0);
+                    self.phase = self.turn_to(0);
                 }
             }
             SearchPhase::Turning(n) => {
@@ -195,7 +216,7 @@ impl CameraSearch {
             SearchPhase::Looking(n) => {
                 self.looked_s += dt;
                 if self.looked_s >= o.look_s {
-                    self.phase = if n + 1 < VIEWS { SearchPhase::Turning(n + 1) } else { SearchPhase::NotFound };
+                    self.phase = self.turn_to(n + 1);
                 }
             }
             SearchPhase::Facing(f) => {
@@ -339,5 +360,39 @@ mod tests {
         let at = s.base;
         s.tick(&unseen, 1e-3);
         assert_eq!(s.base, at, "the hand stays where the face looks at the camera");
+    }
+
+    /// Views left out (out of the holding arm's reach) are passed by; with all left out the
+    /// search gives up once the box is lifted.
+    #[test]
+    fn views_left_out_are_passed_by() {
+        let unseen = CameraReport { opening_face: -1, ..CameraReport::default() };
+        let mut out = [false; VIEWS];
+        for v in [0, 4, 5, 11] {
+            out[v] = true;
+        }
+        let mut s = search().leaving_out(out);
+        assert_eq!(s.views_left_out(), 4);
+        let mut views = Vec::new();
+        for _ in 0..200_000 {
+            let p = s.tick(&unseen, 1e-3);
+            if let SearchPhase::Turning(n) | SearchPhase::Looking(n) = p
+                && views.last() != Some(&n)
+            {
+                views.push(n);
+            }
+            if p == SearchPhase::NotFound {
+                break;
+            }
+        }
+        assert_eq!(views, vec![1, 2, 3, 6, 7, 8, 9, 10]);
+        assert_eq!(s.phase(), SearchPhase::NotFound);
+        let mut s = search().leaving_out([true; VIEWS]);
+        let mut phase = SearchPhase::Lifting;
+        for _ in 0..10_000 {
+            phase = s.tick(&unseen, 1e-3);
+            assert!(matches!(phase, SearchPhase::Lifting | SearchPhase::NotFound), "{phase:?}");
+        }
+        assert_eq!(phase, SearchPhase::NotFound);
     }
 }

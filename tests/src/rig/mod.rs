@@ -11,11 +11,13 @@ pub mod agreement;
 pub mod blinding;
 pub mod faults;
 mod invariants;
+pub mod loops;
 mod trace;
 
 pub use agreement::{Agreement, BoxError};
 pub use blinding::blind;
 pub use faults::{Fault, FaultPlan, run_with_fault_in_sim};
+pub use loops::LoopPair;
 
 use nalgebra::{Isometry3, Vector3};
 use preshape_bridge::Backend;

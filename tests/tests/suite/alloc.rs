@@ -6,10 +6,7 @@
 
 use preshape_bridge::conformance::{CountingAllocator, counted};
 use preshape_bridge::sim::Sim;
-use preshape_bridge::{BridgeLoop, BridgeOptions, Safety};
-use preshape_interfaces::transport::Endpoint;
-use preshape_planner::PlannerLoop;
-use preshape_tests::unique_domain;
+use preshape_tests::rig::LoopPair;
 
 // The conformance suite's counting allocator (`PRESHAPE_ALLOC_TRACE=1` prints where the first
 // counted allocations come from); the conformance tests count with it too.
@@ -45,42 +42,15 @@ fn loops_do_not_allocate(mode: preshape_config::PlannerMode) {
 }
 
 fn loops_do_not_allocate_with(config: &str, mode: preshape_config::PlannerMode) {
-    let mut setup = preshape_config::Setup::load(config).expect("shipped config");
-    setup.config.planner.mode = mode;
-    let domain = unique_domain("alloc");
-    let mut bridge = BridgeLoop::new(
-        Endpoint::new(&domain, "alloc-bridge").expect("endpoint"),
-        Safety::from_setup(Sim::new(&setup), &setup),
-        BridgeOptions::from_setup(&setup),
-    )
-    .expect("bridge");
-    let mut planner = PlannerLoop::new(Endpoint::new(&domain, "alloc-planner").expect("endpoint"), &setup).expect("planner");
-    let period = setup.period_ns();
-    let mut now = 1_000_000_000u64;
-    bridge.start(now).expect("start");
-    planner.start().expect("start");
-    let step = |now: &mut u64, bridge: &mut BridgeLoop<_>, planner: &mut PlannerLoop| {
-        *now += period;
-        bridge.tick(*now).expect("bridge tick");
-        assert!(planner.poll().expect("planner tick"), "the planner saw no state");
-    };
-    // Start-up: the first ticks may allocate (lazy statics, subscribers finding publishers that
-    // appeared after them, which they retry every 10 ms). Run at about real time until each side
-    // sees the other's heartbeat.
-    let started = std::time::Instant::now();
-    let mut warm = 0;
-    while warm < 300 || !(bridge.stats().planner_alive && planner.stats().bridge_alive) {
-        assert!(started.elapsed().as_secs() < 10, "the loops did not connect");
-        step(&mut now, &mut bridge, &mut planner);
-        std::thread::sleep(std::time::Duration::from_micros(300));
-        warm += 1;
-    }
-    let ticks_before = planner.stats().ticks;
+    let mut pair = LoopPair::connect(config, mode, "alloc", 300);
+    let step = |pair: &mut LoopPair| assert!(pair.step(), "the planner saw no state");
+    let ticks_before = pair.planner.stats().ticks;
     let ((), allocations) = counted(|| {
         for _ in 0..3000 {
-            step(&mut now, &mut bridge, &mut planner);
+            step(&mut pair);
         }
     });
+    let (bridge, planner) = (&pair.bridge, &pair.planner);
     assert_eq!(planner.stats().ticks - ticks_before, 3000, "every bridge cycle got a planner tick");
     assert_eq!(bridge.stats().missed_commands, 0);
     assert!(bridge.stats().commands >= 3000);
@@ -237,9 +207,12 @@ fn no_allocation_per_cycle_in_the_bridge_runner() {
 }
 
 fn runner_does_not_allocate<B: preshape_bridge::Backend>(name: &str, make: fn(&preshape_config::Setup) -> B) {
-    use preshape_bridge::Runner;
+    use preshape_bridge::{BridgeLoop, BridgeOptions, Runner, Safety};
+    use preshape_interfaces::transport::Endpoint;
+    use preshape_planner::PlannerLoop;
     use preshape_runtime::clock::Manual;
     use preshape_runtime::process::Shutdown;
+    use preshape_tests::unique_domain;
 
     assert!(CountingAllocator::installed());
     let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");

@@ -90,6 +90,12 @@ impl Default for ArmsNow {
 }
 
 impl Scene {
+    /// The table and the obstacles as solids an arm keeps [`ARM_CLEARANCE_M`] from.
+    pub fn fixed_solids(&self) -> Vec<Solid> {
+        let table = self.table.iter().map(|(size, pose)| Solid::cuboid("the table", size, pose, ARM_CLEARANCE_M));
+        table.chain(self.obstacles.iter().map(|(size, pose)| Solid::cuboid("an obstacle", size, pose, ARM_CLEARANCE_M))).collect()
+    }
+
     /// The box face that looks down (the one resting on the table while the box is on it).
     pub fn bottom_face(&self) -> Face {
         let down = self.box_pose.rotation.inverse() * -Vector3::z();
@@ -108,7 +114,8 @@ impl Scene {
             table: Some((Vector3::from(c.scene.table.size_m), c.scene.table.center_pose())),
             obstacles: c.scene.obstacles.iter().map(|o| (Vector3::from(o.size_m), o.pose(&c.scene.table))).collect(),
             crushed_flap_rad: c.scene.box_.crushed_flap_rad,
-            arms_now: ArmsNow::default(),
+            // The arms stand where they start: each candidate of the first plan is rehearsed from there.
+            arms_now: ArmsNow { q: [0, 1].map(|h| setup.arms[h].as_ref().map(|a| a.start)), ..ArmsNow::default() },
         }
     }
 }
@@ -373,8 +380,7 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
 fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isometry3<f64>, pb_world: &Isometry3<f64>) -> Option<Rejection> {
     let now = &scene.arms_now;
     let arm = planner.arms[hand].as_ref().filter(|_| now.judged[hand])?;
-    let mut solids: Vec<Solid> = scene.table.iter().map(|(size, pose)| Solid::cuboid("the table", size, pose, ARM_CLEARANCE_M)).collect();
-    solids.extend(scene.obstacles.iter().map(|(size, pose)| Solid::cuboid("an obstacle", size, pose, ARM_CLEARANCE_M)));
+    let mut solids = scene.fixed_solids();
     solids.push(Solid::cuboid("the box", &scene.box_shape.size, &(now.box_moved * scene.box_pose), ARM_CLEARANCE_M));
     let other = 1 - hand;
     if let (false, Some(q), Some(standing)) = (now.judged[other], &now.q[other], &planner.arms[other]) {
@@ -383,11 +389,26 @@ fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isomet
     let (base, pb_world) = (now.box_moved * base, now.box_moved * pb_world);
     let via = crate::motion::grasp_motion::GraspGoal::new(base, [0.0; preshape_model::NQ], &pb_world, planner.back_off_m).via;
     let from = now.q[hand].as_ref().map(|q| &q[..arm.arm.model.dof()]);
-    [base, via].into_iter().find_map(|pose| {
+    let unreached = [base, via].into_iter().find_map(|pose| {
         let why = arm.reach(&pose, &solids, from).err()?;
         let p = pose.translation.vector;
         Some(Rejection::Unreachable { arm: arm.describe(), at_m: [p.x, p.y, p.z], why })
-    })
+    });
+    if unreached.is_some() {
+        return unreached;
+    }
+    // Where the arm stands is known: its own motion must get there, through the approach point.
+    let from = from?;
+    let obstacle = |(size, pose): &(Vector3<f64>, Isometry3<f64>)| crate::motion::distance::Obstacle::new(size, pose);
+    let fixed: Vec<_> = scene.table.iter().chain(&scene.obstacles).map(obstacle).collect();
+    let the_box = obstacle(&(scene.box_shape.size, now.box_moved * scene.box_pose));
+    let standing = match (now.judged[other], &now.q[other], &planner.arms[other]) {
+        (false, Some(q), Some(standing)) => Some(standing.standing_at(&q[..standing.arm.model.dof()])),
+        _ => None,
+    };
+    let why = arm.follow(from, &[via, base], &fixed, &the_box, standing.as_ref()).err()?;
+    let p = if why.waypoint == 0 { via.translation.vector } else { base.translation.vector };
+    Some(Rejection::Unfollowed { arm: arm.describe(), at_m: [p.x, p.y, p.z], why })
 }
 
 /// The least distance an arm's links keep from the table, the obstacles and the box at a chosen

@@ -9,7 +9,7 @@ use serde::Serialize;
 use crate::grasp::preshape::{PreshapeFailure, PreshapeStatus};
 use crate::grasp::preshaping_box::Unavailable;
 use crate::grasp::priority::{Actor, PriorityConflict};
-use crate::grasp::reachability::{NotReached, Unreached};
+use crate::grasp::reachability::{NotReached, Unfollowed, Unreached};
 
 /// Why a task procedure cannot be done for a scene (one entry per cause).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -24,6 +24,9 @@ pub enum Infeasibility {
     /// outside the view cone or beyond the range): the task decides from the camera's report and
     /// would wait for it in vain.
     BoxOutOfView { at_m: [f64; 3], off_axis_deg: f64, half_fov_deg: f64, distance_m: f64, range_m: f64 },
+    /// The holding hand's `arm` reaches none of the camera search's `views` views of the box held
+    /// in the planned first grasp; the first view's hand base at `at_m`, and why.
+    SearchOutOfReach { arm: String, views: usize, at_m: [f64; 3], why: NotReached },
 }
 
 /// `reasons` in one line, `; ` between them.
@@ -50,6 +53,11 @@ impl fmt::Display for Infeasibility {
                 "the camera cannot see the box where the configuration puts it ([{x:.3}, {y:.3}, {z:.3}] m): \
                  {off_axis_deg:.1} degrees off its optical axis (scene.camera.fov_deg reaches {half_fov_deg:.1} either side), \
                  {distance_m:.2} m away (scene.camera.range_m {range_m:.2})"
+            ),
+            Self::SearchOutOfReach { arm, views, at_m: [x, y, z], why } => write!(
+                f,
+                "{arm} cannot show the box to the camera: it reaches none of the search's {views} views \
+                 (the first puts the hand's base at [{x:.3}, {y:.3}, {z:.3}] m: {why})"
             ),
         }
     }
@@ -120,6 +128,8 @@ pub enum Rejection {
     Preshape { status: PreshapeStatus, failure: Option<PreshapeFailure> },
     /// The hand's arm cannot put the hand's base at the preshape (`arm`: "the right arm (ur5)").
     Unreachable { arm: String, at_m: [f64; 3], why: NotReached },
+    /// Hand `arm` reaches the pose, but its motion from where it stands does not get there.
+    Unfollowed { arm: String, at_m: [f64; 3], why: Unfollowed },
 }
 
 impl Rejection {
@@ -135,6 +145,7 @@ impl Rejection {
             Self::Preshape { .. } => "the QP solver failed",
             Self::Unreachable { why: NotReached { why: Unreached::OutOfReach { .. }, .. }, .. } => "out of the arm's reach",
             Self::Unreachable { why: NotReached { why: Unreached::Blocked { .. }, .. }, .. } => "the arm would touch the scene",
+            Self::Unfollowed { .. } => "the arm's motion does not get there",
         }
     }
 }
@@ -149,6 +160,9 @@ impl fmt::Display for Rejection {
             Self::Preshape { status, failure: None } => write!(f, "preshape {status:?}"),
             Self::Unreachable { arm, at_m: [x, y, z], why } => {
                 write!(f, "{arm} cannot put the hand's base at [{x:.3}, {y:.3}, {z:.3}] m: {why}")
+            }
+            Self::Unfollowed { arm, at_m: [x, y, z], why } => {
+                write!(f, "{arm} reaches the hand's base at [{x:.3}, {y:.3}, {z:.3}] m, but {why}")
             }
         }
     }

@@ -134,6 +134,9 @@ pub struct IkStep {
     pub min_singular_value: f64,
     /// Rows that held with equality at the end.
     pub active_rows: usize,
+    /// The clearance row (its index in the step's `clearances`) that holds the motion back: of
+    /// those met with equality, the one with the least slack.
+    pub held_by: Option<usize>,
     pub end: IkEnd,
 }
 
@@ -205,8 +208,14 @@ impl DiffIk {
         let mut qp = Qp { h: SMatrix::zeros(), g: SVector::zeros(), c: [SVector::zeros(); MAX_ROWS], d: [0.0; MAX_ROWS], rows: 0 };
         self.objective(&mut qp, &jac, &v_cmd, q, posture, n, damping2);
         let x0 = self.bounds(&mut qp, arm, q, v_prev);
+        let first = qp.rows;
         self.clearance_rows(&mut qp, arm, frames, clearances, &x0);
         let (mut x, active, end) = solve(&qp, x0);
+        let held_by = (first..qp.rows)
+            .map(|r| (r - first, qp.d[r] - qp.c[r].dot(&x)))
+            .filter(|&(i, slack)| slack <= 1e-7 * (1.0 + qp.d[first + i].abs()))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i);
         // Every iterate meets the rows; rounding may leave alpha a hair outside [0, 1].
         x[ALPHA] = x[ALPHA].clamp(0.0, 1.0);
         let mut step = IkStep {
@@ -215,6 +224,7 @@ impl DiffIk {
             alpha: x[ALPHA],
             min_singular_value: sigma_min,
             active_rows: active,
+            held_by,
             end,
         };
         for k in 0..n {

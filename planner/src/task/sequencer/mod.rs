@@ -294,6 +294,8 @@ pub struct Sequencer {
     /// The scene's camera: where it stands and what it sees.
     camera: preshape_config::Camera,
     search_options: SearchOptions,
+    /// The search's views out of the right arm's reach (none for a floating hand).
+    views_out: [bool; crate::task::search::VIEWS],
     /// What each hand's motion reported last.
     status: [Option<crate::motion::grasp_motion::MotionStatus>; HANDS],
     /// Scratch kinematics and shapes of the right hand, for placing a fingertip.
@@ -333,6 +335,22 @@ pub enum TaskError {
     Worker(std::io::Error),
 }
 
+/// The camera sees the box where the scene puts it, or the task is infeasible, naming the view.
+fn box_in_view(scene: &Scene, camera: &preshape_config::Camera) -> Result<(), TaskError> {
+    let centre = nalgebra::Point3::from(scene.box_pose.translation.vector);
+    let sighting = camera.sighting(&centre);
+    if sighting.in_view(camera) {
+        return Ok(());
+    }
+    Err(TaskError::Infeasible(vec![crate::grasp::plan::Infeasibility::BoxOutOfView {
+        at_m: centre.coords.into(),
+        off_axis_deg: sighting.off_axis_rad.to_degrees(),
+        half_fov_deg: camera.half_fov_rad().to_degrees(),
+        distance_m: sighting.distance_m,
+        range_m: camera.range_m,
+    }]))
+}
+
 impl Sequencer {
     /// Plans the scene of `setup` (allocates; setup). Fails with the planner's reasons when the
     /// task is infeasible.
@@ -341,17 +359,7 @@ impl Sequencer {
         let planner = GraspPlanner::new(setup);
         let scene = Scene::from_setup(setup);
         let camera = &setup.config.scene.camera;
-        let centre = nalgebra::Point3::from(scene.box_pose.translation.vector);
-        let sighting = camera.sighting(&centre);
-        if !sighting.in_view(camera) {
-            return Err(TaskError::Infeasible(vec![crate::grasp::plan::Infeasibility::BoxOutOfView {
-                at_m: centre.coords.into(),
-                off_axis_deg: sighting.off_axis_rad.to_degrees(),
-                half_fov_deg: camera.half_fov_rad().to_degrees(),
-                distance_m: sighting.distance_m,
-                range_m: camera.range_m,
-            }]));
-        }
+        box_in_view(&scene, camera)?;
         let p = plan(&procedure, &scene, &planner);
         if let crate::grasp::plan::PlanStatus::Infeasible { reasons } = p.status {
             return Err(TaskError::Infeasible(reasons));
@@ -366,6 +374,8 @@ impl Sequencer {
         let tune = &c.planner;
         let goal =
             GraspGoal::new(pre.base, pre.q, &(scene.box_pose * pb.in_object), tune.motion.approach_back_off_m).with_fingers(&pre.fingers);
+        let held = CameraSearch::new(pre.base, scene.box_pose, &scene.box_shape.size, camera, c.planner.search);
+        let views_out = search::views_out_of_reach(&planner, &scene, &held).map_err(|why| TaskError::Infeasible(vec![why]))?;
         let models = setup.hands.clone();
         let right = GraspMotion::new(&models[RIGHT], tune.field, c.hands.right.base_pose.to_isometry(), models[RIGHT].open(), goal)
             .with_options(&tune.motion);
@@ -409,6 +419,7 @@ impl Sequencer {
             box_config: c.scene.box_.clone(),
             camera: c.scene.camera.clone(),
             search_options: c.planner.search,
+            views_out,
             status: [None; HANDS],
             estimator: Estimator::new(setup, c.planner.sensing),
             crush_felt: false,
@@ -840,5 +851,39 @@ mod tests {
 
     fn turn_out(flap: &WorldFlap, angle: f64) -> Vector3<f64> {
         nalgebra::UnitQuaternion::from_axis_angle(&flap.axis, angle) * flap.along
+    }
+
+    /// With the right hand on an arm, the camera search keeps to the views the arm reaches: on
+    /// the shipped UR5 arms some are left out and the rest reached; a grasp the arm holds far from
+    /// the camera's views is infeasible, naming the arm and the first view; a floating hand shows
+    /// every view.
+    #[test]
+    fn the_search_keeps_to_the_views_the_holding_arm_reaches() {
+        let setup = Setup::load(preshape_config::UR5_ARMS_CONFIG).expect("the UR5 arms' configuration");
+        let (planner, scene) = (GraspPlanner::new(&setup), Scene::from_setup(&setup));
+        let p = plan(&Procedure::load(setup.procedure_file()).expect("procedure"), &scene, &planner);
+        let (_, pre) = p.preshapes[0].as_ref().expect("a right grasp");
+        let c = &setup.config;
+        let held = CameraSearch::new(pre.base, scene.box_pose, &scene.box_shape.size, &c.scene.camera, c.planner.search);
+        let out = search::views_out_of_reach(&planner, &scene, &held).expect("the arm reaches some view");
+        let solids = scene.fixed_solids();
+        let arm = planner.arms[RIGHT].as_ref().expect("a right arm");
+        for (n, &left_out) in out.iter().enumerate() {
+            assert_eq!(arm.reach(&held.view(n), &solids, None).is_err(), left_out, "view {n}");
+        }
+        assert!(out.contains(&false), "{out:?}");
+
+        // A grip with the hand's base 2 m from the box: the views, about the box, are beyond the arm.
+        let far = Isometry3::translation(0.0, 2.0, 0.0) * pre.base;
+        let held = CameraSearch::new(far, scene.box_pose, &scene.box_shape.size, &c.scene.camera, c.planner.search);
+        let why = search::views_out_of_reach(&planner, &scene, &held).expect_err("out of reach").to_string();
+        assert!(
+            why.starts_with("the right arm (ur5) cannot show the box to the camera: it reaches none of the search's 12 views"),
+            "{why}"
+        );
+
+        let floating = Setup::load(preshape_config::DEFAULT_CONFIG).expect("default config");
+        let out = search::views_out_of_reach(&GraspPlanner::new(&floating), &Scene::from_setup(&floating), &held).expect("no arm");
+        assert_eq!(out, [false; crate::task::search::VIEWS]);
     }
 }

@@ -1,7 +1,40 @@
 //! Step 2: the camera search with the box in the right hand ([`crate::task::search`]), each view
-//! raised clear of what lies below, then the regrasp plan asked of the planning thread.
+//! raised clear of what lies below, then the regrasp plan asked of the planning thread. With the
+//! right hand on an arm, the search shows only the views the arm reaches (found when the first
+//! grasp is planned, [`views_out_of_reach`]).
 
 use super::*;
+use crate::grasp::plan::Infeasibility;
+use crate::task::search::VIEWS;
+
+/// Which of the camera search's views of the box held in the first grasp (`search`, made from
+/// the planned grasp) the right arm cannot reach clear of the table and the obstacles; none when
+/// the right hand floats. Infeasible, naming the arm and the first view, when it reaches none.
+/// Allocates: at setup.
+pub(super) fn views_out_of_reach(planner: &GraspPlanner, scene: &Scene, search: &CameraSearch) -> Result<[bool; VIEWS], Infeasibility> {
+    let Some(arm) = &planner.arms[RIGHT] else { return Ok([false; VIEWS]) };
+    let solids = scene.fixed_solids();
+    let mut out = [false; VIEWS];
+    let mut first = None;
+    for (n, out) in out.iter_mut().enumerate() {
+        let view = search.view(n);
+        if let Err(why) = arm.reach(&view, &solids, None) {
+            *out = true;
+            first.get_or_insert((view, why));
+        }
+    }
+    if first.is_some() {
+        let left_out = out.iter().filter(|&&o| o).count();
+        tracing::info!(left_out, views = VIEWS, "camera search views out of the right arm's reach are left out");
+    }
+    match first {
+        Some((view, why)) if out.iter().all(|&o| o) => {
+            let p = view.translation.vector;
+            Err(Infeasibility::SearchOutOfReach { arm: arm.describe(), views: VIEWS, at_m: [p.x, p.y, p.z], why })
+        }
+        _ => Ok(out),
+    }
+}
 
 impl Sequencer {
     /// Step 2: the views raised clear of what lies below (one a tick), the search, then the
@@ -69,7 +102,15 @@ impl Sequencer {
                     awaiting_plan = Some(0.0);
                 }
                 SearchPhase::NotFound => {
-                    return self.fail(Step::Search, "the camera did not see the opening area on any face it was shown".to_owned());
+                    let out = search.views_left_out();
+                    let why = if out > 0 {
+                        format!(
+                            "the camera did not see the opening area on any face it was shown ({out} of the {VIEWS} views out of the right arm's reach)"
+                        )
+                    } else {
+                        "the camera did not see the opening area on any face it was shown".to_owned()
+                    };
+                    return self.fail(Step::Search, why);
                 }
                 _ => self.base[RIGHT] = search.base,
             }
