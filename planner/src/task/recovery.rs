@@ -690,6 +690,13 @@ impl Task {
         if let Some(f) = found {
             b.opening_face = f;
         }
+        // The arms stand where the failed attempt left them: the new plan's candidates are
+        // rehearsed from there, not from where they started.
+        for (h, arm) in setup.arms.iter_mut().enumerate() {
+            if let (Some(arm), Some(q)) = (arm.as_mut(), obs.hands.arm_q(h)) {
+                arm.start = q;
+            }
+        }
         let file = setup.file.clone();
         setup.config.validate(&file).map_err(|e| format!("the box where it lies: {e}"))?;
         self.sequencer = Sequencer::new(&setup, setup.sequencer_options()).map_err(|e| e.to_string())?;
