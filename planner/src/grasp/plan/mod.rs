@@ -375,16 +375,21 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
 /// Why hand `hand`'s arm, if it has one, cannot put the hand's base at `base`, or where the
 /// motion approaches it from (backed off along the preshaping box `pb_world`'s -z), clear of the
 /// table, the obstacles and the box (by [`ARM_CLEARANCE_M`]) and of the other arm where it stands
-/// where it stands (by [`ARM_ARM_CLEARANCE_M`]); all of it on the box where the plan is carried out
+/// (by [`ARM_ARM_CLEARANCE_M`]); all of it on the box where the plan is carried out
 /// ([`ArmsNow::box_moved`]).
 fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isometry3<f64>, pb_world: &Isometry3<f64>) -> Option<Rejection> {
     let now = &scene.arms_now;
     let arm = planner.arms[hand].as_ref().filter(|_| now.judged[hand])?;
     let mut solids = scene.fixed_solids();
     solids.push(Solid::cuboid("the box", &scene.box_shape.size, &(now.box_moved * scene.box_pose), ARM_CLEARANCE_M));
+    // The other arm, not judged here, where it stands (its joints known).
     let other = 1 - hand;
-    if let (false, Some(q), Some(standing)) = (now.judged[other], &now.q[other], &planner.arms[other]) {
-        solids.extend(standing.solids_at(&q[..standing.arm.model.dof()], ARM_ARM_CLEARANCE_M));
+    let standing = match (now.judged[other], &now.q[other], &planner.arms[other]) {
+        (false, Some(q), Some(arm)) => Some((arm, &q[..arm.arm.model.dof()])),
+        _ => None,
+    };
+    if let Some((arm, q)) = standing {
+        solids.extend(arm.solids_at(q, ARM_ARM_CLEARANCE_M));
     }
     let (base, pb_world) = (now.box_moved * base, now.box_moved * pb_world);
     let via = crate::motion::grasp_motion::GraspGoal::new(base, [0.0; preshape_model::NQ], &pb_world, planner.back_off_m).via;
@@ -402,10 +407,7 @@ fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isomet
     let obstacle = |(size, pose): &(Vector3<f64>, Isometry3<f64>)| crate::motion::distance::Obstacle::new(size, pose);
     let fixed: Vec<_> = scene.table.iter().chain(&scene.obstacles).map(obstacle).collect();
     let the_box = obstacle(&(scene.box_shape.size, now.box_moved * scene.box_pose));
-    let standing = match (now.judged[other], &now.q[other], &planner.arms[other]) {
-        (false, Some(q), Some(standing)) => Some(standing.standing_at(&q[..standing.arm.model.dof()])),
-        _ => None,
-    };
+    let standing = standing.map(|(arm, q)| arm.standing_at(q));
     let why = arm.follow(from, &[via, base], &fixed, &the_box, standing.as_ref()).err()?;
     let p = if why.waypoint == 0 { via.translation.vector } else { base.translation.vector };
     Some(Rejection::Unfollowed { arm: arm.describe(), at_m: [p.x, p.y, p.z], why })
