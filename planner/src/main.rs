@@ -304,14 +304,17 @@ fn print_summary(planner: &PlannerLoop) {
         if has {
             println!(
                 "planner {side} arm, last moving tick: error_m={:.4} alpha={:.3} min_clearance_m={:.4} nearest=frame {} to {:?} \
-                 held_by={} min_singular_value_m={:.3}",
+                 held_by={} min_singular_value_m={:.3} nearest_limit=joint {} {:.3} rad{}",
                 tick.error_m,
                 tick.alpha,
                 tick.min_clearance_m,
                 tick.nearest.0,
                 tick.nearest.1,
                 tick.held_by.map_or("none".to_owned(), |(f, b)| format!("frame {f} by {b:?}")),
-                tick.min_singular_value_m
+                tick.min_singular_value_m,
+                tick.nearest_limit.0 + 1,
+                tick.nearest_limit.1,
+                if tick.unsettled { " unsettled" } else { "" }
             );
         }
     }

@@ -273,6 +273,11 @@ fn load_and(
     preshape_config::Setup::load(&path).map_err(|e| e.to_string()).map(|mut setup| {
         setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(variation.noise);
         setup.config.scene.camera.sensor = variation.camera(setup.config.scene.camera.sensor, i);
+        // The rig runs many times faster than real time: a plan the planning thread makes within
+        // its budget on a 1 kHz robot would land here some simulated seconds late, on whichever
+        // tick the shared machine lets it. Waited for, it lands at its budget, as on the robot, and
+        // a scene runs the same every time.
+        setup.config.planner.sequencer.wait_for_plans = true;
         run(&setup)
     })
 }

@@ -178,6 +178,13 @@ impl ArmModel {
         q.iter().zip(&self.joints).position(|(v, j)| !(*v >= j.lower_rad - tol && *v <= j.upper_rad + tol)).map(|k| (k, q[k]))
     }
 
+    /// The joint nearest one of its position limits at joint angles `q`, and how near, rad
+    /// (negative outside its range; `(0, inf)` for an arm without joints).
+    pub fn nearest_limit(&self, q: &[f64]) -> (usize, f64) {
+        let room = self.joints.iter().zip(q).enumerate().map(|(k, (j, v))| (k, (j.upper_rad - v).min(v - j.lower_rad)));
+        room.min_by(|a, b| a.1.total_cmp(&b.1)).unwrap_or((0, f64::INFINITY))
+    }
+
     /// Forward kinematics for the arm's base at `base` and joint angles `q` (the first
     /// [`Self::dof`] entries are read).
     pub fn forward(&self, base: &Isometry3<f64>, q: &[f64], out: &mut ArmFrames) {

@@ -42,6 +42,12 @@ impl Solid {
     pub fn cuboid(what: &str, size: &Vector3<f64>, pose: &Isometry3<f64>, clearance_m: f64) -> Self {
         Self { what: what.to_owned(), shape: SharedShape::new(cuboid(size)), pose: to_pose(pose), clearance_m }
     }
+
+    /// How far a cuboid of full edge lengths `size` centred at `pose` is from this, m (0 when
+    /// they touch or overlap).
+    pub fn distance_to_cuboid(&self, size: &Vector3<f64>, pose: &Isometry3<f64>) -> f64 {
+        query::distance(&self.pose, self.shape.as_ref(), &to_pose(pose), &cuboid(size)).map_or(0.0, |d| d.distance)
+    }
 }
 
 /// Why an arm does not reach a hand base pose: the solver's answer, and, when every solution
@@ -70,6 +76,8 @@ pub const FOLLOW_S: f64 = 15.0;
 pub const FOLLOW_WINDOW_S: f64 = 1.0;
 /// The least progress over [`FOLLOW_WINDOW_S`], m (a radian counted as 0.1 m).
 pub const FOLLOW_PROGRESS_M: f64 = 0.005;
+/// How far from its position limits a rehearsal must leave every joint, rad.
+pub const FOLLOW_LIMIT_MARGIN_RAD: f64 = 0.3;
 /// How near a rehearsal must come to a waypoint, m and rad.
 const FOLLOW_TOLERANCE: (f64, f64) = (1e-3, 0.01);
 
@@ -88,11 +96,18 @@ pub struct Unfollowed {
     pub held_by: Option<(usize, Body)>,
     /// The smallest singular value of the arm's weighted Jacobian there, m per rad.
     pub min_singular_value_m: f64,
+    /// When the motion got there but left a joint within [`FOLLOW_LIMIT_MARGIN_RAD`] of one of
+    /// its position limits (a wrist wound up a whole turn: the work there turns it on): the
+    /// joint (0-based) and how near, rad.
+    pub at_limit: Option<(usize, f64)>,
 }
 
 impl std::fmt::Display for Unfollowed {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let goal = if self.waypoint == 0 { "the approach point" } else { "the preshape" };
+        if let Some((joint, room)) = self.at_limit {
+            return write!(f, "its motion from where it stands gets to {goal} with joint {} {:.2} rad from its limit", joint + 1, room);
+        }
         write!(
             f,
             "its motion from where it stands stalls {:.0} mm and {:.1} degrees short of {goal} (at {:.0}% of the asked speed, ",
@@ -175,11 +190,26 @@ impl ArmReach {
                 }
                 if step == steps || (step > 0 && stalled) {
                     let (alpha, held_by, min_singular_value_m) = (last.alpha, last.held_by, last.min_singular_value_m);
-                    return Err(Unfollowed { waypoint, short_m, short_rad, alpha, held_by, min_singular_value_m });
+                    return Err(Unfollowed { waypoint, short_m, short_rad, alpha, held_by, min_singular_value_m, at_limit: None });
                 }
                 last = motion.tick(&state, &hc, &around, &mut ac);
                 (state.position_rad, state.velocity_rad_s) = (ac.position_rad, ac.velocity_rad_s);
             }
+        }
+        // Got there, but with a joint at its limit, any work there that turns the hand on (the
+        // opening's lift) stalls.
+        let (joint, room) = self.arm.model.nearest_limit(&state.position_rad);
+        if room < FOLLOW_LIMIT_MARGIN_RAD {
+            let waypoint = waypoints.len().saturating_sub(1);
+            return Err(Unfollowed {
+                waypoint,
+                short_m: 0.0,
+                short_rad: 0.0,
+                alpha: 1.0,
+                held_by: None,
+                min_singular_value_m: 0.0,
+                at_limit: Some((joint, room)),
+            });
         }
         Ok(())
     }

@@ -27,7 +27,7 @@ use preshape_model::parry::query;
 use preshape_model::parry::shape::Shape;
 use preshape_model::wire::iso_from_pose;
 
-use super::arm_ik::{Clearance, DiffIk, DiffIkSettings, IkStep, MAX_CLEARANCE_ROWS};
+use super::arm_ik::{Clearance, DiffIk, DiffIkSettings, IkEnd, IkStep, MAX_CLEARANCE_ROWS};
 use super::distance::Obstacle;
 
 /// What an arm keeps clear of.
@@ -71,6 +71,10 @@ pub struct ArmTick {
     pub held_by: Option<(usize, Body)>,
     /// The smallest singular value of the weighted Jacobian, m per rad (small near a singularity).
     pub min_singular_value_m: f64,
+    /// The joint (0-based) nearest one of its position limits, and how near, rad.
+    pub nearest_limit: (usize, f64),
+    /// Whether the IK's QP ran out of iterations (its speeds feasible, not optimal).
+    pub unsettled: bool,
 }
 
 /// The bodies an arm keeps clear of, as the planner measures them this tick.
@@ -205,6 +209,8 @@ impl ArmMotion {
             min_clearance_m: nearest.map_or(f64::INFINITY, |i| self.clearances[i].distance_m),
             held_by: step.held_by.map(|i| (self.clearances[i].frame, self.bodies[i])),
             min_singular_value_m: step.min_singular_value,
+            nearest_limit: self.arm.model.nearest_limit(&self.q_cmd),
+            unsettled: step.end == IkEnd::Unsettled,
         }
     }
 

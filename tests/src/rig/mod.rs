@@ -281,7 +281,7 @@ pub fn run_with_fault<B: Backend>(
         if let Some(tracer) = &tracer
             && tracer.due(tick, run.steps.last().is_some_and(|(_, at)| *at == t))
         {
-            println!("{}", tracer.line(&trace::Tick { f: &f, cmd: &cmd, step, seq, now: &measured.now, t }));
+            println!("{}", tracer.line(&trace::Tick { f: &f, cmd: &cmd, step, seq, now: &measured.now, arms: arms.ticks(), t }));
         }
         invariants.check(&mut run, &invariants::Tick { f: &f, step, seq, now: &measured.now, recovering: task.recovering(), t });
         if run.ended(step, &f, &task, setup.config.scene.table.top_center_m[2]) {

@@ -28,6 +28,8 @@ pub(super) struct Tick<'a> {
     pub step: Step,
     pub seq: &'a Sequencer,
     pub now: &'a [HandShapes; 2],
+    /// Each arm's last moving tick (defaults for floating hands).
+    pub arms: [preshape_planner::motion::arm_motion::ArmTick; 2],
     pub t: f64,
 }
 
@@ -82,6 +84,17 @@ impl<'a> Tracer<'a> {
         line += &holding_joints(k);
         for h in [RIGHT, LEFT] {
             line += &motion(k, h);
+        }
+        for (h, a) in k.arms.iter().enumerate().filter(|(_, a)| a.min_singular_value_m > 0.0) {
+            line += &format!(
+                " | arm{h} alpha={:.2} sigma={:.3} clear={:.3} held={} limit=j{} {:.2}",
+                a.alpha,
+                a.min_singular_value_m,
+                a.min_clearance_m,
+                a.held_by.map_or("-".to_owned(), |(f, b)| format!("{f}:{}", b.name())),
+                a.nearest_limit.0 + 1,
+                a.nearest_limit.1
+            );
         }
         line
     }

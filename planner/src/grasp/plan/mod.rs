@@ -373,11 +373,21 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
 }
 
 /// Why hand `hand`'s arm, if it has one, cannot put the hand's base at `base`, or where the
-/// motion approaches it from (backed off along the preshaping box `pb_world`'s -z), clear of the
-/// table, the obstacles and the box (by [`ARM_CLEARANCE_M`]) and of the other arm where it stands
-/// (by [`ARM_ARM_CLEARANCE_M`]); all of it on the box where the plan is carried out
-/// ([`ArmsNow::box_moved`]).
+/// motion approaches it from (backed off along the preshaping box `pb_world`'s -z): see
+/// [`arm_rejection`]; all of it on the box where the plan is carried out ([`ArmsNow::box_moved`]).
 fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isometry3<f64>, pb_world: &Isometry3<f64>) -> Option<Rejection> {
+    let now = &scene.arms_now;
+    let (base, pb_world) = (now.box_moved * base, now.box_moved * pb_world);
+    let via = crate::motion::grasp_motion::GraspGoal::new(base, [0.0; preshape_model::NQ], &pb_world, planner.back_off_m).via;
+    arm_rejection(planner, scene, hand, &via, &base)
+}
+
+/// Why hand `hand`'s arm, if it has one and this plan judges it, cannot put the hand's base at
+/// `via` and then at `base` (world poses, where the plan is carried out), clear of the table, the
+/// obstacles and the box where it is now (by [`ARM_CLEARANCE_M`]) and of the other arm where it
+/// stands (by [`ARM_ARM_CLEARANCE_M`]); or, where the arm's joints are known, why its own motion
+/// from there does not get to them in turn.
+pub fn arm_rejection(planner: &GraspPlanner, scene: &Scene, hand: usize, via: &Isometry3<f64>, base: &Isometry3<f64>) -> Option<Rejection> {
     let now = &scene.arms_now;
     let arm = planner.arms[hand].as_ref().filter(|_| now.judged[hand])?;
     let mut solids = scene.fixed_solids();
@@ -391,11 +401,9 @@ fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isomet
     if let Some((arm, q)) = standing {
         solids.extend(arm.solids_at(q, ARM_ARM_CLEARANCE_M));
     }
-    let (base, pb_world) = (now.box_moved * base, now.box_moved * pb_world);
-    let via = crate::motion::grasp_motion::GraspGoal::new(base, [0.0; preshape_model::NQ], &pb_world, planner.back_off_m).via;
     let from = now.q[hand].as_ref().map(|q| &q[..arm.arm.model.dof()]);
     let unreached = [base, via].into_iter().find_map(|pose| {
-        let why = arm.reach(&pose, &solids, from).err()?;
+        let why = arm.reach(pose, &solids, from).err()?;
         let p = pose.translation.vector;
         Some(Rejection::Unreachable { arm: arm.describe(), at_m: [p.x, p.y, p.z], why })
     });
@@ -408,7 +416,7 @@ fn unreachable(planner: &GraspPlanner, scene: &Scene, hand: usize, base: &Isomet
     let fixed: Vec<_> = scene.table.iter().chain(&scene.obstacles).map(obstacle).collect();
     let the_box = obstacle(&(scene.box_shape.size, now.box_moved * scene.box_pose));
     let standing = standing.map(|(arm, q)| arm.standing_at(q));
-    let why = arm.follow(from, &[via, base], &fixed, &the_box, standing.as_ref()).err()?;
+    let why = arm.follow(from, &[*via, *base], &fixed, &the_box, standing.as_ref()).err()?;
     let p = if why.waypoint == 0 { via.translation.vector } else { base.translation.vector };
     Some(Rejection::Unfollowed { arm: arm.describe(), at_m: [p.x, p.y, p.z], why })
 }

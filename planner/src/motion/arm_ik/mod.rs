@@ -57,6 +57,11 @@ const ALPHA: usize = MAX_ARM_JOINTS;
 pub const MAX_CLEARANCE_ROWS: usize = 16;
 /// Rows: two bounds per unknown, then the clearance rows.
 const MAX_ROWS: usize = 2 * NV + MAX_CLEARANCE_ROWS;
+/// The weight of keeping the commanded direction (`rho`).
+const RHO: f64 = 1e4;
+/// Below this smallest singular value of `W J` (m per rad) the hand may leave the commanded
+/// direction to leave the singular pose ([`DiffIk::way_out`]).
+pub const ESCAPE_SINGULAR_VALUE: f64 = 0.005;
 /// Iterations of the active-set method before it gives up on optimality.
 const MAX_ITERATIONS: usize = 4 * MAX_ROWS;
 
@@ -207,6 +212,7 @@ impl DiffIk {
         let damping2 = s.max_damping * s.max_damping * (1.0 - ratio * ratio) + 1e-9;
         let mut qp = Qp { h: SMatrix::zeros(), g: SVector::zeros(), c: [SVector::zeros(); MAX_ROWS], d: [0.0; MAX_ROWS], rows: 0 };
         self.objective(&mut qp, &jac, &v_cmd, q, posture, n, damping2);
+        self.way_out(&mut qp, &jac, &v_cmd, sigma_min, n);
         let x0 = self.bounds(&mut qp, arm, q, v_prev);
         let first = qp.rows;
         self.clearance_rows(&mut qp, arm, frames, clearances, &x0);
@@ -247,7 +253,6 @@ impl DiffIk {
         n: usize,
         damping2: f64,
     ) {
-        const RHO: f64 = 1e4;
         const POSTURE_WEIGHT: f64 = 1e-2;
         const MU: f64 = 1.0;
         let mut a = SMatrix::<f64, 6, NV>::zeros();
@@ -279,6 +284,27 @@ impl DiffIk {
         }
         qp.h[(ALPHA, ALPHA)] += MU;
         qp.g[ALPHA] = -MU;
+    }
+
+    /// At (all but) an exact singular pose the direction can be kept only by standing still (the
+    /// commanded motion has a part no joint speed gives): below [`ESCAPE_SINGULAR_VALUE`] the
+    /// least-squares term `beta/2 |J v - V|^2` joins the objective, `beta` growing to `rho` at a
+    /// singular value of 0, so the hand does what it can of the commanded motion (and leaves the
+    /// singular pose) instead of halting there. Above it nothing changes: near a singularity the
+    /// hand slows and keeps its direction.
+    fn way_out(&self, qp: &mut Qp, jac: &SMatrix<f64, 6, MAX_ARM_JOINTS>, v_cmd: &Vector6<f64>, sigma_min: f64, n: usize) {
+        if sigma_min >= ESCAPE_SINGULAR_VALUE {
+            return;
+        }
+        let beta = RHO * (1.0 - sigma_min / ESCAPE_SINGULAR_VALUE);
+        let jtj = jac.transpose() * jac * beta;
+        let jtv = jac.transpose() * v_cmd * beta;
+        for k in 0..n {
+            for l in 0..n {
+                qp.h[(k, l)] += jtj[(k, l)];
+            }
+            qp.g[k] -= jtv[k];
+        }
     }
 
     /// The joints' and `alpha`'s bounds as rows; returns the braking point, which meets them.

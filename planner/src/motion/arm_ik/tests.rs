@@ -121,15 +121,20 @@ fn the_hand_base_converges_to_its_goal_within_a_millimetre() {
     }
 }
 
+/// A UR5 with its wrist's joint 5 at `q5` (0: the wrist singularity, joints 4 and 6 in line), and
+/// the axis it loses there (square to joints 4 and 5, `z4 x z5`).
+fn ur5_wrist_at(q5: f64) -> (Run, Vector3<f64>) {
+    let run = Run::new(arm("ur5"), &[0.3, -1.2, 1.4, -1.77, q5, 0.2]);
+    let (z4, z5) = (run.frames.frames[4].rotation * Vector3::z(), run.frames.frames[5].rotation * Vector3::z());
+    (run, z4.cross(&z5).normalize())
+}
+
 #[test]
 fn near_a_singularity_the_hand_slows_but_neither_stops_nor_turns() {
     // The UR5's wrist singularity: joint 5 near zero lines up joints 4 and 6, and the turn about
     // the axis square to both (z4 x z5) needs joints 4 and 6 at speeds that grow as 1 / sin q5.
-    let home = [0.3, -1.2, 1.4, -1.77, 0.02, 0.2];
-    let mut run = Run::new(arm("ur5"), &home);
+    let (mut run, axis) = ur5_wrist_at(0.02);
     let start = run.hand();
-    let (z4, z5) = (run.frames.frames[4].rotation * Vector3::z(), run.frames.frames[5].rotation * Vector3::z());
-    let axis = z4.cross(&z5).normalize();
     let twist = Vector6::new(0.0, 0.0, 0.0, axis.x, axis.y, axis.z) * 0.3;
     let (mut least_alpha, mut least_sigma, mut ticks_moving) = (f64::INFINITY, f64::INFINITY, 0);
     for _ in 0..1000 {
@@ -151,6 +156,32 @@ fn near_a_singularity_the_hand_slows_but_neither_stops_nor_turns() {
     assert!(off < 0.1 * along && shifted < 0.01, "turned off the path by {off} rad and shifted {shifted} m");
     assert!(ticks_moving > 900, "halted in {} ticks", 1000 - ticks_moving);
     assert_eq!(run.unsettled, 0);
+}
+
+/// At an exact singular pose (the UR5's wrist with joint 5 at zero, the elbow square) the hand
+/// asked to turn about the lost axis and to move does not halt: the achievable part of the motion
+/// takes it off the singular pose, and then it turns as asked.
+#[test]
+fn at_an_exact_singularity_the_hand_does_not_halt() {
+    let (mut run, axis) = ur5_wrist_at(0.0);
+    let start = run.hand();
+    let twist = Vector6::new(0.0, 0.0, 0.02, axis.x * 0.3, axis.y * 0.3, axis.z * 0.3);
+    let first = run.tick(&twist, &[]);
+    assert!(first.min_singular_value < 1e-6, "the pose is singular: {}", first.min_singular_value);
+    let (mut least_alpha, mut ticks_moving) = (first.alpha, 0);
+    for _ in 0..2000 {
+        let step = run.tick(&twist, &[]);
+        least_alpha = least_alpha.min(step.alpha);
+        ticks_moving += usize::from(step.velocity.iter().any(|v| v.abs() > 1e-3));
+        for (k, j) in run.arm.joints().iter().enumerate() {
+            assert!(step.velocity[k].abs() <= j.max_speed_rad_s + 1e-9, "joint {k} beyond its speed");
+        }
+    }
+    let turned = (run.hand().rotation * start.rotation.inverse()).scaled_axis().dot(&axis);
+    let risen = run.hand().translation.vector.z - start.translation.vector.z;
+    eprintln!("least alpha {least_alpha}, turned {turned} rad, risen {risen} m, moving {ticks_moving} of 2000 ticks");
+    assert!(ticks_moving > 1900, "halted in {} of 2000 ticks", 2000 - ticks_moving);
+    assert!(turned > 0.1 && risen > 0.01, "turned {turned} rad about the lost axis and rose {risen} m");
 }
 
 #[test]

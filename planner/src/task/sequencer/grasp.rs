@@ -7,6 +7,7 @@ impl Sequencer {
     /// Step 1: to the planned grasp and closed; on to the search once the right hand holds the box.
     pub(super) fn grasp(&mut self, w: &Now<'_>) -> State {
         let phase = self.drive_grasp(RIGHT, w);
+        self.give_way(w);
         if phase == Some(Phase::Grasp) && self.settled(w.holds(RIGHT), w.dt) {
             let search =
                 CameraSearch::new(self.base[RIGHT], w.box_pose, &w.box_size, &self.camera, self.search_options).leaving_out(self.views_out);
@@ -15,4 +16,50 @@ impl Sequencer {
         }
         State::Grasp
     }
+
+    /// The waiting left hand gives way to the right arm reaching for the box: while one of the
+    /// right arm's links (beyond its shoulder, as measured) is within [`GIVE_WAY_M`] of the
+    /// left hand, the left hand's base moves away from that link (horizontally, and a little
+    /// up), faster the nearer it is (at most [`GIVE_WAY_SPEED_M_S`]), by [`MAX_GIVE_WAY_M`] in
+    /// all, and no farther than the left arm follows ([`Self::left_follows`]). A floating right
+    /// hand has no arm to give way to. No allocation.
+    fn give_way(&mut self, w: &Now<'_>) {
+        let left = &w.obs.hands.shapes()[LEFT];
+        let nearest = w.obs.hands.arm_obstacles(RIGHT).iter().fold(None, |best: Option<(f64, Vector3<f64>)>, o| {
+            let d = crate::motion::distance::GroupDistances::measure(left, std::slice::from_ref(o), None)
+                .0
+                .iter()
+                .fold(f64::INFINITY, |a, &b| a.min(b));
+            if best.is_none_or(|(b, _)| d < b) { Some((d, o.center)) } else { best }
+        });
+        let Some((d, from)) = nearest.filter(|&(d, _)| d < GIVE_WAY_M) else { return };
+        // Not beyond where the left arm follows (a pose out of its reach, or by a singular one).
+        if !self.left_follows() {
+            return;
+        }
+        let mut away = self.measured_base[LEFT].translation.vector - from;
+        away.z = 0.0;
+        let Some(u) = (away.try_normalize(1e-9).unwrap_or_else(Vector3::zeros) + Vector3::z() * 0.3).try_normalize(1e-9) else { return };
+        let step = (GIVE_WAY_SPEED_M_S * (1.0 - d / GIVE_WAY_M) * w.dt).min(MAX_GIVE_WAY_M - self.given_way_m);
+        if step > 0.0 {
+            self.base[LEFT].translation.vector += u * step;
+            self.given_way_m += step;
+        }
+    }
+
+    /// Whether the waiting left hand's base is within [`WAITING_LEAD_M`] of its command: a
+    /// command moved on (away from the box, out of the camera's view) that the hand's arm does not
+    /// follow (out of its reach, or by a singular pose where it halts) moves no farther.
+    pub(super) fn left_follows(&self) -> bool {
+        (self.base[LEFT].translation.vector - self.measured_base[LEFT].translation.vector).norm() <= WAITING_LEAD_M
+    }
 }
+
+/// How far the waiting left hand's command may lead its measured base, m.
+pub(super) const WAITING_LEAD_M: f64 = 0.02;
+
+/// Within this of the right arm's links the waiting left hand gives way, m.
+pub(super) const GIVE_WAY_M: f64 = 0.08;
+/// How fast it gives way at most (touching), m/s, and how far in all, m.
+pub(super) const GIVE_WAY_SPEED_M_S: f64 = 0.1;
+pub(super) const MAX_GIVE_WAY_M: f64 = 0.2;

@@ -39,7 +39,7 @@ use preshape_model::geometry::{HandShapes, lowest_z};
 use preshape_model::wire::{command_hold, iso_from_pose, pose_from_iso, seen_box};
 use preshape_model::{Finger, Frames, Group, HandModel, NQ};
 
-use crate::daemon::worker::{PlanningWorker, RegraspRequest};
+use crate::daemon::worker::{Answer, Carry, PlanningWorker, RegraspRequest, Request, WorkChoice, WorkRequest, WorkTurn};
 use crate::grasp::area::Face;
 use crate::grasp::plan::{GraspPlanner, Scene, plan};
 use crate::grasp::priority::{Actor, Procedure};
@@ -208,7 +208,8 @@ impl State {
     }
 
     fn work(tool: Tool) -> Self {
-        State::Work(Opening { tool, work: Work::Choosing, progress: 0.0, turns_tried: 0, best_turn: None })
+        let none = WorkTurn { clear_m: f64::NEG_INFINITY, pre: Isometry3::identity(), via: Isometry3::identity() };
+        State::Work(Opening { tool, work: Work::Choosing, progress: 0.0, turns_tried: 0, turns: [none; TURNS], carried: 0 })
     }
 }
 
@@ -296,6 +297,8 @@ pub struct Sequencer {
     search_options: SearchOptions,
     /// The search's views out of the right arm's reach (none for a floating hand).
     views_out: [bool; crate::task::search::VIEWS],
+    /// How far the waiting left hand has given way to the right arm in this step, m.
+    given_way_m: f64,
     /// What each hand's motion reported last.
     status: [Option<crate::motion::grasp_motion::MotionStatus>; HANDS],
     /// Scratch kinematics and shapes of the right hand, for placing a fingertip.
@@ -420,6 +423,7 @@ impl Sequencer {
             camera: c.scene.camera.clone(),
             search_options: c.planner.search,
             views_out,
+            given_way_m: 0.0,
             status: [None; HANDS],
             estimator: Estimator::new(setup, c.planner.sensing),
             crush_felt: false,
@@ -485,6 +489,7 @@ impl Sequencer {
     /// Enters `next`: its time and its settle time start from zero.
     fn enter(&mut self, next: State) -> State {
         self.step_s = 0.0;
+        self.given_way_m = 0.0;
         self.allowance_s = 0.0;
         self.settled_s = 0.0;
         next
@@ -691,6 +696,23 @@ impl Sequencer {
             }
         }
         self.q[LEFT] = m.q;
+    }
+
+    /// The planning thread's answer `waited_s` after the request, the hand holding meanwhile: at
+    /// the plan budget (in state time, so that a replay lands it on the same tick), or when it
+    /// comes, if later (a late plan is counted); waited for in a replay. `Err` when a replay's
+    /// wait ran out.
+    fn answer_in_budget(&mut self, waited_s: f64, dt: f64) -> Option<Result<Answer, String>> {
+        let budget = self.options.plan_budget_s;
+        let answer = match (waited_s + 1e-9 >= budget, self.options.wait_for_plans) {
+            (false, _) => None,
+            (true, false) => self.worker.poll().map(Ok),
+            (true, true) => Some(self.worker.wait(std::time::Duration::from_secs(30))),
+        };
+        if answer.is_some() && waited_s > budget + dt {
+            self.late_plans += 1;
+        }
+        answer
     }
 
     /// How the box moved since [`Self::goal_box`], when it moved by more than 10 um or 10 urad

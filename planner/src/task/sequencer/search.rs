@@ -57,6 +57,7 @@ impl Sequencer {
         let mut away = at - nearest;
         away.z = 0.0;
         if self.step_s <= 1.0
+            && self.left_follows()
             && let Some(u) = away.try_normalize(1e-9)
         {
             self.base[LEFT].translation.vector += u * (0.15 * dt);
@@ -74,30 +75,22 @@ impl Sequencer {
             // when it comes, if later.
             let waited_s = waited_s + dt;
             awaiting_plan = Some(waited_s);
-            let budget = self.options.plan_budget_s;
-            let answer = match (waited_s + 1e-9 >= budget, self.options.wait_for_plans) {
-                (false, _) => None,
-                (true, false) => self.worker.poll(),
-                (true, true) => Some(self.worker.wait(std::time::Duration::from_secs(30))),
-            };
-            if answer.is_some() && waited_s > budget + dt {
-                self.late_plans += 1;
-            }
-            match answer {
-                Some(Ok(goal)) => return self.regrasp_planned(goal, w),
-                Some(Err(why)) => return self.fail(Step::Search, why),
-                None => {}
+            match self.answer_in_budget(waited_s, dt) {
+                Some(Ok(Answer::Regrasp(Ok(goal)))) => return self.regrasp_planned(goal, w),
+                Some(Ok(Answer::Regrasp(Err(why))) | Err(why)) => return self.fail(Step::Search, why),
+                // Another request's answer, taken over by this one's: not this plan.
+                Some(Ok(Answer::Work(_))) | None => {}
             }
         } else if !raising {
             match search.tick(&w.obs.objects.camera, dt) {
                 SearchPhase::Found(f) => {
                     self.base[RIGHT] = search.base;
                     self.found = Some(Face::from_index(f as u8));
-                    self.worker.request(RegraspRequest {
+                    self.worker.request(Request::Regrasp(RegraspRequest {
                         face: Face::from_index(f as u8),
                         box_now: w.box_pose,
                         arms_q: [w.obs.hands.arm_q(RIGHT), w.obs.hands.arm_q(LEFT)],
-                    });
+                    }));
                     self.goal_box = w.box_pose;
                     awaiting_plan = Some(0.0);
                 }

@@ -6,10 +6,19 @@
 use super::*;
 
 /// Where the right hand is in the crush or the opening (steps 5 and 6).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) enum Work {
     /// Trying one turn of the hand's pose a tick ([`Sequencer::pose_at_turn`]).
     Choosing,
+    /// With the hand on an arm: the planning thread asked which of the turns the arm gets to, the
+    /// hand holding until it answers (how long ago it was asked, s).
+    Asking(f64),
+    /// The left hand carrying the box (the right hand along) by what is left of the planning
+    /// thread's carry, the box's centre where the carry has brought it so far; then the turns
+    /// are tried again.
+    Carrying { left: Carry, centre: Vector3<f64> },
+    /// Carried: waiting for the hands to be where they were carried to (how long, s).
+    Settling(f64),
     /// Moving to the chosen pose through the field.
     Approach,
     /// Along the face's normal, pressing (crush).
@@ -85,6 +94,14 @@ impl Tool {
         }
     }
 
+    /// What the work is, as a failure names it.
+    fn name(self) -> &'static str {
+        match self {
+            Tool::Crush => "the crush",
+            Tool::Open => "the opening",
+        }
+    }
+
     fn torque_nm(self, o: &SequencerOptions) -> f64 {
         match self {
             Tool::Crush => o.crush_torque_nm,
@@ -101,9 +118,11 @@ pub(super) struct Opening {
     /// How far the press or the retreat has gone, m, or the lift has turned about the flap's
     /// hinge, rad.
     pub(super) progress: f64,
-    /// Turns tried for the hand's pose, and the clearest so far: clearance, pose, approach.
+    /// Turns tried for the hand's pose, and each one's clearance, pose and approach point.
     pub(super) turns_tried: usize,
-    pub(super) best_turn: Option<(f64, Isometry3<f64>, Isometry3<f64>)>,
+    pub(super) turns: [WorkTurn; TURNS],
+    /// How often the box has been carried closer for this work (at most [`MAX_CARRIES`]).
+    pub(super) carried: usize,
 }
 
 /// A pose of the right hand to try for the crush or the opening: `tool`'s fingertip (joints
@@ -141,6 +160,22 @@ impl Sequencer {
                 }
                 None
             }
+            Work::Asking(waited_s) => match self.arm_answered(&mut o, waited_s, w) {
+                Ok(true) => return self.work_on_opening(o, w),
+                Ok(false) => None,
+                Err(why) => Some(self.fail(o.tool.step(), why)),
+            },
+            Work::Carrying { left, centre } => {
+                self.carry(&mut o, left, centre, w);
+                None
+            }
+            Work::Settling(waited_s) => {
+                let there = [LEFT, RIGHT]
+                    .iter()
+                    .all(|&h| (self.measured_base[h].translation.vector - self.base[h].translation.vector).norm() < CARRIED_WITHIN_M);
+                o.work = if there || waited_s >= CARRY_SETTLE_S { Work::Choosing } else { Work::Settling(waited_s + w.dt) };
+                None
+            }
             Work::Approach => {
                 self.approach_opening(&mut o, w);
                 None
@@ -154,23 +189,79 @@ impl Sequencer {
     }
 
     /// One turn of the hand's pose tried (a few hundred microseconds, the hand holding meanwhile);
-    /// after the last, the clearest one's motion started. Whether it was started.
+    /// after the last, the clearest one's motion started, or, with the hand on an arm, the
+    /// planning thread asked which one the arm gets to. Whether the motion was started.
     fn choose_turn(&mut self, o: &mut Opening, w: &Now<'_>) -> bool {
         let q = o.tool.joints(&self.models[RIGHT]);
         let query = self.turn_query(o.tool, &q, w);
-        let candidate = self.pose_at_turn(o.turns_tried, &query, w);
-        if o.best_turn.is_none_or(|(b, _, _)| candidate.0 > b + 1e-4) {
-            o.best_turn = Some(candidate);
-        }
+        let (clear_m, pre, via) = self.pose_at_turn(o.turns_tried, &query, w);
+        o.turns[o.turns_tried] = WorkTurn { clear_m, pre, via };
         o.turns_tried += 1;
         if o.turns_tried < TURNS {
             return false;
         }
-        let (_, pre, via) = o.best_turn.take().unwrap_or((0.0, self.base[RIGHT], self.base[RIGHT]));
         o.turns_tried = 0;
+        if w.obs.hands.arm_q(RIGHT).is_some() {
+            self.worker.request(Request::Work(WorkRequest {
+                what: o.tool.name(),
+                face: self.found.unwrap_or(Face::from_index(0)),
+                turns: o.turns,
+                box_now: w.box_pose,
+                arms_q: [w.obs.hands.arm_q(RIGHT), w.obs.hands.arm_q(LEFT)],
+                bases: self.measured_base,
+                may_carry: o.carried < MAX_CARRIES,
+            }));
+            o.work = Work::Asking(0.0);
+            return false;
+        }
+        // The clearest, the smallest turn from the hand's present orientation among equals.
+        let best = (1..TURNS).fold(0, |b, k| if o.turns[k].clear_m > o.turns[b].clear_m + 1e-4 { k } else { b });
+        self.start_turn(o, best, q);
+        true
+    }
+
+    /// The motion to turn `k`'s pose started, the tool's joints `q`.
+    fn start_turn(&mut self, o: &mut Opening, k: usize, q: [f64; NQ]) {
+        let WorkTurn { pre, via, .. } = o.turns[k];
         self.start_motion(RIGHT, GraspGoal { base: pre, q, via, fingers: o.tool.closing() });
         o.work = Work::Approach;
-        true
+    }
+
+    /// One tick of the left hand carrying the box by what is `left` of the carry (the box's
+    /// centre at `centre`), at [`CARRY_SPEED_M_S`], the right hand going along (the two keep
+    /// their places to the box, so the right hand, beside it after the release, does not meet
+    /// it); carried, the hands settle.
+    fn carry(&mut self, o: &mut Opening, left: Carry, centre: Vector3<f64>, w: &Now<'_>) {
+        let share = (CARRY_SPEED_M_S * w.dt / left.length().max(1e-12)).min(1.0);
+        let step = Carry { by_m: left.by_m * share, turn_rad: left.turn_rad * share };
+        let moved = step.motion(&centre);
+        self.motions[LEFT].follow(&moved);
+        for h in [LEFT, RIGHT] {
+            self.base[h] = moved * self.base[h];
+        }
+        let left = Carry { by_m: left.by_m - step.by_m, turn_rad: left.turn_rad - step.turn_rad };
+        o.work = if share >= 1.0 { Work::Settling(0.0) } else { Work::Carrying { left, centre: centre + step.by_m } };
+    }
+
+    /// The planning thread's answer, once it is in: the turn the arm gets to taken (its motion
+    /// starts this tick), or the step failed naming why none is. Whether the motion was started.
+    fn arm_answered(&mut self, o: &mut Opening, waited_s: f64, w: &Now<'_>) -> Result<bool, String> {
+        let waited_s = waited_s + w.dt;
+        o.work = Work::Asking(waited_s);
+        match self.answer_in_budget(waited_s, w.dt) {
+            Some(Ok(Answer::Work(Ok(WorkChoice::Turn(k))))) => {
+                self.start_turn(o, k, o.tool.joints(&self.models[RIGHT]));
+                Ok(true)
+            }
+            Some(Ok(Answer::Work(Ok(WorkChoice::CarryBox(carry))))) => {
+                (o.work, o.carried) = (Work::Carrying { left: carry, centre: w.box_pose.translation.vector }, o.carried + 1);
+                // The step's timeout bounds the work, not the carry that makes room for it.
+                self.allowance_s += carry.length() / CARRY_SPEED_M_S + CARRY_SETTLE_S + waited_s;
+                Ok(false)
+            }
+            Some(Ok(Answer::Work(Err(why))) | Err(why)) => Err(why),
+            Some(Ok(Answer::Regrasp(_))) | None => Ok(false),
+        }
     }
 
     /// The chosen pose reached through the field; there, the press (crush) or the lift (open).
@@ -428,6 +519,16 @@ impl Sequencer {
             .then(|| self.flap(&w.box_pose).standing(self.box_config.crushed_flap_rad, FLAP_SLAB_M))
     }
 }
+
+/// How often the left hand may carry the box closer for one work: a carry that the planning
+/// thread found enough may leave the box short of it (the box lags the hand that carries it).
+const MAX_CARRIES: usize = 3;
+/// How fast the left hand carries the box closer for the work, m/s.
+const CARRY_SPEED_M_S: f64 = 0.08;
+/// Carried, the hands settle until their bases are within this of their commands, m, or for at
+/// most [`CARRY_SETTLE_S`].
+const CARRIED_WITHIN_M: f64 = 0.003;
+const CARRY_SETTLE_S: f64 = 1.0;
 
 /// How far the crush backs off along the face's normal, m.
 const RETREAT_M: f64 = 0.05;
