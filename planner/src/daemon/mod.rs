@@ -550,7 +550,9 @@ impl PlannerLoop {
             }
             Mode::Grasp(g) => g.tick(&mut self.world, &self.joints, &self.bases, &self.objects, dt, &mut self.cmd),
             Mode::Task { task, step: wire_step } => {
-                let obs = Observed { hands: &self.world.hands, joints: &self.joints, bases: &self.bases, objects: &self.objects };
+                let arms = self.arms.ticks();
+                let obs =
+                    Observed { hands: &self.world.hands, joints: &self.joints, bases: &self.bases, objects: &self.objects, arms: &arms };
                 let step = task.tick(&obs, &self.world.fixed, dt, restarted, &mut self.cmd);
                 let recovering = task.recovering();
                 let sequencer = task.sequencer();

@@ -258,7 +258,8 @@ pub fn run_with_fault<B: Backend>(
         let seen = blinding.see(&f, t);
         hands.update(&seen.joints.hands, &seen.bases.poses);
         hands.update_arms(&seen.joints.arms);
-        let obs = Observed { hands: &hands, joints: &seen.joints, bases: &seen.bases, objects: &seen.objects };
+        let arm_ticks = arms.ticks();
+        let obs = Observed { hands: &hands, joints: &seen.joints, bases: &seen.bases, objects: &seen.objects, arms: &arm_ticks };
         arms.measure(&seen.joints);
         let step = task.tick(&obs, &fixed, period_s, faults.restarted.take(), &mut cmd);
         let the_box = Obstacle::new(&box_size, &task.box_estimate().unwrap_or_else(|| setup.config.scene.box_pose()));

@@ -95,6 +95,13 @@ impl<'a> Tracer<'a> {
                 a.nearest_limit.0 + 1,
                 a.nearest_limit.1
             );
+            let arm = &k.f.joints.arms[h];
+            let q = &arm.position_rad[..arm.joints as usize];
+            if let Some(b) = iso_from_pose(&k.f.bases.poses[h]) {
+                let (v, r) = (b.translation.vector * 1e3, b.rotation.euler_angles());
+                line += &format!(" base [{:.0} {:.0} {:.0}] rpy [{:.2} {:.2} {:.2}]", v.x, v.y, v.z, r.0, r.1, r.2);
+            }
+            line += &format!(" q [{}]", q.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" "));
         }
         line
     }
@@ -218,8 +225,13 @@ fn motion(k: &Tick<'_>, h: usize) -> String {
     {
         let (gc, gm) = (c.inverse() * g.base, m.inverse() * g.base);
         let mm = |v: Vector3<f64>| format!("[{:.1} {:.1} {:.1}]", v.x * 1e3, v.y * 1e3, v.z * 1e3);
-        line +=
-            &format!(" goal {} via-turn {:.1} deg", mm(g.base.translation.vector), g.via.rotation.angle_to(&g.base.rotation).to_degrees());
+        line += &format!(
+            " goal {} via {} at {} via-turn {:.1} deg",
+            mm(g.base.translation.vector),
+            mm(g.via.translation.vector),
+            mm(m.translation.vector),
+            g.via.rotation.angle_to(&g.base.rotation).to_degrees()
+        );
         line += &format!(
             " goal-from-cmd {} {:.1} deg from-measured {} {:.1} deg",
             mm(gc.translation.vector),

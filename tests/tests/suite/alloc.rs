@@ -163,6 +163,7 @@ fn no_allocation_in_any_tick_of_the_whole_box_opening() {
     let mut sim = Sim::new(&setup);
     let fixed = preshape_planner::motion::distance::FixedObstacles::of(&setup.config);
     let mut hands = preshape_planner::sensing::MeasuredHands::new(&setup.hands);
+    let floating = [preshape_planner::motion::arm_motion::ArmTick::default(); 2];
     let (mut frame, mut cmd) = (preshape_bridge::StateFrame::default(), preshape_interfaces::Command::default());
     let mut t = 1_000_000u64;
     sim.read_state(t, &mut frame).expect("state");
@@ -173,7 +174,7 @@ fn no_allocation_in_any_tick_of_the_whole_box_opening() {
         let (step, n) = counted(|| {
             hands.update(&frame.joints.hands, &frame.bases.poses);
             seq.tick(
-                &Observed { hands: &hands, joints: &frame.joints, bases: &frame.bases, objects: &frame.objects },
+                &Observed { hands: &hands, joints: &frame.joints, bases: &frame.bases, objects: &frame.objects, arms: &floating },
                 &fixed,
                 1e-3,
                 None,

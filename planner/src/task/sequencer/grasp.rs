@@ -34,7 +34,7 @@ impl Sequencer {
         });
         let Some((d, from)) = nearest.filter(|&(d, _)| d < GIVE_WAY_M) else { return };
         // Not beyond where the left arm follows (a pose out of its reach, or by a singular one).
-        if !self.left_follows() {
+        if !self.left_follows(w) {
             return;
         }
         let mut away = self.measured_base[LEFT].translation.vector - from;
@@ -47,16 +47,25 @@ impl Sequencer {
         }
     }
 
-    /// Whether the waiting left hand's base is within [`WAITING_LEAD_M`] of its command: a
-    /// command moved on (away from the box, out of the camera's view) that the hand's arm does not
-    /// follow (out of its reach, or by a singular pose where it halts) moves no farther.
-    pub(super) fn left_follows(&self) -> bool {
-        (self.base[LEFT].translation.vector - self.measured_base[LEFT].translation.vector).norm() <= WAITING_LEAD_M
+    /// Whether the waiting left hand's base is within [`WAITING_LEAD_M`] of its command and its
+    /// arm, if it has one, stays clear of the near-singular poses where the IK slows it (least
+    /// singular value at least [`WAITING_MIN_SINGULAR_M`]): a command moved on (away from the box,
+    /// out of the camera's view) that the hand's arm does not follow (out of its reach, or by a
+    /// singular pose where it halts) moves no farther, and nor does one that folds the arm toward
+    /// a singular pose, from which the regrasp's motion would start with its joints swinging.
+    pub(super) fn left_follows(&self, w: &Now<'_>) -> bool {
+        let sigma = w.obs.arms[LEFT].min_singular_value_m;
+        let conditioned = sigma <= 0.0 || sigma >= WAITING_MIN_SINGULAR_M;
+        conditioned && (self.base[LEFT].translation.vector - self.measured_base[LEFT].translation.vector).norm() <= WAITING_LEAD_M
     }
 }
 
 /// How far the waiting left hand's command may lead its measured base, m.
 pub(super) const WAITING_LEAD_M: f64 = 0.02;
+
+/// The waiting left hand moves only while its arm's least singular value is at least this, m per
+/// rad (the IK's damping starts at 0.05; a value of 0 means no arm, or no tick yet).
+pub(super) const WAITING_MIN_SINGULAR_M: f64 = 0.05;
 
 /// Within this of the right arm's links the waiting left hand gives way, m.
 pub(super) const GIVE_WAY_M: f64 = 0.08;

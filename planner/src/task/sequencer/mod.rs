@@ -159,6 +159,9 @@ pub struct Observed<'a> {
     pub joints: &'a JointStates,
     pub bases: &'a HandBasePoses,
     pub objects: &'a ObjectPoses,
+    /// What each arm's last tick did (its least singular value among it; a default for a
+    /// floating hand).
+    pub arms: &'a [crate::motion::arm_motion::ArmTick; HANDS],
 }
 
 /// Settings: `[planner.sequencer]` of the configuration ([`Setup::sequencer_options`]).

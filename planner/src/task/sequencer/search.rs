@@ -57,7 +57,7 @@ impl Sequencer {
         let mut away = at - nearest;
         away.z = 0.0;
         if self.step_s <= 1.0
-            && self.left_follows()
+            && self.left_follows(w)
             && let Some(u) = away.try_normalize(1e-9)
         {
             self.base[LEFT].translation.vector += u * (0.15 * dt);
