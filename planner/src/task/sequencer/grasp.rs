@@ -56,7 +56,12 @@ impl Sequencer {
     pub(super) fn left_follows(&self, w: &Now<'_>) -> bool {
         let sigma = w.obs.arms[LEFT].min_singular_value_m;
         let conditioned = sigma <= 0.0 || sigma >= WAITING_MIN_SINGULAR_M;
-        conditioned && (self.base[LEFT].translation.vector - self.measured_base[LEFT].translation.vector).norm() <= WAITING_LEAD_M
+        conditioned && self.left_leads_within()
+    }
+
+    /// Whether the waiting left hand's command leads its measured base by at most [`WAITING_LEAD_M`].
+    pub(super) fn left_leads_within(&self) -> bool {
+        (self.base[LEFT].translation.vector - self.measured_base[LEFT].translation.vector).norm() <= WAITING_LEAD_M
     }
 }
 

@@ -3,9 +3,13 @@
 //! right hand on an arm, the search shows only the views the arm reaches (found when the first
 //! grasp is planned, [`views_out_of_reach`]).
 
+use super::grasp::GIVE_WAY_SPEED_M_S;
 use super::*;
 use crate::grasp::plan::Infeasibility;
 use crate::task::search::VIEWS;
+
+/// Within this of the box the right hand turns in the search, the waiting left hand moves away, m.
+const SEARCH_KEEP_CLEAR_M: f64 = 0.03;
 
 /// Which of the camera search's views of the box held in the first grasp (`search`, made from
 /// the planned grasp) the right arm cannot reach clear of the table and the obstacles; none when
@@ -62,6 +66,7 @@ impl Sequencer {
         {
             self.base[LEFT].translation.vector += u * (0.15 * dt);
         }
+        self.keep_clear_of_box(w);
         // First, one view a tick, the views are raised clear of what lies below; the box stays
         // where it is meanwhile (a dozen ticks).
         let raising = views_raised < crate::task::search::VIEWS;
@@ -113,6 +118,25 @@ impl Sequencer {
             return self.fail_dropped(Step::Search, "the box left the right hand");
         }
         State::Search { search, views_raised, awaiting_plan }
+    }
+
+    /// The waiting left hand keeps clear of the box the right hand turns: while its links are
+    /// within [`SEARCH_KEEP_CLEAR_M`] of the box (where the planner believes it), its base moves
+    /// away from the box's centre (horizontally, and a little up), faster the nearer it is (at
+    /// most [`GIVE_WAY_SPEED_M_S`]), no farther than its arm follows (the lead only: a box about to
+    /// meet the hand outweighs the arm's conditioning). A floating hand has backed off 15 cm at
+    /// the search's start and seldom needs it; an arm's hand, held nearer, does. No allocation.
+    fn keep_clear_of_box(&mut self, w: &Now<'_>) {
+        let the_box = [Obstacle::new(&w.box_size, &w.box_pose)];
+        let left = &w.obs.hands.shapes()[LEFT];
+        let d = crate::motion::distance::GroupDistances::measure(left, &the_box, None).0.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        if d >= SEARCH_KEEP_CLEAR_M || !self.left_leads_within() {
+            return;
+        }
+        let mut away = self.measured_base[LEFT].translation.vector - w.box_pose.translation.vector;
+        away.z = 0.0;
+        let Some(u) = (away.try_normalize(1e-9).unwrap_or_else(Vector3::zeros) + Vector3::z() * 0.3).try_normalize(1e-9) else { return };
+        self.base[LEFT].translation.vector += u * (GIVE_WAY_SPEED_M_S * (1.0 - d.max(0.0) / SEARCH_KEEP_CLEAR_M) * w.dt);
     }
 
     /// Raises the search's view `n` when the hand or the box would come within
