@@ -98,8 +98,10 @@ fn main() {
     let backend = args.backend.as_str();
     println!("backend: {backend}");
     if let Some(file) = &args.config {
-        let setup = preshape_config::Setup::load(file).unwrap_or_else(|e| panic!("{e}"));
-        let run = run(&setup, backend, Some(0.25));
+        let mut setup = preshape_config::Setup::load(file).unwrap_or_else(|e| panic!("{e}"));
+        // As for the seeded scenes (below): the plans land at their budget, the run is repeatable.
+        setup.config.planner.sequencer.wait_for_plans = true;
+        let run = run(&setup, backend, Some(args.every.unwrap_or(0.25)));
         println!("{}: {:?}; broken invariants: {:?}; steps {:?}", file.display(), run.result, run.violations, run.steps);
         return;
     }

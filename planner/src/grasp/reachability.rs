@@ -440,4 +440,30 @@ mod tests {
             .expect_err("the right arm in the way");
         assert!(matches!(e.held_by, Some((_, Body::OtherArm))), "{e}");
     }
+
+    /// A motion that gets there with a joint wound up to within [`FOLLOW_LIMIT_MARGIN_RAD`] of
+    /// its limit is refused, naming the joint: the hand turned about its own axis (the last
+    /// joint's) by 4.5 rad one way winds joint 6 from -1.57 rad to near its -6.28 limit or out to
+    /// +2.9 rad, the other way round; one of the two is refused, the other gets there.
+    #[test]
+    fn a_motion_ending_near_a_joint_limit_is_refused_naming_the_joint() {
+        use crate::motion::distance::Obstacle;
+        let setup = preshape_config::Setup::load(preshape_config::UR5_ARMS_CONFIG).expect("the arms' configuration");
+        let right = ArmReach::of(&setup, 0).expect("right");
+        let q = setup.arms[0].as_ref().expect("right").start;
+        let start = setup.config.hands.right.base_pose.to_isometry();
+        let far_box = Obstacle::new(&Vector3::new(0.1, 0.1, 0.1), &Isometry3::translation(5.0, 5.0, 5.0));
+        let wound = |sign: f64| -> [Isometry3<f64>; 3] {
+            core::array::from_fn(|k| start * nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), sign * 1.5 * (k + 1) as f64))
+        };
+        let [a, b] = [1.0, -1.0].map(|sign| right.follow(&q[..6], &wound(sign), &[], &far_box, None));
+        let refused = match (&a, &b) {
+            (Err(e), Ok(_)) | (Ok(_), Err(e)) => e,
+            _ => panic!("one way refused, the other not: {a:?} {b:?}"),
+        };
+        let (joint, room) = refused.at_limit.expect("refused for the joint's limit");
+        assert_eq!(joint, 5, "{refused}");
+        assert!(room < FOLLOW_LIMIT_MARGIN_RAD, "{refused}");
+        assert!(refused.to_string().contains("with joint 6"), "{refused}");
+    }
 }
