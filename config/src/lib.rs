@@ -1156,7 +1156,7 @@ mod tests {
     #[test]
     fn an_arm_that_cannot_start_the_hand_at_its_base_pose_is_refused() {
         let text = std::fs::read_to_string(UR5_ARMS_CONFIG).expect("arms config").replacen(
-            "position_m = [0.45, -0.65, 0.0]",
+            "position_m = [0.45, -0.6, 0.0]",
             "position_m = [0.45, -3.6, 0.0]",
             1,
         );
