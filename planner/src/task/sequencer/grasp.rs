@@ -18,20 +18,27 @@ impl Sequencer {
     }
 
     /// The waiting left hand gives way to the right arm reaching for the box: while one of the
-    /// right arm's links (beyond its shoulder, as measured) is within [`GIVE_WAY_M`] of the
-    /// left hand, the left hand's base moves away from that link (horizontally, and a little
+    /// right arm's links (beyond its shoulder, as measured) or the right hand on it is within
+    /// [`GIVE_WAY_M`] of the left hand, the left hand's base moves away from that link (horizontally, and a little
     /// up), faster the nearer it is (at most [`GIVE_WAY_SPEED_M_S`]), by [`MAX_GIVE_WAY_M`] in
     /// all, and no farther than the left arm follows ([`Self::left_follows`]). A floating right
     /// hand has no arm to give way to. No allocation.
     fn give_way(&mut self, w: &Now<'_>) {
-        let left = &w.obs.hands.shapes()[LEFT];
+        let (left, right) = (&w.obs.hands.shapes()[LEFT], &w.obs.hands.shapes()[RIGHT]);
+        let min = |d: crate::motion::distance::GroupDistances| d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b));
         let nearest = w.obs.hands.arm_obstacles(RIGHT).iter().fold(None, |best: Option<(f64, Vector3<f64>)>, o| {
-            let d = crate::motion::distance::GroupDistances::measure(left, std::slice::from_ref(o), None)
-                .0
-                .iter()
-                .fold(f64::INFINITY, |a, &b| a.min(b));
+            let d = min(crate::motion::distance::GroupDistances::measure(left, std::slice::from_ref(o), None));
             if best.is_none_or(|(b, _)| d < b) { Some((d, o.center)) } else { best }
         });
+        // The right hand itself, on an arm (whose way in is the arm's, not the field's free
+        // choice: a floating hand's field goes round the waiting hand).
+        let nearest = if w.obs.hands.arm_obstacles(RIGHT).is_empty() {
+            nearest
+        } else {
+            let d = min(crate::motion::distance::GroupDistances::measure(left, &[], Some(right)));
+            let centre = right.bounding_sphere().0;
+            if nearest.is_none_or(|(b, _)| d < b) { Some((d, centre)) } else { nearest }
+        };
         let Some((d, from)) = nearest.filter(|&(d, _)| d < GIVE_WAY_M) else { return };
         // Not beyond where the left arm follows (a pose out of its reach, or by a singular one).
         if !self.left_follows(w) {
