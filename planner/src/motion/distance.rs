@@ -144,6 +144,11 @@ pub fn field_capacity(objects: usize, fixed: &FixedObstacles, other_links: usize
 pub struct GroupDistances(pub [f64; GROUPS]);
 
 impl GroupDistances {
+    /// The nearest of the groups' distances, m (`f64::INFINITY` with nothing within range).
+    pub fn nearest(&self) -> f64 {
+        self.0.iter().fold(f64::INFINITY, |a, &b| a.min(b))
+    }
+
     /// Measures `hand` against `obstacles` and the links of `other` (the other hand).
     ///
     /// A pair is queried only when its bounding spheres could be closer than both the range and

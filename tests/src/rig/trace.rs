@@ -126,7 +126,7 @@ impl<'a> Tracer<'a> {
     /// Each hand's nearest distance to the box, the table and the other hand.
     fn nearest(&self, k: &Tick<'_>, bx: &Obstacle) -> String {
         let (shapes, table) = (k.now, *self.fixed.table());
-        let min = |d: GroupDistances| d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        let min = |d: GroupDistances| d.nearest();
         format!(
             " near(box/table/other) R {:.3}/{:.3}/{:.3} L {:.3}/{:.3}/{:.3}",
             min(GroupDistances::measure(&shapes[0], &[*bx], None)),

@@ -2,6 +2,7 @@
 //! internal forces, until it holds the box.
 
 use super::*;
+use crate::motion::distance::GroupDistances;
 
 impl Sequencer {
     /// Step 1: to the planned grasp and closed; on to the search once the right hand holds the box.
@@ -19,15 +20,14 @@ impl Sequencer {
 
     /// The waiting left hand gives way to the right arm reaching for the box: while one of the
     /// right arm's links (beyond its shoulder, as measured) or the right hand on it is within
-    /// [`GIVE_WAY_M`] of the left hand, the left hand's base moves away from that link (horizontally, and a little
-    /// up), faster the nearer it is (at most [`GIVE_WAY_SPEED_M_S`]), by [`MAX_GIVE_WAY_M`] in
+    /// [`GIVE_WAY_M`] of the left hand, the left hand's base moves away from it
+    /// ([`Self::left_away_from`]), faster the nearer it is (at most [`GIVE_WAY_SPEED_M_S`]), by [`MAX_GIVE_WAY_M`] in
     /// all, and no farther than the left arm follows ([`Self::left_follows`]). A floating right
     /// hand has no arm to give way to. No allocation.
     fn give_way(&mut self, w: &Now<'_>) {
         let (left, right) = (&w.obs.hands.shapes()[LEFT], &w.obs.hands.shapes()[RIGHT]);
-        let min = |d: crate::motion::distance::GroupDistances| d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b));
         let nearest = w.obs.hands.arm_obstacles(RIGHT).iter().fold(None, |best: Option<(f64, Vector3<f64>)>, o| {
-            let d = min(crate::motion::distance::GroupDistances::measure(left, std::slice::from_ref(o), None));
+            let d = GroupDistances::measure(left, std::slice::from_ref(o), None).nearest();
             if best.is_none_or(|(b, _)| d < b) { Some((d, o.center)) } else { best }
         });
         // The right hand itself, on an arm (whose way in is the arm's, not the field's free
@@ -35,7 +35,7 @@ impl Sequencer {
         let nearest = if w.obs.hands.arm_obstacles(RIGHT).is_empty() {
             nearest
         } else {
-            let d = min(crate::motion::distance::GroupDistances::measure(left, &[], Some(right)));
+            let d = GroupDistances::measure(left, &[], Some(right)).nearest();
             let centre = right.bounding_sphere().0;
             if nearest.is_none_or(|(b, _)| d < b) { Some((d, centre)) } else { nearest }
         };
@@ -44,9 +44,7 @@ impl Sequencer {
         if !self.left_follows(w) {
             return;
         }
-        let mut away = self.measured_base[LEFT].translation.vector - from;
-        away.z = 0.0;
-        let Some(u) = (away.try_normalize(1e-9).unwrap_or_else(Vector3::zeros) + Vector3::z() * 0.3).try_normalize(1e-9) else { return };
+        let Some(u) = self.left_away_from(&from) else { return };
         let step = (GIVE_WAY_SPEED_M_S * (1.0 - d / GIVE_WAY_M) * w.dt).min(MAX_GIVE_WAY_M - self.given_way_m);
         if step > 0.0 {
             self.base[LEFT].translation.vector += u * step;
@@ -64,6 +62,14 @@ impl Sequencer {
         let sigma = w.obs.arms[LEFT].min_singular_value_m;
         let conditioned = sigma <= 0.0 || sigma >= WAITING_MIN_SINGULAR_M;
         conditioned && self.left_leads_within()
+    }
+
+    /// The way the waiting left hand moves away from `from`: horizontally away from it, and a
+    /// little up (straight up when it stands right above or below it).
+    pub(super) fn left_away_from(&self, from: &Vector3<f64>) -> Option<Vector3<f64>> {
+        let mut away = self.measured_base[LEFT].translation.vector - from;
+        away.z = 0.0;
+        (away.try_normalize(1e-9).unwrap_or_else(Vector3::zeros) + Vector3::z() * 0.3).try_normalize(1e-9)
     }
 
     /// Whether the waiting left hand's command leads its measured base by at most [`WAITING_LEAD_M`].

@@ -159,7 +159,7 @@ pub struct Observed<'a> {
     pub joints: &'a JointStates,
     pub bases: &'a HandBasePoses,
     pub objects: &'a ObjectPoses,
-    /// What each arm's last tick did (its least singular value among it; a default for a
+    /// What each arm's last tick did, its least singular value among it (a default for a
     /// floating hand).
     pub arms: &'a [crate::motion::arm_motion::ArmTick; HANDS],
 }
@@ -735,8 +735,7 @@ impl Sequencer {
         let left = &self.models[LEFT];
         left.forward(base, q, &mut self.scratch_left.0);
         self.scratch_left.1.update(left, &self.scratch_left.0);
-        let d = crate::motion::distance::GroupDistances::measure(&self.scratch_left.1, fixed, Some(right));
-        d.0.iter().fold(f64::INFINITY, |a, &b| a.min(b))
+        crate::motion::distance::GroupDistances::measure(&self.scratch_left.1, fixed, Some(right)).nearest()
     }
 
     /// One tick of the left hand turning the box it holds alone about the box's centre, at most

@@ -129,13 +129,11 @@ impl Sequencer {
     fn keep_clear_of_box(&mut self, w: &Now<'_>) {
         let the_box = [Obstacle::new(&w.box_size, &w.box_pose)];
         let left = &w.obs.hands.shapes()[LEFT];
-        let d = crate::motion::distance::GroupDistances::measure(left, &the_box, None).0.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        let d = crate::motion::distance::GroupDistances::measure(left, &the_box, None).nearest();
         if d >= SEARCH_KEEP_CLEAR_M || !self.left_leads_within() {
             return;
         }
-        let mut away = self.measured_base[LEFT].translation.vector - w.box_pose.translation.vector;
-        away.z = 0.0;
-        let Some(u) = (away.try_normalize(1e-9).unwrap_or_else(Vector3::zeros) + Vector3::z() * 0.3).try_normalize(1e-9) else { return };
+        let Some(u) = self.left_away_from(&w.box_pose.translation.vector) else { return };
         self.base[LEFT].translation.vector += u * (GIVE_WAY_SPEED_M_S * (1.0 - d.max(0.0) / SEARCH_KEEP_CLEAR_M) * w.dt);
     }
 

@@ -486,9 +486,8 @@ impl Sequencer {
                 &self.scratch_shapes,
                 &obstacles[object..],
                 Some(&w.obs.hands.shapes()[LEFT]),
-            )
-            .0;
-            clear = clear.min(to_box).min(others.iter().fold(f64::INFINITY, |a, &b| a.min(b)));
+            );
+            clear = clear.min(to_box).min(others.nearest());
         }
         // Clearance beyond 5 cm buys nothing.
         (clear.min(0.05), pre, via)
