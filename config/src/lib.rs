@@ -35,6 +35,8 @@ use serde::Deserialize;
 pub const DEFAULT_CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/preshape.toml");
 /// The shipped configuration with both hands on UR5 arms (6 joints): `preshape.toml` extended.
 pub const UR5_ARMS_CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/arms-ur5.toml");
+/// The shipped configuration with both hands on Franka Panda arms (7 joints): `preshape.toml` extended.
+pub const PANDA_ARMS_CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/arms-panda.toml");
 
 /// Why a configuration was rejected.
 #[derive(Debug, thiserror::Error)]
@@ -1124,12 +1126,18 @@ mod tests {
         assert!(arms.arms.iter().all(Option::is_some) && plain.arms.iter().all(Option::is_none));
         assert_eq!(arms.config.scene, plain.config.scene, "what it does not say is the default's");
         assert_eq!(arms.hands[0].name(), plain.hands[0].name());
-        // Each arm starts with the hand at its base pose.
-        for (h, side) in arms.config.hands.iter().into_iter().enumerate().take(2) {
-            let arm = arms.arms[h].as_ref().expect("an arm");
-            let at = arm.hand_base(&arm.start, &mut preshape_model::arm::ArmFrames::default());
-            let want = side.1.base_pose.to_isometry();
-            assert!((at.translation.vector - want.translation.vector).norm() < 1e-3, "{}: starts at its base pose", side.0);
+        // Each arm starts with the hand at its base pose, the UR5's and the Panda's.
+        let panda = Setup::load(PANDA_ARMS_CONFIG).expect("the Panda arms' configuration");
+        assert_eq!(panda.config.scene, plain.config.scene);
+        for (setup, joints) in [(&arms, 6), (&panda, 7)] {
+            for (h, side) in setup.config.hands.iter().into_iter().enumerate().take(2) {
+                let arm = setup.arms[h].as_ref().expect("an arm");
+                assert_eq!(arm.model.dof(), joints);
+                let at = arm.hand_base(&arm.start, &mut preshape_model::arm::ArmFrames::default());
+                let want = side.1.base_pose.to_isometry();
+                assert!((at.translation.vector - want.translation.vector).norm() < 1e-3, "{}: starts at its base pose", side.0);
+                assert!(at.rotation.angle_to(&want.rotation) < 1e-2, "{}: starts at its base pose's orientation", side.0);
+            }
         }
         // From another folder, the extended file's relative paths are its own.
         let dir = tempfile::tempdir().expect("temp dir");

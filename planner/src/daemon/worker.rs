@@ -36,6 +36,9 @@ pub struct RegraspRequest {
     /// Each arm's joint angles now (wire order), where the hand has an arm: the left arm's reach
     /// starts from its own, and keeps clear of the right arm holding the box.
     pub arms_q: [Option<[f64; preshape_model::arm::MAX_ARM_JOINTS]>; 2],
+    /// The right hand holding the box as measured now, its base (world) and joint angles: the
+    /// left hand's grasp keeps clear of it as it is, not only of its planned grasp.
+    pub holding: Option<(Isometry3<f64>, [f64; preshape_model::NQ])>,
 }
 
 /// The answer: the left hand's goal on the box where it is now, or why there is none.
@@ -218,7 +221,7 @@ pub fn regrasp(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner, r: 
     let delta = r.box_now * scene.box_pose.inverse();
     // Planned on the box as it stood (the right hand's grasps where they are on it), each arm
     // judged on the box where it is, the right arm holding it in the left arm's way.
-    scene.arms_now = ArmsNow { box_moved: delta, q: r.arms_q, judged: [false, true] };
+    scene.arms_now = ArmsNow { box_moved: delta, q: r.arms_q, judged: [false, true], holding: [r.holding, None] };
     let p = plan(procedure, &scene, planner);
     let (pb, pre) =
         p.grasps.iter().zip(&p.preshapes).find_map(|(g, c)| (g.actor == Actor::Left).then_some(c.clone()).flatten()).ok_or_else(|| {
@@ -239,7 +242,7 @@ pub fn regrasp(procedure: &Procedure, scene: &Scene, planner: &GraspPlanner, r: 
 /// is.
 pub fn work_pose(scene: &Scene, planner: &GraspPlanner, r: &WorkRequest) -> WorkAnswer {
     let mut scene = scene.clone();
-    scene.arms_now = ArmsNow { box_moved: r.box_now * scene.box_pose.inverse(), q: r.arms_q, judged: [true, false] };
+    scene.arms_now = ArmsNow { box_moved: r.box_now * scene.box_pose.inverse(), q: r.arms_q, judged: [true, false], ..ArmsNow::default() };
     // Clearance in tenths of a millimetre: nearer than that counts as equal.
     let mut order: Vec<usize> = (0..TURNS).collect();
     order.sort_by_key(|&k| std::cmp::Reverse((r.turns[k].clear_m * 1e4).floor() as i64));
@@ -372,6 +375,7 @@ mod tests {
             face: Face::from_index(1),
             box_now: Isometry3::translation(0.0, 0.0, 0.25) * scene.box_pose,
             arms_q: [None; 2],
+            holding: None,
         };
         worker.request(Request::Regrasp(r));
         let start = std::time::Instant::now();
@@ -389,6 +393,59 @@ mod tests {
         let planned = regrasp(&procedure, &scene, &planner, &RegraspRequest { box_now: scene.box_pose, ..r }).expect("left grasp");
         assert!((goal.base.translation.vector - planned.base.translation.vector - nalgebra::Vector3::z() * 0.25).norm() < 1e-9);
         drop(worker);
+    }
+
+    /// The regrasp is planned on the grasp the right hand holds the box by, as measured: the
+    /// plan keeps that grasp for the right hand (here its twin with the thumb on the box's other
+    /// side, turned half about the preshaping box's normal), plans the left hand's clear of it,
+    /// and refuses a holding hand that matches no grasp of its area, saying so.
+    #[test]
+    fn the_regrasp_is_planned_beside_the_grasp_the_right_hand_holds_the_box_by() {
+        let setup = preshape_config::Setup::load(preshape_config::DEFAULT_CONFIG).expect("config");
+        let (procedure, scene, planner) =
+            (Procedure::load(DEFAULT_PROCEDURE).expect("procedure"), Scene::from_setup(&setup), GraspPlanner::new(&setup));
+        let chosen = |p: &crate::grasp::plan::Plan, actor: Actor| {
+            p.grasps.iter().zip(&p.preshapes).find_map(|(g, c)| (g.actor == actor).then(|| c.clone()).flatten())
+        };
+        let (pb, first) = chosen(&plan(&procedure, &scene, &planner), Actor::Right).expect("a right grasp");
+        let pb_world = scene.box_pose * pb.in_object;
+        let (c, n) = (pb_world.translation.vector, pb_world.rotation * Vector3::z());
+        let twin_turn = Isometry3::translation(c.x, c.y, c.z)
+            * Isometry3::rotation(n * std::f64::consts::PI)
+            * Isometry3::translation(-c.x, -c.y, -c.z);
+        let lifted = Isometry3::translation(0.0, 0.0, 0.2);
+        let replan = |held: Isometry3<f64>| {
+            let mut s = scene.clone();
+            s.arms_now =
+                ArmsNow { box_moved: lifted, judged: [false, true], holding: [Some((lifted * held, first.q)), None], ..ArmsNow::default() };
+            plan(&procedure, &s, &planner)
+        };
+        // Held as first planned: the same grasp.
+        let (_, same) = chosen(&replan(first.base), Actor::Right).expect("the held grasp");
+        assert!((same.base.translation.vector - first.base.translation.vector).norm() < 1e-3);
+        // Held by the twin: that grasp, and the left hand's clear of the hand as it holds.
+        let twin = twin_turn * first.base;
+        let p = replan(twin);
+        let (_, right) =
+            chosen(&p, Actor::Right).unwrap_or_else(|| panic!("the twin is a grasp of the right hand's area: {}", p.status.reasons_text()));
+        let apart = (right.base.translation.vector - twin.translation.vector).norm();
+        assert!(apart < 0.02 && right.base.rotation.angle_to(&twin.rotation) < 0.3, "the right grasp is the one held: {apart} m from it");
+        assert!(right.base.rotation.angle_to(&first.base.rotation) > 2.0, "not the one first planned");
+        let (_, left) = chosen(&p, Actor::Left).unwrap_or_else(|| panic!("a left grasp beside the twin: {}", p.status.reasons_text()));
+        let (lm, rm) = (&planner.hands[1].model, &planner.hands[0].model);
+        let (mut lf, mut rf) = (lm.new_frames(), rm.new_frames());
+        lm.forward(&left.base, &left.q, &mut lf);
+        rm.forward(&twin, &first.q, &mut rf);
+        let (mut ls, mut rs) = (preshape_model::geometry::HandShapes::new(lm), preshape_model::geometry::HandShapes::new(rm));
+        ls.update(lm, &lf);
+        rs.update(rm, &rf);
+        let d = crate::motion::distance::GroupDistances::measure(&ls, &[], Some(&rs)).nearest();
+        assert!(d >= planner.hand_clearance_m - 1e-6, "the left grasp keeps {d} m from the right hand as it holds");
+        // Held by no grasp of its area (10 cm above where it was): refused, saying why.
+        let p = replan(Isometry3::translation(0.0, 0.0, 0.1) * first.base);
+        let why = p.status.reasons_text();
+        assert!(matches!(p.status, PlanStatus::Infeasible { .. }), "{why}");
+        assert!(why.contains("not the grasp the hand holds the box by"), "{why}");
     }
 
     /// With both hands on arms the regrasp is judged where the box is, the left arm clear of the
@@ -415,7 +472,7 @@ mod tests {
             * Isometry3::rotation(nalgebra::Vector3::z() * 0.4)
             * Isometry3::translation(-c.x, -c.y, -c.z);
         let q_right = right.reach(&(delta * held.base), &[], None).expect("the right arm holds the box up there").q;
-        let r = RegraspRequest { face: Face::from_index(1), box_now: delta * scene.box_pose, arms_q: [Some(q_right), None] };
+        let r = RegraspRequest { face: Face::from_index(1), box_now: delta * scene.box_pose, arms_q: [Some(q_right), None], holding: None };
         let goal = regrasp(&procedure, &scene, &planner, &r).expect("a left grasp on the lifted box");
         // Carried out where the box is: the left arm reaches it and its via clear of the right arm
         // and of the box, as the plan judged.

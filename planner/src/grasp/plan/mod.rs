@@ -30,8 +30,9 @@ use std::collections::HashMap;
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Vector3};
-use preshape_model::NQ;
 use preshape_model::arm::MAX_ARM_JOINTS;
+use preshape_model::geometry::HandShapes;
+use preshape_model::{HandModel, NQ};
 
 use self::clash::{BOX_CLEARANCE_M, OBSTACLE_CLEARANCE_M, OtherGrasp, TABLE_CLEARANCE_M};
 pub use self::outcome::{Along, Change, Clash, Counted, GraspFailure, Infeasibility, Rejected, Rejection};
@@ -81,11 +82,17 @@ pub struct ArmsNow {
     /// stands (the right arm holding the box in the regrasp): a judged arm keeps
     /// [`ARM_ARM_CLEARANCE_M`] from its links, where its joints are known.
     pub judged: [bool; 2],
+    /// A hand that holds the box where the plan is carried out, as measured when the plan was
+    /// asked for: its base (world, on the box where it is now) and its joint angles. The grasp
+    /// planned for it is where it was meant to be on the box; the box may have turned in its
+    /// fingertips since, or its fingers closed further. The other hand's grasps keep the hands'
+    /// clearance from it as it is too (the regrasp's, beside the right hand holding the box).
+    pub holding: [Option<(Isometry3<f64>, [f64; NQ])>; 2],
 }
 
 impl Default for ArmsNow {
     fn default() -> Self {
-        Self { box_moved: Isometry3::identity(), q: [None; 2], judged: [true; 2] }
+        Self { box_moved: Isometry3::identity(), q: [None; 2], judged: [true; 2], holding: [None; 2] }
     }
 }
 
@@ -340,11 +347,18 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
     };
     let checks = Checks {
         others: others_in_shared_tasks(planner, chains, c, grasps),
+        holder: holder_as_measured(planner, scene, c),
         keep_opening_clear: holds_after_search(cx.p, c) && other_works_at_opening(cx.p, c),
         opener: holds_after_search(cx.p, c).then(|| opener(cx.p, c)).flatten(),
         on_table: bottom.is_some(),
     };
     let keep_out = keep_out(scene, bottom);
+    // The grasp this hand holds the box by now, where it does and the chain is the one it holds
+    // it by (through the camera's search): the plan keeps that grasp, whichever the arm reached
+    // when it was planned, and plans the other hand's beside it.
+    let held = scene.arms_now.holding[hand]
+        .filter(|_| cx.p.tasks.iter().position(|t| t.camera).is_some_and(|f| c.tasks.contains(&f)))
+        .map(|(base, _)| scene.arms_now.box_moved.inverse() * base);
     let geo = &planner.hands[hand];
     let (mut failures, mut clashed) = (Vec::new(), None);
     for (n, (_, pb)) in pool.boxes.iter().enumerate().take(planner.max_candidates) {
@@ -360,6 +374,8 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
         } else if let Some((clash, with)) = checks.clash(cx, geo, &pre, &world, (hand, pb.component, bottom)) {
             clashed = clashed.or(with);
             Rejection::Clash { clash }
+        } else if let Some(off) = held.and_then(|held| not_the_held_grasp(held, &pre.base)) {
+            off
         } else if let Some(unreached) = unreachable(planner, scene, hand, &pre.base, &(scene.box_pose * pb.in_object)) {
             unreached
         } else {
@@ -370,6 +386,19 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
     }
     report.failure = Some(pool.failure(area, &scene.box_shape, &failures, planner.max_candidates));
     (Planned { chain: i, report, chosen: None }, clashed)
+}
+
+/// How far a candidate's base may be from the base the hand holds the box by, to be that grasp:
+/// m, and rad.
+const HELD_GRASP_M: f64 = 0.02;
+const HELD_GRASP_RAD: f64 = 0.3;
+
+/// A candidate preshape whose base (`base`) is not the one the hand holds the box by (`held`,
+/// in the plan's frame): the rejection, with how far apart they are.
+fn not_the_held_grasp(held: Isometry3<f64>, base: &Isometry3<f64>) -> Option<Rejection> {
+    let apart_m = (base.translation.vector - held.translation.vector).norm();
+    let apart_rad = base.rotation.angle_to(&held.rotation);
+    (apart_m > HELD_GRASP_M || apart_rad > HELD_GRASP_RAD).then_some(Rejection::NotHeld { apart_m, apart_rad })
 }
 
 /// Why hand `hand`'s arm, if it has one, cannot put the hand's base at `base`, or where the
@@ -434,7 +463,8 @@ pub const ARM_ARM_CLEARANCE_M: f64 = 0.03;
 /// first (by the palm face's distance from the hand's base), and the others with why.
 struct Candidates {
     inside: usize,
-    boxes: Vec<(f64, PreshapingBox)>,
+    /// With the palm's distance from the hand's base, m, and how far the hand turns to it, rad.
+    boxes: Vec<((f64, f64), PreshapingBox)>,
     rejected: Vec<Rejected>,
 }
 
@@ -452,7 +482,9 @@ impl Candidates {
                 match PreshapingBox::build(b, *k, bottom, &opts) {
                     Ok(pb) => {
                         let palm = cx.scene.box_pose * pb.palm_point();
-                        boxes.push(((palm.coords - cx.scene.hand_bases[hand].translation.vector).norm(), pb));
+                        let from = &cx.scene.hand_bases[hand];
+                        let turn = from.rotation.angle_to(&geo.nominal_rotation(&(cx.scene.box_pose * pb.in_object)));
+                        boxes.push((((palm.coords - from.translation.vector).norm(), turn), pb));
                         continue;
                     }
                     Err(why) => Rejection::Unavailable { why },
@@ -460,7 +492,11 @@ impl Candidates {
             };
             rejected.push(Rejected { component: k.describe(), reason });
         }
-        boxes.sort_by(|a, b| a.0.total_cmp(&b.0));
+        // Nearest first; of candidates as near (the same palm face and segment, the thumb on
+        // either side), the one the hand turns least to.
+        // (Distances within a tenth of a millimetre count as equal.)
+        let near = |d: &f64| (d * 1e4).round();
+        boxes.sort_by(|((da, ta), _), ((db, tb), _)| near(da).total_cmp(&near(db)).then(ta.total_cmp(tb)));
         Self { inside: inside.len(), boxes, rejected }
     }
 
@@ -494,6 +530,17 @@ fn others_in_shared_tasks<'a>(planner: &'a GraspPlanner, chains: &[Chain], c: &C
         .collect()
 }
 
+/// The other hand as measured holding the box ([`ArmsNow::holding`]), placed on the box as the
+/// plan has it (the plan's frame is the box where it stood), when this plan judges chain `c`'s
+/// hand: its model and collision boxes.
+fn holder_as_measured<'a>(planner: &'a GraspPlanner, scene: &Scene, c: &Chain) -> Option<(&'a HandModel, HandShapes)> {
+    let (hand, now) = (c.actor.index(), &scene.arms_now);
+    let other = 1 - hand;
+    let (base, q) = now.holding[other].as_ref().filter(|_| now.judged[hand])?;
+    let model = &planner.hands[other].model;
+    Some((model, clash::shapes_at(model, &(now.box_moved.inverse() * base), q)))
+}
+
 /// The bodies a grasp's preshape keeps its links off (in the solve): the box and (when the box is
 /// on it) the table, a millimetre beyond the checks for the linearization's error, and the
 /// obstacles.
@@ -512,6 +559,8 @@ fn keep_out(scene: &Scene, bottom: Option<Face>) -> Vec<KeepOut> {
 struct Checks<'a> {
     /// The other hand's grasps in tasks this chain shares.
     others: Vec<OtherGrasp<'a>>,
+    /// The other hand as measured holding the box, where the plan is made on a box it holds.
+    holder: Option<(&'a HandModel, HandShapes)>,
     /// The space in front of the opening area must stay free (the other hand works there).
     keep_opening_clear: bool,
     /// The hand that opens the box in a task of the chain, while the chain holds it: the grasp
@@ -543,6 +592,16 @@ impl Checks<'_> {
         });
         if let Some(c) = fixed {
             return Some((c, None));
+        }
+        if let Some((holder, shapes)) = &self.holder {
+            // As it is, not as planned: no remedy of the plan moves it (`usize::MAX` stands for no chain).
+            let measured = [(usize::MAX, *holder, shapes.clone())];
+            if let Some((_, mut c)) = clash::hand_clash(model, pre, &back, &measured, cx.planner.hand_clearance_m) {
+                if let Clash::OtherHand { theirs, .. } = &mut c {
+                    theirs.push_str(" as it holds the box");
+                }
+                return Some((c, None));
+            }
         }
         let (j, c) = clash::hand_clash(model, pre, &back, &self.others, cx.planner.hand_clearance_m)?;
         Some((c, Some(j)))

@@ -130,6 +130,8 @@ pub enum Rejection {
     Unreachable { arm: String, at_m: [f64; 3], why: NotReached },
     /// Hand `arm` reaches the pose, but its motion from where it stands does not get there.
     Unfollowed { arm: String, at_m: [f64; 3], why: Unfollowed },
+    /// The hand holds the box by another grasp (its base `apart_m` and `apart_rad` from this one's).
+    NotHeld { apart_m: f64, apart_rad: f64 },
 }
 
 impl Rejection {
@@ -146,6 +148,7 @@ impl Rejection {
             Self::Unreachable { why: NotReached { why: Unreached::OutOfReach { .. }, .. }, .. } => "out of the arm's reach",
             Self::Unreachable { why: NotReached { why: Unreached::Blocked { .. }, .. }, .. } => "the arm would touch the scene",
             Self::Unfollowed { .. } => "the arm's motion does not get there",
+            Self::NotHeld { .. } => "not the grasp the hand holds the box by",
         }
     }
 }
@@ -164,6 +167,12 @@ impl fmt::Display for Rejection {
             Self::Unfollowed { arm, at_m: [x, y, z], why } => {
                 write!(f, "{arm} reaches the hand's base at [{x:.3}, {y:.3}, {z:.3}] m, but {why}")
             }
+            Self::NotHeld { apart_m, apart_rad } => write!(
+                f,
+                "not the grasp the hand holds the box by (its base {:.1} mm and {:.1} degrees from where the hand is)",
+                apart_m * 1e3,
+                apart_rad.to_degrees()
+            ),
         }
     }
 }

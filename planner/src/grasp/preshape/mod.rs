@@ -415,6 +415,14 @@ impl HandGeometry {
         out
     }
 
+    /// The hand base's orientation with its grasping plane on the preshaping box at `pb_world`
+    /// (the nominal opening's, as [`Self::nominal_start`] places it): where a preshape on that
+    /// box turns the hand to, before the solve.
+    pub fn nominal_rotation(&self, pb_world: &Isometry3<f64>) -> UnitQuaternion<f64> {
+        let flip = if self.chirality > 0.0 { Isometry3::identity() } else { Isometry3::rotation(Vector3::x() * std::f64::consts::PI) };
+        (pb_world * flip * self.plane_in_hand.inverse()).rotation
+    }
+
     /// The nominal state `x_0` of eq. (5): of the nominal openings, the one whose fingertips start
     /// nearest their targets, with the hand base placed so that its grasping plane lies on the
     /// preshaping box (for a left hand the plane is turned half about x so the index lies on -y).

@@ -57,10 +57,13 @@ impl Sequencer {
     /// singular value at least [`WAITING_MIN_SINGULAR_M`]): a command moved on (away from the box,
     /// out of the camera's view) that the hand's arm does not follow (out of its reach, or by a
     /// singular pose where it halts) moves no farther, and nor does one that folds the arm toward
-    /// a singular pose, from which the regrasp's motion would start with its joints swinging.
+    /// a singular pose, from which the regrasp's motion would start with its joints swinging;
+    /// nor one that takes a joint of the arm within [`WAITING_LIMIT_MARGIN_RAD`] of its limit
+    /// (a 7-joint arm's elbow, backed off to its stop, holds the regrasp's motion there).
     pub(super) fn left_follows(&self, w: &Now<'_>) -> bool {
-        let sigma = w.obs.arms[LEFT].min_singular_value_m;
-        let conditioned = sigma <= 0.0 || sigma >= WAITING_MIN_SINGULAR_M;
+        let tick = &w.obs.arms[LEFT];
+        let sigma = tick.min_singular_value_m;
+        let conditioned = sigma <= 0.0 || (sigma >= WAITING_MIN_SINGULAR_M && tick.nearest_limit.1 >= WAITING_LIMIT_MARGIN_RAD);
         conditioned && self.left_leads_within()
     }
 
@@ -84,6 +87,10 @@ pub(super) const WAITING_LEAD_M: f64 = 0.02;
 /// The waiting left hand moves only while its arm's least singular value is at least this, m per
 /// rad (the IK's damping starts at 0.05; a value of 0 means no arm, or no tick yet).
 pub(super) const WAITING_MIN_SINGULAR_M: f64 = 0.05;
+
+/// The waiting left hand moves only while each joint of its arm is at least this far from its
+/// limits, rad.
+pub(super) const WAITING_LIMIT_MARGIN_RAD: f64 = 0.1;
 
 /// Within this of the right arm's links the waiting left hand gives way, m.
 pub(super) const GIVE_WAY_M: f64 = 0.08;

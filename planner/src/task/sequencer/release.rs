@@ -46,7 +46,9 @@ impl Sequencer {
     /// Where the right hand backs off to after the hand-over: back along its first grasp's
     /// approach (the fingers leave the box the way they came; the box's centre may lie off to one
     /// side of a grasp near its end), away from the left hand's palm and from any obstacle within
-    /// 30 cm, never down toward the table (a hand that held the box from below).
+    /// 30 cm, never down toward the table where the hand is too near it to back off downward (a
+    /// hand that held the box from below, low over the table); one with room below it backs off
+    /// the way it came, down and away (up, it would pass the box it held from below).
     fn back_off_pose(&self, w: &Now<'_>) -> Isometry3<f64> {
         let palm_of = |sh: &HandShapes| sh.poses[sh.groups.iter().position(|g| *g == Group::Palm).unwrap_or(0)].translation.vector;
         let palm = palm_of(&w.obs.hands.shapes()[RIGHT]);
@@ -60,10 +62,16 @@ impl Sequencer {
                 away += unit(from) * 0.7;
             }
         }
-        away.z = away.z.max(0.3);
+        if palm.z - w.fixed.table_top_z() < self.options.back_off_m + RELEASE_ROOM_BELOW_M {
+            away.z = away.z.max(0.3);
+        }
         let away = away.try_normalize(1e-9).unwrap_or_else(Vector3::z);
         let mut back = self.base[RIGHT];
         back.translation.vector += away * self.options.back_off_m;
         back
     }
 }
+
+/// Room a backing-off right hand keeps over the table below its palm beyond the back-off
+/// itself, m: with less, it backs off upward.
+const RELEASE_ROOM_BELOW_M: f64 = 0.1;

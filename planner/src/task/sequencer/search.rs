@@ -95,6 +95,7 @@ impl Sequencer {
                         face: Face::from_index(f as u8),
                         box_now: w.box_pose,
                         arms_q: [w.obs.hands.arm_q(RIGHT), w.obs.hands.arm_q(LEFT)],
+                        holding: w.obs.hands.placed(RIGHT).then(|| (*w.obs.hands.base(RIGHT), self.measured_q[RIGHT])),
                     }));
                     self.goal_box = w.box_pose;
                     awaiting_plan = Some(0.0);
