@@ -78,10 +78,10 @@ struct Args {
     /// Threads the scenes run on (default: one per core).
     #[arg(long)]
     jobs: Option<usize>,
-    /// Each hand on a UR5 arm: `config/arms-ur5.toml`'s arms (and hand start poses) laid over
-    /// every scene.
-    #[arg(long)]
-    arms: bool,
+    /// Each hand on an arm: `--arms` (or `--arms ur5`) lays `config/arms-ur5.toml`'s arms (and
+    /// hand start poses) over every scene, `--arms panda` those of `config/arms-panda.toml`.
+    #[arg(long, num_args = 0..=1, default_missing_value = "ur5", value_parser = ["ur5", "panda"])]
+    arms: Option<String>,
     /// Run each scene once per fault instead.
     #[arg(long)]
     faults: bool,
@@ -116,7 +116,7 @@ fn main() {
     let trace = args.scene.map(|_| args.every.unwrap_or(0.25));
     let variation = Variation::of(&args);
     println!("camera: {}", variation.describe());
-    println!("hands: {}", if variation.arms { "on UR5 arms (config/arms-ur5.toml)" } else { "floating" });
+    println!("hands: {}", variation.arms.map_or_else(|| "floating".to_owned(), |c| format!("on arms ({c})")));
     let results = on_threads(&scenes, jobs, |(i, _, _, edits)| load_and(*i, edits, &variation, |setup| run(setup, backend, trace)));
     let mut summary = Summary::default();
     for ((i, scene, with_an_obstacle, _), r) in scenes.iter().zip(results) {
@@ -211,8 +211,8 @@ struct Variation {
     perfect: bool,
     camera_error: f64,
     camera_latency_ms: Option<f64>,
-    /// Each hand on a UR5 (`config/arms-ur5.toml`'s arms laid over the scene).
-    arms: bool,
+    /// Each hand on an arm: the configuration whose arms are laid over the scene.
+    arms: Option<&'static str>,
 }
 
 impl Variation {
@@ -222,7 +222,7 @@ impl Variation {
             perfect: args.camera == "perfect",
             camera_error: args.camera_error,
             camera_latency_ms: args.camera_latency_ms,
-            arms: args.arms,
+            arms: args.arms.as_deref().map(|a| if a == "panda" { preshape_config::PANDA_ARMS_CONFIG } else { preshape_config::UR5_ARMS_CONFIG }),
         }
     }
 
@@ -267,8 +267,8 @@ fn load_and(
     run: impl FnOnce(&preshape_config::Setup) -> SequenceRun,
 ) -> Result<SequenceRun, String> {
     let edits: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
-    let (_dir, path) = if variation.arms {
-        preshape_tests::config_with_arms(&edits, preshape_config::UR5_ARMS_CONFIG)
+    let (_dir, path) = if let Some(arms) = variation.arms {
+        preshape_tests::config_with_arms(&edits, arms)
     } else {
         preshape_tests::config_with(&edits)
     };
