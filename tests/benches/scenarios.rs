@@ -222,7 +222,10 @@ impl Variation {
             perfect: args.camera == "perfect",
             camera_error: args.camera_error,
             camera_latency_ms: args.camera_latency_ms,
-            arms: args.arms.as_deref().map(|a| if a == "panda" { preshape_config::PANDA_ARMS_CONFIG } else { preshape_config::UR5_ARMS_CONFIG }),
+            arms: args
+                .arms
+                .as_deref()
+                .map(|a| if a == "panda" { preshape_config::PANDA_ARMS_CONFIG } else { preshape_config::UR5_ARMS_CONFIG }),
         }
     }
 
@@ -267,11 +270,8 @@ fn load_and(
     run: impl FnOnce(&preshape_config::Setup) -> SequenceRun,
 ) -> Result<SequenceRun, String> {
     let edits: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
-    let (_dir, path) = if let Some(arms) = variation.arms {
-        preshape_tests::config_with_arms(&edits, arms)
-    } else {
-        preshape_tests::config_with(&edits)
-    };
+    let (_dir, path) =
+        if let Some(arms) = variation.arms { preshape_tests::config_with_arms(&edits, arms) } else { preshape_tests::config_with(&edits) };
     preshape_config::Setup::load(&path).map_err(|e| e.to_string()).map(|mut setup| {
         setup.config.bridge.sensor_noise = setup.config.bridge.sensor_noise.scaled(variation.noise);
         setup.config.scene.camera.sensor = variation.camera(setup.config.scene.camera.sensor, i);

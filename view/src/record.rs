@@ -6,8 +6,8 @@
 //! | topic | schema | what | rate |
 //! |---|---|---|---|
 //! | `/wire/state/joints`, `/wire/state/bases`, `/wire/state/objects`, `/wire/command`, `/wire/status`, `/wire/heartbeat/{bridge,planner}` | `x-preshape-layout` | every message, as its wire bytes (replay reads these) | as sent |
-//! | `/tf` | `foxglove.FrameTransforms` | world, each hand's base and links, the box, the camera | `scene_hz` |
-//! | `/scene` | `foxglove.SceneUpdate` | both hands' collision boxes by group (red in contact), the box and its opening area by state, table, obstacles, the camera's view cone | `scene_hz` |
+//! | `/tf` | `foxglove.FrameTransforms` | world, each hand's base and links, each arm's joint frames to its flange, the box, the camera | `scene_hz` |
+//! | `/scene` | `foxglove.SceneUpdate` | both hands' collision boxes by group (red in contact), each arm's collision shapes, the box and its opening area by state, table, obstacles, the camera's view cone | `scene_hz` |
 //! | `/plot/distance` | JSON | each hand's minimum distance per group | `plot_hz` |
 //! | `/plot/joints` | JSON | each hand's joint positions and the commanded targets | `plot_hz` |
 //! | `/plot/planner` | JSON | compute time, task step, motion stage, each status flag | `plot_hz` |

@@ -1,7 +1,8 @@
 //! The 3D view of one moment of the run, in Foxglove's well-known schemas: the frame tree
-//! (`FrameTransforms`: world, each hand's base and links, the box, the camera) and the scene
-//! (`SceneUpdate`: both hands' collision boxes coloured by group, red while the group is in
-//! contact; the box with its opening area coloured by state; the table, the obstacles and the
+//! (`FrameTransforms`: world, each hand's base and links, each arm's joint frames, the box, the
+//! camera) and the scene (`SceneUpdate`: both hands' collision boxes coloured by group, red while
+//! the group is in contact; each arm's collision shapes, boxes and capsules as the URDF gives
+//! them; the box with its opening area coloured by state; the table, the obstacles and the
 //! camera's body; the camera's view cone).
 //!
 //! Everything is built from what the wire carries (joint states, base poses, the object report)
@@ -9,13 +10,14 @@
 //! builds its own world model.
 
 use foxglove::messages::{
-    Color, CubePrimitive, FrameTransform, FrameTransforms, LinePrimitive, Point3, Pose, Quaternion, SceneEntity, SceneUpdate, Timestamp,
-    Vector3, line_primitive,
+    Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, LinePrimitive, Point3, Pose, Quaternion, SceneEntity,
+    SceneUpdate, SpherePrimitive, Timestamp, Vector3, line_primitive,
 };
 use nalgebra::{Isometry3, UnitQuaternion, Vector3 as V3};
 use preshape_config::{Face, OpeningArea, Setup};
 use preshape_interfaces::{HANDS, HandBasePoses, JointStates, ObjectPoses, opening_state};
-use preshape_model::geometry::HandShapes;
+use preshape_model::arm::{ArmFrames, ArmGeometry};
+use preshape_model::geometry::{HandShapes, from_vector};
 use preshape_model::wire::iso_from_pose;
 use preshape_model::{Frames, Group, HandModel};
 
@@ -46,7 +48,13 @@ pub struct SceneBuilder {
     fixed: Vec<(V3<f64>, Isometry3<f64>)>,
     camera: preshape_config::Camera,
     opening_face: Face,
+    /// Each hand's arm, if it has one, with its joint frames where its last usable report put them
+    /// (at its start until then).
+    arms: [Option<(preshape_config::Arm, ArmFrames)>; HANDS],
 }
+
+/// Colour of an arm's shapes.
+const ARM_COLOR: Color = rgba(0.6, 0.62, 0.66, 0.7);
 
 fn vector(v: &V3<f64>) -> Vector3 {
     Vector3 { x: v.x, y: v.y, z: v.z }
@@ -98,12 +106,28 @@ impl SceneBuilder {
         let scene = &setup.config.scene;
         let table = (V3::from(scene.table.size_m), scene.table.center_pose());
         let fixed = std::iter::once(table).chain(scene.fixed_boxes()).collect();
-        Self { models, frames, shapes, link_frames, fixed, camera: scene.camera.clone(), opening_face: scene.box_.opening_face }
+        let arms = [0, 1].map(|h| {
+            setup.arms[h].as_ref().map(|a| {
+                let mut frames = ArmFrames::default();
+                a.model.forward(&a.base, &a.start[..a.model.dof()], &mut frames);
+                (a.clone(), frames)
+            })
+        });
+        Self { models, frames, shapes, link_frames, fixed, camera: scene.camera.clone(), opening_face: scene.box_.opening_face, arms }
     }
 
     /// Places both hands' links for `s` (forward kinematics of the measured joints on the
-    /// measured bases). A hand whose base pose is not a pose keeps its last placement.
+    /// measured bases) and the arms' frames (of their measured joints). A hand whose base pose is
+    /// not a pose, or an arm whose report is not valid for it, keeps its last placement.
     pub fn update(&mut self, s: &Snapshot) {
+        for (arm, state) in self.arms.iter_mut().zip(&s.joints.arms) {
+            if let Some((arm, frames)) = arm {
+                let n = arm.model.dof();
+                if state.valid == 1 && state.joints as usize == n && state.position_rad[..n].iter().all(|q| q.is_finite()) {
+                    arm.model.forward(&arm.base, &state.position_rad[..n], frames);
+                }
+            }
+        }
         for h in 0..HANDS {
             if let Some(base) = iso_from_pose(&s.bases.poses[h]) {
                 self.models[h].forward(&base, &s.joints.hands[h].position_rad, &mut self.frames[h]);
@@ -113,7 +137,8 @@ impl SceneBuilder {
     }
 
     /// The frame tree: world -> `<hand>/base` -> each link (relative to its parent link),
-    /// world -> `box`, world -> `camera`.
+    /// world -> `<hand>/arm/base` -> `<hand>/arm/joint1` ... -> `<hand>/arm/flange` (each joint's
+    /// frame after it turns, relative to the one before), world -> `box`, world -> `camera`.
     pub fn transforms(&self, s: &Snapshot, t: Timestamp) -> FrameTransforms {
         let mut transforms = Vec::with_capacity(64);
         let mut push = |parent: &str, child: &str, p: &Isometry3<f64>| {
@@ -135,6 +160,18 @@ impl SceneBuilder {
                 };
                 push(parent, &self.link_frames[h][l], &(parent_pose.inverse() * self.frames[h].links[l]));
             }
+        }
+        for (hand, (arm, frames)) in HAND_NAMES.iter().zip(&self.arms).filter_map(|(n, a)| a.as_ref().map(|a| (n, a))) {
+            let n = arm.model.dof();
+            let names: Vec<String> = std::iter::once(format!("{hand}/arm/base"))
+                .chain((1..=n).map(|k| format!("{hand}/arm/joint{k}")))
+                .chain(std::iter::once(format!("{hand}/arm/flange")))
+                .collect();
+            push(WORLD, &names[0], &frames.frames[0]);
+            for k in 1..=n {
+                push(&names[k - 1], &names[k], &(frames.frames[k - 1].inverse() * frames.frames[k]));
+            }
+            push(&names[n], &names[n + 1], &(frames.frames[n].inverse() * frames.flange));
         }
         if let Some(b) = iso_from_pose(&s.objects.box_pose) {
             push(WORLD, "box", &b);
@@ -166,6 +203,9 @@ impl SceneBuilder {
                 })
                 .collect();
             entities.push(entity(&format!("{hand}/links"), cubes, Vec::new()));
+        }
+        for (hand, (arm, frames)) in HAND_NAMES.iter().zip(&self.arms).filter_map(|(n, a)| a.as_ref().map(|a| (n, a))) {
+            entities.push(arm_entity(entity(&format!("{hand}/arm"), Vec::new(), Vec::new()), arm, frames));
         }
         if let Some(b) = iso_from_pose(&s.objects.box_pose) {
             let size = V3::from(s.objects.box_size_m);
@@ -224,5 +264,93 @@ impl SceneBuilder {
             color: Some(rgba(0.2, 0.6, 1.0, 0.7)),
             ..LinePrimitive::default()
         }
+    }
+}
+
+/// An arm's collision shapes in `e`: a box as a cube, a capsule as a cylinder between two spheres
+/// (a sphere alone when it has no length).
+fn arm_entity(mut e: SceneEntity, arm: &preshape_config::Arm, frames: &ArmFrames) -> SceneEntity {
+    for shape in arm.model.shapes() {
+        let at = frames.frames[shape.frame] * shape.origin;
+        match &shape.geometry {
+            ArmGeometry::Cuboid(c) => e.cubes.push(cube(&at, &(from_vector(c.half_extents) * 2.0), ARM_COLOR)),
+            ArmGeometry::Capsule(c) => {
+                let (a, b) = (at * nalgebra::Point3::from(from_vector(c.segment.a)), at * nalgebra::Point3::from(from_vector(c.segment.b)));
+                let d = 2.0 * c.radius;
+                for end in [a, b] {
+                    let p = Isometry3::from(end.coords);
+                    e.spheres.push(SpherePrimitive { pose: Some(pose(&p)), size: Some(vector(&V3::new(d, d, d))), color: Some(ARM_COLOR) });
+                }
+                let axis = b - a;
+                if axis.norm() > 1e-9 {
+                    let turn = UnitQuaternion::rotation_between(&V3::z(), &axis)
+                        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&V3::x_axis(), core::f64::consts::PI));
+                    let p = Isometry3::from_parts(nalgebra::center(&a, &b).coords.into(), turn);
+                    e.cylinders.push(CylinderPrimitive {
+                        pose: Some(pose(&p)),
+                        size: Some(vector(&V3::new(d, d, axis.norm()))),
+                        bottom_scale: 1.0,
+                        top_scale: 1.0,
+                        color: Some(ARM_COLOR),
+                    });
+                }
+            }
+        }
+    }
+    e
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// With hands on arms the frame tree runs from the world down each arm to its flange, where
+    /// the measured joints put it (the hand's base the flange times the mount), and the scene
+    /// draws every collision shape of each arm; without arms, neither.
+    #[test]
+    fn the_arms_are_in_the_frame_tree_and_the_scene_where_their_joints_put_them() {
+        for (config, joints) in [(preshape_config::UR5_ARMS_CONFIG, 6), (preshape_config::PANDA_ARMS_CONFIG, 7)] {
+            let setup = Setup::load(config).expect("the arms' configuration");
+            let mut builder = SceneBuilder::new(&setup);
+            let mut s = Snapshot::default();
+            let arm = setup.arms[0].as_ref().expect("a right arm");
+            let mut q = arm.start;
+            q[1] += 0.2;
+            s.joints.arms[0] = preshape_interfaces::ArmJointState { position_rad: q, joints, valid: 1, ..Default::default() };
+            builder.update(&s);
+            let tf = builder.transforms(&s, Timestamp::default());
+            // Compose the chain from the world to the flange.
+            let find = |child: &str| tf.transforms.iter().find(|t| t.child_frame_id == child).unwrap_or_else(|| panic!("{child} in /tf"));
+            let mut at = Isometry3::identity();
+            let mut frame = "right/arm/flange".to_owned();
+            while frame != WORLD {
+                let t = find(&frame);
+                let (v, r) = (t.translation.expect("translation"), t.rotation.expect("rotation"));
+                let local = Isometry3::from_parts(
+                    V3::new(v.x, v.y, v.z).into(),
+                    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(r.w, r.x, r.y, r.z)),
+                );
+                at = local * at;
+                frame = t.parent_frame_id.clone();
+            }
+            let mut frames = ArmFrames::default();
+            arm.model.forward(&arm.base, &q[..joints as usize], &mut frames);
+            assert!(
+                (at.translation.vector - frames.flange.translation.vector).norm() < 1e-9,
+                "{config}: the flange where the joints put it"
+            );
+            assert!(at.rotation.angle_to(&frames.flange.rotation) < 1e-9);
+            assert!(tf.transforms.iter().any(|t| t.child_frame_id == format!("right/arm/joint{joints}")));
+            // Every shape drawn: a cube per box, a cylinder and two spheres per capsule with length.
+            let scene = builder.scene(&s, Timestamp::default());
+            let e = scene.entities.iter().find(|e| e.id == "right/arm").expect("the right arm's entity");
+            let drawn = e.cubes.len() + e.spheres.len();
+            assert!(drawn >= arm.model.shapes().len() && !e.cylinders.is_empty(), "{config}: {drawn} primitives");
+            assert!(scene.entities.iter().any(|e| e.id == "left/arm"));
+        }
+        let plain = SceneBuilder::new(&Setup::load(preshape_config::DEFAULT_CONFIG).expect("default"));
+        let s = Snapshot::default();
+        assert!(plain.scene(&s, Timestamp::default()).entities.iter().all(|e| !e.id.ends_with("/arm")));
+        assert!(plain.transforms(&s, Timestamp::default()).transforms.iter().all(|t| !t.child_frame_id.contains("/arm/")));
     }
 }
