@@ -53,6 +53,13 @@ impl Arm {
         frames.flange * self.mount
     }
 
+    /// The same without the joint frames: where joint angles `q` (one per joint of the chain)
+    /// put the hand's base, for a driver that reports its arm's joints and the hand's base from
+    /// them. No allocation.
+    pub fn hand_base_at(&self, q: &[f64]) -> Isometry3<f64> {
+        self.hand_base(q, &mut ArmFrames::default())
+    }
+
     /// The joint angles that put the hand at `hand_base` (its configured start), nearest the
     /// posture, with the arm above the table's top (at `table_top_z`); an error names the key and
     /// says how near the arm came.

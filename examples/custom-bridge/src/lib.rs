@@ -2,6 +2,17 @@
 //! `delay_ms` ago (a stand-in for a device with a transport delay). Everything else (the clock,
 //! the safety wrappers, the iceoryx2 services, signals, the summary) is the bridge runner's.
 //!
+//! # An arm under the hand
+//! With `[hands.<side>.arm]` configured, the command carries the arm's joint targets
+//! (`Command.arms`, one per joint of the chain, already clamped into the joints' ranges and
+//! rate-limited to their speeds by the runner's safety layer), and the hand's `base_target` is
+//! only what the planner asked the arm for. An arm driver does what a real arm's does: it moves
+//! the joints (here: to what was commanded `delay_ms` ago), reports them in `joints.arms` with
+//! `joints` the chain's joint count and `valid = 1`, and reports the hand's base where the arm's
+//! forward kinematics puts it ([`preshape_config::Arm::hand_base_at`]; `bases.kind` stays
+//! `ArmFlange`, as [`StateFrame::at_start`] sets it). A hold, or a command for another number of
+//! joints, keeps the arm where it is.
+//!
 //! Its settings live in the configuration file under `[bridge.custom.delayed]`:
 //!
 //! ```toml
@@ -49,6 +60,8 @@ pub struct DelayedHand {
     pending: VecDeque<(u64, Command)>,
     newest: Command,
     last_ns: Option<u64>,
+    /// Each hand's arm, where it has one (its joints and the hand's base are the arm's).
+    arms: [Option<preshape_config::Arm>; HANDS],
 }
 
 impl DelayedHand {
@@ -63,23 +76,53 @@ impl DelayedHand {
         for hc in &mut hold.hands {
             hc.mode = CommandMode::Hold as u32;
         }
-        Ok(Self { frame: StateFrame::at_start(setup), delay_ns, pending: VecDeque::with_capacity(capacity), newest: hold, last_ns: None })
+        Ok(Self {
+            frame: StateFrame::at_start(setup),
+            delay_ns,
+            pending: VecDeque::with_capacity(capacity),
+            newest: hold,
+            last_ns: None,
+            arms: setup.arms.clone(),
+        })
     }
 
     fn apply(&mut self, cmd: &Command, dt_s: f64) {
+        let speed = |to: f64, from: f64| if dt_s > 0.0 { (to - from) / dt_s } else { 0.0 };
         for h in 0..HANDS {
+            if let Some(arm) = &self.arms[h] {
+                // The arm: its joints to their targets, the hand's base where they put it.
+                let (ac, state) = (&cmd.arms[h], &mut self.frame.joints.arms[h]);
+                let n = arm.model.dof();
+                if ac.mode == CommandMode::Position as u32 && ac.joints as usize == n {
+                    for k in 0..n {
+                        state.velocity_rad_s[k] = speed(ac.position_rad[k], state.position_rad[k]);
+                    }
+                    state.position_rad[..n].copy_from_slice(&ac.position_rad[..n]);
+                    let base = arm.hand_base_at(&state.position_rad[..n]);
+                    let was = &self.frame.bases.poses[h].position_m;
+                    for k in 0..3 {
+                        self.frame.bases.twists[h].linear_m_s[k] = speed(base.translation.vector[k], was[k]);
+                    }
+                    let (t, q) = (base.translation.vector, base.rotation.coords);
+                    self.frame.bases.poses[h] =
+                        preshape_interfaces::Pose { position_m: [t.x, t.y, t.z], orientation_xyzw: [q.x, q.y, q.z, q.w] };
+                }
+            }
             let hc = &cmd.hands[h];
             if hc.mode != CommandMode::Position as u32 {
                 continue; // Hold: stay where we are.
             }
             let (js, base) = (&mut self.frame.joints.hands[h], &mut self.frame.bases.poses[h]);
             for i in 0..JOINTS_PER_HAND {
-                js.velocity_rad_s[i] = if dt_s > 0.0 { (hc.joint_position_rad[i] - js.position_rad[i]) / dt_s } else { 0.0 };
+                js.velocity_rad_s[i] = speed(hc.joint_position_rad[i], js.position_rad[i]);
             }
             js.position_rad = hc.joint_position_rad;
+            if self.arms[h].is_some() {
+                continue; // The base is where the arm put it.
+            }
             let twist = &mut self.frame.bases.twists[h];
             for k in 0..3 {
-                twist.linear_m_s[k] = if dt_s > 0.0 { (hc.base_target.position_m[k] - base.position_m[k]) / dt_s } else { 0.0 };
+                twist.linear_m_s[k] = speed(hc.base_target.position_m[k], base.position_m[k]);
             }
             *base = hc.base_target;
         }
@@ -117,6 +160,9 @@ impl Backend for DelayedHand {
         // Velocities are those of this cycle only: at rest unless a due command moves the hand.
         for js in &mut self.frame.joints.hands {
             js.velocity_rad_s = [0.0; JOINTS_PER_HAND];
+        }
+        for arm in &mut self.frame.joints.arms {
+            arm.velocity_rad_s = Default::default();
         }
         for t in &mut self.frame.bases.twists {
             *t = Default::default();

@@ -16,6 +16,19 @@ fn the_delayed_hand_conforms() {
     report.assert_passed();
 }
 
+/// On arms too: the same checks with the arms' joints judged like the hands' and the hands' bases
+/// where the arms put them, for the 6-joint UR5 and the 7-joint Panda.
+#[test]
+fn the_delayed_hand_on_arms_conforms() {
+    for config in [preshape_config::UR5_ARMS_CONFIG, preshape_config::PANDA_ARMS_CONFIG] {
+        let setup = Setup::load(config).expect("the arms' configuration");
+        let settings = DelayedSettings { delay_ms: 20.0 };
+        let report = conformance::run("delayed on arms", &setup, &Options::default(), |s| DelayedHand::new(s, &settings).expect("hand"));
+        println!("{config}: {report}");
+        report.assert_passed();
+    }
+}
+
 #[test]
 fn a_bad_delay_names_the_key_and_the_value() {
     let setup = Setup::load(DEFAULT_CONFIG).expect("default config");
