@@ -99,9 +99,9 @@ impl DelayedHand {
                     }
                     state.position_rad[..n].copy_from_slice(&ac.position_rad[..n]);
                     let base = arm.hand_base_at(&state.position_rad[..n]);
-                    let was = &self.frame.bases.poses[h].position_m;
-                    for k in 0..3 {
-                        self.frame.bases.twists[h].linear_m_s[k] = speed(base.translation.vector[k], was[k]);
+                    let was = self.frame.bases.poses[h].position_m;
+                    for ((v, to), from) in self.frame.bases.twists[h].linear_m_s.iter_mut().zip(base.translation.vector.iter()).zip(was) {
+                        *v = speed(*to, from);
                     }
                     let (t, q) = (base.translation.vector, base.rotation.coords);
                     self.frame.bases.poses[h] =
