@@ -389,9 +389,15 @@ fn plan_grasp(cx: &Ctx, chains: &[Chain], i: usize, area: Area, grasps: &[Planne
 }
 
 /// How far a candidate's base may be from the base the hand holds the box by, to be that grasp:
-/// m, and rad.
-const HELD_GRASP_M: f64 = 0.02;
-const HELD_GRASP_RAD: f64 = 0.3;
+/// m, and rad. A box turns and slips in a grip on physics (on MuJoCo 3 cm and 10 degrees by the
+/// search's end); the next candidate of the same hand lies 10 cm or half a turn away.
+const HELD_GRASP_M: f64 = 0.05;
+const HELD_GRASP_RAD: f64 = 0.5;
+
+/// The least distance of the other hand's grasp, at the preshape and along its approach, from
+/// the hand as it holds the box, m: what the sequencer checks again before the regrasp starts
+/// (the planned grasps keep the wider [`GraspPlanner::hand_clearance_m`] from each other).
+pub const HOLDER_CLEARANCE_M: f64 = 0.01;
 
 /// A candidate preshape whose base (`base`) is not the one the hand holds the box by (`held`,
 /// in the plan's frame): the rejection, with how far apart they are.
@@ -463,7 +469,8 @@ pub const ARM_ARM_CLEARANCE_M: f64 = 0.03;
 /// first (by the palm face's distance from the hand's base), and the others with why.
 struct Candidates {
     inside: usize,
-    /// With the palm's distance from the hand's base, m, and how far the hand turns to it, rad.
+    /// With the palm's distance from the hand's base, m, and (on an arm) how far the hand turns
+    /// to it, rad.
     boxes: Vec<((f64, f64), PreshapingBox)>,
     rejected: Vec<Rejected>,
 }
@@ -492,11 +499,18 @@ impl Candidates {
             };
             rejected.push(Rejected { component: k.describe(), reason });
         }
-        // Nearest first; of candidates as near (the same palm face and segment, the thumb on
-        // either side), the one the hand turns least to.
-        // (Distances within a tenth of a millimetre count as equal.)
-        let near = |d: &f64| (d * 1e4).round();
-        boxes.sort_by(|((da, ta), _), ((db, tb), _)| near(da).total_cmp(&near(db)).then(ta.total_cmp(tb)));
+        // Nearest first. With the hand on an arm, of candidates as near (the same palm face and
+        // segment, the thumb on either side) the one the hand turns least to: half a turn of the
+        // hand is half a turn of the arm's wrist, toward its joints' limits. A floating hand keeps
+        // the components' order (measured: the turn's order there loses a box at the table's far
+        // edge on MuJoCo, the left hand's grasp chosen beside the other grasp not holding it).
+        // Distances within a tenth of a millimetre count as equal.
+        if cx.planner.arms[hand].is_some() {
+            let near = |d: &f64| (d * 1e4).round();
+            boxes.sort_by(|((da, ta), _), ((db, tb), _)| near(da).total_cmp(&near(db)).then(ta.total_cmp(tb)));
+        } else {
+            boxes.sort_by(|((da, _), _), ((db, _), _)| da.total_cmp(db));
+        }
         Self { inside: inside.len(), boxes, rejected }
     }
 
@@ -596,7 +610,7 @@ impl Checks<'_> {
         if let Some((holder, shapes)) = &self.holder {
             // As it is, not as planned: no remedy of the plan moves it (`usize::MAX` stands for no chain).
             let measured = [(usize::MAX, *holder, shapes.clone())];
-            if let Some((_, mut c)) = clash::hand_clash(model, pre, &back, &measured, cx.planner.hand_clearance_m) {
+            if let Some((_, mut c)) = clash::hand_clash(model, pre, &back, &measured, HOLDER_CLEARANCE_M) {
                 if let Clash::OtherHand { theirs, .. } = &mut c {
                     theirs.push_str(" as it holds the box");
                 }

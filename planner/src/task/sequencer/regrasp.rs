@@ -36,7 +36,7 @@ impl Sequencer {
     /// the right hand where it is. No allocation, except the failure's message.
     fn left_clear_of_right(&mut self, goal: &GraspGoal, right: &HandShapes) -> Result<(), String> {
         let closest = self.left_clearance(&goal.base, &goal.q, &[], right);
-        if closest < 0.01 {
+        if closest < crate::grasp::plan::HOLDER_CLEARANCE_M {
             return Err(format!("the left hand's grasp would come within {:.1} mm of the right hand", closest * 1e3));
         }
         Ok(())

@@ -96,6 +96,7 @@ impl Sequencer {
                         box_now: w.box_pose,
                         arms_q: [w.obs.hands.arm_q(RIGHT), w.obs.hands.arm_q(LEFT)],
                         holding: w.obs.hands.placed(RIGHT).then(|| (*w.obs.hands.base(RIGHT), self.measured_q[RIGHT])),
+                        left_base: w.obs.hands.placed(LEFT).then(|| *w.obs.hands.base(LEFT)),
                     }));
                     self.goal_box = w.box_pose;
                     awaiting_plan = Some(0.0);
