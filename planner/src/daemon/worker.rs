@@ -479,7 +479,13 @@ mod tests {
             * Isometry3::rotation(nalgebra::Vector3::z() * 0.4)
             * Isometry3::translation(-c.x, -c.y, -c.z);
         let q_right = right.reach(&(delta * held.base), &[], None).expect("the right arm holds the box up there").q;
-        let r = RegraspRequest { face: Face::from_index(1), box_now: delta * scene.box_pose, arms_q: [Some(q_right), None], holding: None, left_base: None };
+        let r = RegraspRequest {
+            face: Face::from_index(1),
+            box_now: delta * scene.box_pose,
+            arms_q: [Some(q_right), None],
+            holding: None,
+            left_base: None,
+        };
         let goal = regrasp(&procedure, &scene, &planner, &r).expect("a left grasp on the lifted box");
         // Carried out where the box is: the left arm reaches it and its via clear of the right arm
         // and of the box, as the plan judged.
