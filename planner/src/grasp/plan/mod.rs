@@ -85,8 +85,9 @@ pub struct ArmsNow {
     /// A hand that holds the box where the plan is carried out, as measured when the plan was
     /// asked for: its base (world, on the box where it is now) and its joint angles. The grasp
     /// planned for it is where it was meant to be on the box; the box may have turned in its
-    /// fingertips since, or its fingers closed further. The other hand's grasps keep the hands'
-    /// clearance from it as it is too (the regrasp's, beside the right hand holding the box).
+    /// fingertips since, or its fingers closed further. Its chain through the camera's search
+    /// takes only the grasp it holds by, and the other hand's grasps keep [`HOLDER_CLEARANCE_M`]
+    /// from it as it is too (the regrasp's, beside the right hand holding the box).
     pub holding: [Option<(Isometry3<f64>, [f64; NQ])>; 2],
 }
 
