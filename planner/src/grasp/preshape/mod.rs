@@ -415,11 +415,17 @@ impl HandGeometry {
         out
     }
 
+    /// The turn that lays this hand's grasping plane on a preshaping box: none for a right hand,
+    /// half about x for a left one (its index then lies on -y).
+    fn plane_flip(&self) -> Isometry3<f64> {
+        if self.chirality > 0.0 { Isometry3::identity() } else { Isometry3::rotation(Vector3::x() * std::f64::consts::PI) }
+    }
+
     /// The hand base's orientation with its grasping plane on the preshaping box at `pb_world`
     /// (the nominal opening's, as [`Self::nominal_start`] places it): where a preshape on that
     /// box turns the hand to, before the solve.
     pub fn nominal_rotation(&self, pb_world: &Isometry3<f64>) -> UnitQuaternion<f64> {
-        let flip = if self.chirality > 0.0 { Isometry3::identity() } else { Isometry3::rotation(Vector3::x() * std::f64::consts::PI) };
+        let flip = self.plane_flip();
         (pb_world * flip * self.plane_in_hand.inverse()).rotation
     }
 
@@ -430,7 +436,7 @@ impl HandGeometry {
     /// curled finger would hang below the palm, where the object is). Returns `(q_0, base_0)`.
     fn nominal_start(&self, pb_world: &Isometry3<f64>, fingers: &[Finger], targets: &[Point3<f64>]) -> ([f64; NQ], Isometry3<f64>) {
         let model = &self.model;
-        let flip = if self.chirality > 0.0 { Isometry3::identity() } else { Isometry3::rotation(Vector3::x() * std::f64::consts::PI) };
+        let flip = self.plane_flip();
         let mut frames = model.new_frames();
         let mut best: Option<(f64, [f64; NQ], Isometry3<f64>)> = None;
         for (_, qn, plane) in self.nominals.iter().chain(std::iter::once(&(0.0, self.q_nominal, self.plane_in_hand))) {
